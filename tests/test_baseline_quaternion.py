@@ -13,6 +13,7 @@ from gaitopt.baseline import hak, phak
 from gaitopt.baseline import quaternion as qa
 from gaitopt.errors import InputFileError, MissingDataError, ModelError
 from gaitopt.frames import R_WO
+from gaitopt.numfmt import same_numbers
 
 OSIM = "opensim/gait2392_subject01/subject01_simbody.osim"
 REPO = Path(__file__).resolve().parents[1]
@@ -213,7 +214,8 @@ def test_osim_lengths_and_errors(shared, tmp_path):
 def test_checked_in_sdf_is_current_and_matches(shared, tmp_path):
     L = phak.segment_lengths_from_osim(shared(OSIM))
     shipped = REPO / "models" / "phak8.sdf"
-    assert shipped.read_text() == phak.phak_sdf(L), "models/phak8.sdf is stale: regenerate with write_phak_sdf"
+    same, why = same_numbers(shipped.read_text(), phak.phak_sdf(L))
+    assert same, f"models/phak8.sdf is stale ({why}): regenerate with write_phak_sdf"
     out = phak.write_phak_sdf(tmp_path / "m.sdf", L)
     A = _rng_angles(100, seed=13)
     d = phak.PhakDrakeModel(out).positions(A)

@@ -11,6 +11,7 @@ import pytest
 
 from gaitopt.errors import ModelError
 from gaitopt.frames import R_WO, STANDARD_GRAVITY
+from gaitopt.numfmt import SIGNIFICANT_DIGITS, same_numbers
 from gaitopt.model import anthropometry, humanoid, markersets
 from gaitopt.model.model import ExternalWrench
 
@@ -46,7 +47,27 @@ def test_checked_in_file_is_the_generator_output(name):
     v = humanoid.VARIANTS[name]
     path = humanoid.shipped_path(name)
     assert path.is_file(), f"{path} missing: run python -m gaitopt.model.humanoid --write"
-    assert path.read_text() == humanoid.generate_sdf(height_m=v["height_m"], mass_kg=v["mass_kg"], sex=v["sex"], name=name)
+    same, why = same_numbers(path.read_text(), humanoid.generate_sdf(height_m=v["height_m"], mass_kg=v["mass_kg"], sex=v["sex"], name=name))
+    assert same, f"{path} is stale ({why}): run python -m gaitopt.model.humanoid --write"
+
+
+def test_generated_numbers_have_fixed_digits_and_exact_zeros():
+    """No number carries more than the fixed significant digits, and no inertia entry is rounding noise."""
+    import re
+
+    text = humanoid.generate_sdf(height_m=1.8, mass_kg=80.0, sex="female")
+    for tok in re.findall(r"[-+]?\d+\.\d+(?:e[-+]?\d+)?", text):
+        assert len(tok.lstrip("-+").split("e")[0].replace(".", "").lstrip("0")) <= SIGNIFICANT_DIGITS, tok
+    for tag in ("ixy", "ixz", "iyz", "ixx", "iyy", "izz"):
+        for v in re.findall(rf"<{tag}>([^<]*)</{tag}>", text):
+            assert float(v) == 0.0 or abs(float(v)) > 1e-12, (tag, v)
+
+
+def test_same_numbers_tolerates_last_digit_noise_only():
+    assert same_numbers("<a>1.00000000001</a> x 2", "<a>1.00000000002</a> x 2")[0]
+    assert not same_numbers("<a>1.0001</a>", "<a>1.0002</a>")[0]
+    assert not same_numbers("<a>1</a>", "<b>1</b>")[0]
+    assert not same_numbers("1\n2", "1")[0]
 
 
 def test_generated_file_cites_the_tables():

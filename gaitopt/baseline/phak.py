@@ -87,6 +87,7 @@ from gaitopt.baseline.hak import dh_chain
 from gaitopt.errors import InputFileError, MissingDataError, ModelError
 from gaitopt.frames import R_WO, apply_rotation
 from gaitopt.io._files import atomic_write_text
+from gaitopt.numfmt import format_vector
 
 __all__ = [
     "PHAK_COORDINATES",
@@ -944,8 +945,7 @@ def phak_sdf(geometry: PhakGeometry | SegmentLengths | Sequence[float], *, pelvi
         raise ValueError(f"pelvis_order must be 'opensim' or 'document', got {pelvis_order!r}")
 
     def v(x):
-        x = R_WO @ np.asarray(x, float)
-        return " ".join(repr(float(c)) for c in x)
+        return format_vector(R_WO @ np.asarray(x, float))  # fixed digits, exact zeros (gaitopt.numfmt)
 
     def link(name, p_O):
         return (

@@ -48,6 +48,7 @@ import numpy as np
 
 from gaitopt.errors import InputFileError, MissingDataError, ModelError, SolveError
 from gaitopt.io._files import atomic_write_text
+from gaitopt.numfmt import format_number, format_vector
 
 __all__ = ["Calibration", "calibrate", "calibrate_for_trial", "load_calibrated", "detect_marker_set", "moved_markers",
            "MARKER_NOISE_SD_M", "SCALE_PRIOR_SD", "OFFSET_PRIOR_SD_M", "STATIC_POSE_PRIOR_SD_RAD"]
@@ -815,7 +816,7 @@ def _calibrated_sdf(model_name, height_m, mass_kg, sex, body_rel, marker_pos, se
 
     def scale_pose(el, r):
         vals = [float(x) for x in el.text.split()]
-        el.text = " ".join(repr(x * r) for x in vals[:3]) + " " + " ".join(repr(x) for x in vals[3:])
+        el.text = format_vector([x * r for x in vals[:3]]) + " " + format_vector(vals[3:])
 
     for link in mdl.findall("link"):
         pose = link.find("pose")
@@ -832,7 +833,7 @@ def _calibrated_sdf(model_name, height_m, mass_kg, sex, body_rel, marker_pos, se
                 I = inert.find("inertia")
                 if I is not None:
                     for c in I:
-                        c.text = repr(float(c.text) * r * r)
+                        c.text = format_number(float(c.text) * r * r)
     set_names = set(sets)
     for fr in mdl.findall("frame"):
         n = fr.get("name", "")
@@ -845,7 +846,7 @@ def _calibrated_sdf(model_name, height_m, mass_kg, sex, body_rel, marker_pos, se
             if set_name in set_names and label in marker_pos:
                 b, p = marker_pos[label]
                 fr.set("attached_to", b)
-                pose.text = " ".join(repr(float(x)) for x in p) + " 0 0 0"
+                pose.text = format_vector(p) + " 0 0 0"
             elif body in body_rel:
                 scale_pose(pose, body_rel[body])
     written = set()
@@ -857,7 +858,7 @@ def _calibrated_sdf(model_name, height_m, mass_kg, sex, body_rel, marker_pos, se
         if label not in written:
             fr = ET.SubElement(mdl, "frame", {"name": f"marker__auto__{label}", "attached_to": b})
             pose = ET.SubElement(fr, "pose")
-            pose.text = " ".join(repr(float(x)) for x in p) + " 0 0 0"
+            pose.text = format_vector(p) + " 0 0 0"
     header = (f"<!-- gaitopt calibrated model: base {model_name}, stature {height_m:.4f} m, mass {mass_kg:.2f} kg;\n"
               f"     segment scales (relative to the stature-scaled model): "
               + ", ".join(f"{b} {r:.4f}" for b, r in sorted(body_rel.items())) + " -->\n")

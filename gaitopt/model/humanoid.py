@@ -69,6 +69,7 @@ from gaitopt.errors import ModelError
 from gaitopt.frames import GRAVITY_W, R_WO
 from gaitopt.io._files import atomic_write_text
 from gaitopt.model import anthropometry, markersets
+from gaitopt.numfmt import format_number, format_vector, same_numbers, snap_zeros
 
 __all__ = [
     "SHIPPED_NAMES",
@@ -278,14 +279,11 @@ def _mass_properties(height_m, mass_kg, sex):
 
 # ------------------------------------------------------------------------------ SDF writing
 def _f(v) -> str:
-    v = float(v)
-    if v == 0.0:
-        return "0"
-    return repr(v)  # shortest text that reads back as the same double
+    return format_number(v)  # fixed significant digits: the same text on every CPU (see gaitopt.numfmt)
 
 
 def _vec(v) -> str:
-    return " ".join(_f(x) for x in v)
+    return format_vector(v)  # components that are rounding noise beside the largest one written as 0
 
 
 def _link(lines, name, parent, p_PL, seg=None, comment=None):
@@ -296,7 +294,7 @@ def _link(lines, name, parent, p_PL, seg=None, comment=None):
     if seg is None:
         lines.append("      <inertial><mass>0</mass><inertia><ixx>0</ixx><iyy>0</iyy><izz>0</izz><ixy>0</ixy><ixz>0</ixz><iyz>0</iyz></inertia></inertial>")
     else:
-        I = seg.inertia
+        I = snap_zeros(seg.inertia)  # R @ diag @ R.T leaves ~1e-33 off-diagonals that are 0 by construction
         lines.append("      <inertial>")
         lines.append(f"        <pose>{_vec(seg.com)} 0 0 0</pose>")
         lines.append(f"        <mass>{_f(seg.mass)}</mass>")
@@ -422,7 +420,8 @@ def generate_sdf(*, height_m: float, mass_kg: float, sex: str = "male", name: st
     rpy = (float(np.arctan2(R_WO[2, 1], R_WO[2, 2])), float(np.arcsin(-R_WO[2, 0])), float(np.arctan2(R_WO[1, 0], R_WO[0, 0])))
     L.append("    <!-- OpenSim ground: Y up, X forward, Z right (gaitopt.frames.R_WO) -->")
     L.append('    <link name="ground">')
-    L.append(f"      <pose>0 0 0 {_vec(rpy)}</pose>")
+    # In degrees: R_WO's angles are multiples of 90 degrees, exact as text (radians would truncate pi/2).
+    L.append(f'      <pose degrees="true">0 0 0 {_vec(np.round(np.degrees(rpy), 9))}</pose>')
     L.append("      <inertial><mass>0</mass><inertia><ixx>0</ixx><iyy>0</iyy><izz>0</izz><ixy>0</ixy><ixz>0</ixz><iyz>0</iyz></inertia></inertial>")
     L.append("    </link>")
     L.append('    <joint name="ground_weld" type="fixed"><parent>world</parent><child>ground</child></joint>')
@@ -632,8 +631,12 @@ def main(argv=None) -> int:
     stale = []
     for name, v in VARIANTS.items():
         p = d / f"{name}.sdf"
-        if not p.is_file() or p.read_text() != generate_sdf(height_m=v["height_m"], mass_kg=v["mass_kg"], sex=v["sex"], name=name):
-            stale.append(str(p))
+        if not p.is_file():
+            stale.append(f"{p} (missing)")
+            continue
+        same, why = same_numbers(p.read_text(), generate_sdf(height_m=v["height_m"], mass_kg=v["mass_kg"], sex=v["sex"], name=name))
+        if not same:
+            stale.append(f"{p} ({why})")
     for p in stale:
         print(f"out of date: {p}")
     return 1 if stale else 0
