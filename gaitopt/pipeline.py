@@ -95,7 +95,8 @@ def _resolve_model(trial, model, static, *, markerset, calibrate: bool, height=N
             "locked_values_rad": {k: float(v) for k, v in (cal.model.metadata.get("locked_values") or {}).items()}}
     if cal.calibrated:
         info.update({"calibration_source": cal.source, "calibration_marker_rms_m": float(cal.marker_rms_m),
-                     "height_m": float(cal.height_m), "mass_kg": float(cal.mass_kg)})
+                     "height_m": float(cal.height_m), "mass_kg": float(cal.mass_kg),
+                     "marker_protocol": cal.info.get("protocol"), "marker_labels_mapped": dict(cal.info.get("label_map") or {})})
     return cal.model, cal, info
 
 

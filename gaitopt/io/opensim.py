@@ -189,7 +189,7 @@ def read_storage(path: str | os.PathLike) -> Storage:
         j += 1
     if j >= len(lines):
         raise InputFileError(f"{path}: no column labels after 'endheader'")
-    labels = _split(lines[j])
+    labels = [t for t in _split(lines[j]) if t]  # labels are never blank: repeated tabs are one separator
     if not labels or labels[0].lower() != "time":
         raise InputFileError(f"{path}: first column must be 'time', found {labels[:1]}; not an OpenSim storage table")
     rows = []
@@ -197,6 +197,8 @@ def read_storage(path: str | os.PathLike) -> Storage:
         if not lines[k].strip():
             continue
         toks = _split(lines[k])
+        if len(toks) != len(labels) and len(lines[k].split()) == len(labels):
+            toks = lines[k].split()  # values separated by repeated tabs or spaces
         if len(toks) != len(labels):
             raise InputFileError(
                 f"{path}: line {k + 1} has {len(toks)} values but there are {len(labels)} columns; fix the file"
@@ -323,11 +325,7 @@ def read_trc(
     lines = _read_text(path, "TRC file").splitlines()
     if len(lines) < 5 or not lines[0].startswith("PathFileType"):
         raise InputFileError(f"{path}: not a TRC file (first line must start with 'PathFileType')")
-    keys = [k.strip() for k in lines[1].split("\t")]
-    vals = [v.strip() for v in lines[2].split("\t")]
-    if len(vals) < len(keys) and "\t" not in lines[1]:
-        keys, vals = lines[1].split(), lines[2].split()
-    meta = dict(zip(keys, vals))
+    meta = _trc_header(lines[1], lines[2])
     try:
         rate = float(meta.get("DataRate") or meta["CameraRate"])
     except (KeyError, ValueError):
@@ -336,10 +334,11 @@ def read_trc(
     if units.lower() not in _LENGTH_TO_M:
         raise InputFileError(f"{path}: unknown TRC Units {units!r}; expected mm, cm or m")
     scale = _LENGTH_TO_M[units.lower()]
-    name_toks = lines[3].rstrip("\r\n").split("\t")
-    if len(name_toks) < 2 or name_toks[0].strip().lower() not in ("frame#", "frame"):
+    name_line = lines[3].rstrip("\r\n")
+    name_toks = [t.strip() for t in (name_line.split("\t") if "\t" in name_line else name_line.split()) if t.strip()]
+    if len(name_toks) < 2 or name_toks[0].lower() not in ("frame#", "frame"):
         raise InputFileError(f"{path}: line 4 must start with 'Frame#\\tTime'")
-    names = [t.strip() for t in name_toks[2:] if t.strip()]
+    names = name_toks[2:]
     try:
         n_declared = int(float(meta.get("NumMarkers", len(names))))
     except ValueError:
@@ -401,6 +400,28 @@ def read_trc(
             notes=tuple(notes),
         ),
     )
+
+
+_TRC_KEYS = ("DataRate", "CameraRate", "NumFrames", "NumMarkers", "Units", "OrigDataRate", "OrigDataStartFrame", "OrigNumFrames")
+
+
+def _trc_header(key_line: str, value_line: str) -> dict:
+    """The TRC header's keyword -> value, matched by keyword, not by column position.
+
+    The keyword and value rows may separate their fields by single or repeated tabs or spaces
+    (OpenSim's own example files do both); keywords and values never contain white space, so the
+    rows are split on runs of white space.  When a value is left blank (fewer values than
+    keywords), the tab-separated fields are paired instead.
+    """
+    keys, vals = key_line.split(), value_line.split()
+    if len(vals) != len(keys) and "\t" in key_line and "\t" in value_line:
+        k2 = [k.strip() for k in key_line.rstrip("\r\n").split("\t")]
+        v2 = [v.strip() for v in value_line.rstrip("\r\n").split("\t")]
+        pairs = [(k, v) for k, v in zip(k2, v2) if k]
+        if len(pairs) >= min(len(keys), 1):
+            keys, vals = [k for k, _ in pairs], [v for _, v in pairs]
+    canon = {k.lower(): k for k in _TRC_KEYS}
+    return {canon.get(k.lower(), k): v for k, v in zip(keys, vals)}
 
 
 def _axis_str(a: str) -> str:

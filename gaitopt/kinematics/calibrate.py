@@ -50,7 +50,7 @@ from gaitopt.errors import InputFileError, MissingDataError, ModelError, SolveEr
 from gaitopt.io._files import atomic_write_text
 from gaitopt.numfmt import format_number, format_vector
 
-__all__ = ["Calibration", "calibrate", "calibrate_for_trial", "load_calibrated", "detect_marker_set", "moved_markers",
+__all__ = ["Calibration", "calibrate", "calibrate_for_trial", "load_calibrated", "detect_marker_set", "match_marker_labels", "moved_markers",
            "MARKER_NOISE_SD_M", "SCALE_PRIOR_SD", "OFFSET_PRIOR_SD_M", "STATIC_POSE_PRIOR_SD_RAD"]
 
 MARKER_NOISE_SD_M = 0.01
@@ -164,8 +164,46 @@ class Calibration:
 
 
 # ----------------------------------------------------------------------------- marker sets
+def match_marker_labels(labels: Sequence[str], *, source: str = "the trial", min_labels: int = 3):
+    """A trial's labels mapped onto the shipped placements, protocol recognised by its spelling.
+
+    Parameters
+    ----------
+    labels : sequence of str
+    source : str
+        Name of the trial file, for the error message.
+    min_labels : int
+        Fewest mapped labels accepted (default 3).
+
+    Returns
+    -------
+    gaitopt.model.labels.LabelMatch
+        ``mapping`` trial label -> shipped label, ``sets``, ``protocol``.
+
+    Raises
+    ------
+    MissingDataError
+        When fewer than ``min_labels`` labels map onto a shipped placement.
+    """
+    from gaitopt.model import markersets
+    from gaitopt.model.labels import match_labels
+
+    match = match_labels(labels)
+    if len(match.mapping) < min_labels:
+        have = [str(x) for x in labels]
+        shown = ", ".join(sorted(have)[:12]) + (f", ... ({len(have)} labels)" if len(have) > 12 else "")
+        examples = ", ".join(m.name for m in markersets.marker_set("plugin_gait")[:6])
+        raise MissingDataError(
+            f"{source}: its markers ({shown}) match no shipped marker set ({len(match.mapping)} labels name a known "
+            f"landmark of Plug-in Gait, Helen Hayes, CAST, ISB, gait2392 or Rajagopal), "
+            f"so the shipped model cannot be placed on them; run with --model MODEL.osim (an OpenSim model whose markers have "
+            f"these names), or relabel the anatomical markers with Plug-in Gait ({examples}, ...), ISB or gait2392 names"
+        )
+    return match
+
+
 def detect_marker_set(labels: Sequence[str], *, source: str = "the trial") -> tuple:
-    """The shipped marker set(s) that best match a trial's labels.
+    """The shipped marker set(s) that hold a trial's labels (after :mod:`gaitopt.model.labels` aliasing).
 
     Parameters
     ----------
@@ -176,32 +214,32 @@ def detect_marker_set(labels: Sequence[str], *, source: str = "the trial") -> tu
     Returns
     -------
     tuple of str
-        The set with the most labels in common (plus ``joint_centres`` when the trial has
-        virtual joint-centre markers of that name).
+        The sets holding the mapped placements, the one with the most first (``joint_centres``
+        last).
 
     Raises
     ------
     MissingDataError
-        When no set shares at least 3 labels with the trial.
+        When fewer than 3 labels map onto a shipped placement.
     """
+    return _ordered_sets(match_marker_labels(labels, source=source))
+
+
+def _ordered_sets(match) -> tuple:
     from gaitopt.model import markersets
 
-    have = set(labels)
-    counts = {n: sum(m.name in have for m in markersets.marker_set(n)) for n in markersets.SET_NAMES if n != "joint_centres"}
-    best = max(counts, key=counts.get)
-    if counts[best] < 3:
-        shown = ", ".join(sorted(have)[:12]) + (f", ... ({len(have)} labels)" if len(have) > 12 else "")
-        examples = ", ".join(m.name for m in markersets.marker_set("plugin_gait")[:6])
-        raise MissingDataError(
-            f"{source}: its markers ({shown}) match no shipped marker set "
-            f"({', '.join(f'{k}: {v}' for k, v in counts.items())} labels in common), so the shipped model cannot be placed on them; "
-            f"run with --model MODEL.osim (an OpenSim model whose markers have these names), or relabel the anatomical markers "
-            f"with Plug-in Gait ({examples}, ...), ISB or gait2392 names"
-        )
-    sets = [best]
-    if "joint_centres" in markersets.SET_NAMES and sum(m.name in have for m in markersets.marker_set("joint_centres")) >= 2:
-        sets.append("joint_centres")
-    return tuple(sets)
+    targets = set(match.mapping.values())
+    counts = {n: sum(m.name in targets for m in markersets.marker_set(n)) for n in match.sets}
+    main = sorted((n for n in counts if n != "joint_centres"), key=lambda n: -counts[n])
+    return tuple(main + [n for n in counts if n == "joint_centres"])
+
+
+def _renamed_markers(model, mapping: dict):
+    """The model's markers under the trial's labels (``mapping`` trial label -> model label)."""
+    from gaitopt.model.model import MarkerSpec
+
+    by = {m.name: m for m in model.markers}
+    return [MarkerSpec(lab, by[t].body, np.asarray(by[t].p_BM, float)) for lab, t in mapping.items() if t in by]
 
 
 # ----------------------------------------------------------------------------- frames
@@ -524,13 +562,21 @@ def calibrate(
         model = prior.model.with_markers(specs)
         scale_sd = scale_prior_sd / 3.0
     else:
-        sets = tuple([markerset] if isinstance(markerset, str) else markerset) if markerset else detect_marker_set(trial.marker_names, source=src)
+        match = None
+        if markerset:
+            sets = tuple([markerset] if isinstance(markerset, str) else markerset)
+        else:
+            match = match_marker_labels(trial.marker_names, source=src)
+            sets = _ordered_sets(match)
         subj = getattr(trial, "subject", None)
         h_given = height if height is not None else (subj.height_m if subj is not None and subj.height_m else None)
         m_given = mass if mass is not None else (subj.mass_kg if subj is not None and subj.mass_kg else None)
         h0 = float(h_given) if h_given else float(v["height_m"])
         M_kg = float(m_given) if m_given else float(v["mass_kg"])
         prior_model = humanoid.load_shipped(model_name, height_m=h0, mass_kg=M_kg, markerset=sets)
+        if match is not None and match.renamed:  # aliased labels: the model's markers take the trial's names
+            prior_model = prior_model.with_markers(_renamed_markers(prior_model, match.mapping))
+            sets = tuple(sets) + ("auto",)
         present = [m.name for m in prior_model.markers if m.name in trial.marker_names]
         model = prior_model.with_markers(keep=present) if len(present) >= 4 else prior_model
         prior_rel = {}
@@ -623,6 +669,8 @@ def calibrate(
         "refined_from": prior.source if prior is not None else None,
         "moved_markers": tuple(moved_markers),
         "attached_markers": attached,
+        "protocol": (prior.info.get("protocol") if prior is not None else (match.protocol if match is not None else None)),
+        "label_map": (dict(prior.info.get("label_map", {})) if prior is not None else (match.renamed if match is not None else {})),
         "coordinate_sd_rad": dict(zip(model.coordinate_names, sd_q.tolist())),
         "locked_coordinates": lock,
         "locked_values": locked_values,
@@ -999,15 +1047,22 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height=None
     h = height or subj(static, "height_m") or subj(trial, "height_m")
     mk = mass or subj(static, "mass_kg") or subj(trial, "mass_kg")
     src_name = getattr(getattr(trial, "provenance", None), "source", None) or "the trial"
-    sets = (markerset,) if markerset else detect_marker_set(trial.marker_names, source=src_name)
     if not fit:
         v = humanoid.VARIANTS[str(spec)]
-        m = humanoid.load_shipped(str(spec), height_m=h, mass_kg=mk, markerset=sets)
+        if markerset:
+            sets = (markerset,)
+            m = humanoid.load_shipped(str(spec), height_m=h, mass_kg=mk, markerset=sets)
+        else:
+            match = match_marker_labels(trial.marker_names, source=src_name)
+            sets = _ordered_sets(match)
+            m = humanoid.load_shipped(str(spec), height_m=h, mass_kg=mk, markerset=sets)
+            if match.renamed:
+                m = m.with_markers(_renamed_markers(m, match.mapping))
         return Calibration(m, str(spec), float(h or v["height_m"]), float(mk or v["mass_kg"]), sets, {}, {}, float("nan"),
                            "not calibrated (height scaling only)", 0, "", calibrated=False)
     if static is None:
-        return calibrate(str(spec), trial, static=False, markerset=sets, height=h, mass=mk)
-    cal = calibrate(str(spec), static, static=True, markerset=sets, height=h, mass=mk)
+        return calibrate(str(spec), trial, static=False, markerset=markerset, height=h, mass=mk)
+    cal = calibrate(str(spec), static, static=True, markerset=markerset, height=h, mass=mk)
     moved = moved_markers(cal.model, static, trial)
     if not moved:
         return cal
