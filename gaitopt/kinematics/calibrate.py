@@ -546,6 +546,7 @@ def calibrate(
         h_given, h0, M_kg = prior.height_m, float(prior.height_m), float(prior.mass_kg)
         anat = humanoid.load_shipped(model_name, height_m=h0, mass_kg=M_kg, markerset=_shipped_sets(sets))
         anat_p = {m.name: (m.body, m.p_BM) for m in anat.markers}
+        anat_p.update({lab: anat_p[t] for lab, t in (prior.info.get("label_map") or {}).items() if t in anat_p})
         prior_rel = {b: r for b, r in prior.info.get("body_scales", {}).items()}
         base_markers = {m.name: m for m in prior.model.markers}
         present = [n for n in anat_p if n in trial.marker_names]
@@ -554,6 +555,8 @@ def calibrate(
 
         specs = []
         for n in present:
+            if n in set(moved_markers) and n not in anat_p:
+                continue  # attached from the data, not anatomical: judged again on this trial's motion
             if n in base_markers and (n not in set(moved_markers) or n not in anat_p):
                 specs.append(base_markers[n])
             else:  # anatomical placement on the calibrated segments
@@ -1062,7 +1065,12 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height=None
                            "not calibrated (height scaling only)", 0, "", calibrated=False)
     if static is None:
         return calibrate(str(spec), trial, static=False, markerset=markerset, height=h, mass=mk)
-    cal = calibrate(str(spec), static, static=True, markerset=markerset, height=h, mass=mk)
+    # Markers of no known placement are attached from the motion of the dynamic trial: in a
+    # standing trial every marker is rigid with every segment.
+    cal = calibrate(str(spec), static, static=True, markerset=markerset, height=h, mass=mk, attach_unknown=False)
+    unknown = [n for n in trial.marker_names if n not in cal.model.marker_names and not n.startswith("*") and not _MODEL_OUTPUT.match(n)]
+    if unknown:
+        return calibrate(str(spec), trial, static=False, prior=cal, moved_markers=moved_markers(cal.model, static, trial))
     moved = moved_markers(cal.model, static, trial)
     if not moved:
         return cal
