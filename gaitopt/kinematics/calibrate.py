@@ -234,6 +234,23 @@ def _ordered_sets(match) -> tuple:
     return tuple(main + [n for n in counts if n == "joint_centres"])
 
 
+def _segments_from_data(trial, error, src):
+    """Clusters assigned to segments from the motion (:mod:`gaitopt.kinematics.segments`), or ``error``
+    (with what the data showed) when not even a pelvis-and-leg chain can be placed."""
+    from gaitopt.kinematics.segments import assign_segments
+
+    a = assign_segments(trial)
+    legs = [s for s in ("thigh_r", "shank_r", "thigh_l", "shank_l") if s in a.segments]
+    if "pelvis" not in a.segments or len(legs) < 2:
+        raise MissingDataError(
+            f"{error}; nor could its markers be placed from the data ({len(a.clusters)} rigid clusters of >= 3 markers; "
+            f"{a.summary()})") from None
+    unplaced = [n for n in a.unplaced if not n.startswith("*") and not _MODEL_OUTPUT.match(n)]
+    warnings.warn(f"{src}: no protocol names these markers; placed from the data (rigid clusters, joint centres from the motion): "
+                  f"{a.summary()}" + (f"; not placed: {', '.join(unplaced)}" if unplaced else ""), stacklevel=3)
+    return a
+
+
 def _renamed_markers(model, mapping: dict):
     """The model's markers under the trial's labels (``mapping`` trial label -> model label)."""
     from gaitopt.model.model import MarkerSpec
@@ -544,7 +561,7 @@ def calibrate(
     if prior is not None:
         sets = tuple(prior.marker_sets)
         h_given, h0, M_kg = prior.height_m, float(prior.height_m), float(prior.mass_kg)
-        anat = humanoid.load_shipped(model_name, height_m=h0, mass_kg=M_kg, markerset=_shipped_sets(sets))
+        anat = humanoid.load_shipped(model_name, height_m=h0, mass_kg=M_kg, markerset=_shipped_sets(sets) or None)
         anat_p = {m.name: (m.body, m.p_BM) for m in anat.markers}
         anat_p.update({lab: anat_p[t] for lab, t in (prior.info.get("label_map") or {}).items() if t in anat_p})
         prior_rel = {b: r for b, r in prior.info.get("body_scales", {}).items()}
@@ -565,18 +582,26 @@ def calibrate(
         model = prior.model.with_markers(specs)
         scale_sd = scale_prior_sd / 3.0
     else:
-        match = None
+        match = placed = None
         if markerset:
             sets = tuple([markerset] if isinstance(markerset, str) else markerset)
         else:
-            match = match_marker_labels(trial.marker_names, source=src)
-            sets = _ordered_sets(match)
+            try:
+                match = match_marker_labels(trial.marker_names, source=src)
+                sets = _ordered_sets(match)
+            except MissingDataError as e:  # no protocol names these labels: place the markers from the data
+                placed = _segments_from_data(trial, e, src)
+                sets = ("auto",)
         subj = getattr(trial, "subject", None)
         h_given = height if height is not None else (subj.height_m if subj is not None and subj.height_m else None)
         m_given = mass if mass is not None else (subj.mass_kg if subj is not None and subj.mass_kg else None)
         h0 = float(h_given) if h_given else float(v["height_m"])
         M_kg = float(m_given) if m_given else float(v["mass_kg"])
-        prior_model = humanoid.load_shipped(model_name, height_m=h0, mass_kg=M_kg, markerset=sets)
+        prior_model = humanoid.load_shipped(model_name, height_m=h0, mass_kg=M_kg, markerset=_shipped_sets(sets) or None)
+        if placed is not None:
+            from gaitopt.kinematics.segments import place_markers
+
+            prior_model = prior_model.with_markers(place_markers(placed, trial, prior_model))
         if match is not None and match.renamed:  # aliased labels: the model's markers take the trial's names
             prior_model = prior_model.with_markers(_renamed_markers(prior_model, match.mapping))
             sets = tuple(sets) + ("auto",)
@@ -609,6 +634,8 @@ def calibrate(
     fit_groups = [(g, [kt.body_slot(b) for b in bodies]) for g, bodies in groups_b.items()]
     priors = {"sigma_m": marker_noise_sd, "sigma_s": scale_sd, "sigma_d": offset_prior_sd, "sigma_q": static_pose_prior_sd}
     loose = set(moved_markers) | {n for n, r in attached.items() if r.get("body")}
+    if prior is None and placed is not None:
+        loose |= set(present)
     sigma_d = np.array([(2.5 * offset_prior_sd if n in loose else offset_prior_sd) for n in present])
     fit = _Fit(model, targets, w, groups=fit_groups, static=static, priors=priors, sigma_d=sigma_d)
     G, Mk = len(fit_groups), len(present)
@@ -647,7 +674,7 @@ def calibrate(
     group_rel = {g: body_rel[bodies[0]] for g, bodies in groups_b.items()}
     p_final = fit.marker_p(s, d) / s_bar  # positions on the model regenerated at the fitted stature
     marker_pos = {n: (model.markers[i].body, p_final[i] * s_bar) for i, n in enumerate(present)}
-    anat = humanoid.load_shipped(model_name, height_m=height_m, mass_kg=M_kg, markerset=_shipped_sets(sets))
+    anat = humanoid.load_shipped(model_name, height_m=height_m, mass_kg=M_kg, markerset=_shipped_sets(sets) or None)
     anat_p = {m.name: m.p_BM for m in anat.markers}
     first = {m.name: np.asarray(m.p_BM) for m in model.markers}  # placement the fit started from (auto markers)
     offsets = {n: marker_pos[n][1] - (np.asarray(anat_p[n]) * body_rel.get(marker_pos[n][0], 1.0) if n in anat_p else first[n])
@@ -672,7 +699,10 @@ def calibrate(
         "refined_from": prior.source if prior is not None else None,
         "moved_markers": tuple(moved_markers),
         "attached_markers": attached,
-        "protocol": (prior.info.get("protocol") if prior is not None else (match.protocol if match is not None else None)),
+        "protocol": (prior.info.get("protocol") if prior is not None else (match.protocol if match is not None else
+                                                                            ("clusters placed from the data" if placed is not None else None))),
+        "segments_from_data": (prior.info.get("segments_from_data") if prior is not None else
+                               ({k: list(v) for k, v in placed.segments.items()} if placed is not None else None)),
         "label_map": (dict(prior.info.get("label_map", {})) if prior is not None else (match.renamed if match is not None else {})),
         "coordinate_sd_rad": dict(zip(model.coordinate_names, sd_q.tolist())),
         "locked_coordinates": lock,
@@ -1067,6 +1097,13 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height=None
         return calibrate(str(spec), trial, static=False, markerset=markerset, height=h, mass=mk)
     # Markers of no known placement are attached from the motion of the dynamic trial: in a
     # standing trial every marker is rigid with every segment.
+    if not markerset:
+        try:
+            match_marker_labels(static.marker_names, source=getattr(static.provenance, "source", "the static trial"))
+        except MissingDataError:  # clusters only: placed from the motion, which a standing trial does not have
+            warnings.warn(f"{getattr(static.provenance, 'source', 'the static trial')}: no protocol names its markers and a standing "
+                          f"trial has no motion to place clusters from: calibrating on {src_name} instead", stacklevel=2)
+            return calibrate(str(spec), trial, static=False, markerset=markerset, height=h, mass=mk)
     cal = calibrate(str(spec), static, static=True, markerset=markerset, height=h, mass=mk, attach_unknown=False)
     unknown = [n for n in trial.marker_names if n not in cal.model.marker_names and not n.startswith("*") and not _MODEL_OUTPUT.match(n)]
     if unknown:
