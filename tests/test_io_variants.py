@@ -24,8 +24,7 @@ def test_trc_header_rows_with_repeated_separators(tmp_path, sep):
     TRC with repeated tabs was read as Units '238' by a positional parser)."""
     text, p = _trc_text(tmp_path)
     lines = text.splitlines()
-    lines[1] = sep.join(lines[1].split("\t"))
-    lines[2] = sep.join(lines[2].split("\t"))
+    lines[2] = sep.join(lines[2].split("\t"))  # keys single-tab, values otherwise: positions no longer line up
     lines[3] = "\t\t".join(t for t in lines[3].split("\t") if t)  # repeated tabs between the labels too
     f = tmp_path / "variant.trc"
     f.write_text("\n".join(lines) + "\n")
@@ -52,8 +51,7 @@ def test_trc_header_keys_in_another_order_and_case(tmp_path):
 def test_subject01_trc_with_repeated_tab_header_reads_like_the_original(shared, tmp_path):
     src = shared(SUBJ + "subject01_walk1.trc")
     lines = src.read_text().splitlines()
-    for i in (1, 2):
-        lines[i] = "\t\t".join(lines[i].split("\t"))
+    lines[2] = "\t\t".join(lines[2].split("\t"))
     f = tmp_path / "subject01_tabs.trc"
     f.write_text("\n".join(lines) + "\n")
     a, b = read_trc(src), read_trc(f)
@@ -88,3 +86,29 @@ def test_c3d_without_point_units_is_judged_from_the_marker_cloud(shared):
     msgs = [str(x.message) for x in w]
     assert any("POINT:UNITS is missing" in m and "inferred mm" in m for m in msgs)
     assert tr.provenance.units["points"] == "mm"
+
+
+def test_run_helen_hayes_trc_with_repeated_tab_header_end_to_end(tmp_path):
+    """`gaitopt run` on a file this project has not seen: Helen Hayes labels (lower case, spaces, a
+    shank wand), header values separated by repeated tabs; shipped model, no .osim."""
+    import json
+
+    from gaitopt.cli import main
+    from gaitopt.frames import R_OW, apply_rotation
+    from gaitopt.synthetic import make_walking_trial
+
+    hh = {"LASI": "l asis", "RASI": "r asis", "SACR": "sacrum", "LTHI": "l thigh", "RTHI": "r thigh", "LKNE": "l knee 1",
+          "RKNE": "r knee 1", "LTIB": "l bar 2", "RTIB": "r bar 2", "LANK": "l mall", "RANK": "r mall", "LHEE": "l heel",
+          "RHEE": "r heel", "LTOE": "l met", "RTOE": "r met"}
+    tr = make_walking_trial(noise_m=0.002, duration_s=1.2).trial
+    keep = [i for i, n in enumerate(tr.marker_names) if n in hh]
+    f = write_trc(tmp_path / "hh.trc", tr.times, [hh[tr.marker_names[i]] for i in keep], apply_rotation(R_OW, tr.p_WM[:, keep]),
+                  rate_hz=tr.rate_hz)
+    lines = f.read_text().splitlines()
+    lines[2] = "\t\t".join(lines[2].split("\t"))
+    f.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "out"
+    assert main(["run", str(f), "--out", str(out), "--quiet", "--no-replay", "--mass", "72"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["model"]["marker_protocol"] == "Helen Hayes/Davis" and s["model"]["marker_labels_mapped"]["r knee 1"] == "RKNE"
+    assert s["marker_rms_m"] <= 0.015

@@ -156,3 +156,23 @@ def test_pc_real_cluster_file_runs_with_the_shipped_model(shared):
     assert segs["torso"] == ["RTA1", "RTA2", "RTA3"] and "RAR1" not in cal.model.marker_names
     kin = solve_ik(cal.model, tr)
     assert summarize(kin)["mean_rms_m"] <= 0.015
+
+
+def test_landmarks_only_in_the_static_trial(clusters_trial):
+    """CAST-style session: the static trial has the anatomical landmarks and the clusters, the
+    dynamic trial only the clusters: the stature comes from the static, the clusters from the motion."""
+    from gaitopt.kinematics import calibrate_for_trial, solve_ik, summarize
+    from gaitopt.model import humanoid
+
+    subject, q, tr = clusters_trial
+    pig = humanoid.load_shipped("humanoid", height_m=1.75, mass_kg=75.0, markerset="plugin_gait")
+    both = subject.with_markers(list(pig.markers), replace=False)
+    q0 = np.tile(both.default_q, (5, 1))
+    sta = Trial(times=np.arange(5) / 100.0, marker_names=both.marker_names, p_WM=both.marker_positions(q0), rate_hz=100.0,
+                subject=Subject(mass_kg=75.0), provenance=Provenance("static.c3d", {}, "+z", np.eye(3)))
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        cal = calibrate_for_trial("humanoid", tr, static=sta)
+    assert any("placed from its own motion" in str(x.message) for x in w)
+    assert abs(cal.height_m - 1.75) < 0.05
+    assert summarize(solve_ik(cal.model, tr))["mean_rms_m"] < 0.005

@@ -1107,6 +1107,11 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height=None
     cal = calibrate(str(spec), static, static=True, markerset=markerset, height=h, mass=mk, attach_unknown=False)
     unknown = [n for n in trial.marker_names if n not in cal.model.marker_names and not n.startswith("*") and not _MODEL_OUTPUT.match(n)]
     if unknown:
+        named = [n for n in cal.model.marker_names if n in trial.marker_names]
+        if len(named) < 4:  # landmarks only in the static trial (CAST): the dynamic trial's clusters are placed from its motion
+            warnings.warn(f"{src_name}: only {len(named)} of the static trial's calibrated markers are in it: its markers are placed "
+                          f"from its own motion, with the stature calibrated on the static trial ({cal.height_m:.3f} m)", stacklevel=2)
+            return calibrate(str(spec), trial, static=False, markerset=markerset, height=h or cal.height_m, mass=mk)
         return calibrate(str(spec), trial, static=False, prior=cal, moved_markers=moved_markers(cal.model, static, trial))
     moved = moved_markers(cal.model, static, trial)
     if not moved:
