@@ -69,7 +69,7 @@ def walking():
 
 
 @pytest.mark.parametrize("kind", ["helen_hayes", "prefixed"])
-def test_relabelled_trial_calibrates_with_the_shipped_model(walking, kind):
+def test_relabelled_trial_calibrates_with_the_shipped_model(walking, kind, tmp_path):
     """A Plug-in Gait trial relabelled with Helen Hayes labels (lower case, spaces, a wand of no
     anatomical placement) or with a Nexus subject prefix calibrates and tracks as the original."""
     from gaitopt.kinematics import calibrate, solve_ik, summarize
@@ -90,3 +90,9 @@ def test_relabelled_trial_calibrates_with_the_shipped_model(walking, kind):
         assert cal.info["attached_markers"]["r bar 2"]["body"] == "tibia_r"
     kin = solve_ik(cal.model, t2)
     assert summarize(kin)["mean_rms_m"] < 0.005  # 2 mm noise
+    from gaitopt.kinematics import load_calibrated
+
+    _, js = cal.save(tmp_path / "cal")
+    back = load_calibrated(js)
+    assert back.marker_names == cal.model.marker_names
+    np.testing.assert_allclose(back.marker_positions(kin.q[:3]), cal.model.marker_positions(kin.q[:3]), atol=1e-9)
