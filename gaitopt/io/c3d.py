@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import os
 import pickle
-import re
 import subprocess
 import sys
 import tempfile
@@ -50,7 +49,7 @@ from gaitopt.errors import InputFileError, UnsupportedFileError
 from gaitopt.frames import apply_rotation, rotation_to_world
 from gaitopt.io._c3d_check import check_c3d_structure
 from gaitopt.io._files import check_readable
-from gaitopt.io.opensim import _unique_names
+from gaitopt.io._markers import cloud_extent, detect_lab_axes, unique_names, warn_all_missing
 from gaitopt.io.trial import Event, ForcePlate, Provenance, Subject, Trial
 from gaitopt.signal import resample
 
@@ -59,7 +58,6 @@ __all__ = ["read_c3d", "detect_lab_axes"]
 _CHILD = Path(__file__).with_name("_c3d_child.py")
 _LEN = {"mm": 1e-3, "m": 1.0, "cm": 1e-2, "dm": 0.1, "in": 0.0254, "inch": 0.0254, "inches": 0.0254}
 _MODEL_KINDS = ("ANGLES", "FORCES", "MOMENTS", "POWERS", "SCALARS", "REACTIONS")
-_AXES = "xyz"
 
 
 # --------------------------------------------------------------------------------------------
@@ -167,180 +165,6 @@ def _labels(params: dict, n: int) -> list[str]:
     labels = [s.strip() for s in labels[:n]]
     labels += [""] * (n - len(labels))
     return [s if s else f"unlabeled_{i + 1}" for i, s in enumerate(labels)]
-
-
-# --------------------------------------------------------------------------------------------
-# Lab axes
-# --------------------------------------------------------------------------------------------
-
-
-def _cloud_extent(p_LM: np.ndarray):
-    """Median over frames (with >= 3 markers) of the largest extent of the marker cloud, in p_LM units."""
-    fin = np.isfinite(p_LM).all(axis=2)
-    rows = fin.sum(axis=1) >= 3
-    if not rows.any():
-        return None
-    Q = p_LM[rows]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        return float(np.nanmedian(np.nanmax(np.nanmax(Q, axis=1) - np.nanmin(Q, axis=1), axis=1)))
-
-
-_ASIS = re.compile(r"asi", re.I)
-_PSIS = re.compile(r"psi|sacr|sacrum", re.I)
-
-
-def _pelvis_facing(P: np.ndarray, names) -> np.ndarray | None:
-    """Mean vector from the PSIS/sacrum markers to the ASIS markers (lab frame), or None."""
-    a = [i for i, n in enumerate(names) if _ASIS.search(n)]
-    b = [i for i, n in enumerate(names) if _PSIS.search(n) and i not in a]
-    if not a or not b:
-        return None
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        d = np.nanmean(P[:, a, :], axis=1) - np.nanmean(P[:, b, :], axis=1)
-        v = np.nanmedian(d, axis=0)
-    return v if np.isfinite(v).all() else None
-
-
-def _cloud_extent_per_axis(p_LM: np.ndarray):
-    """Median over frames (with >= 4 markers) of the marker cloud's extent along each axis, shape (3,)."""
-    fin = np.isfinite(p_LM).all(axis=2)
-    rows = fin.sum(axis=1) >= 4
-    if not rows.any():
-        return None
-    Q = p_LM[rows]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        return np.nanmedian(np.nanmax(Q, axis=1) - np.nanmin(Q, axis=1), axis=0)
-
-
-def _axis_spec(k: int, sign: float) -> str:
-    return ("+" if sign >= 0 else "-") + _AXES[k]
-
-
-def detect_lab_axes(p_LM: np.ndarray, corners_L=(), *, vertical_axis: str | None = None,
-                    forward_axis: str | None = None, marker_names=None, source: str = "") -> tuple[str, str, tuple]:
-    """Find the lab's vertical and walking axes from plate corners and marker motion.
-
-    Parameters
-    ----------
-    p_LM : ndarray, shape (T, M, 3)
-        Markers in the lab frame, m (NaN where missing).
-    corners_L : sequence of ndarray, shape (4, 3)
-        Plate corners in the lab frame, m.
-    vertical_axis, forward_axis : str, optional
-        Overrides (e.g. ``"+y"``); the other one is then detected.
-    marker_names : sequence of str, optional
-        When the markers do not move (a standing trial), pelvis landmarks (``*ASI*`` ahead of
-        ``*PSI*``/``SACR*``) give the facing direction.
-    source : str
-        File name used in warnings.
-
-    Returns
-    -------
-    vertical : str
-        e.g. ``"+z"``.
-    forward : str
-        e.g. ``"-x"``.
-    notes : tuple of str
-        How each was decided.
-    """
-    notes = []
-    P = np.asarray(p_LM, dtype=float)
-    finite = np.isfinite(P).all(axis=2)
-    corners = [np.asarray(c, dtype=float) for c in corners_L if np.isfinite(c).all()]
-    if vertical_axis is not None:
-        vk = _AXES.index(vertical_axis.strip().lower()[-1])
-        vs = -1.0 if vertical_axis.strip().startswith("-") else 1.0
-        notes.append(f"vertical axis {_axis_spec(vk, vs)} given by the caller")
-    else:
-        vk = None
-        normals = []
-        for c in corners:
-            nrm = np.cross(c[0] - c[1], c[0] - c[3])
-            if np.linalg.norm(nrm) > 1e-9:
-                normals.append(nrm / np.linalg.norm(nrm))
-        if normals:
-            ks = [int(np.argmax(np.abs(n))) for n in normals]
-            vk = max(set(ks), key=ks.count)
-            how = "plate normals"
-        spread = None
-        if finite.sum(axis=1).max(initial=0) >= 4:
-            rows = finite.sum(axis=1) >= 4
-            Q = np.where(finite[..., None], P, np.nan)[rows]
-            spread = np.nanmedian(np.nanmax(Q, axis=1) - np.nanmin(Q, axis=1), axis=0)
-            mk = int(np.argmax(spread))
-            if vk is None:
-                srt = np.sort(spread)
-                if srt[-1] > 1.2 * srt[-2]:
-                    vk, how = mk, "tallest extent of the marker cloud"
-            elif mk != vk and spread[mk] > 1.5 * spread[vk]:
-                notes.append(f"markers are tallest along {_AXES[mk]} but plates lie flat in {_AXES[vk]}: trusting plates")
-        if vk is None:
-            vk, how = 2, "default (no plates and no usable markers)"
-            warnings.warn(f"{source or 'trial'}: cannot detect the lab's vertical axis (no plates, too few markers): "
-                          "assuming +z; pass vertical_axis= to override", stacklevel=3)
-        floor = float(np.mean([c[:, vk].mean() for c in corners])) if corners else 0.0
-        h = float(np.nanmedian(P[..., vk][finite])) - floor if finite.any() else 0.0
-        if abs(h) > 0.05:
-            vs = 1.0 if h > 0 else -1.0
-            notes.append(f"vertical axis {_axis_spec(vk, vs)} from {how}; sign: markers lie above the "
-                         f"{'plate surface' if corners else 'lab origin'}")
-        else:
-            vs = 1.0
-            notes.append(f"vertical axis {_axis_spec(vk, vs)} from {how}; sign assumed (markers not above the floor)")
-    if forward_axis is not None:
-        fk = _AXES.index(forward_axis.strip().lower()[-1])
-        fs = -1.0 if forward_axis.strip().startswith("-") else 1.0
-        if fk == vk:
-            raise ValueError(f"forward axis {forward_axis!r} is the vertical axis")
-        notes.append(f"forward axis {_axis_spec(fk, fs)} given by the caller")
-    else:
-        hor = [k for k in range(3) if k != vk]
-        fk, fs, how = None, 1.0, ""
-        if finite.any() and P.shape[0] > 1:
-            disp = []
-            for m in range(P.shape[1]):
-                idx = np.flatnonzero(finite[:, m])
-                if len(idx) >= 2:
-                    disp.append(P[idx[-1], m] - P[idx[0], m])
-            D = np.median(np.array(disp), axis=0) if disp else np.zeros(3)
-            kk = hor[int(np.argmax(np.abs(D[hor])))]
-            if abs(D[kk]) > 0.5:
-                fk, fs, how = kk, float(np.sign(D[kk])), "net displacement of the markers"
-            else:
-                heights = np.array([np.nanmedian(P[finite[:, m], m, vk]) if finite[:, m].any() else np.nan
-                                    for m in range(P.shape[1])])
-                ok = np.isfinite(heights)
-                if ok.sum() >= 2 and P.shape[0] >= 10:
-                    low = np.flatnonzero(ok & (heights * vs <= np.nanpercentile(heights * vs, 30)))
-                    V = np.diff(P[:, low, :], axis=0)
-                    V = V.reshape(-1, 3)
-                    V = V[np.isfinite(V).all(axis=1)]
-                    with warnings.catch_warnings():
-                        warnings.simplefilter("ignore", RuntimeWarning)
-                        sweep = np.nanmax(np.nanmax(P[:, low, :], axis=0) - np.nanmin(P[:, low, :], axis=0), axis=0)
-                    if len(V) > 20 and np.nanmax(sweep[hor]) > 0.2:  # the feet step (not a standing trial)
-                        sd = V[:, hor].std(axis=0)
-                        kk = hor[int(np.argmax(sd))]
-                        v = V[:, kk] - np.median(V[:, kk])
-                        skew = float(np.mean(v ** 3)) / (float(np.std(v)) ** 3 + 1e-300)
-                        if abs(skew) > 0.2:
-                            fk, fs = kk, float(np.sign(skew))
-                            how = "motion of the lowest markers (in-place walking: fast forward swing)"
-        if fk is None and marker_names is not None:
-            facing = _pelvis_facing(P, marker_names)
-            if facing is not None:
-                kk = hor[int(np.argmax(np.abs(facing[hor])))]
-                if abs(facing[kk]) > 0.05:
-                    fk, fs, how = kk, float(np.sign(facing[kk])), "pelvis markers (ASIS ahead of PSIS/sacrum)"
-        if fk is None:
-            fk = 0 if vk != 0 else 1
-            fs = 1.0
-            how = "default (no clear walking direction in the markers)"
-        notes.append(f"forward axis {_axis_spec(fk, fs)} from {how}")
-    return _axis_spec(vk, vs), _axis_spec(fk, fs), tuple(notes)
 
 
 # --------------------------------------------------------------------------------------------
@@ -698,7 +522,7 @@ def read_c3d(
     if unit in _LEN:
         scale = _LEN[unit]
     else:
-        ext = _cloud_extent(p_LM)
+        ext = cloud_extent(p_LM)
         if ext is None:
             scale, how = 1e-3, "assumed mm (no POINT:UNITS, no markers to judge)"
         elif ext > 100:
@@ -711,12 +535,12 @@ def read_c3d(
         notes.append(f"point units {how}")
         unit = {1e-3: "mm", 1e-2: "cm", 1.0: "m"}[scale]
     p_LM = p_LM * scale
-    ext_m = _cloud_extent(p_LM)
+    ext_m = cloud_extent(p_LM)
     if ext_m is not None and not 0.2 < ext_m < 5.0:
         warnings.warn(f"{path}: with POINT:UNITS {unit!r} the marker cloud is {ext_m:.3g} m across (median over "
                       "frames); check the units or the labelling", stacklevel=2)
         notes.append(f"marker cloud {ext_m:.3g} m across: units suspicious")
-    labels = _unique_names(labels, path)
+    labels = unique_names(labels, path)
     # plates geometry first (for the axes)
     if raw.get("plate_error"):
         msg = _clean_msg(raw["plate_error"])
@@ -746,9 +570,7 @@ def read_c3d(
                          up_L=up_L, threshold_n=cop_threshold_n, remove_baseline=remove_baseline, path=path,
                          notes=notes)
     p_WM = apply_rotation(R_WL, p_LM)
-    from gaitopt.io.opensim import _warn_all_missing
-
-    _warn_all_missing(labels, p_WM, path)
+    warn_all_missing(labels, p_WM, path)
     if p_WM.shape[1] == 0 and not plates:
         warnings.warn(f"{path}: no markers and no force plates in this file", stacklevel=2)
     funits = [pf.get("unit_force", "N") for pf in raw["platforms"]]

@@ -24,6 +24,7 @@ import numpy as np
 from gaitopt.errors import InputFileError, UnsupportedFileError
 from gaitopt.frames import R_WO, apply_rotation, rotation_to_world
 from gaitopt.io._files import atomic_write_text, check_readable
+from gaitopt.io._markers import cloud_extent_per_axis, detect_lab_axes, unique_names, warn_all_missing
 from gaitopt.io.trial import Provenance, Trial
 
 __all__ = [
@@ -348,7 +349,7 @@ def read_trc(
         warnings.warn(f"{path}: header says NumMarkers={n_declared} but {len(names)} labels found; using the labels",
                       stacklevel=2)
     M = len(names)
-    names = _unique_names(names, path)
+    names = unique_names(names, path)
     rows = []
     for k in range(5, len(lines)):
         line = lines[k].rstrip("\r\n")
@@ -373,9 +374,7 @@ def read_trc(
         vertical_axis = "+y"
         if forward_axis is None:
             forward_axis = "+x"
-            from gaitopt.io.c3d import _cloud_extent_per_axis, detect_lab_axes
-
-            ext = _cloud_extent_per_axis(p_LM)
+            ext = cloud_extent_per_axis(p_LM)
             if ext is not None and ext.argmax() != 1 and ext.max() > 1.5 * ext[1]:
                 vertical_axis, forward_axis, how = detect_lab_axes(p_LM, source=str(path))
                 warnings.warn(f"{path}: markers are not Y-up as OpenSim files usually are; detected vertical "
@@ -384,13 +383,11 @@ def read_trc(
             else:
                 notes.append("OpenSim convention: Y up, X forward")
     if forward_axis is None:
-        from gaitopt.io.c3d import detect_lab_axes
-
         _, forward_axis, how = detect_lab_axes(p_LM, vertical_axis=vertical_axis, source=str(path))
         notes.extend(how)
     R_WL = rotation_to_world(vertical_axis, forward_axis)
     p_WM = apply_rotation(R_WL, p_LM)
-    _warn_all_missing(names, p_WM, path)
+    warn_all_missing(names, p_WM, path)
     return Trial(
         times=times,
         marker_names=tuple(names),
@@ -406,39 +403,6 @@ def read_trc(
 def _axis_str(a: str) -> str:
     a = a.strip().lower()
     return a if len(a) == 2 else "+" + a
-
-
-def _unique_names(names, path) -> list[str]:
-    """Make labels unique deterministically: the second ``A`` becomes ``A_2``, the third ``A_3``."""
-    seen: dict = {}
-    out = []
-    dups = []
-    used = set(names)
-    for n in names:
-        if n not in seen:
-            seen[n] = 1
-            out.append(n)
-            continue
-        k = seen[n] + 1
-        while f"{n}_{k}" in used:
-            k += 1
-        seen[n] = k
-        new = f"{n}_{k}"
-        used.add(new)
-        out.append(new)
-        dups.append(f"{n}->{new}")
-    if dups:
-        warnings.warn(f"{path}: duplicate marker labels renamed: {', '.join(dups)}", stacklevel=3)
-    return out
-
-
-def _warn_all_missing(names, p_WM, path) -> None:
-    if p_WM.shape[0] == 0:
-        return
-    missing = [n for n, ok in zip(names, np.isfinite(p_WM).all(axis=2).any(axis=0)) if not ok]
-    if missing:
-        shown = ", ".join(missing[:10]) + (f" ... ({len(missing)} in all)" if len(missing) > 10 else "")
-        warnings.warn(f"{path}: markers missing in every frame: {shown}", stacklevel=3)
 
 
 def write_trc(
