@@ -296,8 +296,8 @@ def trial_synthetic_ik(noise_m: float = 0.002):
 
 def trial_subject01():
     from gaitopt.datasets import shared_file
-    from gaitopt.dynamics.external_loads import plates_from_storage
-    from gaitopt.dynamics.io import kinematics_from_storage
+    from gaitopt.io import plates_from_storage
+    from gaitopt.kinematics import kinematics_from_storage
     from gaitopt.model import load_model
 
     base = "opensim/gait2392_subject01/"
@@ -547,7 +547,7 @@ def main(argv=None) -> int:
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     from gaitopt.grf import contact_events
-    from gaitopt.dynamics.external_loads import assign_plates_to_feet as assign_q
+    from gaitopt.grf import loads_from_plates as assign_q
 
     makers = [("synthetic", trial_synthetic), ("synthetic-ik", trial_synthetic_ik), ("subject01", trial_subject01)]
     for f in ("PiG_Motion3_FF.c3d", "Vicon_analysis.c3d", "walking2.c3d", "gait-pig.c3d", "pc_real.c3d"):

@@ -201,7 +201,8 @@ def thesis_comparison(model, loads, ref, base: Path) -> dict:
         from gaitopt.baseline.thesis.segments import scaled_segments
     except ImportError as e:  # the baseline is another engineer's and may not have landed
         return {"note": f"closed-form baseline not available ({e})"}
-    from gaitopt.io.opensim import measured_contact_loads, read_grf_mot, read_storage, read_trc
+    from gaitopt.grf import measured_contact_loads
+    from gaitopt.io.opensim import read_grf_mot, read_storage, read_trc
 
     ik = read_storage(base / "reference_opensim46" / "subject01_walk1_ik.mot")
     t_ik = ik.times

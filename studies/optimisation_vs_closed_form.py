@@ -310,7 +310,7 @@ def load_case(name: str) -> Case:
     t0 = time.perf_counter()
     case = Case(name)
     if name == SUBJECT01:
-        from gaitopt.dynamics import plates_from_storage
+        from gaitopt.io import plates_from_storage
         from gaitopt.io import read_trc
         from gaitopt.model import load_model
 
@@ -800,7 +800,8 @@ def study_id(case, tab, res, th, thesis_id, mass, log) -> dict:
     if name == SUBJECT01:
         from gaitopt.dynamics import external_wrenches, inverse_dynamics, kinematics_from_storage
         from gaitopt.io import read_storage
-        from gaitopt.io.opensim import measured_contact_loads, read_grf_mot, read_id_setup
+        from gaitopt.grf import measured_contact_loads
+        from gaitopt.io.opensim import read_grf_mot, read_id_setup
 
         model = res.model
         ref = read_storage(case.files["ref_id"])

@@ -196,7 +196,8 @@ def measured_lengths(jc, sl):
 def load_subject01(ik_source="opensim"):
     """subject01_walk1 with hip/knee/ankle centres of the scaled gait2392 model posed by OpenSim 4.6's
     reference IK (``ik_source="opensim"``) or by gaitopt's IK run on the same setup (``"gaitopt"``)."""
-    from gaitopt.io import measured_contact_loads, read_grf_mot, read_storage, read_trc
+    from gaitopt.grf import measured_contact_loads
+    from gaitopt.io import read_grf_mot, read_storage, read_trc
     from gaitopt.model import load_model
 
     d = shared_data_dir() / S01

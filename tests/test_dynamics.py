@@ -295,7 +295,7 @@ def test_residual_summary_hicks_limits():
 
 
 def test_plates_are_assigned_to_the_nearest_foot():
-    from gaitopt.dynamics import assign_plates_to_feet
+    from gaitopt.grf import loads_from_plates
     from gaitopt.io.trial import ForcePlate
 
     model = pelvis_model(legs=("r", "l"))
@@ -317,7 +317,7 @@ def test_plates_are_assigned_to_the_nearest_foot():
                           f_W_resampled=f, p_WCp_resampled=p, tau_W_resampled=tz)
 
     # plate 1 under the left foot early, plate 2 under the right foot late, double stance in the middle
-    loads = assign_plates_to_feet(model, q, times, [plate(1, "l", slice(0, 5)), plate(2, "r", slice(3, 7))])
+    loads = loads_from_plates(model, q, times, [plate(1, "l", slice(0, 5)), plate(2, "r", slice(3, 7))])
     rep = {(a["plate"], a["side"]) for a in loads.info["assignment"]}
     assert rep == {(1, "l"), (2, "r")}
     r, l = loads.sides.index("r"), loads.sides.index("l")

@@ -379,7 +379,7 @@ def test_cli_grf_on_subject01_writes_opensim_files_consistent_with_body_weight(s
 
 
 def test_wrench_routes_agree_on_imported_osim_model_with_coupled_knee(shared):
-    from gaitopt.dynamics.io import kinematics_from_storage
+    from gaitopt.kinematics import kinematics_from_storage
     from gaitopt.model import load_model
 
     base = "opensim/gait2392_subject01/"

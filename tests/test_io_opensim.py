@@ -8,9 +8,9 @@ import pytest
 
 from gaitopt.errors import InputFileError, UnsupportedFileError
 from gaitopt.frames import R_OW, R_WO, apply_rotation
+from gaitopt.grf import measured_contact_loads
 from gaitopt.io import (
     ExternalForceSpec,
-    measured_contact_loads,
     read_external_loads,
     read_grf_mot,
     read_id_setup,

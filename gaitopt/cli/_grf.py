@@ -71,7 +71,7 @@ def _intervals(times, mask):
 
 def run(args) -> int:
     """Run ``gaitopt grf`` with parsed arguments; returns the exit status."""
-    from gaitopt.dynamics.io import kinematics_from_storage
+    from gaitopt.kinematics import kinematics_from_storage
     from gaitopt.grf import detect_contacts, estimate_grf, write_grf, write_unmatched
     from gaitopt.io._files import atomic_write_text, jsonable
 

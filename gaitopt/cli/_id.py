@@ -74,16 +74,16 @@ def _summary_lines(loads, name) -> list[str]:
 def run(args) -> int:
     """Run the ``id`` sub-command; returns the exit status."""
     from gaitopt.dynamics import (
-        assign_plates_to_feet,
         external_wrenches,
         inverse_dynamics,
-        kinematics_from_storage,
-        plates_from_storage,
         write_id_storage,
         write_power_storage,
         write_residual_storage,
     )
+    from gaitopt.grf import loads_from_plates
+    from gaitopt.io import plates_from_storage
     from gaitopt.io._files import atomic_write_text, jsonable
+    from gaitopt.kinematics import kinematics_from_storage
 
     t_start = time.perf_counter()
     setup = None
@@ -134,7 +134,7 @@ def run(args) -> int:
         trial = read_c3d(args.trial)
         if not trial.forceplates:
             raise MissingDataError(f"{args.trial}: no force plates in the trial")
-        loads_in = assign_plates_to_feet(model, kin.q, kin.times, trial.forceplates)
+        loads_in = loads_from_plates(model, kin.q, kin.times, trial.forceplates)
         source = f"measured ({Path(args.trial).name})"
     else:
         path = Path(grf)
@@ -144,7 +144,7 @@ def run(args) -> int:
             raise InputFileError(f"{path}: --grf takes the GRF .mot itself; pass an ExternalLoads .xml as --external-loads "
                                  "(with --grf GRF.mot to override its <datafile>)")
         R_WG = model.metadata.get("R_WG") if model.metadata else None
-        loads_in = assign_plates_to_feet(model, kin.q, kin.times, plates_from_storage(path, R_WG=R_WG))
+        loads_in = loads_from_plates(model, kin.q, kin.times, plates_from_storage(path, R_WG=R_WG))
         source = f"measured ({path.name}, plates assigned to feet)"
 
     loads = inverse_dynamics(model, kin, loads_in, loads_source=source)

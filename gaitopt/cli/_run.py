@@ -117,7 +117,7 @@ def _run(args) -> int:
     if args.forces:
         from dataclasses import replace
 
-        from gaitopt.dynamics import plates_from_storage
+        from gaitopt.io import plates_from_storage
 
         if not Path(args.forces).exists():
             raise InputFileError(f"{args.forces}: no such file (--forces)")

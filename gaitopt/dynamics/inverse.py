@@ -2,7 +2,7 @@
 
 The stage is one function of its inputs::
 
-    kin = prepare_kinematics(kin, lowpass_hz=6.0, time_range=(0.4, 1.6))   # optional, as OpenSim's ID tool
+    kin = gaitopt.kinematics.prepare_kinematics(kin, lowpass_hz=6.0, time_range=(0.4, 1.6))  # optional, as OpenSim's ID tool
     loads = inverse_dynamics(model, kin, contact_loads_or_wrenches)
 
 :func:`inverse_dynamics` evaluates Drake's ``CalcInverseDynamics`` through
@@ -18,8 +18,9 @@ are used as given), applies the external loads, and returns a :class:`JointLoads
   RMS/peak summaries and the Hicks et al. (2015) verdict in ``info["residuals"]``.
 
 OpenSim's ID tool, when its ``lowpass_cutoff_frequency_for_coordinates`` is set, pads, resamples and
-low-pass filters the coordinates and differentiates a quintic spline of them; :func:`prepare_kinematics`
-reproduces that through :func:`gaitopt.dynamics.filtering.derivatives_like_opensim`, so that the
+low-pass filters the coordinates and differentiates a quintic spline of them;
+:func:`gaitopt.kinematics.prepare_kinematics` reproduces that through
+:func:`gaitopt.kinematics.filtering.derivatives_like_opensim`, so that the
 results are comparable frame by frame.
 """
 
@@ -36,7 +37,7 @@ from gaitopt.grf.types import ContactLoads
 from gaitopt.kinematics.types import Kinematics
 from gaitopt.model.model import ExternalWrench, Model
 
-__all__ = ["inverse_dynamics", "prepare_kinematics", "wrenches_from_contact_loads", "align_kinematics"]
+__all__ = ["inverse_dynamics", "wrenches_from_contact_loads", "align_kinematics"]
 
 
 def align_kinematics(model: Model, kin: Kinematics) -> Kinematics:
@@ -85,93 +86,6 @@ def align_kinematics(model: Model, kin: Kinematics) -> Kinematics:
         marker_rms=kin.marker_rms, marker_max=kin.marker_max, model_name=kin.model_name,
         info={**kin.info, "aligned_to_model": model.name, "missing_coordinates": missing},
     )
-
-
-def prepare_kinematics(
-    kin: Kinematics,
-    *,
-    lowpass_hz: float | None = None,
-    time_range: tuple[float, float] | None = None,
-    differentiate: bool = False,
-) -> Kinematics:
-    """Filter and differentiate coordinates as OpenSim's ID tool does, and select its frames.
-
-    With ``lowpass_hz`` set, ``kin.q`` is passed to
-    :func:`gaitopt.dynamics.filtering.derivatives_like_opensim` (reflective padding, resampling to the
-    smallest time step, IIR low-pass, quintic spline derivatives); ``kin.qd``/``kin.qdd``
-    are discarded.  Without it the coordinates are not filtered, and their derivatives are kept unless
-    ``differentiate`` asks for OpenSim's quintic-spline derivatives of the unfiltered coordinates.
-
-    The frames kept are OpenSim's: from the last sample at or before ``max(t0, first time)`` to the
-    last sample at or before ``min(t1, last time)``.
-
-    Parameters
-    ----------
-    kin : Kinematics
-    lowpass_hz : float or None, keyword-only
-        Low-pass cut-off, Hz (OpenSim ``lowpass_cutoff_frequency_for_coordinates``); None (default)
-        for no filtering.  Must be positive when given.
-    differentiate : bool, keyword-only
-        Without ``lowpass_hz``: recompute ``qd``, ``qdd`` from ``q`` as OpenSim does (quintic spline
-        through the samples) instead of keeping ``kin``'s (default False).
-    time_range : (float, float) or None, keyword-only
-        s; None (default) keeps all frames.
-
-    Returns
-    -------
-    Kinematics
-        ``derivative_method`` records what was done.
-    """
-    times, q, qd, qdd = np.asarray(kin.times, float), kin.q, kin.qd, kin.qdd
-    method = kin.derivative_method
-    if time_range is not None:
-        t0, t1 = float(time_range[0]), float(time_range[1])
-        if t1 < t0:
-            raise ValueError(f"time_range must be (start, end) with start <= end, got {time_range!r}")
-        if t1 < times[0] or t0 > times[-1]:
-            raise MissingDataError(f"time range {t0:g}-{t1:g} s selects no frame of the coordinates ({times[0]:g}-{times[-1]:g} s)")
-    if lowpass_hz is not None and not (np.isfinite(lowpass_hz) and lowpass_hz > 0):
-        raise ValueError(f"lowpass_hz must be a positive frequency in Hz or None, got {lowpass_hz!r}")
-    sel = slice(None)
-    if lowpass_hz is not None or differentiate:
-        from gaitopt.dynamics.filtering import derivatives_like_opensim, opensim_output_times
-
-        # OpenSim reports the frames of its (padded, resampled) grid inside the time range — which may
-        # reach into the padding, as OpenSim's does; without a time range, those of the record itself.
-        tr = (t0, t1) if time_range is not None else (times[0], times[-1])
-        at = opensim_output_times(times, lowpass_hz, tr)
-        q, qd, qdd = (np.asarray(a, float) for a in derivatives_like_opensim(times, np.asarray(q, float), lowpass_hz, at=at))
-        if lowpass_hz is not None:
-            method = f"OpenSim ID-tool filter: pad, resample, IIR low-pass {lowpass_hz:g} Hz, quintic spline derivatives"
-        else:
-            method = "OpenSim ID tool without filter: quintic spline derivatives"
-        resampled = not (len(at) <= len(times) and np.all(np.isin(np.round(at, 9), np.round(times, 9))))
-        times = np.asarray(at, float)
-    else:
-        resampled = False
-        if time_range is not None:
-            start, final = max(times[0], t0), min(times[-1], t1)
-            sel = slice(_find_index(times, start), _find_index(times, final) + 1)
-    marker_error = kin.marker_error
-    if marker_error is not None and (resampled or len(marker_error) != len(times)):
-        marker_error = None
-    keep_markers = marker_error is not None
-    return Kinematics(
-        times=times[sel], coordinate_names=tuple(kin.coordinate_names), q=np.asarray(q)[sel], qd=np.asarray(qd)[sel],
-        qdd=np.asarray(qdd)[sel], derivative_method=method,
-        marker_names=kin.marker_names if keep_markers else (),
-        marker_error=marker_error[sel] if keep_markers else None,
-        marker_rms=kin.marker_rms[sel] if keep_markers and kin.marker_rms is not None else None,
-        marker_max=kin.marker_max[sel] if keep_markers and kin.marker_max is not None else None,
-        model_name=kin.model_name,
-        info={**kin.info, "lowpass_hz": lowpass_hz, "time_range": time_range},
-    )
-
-
-def _find_index(times: np.ndarray, t: float) -> int:
-    """OpenSim ``Storage::findIndex``: index of the last sample at or before ``t`` (1e-9 s tolerance)."""
-    i = int(np.searchsorted(times, t + 1e-9, side="right")) - 1
-    return min(max(i, 0), len(times) - 1)
 
 
 def wrenches_from_contact_loads(loads: ContactLoads, times: np.ndarray | None = None) -> list[ExternalWrench]:

@@ -20,7 +20,7 @@ import numpy as np
 from gaitopt.dynamics.types import JointLoads
 from gaitopt.io.opensim import write_storage
 
-__all__ = ["id_column_labels", "write_id_storage", "write_power_storage", "write_residual_storage", "kinematics_from_storage", "ID_STORAGE_NAME"]
+__all__ = ["id_column_labels", "write_id_storage", "write_power_storage", "write_residual_storage", "ID_STORAGE_NAME"]
 
 ID_STORAGE_NAME = "Inverse Dynamics Generalized Forces"
 """First header line of OpenSim's generalized-force storage."""
@@ -125,68 +125,3 @@ def write_residual_storage(path: str | os.PathLike, loads: JointLoads) -> Path:
     labels = [f"residual_F{a}" for a in "xyz"] + [f"residual_M{a}" for a in "xyz"]
     data = np.column_stack([loads.residual_force_W, loads.residual_moment_W])
     return write_storage(path, loads.times, labels, data, in_degrees=False, name="Pelvis Residuals (world, about pelvis origin)", kind="mot")
-
-
-def kinematics_from_storage(
-    storage,
-    model,
-    *,
-    lowpass_hz: float | None = None,
-    time_range: tuple[float, float] | None = None,
-):
-    """Coordinates of an OpenSim ``.mot``/``.sto`` as :class:`Kinematics`, prepared as OpenSim's ID tool does.
-
-    Rotational coordinates are converted from degrees when the file says ``inDegrees=yes``
-    (translations never are).  Columns are matched by coordinate name; an OpenSim 4 states file
-    (``/jointset/<joint>/<coordinate>/value``) is accepted too.  Coordinates the model has but the file lacks are held at their default
-    values (with a warning, as OpenSim does).  Then the coordinates are low-pass filtered (when
-    ``lowpass_hz`` is given) and differentiated as OpenSim's ID tool does
-    (:func:`gaitopt.dynamics.filtering.derivatives_like_opensim`), and the tool's frames are selected.
-
-    Parameters
-    ----------
-    storage : gaitopt.io.opensim.Storage or path
-    model : gaitopt.model.model.Model
-    lowpass_hz : float or None, keyword-only
-        Low-pass cut-off, Hz; None (default) for none.
-    time_range : (float, float) or None, keyword-only
-        s; None keeps every frame.
-
-    Returns
-    -------
-    Kinematics
-        Coordinates in the model's order (rad, m) with ``qd``, ``qdd``.
-    """
-    import warnings
-
-    from gaitopt.dynamics.inverse import prepare_kinematics
-    from gaitopt.errors import MissingDataError
-    from gaitopt.io.opensim import Storage, read_storage
-    from gaitopt.kinematics.types import Kinematics
-
-    st = storage if isinstance(storage, Storage) else read_storage(storage)
-    if any("/" in lab for lab in st.labels):
-        # OpenSim 4 states file: /jointset/<joint>/<coordinate>/value (speeds and other states ignored)
-        keep = [i for i, lab in enumerate(st.labels) if lab.endswith("/value") and lab.count("/") >= 2]
-        names = tuple(st.labels[i].split("/")[-2] for i in keep)
-        st = Storage(times=st.times, labels=names, data=st.data[:, keep], in_degrees=st.in_degrees, header=st.header, name=st.name)
-    T = len(st.times)
-    q = np.tile(np.asarray(model.default_q, float), (T, 1))
-    missing = []
-    for j, (name, unit) in enumerate(zip(model.coordinate_names, model.coordinate_units)):
-        if st.has(name):
-            v = np.asarray(st.column(name), float)
-            q[:, j] = np.deg2rad(v) if (st.in_degrees and unit == "rad") else v
-        else:
-            missing.append(name)
-    if len(missing) == model.nq:
-        raise MissingDataError(f"{st.name}: no column matches a coordinate of model {model.name!r} (columns: {', '.join(st.labels[:8])}...)")
-    if missing:
-        warnings.warn(f"{st.name}: no column for coordinates {', '.join(missing)}; holding them at their default values", stacklevel=2)
-    if np.isnan(q).any():
-        bad = [model.coordinate_names[j] for j in np.flatnonzero(np.isnan(q).any(axis=0))]
-        raise MissingDataError(f"{st.name}: coordinates {', '.join(bad)} have missing (NaN) values; fill them before inverse dynamics")
-    zero = np.zeros_like(q)
-    kin = Kinematics(times=np.asarray(st.times, float), coordinate_names=tuple(model.coordinate_names), q=q, qd=zero, qdd=zero,
-                     derivative_method="none", model_name=model.name, info={"source": st.name, "missing_coordinates": missing})
-    return prepare_kinematics(kin, lowpass_hz=lowpass_hz, time_range=time_range, differentiate=True)

@@ -9,8 +9,9 @@ Pipeline (each a plain function of its inputs)::
     loads = estimate_grf(model, kin)                 # ContactLoads per foot: F, CoP, free moment, unmatched
     write_grf(loads, out_dir)                        # grf_estimated.mot + .xml for OpenSim
 
-Baselines on the same frames: :func:`smooth_transition_grf` (Ren et al. 2008 style); measured plates
-through :func:`assign_plates_to_feet`.
+Baselines on the same frames: :func:`smooth_transition_grf` (Ren et al. 2008 style); measured loads as
+the same ContactLoads through :func:`assign_plates_to_feet` / :func:`loads_from_plates` (force plates) and
+:func:`measured_contact_loads` (an OpenSim GRF file), all in :mod:`gaitopt.grf.measured`.
 """
 
 from gaitopt.grf.contact import (
@@ -22,7 +23,7 @@ from gaitopt.grf.contact import (
     walking_speed,
 )
 from gaitopt.grf.io import grf_columns, grf_labels, write_grf, write_unmatched
-from gaitopt.grf.measured import assign_plates_to_feet
+from gaitopt.grf.measured import assign_plates_to_feet, loads_from_plates, measured_contact_loads
 from gaitopt.grf.smooth_transition import smooth_transition_grf, smooth_transition_split
 from gaitopt.grf.split import (
     DEFAULT_FRICTION,
@@ -54,7 +55,9 @@ __all__ = [
     "floating_base_body",
     "floor_height_from_plates",
     "foot_loads_from_point_forces",
+    "loads_from_plates",
     "matching_for",
+    "measured_contact_loads",
     "grf_columns",
     "grf_labels",
     "plate_wrench",

@@ -15,7 +15,7 @@ from gaitopt.io.opensim import (
     IKSetup,
     MeasuredLoad,
     Storage,
-    measured_contact_loads,
+    plates_from_storage,
     read_external_loads,
     read_grf_mot,
     read_id_setup,
@@ -58,5 +58,5 @@ __all__ = [
     "read_id_setup",
     "MeasuredLoad",
     "read_grf_mot",
-    "measured_contact_loads",
+    "plates_from_storage",
 ]

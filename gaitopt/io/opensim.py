@@ -25,7 +25,8 @@ from gaitopt.errors import InputFileError, UnsupportedFileError
 from gaitopt.frames import R_WO, apply_rotation, rotation_to_world
 from gaitopt.io._files import atomic_write_text, check_readable
 from gaitopt.io._markers import cloud_extent_per_axis, detect_lab_axes, unique_names, warn_all_missing
-from gaitopt.io.trial import Provenance, Trial
+from gaitopt.io.trial import ForcePlate, Provenance, Trial
+from gaitopt.signal import resample
 
 __all__ = [
     "Storage",
@@ -45,7 +46,7 @@ __all__ = [
     "MeasuredLoad",
     "external_force_columns",
     "read_grf_mot",
-    "measured_contact_loads",
+    "plates_from_storage",
 ]
 
 _NAN_SPELLINGS = {"nan", "-nan", "+nan", "nan(ind)", "-nan(ind)", "1.#qnan", "-1.#qnan", "1.#ind", "-1.#ind", "na", ""}
@@ -971,47 +972,58 @@ def read_grf_mot(storage, external_loads, *, R_WG: np.ndarray | None = None) -> 
     return out
 
 
-def measured_contact_loads(loads, *, threshold_n: float = 20.0, times: np.ndarray | None = None):
-    """Turn measured loads (one per foot) into :class:`gaitopt.grf.types.ContactLoads`.
+def plates_from_storage(storage: Storage | str | os.PathLike, *, R_WG: np.ndarray | None = None, threshold_n: float = 20.0,
+                        times: np.ndarray | None = None) -> list:
+    """Force plates from an OpenSim GRF ``.mot`` without an ExternalLoads file.
+
+    Plates are found by OpenSim's column convention: every ``<prefix>force_vx/vy/vz`` with
+    ``<prefix>force_px/py/pz`` (and ``<prefix>torque_x/y/z`` when present), e.g. ``ground_`` and ``1_ground_``.
 
     Parameters
     ----------
-    loads : sequence of MeasuredLoad
-        Bodies whose names end in ``_r``/``_l`` (or ``r``/``l``) give the sides.
-    threshold_n : float
-        Vertical force (N) above which a foot is in contact (default 20 N). Below it the CoP is
-        NaN and force and free moment are set to zero, as ContactLoads specifies.
-    times : ndarray, shape (T,), optional
-        Sample onto these times, s, by linear interpolation of force, point and torque (no
-        low-pass: like OpenSim, which interpolates the GRF storage at the coordinate times).
+    storage : Storage or path
+    R_WG : ndarray, shape (3, 3), keyword-only, optional
+        Ground-to-world rotation; default :data:`gaitopt.frames.R_WO`.
+    threshold_n : float, keyword-only
+        Vertical force below which the CoP is undefined (NaN), N (default 20 N).
+    times : ndarray, shape (T,), keyword-only, optional
+        Marker times of the trial the plates belong to: the ``*_resampled`` fields are then the
+        loads resampled onto them (anti-aliasing low-pass, :func:`gaitopt.signal.resample`).
+        Without it they repeat the native samples.
 
     Returns
     -------
-    gaitopt.grf.types.ContactLoads
-        ``tau_W`` is the vertical component of the measured torque at the CoP (N·m).
+    list of gaitopt.io.trial.ForcePlate
+        World frame, SI; ``tau_W`` the vertical (world z) component of the torque column.
     """
-    from gaitopt.grf.types import ContactLoads
-
-    if not loads:
-        raise InputFileError("no measured loads to convert")
-    t_src = loads[0].times
-    t = t_src if times is None else np.asarray(times, dtype=float)
-    sides, bodies, F, P, TZ, C = [], [], [], [], [], []
-    for ld in loads:
-        b = ld.body.lower()
-        side = "r" if b.endswith("_r") else ("l" if b.endswith("_l") else b)
-        sides.append(side)
-        bodies.append(ld.body)
-        f = np.column_stack([np.interp(t, ld.times, ld.f_W[:, k]) for k in range(3)])
-        p = np.column_stack([np.interp(t, ld.times, ld.p_WP[:, k]) for k in range(3)])
-        tz = np.interp(t, ld.times, ld.tau_W[:, 2])
-        c = f[:, 2] > threshold_n
-        p[~c] = np.nan
-        f[~c] = 0.0
-        tz = np.where(c, tz, 0.0)
-        F.append(f), P.append(p), TZ.append(tz), C.append(c)
-    return ContactLoads(
-        times=t, sides=tuple(sides), bodies=tuple(bodies), f_W=np.stack(F, axis=1), p_WCp=np.stack(P, axis=1),
-        tau_W=np.stack(TZ, axis=1), in_contact=np.stack(C, axis=1), source="measured",
-        info={"threshold_n": threshold_n, "names": [ld.name for ld in loads]},
-    )
+    st = storage if isinstance(storage, Storage) else read_storage(storage)
+    R = R_WO if R_WG is None else np.asarray(R_WG, float)
+    prefixes = [lab[: -len("force_vx")] for lab in st.labels if lab.endswith("force_vx")]
+    plates = []
+    for k, pre in enumerate(prefixes):
+        need = [pre + f"force_v{a}" for a in "xyz"] + [pre + f"force_p{a}" for a in "xyz"]
+        if not all(st.has(n) for n in need):
+            continue
+        f = np.column_stack([st.column(pre + f"force_v{a}") for a in "xyz"]) @ R.T
+        p = np.column_stack([st.column(pre + f"force_p{a}") for a in "xyz"]) @ R.T
+        if all(st.has(pre + f"torque_{a}") for a in "xyz"):
+            tq = np.column_stack([st.column(pre + f"torque_{a}") for a in "xyz"]) @ R.T
+        else:
+            tq = np.zeros_like(f)
+        p = np.where((np.nan_to_num(f[:, 2]) > threshold_n)[:, None], p, np.nan)
+        rate = 1.0 / float(np.median(np.diff(st.times))) if len(st.times) > 1 else 0.0
+        if times is None:
+            fr, pr, tr = f, p, tq[:, 2]
+        else:
+            fr = resample(f, rate, times, t0=float(st.times[0]))
+            pr = resample(np.where(np.isfinite(p), p, np.nan), rate, times, t0=float(st.times[0]))
+            pr = np.where((np.nan_to_num(fr[:, 2]) > threshold_n)[:, None], pr, np.nan)
+            tr = resample(tq[:, 2], rate, times, t0=float(st.times[0]))
+        plates.append(ForcePlate(index=k + 1, plate_type=0, rate_hz=rate, times=st.times.copy(), f_W=f, p_WCp=p, tau_W=tq[:, 2],
+                                 corners_W=np.full((4, 3), np.nan), f_W_resampled=fr, p_WCp_resampled=pr, tau_W_resampled=tr,
+                                 threshold_n=threshold_n))
+    if not plates:
+        src = storage if not isinstance(storage, Storage) else st.name
+        raise InputFileError(f"{src}: no force-plate columns found (expected <prefix>force_vx/vy/vz and <prefix>force_px/py/pz); "
+                             "pass the ExternalLoads .xml that names the columns")
+    return plates

@@ -4,6 +4,8 @@
 - :func:`solve_trajectory` -- all frames jointly with an acceleration penalty (smooth q, q̇, q̈).
 - :func:`solve_ik_setup` -- run an OpenSim IK setup file as it is.
 - :func:`calibrate` -- segment scales and marker offsets for the shipped models.
+- :func:`prepare_kinematics` -- filter, differentiate and select frames as OpenSim's ID tool does;
+  :func:`kinematics_from_storage` reads an OpenSim coordinates file that way.
 """
 
 from gaitopt.kinematics.ik import (
@@ -19,7 +21,8 @@ from gaitopt.kinematics.ik import (
     summarize,
 )
 from gaitopt.kinematics.calibrate import Calibration, calibrate, calibrate_for_trial, detect_marker_set, load_calibrated, moved_markers
-from gaitopt.kinematics.io import write_ik_outputs
+from gaitopt.kinematics.filtering import prepare_kinematics
+from gaitopt.kinematics.io import kinematics_from_storage, write_ik_outputs
 from gaitopt.kinematics.trajectory import DEFAULT_CUTOFF_HZ, acceleration_weights, solve_trajectory
 from gaitopt.kinematics.types import Kinematics
 
@@ -45,4 +48,6 @@ __all__ = [
     "detect_marker_set",
     "moved_markers",
     "write_ik_outputs",
+    "prepare_kinematics",
+    "kinematics_from_storage",
 ]
