@@ -185,7 +185,7 @@ def test_cluster_only_marker_set_is_a_one_line_actionable_error():
 def test_unobserved_trunk_is_held_upright():
     """A lower-body marker set leaves the trunk unobserved: its locked lumbar angles are chosen so
     that the trunk's long axis is vertical on average, not reclined with the pelvis frame."""
-    from gaitopt.kinematics.calibrate import _upright_trunk
+    from gaitopt.kinematics.trunk import upright_trunk_values as _upright_trunk
     from gaitopt.model import humanoid
 
     model = humanoid.load_shipped("humanoid", markerset="plugin_gait")

@@ -192,6 +192,9 @@ def test_prescribed_true_loads_satisfy_inverse_dynamics_and_total_is_recovered(b
 
 
 def _check_constraints(loads, mu):
+    # The solver's raw answer (before the final projection onto the cone) satisfies the constraints to
+    # its tolerance: a QP built without the friction or unilateral rows would fail here.
+    assert loads.info["raw_constraint_violation"] <= loads.info["raw_constraint_tolerance"]
     f = loads.info["point_forces_W"]
     assert f[..., 2].min() >= 0.0
     lim = mu * np.cos(np.pi / loads.info["n_facets"]) * f[..., 2]
@@ -530,7 +533,7 @@ def test_public_api_is_documented():
 def test_locked_trunk_is_held_at_its_mean_world_orientation_only_when_unobserved():
     """A lumbar joint the IK held locked: the GRF stage's kinematics keep the trunk upright in the world."""
     from gaitopt.grf import trunk_coordinates, unobserved_trunk_coordinates, upright_trunk
-    from gaitopt.grf.trunk import trunk_body
+    from gaitopt.kinematics.trunk import trunk_body
     from pydrake.multibody.tree import JacobianWrtVariable
 
     m = load_model_humanoid()

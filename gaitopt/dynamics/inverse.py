@@ -31,6 +31,7 @@ from typing import Sequence
 
 import numpy as np
 
+from gaitopt.dynamics import residuals as _res
 from gaitopt.dynamics.types import JointLoads
 from gaitopt.errors import MissingDataError, ModelError
 from gaitopt.grf.types import ContactLoads
@@ -192,8 +193,6 @@ def inverse_dynamics(
         the loads.
     """
     import time as _time
-
-    from gaitopt.dynamics import residuals as _res
 
     kin = align_kinematics(model, kin)
     T = kin.n_frames

@@ -37,9 +37,9 @@ from gaitopt.grf.split import (
     split_measured_wrench,
     split_wrench,
 )
-from gaitopt.grf.trunk import trunk_coordinates, unobserved_trunk_coordinates, upright_trunk
 from gaitopt.grf.types import ContactLoads
 from gaitopt.grf.wrench import floating_base_body, required_wrench, shift_wrench
+from gaitopt.kinematics.trunk import trunk_coordinates, unobserved_trunk_coordinates, upright_trunk  # re-exported: the step lives in kinematics
 
 __all__ = [
     "ContactLoads",

@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gaitopt.errors import ModelError
+from gaitopt.io.trial import Event
 
 __all__ = ["ContactState", "detect_contacts", "floor_height_from_plates", "contact_events", "walking_speed", "estimate_ground_velocity"]
 
@@ -350,8 +351,6 @@ def contact_events(times: np.ndarray, in_contact: np.ndarray, sides) -> list:
         Strike at the first frame of each contact, off at the first frame after it (events at the
         trial's ends are not reported: the contact may have started or ended outside the trial).
     """
-    from gaitopt.io.trial import Event
-
     ev = []
     for f, s in enumerate(sides):
         d = np.diff(np.asarray(in_contact[:, f], dtype=int))

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from gaitopt.frames import R_OW, apply_rotation
+from gaitopt.io.opensim import ExternalForceSpec, write_external_loads, write_storage
 
 __all__ = ["grf_columns", "write_grf", "grf_labels", "write_unmatched"]
 
@@ -80,8 +81,6 @@ def write_grf(loads, out_dir: str | os.PathLike, *, stem: str = "grf_estimated")
     (pathlib.Path, pathlib.Path)
         The storage and the ExternalLoads file.
     """
-    from gaitopt.io.opensim import ExternalForceSpec, write_external_loads, write_storage
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     labels, data = grf_columns(loads)
@@ -123,8 +122,6 @@ def write_unmatched(loads, path: str | os.PathLike) -> Path:
     ValueError
         If ``loads.unmatched_W`` is None (measured loads).
     """
-    from gaitopt.io.opensim import write_storage
-
     if loads.unmatched_W is None:
         raise ValueError("write_unmatched: these loads carry no unmatched wrench (measured loads)")
     u = np.asarray(loads.unmatched_W, float)

@@ -21,8 +21,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from gaitopt.grf.contact import detect_contacts
 from gaitopt.grf.types import ContactLoads
-from gaitopt.grf.wrench import cop_from_wrench
+from gaitopt.grf.wrench import cop_from_wrench, required_wrench
+from gaitopt.kinematics.trunk import upright_trunk
 from gaitopt.signal import true_runs
 
 __all__ = ["smooth_transition_split", "smooth_transition_grf"]
@@ -135,10 +137,6 @@ def smooth_transition_grf(model, kin, *, contacts=None, plates=(), wrench_method
     -------
     gaitopt.grf.types.ContactLoads
     """
-    from gaitopt.grf.contact import detect_contacts
-    from gaitopt.grf.trunk import upright_trunk
-    from gaitopt.grf.wrench import required_wrench
-
     if contacts is None:
         contacts = detect_contacts(model, kin, plates=plates)
     kin = upright_trunk(model, kin)  # the same wrench as estimate_grf(trunk="auto"): a locked, unobserved trunk held upright

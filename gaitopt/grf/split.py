@@ -79,8 +79,10 @@ import numpy as np
 import scipy.sparse as sp
 
 from gaitopt.errors import SolveError
+from gaitopt.grf.contact import detect_contacts
 from gaitopt.grf.types import ContactLoads
-from gaitopt.grf.wrench import cop_from_wrench
+from gaitopt.grf.wrench import cop_from_wrench, required_wrench
+from gaitopt.kinematics.trunk import trunk_coordinates, upright_trunk
 
 __all__ = [
     "DEFAULT_FRICTION",
@@ -261,7 +263,9 @@ def split_wrench(
         Per foot force, CoP (on the floor; NaN when unloaded), free moment; ``unmatched_W`` the part of
         the target the estimate does not reproduce (about ``p_Wref``); ``info`` holds the solver status,
         primal/dual residuals, times, iterations, the largest constraint violation (zero: forces are
-        projected onto the constraint set after the solve and the residual recomputed) and
+        projected onto the constraint set after the solve and the residual recomputed), the solver's
+        own largest violation before that projection, N (``raw_constraint_violation``), with the bound
+        OSQP's termination guarantees for it (``raw_constraint_tolerance``, N), and
         ``unmatched_about_floor_W`` (the same residual about ``p_WQ``, a floor point under the contacts,
         where each component is one physical quantity: CoP × F_z, free moment, force).
 
@@ -425,8 +429,14 @@ def split_wrench(
         )
     x = np.zeros(n)
     x[keep_var] = res.x
-    f = x[:nf].reshape(T, P, 3) * s_f
-    f = _project(f, active, D)
+    f_raw = x[:nf].reshape(T, P, 3) * s_f
+    # The solver's own answer must satisfy the constraints to its tolerance: OSQP stops when
+    # |A x - z|_inf <= eps_abs + eps_rel max(|A x|_inf, |z|_inf) with z in [l, u], and a row's violation
+    # is at most |A x - z|; in newtons (rows are scaled by the body weight).
+    raw_violation = _violation(f_raw, active, D)
+    ax_max = float(np.abs(Ar @ res.x).max(initial=0.0))
+    raw_tolerance = s_f * eps * (1.0 + ax_max + float(res.info.prim_res))
+    f = _project(f_raw, active, D)
     violation = _violation(f, active, D)
     f_sum = f.sum(axis=1)
     unmatched = w - np.concatenate([np.cross(pts - p_ref[:, None, :], f).sum(axis=1), f_sum], axis=1)
@@ -467,6 +477,8 @@ def split_wrench(
         "moment_length": float(L),
         "yaw_weight": float(yaw_weight) if exact else None,
         "constraint_violation": float(violation),
+        "raw_constraint_violation": float(raw_violation),
+        "raw_constraint_tolerance": float(raw_tolerance),
         "unmatched_force_rms": float(np.sqrt(np.mean(np.sum(unmatched[:, 3:] ** 2, axis=1)))),
         "unmatched_moment_rms": float(np.sqrt(np.mean(np.sum(unmatched[:, :3] ** 2, axis=1)))),
         "unmatched_about_floor_W": u_Q,
@@ -593,8 +605,8 @@ def estimate_grf(
     wrench_method : {"momentum", "inverse-dynamics"}
     trunk : {"auto", "as-is", "upright"}
         ``"auto"`` (default): when the IK held every trunk coordinate locked (no trunk markers,
-        :func:`gaitopt.grf.trunk.unobserved_trunk_coordinates`), the required wrench is computed with the
-        trunk at its mean world orientation (:func:`gaitopt.grf.trunk.upright_trunk`: walking stabilises the
+        :func:`gaitopt.kinematics.trunk.unobserved_trunk_coordinates`), the required wrench is computed with the
+        trunk at its mean world orientation (:func:`gaitopt.kinematics.trunk.upright_trunk`: walking stabilises the
         thorax in space, it does not turn rigidly with the pelvis); otherwise, and with ``"as-is"``, the
         kinematics as given; ``"upright"``: the trunk held at its mean world orientation whatever the IK did.
         ``info["trunk"]`` says what was done.
@@ -608,10 +620,6 @@ def estimate_grf(
     gaitopt.grf.types.ContactLoads
         ``source="estimated"``; ``info`` adds ``derivative_method``, ``wrench_method``, contact thresholds.
     """
-    from gaitopt.grf.contact import detect_contacts
-    from gaitopt.grf.trunk import trunk_coordinates, upright_trunk
-    from gaitopt.grf.wrench import required_wrench
-
     if trunk not in ("auto", "as-is", "upright"):
         raise ValueError(f"trunk must be 'auto', 'as-is' or 'upright', got {trunk!r}")
     if contacts is None:
@@ -663,8 +671,6 @@ def split_measured_wrench(model, kin, f_W, p_WCp, tau_W, *, contacts=None, plate
     gaitopt.grf.types.ContactLoads
         ``source="measured-split"``; ``unmatched_W`` about the whole-body CoM.
     """
-    from gaitopt.grf.contact import detect_contacts
-
     if contacts is None:
         contacts = detect_contacts(model, kin, plates=plates)
     com = model.com_position(np.asarray(kin.q, float))

@@ -15,6 +15,7 @@ from gaitopt.errors import InputFileError
 from gaitopt.frames import R_OW, apply_rotation
 from gaitopt.io.opensim import ExternalForceSpec, Storage, read_storage, write_external_loads, write_storage, write_trc
 from gaitopt.io.trial import Trial
+from gaitopt.io._read import read_trial
 
 __all__ = ["frame_rotation", "grf_table", "export_opensim", "summarize_file", "summarize_trial"]
 
@@ -335,6 +336,4 @@ def summarize_file(path: str | os.PathLike, *, threshold_n: float = 20.0, **read
             "forceplates": _storage_plates(st, threshold_n), "events": [], "subject": None,
             "columns": list(st.labels), "in_degrees": st.in_degrees,
         }
-    from gaitopt.io._read import read_trial
-
     return summarize_trial(read_trial(p, **read_kw), threshold_n=threshold_n)

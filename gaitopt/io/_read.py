@@ -7,6 +7,8 @@ from pathlib import Path
 
 from gaitopt.errors import UnsupportedFileError
 from gaitopt.io.trial import Trial
+from gaitopt.io.c3d import read_c3d
+from gaitopt.io.opensim import read_trc
 
 __all__ = ["read_trial"]
 
@@ -33,11 +35,7 @@ def read_trial(path: str | os.PathLike, **kwargs) -> Trial:
     p = Path(path)
     suffix = p.suffix.lower()
     if suffix == ".c3d":
-        from gaitopt.io.c3d import read_c3d
-
         return read_c3d(p, **kwargs)
     if suffix == ".trc":
-        from gaitopt.io.opensim import read_trc
-
         return read_trc(p, **kwargs)
     raise UnsupportedFileError(f"{p}: unknown trial file type {suffix or '(no suffix)'!r}; expected .c3d or .trc")

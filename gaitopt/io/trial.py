@@ -12,6 +12,7 @@ from typing import Literal
 
 import numpy as np
 
+from gaitopt.errors import MissingDataError
 from gaitopt.signal import true_runs
 
 __all__ = ["Trial", "ForcePlate", "Event", "Subject", "Provenance"]
@@ -241,8 +242,6 @@ class Trial:
             Naming the markers not in the trial, and those missing in every frame (or in more
             than ``1 - min_fraction`` of them).
         """
-        from gaitopt.errors import MissingDataError
-
         src = self.provenance.source if self.provenance else "trial"
         absent = [n for n in names if n not in self.marker_names]
         if absent:
@@ -269,8 +268,6 @@ class Trial:
         gaitopt.errors.MissingDataError
             If the trial has no marker of that name.
         """
-        from gaitopt.errors import MissingDataError
-
         try:
             i = self.marker_names.index(name)
         except ValueError:

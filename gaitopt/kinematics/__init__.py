@@ -6,6 +6,8 @@
 - :func:`calibrate` -- segment scales and marker offsets for the shipped models.
 - :func:`prepare_kinematics` -- filter, differentiate and select frames as OpenSim's ID tool does;
   :func:`kinematics_from_storage` reads an OpenSim coordinates file that way.
+- :func:`upright_trunk` -- a locked, unobserved trunk held at its mean world orientation (before the GRF);
+  :func:`upright_trunk_values` -- the same assumption as constant locked values, for calibration.
 """
 
 from gaitopt.kinematics.ik import (
@@ -23,6 +25,7 @@ from gaitopt.kinematics.ik import (
 from gaitopt.kinematics.calibrate import Calibration, calibrate, calibrate_for_trial, detect_marker_set, load_calibrated, moved_markers
 from gaitopt.kinematics.filtering import prepare_kinematics
 from gaitopt.kinematics.io import kinematics_from_storage, write_ik_outputs
+from gaitopt.kinematics.trunk import trunk_coordinates, unobserved_trunk_coordinates, upright_trunk, upright_trunk_values
 from gaitopt.kinematics.trajectory import DEFAULT_CUTOFF_HZ, acceleration_weights, solve_trajectory
 from gaitopt.kinematics.types import Kinematics
 
@@ -50,4 +53,8 @@ __all__ = [
     "write_ik_outputs",
     "prepare_kinematics",
     "kinematics_from_storage",
+    "trunk_coordinates",
+    "unobserved_trunk_coordinates",
+    "upright_trunk",
+    "upright_trunk_values",
 ]

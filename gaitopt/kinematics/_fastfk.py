@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gaitopt.errors import ModelError
+from gaitopt.model.model import MarkerSpec
 
 __all__ = ["KinematicTree"]
 
@@ -185,8 +186,6 @@ class KinematicTree:
 
     def _points_drake(self, q, slots, p_BP, jacobian):
         """Small batches: Drake's own ``CalcPointsPositions`` / ``CalcJacobianTranslationalVelocity``."""
-        from gaitopt.model.model import MarkerSpec
-
         key = (tuple(np.asarray(slots).tolist()), p_BP.tobytes())
         groups = self._group_cache.get(key)
         if groups is None:

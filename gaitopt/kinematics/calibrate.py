@@ -48,6 +48,7 @@ import numpy as np
 
 from gaitopt.errors import InputFileError, MissingDataError, ModelError, SolveError
 from gaitopt.io._files import atomic_write_text
+from gaitopt.kinematics.trunk import upright_trunk_values
 from gaitopt.numfmt import format_number, format_vector
 
 __all__ = ["Calibration", "calibrate", "calibrate_for_trial", "load_calibrated", "detect_marker_set", "moved_markers",
@@ -606,7 +607,7 @@ def calibrate(
     sdf_text = _calibrated_sdf(model_name, height_m, M_kg, v["sex"], body_rel, marker_pos, sets)
     # A trunk no marker sees is held upright (its mean long axis vertical over the fitted frames)
     # instead of following the pelvis frame, which sits 10-15° reclined in walking.
-    locked_values = _upright_trunk(model, q, lock, marker_bodies={marker_pos[n][0] for n in present})
+    locked_values = upright_trunk_values(model, q, lock, marker_bodies={marker_pos[n][0] for n in present})
     cal_model = _model_from_sdf(sdf_text, model_name, sets, keep=present,
                                 source=f"{model_name} calibrated on {src}",
                                 metadata={"height_m": height_m, "mass_kg": M_kg, "sex": v["sex"], "segment_scales": group_rel,
@@ -643,62 +644,6 @@ def calibrate(
         sdf_text=sdf_text,
         info=info,
     )
-
-
-TRUNK_COORDINATES = ("lumbar_extension", "lumbar_bending")
-"""Lumbar coordinates set to hold an unobserved trunk upright (lumbar rotation stays at 0)."""
-
-
-def _upright_trunk(model, q, lock, *, marker_bodies, body="torso", parent="pelvis", iterations=8) -> dict:
-    """Values of the locked trunk coordinates that make the trunk's long axis vertical on average.
-
-    Used only when no marker is on the trunk (otherwise the fit already placed it).  The mean
-    world-up direction in the pelvis frame over the frames ``q`` (F, nq) is found, and the locked
-    lumbar extension/bending are solved (Gauss-Newton, finite differences) so that the trunk's
-    Y (long) axis points along it.  Walking trunks lean only a few degrees from vertical; the
-    pelvis frame of the shipped model is 10-15° reclined in walking, and a trunk locked at
-    zero lumbar angles would follow it, shifting the centre of mass backwards.
-
-    Returns
-    -------
-    dict
-        Coordinate name -> value (rad); empty when nothing applies.
-    """
-    names = [c for c in TRUNK_COORDINATES if c in lock and c in model.coordinate_names]
-    if not names or body in marker_bodies or body not in _body_names(model):
-        return {}
-    idx = [model.coordinate_index(c) for c in names]
-    q = np.asarray(q, float)
-    frames = q[np.linspace(0, len(q) - 1, min(len(q), 12)).round().astype(int)]
-    up_P = np.zeros(3)
-    for qf in frames:
-        up_P += model.body_pose(qf, parent)[:3, :3].T @ np.array([0.0, 0.0, 1.0])
-    up_P /= np.linalg.norm(up_P)
-    q0 = frames[len(frames) // 2].copy()
-
-    def axis(x):
-        qq = q0.copy()
-        qq[idx] = x
-        R_WP = model.body_pose(qq, parent)[:3, :3]
-        R_WT = model.body_pose(qq, body)[:3, :3]
-        return R_WP.T @ R_WT[:, 1]
-
-    x = np.zeros(len(idx))
-    for _ in range(iterations):
-        r = axis(x) - up_P
-        J = np.column_stack([(axis(x + 1e-6 * e) - axis(x)) / 1e-6 for e in np.eye(len(idx))])
-        dx = np.linalg.lstsq(J, -r, rcond=None)[0]
-        x = np.clip(x + dx, model.lower[idx], model.upper[idx])
-        if np.abs(dx).max() < 1e-9:
-            break
-    return {c: float(v) for c, v in zip(names, x)}
-
-
-def _body_names(model) -> set:
-    from pydrake.multibody.tree import BodyIndex
-
-    plant = model.plant
-    return {plant.get_body(BodyIndex(i)).name() for i in range(plant.num_bodies())}
 
 
 def moved_markers(model, static_trial, dynamic_trial, *, tolerance_m: float = 0.02) -> tuple:

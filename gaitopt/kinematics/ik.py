@@ -40,9 +40,11 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from gaitopt.errors import MissingDataError, SolveError
+from gaitopt.errors import InputFileError, MissingDataError, SolveError
+from gaitopt.io.opensim import read_ik_setup, read_storage, read_trc
 from gaitopt.kinematics._fastfk import KinematicTree
 from gaitopt.kinematics.types import Kinematics
+from gaitopt.model.osim import load_osim
 
 __all__ = ["CoordinateTask", "IKProblem", "solve_ik", "marker_errors", "summarize", "pose_support", "run_info"]
 
@@ -981,8 +983,6 @@ def coordinate_tasks_from_setup(setup, model) -> tuple:
     from_file : tuple of str
         Names of the coordinates whose targets come from ``setup.coordinate_file``.
     """
-    from gaitopt.errors import InputFileError
-
     tasks, from_file = [], []
     for t in setup.coordinate_tasks:
         if not t.apply or t.weight <= 0:
@@ -1030,15 +1030,10 @@ def solve_ik_setup(setup_path, *, model=None, progress: Callable[[int, int], Non
     gaitopt.errors.InputFileError
         The setup names no model or marker file, or a file is unreadable.
     """
-    from gaitopt.errors import InputFileError
-    from gaitopt.io.opensim import read_ik_setup, read_storage, read_trc
-
     setup = read_ik_setup(setup_path)
     if model is None:
         if setup.model_file is None:
             raise InputFileError(f"{setup.source}: <model_file> is empty; give the .osim model in the setup")
-        from gaitopt.model.osim import load_osim
-
         model = load_osim(setup.model_file)
     if setup.marker_file is None:
         raise InputFileError(f"{setup.source}: <marker_file> is empty; give the .trc marker file in the setup")

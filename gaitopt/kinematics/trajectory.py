@@ -45,7 +45,7 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 
 from gaitopt.errors import InputFileError, SolveError
-from gaitopt.kinematics.ik import CoordinateTask, IKProblem, _package, _solve_frames, _supported_range, _trial_arrays, _trim_info
+from gaitopt.kinematics.ik import CoordinateTask, IKProblem, _package, marker_errors, _solve_frames, _supported_range, _trial_arrays, _trim_info
 from gaitopt.kinematics.types import Kinematics
 
 __all__ = ["solve_trajectory", "acceleration_weights", "DEFAULT_CUTOFF_HZ"]
@@ -319,8 +319,6 @@ def _solve_banded_sparse(H, rhs):
 
 
 def _mean_rms(prob, q, targets, w):
-    from gaitopt.kinematics.ik import marker_errors
-
     _, rms, _, _ = marker_errors(prob, q, targets, w)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)

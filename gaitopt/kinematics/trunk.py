@@ -1,4 +1,4 @@
-"""The trunk the markers do not see: held at its mean orientation in the world for the ground wrench.
+"""The trunk the markers do not see: held upright, a kinematics step between IK and the ground wrench.
 
 With a lower-body marker set (Plug-in Gait lower body, Helen Hayes) the IK cannot resolve the lumbar
 joint and holds it at its default (``kin.info["locked_coordinates"]``), so the trunk - about half the body
@@ -14,6 +14,12 @@ that the trunk keeps its mean world orientation: the limit of full trunk stabili
 assumption with no parameter.  :func:`unobserved_trunk_coordinates` says when it applies: only when every
 coordinate between the floating base and the heaviest body is locked by the IK (no trunk markers);
 a model with trunk markers (OpenSim gait2392 / subject01, any full-body marker set) is left as it is.
+
+Calibration needs the static version of the same assumption: :func:`upright_trunk_values` gives the
+constant values of the locked trunk coordinates that make the trunk's long axis vertical on average, so
+the calibrated model's locked trunk is not reclined with the pelvis frame.  The trunk is
+:func:`trunk_body` (the heaviest body other than the floating base) and its chain to the floating base
+:func:`trunk_coordinates`: no body or coordinate name is assumed.
 """
 
 from __future__ import annotations
@@ -21,8 +27,9 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable, JointIndex
 
-__all__ = ["trunk_body", "trunk_coordinates", "unobserved_trunk_coordinates", "upright_trunk"]
+__all__ = ["trunk_body", "trunk_coordinates", "unobserved_trunk_coordinates", "upright_trunk", "upright_trunk_values"]
 
 
 def trunk_body(model) -> str:
@@ -36,13 +43,9 @@ def trunk_body(model) -> str:
     -------
     str
     """
-    from pydrake.multibody.tree import BodyIndex
-
-    from gaitopt.grf.wrench import floating_base_body
-
     plant = model.plant
     ctx = plant.CreateDefaultContext()
-    base = floating_base_body(model)
+    base = model.floating_base_body()
     best, mbest = None, -1.0
     for i in range(plant.num_bodies()):
         b = plant.get_body(BodyIndex(i))
@@ -56,19 +59,15 @@ def trunk_body(model) -> str:
 
 def _chain_coordinates(model, body_name: str) -> list:
     """Indices of the model coordinates on the joints between the floating base body and ``body_name``."""
-    from gaitopt.grf.wrench import floating_base_body
-
     plant = model.plant
     by_child = {}
     for i, c in enumerate(model.coordinates):
         j = plant.GetJointByName(c.joint)
         by_child.setdefault(int(j.child_body().index()), []).append(i)
-    base = plant.GetBodyByName(floating_base_body(model)).index()
+    base = plant.GetBodyByName(model.floating_base_body()).index()
     out, b = [], plant.GetBodyByName(body_name)
     # Walk up the tree through the Drake joints whose child is the current body.
     joint_of_child = {}
-    from pydrake.multibody.tree import JointIndex
-
     for k in range(plant.num_joints()):
         j = plant.get_joint(JointIndex(k))
         joint_of_child[int(j.child_body().index())] = j
@@ -163,8 +162,6 @@ def upright_trunk(model, kin, *, coordinates=None, iterations: int = 6):
         (``J_trunk q̇_trunk = −J_rest q̇_rest``, Drake's angular-velocity Jacobian) and ``qdd`` is the
         central difference of ``qd``.  ``info["trunk"]`` records the change.
     """
-    from pydrake.multibody.tree import JacobianWrtVariable
-
     names = tuple(unobserved_trunk_coordinates(model, kin) if coordinates is None else coordinates)
     if not names:
         return kin
@@ -201,3 +198,80 @@ def upright_trunk(model, kin, *, coordinates=None, iterations: int = 6):
     info["trunk"] = {"held": "mean world orientation", "coordinates": list(names), "body": body.name(),
                      "input_trunk_rotation_rms_deg": float(np.degrees(np.sqrt(np.mean([np.sum(_vee_log(R_bar @ r.T) ** 2) for r in R_in]))))}
     return replace(kin, q=q, qd=qd, qdd=qdd, info=info)
+
+
+def upright_trunk_values(model, q, locked, *, marker_bodies, long_axis: int = 1, iterations: int = 8) -> dict:
+    """Constant values of the locked trunk coordinates that make the trunk's long axis vertical on average.
+
+    For calibration, when no marker is on the trunk (otherwise the fit already placed it).  The mean
+    world-up direction in the floating base's frame over (up to 12 of) the frames ``q`` is found, and
+    the locked trunk coordinates that tilt the trunk's long axis are solved (Gauss-Newton, finite
+    differences, clipped to the coordinate ranges) so that the long axis points along it.  A trunk
+    coordinate that turns the trunk about its own long axis (lumbar rotation) cannot tilt it and keeps
+    its default.  Walking trunks lean only a few degrees from vertical; the pelvis frame of the shipped
+    model is 10-15° reclined in walking, and a trunk locked at zero lumbar angles would follow it,
+    shifting the centre of mass backwards.
+
+    Parameters
+    ----------
+    model : gaitopt.model.model.Model
+    q : ndarray, shape (F, nq)
+        Fitted frames (rad, m).
+    locked : collection of str
+        Coordinates held locked; only trunk coordinates among them are set.
+    marker_bodies : collection of str
+        Bodies carrying markers; nothing is done when the trunk is one of them.
+    long_axis : int
+        Index (0, 1, 2 = x, y, z) of the trunk's long axis in its body frame (y in OpenSim-style models).
+    iterations : int
+        Gauss-Newton iterations (converges in 3-4).
+
+    Returns
+    -------
+    dict
+        Coordinate name -> value (rad); empty when nothing applies.
+    """
+    if len(model.floating_coordinates) != 6:
+        return {}
+    body = trunk_body(model)
+    parent = model.floating_base_body()
+    candidates = [c for c in trunk_coordinates(model) if c in locked]
+    if not candidates or body in marker_bodies:
+        return {}
+    q = np.asarray(q, float)
+    frames = q[np.linspace(0, len(q) - 1, min(len(q), 12)).round().astype(int)]
+    up_P = np.zeros(3)
+    for qf in frames:
+        up_P += model.body_pose(qf, parent)[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+    up_P /= np.linalg.norm(up_P)
+    q0 = frames[len(frames) // 2].copy()
+
+    def axis_of(idx):
+        def axis(x):
+            qq = q0.copy()
+            qq[idx] = x
+            R_WP = model.body_pose(qq, parent)[:3, :3]
+            R_WT = model.body_pose(qq, body)[:3, :3]
+            return R_WP.T @ R_WT[:, long_axis]
+        return axis
+
+    # Keep the coordinates that tilt the long axis (a rotation about it leaves it unchanged).
+    a0 = axis_of([model.coordinate_index(c) for c in candidates])(q0[[model.coordinate_index(c) for c in candidates]])
+    names = []
+    for c in candidates:
+        k = model.coordinate_index(c)
+        if np.linalg.norm(axis_of([k])(q0[[k]] + 1e-6) - a0) > 1e-9:
+            names.append(c)
+    if not names:
+        return {}
+    idx = [model.coordinate_index(c) for c in names]
+    axis = axis_of(idx)
+    x = np.zeros(len(idx))
+    for _ in range(iterations):
+        r = axis(x) - up_P
+        J = np.column_stack([(axis(x + 1e-6 * e) - axis(x)) / 1e-6 for e in np.eye(len(idx))])
+        dx = np.linalg.lstsq(J, -r, rcond=None)[0]
+        x = np.clip(x + dx, model.lower[idx], model.upper[idx])
+        if np.abs(dx).max() < 1e-9:
+            break
+    return {c: float(v) for c, v in zip(names, x)}
