@@ -14,17 +14,25 @@ import shutil
 import tempfile
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Literal
 
 import numpy as np
 
 from gaitopt._progress import FrameProgress
+from gaitopt.dynamics import JointLoads, inverse_dynamics, write_id_storage
 from gaitopt.errors import MissingDataError
 from gaitopt.frames import STANDARD_GRAVITY
+from gaitopt.grf import ContactLoads, assign_plates_to_feet, detect_contacts, estimate_grf, write_grf
+from gaitopt.io.trial import Trial, source_name
+from gaitopt.kinematics import Calibration, Kinematics, calibrate_for_trial, run_info, solve_ik, solve_trajectory
+from gaitopt.kinematics.io import write_ik_outputs
+from gaitopt.kinematics.trunk import unobserved_trunk_coordinates, upright_trunk
+from gaitopt.model.model import Model
+from gaitopt.signal import residual_analysis_cutoff, spline_derivatives
 
-__all__ = ["Results", "run", "grf_scores", "mass_from_plates", "write_results"]
+__all__ = ["Results", "run", "build_summary", "grf_scores", "mass_from_plates", "write_results"]
 
 _log = logging.getLogger(__name__)
 
@@ -56,14 +64,14 @@ class Results:
         The content of ``summary.json`` (see the README for the keys).
     """
 
-    trial: object
-    model: object
-    kinematics: object
-    calibration: object = None
-    grf_estimated: object = None
-    grf_measured: object = None
-    id_estimated: object = None
-    id_measured: object = None
+    trial: Trial
+    model: Model
+    kinematics: Kinematics
+    calibration: Calibration | None = None
+    grf_estimated: ContactLoads | None = None
+    grf_measured: ContactLoads | None = None
+    id_estimated: JointLoads | None = None
+    id_measured: JointLoads | None = None
     timings_s: dict = field(default_factory=dict)
     stages_run: tuple = ()
     summary: dict = field(default_factory=dict)
@@ -75,17 +83,15 @@ class Results:
 
 def _resolve_model(trial, model, static, *, markerset, calibrate: bool, height=None, mass=None, warn: bool = True):
     """The model to fit: a Model as given, a model file as is, or a shipped model calibrated to the subject
-    (on the static trial when given, else on the dynamic trial itself)."""
-    from gaitopt.kinematics import calibrate_for_trial
-    from gaitopt.model.model import Model
-
+    (on the static trial when given, else on the dynamic trial itself); specs are resolved by
+    :func:`gaitopt.kinematics.calibrate_for_trial` (:func:`gaitopt.kinematics.load_model_spec`)."""
     if isinstance(model, Model):
         return model, None, {"model": model.name, "calibrated": False,
                              "locked_coordinates": [c for c, lk in zip(model.coordinate_names, model.locked) if lk]}
     spec = str(model or "humanoid")
     known = mass or trial.subject.mass_kg or (static.subject.mass_kg if static is not None else None)
     unknown = not known and Path(spec).suffix.lower() not in (".osim", ".sdf", ".urdf", ".json")
-    src = trial.provenance.source if trial.provenance else "trial"
+    src = source_name(trial)
     if unknown and warn and not trial.forceplates:
         warnings.warn(f"{src}: the file gives no subject mass; the shipped model's default mass is used and every force "
                       "and moment scales with it: pass the subject's mass (gaitopt run --mass KG)", stacklevel=3)
@@ -119,8 +125,6 @@ def mass_from_plates(model, kin, trial, *, min_duration_s: float = 0.5):
     n_frames : int
         Frames used.
     """
-    from gaitopt.grf import assign_plates_to_feet, detect_contacts
-
     contacts = detect_contacts(model, kin, plates=trial.forceplates)
     meas = assign_plates_to_feet(trial, model, kin.q, times=kin.times)
     loaded = meas.f_W[:, :, 2] > 20.0
@@ -273,16 +277,11 @@ def run(
     gaitopt.errors.MissingDataError
         ``grf="measured"`` on a trial without plates.
     """
-    from gaitopt.dynamics import inverse_dynamics
-    from gaitopt.grf import assign_plates_to_feet, estimate_grf, unobserved_trunk_coordinates, upright_trunk
-    from gaitopt.kinematics import run_info, solve_ik, solve_trajectory
-
     if grf not in ("estimated", "measured", "both"):
         raise ValueError(f"grf must be 'estimated', 'measured' or 'both', got {grf!r}")
     has_plates = len(trial.forceplates) > 0
     if grf == "measured" and not has_plates:
-        src = trial.provenance.source if trial.provenance else "trial"
-        raise MissingDataError(f"{src}: --grf measured needs force plates and this trial has none; use --grf estimated")
+        raise MissingDataError(f"{source_name(trial)}: --grf measured needs force plates and this trial has none; use --grf estimated")
     timings = {}
     stages = []
     t_all = time.perf_counter()
@@ -293,23 +292,16 @@ def run(
         stages.append(name)
         return time.perf_counter()
 
+    # 1. The model: as given, or a shipped model calibrated to the subject.
     t0 = stage("model")
     mdl, calibration, model_info = _resolve_model(trial, model, static, markerset=markerset, calibrate=calibrate,
                                                   height=height_m, mass=mass_kg)
     timings["model"] = time.perf_counter() - t0
 
+    # 2. Kinematics: IK at the chosen cut-off, then a trunk no marker sees held upright.
     t0 = stage("ik")
     fc, cutoff_info = choose_cutoff(trial, cutoff_hz)
-    bar = FrameProgress("IK", enabled=progress)
-    try:
-        if fc is None:
-            kin = _unfiltered_kinematics(solve_ik(mdl, trial, marker_weights=marker_weights, trim_unsupported=True, progress=bar))
-        elif ik == "trajectory":
-            kin = solve_trajectory(mdl, trial, cutoff_hz=fc, marker_weights=marker_weights, progress=bar)
-        else:
-            kin = solve_ik(mdl, trial, marker_weights=marker_weights, trim_unsupported=True, progress=bar)
-    finally:
-        bar.close()
+    kin = _solve_kinematics(mdl, trial, fc, ik=ik, marker_weights=marker_weights, progress=progress)
     # A trunk no marker sees was held locked to the pelvis by the IK; a walking trunk is stabilised in
     # space instead (Crosbie et al. 1997): hold it at its mean world orientation, for GRF and ID alike.
     trunk = unobserved_trunk_coordinates(mdl, kin)
@@ -317,33 +309,25 @@ def run(
         kin = upright_trunk(mdl, kin, coordinates=trunk)
     timings["ik"] = time.perf_counter() - t0
 
-    # No mass in the file, but plates: every force scales with the mass, so take it from the plates
-    # (the same geometry, calibrated again at that mass; the coordinates do not depend on it).
+    # 3. No mass in the file, but plates: every force scales with the mass, so take it from the plates.
+    # The mass changes no length, so the calibrated geometry and the kinematics solved on it are kept.
     if calibration is not None and has_plates and model_info.get("mass_unknown"):
         t0 = stage("mass_from_plates")
-        m_est, n_used = mass_from_plates(mdl, kin, trial)
-        if m_est is not None:
-            mdl2, calibration2, info2 = _resolve_model(trial, model, static, markerset=markerset, calibrate=calibrate,
-                                                       height=model_info.get("height_m", height_m), mass=m_est, warn=False)
-            if mdl2.coordinate_names == mdl.coordinate_names:
-                mdl, calibration = mdl2, calibration2
-                model_info.update({k: v for k, v in info2.items() if k.startswith("mass")})
-                model_info["mass_kg"] = float(mdl.total_mass)
-                model_info["mass_source"] = f"force plates ({n_used} frames with every foot in contact on a plate)"
-                warnings.warn(f"{model_info.get('source', 'trial')}: no subject mass in the file: {mdl.total_mass:.1f} kg from the force plates "
-                              f"({n_used} frames); pass --mass to override", stacklevel=2)
+        mdl, calibration = _apply_plate_mass(mdl, calibration, kin, trial, model_info)
         timings["mass_from_plates"] = time.perf_counter() - t0
 
+    # 4. Ground reaction loads: estimated from the kinematics, measured plates assigned to the feet.
     est = meas = None
     if grf in ("estimated", "both"):
         t0 = stage("grf_estimated")
-        est = estimate_grf(mdl, kin, trunk="as-is")
+        est = estimate_grf(mdl, kin, trunk="as-is")  # the trunk step is done above
         timings["grf_estimated"] = time.perf_counter() - t0
     if has_plates and grf in ("measured", "both"):
         t0 = stage("grf_measured")
         meas = assign_plates_to_feet(trial, mdl, kin.q, times=kin.times)
         timings["grf_measured"] = time.perf_counter() - t0
 
+    # 5. Inverse dynamics with each set of loads.
     id_est = id_meas = None
     t0 = stage("id")
     if est is not None:
@@ -353,9 +337,62 @@ def run(
     timings["id"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
 
-    bw = mdl.total_mass * STANDARD_GRAVITY
-    summary = {
-        "source": trial.provenance.source if trial.provenance else "",
+    results = Results(trial=trial, model=mdl, calibration=calibration, kinematics=kin, grf_estimated=est, grf_measured=meas,
+                      id_estimated=id_est, id_measured=id_meas, timings_s=timings, stages_run=tuple(stages))
+    return replace(results, summary=build_summary(results, model_info=model_info, cutoff_info=cutoff_info, trunk=trunk))
+
+
+def _solve_kinematics(mdl, trial, fc, *, ik, marker_weights, progress):
+    """IK at cut-off ``fc`` (Hz; None: per-frame IK with interpolating-spline derivatives)."""
+    bar = FrameProgress("IK", enabled=progress)
+    try:
+        if fc is None:
+            return _unfiltered_kinematics(solve_ik(mdl, trial, marker_weights=marker_weights, trim_unsupported=True, progress=bar))
+        if ik == "trajectory":
+            return solve_trajectory(mdl, trial, cutoff_hz=fc, marker_weights=marker_weights, progress=bar)
+        return solve_ik(mdl, trial, marker_weights=marker_weights, trim_unsupported=True, progress=bar)
+    finally:
+        bar.close()
+
+
+def _apply_plate_mass(mdl, calibration, kin, trial, model_info):
+    """The model at the mass the plates imply (:func:`mass_from_plates`), same geometry; ``model_info`` updated."""
+    m_est, n_used = mass_from_plates(mdl, kin, trial)
+    if m_est is None:
+        return mdl, calibration
+    calibration = calibration.with_mass(m_est)
+    mdl = calibration.model
+    model_info["mass_unknown"] = False
+    model_info["mass_kg"] = float(mdl.total_mass)
+    model_info["mass_source"] = f"force plates ({n_used} frames with every foot in contact on a plate)"
+    warnings.warn(f"{model_info.get('source', 'trial')}: no subject mass in the file: {mdl.total_mass:.1f} kg from the force plates "
+                  f"({n_used} frames); pass --mass to override", stacklevel=3)
+    return mdl, calibration
+
+
+def build_summary(results: Results, *, model_info: dict, cutoff_info: dict, trunk=()) -> dict:
+    """The content of ``summary.json`` for a run (keys in the README).
+
+    Parameters
+    ----------
+    results : Results
+        The run's stage outputs and timings (``summary`` is not read).
+    model_info : dict
+        What :func:`run` recorded about the model (``model`` key).
+    cutoff_info : dict
+        From :func:`choose_cutoff` (``cutoff`` key).
+    trunk : sequence of str
+        Trunk coordinates held upright after the IK.
+
+    Returns
+    -------
+    dict
+    """
+    r = results
+    kin, est, meas = r.kinematics, r.grf_estimated, r.grf_measured
+    bw = r.model.total_mass * STANDARD_GRAVITY
+    return {
+        "source": source_name(r.trial, ""),
         "n_frames": int(kin.n_frames),
         "model": model_info,
         "marker_rms_m": float(np.nanmean(kin.marker_rms)) if kin.marker_rms is not None else None,
@@ -364,12 +401,10 @@ def run(
         "ik": {**run_info(kin), "trunk_held_upright": list(trunk)},
         "cutoff": cutoff_info,
         "grf": grf_scores(est, meas, body_weight_n=bw) if (est is not None and meas is not None) else None,
-        "residuals": _residual_summary(est, meas, id_est, id_meas, supported=kin.info.get("pose_supported")),
-        "timings_s": timings,
-        "stages_run": list(stages),
+        "residuals": _residual_summary(est, meas, r.id_estimated, r.id_measured, supported=kin.info.get("pose_supported")),
+        "timings_s": r.timings_s,
+        "stages_run": list(r.stages_run),
     }
-    return Results(trial=trial, model=mdl, calibration=calibration, kinematics=kin, grf_estimated=est, grf_measured=meas, id_estimated=id_est,
-                   id_measured=id_meas, timings_s=timings, stages_run=tuple(stages), summary=summary)
 
 
 def _residual_summary(est, meas, id_est, id_meas, supported=None) -> dict:
@@ -405,8 +440,6 @@ def choose_cutoff(trial, cutoff_hz) -> tuple:
     info : dict
         ``{"cutoff_hz", "method"}`` and, for ``"auto"``, the median marker noise estimate (m).
     """
-    from gaitopt.signal import residual_analysis_cutoff
-
     if cutoff_hz is None:
         return None, {"cutoff_hz": None, "method": "none (interpolating spline)"}
     if isinstance(cutoff_hz, str):
@@ -415,7 +448,7 @@ def choose_cutoff(trial, cutoff_hz) -> tuple:
         try:
             fc, d = residual_analysis_cutoff(trial.p_WM, trial.rate_hz)
         except ValueError as e:
-            src = trial.provenance.source if trial.provenance else "trial"
+            src = source_name(trial)
             raise MissingDataError(f"{src}: cannot choose the cut-off from the markers ({e}); give one (--cutoff HZ, e.g. 6)") from None
         return fc, {"cutoff_hz": fc, "method": "residual analysis (Winter)", "marker_noise_rms_m": float(np.median(d["noise_rms"])),
                     "channels": int(d["n_channels"])}
@@ -427,10 +460,6 @@ def choose_cutoff(trial, cutoff_hz) -> tuple:
 
 def _unfiltered_kinematics(kin):
     """Per-frame IK with derivatives from an interpolating quintic spline (no low-pass)."""
-    from dataclasses import replace
-
-    from gaitopt.signal import spline_derivatives
-
     qd, qdd = spline_derivatives(kin.q, kin.times)
     return replace(kin, qd=qd, qdd=qdd, derivative_method="per-frame IK, interpolating quintic spline (no low-pass)")
 
@@ -464,10 +493,6 @@ def write_results(results: Results, out_dir, *, plots: bool = True, report: bool
     pathlib.Path
         ``out_dir``.
     """
-    from gaitopt.dynamics import write_id_storage
-    from gaitopt.grf import write_grf
-    from gaitopt.kinematics.io import write_ik_outputs
-
     out_dir = Path(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.partial-", dir=out_dir.parent))

@@ -52,14 +52,9 @@ def register(subparsers) -> None:
 
 def _load_model(spec: str):
     """A shipped name, a model file, or a gaitopt calibration (``.json``, or the ``.sdf`` saved beside one)."""
-    from gaitopt.model import load_model
+    from gaitopt.kinematics import load_model_spec
 
-    p = Path(spec)
-    if p.suffix.lower() == ".json" or (p.suffix.lower() == ".sdf" and p.with_suffix(".json").exists()):
-        from gaitopt.kinematics.calibrate import load_calibrated
-
-        return load_calibrated(p)
-    return load_model(spec)
+    return load_model_spec(spec)
 
 
 def _intervals(times, mask):

@@ -48,9 +48,9 @@ def register(subparsers) -> None:
 
 def _load_model(path_or_name):
     # same rule as ``gaitopt grf --model``: a shipped name, a model file, or a gaitopt calibration .json
-    from gaitopt.cli._grf import _load_model as load
+    from gaitopt.kinematics import load_model_spec
 
-    return load(str(path_or_name))
+    return load_model_spec(str(path_or_name))
 
 
 def _summary_lines(loads, name) -> list[str]:

@@ -22,6 +22,7 @@ from gaitopt.errors import InputFileError, MissingDataError, ModelError
 from gaitopt.grf.types import ContactLoads
 from gaitopt.model.model import Model
 from gaitopt.signal import true_runs
+from gaitopt.io.trial import source_name
 
 __all__ = ["assign_plates_to_feet", "loads_from_plates", "measured_contact_loads"]
 
@@ -54,7 +55,7 @@ def assign_plates_to_feet(trial, model, q: np.ndarray, *, times: np.ndarray | No
         If the trial has no force plates.
     """
     if not trial.forceplates:
-        src = trial.provenance.source if trial.provenance else "trial"
+        src = source_name(trial)
         raise MissingDataError(f"{src}: no force plates; measured loads cannot be assigned to the feet")
     t = np.asarray(trial.times if times is None else times, float)
     return loads_from_plates(model, q, t, trial.forceplates, threshold_n=threshold_n)

@@ -14,7 +14,7 @@ import numpy as np
 from gaitopt.errors import InputFileError
 from gaitopt.frames import R_OW, apply_rotation
 from gaitopt.io.opensim import ExternalForceSpec, Storage, read_storage, write_external_loads, write_storage, write_trc
-from gaitopt.io.trial import Trial
+from gaitopt.io.trial import Trial, source_name
 from gaitopt.io._read import read_trial
 
 __all__ = ["frame_rotation", "grf_table", "export_opensim", "summarize_file", "summarize_trial"]
@@ -270,7 +270,7 @@ def summarize_trial(trial: Trial, *, threshold_n: float = 20.0) -> dict:
     s = trial.subject
     subject = None if (s.mass_kg is None and s.height_m is None) else {"mass_kg": s.mass_kg, "height_m": s.height_m}
     return {
-        "source": trial.provenance.source if trial.provenance else None,
+        "source": source_name(trial, None),
         "n_frames": int(trial.n_frames),
         "marker_rate_hz": float(trial.rate_hz),
         "duration_s": float(trial.times[-1] - trial.times[0]) if trial.n_frames else 0.0,

@@ -15,7 +15,24 @@ import numpy as np
 from gaitopt.errors import MissingDataError
 from gaitopt.signal import true_runs
 
-__all__ = ["Trial", "ForcePlate", "Event", "Subject", "Provenance"]
+__all__ = ["Trial", "ForcePlate", "Event", "Subject", "Provenance", "source_name"]
+
+
+def source_name(trial, default: str | None = "trial") -> str | None:
+    """The file a trial was read from (``trial.provenance.source``), for messages and summaries.
+
+    Parameters
+    ----------
+    trial : Trial or any object with an optional ``provenance``
+    default : str or None
+        Returned when the trial records no source (default ``"trial"``).
+
+    Returns
+    -------
+    str or None
+    """
+    prov = getattr(trial, "provenance", None)
+    return (prov.source if prov is not None else None) or default
 
 
 def _check(name: str, a: np.ndarray, shape: tuple) -> None:
@@ -242,7 +259,7 @@ class Trial:
             Naming the markers not in the trial, and those missing in every frame (or in more
             than ``1 - min_fraction`` of them).
         """
-        src = self.provenance.source if self.provenance else "trial"
+        src = source_name(self)
         absent = [n for n in names if n not in self.marker_names]
         if absent:
             raise MissingDataError(
@@ -271,6 +288,6 @@ class Trial:
         try:
             i = self.marker_names.index(name)
         except ValueError:
-            src = self.provenance.source if self.provenance else "trial"
+            src = source_name(self)
             raise MissingDataError(f"{src}: no marker named {name!r}; markers are {', '.join(self.marker_names)}") from None
         return self.p_WM[:, i, :]

@@ -22,7 +22,16 @@ from gaitopt.kinematics.ik import (
     solve_ik_setup,
     summarize,
 )
-from gaitopt.kinematics.calibrate import Calibration, calibrate, calibrate_for_trial, detect_marker_set, load_calibrated, moved_markers
+from gaitopt.kinematics.calibrate import (
+    Calibration,
+    calibrate,
+    calibrate_for_trial,
+    detect_marker_set,
+    is_calibration_file,
+    load_calibrated,
+    load_model_spec,
+    moved_markers,
+)
 from gaitopt.kinematics.filtering import prepare_kinematics
 from gaitopt.kinematics.io import kinematics_from_storage, write_ik_outputs
 from gaitopt.kinematics.trunk import trunk_coordinates, unobserved_trunk_coordinates, upright_trunk, upright_trunk_values
@@ -48,6 +57,8 @@ __all__ = [
     "calibrate",
     "calibrate_for_trial",
     "load_calibrated",
+    "load_model_spec",
+    "is_calibration_file",
     "detect_marker_set",
     "moved_markers",
     "write_ik_outputs",

@@ -40,7 +40,7 @@ import os
 import time
 import warnings
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Sequence
 
@@ -50,6 +50,7 @@ from gaitopt.errors import InputFileError, MissingDataError, ModelError, SolveEr
 from gaitopt.io._files import atomic_write_text
 from gaitopt.kinematics.trunk import upright_trunk_values
 from gaitopt.numfmt import format_number, format_vector
+from gaitopt.io.trial import source_name
 
 __all__ = ["Calibration", "calibrate", "calibrate_for_trial", "load_calibrated", "detect_marker_set", "moved_markers",
            "MARKER_NOISE_SD_M", "SCALE_PRIOR_SD", "OFFSET_PRIOR_SD_M", "STATIC_POSE_PRIOR_SD_RAD"]
@@ -143,6 +144,49 @@ class Calibration:
             "priors": self.info.get("priors", {}),
         }
 
+    def with_mass(self, mass_kg: float) -> "Calibration":
+        """The same subject at another body mass, without fitting again.
+
+        Every segment's mass and inertia scale with the body mass; segment lengths, joint centres,
+        marker placements and locked values do not depend on it, so they are kept exactly (the
+        kinematics solved on this model stay valid).  For a fitted calibration the SDF is generated again
+        at ``mass_kg`` with the same scales and markers; for a shipped model only scaled to a stature it
+        is loaded again at that stature and mass.
+
+        Parameters
+        ----------
+        mass_kg : float
+            Body mass, kg (> 0).
+
+        Returns
+        -------
+        Calibration
+            Same fields, ``mass_kg`` and ``model`` (and ``sdf_text``) at the new mass.
+
+        Raises
+        ------
+        gaitopt.errors.ModelError
+            When the model is not a shipped humanoid (a file model's masses are its own).
+        """
+        from gaitopt.model import humanoid
+
+        if not (mass_kg > 0 and np.isfinite(mass_kg)):
+            raise ValueError(f"mass_kg must be a positive number of kg, got {mass_kg!r}")
+        if self.base_model not in humanoid.SHIPPED_NAMES:
+            raise ModelError(f"{self.source}: only a shipped model's mass can be changed (this model is {self.base_model or 'a file'})")
+        if not self.calibrated:
+            m = humanoid.load_shipped(self.base_model, height_m=self.height_m, mass_kg=float(mass_kg), markerset=self.marker_sets)
+            return replace(self, model=m, mass_kg=float(mass_kg))
+        md = dict(self.model.metadata)
+        markers = {m.name: (m.body, np.asarray(m.p_BM, float)) for m in self.model.markers}
+        sdf_text = _calibrated_sdf(self.base_model, self.height_m, float(mass_kg), md.get("sex", humanoid.VARIANTS[self.base_model]["sex"]), self.info["body_scales"], markers,
+                                   self.marker_sets)
+        keys = ("height_m", "mass_kg", "sex", "segment_scales", "locked_coordinates", "locked_values")
+        meta = {k: md[k] for k in keys if k in md}
+        meta["mass_kg"] = float(mass_kg)
+        model = _model_from_sdf(sdf_text, self.base_model, self.marker_sets, keep=list(markers), source=self.model.source, metadata=meta)
+        return replace(self, model=model, mass_kg=float(mass_kg), sdf_text=sdf_text, info={**self.info, "mass_changed_from_kg": self.mass_kg})
+
     def save(self, stem: str | os.PathLike) -> list:
         """Write ``<stem>.sdf`` and ``<stem>.json`` atomically; returns both paths.
 
@@ -213,7 +257,7 @@ def _pick_frames(trial, names, max_frames, *, min_fraction=0.8):
     n = ok.sum(1)
     good = np.flatnonzero(n >= max(3, min_fraction * n.max()))
     if len(good) == 0:
-        src = trial.provenance.source if trial.provenance else "trial"
+        src = source_name(trial)
         raise MissingDataError(f"{src}: no frame has enough of the model's markers for calibration")
     if len(good) <= max_frames:
         return good
@@ -503,7 +547,7 @@ def calibrate(
     if model_name not in humanoid.VARIANTS:
         raise ModelError(f"calibration needs a shipped model ({', '.join(humanoid.SHIPPED_NAMES)}); got {model_name!r}")
     v = humanoid.VARIANTS[model_name]
-    src = (trial.provenance.source if trial.provenance else "trial") if hasattr(trial, "provenance") else "trial"
+    src = source_name(trial)
     if prior is not None:
         sets = tuple(prior.marker_sets)
         h_given, h0, M_kg = prior.height_m, float(prior.height_m), float(prior.mass_kg)
@@ -900,6 +944,49 @@ def load_calibrated(path: str | os.PathLike):
                                                       "locked_values": dict(d.get("locked_values", {}))})
 
 
+# ----------------------------------------------------------------------------- model specs
+def is_calibration_file(spec) -> bool:
+    """Whether a model spec names a saved calibration: a ``.json``, or an ``.sdf`` with its ``.json`` beside it.
+
+    Parameters
+    ----------
+    spec : str or path-like
+
+    Returns
+    -------
+    bool
+    """
+    p = Path(str(spec))
+    return p.suffix.lower() == ".json" or (p.suffix.lower() == ".sdf" and p.with_suffix(".json").exists())
+
+
+def load_model_spec(spec):
+    """The model a ``--model`` option names: a saved calibration, a shipped name, or a model file.
+
+    The one resolver of model specs (the CLI's ``grf``/``id``/``ik`` and :func:`calibrate_for_trial`).
+
+    Parameters
+    ----------
+    spec : str or path-like
+        A calibration written by :meth:`Calibration.save` (``.json``, or the ``.sdf`` beside it), a
+        shipped model name, or an ``.osim``/``.sdf``/``.urdf`` file.
+
+    Returns
+    -------
+    gaitopt.model.model.Model
+
+    Raises
+    ------
+    gaitopt.errors.InputFileError, gaitopt.errors.ModelError, gaitopt.errors.UnsupportedFileError
+        As :func:`load_calibrated` and :func:`gaitopt.model.load_model`.
+    """
+    from gaitopt.model import load_model
+
+    if is_calibration_file(spec):
+        return load_calibrated(Path(str(spec)))
+    return load_model(spec)
+
+
 # ----------------------------------------------------------------------------- CLI helper
 def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height=None, mass=None, fit: bool = True) -> Calibration:
     """Model for ``gaitopt ik TRIAL``: calibrated on the static trial, or on the trial itself.
@@ -924,16 +1011,16 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height=None
     Calibration
         ``calibrated`` is False when nothing was fitted (file models, ``calibrate=False``).
     """
-    from gaitopt.model import humanoid, load_model
+    from gaitopt.model import humanoid
 
     p = Path(str(spec))
-    if p.suffix.lower() in (".json",) or (p.suffix.lower() == ".sdf" and p.with_suffix(".json").exists()):
+    if is_calibration_file(p):
         m = load_calibrated(p)
         return Calibration(m, m.metadata.get("base_model", ""), float(m.metadata.get("height_m", np.nan)), float(m.metadata.get("mass_kg", np.nan)),
                            tuple(m.metadata.get("marker_sets", ())), dict(m.metadata.get("segment_scales", {})), {}, float("nan"),
                            str(p), 0, "", calibrated=False)
     if str(spec) not in humanoid.SHIPPED_NAMES:
-        m = load_model(spec)
+        m = load_model_spec(spec)
         return Calibration(m, str(spec), float("nan"), float(m.total_mass), (), {}, {}, float("nan"), str(spec), 0, "", calibrated=False)
 
     def subj(tr, attr):
@@ -943,7 +1030,7 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height=None
 
     h = height or subj(static, "height_m") or subj(trial, "height_m")
     mk = mass or subj(static, "mass_kg") or subj(trial, "mass_kg")
-    src_name = getattr(getattr(trial, "provenance", None), "source", None) or "the trial"
+    src_name = source_name(trial, "the trial")
     sets = (markerset,) if markerset else detect_marker_set(trial.marker_names, source=src_name)
     if not fit:
         v = humanoid.VARIANTS[str(spec)]
@@ -958,6 +1045,6 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height=None
         return cal
     warnings.warn(
         f"markers {', '.join(moved)} sit more than 2 cm away, relative to the other markers of their segment, in "
-        f"{getattr(trial.provenance, 'source', 'the trial')} than in the static trial (re-placed markers, or markers on parts "
+        f"{source_name(trial, 'the trial')} than in the static trial (re-placed markers, or markers on parts "
         f"the model treats as rigid): refining the calibration on the dynamic trial", stacklevel=2)
     return calibrate(str(spec), trial, static=False, prior=cal, moved_markers=moved)

@@ -45,6 +45,7 @@ from gaitopt.io.opensim import read_ik_setup, read_storage, read_trc
 from gaitopt.kinematics._fastfk import KinematicTree
 from gaitopt.kinematics.types import Kinematics
 from gaitopt.model.osim import load_osim
+from gaitopt.io.trial import source_name
 
 __all__ = ["CoordinateTask", "IKProblem", "solve_ik", "marker_errors", "summarize", "pose_support", "run_info"]
 
@@ -382,7 +383,7 @@ def _trial_arrays(trial, time_range):
         eps = 1e-9 * max(1.0, abs(t1))
         sel = (times >= t0 - eps) & (times <= t1 + eps)
         if not sel.any():
-            src = trial.provenance.source if getattr(trial, "provenance", None) else "trial"
+            src = source_name(trial)
             raise MissingDataError(f"{src}: no frame in time range {t0}-{t1} s (trial spans {times[0]:.3f}-{times[-1]:.3f} s)")
     return times[sel], np.asarray(trial.p_WM, float)[sel]
 
@@ -608,7 +609,7 @@ def solve_ik(
     extra = {"keyframe_interval": K}
     support = None
     if trim_unsupported:
-        src = trial.provenance.source if getattr(trial, "provenance", None) else "trial"
+        src = source_name(trial)
         sl, sup, obs, chk = _supported_range(prob, q, w, times, src)
         extra["support_range"] = _trim_info(times, sl, sup, obs, chk, prob, source=src, w=w)
         times, targets, w, q, cost, iters, conv = (a[sl] for a in (times, targets, w, q, cost, iters, conv))

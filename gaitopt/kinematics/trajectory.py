@@ -47,6 +47,7 @@ import numpy as np
 from gaitopt.errors import InputFileError, SolveError
 from gaitopt.kinematics.ik import CoordinateTask, IKProblem, _package, marker_errors, _solve_frames, _supported_range, _trial_arrays, _trim_info
 from gaitopt.kinematics.types import Kinematics
+from gaitopt.io.trial import source_name
 
 __all__ = ["solve_trajectory", "acceleration_weights", "DEFAULT_CUTOFF_HZ"]
 
@@ -166,7 +167,7 @@ def solve_trajectory(
         # Files print times rounded (60 Hz TRC: 0.016/0.017 s steps): jitter below a tenth of a
         # sample is rounding, not irregular sampling.
         if np.max(np.abs(dts - dt)) > 0.1 * dt:
-            src = trial.provenance.source if getattr(trial, "provenance", None) else "trial"
+            src = source_name(trial)
             raise InputFileError(f"{src}: trajectory IK needs uniformly sampled frames (intervals range {dts.min():.6g}-{dts.max():.6g} s)")
     else:
         dt = 1.0
@@ -179,7 +180,7 @@ def solve_trajectory(
     q0 = np.clip(q0, prob.lower, prob.upper)
     support_range = None
     if trim_unsupported:
-        src = trial.provenance.source if getattr(trial, "provenance", None) else "trial"
+        src = source_name(trial)
         sl, sup, obs, chk = _supported_range(prob, q0, w, times, src)
         support_range = _trim_info(times, sl, sup, obs, chk, prob, source=src, w=w)
         times, targets, w, q0 = times[sl], targets[sl], w[sl], q0[sl]

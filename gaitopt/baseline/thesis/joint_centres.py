@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gaitopt.errors import MissingDataError
+from gaitopt.io.trial import source_name
 
 __all__ = [
     "JointCentres",
@@ -307,7 +308,7 @@ def joint_centres_from_markers(
         elif require_trunk:
             missing.append(f"trunk (tried {_tried('', TRUNK_RULES)})")
     if missing:
-        src = trial.provenance.source if trial.provenance is not None else "trial"
+        src = source_name(trial)
         raise MissingDataError(
             f"{src}: cannot locate the thesis' landmarks: " + " | ".join(missing)
             + ". Add these markers or take the joint centres from a fitted model (joint_centres_from_model)."
@@ -381,7 +382,7 @@ def joint_centres_from_model(
             for lm in ("heel", "forefoot"):
                 got = _apply_rules(look, s, lm, LANDMARK_RULES[lm])
                 if got is None:
-                    src = trial.provenance.source if trial.provenance is not None else "trial"
+                    src = source_name(trial)
                     raise MissingDataError(f"{src}: no {lm} marker on side {s} (tried {_tried(s, LANDMARK_RULES[lm])})")
                 names.append(f"{lm}_{s}")
                 arrays.append(got[0])
