@@ -6,8 +6,13 @@ Notation (Drake's monogram notation, see Drake's ``multibody_doxygen.h``):
   expressed in W. ``p_BM`` the same measured from and expressed in body frame B.
 - ``R_WL``: rotation matrix taking vectors expressed in L to vectors expressed in W
   (``v_W = R_WL @ v_L``).  ``X_WB``: pose (rotation and translation) of B in W.
-- ``f_Cp_W``: force applied at point Cp (centre of pressure), expressed in W.
-- ``p_WCp``: centre of pressure in world; ``tau_Cp_W`` free moment at the CoP (about the vertical).
+- ``R_WG``: from the ground frame G of a given OpenSim file to world (keyword of the GRF readers;
+  :data:`R_WO` unless the file's ground is rotated).
+- ``p_WCp``: centre of pressure in world; with it ``f_W`` the force at the CoP and ``tau_W`` the free
+  moment about the vertical there (per foot, :class:`gaitopt.grf.types.ContactLoads`).
+- ``p_WCom``: whole-body centre of mass in world; ``p_WQ`` a floor point under the active contacts.
+- ``w_W``: a wrench ``[moment (N·m), force (N)]`` (T, 6) expressed in W, about the point its name or
+  docstring gives.
 
 Frames:
 

@@ -165,7 +165,7 @@ def score(est, ref, *, bw: float, e_ap: np.ndarray) -> dict:
             e = ce[c] - cr[c]
             rmse = float(np.sqrt(np.mean(e**2)))
             r = float(np.corrcoef(ce[c], cr[c])[0, 1]) if np.std(ce[c]) > 0 and np.std(cr[c]) > 0 else float("nan")
-            row[c] = {"rmse_n": rmse, "rmse_bw": 100 * rmse / bw, "r": r}
+            row[c] = {"rmse_n": rmse, "rmse_pct_bw": 100 * rmse / bw, "r": r}
         dv = est.p_WCp[on, ke, :2] - ref.p_WCp[on, k, :2]
         d = np.linalg.norm(dv, axis=1)
         ok = np.isfinite(d)
@@ -444,13 +444,13 @@ def verdicts(scores_qp: dict, scores_base: dict) -> list:
         if "vertical" not in row:
             continue
         for c, (rmin, emax) in TARGETS.items():
-            r, e = row[c]["r"], row[c]["rmse_bw"]
+            r, e = row[c]["r"], row[c]["rmse_pct_bw"]
             out.append((f"{side} {c} r", r, f">= {rmin}", r >= rmin, r - rmin))
             out.append((f"{side} {c} RMSE %BW", e, f"<= {emax}", e <= emax, emax - e))
             for b, sb in scores_base.items():
                 if side in sb and c in sb[side]:
-                    better = (e < sb[side][c]["rmse_bw"]) and (r > sb[side][c]["r"])
-                    out.append((f"{side} {c} better than {b}", f"{e:.2f}/{r:.3f} vs {sb[side][c]['rmse_bw']:.2f}/{sb[side][c]['r']:.3f}", "RMSE lower and r higher", better, None))
+                    better = (e < sb[side][c]["rmse_pct_bw"]) and (r > sb[side][c]["r"])
+                    out.append((f"{side} {c} better than {b}", f"{e:.2f}/{r:.3f} vs {sb[side][c]['rmse_pct_bw']:.2f}/{sb[side][c]['r']:.3f}", "RMSE lower and r higher", better, None))
         cop = row["cop_median_mm"]
         out.append((f"{side} CoP median mm", cop, f"<= {COP_TARGET_MM}", cop <= COP_TARGET_MM, COP_TARGET_MM - cop))
         for b, sb in scores_base.items():
@@ -474,7 +474,7 @@ def score_rows(trial, ref_name, scores) -> list:
             if "vertical" not in row:
                 continue
             rows.append([trial, ref_name, method, side, row["n_frames"],
-                         *[f"{row[c]['rmse_n']:.1f} / {row[c]['rmse_bw']:.2f} / {row[c]['r']:.3f}" for c in COMPONENTS],
+                         *[f"{row[c]['rmse_n']:.1f} / {row[c]['rmse_pct_bw']:.2f} / {row[c]['r']:.3f}" for c in COMPONENTS],
                          f"{row['cop_median_mm']:.1f} ({row['cop_bias_ap_mm']:+.0f}, {row['cop_bias_ml_mm']:+.0f})"])
     return rows
 
@@ -598,11 +598,11 @@ def main(argv=None) -> int:
             loaded = ref.in_contact.any(axis=1) & ~np.any(contacts.in_contact & ~ref.in_contact, axis=1)
             if loaded.sum() < 3:
                 loaded = ref.in_contact.any(axis=1)
-            total_diag = {c: {"rmse_bw": float(100 * np.sqrt(np.mean((tot_k[c] - tot_p[c])[loaded] ** 2)) / bw),
+            total_diag = {c: {"rmse_pct_bw": float(100 * np.sqrt(np.mean((tot_k[c] - tot_p[c])[loaded] ** 2)) / bw),
                               "r": float(np.corrcoef(tot_k[c][loaded], tot_p[c][loaded])[0, 1])} for c in COMPONENTS}
             # Body mass the plates imply: mean vertical force over the frames where the plates carry the body.
             mass_plates = float(np.mean(ref.f_W.sum(axis=1)[loaded, 2]) / np.linalg.norm(model.gravity_W)) if loaded.any() else float("nan")
-            tot_rows.append([name, *[f"{total_diag[c]['rmse_bw']:.2f} / {total_diag[c]['r']:.3f}" for c in COMPONENTS],
+            tot_rows.append([name, *[f"{total_diag[c]['rmse_pct_bw']:.2f} / {total_diag[c]['r']:.3f}" for c in COMPONENTS],
                              f"{model.total_mass:.1f}", f"{mass_plates:.1f}"])
             if "truth" not in tr:
                 dg = total_wrench_diagnosis(model, kin, w, ref, loaded, bw, e_ap, com=com)
@@ -638,7 +638,7 @@ def main(argv=None) -> int:
             for tau in SENSITIVITY_TAUS:
                 Ls = split_wrench(kin.times, w, com, contacts, body_weight=bw, smoothness_time=tau, matching=matching_for(kin))
                 ss = score(Ls, ref, bw=bw, e_ap=e_ap)
-                vals = [np.mean([ss[s][c]["rmse_bw"] for s in ss if c in ss[s]]) for c in COMPONENTS]
+                vals = [np.mean([ss[s][c]["rmse_pct_bw"] for s in ss if c in ss[s]]) for c in COMPONENTS]
                 rs = [np.mean([ss[s][c]["r"] for s in ss if c in ss[s]]) for c in COMPONENTS]
                 cop = np.mean([ss[s]["cop_median_mm"] for s in ss if "cop_median_mm" in ss[s]])
                 sens_rows.append([name, f"{tau * 1e3:.1f}", *[f"{v:.2f} / {r:.3f}" for v, r in zip(vals, rs)], f"{cop:.1f}", Ls.info["iterations"]])
@@ -650,7 +650,7 @@ def main(argv=None) -> int:
                 sm = score(Lm, ref, bw=bw, e_ap=e_ap)
                 uq = np.sqrt(np.mean(Lm.info["unmatched_about_floor_W"] ** 2, axis=0))
                 mode_rows.append([name, mode + (" (default)" if mode == matching_for(kin) else ""),
-                                  *[" / ".join(f"{sm[sd][c]['rmse_bw']:.2f}" for sd in sm if c in sm[sd]) for c in COMPONENTS],
+                                  *[" / ".join(f"{sm[sd][c]['rmse_pct_bw']:.2f}" for sd in sm if c in sm[sd]) for c in COMPONENTS],
                                   " / ".join(f"{sm[sd]['cop_median_mm']:.0f}" for sd in sm if "cop_median_mm" in sm[sd]),
                                   f"{100 * np.sqrt(np.mean(np.sum(Lm.unmatched_W[:, 3:] ** 2, axis=1))) / bw:.2f}",
                                   " / ".join(f"{v:.1f}" for v in uq[:3]), " / ".join(f"{v:.1f}" for v in uq[3:]), Lm.info["iterations"]])

@@ -47,10 +47,16 @@ from typing import Sequence
 import numpy as np
 
 from gaitopt.errors import InputFileError, MissingDataError, ModelError, SolveError
+from gaitopt.frames import GRAVITY_W
 from gaitopt.io._files import atomic_write_text
-from gaitopt.kinematics.trunk import upright_trunk_values
-from gaitopt.numfmt import format_number, format_vector
 from gaitopt.io.trial import source_name
+from gaitopt.kinematics._fastfk import KinematicTree
+from gaitopt.kinematics._solver import CALIBRATION, bound_active_set, project
+from gaitopt.kinematics.ik import IKProblem, solve_frames
+from gaitopt.kinematics.trunk import upright_trunk_values
+from gaitopt.model import humanoid, load_model, markersets
+from gaitopt.model.model import ContactSpec, Coordinate, MarkerSpec, Model
+from gaitopt.numfmt import format_number, format_vector
 
 __all__ = ["Calibration", "calibrate", "calibrate_for_trial", "load_calibrated", "detect_marker_set", "moved_markers",
            "MARKER_NOISE_SD_M", "SCALE_PRIOR_SD", "OFFSET_PRIOR_SD_M", "STATIC_POSE_PRIOR_SD_RAD"]
@@ -168,8 +174,6 @@ class Calibration:
         gaitopt.errors.ModelError
             When the model is not a shipped humanoid (a file model's masses are its own).
         """
-        from gaitopt.model import humanoid
-
         if not (mass_kg > 0 and np.isfinite(mass_kg)):
             raise ValueError(f"mass_kg must be a positive number of kg, got {mass_kg!r}")
         if self.base_model not in humanoid.SHIPPED_NAMES:
@@ -229,8 +233,6 @@ def detect_marker_set(labels: Sequence[str], *, source: str = "the trial") -> tu
     MissingDataError
         When no set shares at least 3 labels with the trial.
     """
-    from gaitopt.model import markersets
-
     have = set(labels)
     counts = {n: sum(m.name in have for m in markersets.marker_set(n)) for n in markersets.SET_NAMES if n != "joint_centres"}
     best = max(counts, key=counts.get)
@@ -270,8 +272,6 @@ class _Fit:
     """Joint LM over frame poses, segment scales and marker offsets."""
 
     def __init__(self, model, frames_p, frames_w, *, groups, static, priors, sigma_d=None):
-        from gaitopt.kinematics._fastfk import KinematicTree
-
         self.model = model
         self.tree = KinematicTree(model)
         self.targets = frames_p  # (F, M, 3), zeros where missing
@@ -342,7 +342,7 @@ class _Fit:
         n_s = self.G if mode == "full" else 1
         n_d = 3 * M if use_offsets else 0
         n_t = n_s + n_d
-        mu = 1e-3
+        mu = CALIBRATION.initial
         cost = self.cost(q, s, d, s_bar, use_scales, use_offsets)
         it = 0
         for it in range(1, max_iterations + 1):
@@ -397,10 +397,9 @@ class _Fit:
                 sd2 = np.repeat(self.sigma_d, 3) ** 2
                 Htt[n_s + np.arange(n_d), n_s + np.arange(n_d)] += 1.0 / sd2
                 gt[n_s:] += d.reshape(-1) / sd2
-            fixed = np.broadcast_to(~free, (F, nq)).copy()
-            fixed |= ((q <= lo + 1e-12) & (gq > 0)) | ((q >= hi - 1e-12) & (gq < 0))
+            fixed = bound_active_set(q, gq, lo, hi, free)
             dq_all, dt = _schur_step(Hqq, gq, Hqt, Htt, gt, fixed, mu)
-            q_try = np.clip(q + dq_all, lo, hi)
+            q_try = project(q + dq_all, lo, hi)
             if mode == "full":
                 s_try = np.clip(s + dt[:n_s], 0.5, 2.0)
             else:
@@ -410,12 +409,12 @@ class _Fit:
             if c_try <= cost:
                 dec = cost - c_try
                 q, s, d, cost = q_try, s_try, d_try, c_try
-                mu = max(mu / 3, 1e-9)
+                mu = CALIBRATION.accepted(mu)
                 if dec <= tol * cost:
                     break
             else:
-                mu *= 5
-                if mu > 1e8:
+                mu = CALIBRATION.rejected(mu)
+                if CALIBRATION.exhausted(mu):
                     break
         return q, s, d, cost, it
 
@@ -529,10 +528,6 @@ def calibrate(
     SolveError
         The fit produced non-finite values.
     """
-    from gaitopt.kinematics._fastfk import KinematicTree
-    from gaitopt.kinematics.ik import IKProblem, _solve_frames
-    from gaitopt.model import humanoid
-
     t0 = time.perf_counter()
     if not isinstance(model_name, str):  # a loaded shipped model
         md = getattr(model_name, "metadata", {}) or {}
@@ -557,8 +552,6 @@ def calibrate(
         base_markers = {m.name: m for m in prior.model.markers}
         present = [n for n in anat_p if n in trial.marker_names]
         present += [n for n in base_markers if n not in anat_p and n in trial.marker_names]
-        from gaitopt.model.model import MarkerSpec
-
         specs = []
         for n in present:
             if n in base_markers and (n not in set(moved_markers) or n not in anat_p):
@@ -586,7 +579,7 @@ def calibrate(
     # Initial poses: per-frame IK with the prior model.
     prob = IKProblem(model, trial.marker_names)
     targets, w = prob.targets(trial.p_WM[frames])
-    q, *_ = _solve_frames(prob, targets, w, keyframe_interval=4)
+    q, *_ = solve_frames(prob, targets, w, keyframe_interval=4)
     attached = {}
     if attach_unknown and len(frames) >= 5:
         extra, report = _attach_unknown(model, trial, frames, q, known=set(present))
@@ -760,9 +753,6 @@ def _attach_unknown(model, trial, frames, q, *, known):
     report : dict
         ``name -> {"body": str or None, "scatter_m": float}``.
     """
-    from gaitopt.kinematics._fastfk import KinematicTree
-    from gaitopt.model.model import MarkerSpec
-
     cand = [n for n in trial.marker_names if n not in known and not n.startswith("*") and not _MODEL_OUTPUT.match(n)]
     if not cand:
         return [], {}
@@ -793,8 +783,6 @@ def _attach_unknown(model, trial, frames, q, *, known):
 # ----------------------------------------------------------------------------- SDF
 def _calibrated_sdf(model_name, height_m, mass_kg, sex, body_rel, marker_pos, sets) -> str:
     """The generator's SDF at ``height_m`` with segment offsets/inertia scaled and markers moved."""
-    from gaitopt.model import humanoid
-
     import re
 
     text = humanoid.generate_sdf(height_m=height_m, mass_kg=mass_kg, sex=sex, name=model_name)
@@ -858,10 +846,6 @@ def _model_from_sdf(sdf_text, model_name, sets, *, keep=None, source="", metadat
     """Build a Model from a (calibrated) humanoid SDF, with the shipped loader's conventions."""
     from pydrake.multibody.parsing import Parser
     from pydrake.multibody.plant import MultibodyPlant
-
-    from gaitopt.frames import GRAVITY_W
-    from gaitopt.model import humanoid
-    from gaitopt.model.model import ContactSpec, Coordinate, MarkerSpec, Model
 
     plant = MultibodyPlant(0.0)
     try:
@@ -980,8 +964,6 @@ def load_model_spec(spec):
     gaitopt.errors.InputFileError, gaitopt.errors.ModelError, gaitopt.errors.UnsupportedFileError
         As :func:`load_calibrated` and :func:`gaitopt.model.load_model`.
     """
-    from gaitopt.model import load_model
-
     if is_calibration_file(spec):
         return load_calibrated(Path(str(spec)))
     return load_model(spec)
@@ -1011,8 +993,6 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height=None
     Calibration
         ``calibrated`` is False when nothing was fitted (file models, ``calibrate=False``).
     """
-    from gaitopt.model import humanoid
-
     p = Path(str(spec))
     if is_calibration_file(p):
         m = load_calibrated(p)

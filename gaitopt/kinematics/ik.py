@@ -43,6 +43,7 @@ import numpy as np
 from gaitopt.errors import InputFileError, MissingDataError, SolveError
 from gaitopt.io.opensim import read_ik_setup, read_storage, read_trc
 from gaitopt.kinematics._fastfk import KinematicTree
+from gaitopt.kinematics._solver import FRAME_IK, bound_active_set, damped_dense_step, project
 from gaitopt.kinematics.types import Kinematics
 from gaitopt.model.osim import load_osim
 from gaitopt.io.trial import source_name
@@ -278,12 +279,10 @@ def _lm(prob: IKProblem, q0, targets, w, *, free=None, max_iterations=50, x_tol=
         return c, rw, Jw
 
     cost, rw, Jw = evaluate(q, targets, w, tv)
-    mu = np.full(B, 1e-3)
+    mu = np.full(B, FRAME_IK.initial)
     iters = np.zeros(B, int)
     done = np.zeros(B, bool)
     converged = np.zeros(B, bool)
-    eye = np.eye(nq)
-    fixed_always = ~free
     for _ in range(max_iterations):
         act = np.flatnonzero(~done)
         if len(act) == 0:
@@ -295,17 +294,9 @@ def _lm(prob: IKProblem, q0, targets, w, *, free=None, max_iterations=50, x_tol=
         if len(ti):
             g[:, ti] += tw * (qa[:, ti] - tv[act])
             H[:, ti, ti] += tw
-        at_lo = (qa <= lo + 1e-12) & (g > 0)
-        at_hi = (qa >= hi - 1e-12) & (g < 0)
-        fixed = fixed_always[None, :] | at_lo | at_hi
-        d = np.einsum("tii->ti", H)
-        scale = np.maximum(d, 1e-12 * (1.0 + d.max(axis=1, keepdims=True)))
-        Hd = H + (mu[act, None] * scale)[:, :, None] * eye
-        Hd = np.where(fixed[:, :, None] | fixed[:, None, :], 0.0, Hd)
-        Hd[:, np.arange(nq), np.arange(nq)] = np.where(fixed, 1.0, Hd[:, np.arange(nq), np.arange(nq)])
-        g = np.where(fixed, 0.0, g)
-        dq = -np.linalg.solve(Hd, g[..., None])[..., 0]
-        q_try = np.clip(qa + dq, lo, hi)
+        fixed = bound_active_set(qa, g, lo, hi, free)
+        dq = damped_dense_step(H, g, fixed, mu[act])
+        q_try = project(qa + dq, lo, hi)
         c_try, rw_try, Jw_try = evaluate(q_try, targets[act], w[act], tv[act])
         step = np.abs(q_try - qa).max(axis=1)
         ok = c_try <= cost[act]
@@ -314,14 +305,14 @@ def _lm(prob: IKProblem, q0, targets, w, *, free=None, max_iterations=50, x_tol=
         q[acc], rw[acc], Jw[acc] = q_try[ok], rw_try[ok], Jw_try[ok]
         cost_old = cost[act].copy()
         cost[acc] = c_try[ok]
-        mu[acc] = np.maximum(mu[acc] / 3.0, 1e-12)
-        mu[act[~ok]] *= 6.0
+        mu[acc] = FRAME_IK.accepted(mu[acc])
+        mu[act[~ok]] = FRAME_IK.rejected(mu[act[~ok]])
         iters[act] += 1
         small = (step < x_tol) | (ok & (dec <= f_tol * cost_old))
         conv = act[small]
         converged[conv] = True
         done[conv] = True
-        stuck = act[mu[act] > 1e10]
+        stuck = act[FRAME_IK.exhausted(mu[act])]
         done[stuck] = True
     return q, cost, iters, converged
 
@@ -375,7 +366,7 @@ def _initial_pose(prob: IKProblem, targets1, w1, *, n_headings=8, n_seeds=6, rng
 
 
 # ---------------------------------------------------------------------------- trial solve
-def _trial_arrays(trial, time_range):
+def trial_arrays(trial, time_range):
     times = np.asarray(trial.times, float)
     sel = np.ones(len(times), bool)
     if time_range is not None:
@@ -487,7 +478,7 @@ def pose_support(prob: IKProblem, q: np.ndarray, w: np.ndarray, *, marker_noise_
     return supported, observed, checked
 
 
-def _supported_range(prob, q, w, times, source: str):
+def supported_range(prob, q, w, times, source: str):
     """Slice of the frames from the first to the last supported one, and the support arrays.
 
     Raises
@@ -507,7 +498,7 @@ def _supported_range(prob, q, w, times, source: str):
     return slice(int(idx[0]), int(idx[-1]) + 1), supported, observed, checked
 
 
-def _trim_info(times, sl, supported, observed, checked, prob, *, source="trial", w=None):
+def trim_info(times, sl, supported, observed, checked, prob, *, source="trial", w=None):
     """Describe (and warn about) the kept range ``sl`` of ``times``."""
     T = len(times)
     n0, n1 = sl.start, T - sl.stop
@@ -600,26 +591,26 @@ def solve_ik(
         No frame has 3 or more markers present.
     """
     t_start = time.perf_counter()
-    times, p_WM = _trial_arrays(trial, time_range)
+    times, p_WM = trial_arrays(trial, time_range)
     prob = IKProblem(model, trial.marker_names, marker_weights=marker_weights, coordinate_tasks=coordinate_tasks)
     targets, w = prob.targets(p_WM)
     K = keyframe_interval_for(times, keyframe_spacing_s) if keyframe_spacing_s > 0 else 1
-    q, cost, iters, conv = _solve_frames(prob, targets, w, keyframe_interval=K, max_iterations=max_iterations, initial_q=initial_q,
+    q, cost, iters, conv = solve_frames(prob, targets, w, keyframe_interval=K, max_iterations=max_iterations, initial_q=initial_q,
                                          progress=progress, x_tol=accuracy, f_tol=1e-3 * accuracy, warn_interpolated=not trim_unsupported)
     extra = {"keyframe_interval": K}
     support = None
     if trim_unsupported:
         src = source_name(trial)
-        sl, sup, obs, chk = _supported_range(prob, q, w, times, src)
-        extra["support_range"] = _trim_info(times, sl, sup, obs, chk, prob, source=src, w=w)
+        sl, sup, obs, chk = supported_range(prob, q, w, times, src)
+        extra["support_range"] = trim_info(times, sl, sup, obs, chk, prob, source=src, w=w)
         times, targets, w, q, cost, iters, conv = (a[sl] for a in (times, targets, w, q, cost, iters, conv))
         support = (sup[sl], obs[sl], chk)
     wall = time.perf_counter() - t_start
-    return _package(prob, times, q, targets, w, cost, iters, conv, wall, derivative="central finite differences of per-frame IK (numpy.gradient)",
+    return package_kinematics(prob, times, q, targets, w, cost, iters, conv, wall, derivative="central finite differences of per-frame IK (numpy.gradient)",
                     extra=extra, support=support)
 
 
-def _solve_frames(prob, targets, w, *, keyframe_interval=8, refine=4, max_iterations=100, initial_q=None, progress=None,
+def solve_frames(prob, targets, w, *, keyframe_interval=8, refine=4, max_iterations=100, initial_q=None, progress=None,
                   task_values=None, x_tol=1e-6, f_tol=1e-12, warn_interpolated=True):
     """Solve all frames (see the module docstring for the order). Returns q, cost, iters, converged."""
     T = len(targets)
@@ -838,7 +829,7 @@ def marker_errors(prob: IKProblem, q: np.ndarray, targets: np.ndarray, w: np.nda
     return err, rms, mx, worst
 
 
-def _package(prob, times, q, targets, w, cost, iters, conv, wall, *, derivative, qd=None, qdd=None, extra=None, support=None, warn_unconverged=True):
+def package_kinematics(prob, times, q, targets, w, cost, iters, conv, wall, *, derivative, qd=None, qdd=None, extra=None, support=None, warn_unconverged=True):
     err, rms, mx, worst = marker_errors(prob, q, targets, w)
     sup, obs, chk = pose_support(prob, q, w) if support is None else support
     names = prob.model.coordinate_names
@@ -1042,7 +1033,7 @@ def solve_ik_setup(setup_path, *, model=None, progress: Callable[[int, int], Non
     tasks, from_file = coordinate_tasks_from_setup(setup, model)
     weights = setup.marker_weights if setup.marker_tasks else None
     t_start = time.perf_counter()
-    times, p_WM = _trial_arrays(trial, setup.time_range)
+    times, p_WM = trial_arrays(trial, setup.time_range)
     prob = IKProblem(model, trial.marker_names, marker_weights=weights, coordinate_tasks=tasks)
     task_values = None
     if from_file:
@@ -1059,9 +1050,9 @@ def solve_ik_setup(setup_path, *, model=None, progress: Callable[[int, int], Non
                 task_values[:, j] = np.interp(times, st.times, col)
     targets, w = prob.targets(p_WM)
     K = keyframe_interval_for(times, keyframe_spacing_s) if keyframe_spacing_s > 0 else 1
-    q, cost, iters, conv = _solve_frames(prob, targets, w, keyframe_interval=K, progress=progress, task_values=task_values,
+    q, cost, iters, conv = solve_frames(prob, targets, w, keyframe_interval=K, progress=progress, task_values=task_values,
                                          x_tol=accuracy, f_tol=1e-3 * accuracy)
     wall = time.perf_counter() - t_start
-    kin = _package(prob, times, q, targets, w, cost, iters, conv, wall, derivative="central finite differences of per-frame IK (numpy.gradient)",
+    kin = package_kinematics(prob, times, q, targets, w, cost, iters, conv, wall, derivative="central finite differences of per-frame IK (numpy.gradient)",
                    extra={"setup": str(setup.source), "marker_file": str(setup.marker_file), "model_file": str(model.source)})
     return kin, setup, model

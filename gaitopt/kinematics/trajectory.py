@@ -45,7 +45,8 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 
 from gaitopt.errors import InputFileError, SolveError
-from gaitopt.kinematics.ik import CoordinateTask, IKProblem, _package, marker_errors, _solve_frames, _supported_range, _trial_arrays, _trim_info
+from gaitopt.kinematics._solver import TRAJECTORY_IK, bound_active_set, project
+from gaitopt.kinematics.ik import CoordinateTask, IKProblem, package_kinematics, marker_errors, solve_frames, supported_range, trial_arrays, trim_info
 from gaitopt.kinematics.types import Kinematics
 from gaitopt.io.trial import source_name
 
@@ -155,7 +156,7 @@ def solve_trajectory(
     import scipy.sparse as sp
 
     t_start = time.perf_counter()
-    times, p_WM = _trial_arrays(trial, time_range)
+    times, p_WM = trial_arrays(trial, time_range)
     T = len(times)
     prob = IKProblem(model, trial.marker_names, marker_weights=marker_weights, coordinate_tasks=coordinate_tasks)
     targets, w = prob.targets(p_WM)
@@ -176,13 +177,13 @@ def solve_trajectory(
             raise ValueError(f"initial: expected q of shape {(T, nq)}, got {initial.q.shape}")
         q0 = np.array(initial.q, float)
     else:
-        q0, *_ = _solve_frames(prob, targets, w, warn_interpolated=not trim_unsupported)
+        q0, *_ = solve_frames(prob, targets, w, warn_interpolated=not trim_unsupported)
     q0 = np.clip(q0, prob.lower, prob.upper)
     support_range = None
     if trim_unsupported:
         src = source_name(trial)
-        sl, sup, obs, chk = _supported_range(prob, q0, w, times, src)
-        support_range = _trim_info(times, sl, sup, obs, chk, prob, source=src, w=w)
+        sl, sup, obs, chk = supported_range(prob, q0, w, times, src)
+        support_range = trim_info(times, sl, sup, obs, chk, prob, source=src, w=w)
         times, targets, w, q0 = times[sl], targets[sl], w[sl], q0[sl]
         T = len(times)
         support = (sup[sl], obs[sl], chk)
@@ -236,7 +237,7 @@ def solve_trajectory(
 
     q = q0.copy()
     cost = c_data + penalty(q)
-    mu = 1e-6
+    mu = TRAJECTORY_IK.initial
     rows_b = (np.arange(T)[:, None, None] * nq + np.arange(nq)[None, :, None]).repeat(nq, axis=2)
     cols_b = (np.arange(T)[:, None, None] * nq + np.arange(nq)[None, None, :]).repeat(nq, axis=1)
     Lpen = sp.kron(P, sp.csr_matrix(Lam), format="csr")
@@ -252,7 +253,7 @@ def solve_trajectory(
         g = g.reshape(-1) + Lpen @ q.reshape(-1)
         H = sp.coo_matrix((H_blocks.reshape(-1), (rows_b.reshape(-1), cols_b.reshape(-1))), shape=(T * nq, T * nq)).tocsr() + Lpen
         gq = g.reshape(T, nq)
-        fixed = (~free)[None, :] | ((q <= lo + 1e-12) & (gq > 0)) | ((q >= hi - 1e-12) & (gq < 0))
+        fixed = bound_active_set(q, gq, lo, hi, free)
         fx = fixed.reshape(-1)
         diag = H.diagonal()
         keep = sp.diags((~fx).astype(float))
@@ -261,7 +262,7 @@ def solve_trajectory(
         dx = _solve_banded_sparse(Hd, rhs)
         if not np.all(np.isfinite(dx)):
             raise SolveError(f"trajectory IK on model {model.name!r}: the Gauss-Newton step is not finite at iteration {n_it}")
-        q_try = np.clip(q + dx.reshape(T, nq), lo, hi)
+        q_try = project(q + dx.reshape(T, nq), lo, hi)
         c_try_data, rw_try, Jw_try = data_terms(q_try)
         c_try = c_try_data + penalty(q_try)
         if progress:
@@ -269,13 +270,13 @@ def solve_trajectory(
         if c_try <= cost:
             dec = cost - c_try
             q, rw, Jw, cost = q_try, rw_try, Jw_try, c_try
-            mu = max(mu / 3, 1e-12)
+            mu = TRAJECTORY_IK.accepted(mu)
             if dec <= tolerance * cost or np.abs(dx).max() < 1e-10:
                 gn_converged = True
                 break
         else:
-            mu *= 10
-            if mu > 1e6:  # no descent left at this damping: a stationary point to working precision
+            mu = TRAJECTORY_IK.rejected(mu)
+            if TRAJECTORY_IK.exhausted(mu):  # no descent left at this damping: a stationary point to working precision
                 gn_converged = True
                 break
     if not gn_converged:
@@ -303,7 +304,7 @@ def solve_trajectory(
         "support_range": support_range,
     }
     conv = np.full(T, gn_converged)
-    return _package(prob, times, q, targets, w, cst, np.full(T, n_it), conv, wall, derivative="trajectory-ik", qd=qd, qdd=qdd, extra=extra,
+    return package_kinematics(prob, times, q, targets, w, cst, np.full(T, n_it), conv, wall, derivative="trajectory-ik", qd=qd, qdd=qdd, extra=extra,
                     support=support, warn_unconverged=False)
 
 

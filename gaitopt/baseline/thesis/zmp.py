@@ -477,7 +477,7 @@ def segment_coms_3d(jc, segments, *, trunk: str = "markers") -> tuple[np.ndarray
 
 def com_zmp_grf(
     times: np.ndarray,
-    p_WCm: np.ndarray,
+    p_WCom: np.ndarray,
     mass_kg: float,
     p_Wfoot: np.ndarray,
     contact: np.ndarray,
@@ -493,7 +493,7 @@ def com_zmp_grf(
     Parameters
     ----------
     times : ndarray, shape (T,)
-    p_WCm : ndarray, shape (T, 3)
+    p_WCom : ndarray, shape (T, 3)
         Whole-body CoM, m, world.
     mass_kg : float
         Total mass m_tot, kg.
@@ -521,8 +521,8 @@ def com_zmp_grf(
     t = np.asarray(times, float)
     Tn = len(t)
     sl = frames if frames is not None else slice(0, Tn)
-    R_HW = progression_rotation(p_WCm) if R_HW is None else R_HW
-    c_s, _, a_s = differentiate(t[sl], np.asarray(p_WCm, float)[sl], method=method, max_frequency_hz=max_frequency_hz)
+    R_HW = progression_rotation(p_WCom) if R_HW is None else R_HW
+    c_s, _, a_s = differentiate(t[sl], np.asarray(p_WCom, float)[sl], method=method, max_frequency_hz=max_frequency_hz)
     c_H, a_H = c_s @ R_HW.T, a_s @ R_HW.T
     feet_H = np.asarray(p_Wfoot, float)[sl] @ R_HW.T
     F = mass_kg * (a_H + np.array([0.0, 0.0, g]))  # total GRF, eq. 3.115-3.120
