@@ -323,84 +323,10 @@ def split_wrench(
     ne = 6 * T
     n_e = 2 * ne if exact else ne  # exact: e = e+ - e-, both >= 0 (L1); least squares: e free
     n = nf + n_e
-    # --- objective in scaled variables f~ = f / s_f, e~ = [e_m / s_m, e_f / s_f]
-    if exact:
-        cw = np.tile(np.array([1.0, 1.0, yaw_weight, 1.0, 1.0, 1.0]), 2 * T)
-        e_quad = 2.0 * _EXACT_QUADRATIC * cw
-        qv = np.concatenate([np.zeros(nf), _EXACT_PENALTY * cw])
-    else:
-        e_quad = np.full(ne, 2.0)
-        qv = np.zeros(n)
-    Pm = sp.diags(np.concatenate([np.full(nf, 2.0 * regularization), e_quad]), format="csc")
-    if smoothness_time is None:
-        smoothness_time = DEFAULT_SMOOTHNESS_TIME
-    if smoothness_time > 0 and T > 1:
-        dt = np.diff(times)
-        lam = (smoothness_time / np.maximum(dt, 1e-9)) ** 2  # (T-1,)
-        blk = P * 3
-        rows = np.arange((T - 1) * blk)
-        Dm = sp.csr_matrix(
-            (np.concatenate([-np.ones(len(rows)), np.ones(len(rows))]), (np.concatenate([rows, rows]), np.concatenate([rows, rows + blk]))),
-            shape=((T - 1) * blk, n),
-        )
-        Wl = sp.diags(np.repeat(lam, blk))
-        Pm = Pm + 2.0 * (Dm.T @ Wl @ Dm)
-    Pm = Pm.tocsr()
-    # --- wrench rows: G f~ - e~ = w~   (e~ = e+ - e- when exact)
-    r = pts - p_M[:, None, :]  # (T, P, 3)
-    Gm = _skew_rows(r) * (s_f / s_m)  # moment rows (T, P, 3, 3)
-    t_i, k_i, a_i, b_i = np.meshgrid(np.arange(T), np.arange(P), np.arange(3), np.arange(3), indexing="ij")
-    col = (t_i * P + k_i) * 3 + b_i
-    rows_m = t_i * 6 + a_i
-    rows_f = t_i * 6 + 3 + a_i
-    vals_m = Gm[t_i, k_i, a_i, b_i]
-    eye = (a_i == b_i).astype(float)
-    A_rows = [rows_m.ravel(), rows_f.ravel(), np.arange(ne)]
-    A_cols = [col.ravel(), col.ravel(), nf + np.arange(ne)]
-    A_vals = [vals_m.ravel(), eye.ravel(), -np.ones(ne)]
-    if exact:
-        A_rows.append(np.arange(ne))
-        A_cols.append(nf + ne + np.arange(ne))
-        A_vals.append(np.ones(ne))
-    w_s = np.concatenate([w_M[:, :3] / s_m, w_M[:, 3:] / s_f], axis=1).ravel()
-    l_list, u_list = [w_s], [w_s]
-    # --- friction pyramid rows (they imply f_z >= 0: opposite facets sum to -2 μ cos(π/n) f_z <= 0)
-    base = ne
-    nk = T * P
-    kk = np.arange(nk)
-    for j in range(n_facets):
-        A_rows += [base + j * nk + kk] * 3
-        A_cols += [kk * 3, kk * 3 + 1, kk * 3 + 2]
-        A_vals += [np.full(nk, D[j, 0]), np.full(nk, D[j, 1]), np.full(nk, D[j, 2])]
-    l_list.append(np.full(n_facets * nk, -np.inf))
-    u_list.append(np.zeros(n_facets * nk))
-    base += n_facets * nk
-    if exact:  # e+ >= 0, e- >= 0
-        A_rows.append(base + np.arange(2 * ne))
-        A_cols.append(nf + np.arange(2 * ne))
-        A_vals.append(np.ones(2 * ne))
-        l_list.append(np.zeros(2 * ne))
-        u_list.append(np.full(2 * ne, np.inf))
-        base += 2 * ne
-    A = sp.csc_matrix((np.concatenate(A_vals), (np.concatenate(A_rows), np.concatenate(A_cols))), shape=(base, n))
-    lo, up = np.concatenate(l_list), np.concatenate(u_list)
-    # --- warm start: per frame, the minimum-norm point forces reproducing the target (regularised least
-    # squares over the active points), projected onto the friction pyramids.
-    x0 = np.zeros(n)
-    Gt = np.zeros((T, 6, P * 3))
-    Gt[:, :3, :] = (Gm * active[:, :, None, None]).transpose(0, 2, 1, 3).reshape(T, 3, P * 3)
-    Gt[:, 3:, :] = (np.broadcast_to(np.eye(3), (T, P, 3, 3)) * active[:, :, None, None]).transpose(0, 2, 1, 3).reshape(T, 3, P * 3)
-    wt = w_s.reshape(T, 6)
-    GGt = Gt @ Gt.transpose(0, 2, 1) + max(regularization, 1e-6) * np.eye(6)
-    f0 = (Gt.transpose(0, 2, 1) @ np.linalg.solve(GGt, wt[:, :, None]))[:, :, 0].reshape(T, P, 3)
-    f0 = _project(f0, active, D)
-    x0[:nf] = f0.ravel()
-    e0 = (A[:ne, :nf] @ x0[:nf]) - w_s
-    if exact:
-        x0[nf : nf + ne] = np.maximum(e0, 0.0)
-        x0[nf + ne :] = np.maximum(-e0, 0.0)
-    else:
-        x0[nf:] = e0
+    Pm, qv, smoothness_time = _objective(times, P, nf, ne, n, exact=exact, yaw_weight=yaw_weight, regularization=regularization,
+                                         smoothness_time=smoothness_time)
+    A, lo, up, Gm, w_s, base, nk = _constraints(pts, p_M, w_M, s_f, s_m, D, nf=nf, ne=ne, n=n, exact=exact)
+    x0 = _warm_start(Gm, active, w_s, A, D, nf=nf, ne=ne, n=n, exact=exact, regularization=regularization)
     # --- drop the variables of inactive points (fixed at zero) and their constraint rows: same problem,
     # fewer unknowns (in single stance half the points are inactive).
     keep_var = np.concatenate([np.repeat(active.ravel(), 3), np.ones(n_e, bool)])
@@ -504,6 +430,107 @@ def split_wrench(
         source=source,
         info=info,
     )
+
+
+def _objective(times, P, nf, ne, n, *, exact, yaw_weight, regularization, smoothness_time):
+    """Quadratic and linear objective terms of the split (scaled variables); returns ``(Pm, qv, smoothness_time)``."""
+    T = len(times)
+    # --- objective in scaled variables f~ = f / s_f, e~ = [e_m / s_m, e_f / s_f]
+    if exact:
+        cw = np.tile(np.array([1.0, 1.0, yaw_weight, 1.0, 1.0, 1.0]), 2 * T)
+        e_quad = 2.0 * _EXACT_QUADRATIC * cw
+        qv = np.concatenate([np.zeros(nf), _EXACT_PENALTY * cw])
+    else:
+        e_quad = np.full(ne, 2.0)
+        qv = np.zeros(n)
+    Pm = sp.diags(np.concatenate([np.full(nf, 2.0 * regularization), e_quad]), format="csc")
+    if smoothness_time is None:
+        smoothness_time = DEFAULT_SMOOTHNESS_TIME
+    if smoothness_time > 0 and T > 1:
+        dt = np.diff(times)
+        lam = (smoothness_time / np.maximum(dt, 1e-9)) ** 2  # (T-1,)
+        blk = P * 3
+        rows = np.arange((T - 1) * blk)
+        Dm = sp.csr_matrix(
+            (np.concatenate([-np.ones(len(rows)), np.ones(len(rows))]), (np.concatenate([rows, rows]), np.concatenate([rows, rows + blk]))),
+            shape=((T - 1) * blk, n),
+        )
+        Wl = sp.diags(np.repeat(lam, blk))
+        Pm = Pm + 2.0 * (Dm.T @ Wl @ Dm)
+    Pm = Pm.tocsr()
+    return Pm, qv, smoothness_time
+
+
+def _constraints(pts, p_M, w_M, s_f, s_m, D, *, nf, ne, n, exact):
+    """Constraint matrix and bounds: wrench rows, friction pyramids, (exact) e+/e- >= 0.
+
+    Returns ``(A, lo, up, Gm, w_s, base, nk)``: ``A`` (rows, n) CSC, the moment rows ``Gm`` (T, P, 3, 3), the
+    scaled target ``w_s`` (6T,), the row count ``base`` and the number of point-frames ``nk``.
+    """
+    T, P = pts.shape[:2]
+    n_facets = len(D)
+    # --- wrench rows: G f~ - e~ = w~   (e~ = e+ - e- when exact)
+    r = pts - p_M[:, None, :]  # (T, P, 3)
+    Gm = _skew_rows(r) * (s_f / s_m)  # moment rows (T, P, 3, 3)
+    t_i, k_i, a_i, b_i = np.meshgrid(np.arange(T), np.arange(P), np.arange(3), np.arange(3), indexing="ij")
+    col = (t_i * P + k_i) * 3 + b_i
+    rows_m = t_i * 6 + a_i
+    rows_f = t_i * 6 + 3 + a_i
+    vals_m = Gm[t_i, k_i, a_i, b_i]
+    eye = (a_i == b_i).astype(float)
+    A_rows = [rows_m.ravel(), rows_f.ravel(), np.arange(ne)]
+    A_cols = [col.ravel(), col.ravel(), nf + np.arange(ne)]
+    A_vals = [vals_m.ravel(), eye.ravel(), -np.ones(ne)]
+    if exact:
+        A_rows.append(np.arange(ne))
+        A_cols.append(nf + ne + np.arange(ne))
+        A_vals.append(np.ones(ne))
+    w_s = np.concatenate([w_M[:, :3] / s_m, w_M[:, 3:] / s_f], axis=1).ravel()
+    l_list, u_list = [w_s], [w_s]
+    # --- friction pyramid rows (they imply f_z >= 0: opposite facets sum to -2 μ cos(π/n) f_z <= 0)
+    base = ne
+    nk = T * P
+    kk = np.arange(nk)
+    for j in range(n_facets):
+        A_rows += [base + j * nk + kk] * 3
+        A_cols += [kk * 3, kk * 3 + 1, kk * 3 + 2]
+        A_vals += [np.full(nk, D[j, 0]), np.full(nk, D[j, 1]), np.full(nk, D[j, 2])]
+    l_list.append(np.full(n_facets * nk, -np.inf))
+    u_list.append(np.zeros(n_facets * nk))
+    base += n_facets * nk
+    if exact:  # e+ >= 0, e- >= 0
+        A_rows.append(base + np.arange(2 * ne))
+        A_cols.append(nf + np.arange(2 * ne))
+        A_vals.append(np.ones(2 * ne))
+        l_list.append(np.zeros(2 * ne))
+        u_list.append(np.full(2 * ne, np.inf))
+        base += 2 * ne
+    A = sp.csc_matrix((np.concatenate(A_vals), (np.concatenate(A_rows), np.concatenate(A_cols))), shape=(base, n))
+    lo, up = np.concatenate(l_list), np.concatenate(u_list)
+    return A, lo, up, Gm, w_s, base, nk
+
+
+def _warm_start(Gm, active, w_s, A, D, *, nf, ne, n, exact, regularization):
+    """Initial ADMM iterate ``x0`` (n,)."""
+    T, P = active.shape
+    # --- warm start: per frame, the minimum-norm point forces reproducing the target (regularised least
+    # squares over the active points), projected onto the friction pyramids.
+    x0 = np.zeros(n)
+    Gt = np.zeros((T, 6, P * 3))
+    Gt[:, :3, :] = (Gm * active[:, :, None, None]).transpose(0, 2, 1, 3).reshape(T, 3, P * 3)
+    Gt[:, 3:, :] = (np.broadcast_to(np.eye(3), (T, P, 3, 3)) * active[:, :, None, None]).transpose(0, 2, 1, 3).reshape(T, 3, P * 3)
+    wt = w_s.reshape(T, 6)
+    GGt = Gt @ Gt.transpose(0, 2, 1) + max(regularization, 1e-6) * np.eye(6)
+    f0 = (Gt.transpose(0, 2, 1) @ np.linalg.solve(GGt, wt[:, :, None]))[:, :, 0].reshape(T, P, 3)
+    f0 = _project(f0, active, D)
+    x0[:nf] = f0.ravel()
+    e0 = (A[:ne, :nf] @ x0[:nf]) - w_s
+    if exact:
+        x0[nf : nf + ne] = np.maximum(e0, 0.0)
+        x0[nf + ne :] = np.maximum(-e0, 0.0)
+    else:
+        x0[nf:] = e0
+    return x0
 
 
 def _spread(p: np.ndarray) -> float:
