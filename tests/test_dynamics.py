@@ -381,15 +381,22 @@ def test_id_storage_has_opensim_header_and_columns(tmp_path):
 # ----------------------------------------------------------------------------- OpenSim agreement (shared data)
 
 SUBJ = "opensim/gait2392_subject01/"
-HKAL = ("hip", "knee", "ankle", "lumbar")
+# OpenSim writes its .sto with 8 decimals: rounding alone gives an RMS difference of 1e-8/sqrt(12) = 2.9e-9 N·m
+# (N for the pelvis forces).  Measured through the setup route: at most 3.3e-9 N·m (4.6e-11 N·m/kg, mtp_angle_r),
+# pelvis 2.9e-9 N / 3.0e-9 N·m.  Tolerance 10x that rounding floor: anything the implementation gets wrong fails.
+ID_ROUNDING_TOL = 3e-8  # N·m or N, RMS over the 76 frames
+# Coordinates no foot load reaches (distal to the calcaneus, or the trunk above the pelvis): the loads route
+# changes nothing there.
+LOAD_FREE = ("mtp_angle", "lumbar_")
 
 
-def _agreement(tmp_dir, ref, mass):
+def _agreement(tmp_dir, ref):
     from gaitopt.io.opensim import read_storage
 
     got = read_storage(next(p for p in tmp_dir.iterdir() if p.name.endswith(".sto") and "per_kg" not in p.name
                             and "power" not in p.name and "residual" not in p.name))
     assert np.allclose(got.times, ref.times, atol=5e-6), "frames must be OpenSim's (resampled, time range)"
+    assert set(ref.labels) <= set(got.labels)
     per = {}
     for lab in ref.labels:
         per[lab] = float(np.sqrt(np.mean((got.column(lab) - ref.column(lab)) ** 2)))
@@ -411,19 +418,13 @@ def subject01(shared):
 
 def test_cli_setup_matches_opensim_reference(subject01, tmp_path, capsys):
     from gaitopt.cli import main
-    from gaitopt.model import load_model
 
     assert main(["id", "--setup", str(subject01["setup"]), "--coordinates", str(subject01["ik"]), "--out", str(tmp_path)]) == 0
     assert "Hicks" in capsys.readouterr().out
-    mass = load_model(str(subject01["model"])).total_mass
-    got, per = _agreement(tmp_path, subject01["ref"], mass)
-    for lab, r in per.items():
-        if lab.startswith(HKAL):
-            assert r / mass <= 0.02, f"{lab}: RMS difference {r / mass:.4f} N·m/kg"
-        elif lab.endswith("_force") and lab.startswith("pelvis"):
-            assert r <= 5.0, f"{lab}: RMS difference {r:.2f} N"
-        elif lab.startswith("pelvis"):
-            assert r <= 2.0, f"{lab}: RMS difference {r:.2f} N·m"
+    got, per = _agreement(tmp_path, subject01["ref"])
+    assert len(per) == 23  # every coordinate, pelvis residuals included
+    bad = {lab: r for lab, r in per.items() if not r <= ID_ROUNDING_TOL}
+    assert not bad, f"RMS difference from OpenSim above {ID_ROUNDING_TOL:g} (N·m or N): {bad}"
 
 
 def test_cli_grf_mot_assigns_plates_like_the_external_loads_file(subject01, tmp_path):
@@ -439,11 +440,18 @@ def test_cli_grf_mot_assigns_plates_like_the_external_loads_file(subject01, tmp_
     # the xml applies plate 1 (ground_*) to calcn_r and plate 2 (1_ground_*) to calcn_l
     assert {(a["plate"], a["body"]) for a in summary["plate_assignment"]} == {(1, "calcn_r"), (2, "calcn_l")}
     mass = load_model(str(subject01["model"])).total_mass
-    _, per = _agreement(tmp_path, subject01["ref"], mass)
-    # thresholded plates and the vertical free moment only: close to, not equal to, OpenSim's raw loads
+    _, per = _agreement(tmp_path, subject01["ref"])
+    # Thresholded plates and the vertical free moment only: close to, not equal to, OpenSim's raw loads.
+    # Measured: joints at most 0.0133 N·m/kg (hip_flexion_l), pelvis residuals at most 2.6 N (ty) and 1.05 N·m (tilt).
     for lab, r in per.items():
-        if lab.startswith(HKAL):
-            assert r / mass <= 0.05, f"{lab}: RMS difference {r / mass:.4f} N·m/kg"
+        if lab.startswith(LOAD_FREE):
+            assert r <= ID_ROUNDING_TOL, f"{lab}: no foot load reaches it, yet RMS difference {r:.3g}"
+        elif lab.startswith("pelvis") and lab.endswith("_force"):
+            assert r <= 4.0, f"{lab}: RMS difference {r:.2f} N"
+        elif lab.startswith("pelvis"):
+            assert r <= 1.5, f"{lab}: RMS difference {r:.2f} N·m"
+        else:
+            assert r / mass <= 0.02, f"{lab}: RMS difference {r / mass:.4f} N·m/kg"
 
 
 def test_coordinates_file_degrees_and_states_labels(tmp_path):

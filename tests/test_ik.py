@@ -158,6 +158,27 @@ def test_trajectory_mode_smooths_and_reports_cost(mini):
     assert inc >= 0 and inc == pytest.approx(np.nanmean(traj.marker_rms) - np.nanmean(per_frame.marker_rms), abs=1e-12)
 
 
+# Agreement with OpenSim 4.6's IK on subject01 (121 frames), measured: rotational coordinates at most 0.033 deg
+# RMS (lumbar_rotation; the others 0.015 deg or less) and 0.12 deg at any frame; pelvis translations at most
+# 1.1e-5 m RMS and 5.1e-5 m at any frame.  Tolerances: a small margin above, on every coordinate.
+IK_DEG_RMS, IK_DEG_MAX = 0.05, 0.2
+IK_M_RMS, IK_M_MAX = 3e-5, 1e-4
+
+
+def _assert_like_opensim_ik(model, coordinate, ref):
+    """Every coordinate of the model against OpenSim's IK output ``ref`` (degrees and metres)."""
+    assert set(model.coordinate_names) <= set(ref.labels)
+    bad = {}
+    for n, u in zip(model.coordinate_names, model.coordinate_units):
+        got = np.rad2deg(coordinate(n)) if u == "rad" else coordinate(n)
+        d = got - ref.column(n)
+        rms, mx = float(np.sqrt(np.mean(d**2))), float(np.abs(d).max())
+        lim = (IK_DEG_RMS, IK_DEG_MAX) if u == "rad" else (IK_M_RMS, IK_M_MAX)
+        if not (rms <= lim[0] and mx <= lim[1]):
+            bad[n] = (rms, mx)
+    assert not bad, f"coordinates off OpenSim's IK (RMS, max): {bad}"
+
+
 def test_subject01_matches_opensim_reference(shared):
     from gaitopt.io.opensim import read_storage
     from gaitopt.kinematics import solve_ik_setup
@@ -166,10 +187,12 @@ def test_subject01_matches_opensim_reference(shared):
     ref = read_storage(shared(f"{S01}/reference_opensim46/subject01_walk1_ik.mot"))
     err = read_storage(shared(f"{S01}/reference_opensim46/subject01_ik_marker_errors.sto"))
     assert kin.n_frames == len(ref.times) == 121
-    assert np.mean(kin.marker_rms) <= np.mean(err.column("marker_error_RMS")) + 0.0005
-    for n in ("hip_flexion_r", "hip_flexion_l", "knee_angle_r", "knee_angle_l", "ankle_angle_r", "ankle_angle_l"):
-        d = np.rad2deg(kin.coordinate(n)) - ref.column(n)
-        assert np.sqrt(np.mean(d**2)) < 2.0, n
+    _assert_like_opensim_ik(model, kin.coordinate, ref)
+    # The same minimum: per frame the marker RMS is OpenSim's (measured: at most 8.9e-6 m above it, and on
+    # average 1.6e-6 m below it).
+    ref_rms = err.column("marker_error_RMS")
+    assert np.all(kin.marker_rms <= ref_rms + 2e-5)
+    assert np.mean(kin.marker_rms) <= np.mean(ref_rms)
 
 
 def test_cli_setup_writes_opensim_files(shared, tmp_path, capsys):
@@ -182,6 +205,12 @@ def test_cli_setup_writes_opensim_files(shared, tmp_path, capsys):
     ref = read_storage(shared(f"{S01}/reference_opensim46/subject01_walk1_ik.mot"))
     assert mot.labels == ref.labels and mot.in_degrees
     np.testing.assert_allclose(mot.times, ref.times, atol=1e-6)
+    # the file holds the solution: OpenSim's, within the same tolerances (degrees on disk)
+    from gaitopt.model import load_model
+
+    model = load_model(shared(f"{S01}/subject01_simbody.osim"))
+    units = dict(zip(model.coordinate_names, model.coordinate_units))
+    _assert_like_opensim_ik(model, lambda n: np.deg2rad(mot.column(n)) if units[n] == "rad" else mot.column(n), ref)
     sto = read_storage(tmp_path / "subject01_ik_marker_errors.sto")
     assert sto.labels == ("total_squared_error", "marker_error_RMS", "marker_error_max")
     assert np.all(sto.column("marker_error_max") >= sto.column("marker_error_RMS"))

@@ -23,6 +23,7 @@ from gaitopt.model import _spline as fn
 
 DATA = Path(__file__).parent / "data_osim"
 S01 = "opensim/gait2392_subject01/"
+ID_ROUNDING_TOL = 3e-8  # N·m or N RMS: 10x the rounding of OpenSim's 8-decimal .sto (1e-8/sqrt(12) = 2.9e-9)
 
 
 # ------------------------------------------------------------------ helpers / fixtures
@@ -281,9 +282,11 @@ def test_marker_errors_at_opensim_ik_solution_match_opensim(shared, s01_model, s
     n_ok = np.isfinite(E).sum(1)
     rms = np.sqrt(np.nansum(E**2, 1) / n_ok)
     mx = np.nanmax(E, 1)
-    assert np.abs(rms - ref.column("marker_error_RMS")).max() < 1e-3
-    assert np.abs(mx - ref.column("marker_error_max")).max() < 1e-3
-    assert np.abs(np.nansum(E**2, 1) - ref.column("total_squared_error")).max() < 1e-6
+    # OpenSim's errors (8 decimals) and its coordinates (8 decimals of a degree) are rounded: measured
+    # differences 5.8e-9 m (RMS), 1.05e-8 m (max), 5.9e-9 m² (total squared error).
+    assert np.abs(rms - ref.column("marker_error_RMS")).max() < 5e-8
+    assert np.abs(mx - ref.column("marker_error_max")).max() < 5e-8
+    assert np.abs(np.nansum(E**2, 1) - ref.column("total_squared_error")).max() < 5e-8
 
 
 # ------------------------------------------------------------------ OpenSim's inverse dynamics
@@ -306,22 +309,20 @@ def test_inverse_dynamics_matches_opensim_id_tool(shared, s01_model, s01_ik):
         wrenches.append(ExternalWrench(L.body, *sp))
     tau = m.inverse_dynamics(Q, Qd, Qdd, wrenches)
     tau_plain = _plain_knee(m).inverse_dynamics(Q, Qd, Qdd, wrenches)
-    mass = m.total_mass
     checked = 0
     for i, n in enumerate(m.coordinate_names):
         col = n + ("_moment" if m.coordinate_units[i] == "rad" else "_force")
         d = tau[:, i] - ref.column(col)
         rms = float(np.sqrt(np.mean(d**2)))
-        if n in m.floating_coordinates:
-            assert rms < (5.0 if m.coordinate_units[i] == "m" else 2.0), col
-        else:  # hip, knee, ankle, lumbar (and subtalar, mtp)
-            assert rms / mass < 0.02, col
-            checked += 1
+        # The reference has 8 decimals: rounding alone is 1e-8/sqrt(12) = 2.9e-9 RMS.  Measured: at most
+        # 3.3e-9 N·m (4.6e-11 N·m/kg, mtp_angle_r) on every coordinate, pelvis residuals included.
+        assert rms <= ID_ROUNDING_TOL, f"{col}: RMS difference {rms:.3g} from OpenSim"
+        checked += 1
         if n.startswith("knee_angle"):
-            # the coupled knee is what makes the agreement: a plain pin knee is far worse
+            # the coupled knee is what makes the agreement: a plain pin knee is far worse (measured 1.95, 1.86 N·m)
             rms_plain = float(np.sqrt(np.mean((tau_plain[:, i] - ref.column(col)) ** 2)))
-            assert rms_plain > 100 * rms
-    assert checked == m.nq - 6
+            assert rms_plain > 1.0
+    assert checked == m.nq == 23
 
 
 def test_filtering_properties():
