@@ -120,6 +120,26 @@ DOCUMENTED_FILES = ("ik.mot", "marker_errors.sto", "grf_estimated.mot", "grf_est
                     "residuals.png", "marker_errors.png")
 
 
+# Kinematics-only per-foot GRF against the plates, over each foot's loaded frames.  Measured (2026-12, this
+# branch): subject01 RMSE x 0.034/0.029, y 0.011/0.015, z 0.078/0.059 BW (r/l), CoP median 27/24 mm, r_x 0.97/0.96,
+# r_z 0.97/0.98; Plug-in Gait x 0.036/0.036, y 0.018/0.017, z 0.053/0.059 BW, CoP 29/29 mm, r_x 0.95/0.94, r_z
+# 0.98/0.98.  The same bounds for every trial, a margin above the worst of the two.
+GRF_RMSE_BW = {"x": 0.045, "y": 0.025, "z": 0.10}
+GRF_MIN_R = {"x": 0.9, "z": 0.95}  # mediolateral forces are small and noisy: bounded by their RMSE only
+COP_MEDIAN_M = 0.035
+
+
+def _check_grf_against_plates(grf):
+    for side in ("r", "l"):
+        for ax, lim in GRF_RMSE_BW.items():
+            row = grf[side][ax]
+            assert row["n_frames"] >= 30, (side, ax, row)
+            assert row["rmse_bw"] <= lim, f"{side} {ax}: RMSE {row['rmse_bw']:.3f} BW > {lim}"
+        for ax, lim in GRF_MIN_R.items():
+            assert grf[side][ax]["r"] >= lim, f"{side} {ax}: r {grf[side][ax]['r']:.3f} < {lim}"
+        assert grf["cop_median_error_m"][side] <= COP_MEDIAN_M, f"{side}: CoP median error {grf['cop_median_error_m'][side]:.3f} m"
+
+
 def _check_run_outputs(out, model_coords):
     for name in DOCUMENTED_FILES:
         assert (out / name).is_file(), name
@@ -129,6 +149,7 @@ def _check_run_outputs(out, model_coords):
         for ax in "xyz":
             row = s["grf"][side][ax]
             assert set(row) >= {"rmse_n", "rmse_bw", "r"}
+    _check_grf_against_plates(s["grf"])
     ik = read_storage(out / "ik.mot")
     assert set(model_coords) <= set(ik.labels)
     ids = read_storage(out / "id_measured_grf.sto")
@@ -143,8 +164,6 @@ def test_run_subject01_opensim_model(shared, tmp_path):
                "--forces", str(shared(f"{d}/subject01_walk1_grf.mot")), "--out", str(out), "--quiet", "--no-replay"])
     assert rc == 0
     s = _check_run_outputs(out, ["hip_flexion_r", "knee_angle_r", "ankle_angle_l", "pelvis_tx"])
-    # Kinematics-only vertical GRF follows the plates (published kinematics-only estimates: r 0.97-0.99).
-    assert s["grf"]["r"]["z"]["r"] > 0.9 and s["grf"]["l"]["z"]["r"] > 0.9
     assert s["marker_rms_m"] < 0.03
 
 
@@ -158,6 +177,37 @@ def test_run_c3d_with_static_calibration(shared, tmp_path):
     assert s["model"]["calibrated"] is True
     assert (out / "calibrated_model.sdf").is_file() and (out / "calibrated_model.json").is_file()
     assert s["marker_rms_m"] < 0.015
+    # The three plates, assigned with the run's own model and kinematics: each to the foot whose strike
+    # (Vicon's events in the file, an independent record) starts its loading and whose foot-off ends it.
+    import warnings
+
+    from gaitopt.dynamics import kinematics_from_storage
+    from gaitopt.grf import assign_plates_to_feet
+    from gaitopt.io import read_c3d
+    from gaitopt.kinematics import load_calibrated
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        trial = read_c3d(shared(f"{w}/PiG_Motion3_FF.c3d"))
+    model = load_calibrated(out / "calibrated_model.json")
+    kin = kinematics_from_storage(out / "ik.mot", model)
+    loads = assign_plates_to_feet(trial, model, kin.q, times=kin.times)
+    got = {a["plate"]: a for a in loads.info["assignment"]}
+    assert sorted(got) == [1, 2, 3] and len(loads.info["assignment"]) == 3  # one loaded interval per plate
+
+    def nearest(kind, t):
+        ev = min((e for e in trial.events if e.kind == kind), key=lambda e: abs(e.time_s - t))
+        assert abs(ev.time_s - t) < 0.05, (kind, t, ev)
+        return ev.side.lower()
+
+    for a in got.values():
+        assert a["side"] == nearest("foot_strike", a["t0"]) == nearest("foot_off", a["t1"]), a
+        assert not a["ambiguous"] and a["distance_m"][a["side"]] < 0.1  # the CoP is under the chosen foot
+    assert {k: a["side"] for k, a in got.items()} == {1: "l", 2: "r", 3: "l"}
+    # The per-foot scores are over the frames those plates load that foot (>20 N): the left foot both of its plates.
+    for j, side in enumerate(loads.sides):
+        assert s["grf"][side]["z"]["n_frames"] == int((loads.f_W[:, j, 2] > 20.0).sum()) > 0
+    assert s["grf"]["l"]["z"]["n_frames"] > 1.5 * s["grf"]["r"]["z"]["n_frames"]
 
 
 def test_failed_write_leaves_no_partial_output(tmp_path, monkeypatch, synth):
