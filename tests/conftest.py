@@ -1,4 +1,9 @@
-"""Shared fixtures. Real data comes from ../shared/data through one helper; tests skip cleanly without it."""
+"""Shared fixtures. Real data comes from ../shared/data through one helper (gaitopt.datasets).
+
+On a machine without the data the tests that need it skip.  In CI (``CI=true``) the data must be there:
+a missing folder or a wrong ``GAITOPT_SHARED_DATA`` stops the run before any test, and a file missing
+from the folder fails the test that needs it, instead of quietly skipping ~90 tests.
+"""
 
 from __future__ import annotations
 
@@ -8,26 +13,47 @@ from pathlib import Path
 
 import pytest
 
-from gaitopt.datasets import shared_data_dir
+from gaitopt.datasets import SharedDataError, check_shared_data, running_in_ci
+
+
+def pytest_configure(config):
+    if running_in_ci():
+        try:
+            check_shared_data()
+        except SharedDataError as e:
+            raise pytest.UsageError(f"CI=true and the shared data is required: {e}") from None
+
+
+def pytest_report_header(config):
+    try:
+        return f"gaitopt shared data: {check_shared_data()}"
+    except SharedDataError as e:
+        return f"gaitopt shared data: unavailable, tests that need it skip ({e})"
+
+
+def _unavailable(msg: str):
+    if running_in_ci():
+        pytest.fail(f"CI=true: {msg}", pytrace=False)
+    pytest.skip(msg)
 
 
 @pytest.fixture(scope="session")
 def shared_data():
-    """The shared data folder (pathlib.Path); skips the test when it is absent."""
-    root = shared_data_dir()
-    if root is None:
-        pytest.skip("shared data folder not found (set GAITOPT_SHARED_DATA)")
-    return root
+    """The shared data folder (pathlib.Path); skips the test when it is absent (fails in CI)."""
+    try:
+        return check_shared_data()
+    except SharedDataError as e:
+        _unavailable(str(e))
 
 
 @pytest.fixture(scope="session")
 def shared(shared_data):
-    """Callable returning a file inside the shared data folder, skipping when the file is absent."""
+    """Callable returning a file inside the shared data folder, skipping when the file is absent (failing in CI)."""
 
     def get(relative: str):
         p = shared_data / relative
         if not p.exists():
-            pytest.skip(f"shared data file {relative} not found")
+            _unavailable(f"shared data file {relative} not found in {shared_data}")
         return p
 
     return get
