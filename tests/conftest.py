@@ -60,6 +60,16 @@ def shared(shared_data):
 
 
 @pytest.fixture(scope="session")
+def demo_outputs(tmp_path_factory):
+    """Folder written by ``gaitopt demo --quiet`` (synthetic trial, full pipeline, report and replay), run once per session."""
+    from gaitopt.cli import main
+
+    out = tmp_path_factory.mktemp("demo_run") / "demo"
+    assert main(["demo", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+@pytest.fixture(scope="session")
 def opensim_python():
     """Path (str) of the separate Python with OpenSim 4.6, for side-by-side checks in a subprocess.
 

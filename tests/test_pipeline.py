@@ -67,9 +67,8 @@ def test_synthetic_is_deterministic(synth):
     assert 0.05 < np.isnan(noisy1.trial.p_WM[..., 0]).mean() < 0.15
 
 
-def test_demo_end_to_end(tmp_path, capsys):
-    out = tmp_path / "demo"
-    assert main(["demo", "--out", str(out), "--quiet"]) == 0
+def test_demo_end_to_end(demo_outputs):
+    out = demo_outputs  # gaitopt demo --out DIR --quiet (tests/conftest.py), shared with test_report_structure.py
     for name in ("ik.mot", "marker_errors.sto", "grf_estimated.mot", "grf_estimated.xml", "id_estimated_grf.sto",
                  "id_measured_grf.sto", "summary.json", "report.html", "replay.html", "joint_angles.png", "grf.png",
                  "joint_moments.png", "residuals.png", "marker_errors.png"):
@@ -89,7 +88,7 @@ def test_demo_end_to_end(tmp_path, capsys):
     grf = read_storage(out / "grf_estimated.mot")
     assert {"ground_force_r_vx", "ground_force_l_vy", "ground_force_r_px", "ground_torque_l_y"} <= set(grf.labels)
     # Nothing left behind from the atomic write.
-    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+    assert [p.name for p in out.parent.iterdir()] == ["demo"]
 
 
 def test_auto_cutoff_tracks_marker_noise():
