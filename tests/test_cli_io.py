@@ -10,6 +10,7 @@ import warnings
 import numpy as np
 import pytest
 
+from _cli import the_error_line
 from gaitopt.cli import main
 from gaitopt.frames import R_OW, apply_rotation
 from gaitopt.io import read_c3d, read_external_loads, read_grf_mot, read_storage, read_trc
@@ -56,9 +57,7 @@ def test_errors_are_one_line_exit_2(shared, tmp_path):
     for path in (shared("c3d/edge/sgi_int.c3d"), shared("c3d/edge/Empty.c3d"), tmp_path / "missing.c3d"):
         p = subprocess.run([sys.executable, "-m", "gaitopt", "inspect", str(path)], capture_output=True, text=True)
         assert p.returncode == 2
-        err = p.stderr.strip().splitlines()
-        assert len(err) == 1 and err[0].startswith("gaitopt inspect: error: ") and path.name in err[0], p.stderr
-        assert "Traceback" not in p.stderr
+        assert the_error_line(p.stderr, path.name).startswith("gaitopt inspect: error: ")
 
 
 @pytest.fixture(scope="module")
@@ -120,7 +119,7 @@ def test_convert_frames(converted, tmp_path):
 def test_convert_rejects_non_c3d(shared, capsys):
     assert main(["convert", str(shared("opensim/gait2392_subject01/subject01_walk1.trc")), "--out", "x"]) == 2
     err = capsys.readouterr().err
-    assert "convert reads .c3d files" in err and len(err.strip().splitlines()) == 1
+    the_error_line(err, "convert reads .c3d files")
 
 
 def test_plate_to_foot_assignment(shared):

@@ -2,6 +2,7 @@
 
 import pytest
 
+from _cli import the_error_line
 from gaitopt.cli import axis_argument, main
 
 
@@ -24,8 +25,7 @@ def test_inspect_bad_vertical_axis_is_a_usage_error(shared, capsys):
 def test_id_setup_with_missing_coordinates_file_names_setup(shared, tmp_path, capsys):
     setup = shared("opensim/gait2392_subject01/subject01_Setup_InverseDynamics.xml")
     assert main(["id", "--setup", str(setup), "--out", str(tmp_path / "out")]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "<coordinates_file>" in err[0] and "--coordinates" in err[0]
+    the_error_line(capsys.readouterr().err, "<coordinates_file>", "--coordinates")
     assert not (tmp_path / "out").exists()
 
 
@@ -35,15 +35,13 @@ def test_id_grf_given_an_external_loads_xml_points_to_external_loads(shared, tmp
             "--coordinates", str(shared(s01 + "reference_opensim46/subject01_walk1_ik.mot")),
             "--grf", str(shared(s01 + "subject01_walk1_grf.xml")), "--out", str(tmp_path / "out")]
     assert main(argv) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--external-loads" in err[0]
+    the_error_line(capsys.readouterr().err, "--external-loads")
 
 
 def test_convert_same_vertical_and_forward_axis_is_one_line_error(shared, tmp_path, capsys):
     c3d = shared("c3d/walking/pc_real.c3d")
     assert main(["convert", str(c3d), "--out", str(tmp_path / "o"), "--vertical-axis", "+z", "--forward-axis=-z"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "same lab axis" in err[0]
+    the_error_line(capsys.readouterr().err, "same lab axis")
     assert not (tmp_path / "o").exists()
 
 
@@ -53,8 +51,7 @@ def test_run_rejects_non_positive_and_above_nyquist_cutoff(shared, tmp_path, cap
         main(["run", c3d, "--cutoff", "0", "--out", str(tmp_path / "a")])
     assert e.value.code == 2 and "positive frequency" in capsys.readouterr().err
     assert main(["run", c3d, "--cutoff", "60", "--out", str(tmp_path / "b")]) == 2  # 100 Hz trial
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "half the marker rate" in err[0]
+    the_error_line(capsys.readouterr().err, "half the marker rate")
     assert not (tmp_path / "b").exists()
 
 
@@ -62,8 +59,7 @@ def test_run_ik_setup_for_other_marker_names_is_one_line_error(shared, tmp_path,
     argv = ["run", str(shared("c3d/walking/PiG_Motion3_FF.c3d")),
             "--ik-setup", str(shared("opensim/gait2392_subject01/subject01_Setup_IK.xml")), "--out", str(tmp_path / "o")]
     assert main(argv) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "IK task set" in err[0] and "PiG_Motion3_FF.c3d" in err[0]
+    the_error_line(capsys.readouterr().err, "IK task set", "PiG_Motion3_FF.c3d")
 
 
 def test_positive_float_options(shared, tmp_path, capsys):

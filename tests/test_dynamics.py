@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from _cli import the_error_line
 from gaitopt.dynamics import JointLoads, inverse_dynamics, residual_summary
 from gaitopt.grf.types import ContactLoads
 from gaitopt.kinematics.types import Kinematics
@@ -478,5 +479,4 @@ def test_cli_reports_missing_inputs_as_one_line_errors(tmp_path, capsys):
     from gaitopt.cli import main
 
     assert main(["id", "--coordinates", str(tmp_path / "ik.mot")]) == 2
-    err = capsys.readouterr().err
-    assert "no model" in err and err.count("\n") == 1
+    the_error_line(capsys.readouterr().err, "no model")

@@ -496,18 +496,33 @@ def test_exact_kinematics_qp_recovers_the_synthetic_total_and_leaves_only_the_in
     assert np.all(got <= best + 0.01)
 
 
-def test_qp_raises_solve_error_when_osqp_does_not_report_solved(biped):
-    """An iteration limit hit (OSQP status "maximum iterations reached") is an error, not a result."""
+def test_qp_raises_solve_error_when_osqp_does_not_report_solved(biped, monkeypatch):
+    """A solve OSQP does not report as solved (here: its answer relabelled "maximum iterations reached") is an
+    error naming the status, not a result; how many iterations OSQP needs is OSQP's business, not the test's."""
+    import copy
+
+    import osqp
+
     from gaitopt.errors import SolveError
 
     m = biped
     t = np.linspace(0.0, 0.5, 51)
     kin = sine_kin(m, t, GENTLE, FREQ, pose())
     cs = contact_state(m, kin, True, True)
+    real_solve = osqp.OSQP.solve
     for matching in ("exact", "least-squares"):
-        with pytest.raises(SolveError, match="OSQP returned"):
-            estimate_grf(m, kin, contacts=cs, matching=matching, max_iter=5)
         assert estimate_grf(m, kin, contacts=cs, matching=matching).info["status"] == "solved"
+
+        def not_solved(self, *a, **k):
+            res = copy.copy(real_solve(self, *a, **k))
+            res.info = copy.copy(res.info)
+            res.info.status, res.info.status_val = "maximum iterations reached", -2  # OSQP_MAX_ITER_REACHED
+            return res
+
+        with monkeypatch.context() as mp:
+            mp.setattr(osqp.OSQP, "solve", not_solved)
+            with pytest.raises(SolveError, match="OSQP returned 'maximum iterations reached'"):
+                estimate_grf(m, kin, contacts=cs, matching=matching)
 
 
 def test_public_api_is_documented():

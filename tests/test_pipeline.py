@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from _cli import the_error_line
 from gaitopt.cli import main
 from gaitopt.io import read_storage
 
@@ -109,8 +110,7 @@ def test_auto_cutoff_tracks_marker_noise():
 
 def test_run_fails_cleanly_on_missing_file(tmp_path, capsys):
     assert main(["run", str(tmp_path / "nope.c3d"), "--out", str(tmp_path / "o")]) == 2
-    err = capsys.readouterr().err
-    assert "nope.c3d" in err and len(err.strip().splitlines()) == 1
+    the_error_line(capsys.readouterr().err, "nope.c3d")
     assert not (tmp_path / "o").exists()
 
 
