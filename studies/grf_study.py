@@ -77,60 +77,104 @@ TARGETS = {  # component: (min r, max RMSE %BW)
 }
 COP_TARGET_MM = 25.0
 COMPONENTS = ("vertical", "ap", "ml")
-NOTES = """Why, and what would close the gaps:
+def _mean_event_ms(trial: dict, source: str, kind: str) -> float | None:
+    v = [x["error_ms"] for x in trial.get("events", {}).get(source, []) if x["kind"] == kind and x["error_ms"] is not None]
+    return float(np.mean(v)) if v else None
 
-- *Synthetic*: the kinematics are exact, so the QP matches exactly (``matching="exact"``) and the total
-  force is reproduced to the OSQP tolerance (~0.02 %BW RMS); every per-foot error is the split itself and
-  contact timing.  The unmatched wrench is not zero, and it is the truth's: the synthetic's true loads
-  put free moments of up to ~60 N·m on a single stance foot (its arms do not swing, so nothing cancels
-  the legs' yaw momentum), 2-4 times what the sole's friction can resist about the CoP (μ = 0.5, five
-  sole points: 10-20 N·m; an LP over the points confirms it frame by frame, ``tests/test_grf.py``), and
-  keep the CoP behind the forefoot points for a few frames after the heel has lifted.  No sole force
-  distribution produces those, so they, and only they, are left unmatched (yaw moment and CoP columns of
-  the matching-mode table), instead of being traded for ~2 %BW of force error as the least-squares fit
-  does.  In double stance the split is not identifiable from kinematics;
-  the synthetic's truth moves the load with a cosine ramp and puts the CoPs at the trailing toe and
-  leading heel, which is close to what the smooth-transition baseline assumes (so it can beat the QP
-  there, ML and CoP in particular).  The synthetic ends a foot's load at its toe-off event while the toes
-  are still on the floor and motionless, which kinematics cannot see (detected foot off ≈ +50 ms).
-- *subject01*: the remaining AP error sits mostly in the total AP force from the kinematics (see the
-  total-force table: the bound no split can beat), i.e. in the 60 Hz marker data and the 6 Hz filtering of the
-  propulsive peak; against plates low-passed at the same 6 Hz the AP target is met.  The CoP errors
-  are dominated by a per-foot *bias* (column "bias AP, ML") of 1-3 cm: the model's sole points are
-  derived from foot markers and bone origins, not measured.  Calibrating the sole points on a static
-  trial standing on a plate (CoP of each foot known) or on the first loaded frames would remove it.
-- *C3D trials* (shipped humanoid, gaitopt IK): the per-foot errors follow the total-force errors of the
-  kinematics and of the model (table "Where the total-force error comes from").  With a lower-body marker
-  set (PiG_Motion3_FF) the IK locks the lumbar joint and the trunk, half the body mass with its CoM ~0.3 m
-  above the hips, turned rigidly with every pelvic obliquity/rotation oscillation: its ML m·a correlated
-  0.75 with the ML total-force error.  Walking stabilises the thorax in space, so the GRF stage holds an
-  unobserved (locked) trunk at its mean world orientation (``estimate_grf(trunk="auto")``): PiG total
-  force AP 5.3 -> 3.7 and ML 6.2 -> 4.7 %BW RMSE; per foot vertical 7.9/8.7 -> 5.4/5.9 %BW (r 0.955 ->
-  0.981), ML r 0.68/0.72 -> 0.80/0.82.  What remains is mostly fast (> 1.5 Hz: heel-strike transients
-  and marker noise the 6 Hz kinematics cannot carry; against 6 Hz plates the vertical total error is a
-  third lower) plus a mass bias: the plates' impulse over each loaded run implies 72.1-72.6 kg against the
-  file's 74 kg (+1.8 %BW vertical bias).  Vicon_analysis has no mass in the file: the default 75 kg
-  against 65-67 kg implied by the plates is a +12 %BW vertical bias, nearly all of its vertical error
-  (``gaitopt run --mass``).  The moment about the CoM carries a second slow error: the plates put the
-  CoM ~3 cm ahead of the model's on both Plug-in Gait lower-body trials (PiG_Motion3_FF, gait-pig: +31 mm
-  along the walking direction; Vicon_analysis, with trunk markers: +4 mm).  The unobserved trunk is held at
-  its mean orientation, which the static pose makes vertical, while walkers lean the trunk forward; and the
-  model lumps head and arms into it.  Leaning the held trunk forward by hand on PiG_Motion3_FF (5° / 10°:
-  CoM +11 / +22 mm) trades AP (3.57 -> 3.40 / 3.26 %BW) for vertical (5.35 -> 5.53 / 5.85 %BW, right foot)
-  and ML, so the offset is not the lean alone (segment mass distribution, pelvis/hip-centre placement are
-  the other candidates) and no rule for it is applied.  The trunk rule is skipped where trunk markers resolve it (subject01,
-  Vicon_analysis, synthetic: unchanged).  Joint moments of ``gaitopt run`` still use the IK's locked trunk,
-  so the estimated loads now leave a larger pelvis residual moment there (PiG 7.0 -> 16.3 N·m RMS; the
-  measured plates leave 39.8): the IK should drive locked lumbar coordinates the same way.  Where the model's mass differs from the subject's (no mass in the file:
-  compare "model mass" with "mass implied by plates"), every vertical force is off by that ratio; a CoP
-  bias along the walking direction of several cm in single stance, where the wrench alone fixes the CoP,
-  is a CoM placement error of the model (segment masses and trunk), not of the split.  Trials with many
-  missing markers (walking2: ~50 % of samples, Vicon_analysis: no heel markers) have IK gaps that the
-  trajectory IK interpolates; there the unmatched wrench (JSON) is large and says so.  What would close
-  the gap: subject mass in the trial (or a one-frame plate weighing), calibrated segment masses, and
-  contact points calibrated on a static trial on a plate.
-- On a treadmill the floor moves: contact speeds are measured relative to the belt velocity, estimated
-  from the feet (``ground_velocity`` in the JSON)."""
+
+def _span(values, fmt="{:.1f}") -> str:
+    v = sorted(float(x) for x in values if x is not None and np.isfinite(x))
+    if not v:
+        return "-"
+    return fmt.format(v[0]) if fmt.format(v[0]) == fmt.format(v[-1]) else f"{fmt.format(v[0])}-{fmt.format(v[-1])}"
+
+
+def notes(report: dict) -> str:
+    """The closing explanation of the study.  Every number in it is taken from this run's ``report``; a
+    sentence about a trial that was not run (or not scored) is left out."""
+    T = report["trials"]
+    out = ["Why, and what would close the gaps:", ""]
+    syn = T.get("synthetic")
+    if syn:
+        s = ("- *Synthetic*: the kinematics are exact, so the QP matches exactly (``matching=\"exact\"``) and leaves "
+             f"{syn['unmatched_force_rms_percent_bw']:.2f} %BW RMS of the total force unmatched; every per-foot error is the "
+             "split itself and contact timing.")
+        fm = syn.get("truth_free_moment_peak_single_stance_nm")
+        if fm is not None:
+            s += (f"  The unmatched wrench is not zero, and it is the truth's: the synthetic's true loads put free moments of up "
+                  f"to {fm:.0f} N·m on a single stance foot (its arms do not swing, so nothing cancels the legs' yaw momentum), "
+                  "more than the sole's friction can resist about the CoP (an LP over the sole points confirms it frame by "
+                  "frame, ``tests/test_grf.py``), and keep the CoP behind the forefoot points for a few frames after the heel "
+                  "has lifted.  No sole force distribution produces those, so they, and only they, are left unmatched (yaw "
+                  "moment and CoP columns of the matching-mode table) instead of being traded for force error as the "
+                  "least-squares fit does (same table).")
+        s += ("  In double stance the split is not identifiable from kinematics; the synthetic's truth moves the load with "
+              "a cosine ramp and puts the CoPs at the trailing toe and leading heel, which is close to what the "
+              "smooth-transition baseline assumes (so it can beat the QP there, ML and CoP in particular).")
+        off = _mean_event_ms(syn, "truth events", "foot_off")
+        if off is not None:
+            s += ("  The synthetic ends a foot's load at its toe-off event while the toes are still on the floor and "
+                  f"motionless, which kinematics cannot see (detected foot off {off:+.0f} ms on average).")
+        out.append(s)
+    s01 = T.get("subject01")
+    if s01 and "qp" in s01["scores"]:
+        qp = s01["scores"]["qp"]
+        ap_feet = np.mean([qp[sd]["ap"]["rmse_bw"] for sd in qp if "ap" in qp[sd]])
+        ap_tot = s01["total_force_vs_plates_sum"]["ap"]["rmse_bw"]
+        s = (f"- *subject01*: per foot the AP error is {ap_feet:.2f} %BW RMSE (mean of the feet), against {ap_tot:.2f} %BW in "
+             "the total AP force from the kinematics alone (total-force table: the bound no split can beat), i.e. in the "
+             "60 Hz marker data and the 6 Hz filtering of the propulsive peak.")
+        lp = (s01.get("scores_vs_lowpassed_plates") or {}).get("qp")
+        if lp:
+            ap_lp = np.mean([lp[sd]["ap"]["rmse_bw"] for sd in lp if "ap" in lp[sd]])
+            s += (f"  Against plates low-passed at the same 6 Hz it is {ap_lp:.2f} %BW (target {TARGETS['ap'][1]:g}: "
+                  f"{'met' if ap_lp <= TARGETS['ap'][1] else 'not met'}).")
+        bias = [abs(qp[sd][k]) / 10 for sd in qp for k in ("cop_bias_ap_mm", "cop_bias_ml_mm") if k in qp[sd]]
+        s += (f"  The CoP errors carry a per-foot *bias* (column \"bias AP, ML\") of {_span(bias)} cm: the model's sole "
+              "points are derived from foot markers and bone origins, not measured.  Calibrating the sole points on a "
+              "static trial standing on a plate (CoP of each foot known) or on the first loaded frames would remove it.")
+        out.append(s)
+    c3d = {k: v for k, v in T.items() if "total_force_diagnosis" in v and k != "subject01"}
+    if c3d:
+        s = ("- *C3D trials* (shipped humanoid, gaitopt IK): the per-foot errors follow the total-force errors of the "
+             "kinematics and of the model (table \"Where the total-force error comes from\").  With a lower-body marker set "
+             "the IK locks the lumbar joint, and the trunk, about half the body mass, turns rigidly with every pelvic "
+             "obliquity/rotation oscillation.  Walking stabilises the thorax in space, so the GRF stage holds an unobserved "
+             "(locked) trunk at its mean world orientation (``estimate_grf(trunk=\"auto\")``)")
+        held = [(k, v["total_force_diagnosis"]["trunk"]) for k, v in c3d.items() if v.get("trunk_held_upright")]
+        if held:
+            s += ": total force AP / ML %BW RMSE, trunk as given -> held: " + "; ".join(
+                f"{k} {d['as given']['ap']:.1f} -> {d['default (upright if locked)']['ap']:.1f} / "
+                f"{d['as given']['ml']:.1f} -> {d['default (upright if locked)']['ml']:.1f}" for k, d in held) + "."
+        else:
+            s += "."
+        s += ("  What remains is partly fast (column \"> 1.5 Hz\": heel-strike transients and marker noise the 6 Hz "
+              "kinematics cannot carry) and partly slow (\"< 1.5 Hz\"), mostly a mass bias and the CoM placement:")
+        parts = []
+        for k, v in c3d.items():
+            dg = v["total_force_diagnosis"]
+            m = dg.get("impulse_mass_kg") or []
+            bias = (dg.get("bias") or {}).get("vertical")
+            txt = f" {k}: plates' impulse implies {_span(m)} kg against the model's {v['model_mass_kg']:.1f} kg"
+            if bias is not None:
+                txt += f" ({bias:+.1f} %BW vertical bias)"
+            if "com_offset_mm" in dg:
+                txt += f", plates put the CoM {dg['com_offset_mm'][0]:+.0f} mm along the walking direction from the model's"
+            parts.append(txt)
+        s += ";".join(parts) + "."
+        s += ("  Where the model's mass differs from the subject's (no mass in the file: ``gaitopt run --mass``), every "
+              "vertical force is off by that ratio; a CoP bias along the walking direction in single stance, where the "
+              "wrench alone fixes the CoP, is a CoM placement error of the model (segment masses, trunk lean, head and "
+              "arms lumped into the trunk), not of the split; no rule for it is applied.  Trials with many missing markers "
+              "(walking2; Vicon_analysis has no heel markers) have IK gaps that the trajectory IK interpolates; there the "
+              "unmatched wrench (JSON) is large and says so.  What would close the gap: subject mass in the trial (or a "
+              "one-frame plate weighing), calibrated segment masses, and contact points calibrated on a static trial on a plate.")
+        out.append(s)
+    out.append("- On a treadmill the floor moves: contact speeds are measured relative to the belt velocity, estimated "
+               "from the feet (``ground_velocity`` in the JSON).")
+    return "\n".join(out)
+
+
 METHODS = ("qp", "smooth-transition", "zmp")
 SENSITIVITY_TAUS = (0.001, 0.003, 0.01, 0.0265)
 
@@ -604,6 +648,7 @@ def main(argv=None) -> int:
             mass_plates = float(np.mean(ref.f_W.sum(axis=1)[loaded, 2]) / np.linalg.norm(model.gravity_W)) if loaded.any() else float("nan")
             tot_rows.append([name, *[f"{total_diag[c]['rmse_bw']:.2f} / {total_diag[c]['r']:.3f}" for c in COMPONENTS],
                              f"{model.total_mass:.1f}", f"{mass_plates:.1f}"])
+            dg = None
             if "truth" not in tr:
                 dg = total_wrench_diagnosis(model, kin, w, ref, loaded, bw, e_ap, com=com)
                 f3 = lambda d: " / ".join(f"{d[c]:.2f}" for c in COMPONENTS) if d else "-"
@@ -671,7 +716,13 @@ def main(argv=None) -> int:
                 "unmatched_force_rms_percent_bw": 100 * qp.info["unmatched_force_rms"] / bw,
                 "scores": scores, "scores_vs_lowpassed_plates": scores_lp, "events": evs, "wall_s": wall,
                 "total_force_vs_plates_sum": total_diag, "model_mass_kg": model.total_mass, "plates_implied_mass_kg": mass_plates,
+                "trunk_held_upright": bool(isinstance(qp.info.get("trunk"), dict) or trunk_upright),
             }
+            if dg is not None:
+                report["trials"][name]["total_force_diagnosis"] = dg
+            if "truth" in tr:
+                single = ref.in_contact.sum(axis=1) == 1
+                report["trials"][name]["truth_free_moment_peak_single_stance_nm"] = float(np.abs(ref.tau_W[single]).max()) if single.any() else None
             print(f"   {len(kin.times)} frames, wrench routes agree to {wcheck:.1e}; QP ({qp.info['matching']}) {qp.info['status']} {qp.info['iterations']} it "
                   f"{qp.info['solve_s'] * 1e3:.0f} ms; unmatched {100 * qp.info['unmatched_force_rms'] / bw:.1f} %BW RMS")
             if timing is None and len(kin.times) >= 150:
@@ -740,7 +791,7 @@ def main(argv=None) -> int:
         md.append(f"{len(missed)} of {len(checks_all)} checks missed:")
         md += [f"- {c[0]}: {c[1]} = {c[2] if not isinstance(c[2], float) else round(c[2], 3)} (target {c[3]}"
                + (f", missed by {abs(c[5]):.3f})" if c[5] is not None else ")") for c in missed]
-    md += ["", NOTES, ""]
+    md += ["", notes(report), ""]
     if report["skipped"]:
         md += ["## Skipped trials", ""] + [f"- {k}: {v}" for k, v in report["skipped"].items()] + [""]
     report["timing"] = timing
