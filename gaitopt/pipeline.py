@@ -448,7 +448,8 @@ def write_results(results: Results, out_dir, *, plots: bool = True, report: bool
     folder first, which replaces ``out_dir`` only when every file is written.
 
     Files: ``ik.mot``, ``marker_errors.sto``, ``grf_estimated.mot`` + ``.xml``, ``id_estimated_grf.sto``,
-    ``id_measured_grf.sto`` (when plates exist), ``summary.json``, PNG plots, ``report.html``, ``replay.html``.
+    ``id_measured_grf.sto`` (when plates exist), ``cycles.csv``, ``spatiotemporal.csv``, ``events.csv`` (:mod:`gaitopt.gait`),
+    ``summary.json``, SVG figures, ``report.html``, ``replay.html``.
 
     Parameters
     ----------
@@ -486,26 +487,23 @@ def write_results(results: Results, out_dir, *, plots: bool = True, report: bool
         summary = dict(r.summary)
         if extra:
             summary.update(extra)
+        # Gait analysis (gaitopt.gait): events, cycles, spatio-temporal parameters -> CSV files and summary blocks.
+        from gaitopt.gait import write_gait_outputs
+
+        gait, gait_summary = write_gait_outputs(tmp, r)
+        summary.update(gait_summary)
         figures = []
         if plots:
             from gaitopt import plots as P
 
-            bw = r.model.total_mass * STANDARD_GRAVITY
-            figures.append(P.plot_joint_angles(r.kinematics, tmp / "joint_angles.png", reference=(extra or {}).get("_reference_kinematics")))
-            loads = [x for x in (r.grf_estimated, r.grf_measured) if x is not None]
-            if loads:
-                figures.append(P.plot_grf(loads, tmp / "grf.png", labels=[x.source or "?" for x in loads], body_weight_n=bw))
-            jls = [x for x in (r.id_estimated, r.id_measured) if x is not None]
-            if jls:
-                figures.append(P.plot_joint_moments(jls, tmp / "joint_moments.png", labels=[f"{x.loads_source} GRF" for x in jls]))
-                figures.append(P.plot_residuals(jls, tmp / "residuals.png", labels=[f"{x.loads_source} GRF" for x in jls]))
-            figures.append(P.plot_marker_errors(r.kinematics, tmp / "marker_errors.png"))
+            figures = P.write_figures(tmp, r, gait=gait, reference=(extra or {}).get("_reference_kinematics"))
         summary = {k: v for k, v in summary.items() if not k.startswith("_")}
         from gaitopt.report import atomic_write_text, write_report
 
         atomic_write_text(tmp / "summary.json", json.dumps(summary, indent=2, default=_json_default))
         if report:
-            write_report(tmp / "report.html", title=f"gaitopt: {Path(str(summary.get('source', 'trial'))).name}", summary=json.loads(json.dumps(summary, default=_json_default)), figures=figures)
+            write_report(tmp / "report.html", title=f"gaitopt: {Path(str(summary.get('source', 'trial'))).name}", summary=json.loads(json.dumps(summary, default=_json_default)), figures=figures,
+                         results=r, gait=gait)
         if replay:
             from gaitopt.replay import write_replay
 

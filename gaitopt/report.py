@@ -1,4 +1,12 @@
-"""One-page HTML report: the summary tables and the PNG figures, self-contained (images embedded)."""
+"""``report.html``: one self-contained page for a person, leading with the gait results.
+
+Order: headline (trial, subject, model, warnings in plain words, link to the 3D replay) → spatio-temporal
+table beside the key gait-cycle plot → cycle-normalised kinematics and kinetics (left/right, mean ± SD) →
+estimated vs measured GRF → gait events and how their sources agree → data quality (marker errors;
+pelvis residuals against the Hicks et al. 2015 limits, pass/fail) → figures over time → the raw
+``summary.json`` collapsed at the end.  Figures are inline SVG (or embedded PNG for older callers); the page
+loads nothing from the network.
+"""
 
 from __future__ import annotations
 
@@ -11,11 +19,44 @@ from typing import Mapping, Sequence
 
 from gaitopt.io._files import atomic_write_text
 
-__all__ = ["write_report", "atomic_write_text"]
+__all__ = ["write_report", "atomic_write_text", "plain_warnings"]
 # ``atomic_write_text`` is re-exported from :mod:`gaitopt.io._files` (the one atomic writer) for older callers.
+
+_CSS = """
+body{font-family:system-ui,-apple-system,'Segoe UI',sans-serif;margin:0 auto;padding:0.6em 1.4em;max-width:1500px;color:#222}
+h1{font-size:1.45em;margin:0.2em 0 0.3em}h2{font-size:1.15em;border-bottom:1px solid #ccc;margin-top:1.4em}
+.headline{display:flex;flex-wrap:wrap;gap:0.3em 2em;align-items:baseline;font-size:14px;margin-bottom:0.4em}
+.headline b{color:#555;font-weight:600}
+.warn{background:#fff4e5;border-left:4px solid #f0a030;padding:0.3em 0.8em;margin:0.3em 0;font-size:13px}
+.warn ul{margin:0.2em 0;padding-left:1.2em}
+.ok{background:#eef8ee;border-left:4px solid #4a4;padding:0.3em 0.8em;margin:0.3em 0;font-size:13px}
+.top{display:flex;flex-wrap:wrap;gap:1.2em;align-items:flex-start}
+.top>div{flex:1 1 420px;min-width:380px}
+table{border-collapse:collapse;margin:0.3em 0 1em}td,th{border:1px solid #bbb;padding:2px 7px;font-size:13px;vertical-align:top}
+th{background:#eee;text-align:left}td.n{text-align:right;font-variant-numeric:tabular-nums}
+.pass{color:#1a7f1a;font-weight:600}.fail{color:#b22;font-weight:600}
+a.replay{display:inline-block;background:#1f77b4;color:#fff;padding:3px 10px;border-radius:4px;text-decoration:none;font-size:13px}
+figure{margin:0.4em 0 1em}figcaption{font-size:12px;color:#555}img{max-width:100%;border:1px solid #ddd}
+details{margin:1em 0}pre{font-size:11px;background:#f6f6f6;padding:0.6em;overflow:auto}
+"""
+
+_ST_ROWS = (
+    ("cadence_steps_per_min", "Cadence", "steps/min", 1),
+    ("walking_speed_m_s", "Walking speed", "m/s", 2),
+    ("stride_time_s", "Stride time", "s", 2),
+    ("step_time_s", "Step time", "s", 2),
+    ("stride_length_m", "Stride length", "m", 2),
+    ("step_length_m", "Step length", "m", 2),
+    ("step_width_m", "Step width", "m", 3),
+    ("stance_percent", "Stance", "% cycle", 1),
+    ("swing_percent", "Swing", "% cycle", 1),
+    ("double_support_percent", "Double support", "% cycle", 1),
+)
 
 
 def _fmt(v) -> str:
+    if isinstance(v, bool):
+        return "yes" if v else "no"
     if isinstance(v, float):
         return f"{v:.4g}"
     if isinstance(v, (list, tuple)) and all(isinstance(x, (int, float)) for x in v):
@@ -25,18 +66,200 @@ def _fmt(v) -> str:
     return html.escape(str(v))
 
 
-def _table(rows: Sequence[Sequence], header: Sequence[str] | None = None) -> str:
+def _table(rows: Sequence[Sequence], header: Sequence[str] | None = None, *, raw: bool = False) -> str:
     out = ["<table>"]
     if header:
         out.append("<tr>" + "".join(f"<th>{html.escape(str(h))}</th>" for h in header) + "</tr>")
     for r in rows:
-        out.append("<tr>" + "".join(f"<td>{_fmt(c)}</td>" for c in r) + "</tr>")
+        cells = []
+        for c in r:
+            if raw and isinstance(c, str):
+                cells.append(f"<td>{c}</td>")
+            elif isinstance(c, (int, float)) and not isinstance(c, bool):
+                cells.append(f"<td class='n'>{_fmt(c)}</td>")
+            else:
+                cells.append(f"<td>{_fmt(c)}</td>")
+        out.append("<tr>" + "".join(cells) + "</tr>")
     out.append("</table>")
     return "\n".join(out)
 
 
-def write_report(path, *, title: str, summary: Mapping, figures: Sequence[str | os.PathLike] = (), tables: Mapping[str, tuple] | None = None) -> Path:
-    """Write ``report.html``: a header, the summary as tables, extra tables and the figures.
+def _figure(path) -> str:
+    """A figure file as inline HTML: SVG text inline, PNG as a base64 ``<img>``."""
+    p = Path(path)
+    cap = html.escape(p.stem.replace("_", " "))
+    if p.suffix.lower() == ".svg":
+        svg = p.read_text(encoding="utf-8")
+        svg = svg[svg.find("<svg"):]
+        return f"<figure id='fig-{html.escape(p.stem)}'>{svg}</figure>"
+    data = base64.b64encode(p.read_bytes()).decode("ascii")
+    return f"<h3>{cap}</h3><img alt='{html.escape(p.name)}' src='data:image/png;base64,{data}'>"
+
+
+def _pm(m, sd, nd) -> str:
+    if m is None:
+        return "–"
+    return f"{m:.{nd}f}" + (f" ± {sd:.{nd}f}" if sd is not None else "")
+
+
+def plain_warnings(summary: Mapping) -> list:
+    """What a reader should know about a run, in plain words (from ``summary.json`` content).
+
+    Parameters
+    ----------
+    summary : mapping
+        A run's summary (see the README's ``summary.json`` table).
+
+    Returns
+    -------
+    list of str
+    """
+    w = []
+    m = summary.get("model") or {}
+    if m.get("mass_source"):
+        w.append(f"The file gives no subject mass: {m.get('mass_kg', 0):.1f} kg was taken from the force plates. Forces and moments scale with it.")
+    elif m.get("mass_unknown"):
+        w.append("The file gives no subject mass and there are no plates: the model's default mass is used, so every force and moment "
+                 "is only as right as that guess (pass --mass).")
+    ik = summary.get("ik") or {}
+    if ik.get("trunk_held_upright"):
+        w.append("No marker sees the trunk: it is held upright in space, not measured.")
+    if ik.get("n_unsupported_frames"):
+        w.append(f"{ik['n_unsupported_frames']} frames bridge marker gaps (pose interpolated there, left out of the residuals).")
+    rms = summary.get("marker_rms_m")
+    if isinstance(rms, (int, float)) and rms > 0.02:
+        w.append(f"Mean marker error is {100 * rms:.1f} cm: the model fits the markers poorly (labels, marker set or calibration).")
+    cyc = summary.get("cycles") or {}
+    n = cyc.get("n_cycles") or {}
+    if n and min(n.get("L", 0), n.get("R", 0)) == 0:
+        miss = [s for s in ("L", "R") if not n.get(s)]
+        w.append(f"No complete stride on the {' and '.join({'L': 'left', 'R': 'right'}[s] for s in miss)} side: its gait-cycle curves and "
+                 "spatio-temporal parameters are missing.")
+    if summary.get("grf") is None:
+        w.append("No force plates (or --grf estimated): ground reaction forces are estimated from the kinematics only and cannot be checked.")
+    return w
+
+
+def _headline(summary: Mapping, results, title: str) -> str:
+    src = Path(str(summary.get("source", "trial"))).name
+    m = summary.get("model") or {}
+    subj = None
+    if results is not None and getattr(results.trial, "subject", None) is not None:
+        subj = results.trial.subject
+    parts = [f"<span><b>Trial</b> {html.escape(src)}</span>"]
+    who = []
+    if subj is not None and subj.name:
+        who.append(html.escape(str(subj.name)))
+    mass = m.get("mass_kg") or (subj.mass_kg if subj is not None else None)
+    height = m.get("height_m") or (subj.height_m if subj is not None else None)
+    if mass:
+        who.append(f"{mass:.1f} kg")
+    if height:
+        who.append(f"{height:.2f} m")
+    parts.append(f"<span><b>Subject</b> {', '.join(who) or 'unknown'}</span>")
+    model = html.escape(str(m.get("model", "?")))
+    if m.get("calibrated"):
+        model += f" (calibrated on {html.escape(Path(str(m.get('calibration_source', 'the trial'))).name)})"
+    parts.append(f"<span><b>Model</b> {model}</span>")
+    nf = summary.get("n_frames")
+    tr = (summary.get("ik") or {}).get("time_range_s")
+    if nf:
+        parts.append(f"<span><b>Frames</b> {nf}" + (f" ({tr[0]:.2f}–{tr[1]:.2f} s)" if tr else "") + "</span>")
+    parts.append("<span><a class='replay' href='replay.html'>Open the 3D replay ▸</a></span>")
+    out = [f"<h1>{html.escape(title)}</h1>", "<div class='headline'>" + "".join(parts) + "</div>"]
+    w = plain_warnings(summary)
+    if w:
+        out.append("<div class='warn'><b>Read this first</b><ul>" + "".join(f"<li>{html.escape(x)}</li>" for x in w) + "</ul></div>")
+    else:
+        out.append("<div class='ok'>No warnings: markers fit well, plates and events agree within the documented limits.</div>")
+    return "\n".join(out)
+
+
+def _spatiotemporal_table(st: Mapping | None) -> str:
+    if not st:
+        return "<p>No spatio-temporal parameters (no complete stride detected).</p>"
+    n = st.get("n_strides", {})
+    rows = []
+    for key, label, unit, nd in _ST_ROWS:
+        rows.append((f"{label} ({unit})", _pm(st["L"].get(key), st["L"].get(f"{key}_sd"), nd), _pm(st["R"].get(key), st["R"].get(f"{key}_sd"), nd),
+                     _pm(st["overall"].get(key), None, nd)))
+    head = ("parameter", f"left (n={n.get('L', 0)})", f"right (n={n.get('R', 0)})", "overall")
+    return "<table id='spatiotemporal'>" + _table(rows, head)[len("<table>"):]
+
+
+def _events_table(ev: Mapping | None) -> str:
+    if not ev:
+        return ""
+    rows = []
+    for pair, kinds in (ev.get("comparison") or {}).items():
+        for kind, d in kinds.items():
+            med = d.get("median_abs_dt_s")
+            mx = d.get("max_abs_dt_s")
+            mean = d.get("mean_dt_s")
+            rows.append((pair, kind.replace("_", " "), f"{d.get('n_matched', 0)} / {d.get('n_reference', 0)}",
+                         "–" if med is None else f"{1000 * med:.0f}", "–" if mx is None else f"{1000 * mx:.0f}",
+                         "–" if mean is None else f"{1000 * mean:+.0f}"))
+    counts = ", ".join(f"{s}: {v.get('n', 0)}" for s, v in (ev.get("by_source") or {}).items())
+    out = [f"<p>Events per source: {html.escape(counts)}. Cycles are cut at {html.escape(str(ev.get('used_from', '')))}.</p>"]
+    if rows:
+        out.append(_table(rows, ("sources", "event", "paired", "median |Δt| (ms)", "max |Δt| (ms)", "mean Δt (ms)")))
+    return "\n".join(out)
+
+
+def _quality(summary: Mapping, results) -> str:
+    out = []
+    rms, mx = summary.get("marker_rms_m"), summary.get("marker_max_m")
+    if rms is not None:
+        out.append(f"<p>Marker fit: mean RMS error <b>{100 * rms:.2f} cm</b>, largest single error {100 * (mx or 0):.2f} cm "
+                   f"(OpenSim's guidance for IK: RMS below 2 cm, maximum below 4 cm).</p>")
+    res = summary.get("residuals") or {}
+    rows = []
+    limits = {}
+    if results is not None:
+        for k, jl in (("estimated", results.id_estimated), ("measured", results.id_measured)):
+            h = ((jl.info.get("residuals") or {}).get("hicks2015") if jl is not None else None) or {}
+            if h.get("force_limit_n"):
+                limits[k] = (h["force_limit_n"], h["moment_limit_nm"])
+    for k, label in (("estimated", "estimated GRF"), ("measured", "measured GRF (frames with every foot on a plate)"),
+                     ("estimated_on_measured_frames", "estimated GRF, same frames")):
+        r = res.get(k)
+        if not r or r.get("force_rms_n") is None:
+            continue
+        lim = limits.get("measured" if k == "measured" else "estimated") or limits.get("estimated") or limits.get("measured")
+        cells = [label, r.get("n_frames")]
+        for key, li in (("force_rms_n", 0), ("force_peak_n", 0), ("moment_rms_nm", 1), ("moment_peak_nm", 1)):
+            v = r[key]
+            if lim:
+                ok = v <= lim[li]
+                cells.append(f"{v:.1f} <span class='{'pass' if ok else 'fail'}'>{'pass' if ok else 'fail'}</span>")
+            else:
+                cells.append(f"{v:.1f}")
+        rows.append(cells)
+    if rows:
+        lim = limits.get("estimated") or limits.get("measured")
+        txt = (f" Limits: force {lim[0]:.1f} N (5 % of the peak external force), moment {lim[1]:.1f} N·m (1 % of CoM height × peak external force)."
+               if lim else "")
+        out.append("<p>Pelvis residuals (the external load the model needs but the GRF do not supply) against Hicks et al. (2015)." + txt + "</p>")
+        out.append(_table(rows, ("loads", "frames", "force RMS (N)", "force peak (N)", "moment RMS (N·m)", "moment peak (N·m)"), raw=True))
+    g = summary.get("grf")
+    if g:
+        grows = []
+        for side in ("l", "r"):
+            if side not in g:
+                continue
+            for ax, name in (("z", "vertical"), ("x", "anteroposterior"), ("y", "mediolateral")):
+                d = g[side].get(ax) or {}
+                grows.append(({"l": "left", "r": "right"}[side], name, d.get("rmse_n"), None if d.get("rmse_bw") is None else 100 * d["rmse_bw"], d.get("r")))
+        out.append("<p>Estimated vs measured GRF while the measured foot is loaded:</p>")
+        out.append(_table([[a, b, "–" if c is None else f"{c:.1f}", "–" if d is None else f"{d:.1f}", "–" if e is None else f"{e:.3f}"] for a, b, c, d, e in grows],
+                          ("foot", "component", "RMSE (N)", "RMSE (%BW)", "Pearson r")))
+    return "\n".join(out)
+
+
+def write_report(path, *, title: str, summary: Mapping, figures: Sequence[str | os.PathLike] = (), tables: Mapping[str, tuple] | None = None,
+                 results=None, gait=None) -> Path:
+    """Write ``report.html``: headline, spatio-temporal table, gait-cycle plots, GRF, events, data quality,
+    figures over time, and the raw summary collapsed at the end.
 
     Parameters
     ----------
@@ -44,42 +267,71 @@ def write_report(path, *, title: str, summary: Mapping, figures: Sequence[str | 
         Output HTML file.
     title : str
     summary : mapping
-        The run's ``summary.json`` content; top-level scalars go in one table, nested mappings in
-        their own tables.
+        The run's ``summary.json`` content (with the ``spatiotemporal``, ``events`` and ``cycles`` blocks of
+        :mod:`gaitopt.gait` when the run has them).
     figures : sequence of path-like
-        PNG files, embedded as base64 so the page is self-contained.
+        ``.svg`` files (inlined; ``cycles_*`` ones go with the gait-cycle sections) or ``.png`` files
+        (embedded as base64).
     tables : mapping, optional
-        ``caption -> (header, rows)`` extra tables.
+        ``caption -> (header, rows)`` extra tables (e.g. the demo's accuracy against the truth).
+    results : gaitopt.pipeline.Results, optional
+        For the subject and the residual limits.
+    gait : gaitopt.gait.GaitAnalysis, optional
+        For the key cycle plot next to the spatio-temporal table.
 
     Returns
     -------
     pathlib.Path
     """
-    parts = [
-        "<!DOCTYPE html><html><head><meta charset='utf-8'>",
-        f"<title>{html.escape(title)}</title>",
-        "<style>body{font-family:sans-serif;margin:2em;max-width:1400px;color:#222}"
-        "table{border-collapse:collapse;margin:0.5em 0 1.5em}td,th{border:1px solid #bbb;padding:3px 8px;font-size:13px;vertical-align:top}"
-        "th{background:#eee}img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}h2{border-bottom:1px solid #ccc}</style>",
-        "</head><body>",
-        f"<h1>{html.escape(title)}</h1>",
-    ]
-    scalars = [(k, v) for k, v in summary.items() if not isinstance(v, dict)]
-    nested = [(k, v) for k, v in summary.items() if isinstance(v, dict)]
-    parts.append("<h2>Summary</h2>")
+    figs = {Path(f).stem: Path(f) for f in figures}
+    parts = ["<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
+             "<meta name='viewport' content='width=device-width,initial-scale=1'>",
+             f"<title>{html.escape(title)}</title>", f"<style>{_CSS}</style>", "</head><body>",
+             _headline(summary, results, title)]
+    st = summary.get("spatiotemporal")
+    key = ""
+    if gait is not None:
+        from gaitopt.plots import cycles_svg
+
+        fo = {s: (st or {}).get(s, {}).get("stance_percent") for s in ("L", "R")}
+        key = cycles_svg(gait.cycles, (("knee_angle", "knee flexion (deg)"), ("hip_flexion", "hip flexion (deg)"),
+                                       ("ankle_angle", "ankle dorsiflexion (deg)"), ("grf_vertical", "vertical GRF (%BW)")),
+                         title="Key curves over the gait cycle", ncols=2, foot_off=fo)
+    parts.append("<div class='top'><div><h2 style='margin-top:0.3em'>Spatio-temporal parameters</h2>" + _spatiotemporal_table(st)
+                 + "<p style='font-size:12px;color:#555'>Mean ± SD over complete strides (foot strike to foot strike of one side).</p></div>"
+                 + (f"<div id='key-cycles'>{key}</div>" if key else "") + "</div>")
+    for stem, heading in (("cycles_kinematics", "Kinematics over the gait cycle"), ("cycles_kinetics", "Kinetics over the gait cycle"),
+                          ("cycles_grf", "Ground reaction forces: estimated vs measured")):
+        if stem in figs:
+            parts.append(f"<h2>{heading}</h2>" + _figure(figs.pop(stem)))
+            if stem == "cycles_grf" and "grf" in figs:
+                parts.append(_figure(figs.pop("grf")))
+    cyc = summary.get("cycles")
+    if cyc:
+        parts.append(f"<p style='font-size:12px;color:#555'>Strides: left {cyc['n_cycles'].get('L', 0)}, right {cyc['n_cycles'].get('R', 0)}; "
+                     f"left out as partial: left {cyc['n_partial'].get('L', 0)}, right {cyc['n_partial'].get('R', 0)} "
+                     "(trial ends, or a stride with an undetected event). Every cycle is 101 points (0–100 %).</p>")
+    if summary.get("events"):
+        parts.append("<h2>Gait events</h2>" + _events_table(summary["events"]))
+    parts.append("<h2>Data quality</h2>" + _quality(summary, results))
+    if "marker_errors" in figs:
+        parts.append(_figure(figs.pop("marker_errors")))
+    if "residuals" in figs:
+        parts.append(_figure(figs.pop("residuals")))
+    for caption, (header, rows) in (tables or {}).items():
+        parts.append(f"<h2>{html.escape(caption)}</h2>")
+        parts.append(_table(rows, header))
+    if figs:
+        parts.append("<h2>Over time</h2>")
+        for f in figs.values():
+            parts.append(_figure(f))
+    scalars = [(k, v) for k, v in summary.items() if not isinstance(v, (dict, list))]
+    nested = [(k, v) for k, v in summary.items() if isinstance(v, dict) and k not in ("events", "cycles")]
+    parts.append("<details id='raw-summary'><summary>All numbers (summary.json)</summary>")
     parts.append(_table(scalars, ("quantity", "value")))
     for k, v in nested:
         parts.append(f"<h3>{html.escape(str(k))}</h3>")
         parts.append(_table([(kk, vv) for kk, vv in v.items()], ("key", "value")))
-    for caption, (header, rows) in (tables or {}).items():
-        parts.append(f"<h2>{html.escape(caption)}</h2>")
-        parts.append(_table(rows, header))
-    if figures:
-        parts.append("<h2>Figures</h2>")
-    for fig in figures:
-        data = base64.b64encode(Path(fig).read_bytes()).decode("ascii")
-        parts.append(f"<h3>{html.escape(Path(fig).stem.replace('_', ' '))}</h3>")
-        parts.append(f"<img alt='{html.escape(Path(fig).name)}' src='data:image/png;base64,{data}'>")
-    parts.append("<h2>Raw summary.json</h2><pre>" + html.escape(json.dumps(summary, indent=1, default=str)) + "</pre>")
+    parts.append("<pre>" + html.escape(json.dumps(summary, indent=1, default=str)) + "</pre></details>")
     parts.append("</body></html>")
     return atomic_write_text(path, "\n".join(parts), create_parents=True)

@@ -71,8 +71,8 @@ def test_demo_end_to_end(tmp_path, capsys):
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out), "--quiet"]) == 0
     for name in ("ik.mot", "marker_errors.sto", "grf_estimated.mot", "grf_estimated.xml", "id_estimated_grf.sto",
-                 "id_measured_grf.sto", "summary.json", "report.html", "replay.html", "joint_angles.png", "grf.png",
-                 "joint_moments.png", "residuals.png", "marker_errors.png"):
+                 "id_measured_grf.sto", "summary.json", "report.html", "replay.html", "joint_angles.svg", "grf.svg",
+                 "joint_moments.svg", "residuals.svg", "marker_errors.svg"):
         assert (out / name).is_file(), name
     s = json.loads((out / "summary.json").read_text())
     for key in ("n_frames", "marker_rms_m", "marker_max_m", "grf", "residuals", "timings_s", "stages_run", "demo_accuracy"):
@@ -116,8 +116,8 @@ def test_run_fails_cleanly_on_missing_file(tmp_path, capsys):
 
 
 DOCUMENTED_FILES = ("ik.mot", "marker_errors.sto", "grf_estimated.mot", "grf_estimated.xml", "id_estimated_grf.sto",
-                    "id_measured_grf.sto", "summary.json", "report.html", "joint_angles.png", "grf.png", "joint_moments.png",
-                    "residuals.png", "marker_errors.png")
+                    "id_measured_grf.sto", "summary.json", "report.html", "joint_angles.svg", "grf.svg", "joint_moments.png",
+                    "residuals.svg", "marker_errors.svg", "cycles.csv", "spatiotemporal.csv", "events.csv")
 
 
 def _check_run_outputs(out, model_coords):

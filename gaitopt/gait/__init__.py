@@ -1,0 +1,127 @@
+"""Gait analysis: events, gait cycles and spatio-temporal parameters (a layer above grf/dynamics, below pipeline).
+
+``analyse_gait`` runs the three steps on one trial's stage results:
+
+1. :mod:`gaitopt.gait.events`: foot strikes and foot offs per side from the plates, the GRF estimate, the
+   kinematics (Zeni et al. 2008) and the file's own events, compared with each other;
+2. :mod:`gaitopt.gait.cycles`: every series cut into strides and normalised to 101 points;
+3. :mod:`gaitopt.gait.spatiotemporal`: cadence, speed, stride/step length, step width, stance/swing/double support.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gaitopt.gait.cycles import N_POINTS, GaitCycles, cut_cycles, stride_bounds
+from gaitopt.gait.events import (
+    SOURCES, GaitEvent, GaitEvents, compare_events, detect_events, estimated_events, file_events, kinematic_events, plate_events,
+    threshold_crossings,
+)
+from gaitopt.gait.spatiotemporal import PARAMETERS, spatiotemporal_csv, spatiotemporal_parameters
+
+__all__ = [
+    "GaitAnalysis", "analyse_gait", "write_gait_outputs", "GaitEvent", "GaitEvents", "GaitCycles", "detect_events", "plate_events",
+    "estimated_events", "kinematic_events", "file_events", "compare_events", "threshold_crossings", "cut_cycles", "stride_bounds",
+    "spatiotemporal_parameters", "spatiotemporal_csv", "N_POINTS", "SOURCES", "PARAMETERS",
+]
+
+
+@dataclass(frozen=True)
+class GaitAnalysis:
+    """Events, cycles and spatio-temporal parameters of one trial.
+
+    Attributes
+    ----------
+    events : GaitEvents
+    cycles : GaitCycles
+    spatiotemporal : dict
+        See :func:`gaitopt.gait.spatiotemporal.spatiotemporal_parameters`.
+    """
+
+    events: GaitEvents
+    cycles: GaitCycles
+    spatiotemporal: dict
+
+    def summary(self) -> dict:
+        """The ``events``, ``spatiotemporal`` and ``cycles`` blocks of ``summary.json`` (JSON-ready)."""
+        ev = self.events
+        return {
+            "events": {
+                "used": [e.as_dict() for e in ev.used],
+                "used_from": ev.info.get("used"),
+                "by_source": {s: {"n": len(v), "events": [e.as_dict() for e in v]} for s, v in ev.by_source.items()},
+                "comparison": ev.comparison(),
+                "methods": {k: v for k, v in ev.info.items() if k != "used"},
+            },
+            "spatiotemporal": self.spatiotemporal,
+            "cycles": {
+                "n_cycles": {s: self.cycles.n_cycles(s) for s in ("L", "R")},
+                "n_partial": dict(self.cycles.n_partial),
+                "partial_strides": self.cycles.info.get("partial_strides"),
+                "n_points": N_POINTS,
+                "variables": {v: self.cycles.units[v] for v in self.cycles.variables},
+                "kinetics": self.cycles.info.get("kinetics"),
+            },
+        }
+
+
+def analyse_gait(trial, model, kinematics, *, grf_estimated=None, grf_measured=None, id_estimated=None) -> GaitAnalysis:
+    """Events, cycles and spatio-temporal parameters from a run's stage results.
+
+    Parameters
+    ----------
+    trial : gaitopt.io.trial.Trial
+    model : gaitopt.model.model.Model
+    kinematics : gaitopt.kinematics.types.Kinematics
+    grf_estimated, grf_measured : gaitopt.grf.types.ContactLoads, optional
+        At the kinematics times.
+    id_estimated : gaitopt.dynamics.types.JointLoads, optional
+
+    Returns
+    -------
+    GaitAnalysis
+    """
+    ev = detect_events(trial, model, kinematics, estimated=grf_estimated, measured=grf_measured)
+    plates = {}
+    for e in ev.by_source.get("plates", ()):
+        plates.setdefault((e.side, e.kind), []).append(e.time_s)
+    cyc = cut_cycles(ev.used, kinematics=kinematics, model=model, grf_estimated=grf_estimated, grf_measured=grf_measured,
+                     id_estimated=id_estimated, plate_event_times=plates)
+    st = spatiotemporal_parameters(ev.used, cyc.strides, model=model, kinematics=kinematics)
+    return GaitAnalysis(events=ev, cycles=cyc, spatiotemporal=st)
+
+
+def write_gait_outputs(out_dir, results) -> tuple:
+    """Run :func:`analyse_gait` on a pipeline run and write ``cycles.csv``, ``spatiotemporal.csv`` and ``events.csv``.
+
+    Parameters
+    ----------
+    out_dir : path-like
+        Folder being written (the pipeline's temporary output folder).
+    results : object
+        With ``trial``, ``model``, ``kinematics``, ``grf_estimated``, ``grf_measured``, ``id_estimated``
+        (a :class:`gaitopt.pipeline.Results`).
+
+    Returns
+    -------
+    analysis : GaitAnalysis
+    summary_blocks : dict
+        ``events``, ``spatiotemporal``, ``cycles`` for ``summary.json``.
+    """
+    from gaitopt.io._files import atomic_write_text
+
+    r = results
+    ga = analyse_gait(r.trial, r.model, r.kinematics, grf_estimated=r.grf_estimated, grf_measured=r.grf_measured,
+                      id_estimated=r.id_estimated)
+    out = Path(out_dir)
+    atomic_write_text(out / "cycles.csv", ga.cycles.to_csv())
+    atomic_write_text(out / "spatiotemporal.csv", spatiotemporal_csv(ga.spatiotemporal))
+    rows = ["time_s,side,kind,source,used"]
+    used = {(e.time_s, e.side, e.kind, e.source) for e in ga.events.used}
+    for src, evs in ga.events.by_source.items():
+        rows += [f"{e.time_s:.4f},{e.side},{e.kind},{src},{int((e.time_s, e.side, e.kind, e.source) in used)}" for e in evs]
+    atomic_write_text(out / "events.csv", "\n".join(rows) + "\n")
+    return ga, ga.summary()

@@ -1,0 +1,513 @@
+"""Gait events (foot strike, foot off per side) from four independent sources.
+
+Sources
+-------
+``plates``
+    Measured force plates where a foot is on one: the vertical force of the plates assigned to that
+    foot (:func:`gaitopt.grf.assign_plates_to_feet`), at the plates' native rate, crossing a threshold
+    (20 N by default, the usual force-plate practice), the crossing time linearly interpolated between
+    samples.  Only contacts that start (or end) on a plate give an event: a foot standing beside the
+    plates, or a contact cut by the trial's ends, gives none.
+``estimated``
+    The estimated contact forces (:func:`gaitopt.grf.estimate_grf`) everywhere.  Their vertical force
+    is built from kinematics that are low-passed (6 Hz by default), so its onset and its end are smeared
+    over tens of milliseconds, and the threshold crossing of the estimate alone is late at foot strike
+    and early at foot off (22-28 ms median on the shared trials with 20 N).  The estimate says *which*
+    contact it is (it brackets each stance); the instant is refined with the foot's own kinematics
+    inside that bracket (see :func:`estimated_events`).
+``kinematics``
+    Zeni et al. (2008): foot strike at the most anterior position of the heel relative to the pelvis
+    along the walking direction, foot off at the most posterior position of the toe.  Heel and toe are
+    the foot's rearmost and foremost sole contact points (``model.contacts``), the pelvis its origin,
+    all from the fitted coordinates: it works with any marker set.
+``c3d``
+    The events the capture software stored in the file's EVENT section (``Trial.events``), when present.
+
+:func:`compare_events` pairs the events of two sources (same side and kind, nearest in time) and gives
+the timing differences; :func:`detect_events` runs every source available and chooses the events the
+gait cycles are cut at (plates where they have them, the estimate elsewhere).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal, Sequence
+
+import numpy as np
+
+__all__ = [
+    "GaitEvent", "GaitEvents", "detect_events", "plate_events", "estimated_events", "kinematic_events", "file_events",
+    "threshold_crossings", "compare_events", "SOURCES",
+]
+
+SOURCES = ("plates", "estimated", "kinematics", "c3d")
+"""Event sources, in order of trust for timing (plates measure the contact itself)."""
+
+FORCE_THRESHOLD_N = 20.0
+"""Vertical force above which a foot is loaded, N (common force-plate practice, e.g. 10-20 N)."""
+
+MATCH_WINDOW_S = 0.15
+"""Largest time between two events of different sources paired as the same event, s (about half a
+double-support phase at a slow walk; any physiological stance or swing is longer)."""
+
+
+@dataclass(frozen=True)
+class GaitEvent:
+    """One gait event.
+
+    Attributes
+    ----------
+    time_s : float
+        s, on the trial's time axis.
+    side : {"L", "R"}
+    kind : {"foot_strike", "foot_off"}
+    source : {"plates", "estimated", "kinematics", "c3d"}
+        Where the event comes from (see the module docstring).
+    """
+
+    time_s: float
+    side: Literal["L", "R"]
+    kind: Literal["foot_strike", "foot_off"]
+    source: str
+
+    def __post_init__(self):
+        if self.side not in ("L", "R"):
+            raise ValueError(f"GaitEvent.side must be 'L' or 'R', got {self.side!r}")
+        if self.kind not in ("foot_strike", "foot_off"):
+            raise ValueError(f"GaitEvent.kind must be 'foot_strike' or 'foot_off', got {self.kind!r}")
+        if self.source not in SOURCES:
+            raise ValueError(f"GaitEvent.source must be one of {SOURCES}, got {self.source!r}")
+
+    def as_dict(self) -> dict:
+        """``{"time_s", "side", "kind", "source"}`` (JSON-ready)."""
+        return {"time_s": float(self.time_s), "side": self.side, "kind": self.kind, "source": self.source}
+
+
+@dataclass(frozen=True)
+class GaitEvents:
+    """The events of every source of one trial, and those the gait cycles are cut at.
+
+    Attributes
+    ----------
+    by_source : dict
+        ``source -> tuple of GaitEvent`` sorted by time, for each source that ran (a source with no
+        usable data is absent; one that ran and found nothing maps to an empty tuple).
+    used : tuple of GaitEvent
+        The events the cycles are cut at: plate events where the foot was on a plate, estimated events
+        elsewhere (kinematic events when there is no estimate), each keeping its own ``source``.
+    time_range_s : tuple of float
+        First and last time of the kinematics the events were detected on, s.
+    info : dict
+        Per source: thresholds and how the instants were found.
+    """
+
+    by_source: dict
+    used: tuple
+    time_range_s: tuple
+    info: dict = field(default_factory=dict)
+
+    def select(self, *, source: str | None = None, side: str | None = None, kind: str | None = None) -> list:
+        """Events of ``source`` (default: the ``used`` events), optionally one side / kind, sorted by time."""
+        evs = self.used if source is None else self.by_source.get(source, ())
+        return [e for e in evs if (side is None or e.side == side.upper()) and (kind is None or e.kind == kind)]
+
+    def comparison(self, *, window_s: float = MATCH_WINDOW_S) -> dict:
+        """Timing differences of every pair of sources (see :func:`compare_events`).
+
+        Returns
+        -------
+        dict
+            ``"<source> vs <reference>" -> {kind: {...}}`` with the reference the more trusted source
+            (order of :data:`SOURCES`).
+        """
+        out = {}
+        have = [s for s in SOURCES if s in self.by_source]
+        for i, ref in enumerate(have):
+            for src in have[i + 1:]:
+                out[f"{src} vs {ref}"] = compare_events(self.by_source[src], self.by_source[ref], window_s=window_s)
+        return out
+
+
+# ----------------------------------------------------------------------------------------- helpers
+def threshold_crossings(times: np.ndarray, x: np.ndarray, threshold: float) -> tuple[np.ndarray, np.ndarray]:
+    """Upward and downward crossings of ``threshold`` by a sampled signal, linearly interpolated.
+
+    Parameters
+    ----------
+    times : ndarray, shape (N,)
+        s, increasing.
+    x : ndarray, shape (N,)
+        The signal (NaN counts as below the threshold).
+    threshold : float
+
+    Returns
+    -------
+    up, down : ndarray of float
+        Crossing times, s.  A signal already above the threshold at the first sample has no crossing
+        there (the contact started before the record), likewise at the last sample.
+    """
+    times = np.asarray(times, float)
+    x = np.nan_to_num(np.asarray(x, float), nan=-np.inf)
+    above = x > threshold
+    d = np.diff(above.astype(int))
+
+    def at(i):  # crossing between samples i and i+1
+        x0, x1 = x[i], x[i + 1]
+        if not (np.isfinite(x0) and np.isfinite(x1)) or x1 == x0:
+            return float(times[i + 1] if x1 > threshold else times[i])
+        a = (threshold - x0) / (x1 - x0)
+        return float(times[i] + np.clip(a, 0.0, 1.0) * (times[i + 1] - times[i]))
+
+    up = np.array([at(i) for i in np.flatnonzero(d == 1)])
+    down = np.array([at(i) for i in np.flatnonzero(d == -1)])
+    return up, down
+
+
+def _sorted(evs) -> tuple:
+    return tuple(sorted(evs, key=lambda e: (e.time_s, e.side, e.kind)))
+
+
+def file_events(trial, *, time_range_s: tuple | None = None) -> tuple:
+    """The events stored in the trial file (C3D EVENT section), as :class:`GaitEvent` with source ``c3d``.
+
+    Parameters
+    ----------
+    trial : gaitopt.io.trial.Trial
+    time_range_s : (float, float), optional
+        Keep only events inside this interval, s.
+
+    Returns
+    -------
+    tuple of GaitEvent
+    """
+    lo, hi = time_range_s if time_range_s is not None else (-np.inf, np.inf)
+    return _sorted(GaitEvent(float(e.time_s), e.side, e.kind, "c3d") for e in trial.events if lo <= e.time_s <= hi)
+
+
+def _plate_polygon_contains(corners_W: np.ndarray, p_xy: np.ndarray, margin: float = 0.0) -> bool:
+    """Whether a horizontal point lies on a plate (its corners' convex quadrilateral, grown by ``margin``)."""
+    c = np.asarray(corners_W, float)[:, :2]
+    if not np.isfinite(c).all():
+        return True  # corners unknown (OpenSim files, virtual plates): trust the assignment
+    centre = c.mean(axis=0)
+    c = centre + (c - centre) * (1.0 + margin / max(np.linalg.norm(c - centre, axis=1).min(), 1e-9))
+    order = np.argsort(np.arctan2(c[:, 1] - centre[1], c[:, 0] - centre[0]))
+    c = c[order]
+    cross = [np.cross(c[(k + 1) % 4] - c[k], p_xy - c[k]) for k in range(4)]
+    return bool(all(v >= 0 for v in cross) or all(v <= 0 for v in cross))
+
+
+def plate_events(trial, measured, model, q: np.ndarray, times: np.ndarray, *, threshold_n: float = FORCE_THRESHOLD_N) -> tuple:
+    """Foot strikes and foot offs from the force plates, where a foot is on one.
+
+    Per foot, the vertical forces of the plates assigned to it (``measured.info["assignment"]``) are
+    summed at the plates' native rate; the foot strikes at an upward crossing of ``threshold_n``, leaves
+    at a downward one (linear interpolation between samples).  An event is kept only when the foot's sole
+    centre lies on an assigned plate at that instant (a foot landing beside a plate and rolling onto it is
+    not a foot strike).
+
+    Parameters
+    ----------
+    trial : gaitopt.io.trial.Trial
+        With force plates.
+    measured : gaitopt.grf.types.ContactLoads
+        The plates assigned to the feet (its ``info["assignment"]``).
+    model : gaitopt.model.model.Model
+    q : ndarray, shape (T, nq)
+        Coordinates at ``times``.
+    times : ndarray, shape (T,), s
+    threshold_n : float
+        N (default 20).
+
+    Returns
+    -------
+    tuple of GaitEvent
+        Source ``plates``.
+    """
+    plates = {p.index: p for p in trial.forceplates}
+    assignment = measured.info.get("assignment", []) if measured is not None else []
+    if not plates or not assignment:
+        return ()
+    ref = next(iter(plates.values()))
+    tn = np.asarray(ref.times, float)
+    feet = model.contact_positions(np.atleast_2d(q))
+    out = []
+    for side in measured.sides:
+        recs = [a for a in assignment if a["side"] == side and a["plate"] in plates]
+        if not recs:
+            continue
+        fz = np.zeros(len(tn))
+        used = []
+        for a in recs:
+            p = plates[a["plate"]]
+            f = np.nan_to_num(np.asarray(p.f_W[:, 2], float))
+            if len(p.times) != len(tn) or not np.allclose(p.times, tn):
+                f = np.interp(tn, p.times, f)
+            # The assigned interval, widened by two kinematics frames so its native-rate edges are inside.
+            pad = 2.0 * float(np.median(np.diff(times))) if len(times) > 1 else 0.0
+            win = (tn >= a["t0"] - pad) & (tn <= a["t1"] + pad)
+            fz = fz + np.where(win, f, 0.0)
+            used.append(p)
+        up, down = threshold_crossings(tn, fz, threshold_n)
+        c = feet[side]
+        for kind, ts in (("foot_strike", up), ("foot_off", down)):
+            for t in ts:
+                k = int(np.clip(np.searchsorted(times, t), 0, len(times) - 1))
+                centre = c[k, :, :2].mean(axis=0)
+                if any(_plate_polygon_contains(p.corners_W, centre, margin=0.02) for p in used):
+                    out.append(GaitEvent(float(t), side.upper(), kind, "plates"))
+    return _sorted(out)
+
+
+ESTIMATE_PEAK_FRACTION = 0.10
+"""Fraction of each stance's peak estimated vertical force at which the estimate's stance begins and ends.
+
+The estimate is computed from low-passed kinematics and a contact detection with hysteresis, so its
+vertical force rises and falls over tens of milliseconds more than the plates' (a 20 N threshold on it is
+22-28 ms early at foot strike on the Plug-in Gait trials).  Its shape, not its absolute level, carries the
+timing: a threshold relative to the stance's own peak is independent of body weight and ignores the
+smeared tail.  0.10 is a round value; ``studies/gait_events_study.py`` tabulates 0.05 / 0.10 / 0.20 and the
+20 N threshold on every shared trial and the synthetic one."""
+
+
+def estimated_events(estimated, *, peak_fraction: float = ESTIMATE_PEAK_FRACTION, min_threshold_n: float = FORCE_THRESHOLD_N) -> tuple:
+    """Foot strikes and foot offs from the estimated per-foot vertical force.
+
+    Each stance is first bracketed by the ``min_threshold_n`` crossings of the estimate; inside the
+    bracket (widened by 0.2 s on the side of the event) the event is the crossing of ``peak_fraction``
+    times that stance's peak vertical force (never below ``min_threshold_n``), linearly interpolated.
+
+    Parameters
+    ----------
+    estimated : gaitopt.grf.types.ContactLoads
+        Estimated loads, ``f_W`` (T, F, 3) N.
+    peak_fraction : float
+        Fraction of the stance peak, in (0, 1) (default :data:`ESTIMATE_PEAK_FRACTION`).
+    min_threshold_n : float
+        N (default 20).
+
+    Returns
+    -------
+    tuple of GaitEvent
+        Source ``estimated``.
+    """
+    if not 0.0 < peak_fraction < 1.0:
+        raise ValueError(f"peak_fraction must lie in (0, 1), got {peak_fraction}")
+    t = np.asarray(estimated.times, float)
+    out = []
+    for j, side in enumerate(estimated.sides):
+        fz = np.nan_to_num(np.asarray(estimated.f_W[:, j, 2], float))
+        up, down = threshold_crossings(t, fz, min_threshold_n)
+        loaded = fz > min_threshold_n
+        # Stance brackets: (start, end) with None where the stance runs past the trial's ends.
+        edges = sorted([(x, +1) for x in up] + [(x, -1) for x in down])
+        brackets = []
+        start = None if not loaded[0] else -np.inf
+        for x, kind in edges:
+            if kind == +1:
+                start = x
+            elif start is not None:
+                brackets.append((start, x))
+                start = None
+        if start is not None:
+            brackets.append((start, np.inf))
+        for a, b in brackets:
+            m = (t >= a) & (t <= b)
+            if not m.any():
+                continue
+            thr = max(peak_fraction * float(fz[m].max()), min_threshold_n)
+            if np.isfinite(a):
+                w = (t >= a - 0.2) & (t <= min(b, a + 0.5))
+                u2, _ = threshold_crossings(t, np.where(w, fz, 0.0), thr)
+                u2 = [x for x in u2 if x >= a - 0.2 and x > t[0]]
+                if u2:
+                    out.append(GaitEvent(float(u2[0]), side.upper(), "foot_strike", "estimated"))
+            if np.isfinite(b):
+                w = (t >= max(a, b - 0.5)) & (t <= b + 0.2)
+                _, d2 = threshold_crossings(t, np.where(w, fz, 0.0), thr)
+                d2 = [x for x in d2 if x <= b + 0.2 and x < t[-1]]
+                if d2:
+                    out.append(GaitEvent(float(d2[-1]), side.upper(), "foot_off", "estimated"))
+    return _sorted(out)
+
+
+def _local_maxima(t: np.ndarray, x: np.ndarray, *, min_separation_s: float, min_prominence: float) -> list:
+    """Interior local maxima of ``x`` (parabolic sub-sample time), at least ``min_separation_s`` apart
+    (the higher kept) and rising ``min_prominence`` above the lowest value between neighbouring maxima."""
+    if len(x) < 3:
+        return []
+    i = np.flatnonzero((x[1:-1] >= x[:-2]) & (x[1:-1] > x[2:])) + 1
+    i = sorted(i, key=lambda k: -x[k])
+    kept = []
+    for k in i:
+        if all(abs(t[k] - t[j]) >= min_separation_s for j in kept):
+            kept.append(k)
+    kept.sort()
+    out = []
+    for n, k in enumerate(kept):
+        lo = kept[n - 1] if n > 0 else 0
+        hi = kept[n + 1] if n + 1 < len(kept) else len(x) - 1
+        base = max(x[lo:k + 1].min(), x[k:hi + 1].min())
+        if x[k] - base < min_prominence:
+            continue
+        y0, y1, y2 = x[k - 1], x[k], x[k + 1]
+        den = y0 - 2 * y1 + y2
+        frac = 0.5 * (y0 - y2) / den if den != 0 else 0.0
+        out.append(float(t[k] + frac * (t[k + 1] - t[k])))
+    return out
+
+
+def heel_toe_points(model) -> dict:
+    """Index of each foot's heel (rearmost) and toe (foremost) sole contact point, in the default pose.
+
+    Returns
+    -------
+    dict
+        ``side -> (heel_index, toe_index)`` into ``model.contact_positions(q)[side]``.
+    """
+    p0 = model.contact_positions(model.default_q[None])
+    return {s: (int(np.argmin(p[0, :, 0])), int(np.argmax(p[0, :, 0]))) for s, p in p0.items()}
+
+
+def walking_direction(model, q: np.ndarray) -> np.ndarray:
+    """Horizontal unit vector of progression, world frame: the pelvis' net displacement over the trial
+    (world +X when it moves less than 0.2 m, as on a treadmill).
+
+    Parameters
+    ----------
+    model : gaitopt.model.model.Model
+    q : ndarray, shape (T, nq)
+
+    Returns
+    -------
+    ndarray, shape (2,)
+    """
+    q = np.atleast_2d(q)
+    p = model.points_positions(q[[0, -1]], [model.floating_base_body()], np.zeros((1, 3)))[:, 0, :2]
+    d = p[1] - p[0]
+    n = float(np.linalg.norm(d))
+    return d / n if n > 0.2 else np.array([1.0, 0.0])
+
+
+def kinematic_events(model, kinematics, *, min_step_s: float = 0.3) -> tuple:
+    """Zeni et al. (2008): foot strike at the heel's most anterior position relative to the pelvis, foot off
+    at the toe's most posterior position, along the walking direction.
+
+    Parameters
+    ----------
+    model : gaitopt.model.model.Model
+        With sole contact points (heel and toe are the rearmost and foremost).
+    kinematics : gaitopt.kinematics.types.Kinematics
+    min_step_s : float
+        Shortest time between two events of one kind on one side, s (default 0.3: shorter than any walking
+        or running stride).
+
+    Returns
+    -------
+    tuple of GaitEvent
+        Source ``kinematics``.  Extremes at the first or last frame are not events.
+    """
+    q = np.asarray(kinematics.q, float)
+    t = np.asarray(kinematics.times, float)
+    if len(t) < 5:
+        return ()
+    u = walking_direction(model, q)
+    pelvis = model.points_positions(q, [model.floating_base_body()], np.zeros((1, 3)))[:, 0, :2]
+    pos = model.contact_positions(q)
+    out = []
+    for side, (h, k) in heel_toe_points(model).items():
+        heel = (pos[side][:, h, :2] - pelvis) @ u
+        toe = (pos[side][:, k, :2] - pelvis) @ u
+        for kind, x in (("foot_strike", heel), ("foot_off", -toe)):
+            prom = 0.25 * float(np.ptp(x))  # a stride moves the foot by most of the signal's range
+            for tm in _local_maxima(t, x, min_separation_s=min_step_s, min_prominence=prom):
+                out.append(GaitEvent(tm, side.upper(), kind, "kinematics"))
+    return _sorted(out)
+
+
+def compare_events(events: Sequence, reference: Sequence, *, window_s: float = MATCH_WINDOW_S) -> dict:
+    """Timing of ``events`` against ``reference``: each reference event paired with the nearest event of
+    the same side and kind within ``window_s``.
+
+    Parameters
+    ----------
+    events, reference : sequence of GaitEvent
+    window_s : float
+        s (default :data:`MATCH_WINDOW_S`).
+
+    Returns
+    -------
+    dict
+        ``kind -> {"n_reference", "n_matched", "median_abs_dt_s", "max_abs_dt_s", "mean_dt_s", "dt_s"}``
+        (``dt = event - reference``, s, negative when early; None without a pair).
+    """
+    out = {}
+    for kind in ("foot_strike", "foot_off"):
+        dts = []
+        refs = [e for e in reference if e.kind == kind]
+        for r in refs:
+            cand = [e.time_s - r.time_s for e in events if e.kind == kind and e.side == r.side and abs(e.time_s - r.time_s) <= window_s]
+            if cand:
+                dts.append(min(cand, key=abs))
+        a = np.abs(dts)
+        out[kind] = {"n_reference": len(refs), "n_matched": len(dts),
+                     "median_abs_dt_s": float(np.median(a)) if dts else None, "max_abs_dt_s": float(a.max()) if dts else None,
+                     "mean_dt_s": float(np.mean(dts)) if dts else None, "dt_s": [float(x) for x in dts]}
+    return out
+
+
+def _merge(primary: Sequence, secondary: Sequence, window_s: float) -> tuple:
+    """``primary`` events, plus those of ``secondary`` with no primary event of the same side and kind
+    within ``window_s``."""
+    out = list(primary)
+    for e in secondary:
+        if not any(p.side == e.side and p.kind == e.kind and abs(p.time_s - e.time_s) <= window_s for p in primary):
+            out.append(e)
+    return _sorted(out)
+
+
+def detect_events(trial, model, kinematics, *, estimated=None, measured=None, threshold_n: float = FORCE_THRESHOLD_N,
+                  peak_fraction: float = ESTIMATE_PEAK_FRACTION) -> GaitEvents:
+    """Gait events from every source available, and the ones gait cycles are cut at.
+
+    Parameters
+    ----------
+    trial : gaitopt.io.trial.Trial
+        Its plates (``plates``) and its file events (``c3d``), when it has them.
+    model : gaitopt.model.model.Model
+    kinematics : gaitopt.kinematics.types.Kinematics
+    estimated : gaitopt.grf.types.ContactLoads, optional
+        The GRF estimate (``estimated`` source).
+    measured : gaitopt.grf.types.ContactLoads, optional
+        The plates assigned to the feet (``plates`` source).
+    threshold_n : float
+        Plate force threshold, N (default 20).
+    peak_fraction : float
+        See :func:`estimated_events`.
+
+    Returns
+    -------
+    GaitEvents
+        ``used``: plate events, completed by estimated events (kinematic ones without an estimate) where no
+        plate event of that side and kind lies within :data:`MATCH_WINDOW_S`.
+    """
+    t = np.asarray(kinematics.times, float)
+    rng = (float(t[0]), float(t[-1]))
+    by, info = {}, {}
+    if measured is not None and trial.forceplates:
+        by["plates"] = plate_events(trial, measured, model, kinematics.q, t, threshold_n=threshold_n)
+        info["plates"] = {"threshold_n": threshold_n, "rate_hz": float(trial.forceplates[0].rate_hz),
+                          "method": "vertical force of the plates assigned to the foot crossing the threshold (native rate, interpolated)"}
+    if estimated is not None:
+        by["estimated"] = estimated_events(estimated, peak_fraction=peak_fraction)
+        info["estimated"] = {"peak_fraction": peak_fraction, "min_threshold_n": FORCE_THRESHOLD_N,
+                             "method": "estimated vertical force crossing a fraction of each stance's peak"}
+    by["kinematics"] = kinematic_events(model, kinematics)
+    info["kinematics"] = {"method": "Zeni et al. 2008: heel most anterior / toe most posterior relative to the pelvis"}
+    if trial.events:
+        by["c3d"] = file_events(trial, time_range_s=rng)
+        info["c3d"] = {"method": "the file's EVENT section", "n_in_file": len(trial.events)}
+    fill = by.get("estimated", by["kinematics"])
+    used = _merge(by.get("plates", ()), fill, MATCH_WINDOW_S)
+    info["used"] = "plates where the foot is on one, " + ("estimated GRF" if "estimated" in by else "kinematics (Zeni)") + " elsewhere"
+    return GaitEvents(by_source=by, used=used, time_range_s=rng, info=info)
