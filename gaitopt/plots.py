@@ -558,5 +558,6 @@ def write_figures(out_dir, results, *, gait=None, reference=None) -> list:
     if jls:
         figs.append(plot_joint_moments(jls, out / "joint_moments.svg", labels=[f"{x.loads_source} GRF" for x in jls]))
         figs.append(plot_residuals(jls, out / "residuals.svg", labels=[f"{x.loads_source} GRF" for x in jls]))
-    figs.append(plot_marker_errors(r.kinematics, out / "marker_errors.svg"))
+    if r.kinematics.marker_rms is not None:
+        figs.append(plot_marker_errors(r.kinematics, out / "marker_errors.svg"))
     return figs

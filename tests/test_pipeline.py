@@ -116,7 +116,7 @@ def test_run_fails_cleanly_on_missing_file(tmp_path, capsys):
 
 
 DOCUMENTED_FILES = ("ik.mot", "marker_errors.sto", "grf_estimated.mot", "grf_estimated.xml", "id_estimated_grf.sto",
-                    "id_measured_grf.sto", "summary.json", "report.html", "joint_angles.svg", "grf.svg", "joint_moments.png",
+                    "id_measured_grf.sto", "summary.json", "report.html", "joint_angles.svg", "grf.svg", "joint_moments.svg",
                     "residuals.svg", "marker_errors.svg", "cycles.csv", "spatiotemporal.csv", "events.csv")
 
 

@@ -193,7 +193,10 @@ def _plate_polygon_contains(corners_W: np.ndarray, p_xy: np.ndarray, margin: flo
     c = centre + (c - centre) * (1.0 + margin / max(np.linalg.norm(c - centre, axis=1).min(), 1e-9))
     order = np.argsort(np.arctan2(c[:, 1] - centre[1], c[:, 0] - centre[0]))
     c = c[order]
-    cross = [np.cross(c[(k + 1) % 4] - c[k], p_xy - c[k]) for k in range(4)]
+    def cross(a, b):
+        return a[0] * b[1] - a[1] * b[0]
+
+    cross = [cross(c[(k + 1) % 4] - c[k], p_xy - c[k]) for k in range(4)]
     return bool(all(v >= 0 for v in cross) or all(v <= 0 for v in cross))
 
 
@@ -359,6 +362,10 @@ def _local_maxima(t: np.ndarray, x: np.ndarray, *, min_separation_s: float, min_
 
 def heel_toe_points(model) -> dict:
     """Index of each foot's heel (rearmost) and toe (foremost) sole contact point, in the default pose.
+
+    Parameters
+    ----------
+    model : gaitopt.model.model.Model
 
     Returns
     -------

@@ -132,7 +132,17 @@ def _stats(rows: dict) -> dict:
 
 
 def spatiotemporal_csv(st: dict) -> str:
-    """``spatiotemporal.csv`` text: ``parameter,unit,side,mean,sd,n_strides`` with side ``L``, ``R``, ``overall``."""
+    """``spatiotemporal.csv`` text: ``parameter,unit,side,mean,sd,n_strides`` with side ``L``, ``R``, ``overall``.
+
+    Parameters
+    ----------
+    st : dict
+        :func:`spatiotemporal_parameters` output.
+
+    Returns
+    -------
+    str
+    """
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["parameter", "unit", "side", "mean", "sd", "n_strides"])

@@ -1,0 +1,268 @@
+"""Gait events, cycles and spatio-temporal parameters (gaitopt.gait) against exact and independent answers.
+
+Synthetic trial (gaitopt.synthetic): the generator's own events are the truth (stored as the trial's file
+events, source ``c3d``), its true per-foot loads are virtual plates, the gait period and speed are known.
+Shared C3D trials: the plates, the file's own events, the pelvis markers' speed and the spacing of
+consecutive foot strikes are the independent references.
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib
+import inspect
+import io
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+from gaitopt.gait import (
+    analyse_gait, compare_events, cut_cycles, estimated_events, kinematic_events, threshold_crossings,
+)
+
+PERIOD_S, SPEED = 1.1, 0.95
+
+
+@pytest.fixture(scope="module")
+def synth_run():
+    """The synthetic trial (3.5 s: two complete strides per side) with its true kinematics, the GRF estimated
+    from them, the true loads assigned as plates and inverse dynamics: every input of the gait analysis."""
+    from gaitopt.dynamics import inverse_dynamics
+    from gaitopt.grf import assign_plates_to_feet, estimate_grf
+    from gaitopt.model import load_model
+    from gaitopt.pipeline import Results
+    from gaitopt.synthetic import make_walking_trial
+
+    s = make_walking_trial(duration_s=3.5, period_s=PERIOD_S, speed_mps=SPEED)
+    m = load_model(s.model_name, height=s.height_m, mass=s.mass_kg, markerset=s.markerset)
+    kin = s.kinematics
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        est = estimate_grf(m, kin)
+        meas = assign_plates_to_feet(s.trial, m, kin.q, times=kin.times)
+    ide = inverse_dynamics(m, kin, est, loads_source="estimated")
+    res = Results(trial=s.trial, model=m, kinematics=kin, grf_estimated=est, grf_measured=meas, id_estimated=ide,
+                  summary={"source": "synthetic", "n_frames": kin.n_frames, "model": {"model": "humanoid"}})
+    ga = analyse_gait(s.trial, m, kin, grf_estimated=est, grf_measured=meas, id_estimated=ide)
+    return s, m, res, ga
+
+
+def test_threshold_crossings_are_interpolated_and_skip_the_ends():
+    t = np.arange(6) * 0.01
+    x = np.array([50.0, 0.0, 10.0, 30.0, 30.0, 0.0])
+    up, down = threshold_crossings(t, x, 20.0)
+    # 10 -> 30 crosses 20 half-way between 0.02 and 0.03; 30 -> 0 crosses it a third of the way after 0.04.
+    assert up == pytest.approx([0.025])
+    assert down == pytest.approx([0.00 + 0.01 * 30 / 50, 0.04 + 0.01 / 3])
+    # Loaded at the first sample: the down crossing is real, but no strike is invented at t = 0.
+    assert len(up) == 1
+
+
+def test_events_of_every_source_on_the_synthetic_trial(synth_run):
+    s, m, res, ga = synth_run
+    ev = ga.events
+    assert set(ev.by_source) == {"plates", "estimated", "kinematics", "c3d"}
+    assert all(e.source == src for src, evs in ev.by_source.items() for e in evs)
+    truth = ev.by_source["c3d"]
+    cmp = ev.comparison()
+    # Plates (20 N on the true loads, which ramp in and out) are within 20 ms of the generator's instants.
+    for kind in ("foot_strike", "foot_off"):
+        c = cmp["plates vs c3d"][kind] if "plates vs c3d" in cmp else compare_events(ev.by_source["plates"], truth)[kind]
+        assert c["n_matched"] >= 5 and c["median_abs_dt_s"] < 0.020, (kind, c)
+    # The targets: estimated vs plates <= 20 ms at foot strike, <= 30 ms at foot off; within 30 ms of the file's events.
+    ep = compare_events(ev.by_source["estimated"], ev.by_source["plates"])
+    assert ep["foot_strike"]["n_matched"] >= 5 and ep["foot_strike"]["median_abs_dt_s"] <= 0.020, ep
+    assert ep["foot_off"]["n_matched"] >= 5 and ep["foot_off"]["median_abs_dt_s"] <= 0.030, ep
+    # Against the generator's instants the synthetic load ramps in and out with a cosine over the whole double
+    # support (no heel-strike transient): even the plates' 20 N crossing is 12 ms late, so 35 ms here.
+    et = compare_events(ev.by_source["estimated"], truth)
+    assert et["foot_strike"]["median_abs_dt_s"] <= 0.035 and et["foot_off"]["median_abs_dt_s"] <= 0.035, et
+    # Zeni's kinematic events find every stride (timing compared in the study, not bounded here).
+    kz = compare_events(ev.by_source["kinematics"], truth, window_s=0.1)
+    for kind in ("foot_strike", "foot_off"):
+        assert kz[kind]["n_matched"] == kz[kind]["n_reference"] - _at_ends(truth, kind, res.kinematics.times), kz
+    # Summary block: every source listed with its events, comparisons JSON-ready.
+    block = json.loads(json.dumps(ga.summary()["events"]))
+    assert {"used", "by_source", "comparison", "methods"} <= set(block)
+    assert {e["source"] for e in block["used"]} <= {"plates", "estimated"}
+
+
+def _at_ends(events, kind, times):
+    """Events within 0.1 s of the trial's ends (a Zeni extreme there is not interior)."""
+    return sum(1 for e in events if e.kind == kind and (e.time_s - times[0] < 0.1 or times[-1] - e.time_s < 0.1))
+
+
+def test_estimated_events_need_a_valid_fraction(synth_run):
+    with pytest.raises(ValueError):
+        estimated_events(synth_run[2].grf_estimated, peak_fraction=1.5)
+    assert kinematic_events(synth_run[1], synth_run[2].kinematics)  # runs on any model with contacts
+
+
+def test_cycles_have_101_points_and_partial_strides_are_counted(synth_run):
+    s, m, res, ga = synth_run
+    cyc = ga.cycles
+    assert cyc.percent.shape == (101,) and cyc.percent[0] == 0 and cyc.percent[-1] == 100
+    # Right strikes at 0, 1.1, 2.2, 3.3 s (the first found 13 ms in), left at 0.55, 1.65, 2.75 s.
+    assert (cyc.n_cycles("R"), cyc.n_cycles("L")) == (3, 2)
+    for side in ("L", "R"):
+        assert cyc.n_partial[side] == 2  # the fragments before the first and after the last strike
+        for var in cyc.variables:
+            v = cyc.get(var, side)
+            assert v.shape[1] == 101
+    # Sample p of cycle k is the series at t0 + p/100 (t1 - t0) of that stride (deg).
+    knee = cyc.get("knee_angle", "R")
+    q = np.degrees(res.kinematics.coordinate("knee_angle_r"))
+    for k, (a, _, b) in enumerate(cyc.strides["R"]):
+        for p in (0, 37, 100):
+            assert knee[k, p] == pytest.approx(np.interp(a + p / 100 * (b - a), res.kinematics.times, q), abs=1e-9)
+    # Kinetics per kg and per-foot GRF in %BW: vertical GRF peaks near 100-130 %BW in stance, zero in swing.
+    gz = cyc.get("grf_vertical", "R")
+    assert 90 < np.max(np.mean(gz, axis=0)) < 140
+    assert np.all(np.abs(gz[:, 75:95]) < 2.0)
+    assert cyc.units["knee_angle_moment"] == "N·m/kg" and cyc.units["grf_vertical"] == "%BW"
+    # A stride with an undetected foot off is left out and counted.
+    ev = list(ga.events.used)
+    first_r = min(cyc.strides["R"])
+    drop = next(e for e in ev if e.side == "R" and e.kind == "foot_off" and first_r[0] < e.time_s < first_r[2])
+    cut = cut_cycles([e for e in ev if e is not drop], kinematics=res.kinematics, model=m, id_estimated=res.id_estimated)
+    assert cut.n_cycles("R") == 2 and cut.n_partial["R"] == 3 and cut.n_cycles("L") == 2
+    # Long form: one row per sample, header as documented.
+    long = cyc.to_long()
+    n_rows = sum(v.shape[0] * 101 for v in cyc.values.values())
+    assert all(len(long[k]) == n_rows for k in ("variable", "side", "cycle", "percent", "value"))
+    rows = list(csv.reader(io.StringIO(cyc.to_csv())))
+    assert rows[0] == ["variable", "side", "cycle", "percent", "value"] and len(rows) == n_rows + 1
+    mean, sd = cyc.mean_sd("hip_flexion", "L")
+    assert mean.shape == sd.shape == (101,) and np.all(sd >= 0)
+
+
+def test_spatiotemporal_parameters_equal_the_generator(synth_run):
+    s, m, res, ga = synth_run
+    # With the generator's own events: exact cadence and stance, speed and stride length of the prescription.
+    truth = ga.events.by_source["c3d"]
+    cyc = cut_cycles(truth, kinematics=res.kinematics, model=m)
+    from gaitopt.gait import spatiotemporal_parameters
+
+    st = spatiotemporal_parameters(truth, cyc.strides, model=m, kinematics=res.kinematics)
+    o = st["overall"]
+    assert o["cadence_steps_per_min"] == pytest.approx(120 / PERIOD_S, rel=1e-6)
+    assert o["stride_time_s"] == pytest.approx(PERIOD_S, rel=1e-6)
+    assert o["walking_speed_m_s"] == pytest.approx(SPEED, rel=0.01)
+    assert o["stride_length_m"] == pytest.approx(SPEED * PERIOD_S, rel=0.01)
+    assert o["step_length_m"] == pytest.approx(SPEED * PERIOD_S / 2, rel=0.03)
+    assert o["stance_percent"] == pytest.approx(62.0, abs=0.01)  # _Gait.toe_off
+    assert o["double_support_percent"] == pytest.approx(2 * (62.0 - 50.0), abs=0.01)
+    assert o["stance_percent"] + o["swing_percent"] == pytest.approx(100.0)
+    # With the detected events, against independent computations: pelvis-marker speed, consecutive strikes.
+    got = ga.spatiotemporal["overall"]
+    assert got["walking_speed_m_s"] == pytest.approx(_pelvis_marker_speed(s.trial, ga), rel=0.05)
+    assert got["cadence_steps_per_min"] == pytest.approx(_cadence_from_strikes(truth), rel=0.03)
+
+
+def _pelvis_marker_speed(trial, ga) -> float:
+    """Mean horizontal speed of the pelvis markers' centroid between the first and last used foot strike."""
+    names = [n for n in trial.marker_names if n.upper().endswith(("ASI", "PSI", "SACR"))]
+    assert len(names) >= 3, trial.marker_names
+    p = np.nanmean(np.stack([trial.marker(n) for n in names]), axis=0)[:, :2]
+    strikes = sorted(e.time_s for e in ga.events.used if e.kind == "foot_strike")
+    a, b = strikes[0], strikes[-1]
+    pa = np.array([np.interp(a, trial.times, p[:, k]) for k in range(2)])
+    pb = np.array([np.interp(b, trial.times, p[:, k]) for k in range(2)])
+    return float(np.linalg.norm(pb - pa) / (b - a))
+
+
+def _cadence_from_strikes(events) -> float:
+    """Steps per minute from consecutive foot strikes of either foot."""
+    t = sorted(e.time_s for e in events if e.kind == "foot_strike")
+    return 60.0 * (len(t) - 1) / (t[-1] - t[0])
+
+
+def test_write_results_writes_gait_outputs_and_a_report_for_people(synth_run, tmp_path):
+    s, m, res, ga = synth_run
+    out = res.write(tmp_path / "out", replay=False)
+    rows = list(csv.reader(open(out / "cycles.csv")))
+    assert rows[0] == ["variable", "side", "cycle", "percent", "value"]
+    assert {r[3] for r in rows[1:]} == {str(p) for p in range(101)}
+    st_rows = list(csv.DictReader(open(out / "spatiotemporal.csv")))
+    cad = [r for r in st_rows if r["parameter"] == "cadence_steps_per_min" and r["side"] == "overall"][0]
+    assert float(cad["mean"]) == pytest.approx(120 / PERIOD_S, rel=0.03)
+    summ = json.loads((out / "summary.json").read_text())
+    assert {"events", "spatiotemporal", "cycles"} <= set(summ)
+    assert summ["cycles"]["n_cycles"] == {"L": 2, "R": 3}
+    page = (out / "report.html").read_text()
+    # Headline, spatio-temporal table and key cycle plot come before everything else; raw numbers collapsed last.
+    i_head, i_st, i_key = page.index("class='headline'"), page.index("id='spatiotemporal'"), page.index("id='key-cycles'")
+    i_raw = page.index("<details id='raw-summary'>")
+    assert i_head < i_st < i_key < i_raw
+    assert "href='replay.html'" in page and "Cadence" in page
+    assert page.count("<svg") >= 5 and "<img" not in page
+    assert "http://" not in page.replace("http://www.w3.org/2000/svg", "") and "https://" not in page
+    for f in ("cycles_kinematics.svg", "cycles_kinetics.svg", "cycles_grf.svg", "joint_angles.svg", "grf.svg"):
+        assert (out / f).read_text().lstrip().startswith("<?xml")
+
+
+@pytest.mark.parametrize("module", ["gaitopt.gait", "gaitopt.gait.events", "gaitopt.gait.cycles", "gaitopt.gait.spatiotemporal"])
+def test_gait_public_names_have_numpydoc(module):
+    mod = importlib.import_module(module)
+    missing = []
+    for n in mod.__all__:
+        obj = getattr(mod, n)
+        if inspect.isfunction(obj):
+            doc = inspect.getdoc(obj) or ""
+            if not doc or (inspect.signature(obj).parameters and "Parameters" not in doc):
+                missing.append(n)
+        elif inspect.isclass(obj) and not inspect.getdoc(obj):
+            missing.append(n)
+    assert not missing
+
+
+# ------------------------------------------------------------------------------------------ shared C3D trials
+SHARED_TRIALS = ["c3d/walking/PiG_Motion3_FF.c3d", "c3d/walking/gait-pig.c3d"]
+
+
+@pytest.fixture(scope="module", params=SHARED_TRIALS)
+def shared_run(request, shared):
+    from gaitopt.io import read_trial
+    from gaitopt.pipeline import run
+
+    trial = read_trial(shared(request.param))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = run(trial, progress=False)
+    ga = analyse_gait(r.trial, r.model, r.kinematics, grf_estimated=r.grf_estimated, grf_measured=r.grf_measured,
+                      id_estimated=r.id_estimated)
+    return request.param, trial, r, ga
+
+
+def test_shared_trials_events_against_plates_and_the_file(shared_run):
+    name, trial, r, ga = shared_run
+    ev = ga.events.by_source
+    assert ev["plates"] and ev["c3d"], name
+    ep = compare_events(ev["estimated"], ev["plates"])
+    assert ep["foot_strike"]["n_matched"] >= 2 and ep["foot_strike"]["median_abs_dt_s"] <= 0.020, (name, ep)
+    assert ep["foot_off"]["n_matched"] >= 2 and ep["foot_off"]["median_abs_dt_s"] <= 0.030, (name, ep)
+    ec = compare_events(ev["estimated"], ev["c3d"])
+    for kind in ("foot_strike", "foot_off"):
+        assert ec[kind]["n_matched"] >= 2 and ec[kind]["median_abs_dt_s"] <= 0.030, (name, kind, ec)
+
+
+def test_shared_trials_spatiotemporal_against_independent_computations(shared_run):
+    name, trial, r, ga = shared_run
+    o = ga.spatiotemporal["overall"]
+    assert o["walking_speed_m_s"] == pytest.approx(_pelvis_marker_speed(trial, ga), rel=0.05), name
+    assert o["cadence_steps_per_min"] == pytest.approx(_cadence_from_strikes(ga.events.by_source["c3d"]), rel=0.03), name
+    for side in ("L", "R"):
+        assert 50 < ga.spatiotemporal[side]["stance_percent"] < 70, (name, side)
+
+
+def test_shared_trial_report_has_data_quality_verdicts(shared_run, tmp_path):
+    name, trial, r, ga = shared_run
+    if name != SHARED_TRIALS[0]:
+        pytest.skip("one trial is enough for the report")
+    out = r.write(tmp_path / "out", replay=False)
+    page = (out / "report.html").read_text()
+    assert "Hicks et al. (2015)" in page and ("class='pass'" in page or "class='fail'" in page)
+    assert "Estimated vs measured GRF" in page and "id='fig-cycles_grf'" in page
+    assert page.index("id='spatiotemporal'") < page.index("Data quality") < page.index("<details id='raw-summary'>")
