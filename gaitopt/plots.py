@@ -503,7 +503,7 @@ def cycles_svg(cycles, variables: Sequence[tuple], *, title: str, ncols: int = 3
 CYCLE_KINEMATICS = (
     ("pelvis_tilt", "pelvic tilt"), ("pelvis_list", "pelvic obliquity"), ("pelvis_rotation", "pelvic rotation"),
     ("hip_flexion", "hip flexion"), ("hip_adduction", "hip adduction"), ("hip_rotation", "hip rotation"),
-    ("knee_angle", "knee flexion"), ("ankle_angle", "ankle dorsiflexion"), ("subtalar_angle", "subtalar inversion"),
+    ("knee_angle", "knee angle"), ("ankle_angle", "ankle angle"), ("subtalar_angle", "subtalar inversion"),
 )
 CYCLE_KINETICS = (
     ("hip_flexion_moment", "hip flexion moment"), ("hip_adduction_moment", "hip adduction moment"), ("hip_rotation_moment", "hip rotation moment"),

@@ -294,8 +294,8 @@ def write_report(path, *, title: str, summary: Mapping, figures: Sequence[str | 
         from gaitopt.plots import cycles_svg
 
         fo = {s: (st or {}).get(s, {}).get("stance_percent") for s in ("L", "R")}
-        key = cycles_svg(gait.cycles, (("knee_angle", "knee flexion (deg)"), ("hip_flexion", "hip flexion (deg)"),
-                                       ("ankle_angle", "ankle dorsiflexion (deg)"), ("grf_vertical", "vertical GRF (%BW)")),
+        key = cycles_svg(gait.cycles, (("knee_angle", "knee angle (deg)"), ("hip_flexion", "hip flexion (deg)"),
+                                       ("ankle_angle", "ankle angle (deg)"), ("grf_vertical", "vertical GRF (%BW)")),
                          title="Key curves over the gait cycle", ncols=2, foot_off=fo)
     parts.append("<div class='top'><div><h2 style='margin-top:0.3em'>Spatio-temporal parameters</h2>" + _spatiotemporal_table(st)
                  + "<p style='font-size:12px;color:#555'>Mean ± SD over complete strides (foot strike to foot strike of one side).</p></div>"

@@ -1,10 +1,11 @@
 """``report.html`` and ``replay.html`` open in headless Chromium and render something real.
 
-The pages are built directly (shipped humanoid, a few frames, fake loads) so the test does not
-depend on the pipeline.  Skipped only when no Chromium binary is installed.
+The pages are built from stage results directly (no IK run), so the test stays fast.  Skipped only when no Chromium binary is installed.
 
-- report: the DOM has the title, every summary key, one table per summary section plus the extra
-  table, and the embedded figures; the screenshot is not blank and shows a figure's pixels.
+- report (a real one, written by ``Results.write`` from the synthetic trial): in a 1280 x 900 window the
+  headline, the replay link, the spatio-temporal table and the key gait-cycle plot all lie in the first
+  screen (measured by the page's own layout), and the screenshot shows the left (red) and right (green)
+  cycle curves there; PNG figures from older callers are embedded and displayed.
 - replay: compared with an empty Meshcat scene rendered the same way, the screenshot has a
   grey skeleton (bones and joints) in the middle of the frame spanning most of the markers'
   height, green markers, and blue (estimated) and orange (measured) GRF arrows.
@@ -29,61 +30,100 @@ W, H = 1280, 900
 
 # --------------------------------------------------------------------------------------------- report
 
-def _figure(path, color, title):
+@pytest.fixture(scope="module")
+def report_page(tmp_path_factory):
+    """A real report: the synthetic trial's true kinematics, the GRF estimated from them, the true loads
+    as plates, inverse dynamics, written by ``Results.write`` (gait analysis, SVG figures, report)."""
+    import warnings
+
+    from gaitopt.dynamics import inverse_dynamics
+    from gaitopt.grf import assign_plates_to_feet, estimate_grf
+    from gaitopt.model import load_model
+    from gaitopt.pipeline import Results
+    from gaitopt.synthetic import make_walking_trial
+
+    s = make_walking_trial(duration_s=3.5)
+    m = load_model(s.model_name, height=s.height_m, mass=s.mass_kg, markerset=s.markerset)
+    kin = s.kinematics
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        est = estimate_grf(m, kin)
+        meas = assign_plates_to_feet(s.trial, m, kin.q, times=kin.times)
+    res = Results(trial=s.trial, model=m, kinematics=kin, grf_estimated=est, grf_measured=meas,
+                  id_estimated=inverse_dynamics(m, kin, est, loads_source="estimated"),
+                  summary={"source": "synthetic_walk.c3d", "n_frames": kin.n_frames, "model": {"model": "humanoid", "mass_kg": m.total_mass}})
+    out = res.write(tmp_path_factory.mktemp("report") / "out", replay=False)
+    return out / "report.html"
+
+
+_RECTS = """<script>
+addEventListener('load', () => {
+  const r = id => { const e = document.querySelector(id); if (!e) return null; const b = e.getBoundingClientRect();
+                    return [b.left, b.top, b.right, b.bottom]; };
+  document.body.setAttribute('data-rects', JSON.stringify({h1: r('h1'), headline: r('.headline'), table: r('#spatiotemporal'),
+                                                             cycles: r('#key-cycles svg'), replay: r('a.replay')}));
+});
+</script>"""
+
+
+def test_report_first_screen_shows_headline_spatiotemporal_table_and_a_cycle_plot(report_page, tmp_path):
+    import json
+
+    text = report_page.read_text(encoding="utf-8")
+    assert not re.search(r"<(script|link|img|iframe)[^>]+(src|href)=[\'\"]?(https?:|//)", text), "report.html must be self-contained"
+    # Where each part lands in a 1280 x 900 window (a copy of the page measures itself after layout).
+    probe = tmp_path / "probe.html"
+    probe.write_text(text.replace("</body>", _RECTS + "</body>"), encoding="utf-8")
+    dom = run_chromium(CHROMIUM, probe, dump_dom=True, window=(W, H))
+    m = re.search(r'data-rects="([^"]+)"', dom)
+    assert m, "the probe script did not run"
+    rects = json.loads(html.unescape(m.group(1)))
+    for key in ("h1", "headline", "table", "cycles", "replay"):
+        assert rects[key] is not None, f"{key} missing from the report"
+        left, top, right, bottom = rects[key]
+        assert 0 <= top and bottom <= H, f"{key} is not inside the first screen: {rects[key]}"
+        assert right <= W + 1
+    assert "<title>gaitopt: synthetic_walk.c3d</title>" in dom and "Cadence" in dom and "Walking speed" in dom
+
+    # The screenshot: text, the table's grid, and the left (red) and right (green) cycle curves on screen.
+    png = tmp_path / "report.png"
+    run_chromium(CHROMIUM, report_page, screenshot=png, window=(W, H))
+    a = read_png(png).astype(int)
+    assert a.shape[:2] == (H, W)
+    colours = len(np.unique(a.reshape(-1, 3), axis=0))
+    assert colours > 50, f"report screenshot has only {colours} distinct colours (blank page?)"
+    dark = np.all(a < 100, axis=2).mean()
+    assert dark > 0.002, f"almost no dark (text) pixels: {dark:.4f}"
+    x0, y0, x1, y1 = (int(v) for v in rects["cycles"])
+    plot = a[max(y0, 0):min(y1, H), max(x0, 0):min(x1, W)]
+    red = np.sum((plot[:, :, 0] > 180) & (plot[:, :, 1] < 90) & (plot[:, :, 2] < 90))
+    green = np.sum((plot[:, :, 1] > 130) & (plot[:, :, 0] < 90) & (plot[:, :, 2] < 90))
+    assert red > 300 and green > 300, f"left/right cycle curves not drawn in the key plot (red {red}, green {green} px)"
+
+
+def test_report_accepts_png_figures(tmp_path):
+    """Older callers pass PNG files: they are embedded as data URIs and displayed."""
+    from gaitopt.report import write_report
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 3), dpi=80)
-    t = np.linspace(0.0, 1.0, 100)
-    ax.plot(t, np.sin(2 * np.pi * t), color=color, linewidth=6)
-    ax.set_title(title)
-    fig.savefig(path)
+    ax.plot(np.linspace(0, 1, 50), np.sin(np.linspace(0, 6, 50)), color="#ff0000", linewidth=6)
+    fig.savefig(tmp_path / "legacy.png")
     plt.close(fig)
-    return path
-
-
-def test_report_renders(tmp_path):
-    from gaitopt.report import write_report
-
-    summary = {
-        "n_frames": 240,
-        "marker_rms_m": 0.0123,
-        "marker_max_m": 0.0456,
-        "grf": {"r": {"z": {"rmse_n": 41.5, "rmse_bw": 0.0567, "r": 0.987}}, "l": {"z": {"rmse_n": 38.2, "rmse_bw": 0.0521, "r": 0.991}}},
-        "residuals": {"force_rms_n": 12.5, "moment_rms_nm": 3.25},
-        "timings_s": {"ik": 1.5, "grf": 0.75, "total": 2.5},
-    }
-    figs = [_figure(tmp_path / "joint_angles.png", "#ff0000", "joint angles"), _figure(tmp_path / "grf_estimated_vs_measured.png", "#0000ff", "GRF")]
-    extra = {"Accuracy against truth": (("quantity", "rms error"), [("hip_flexion_r (deg)", 0.321), ("knee_angle_r (deg)", 0.654)])}
-    page = write_report(tmp_path / "report.html", title="gaitopt browser test", summary=summary, figures=figs, tables=extra)
-
+    summary = {"n_frames": 10, "marker_rms_m": 0.0123, "grf": None, "timings_s": {"total": 1.0}}
+    page = write_report(tmp_path / "report.html", title="png figures", summary=summary, figures=[tmp_path / "legacy.png"],
+                        tables={"Accuracy": (("quantity", "rms"), [("knee (deg)", 0.654)])})
     dom = run_chromium(CHROMIUM, page, dump_dom=True)
-    assert "<title>gaitopt browser test</title>" in dom
-    assert re.search(r"<h1>\s*gaitopt browser test\s*</h1>", dom)
-    n_nested = sum(isinstance(v, dict) for v in summary.values())
-    assert dom.count("<table") == 1 + n_nested + len(extra), "one table for the scalars, one per nested section, one per extra table"
-    for key in summary:
-        assert f">{key}<" in dom, f"summary key {key!r} missing from the rendered report"
-    for text in ("Accuracy against truth", "hip_flexion_r (deg)", "0.654", "0.0123", "rmse_bw"):
-        assert html.escape(text) in dom, f"{text!r} missing from the rendered report"
-    imgs = re.findall(r"<img[^>]*>", dom)
-    assert len(imgs) == len(figs)
-    for img, fig in zip(imgs, figs):
-        assert f'alt="{fig.name}"' in img and 'src="data:image/png;base64,' in img
-
-    # Tall viewport so the first figure (after the tables) is on screen.
-    png = tmp_path / "report.png"
+    assert 'src="data:image/png;base64,' in dom and "0.654" in dom and "Raw summary" not in dom
+    png = tmp_path / "shot.png"
     run_chromium(CHROMIUM, page, screenshot=png, window=(W, 2400))
     a = read_png(png).astype(int)
-    assert a.shape[:2] == (2400, W)
-    colours = len(np.unique(a.reshape(-1, 3), axis=0))
-    assert colours > 50, f"report screenshot has only {colours} distinct colours (blank page?)"
-    dark = np.all(a < 100, axis=2).mean()
-    assert dark > 0.002, f"almost no dark (text) pixels: {dark:.4f}"
     red = np.sum((a[:, :, 0] > 200) & (a[:, :, 1] < 80) & (a[:, :, 2] < 80))
-    assert red > 500, f"the first figure's red curve is not on screen ({red} red pixels): embedded PNG not displayed"
+    assert red > 500, f"the embedded PNG is not displayed ({red} red pixels)"
 
 
 # --------------------------------------------------------------------------------------------- replay

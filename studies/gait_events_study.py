@@ -1,0 +1,202 @@
+"""Gait events from estimated GRF, kinematics and plates: timing errors per trial and source.
+
+Method
+------
+Trials: every shared walking trial with plates that ``gaitopt run`` reconstructs (C3D files in
+``c3d/walking``, OpenSim's subject01 with its ``.osim`` model and plate file) and the synthetic trial
+(:func:`gaitopt.synthetic.make_walking_trial`, 3.5 s, markers through the same pipeline; the generator's
+own event instants are stored as the trial's file events).  Each is run through :func:`gaitopt.pipeline.run`
+with its defaults (shipped humanoid calibrated on the trial, trajectory IK at 6 Hz, GRF estimate), then
+:func:`gaitopt.gait.detect_events` finds foot strikes and foot offs from
+
+- **plates**: the plates assigned to each foot, 20 N, native rate (the reference);
+- **estimated**: the GRF estimate, crossing 10 % of each stance's peak (the default of
+  :func:`gaitopt.gait.estimated_events`); rows ``estimated@20N``, ``estimated@5%``, ``estimated@20%`` show
+  the plain 20 N threshold on the estimate and other fractions, for sensitivity;
+- **kinematics**: Zeni et al. (2008) heel/toe relative to the pelvis, from the fitted model;
+- **c3d**: the file's own EVENT section (the generator's instants for the synthetic trial).
+
+Each source is paired with the reference events (same side and kind, nearest within 150 ms,
+:func:`gaitopt.gait.compare_events`); the table gives the number paired, the median and largest |Δt| and
+the mean signed Δt (negative: early), in ms, per trial and pooled over the real trials.
+
+Output writing: on ``PiG_Motion3_FF.c3d`` (293 frames, ~3 s) the study times one whole ``gaitopt run``
+in-process (imports and reading, pipeline, :func:`gaitopt.pipeline.write_results` with every output) and
+prints the share of the wall time spent writing outputs (target of issue #16: <= 20 %).
+
+Run: ``python studies/gait_events_study.py --out DIR`` (writes ``DIR/event_errors.csv``,
+``DIR/spatiotemporal.csv``, ``DIR/report.md``, ``DIR/timing.json``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import warnings
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _common as C  # noqa: E402
+
+T_START = time.perf_counter()
+
+C3D_TRIALS = ("PiG_Motion3_FF.c3d", "Vicon_analysis.c3d", "gait-pig.c3d", "walking2.c3d", "pc_real.c3d")
+
+
+def _shared() -> Path:
+    from gaitopt.datasets import shared_data_dir
+
+    root = shared_data_dir()
+    if root is None:
+        raise SystemExit("shared data folder not found: set GAITOPT_SHARED_DATA")
+    return Path(root)
+
+
+def load_trials(names=None):
+    """(name, trial, run keyword arguments) of every trial, in table order."""
+    from gaitopt.io import read_trial
+
+    root = _shared()
+    out = []
+    if not names or "synthetic" in names:
+        from gaitopt.synthetic import make_walking_trial
+
+        out.append(("synthetic", lambda: (make_walking_trial(duration_s=3.5, noise_m=0.001, seed=1).trial, {})))
+    if not names or "subject01" in names:
+        d = root / "opensim/gait2392_subject01"
+
+        def s01():
+            from gaitopt.dynamics import plates_from_storage
+
+            tr = read_trial(d / "subject01_walk1.trc")
+            tr = replace(tr, forceplates=tuple(plates_from_storage(d / "subject01_walk1_grf.mot", times=tr.times)))
+            return tr, {"model": str(d / "subject01_simbody.osim")}
+
+        out.append(("subject01", s01))
+    for f in C3D_TRIALS:
+        if names and Path(f).stem not in names:
+            continue
+        p = root / "c3d/walking" / f
+        if p.exists():
+            out.append((Path(f).stem, lambda p=p: (read_trial(p), {})))
+    return out
+
+
+def variants(res):
+    """Extra 'estimated' variants for the sensitivity rows: plain 20 N threshold and other peak fractions."""
+    from gaitopt.gait import GaitEvent, estimated_events, threshold_crossings
+
+    est = res.grf_estimated
+    plain = []
+    for j, side in enumerate(est.sides):
+        up, down = threshold_crossings(est.times, est.f_W[:, j, 2], 20.0)
+        plain += [GaitEvent(float(x), side.upper(), "foot_strike", "estimated") for x in up]
+        plain += [GaitEvent(float(x), side.upper(), "foot_off", "estimated") for x in down]
+    return {"estimated@20N": plain, "estimated@5%": estimated_events(est, peak_fraction=0.05),
+            "estimated@20%": estimated_events(est, peak_fraction=0.20)}
+
+
+def time_gaitopt_run(path: Path, out: Path) -> dict:
+    """Wall time of one in-process ``gaitopt run`` on ``path``: reading, pipeline, writing every output."""
+    from gaitopt.io import read_trial
+    from gaitopt.pipeline import run
+
+    t0 = time.perf_counter()
+    trial = read_trial(path)
+    t1 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = run(trial, progress=False)
+    t2 = time.perf_counter()
+    res.write(out)
+    t3 = time.perf_counter()
+    # Imports before this call belong to the run's wall time too (the CLI pays them once).
+    imports = t0 - T_START
+    total = imports + (t3 - t0)
+    return {"trial": path.name, "imports_s": imports, "read_s": t1 - t0, "pipeline_s": t2 - t1, "write_s": t3 - t2,
+            "total_s": total, "write_share": (t3 - t2) / total}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--trials", nargs="*", default=None, help="subset: synthetic subject01 PiG_Motion3_FF ...")
+    ap.add_argument("--no-timing", action="store_true", help="skip the output-writing timing")
+    args = ap.parse_args(argv)
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    import gaitopt.pipeline  # noqa: F401  (imports counted in the timing below)
+    from gaitopt.gait import analyse_gait, compare_events
+
+    timing = None
+    if not args.no_timing:
+        pig = _shared() / "c3d/walking/PiG_Motion3_FF.c3d"
+        if pig.exists():
+            timing = time_gaitopt_run(pig, out / "PiG_Motion3_FF_gaitopt")
+            C.atomic_text(out / "timing.json", json.dumps(timing, indent=2))
+
+    rows, st_rows, pooled = [], [], {}
+    for name, make in load_trials(args.trials):
+        trial, kw = make()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                res = gaitopt.pipeline.run(trial, progress=False, **kw)
+            except Exception as e:  # noqa: BLE001 - a study reports what it could not run
+                print(f"{name}: skipped ({type(e).__name__}: {e})")
+                continue
+        ga = analyse_gait(res.trial, res.model, res.kinematics, grf_estimated=res.grf_estimated, grf_measured=res.grf_measured,
+                          id_estimated=res.id_estimated)
+        by = dict(ga.events.by_source)
+        by.update(variants(res))
+        for ref in ("plates", "c3d"):
+            if not by.get(ref):
+                continue
+            for src in ("estimated", "estimated@20N", "estimated@5%", "estimated@20%", "kinematics", "c3d", "plates"):
+                if src == ref or src not in by:
+                    continue
+                cmp = compare_events(by[src], by[ref])
+                for kind, d in cmp.items():
+                    rows.append([name, src, ref, kind, d["n_matched"], d["n_reference"],
+                                 None if d["median_abs_dt_s"] is None else 1000 * d["median_abs_dt_s"],
+                                 None if d["max_abs_dt_s"] is None else 1000 * d["max_abs_dt_s"],
+                                 None if d["mean_dt_s"] is None else 1000 * d["mean_dt_s"]])
+                    if name != "synthetic":
+                        pooled.setdefault((src, ref, kind), []).extend(d["dt_s"])
+        o = ga.spatiotemporal["overall"]
+        st_rows.append([name, ga.cycles.n_cycles("L"), ga.cycles.n_cycles("R"), o["cadence_steps_per_min"], o["walking_speed_m_s"],
+                        o["stride_length_m"], o["stance_percent"], o["double_support_percent"]])
+        print(f"{name}: {sum(len(v) for v in ga.events.by_source.values())} events, strides L {ga.cycles.n_cycles('L')} R {ga.cycles.n_cycles('R')}",
+              flush=True)
+    for (src, ref, kind), dts in sorted(pooled.items()):
+        a = np.abs(dts)
+        rows.append(["pooled (real trials)", src, ref, kind, len(dts), None, float(np.median(a)) * 1000 if len(a) else None,
+                     float(a.max()) * 1000 if len(a) else None, float(np.mean(dts)) * 1000 if len(a) else None])
+    head = ["trial", "source", "reference", "event", "paired", "n_reference", "median_abs_dt_ms", "max_abs_dt_ms", "mean_dt_ms"]
+    C.atomic_csv(out / "event_errors.csv", head, rows)
+    st_head = ["trial", "strides_L", "strides_R", "cadence_steps_per_min", "speed_m_s", "stride_length_m", "stance_percent", "double_support_percent"]
+    C.atomic_csv(out / "spatiotemporal.csv", st_head, st_rows)
+    fmt = [[r[0], r[1], r[2], r[3], f"{r[4]}/{r[5] if r[5] is not None else '-'}"] + ["-" if v is None else f"{v:.1f}" for v in r[6:]] for r in rows]
+    md = ["# Gait events: timing errors per trial and source", "", __doc__.split("Method\n------\n")[1].split("Run:")[0].strip(), "",
+          "## Event timing (ms; Δt = source - reference)", "",
+          C.md_table(["trial", "source", "reference", "event", "paired", "median |Δt|", "max |Δt|", "mean Δt"], fmt), "",
+          "## Spatio-temporal parameters", "",
+          C.md_table(st_head, [[r[0], r[1], r[2]] + ["-" if v is None else f"{v:.3g}" for v in r[3:]] for r in st_rows])]
+    if timing:
+        md += ["", "## Output writing on PiG_Motion3_FF.c3d (in-process gaitopt run)", "",
+               C.md_table(["imports (s)", "read (s)", "pipeline (s)", "write (s)", "total (s)", "write share"],
+                          [[f"{timing['imports_s']:.2f}", f"{timing['read_s']:.2f}", f"{timing['pipeline_s']:.2f}", f"{timing['write_s']:.2f}",
+                            f"{timing['total_s']:.2f}", f"{100 * timing['write_share']:.1f} % (target <= 20 %)"]])]
+    text = "\n".join(md) + "\n"
+    C.atomic_text(out / "report.md", text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
