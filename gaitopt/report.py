@@ -318,6 +318,10 @@ def write_report(path, *, title: str, summary: Mapping, figures: Sequence[str | 
         parts.append(_figure(figs.pop("marker_errors")))
     if "residuals" in figs:
         parts.append(_figure(figs.pop("residuals")))
+    acc = summary.get("demo_accuracy")
+    if isinstance(acc, dict) and acc:
+        parts.append("<h2>Accuracy against the synthetic truth</h2>")
+        parts.append(_table([(k, v) for k, v in acc.items() if not isinstance(v, (dict, list))], ("quantity", "RMS error")))
     for caption, (header, rows) in (tables or {}).items():
         parts.append(f"<h2>{html.escape(caption)}</h2>")
         parts.append(_table(rows, header))

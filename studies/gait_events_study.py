@@ -10,9 +10,10 @@ with its defaults (shipped humanoid calibrated on the trial, trajectory IK at 6 
 :func:`gaitopt.gait.detect_events` finds foot strikes and foot offs from
 
 - **plates**: the plates assigned to each foot, 20 N, native rate (the reference);
-- **estimated**: the GRF estimate, crossing 10 % of each stance's peak (the default of
-  :func:`gaitopt.gait.estimated_events`); rows ``estimated@20N``, ``estimated@5%``, ``estimated@20%`` show
-  the plain 20 N threshold on the estimate and other fractions, for sensitivity;
+- **estimated**: foot strike where the GRF estimate crosses 10 % of the stance's peak, foot off the mean of
+  its 20 N crossing and Zeni's foot off (:func:`gaitopt.gait.detect_events`); for comparison the rows
+  ``estimated@20N`` (a plain 20 N threshold on the estimate, both events), ``estimated, off w/o kinematics``
+  (foot off from the estimate alone) and ``estimated@5%`` / ``estimated@20%`` (other strike fractions);
 - **kinematics**: Zeni et al. (2008) heel/toe relative to the pelvis, from the fitted model;
 - **c3d**: the file's own EVENT section (the generator's instants for the synthetic trial).
 
@@ -89,7 +90,7 @@ def load_trials(names=None):
 
 def variants(res):
     """Extra 'estimated' variants for the sensitivity rows: plain 20 N threshold and other peak fractions."""
-    from gaitopt.gait import GaitEvent, estimated_events, threshold_crossings
+    from gaitopt.gait import GaitEvent, combine_foot_off, estimated_events, kinematic_events, threshold_crossings
 
     est = res.grf_estimated
     plain = []
@@ -97,8 +98,10 @@ def variants(res):
         up, down = threshold_crossings(est.times, est.f_W[:, j, 2], 20.0)
         plain += [GaitEvent(float(x), side.upper(), "foot_strike", "estimated") for x in up]
         plain += [GaitEvent(float(x), side.upper(), "foot_off", "estimated") for x in down]
-    return {"estimated@20N": plain, "estimated@5%": estimated_events(est, peak_fraction=0.05),
-            "estimated@20%": estimated_events(est, peak_fraction=0.20)}
+    kz = kinematic_events(res.model, res.kinematics)
+    return {"estimated@20N": plain, "estimated, off w/o kinematics": estimated_events(est),
+            "estimated@5%": combine_foot_off(estimated_events(est, peak_fraction=0.05), kz)[0],
+            "estimated@20%": combine_foot_off(estimated_events(est, peak_fraction=0.20), kz)[0]}
 
 
 def time_gaitopt_run(path: Path, out: Path) -> dict:
@@ -157,7 +160,7 @@ def main(argv=None) -> int:
         for ref in ("plates", "c3d"):
             if not by.get(ref):
                 continue
-            for src in ("estimated", "estimated@20N", "estimated@5%", "estimated@20%", "kinematics", "c3d", "plates"):
+            for src in ("estimated", "estimated@20N", "estimated, off w/o kinematics", "estimated@5%", "estimated@20%", "kinematics", "c3d", "plates"):
                 if src == ref or src not in by:
                     continue
                 cmp = compare_events(by[src], by[ref])

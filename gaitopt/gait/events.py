@@ -10,11 +10,13 @@ Sources
     plates, or a contact cut by the trial's ends, gives none.
 ``estimated``
     The estimated contact forces (:func:`gaitopt.grf.estimate_grf`) everywhere.  Their vertical force
-    is built from kinematics that are low-passed (6 Hz by default), so its onset and its end are smeared
-    over tens of milliseconds, and the threshold crossing of the estimate alone is late at foot strike
-    and early at foot off (22-28 ms median on the shared trials with 20 N).  The estimate says *which*
-    contact it is (it brackets each stance); the instant is refined with the foot's own kinematics
-    inside that bracket (see :func:`estimated_events`).
+    is built from kinematics that are low-passed (6 Hz by default) and a contact detection with
+    hysteresis, so its onset is smeared early (a 20 N threshold on it is 29 ms early on PiG_Motion3_FF),
+    and the split hands the load to the leading foot before the trailing toe leaves, so its end is early
+    too.  The estimate says *which* contact it is (it brackets each stance); foot strike is its crossing
+    of 10 % of the stance's peak (cutting the smeared tail, :func:`estimated_events`), foot off the mean of
+    its 20 N crossing and the kinematic (Zeni) foot off, whose error has the opposite sign
+    (:func:`combine_foot_off`).
 ``kinematics``
     Zeni et al. (2008): foot strike at the most anterior position of the heel relative to the pelvis
     along the walking direction, foot off at the most posterior position of the toe.  Heel and toe are
@@ -37,7 +39,7 @@ import numpy as np
 
 __all__ = [
     "GaitEvent", "GaitEvents", "detect_events", "plate_events", "estimated_events", "kinematic_events", "file_events",
-    "threshold_crossings", "compare_events", "SOURCES",
+    "threshold_crossings", "compare_events", "combine_foot_off", "SOURCES",
 ]
 
 SOURCES = ("plates", "estimated", "kinematics", "c3d")
@@ -269,23 +271,29 @@ The estimate is computed from low-passed kinematics and a contact detection with
 vertical force rises and falls over tens of milliseconds more than the plates' (a 20 N threshold on it is
 22-28 ms early at foot strike on the Plug-in Gait trials).  Its shape, not its absolute level, carries the
 timing: a threshold relative to the stance's own peak is independent of body weight and ignores the
-smeared tail.  0.10 is a round value; ``studies/gait_events_study.py`` tabulates 0.05 / 0.10 / 0.20 and the
-20 N threshold on every shared trial and the synthetic one."""
+smeared tail.  0.10 is a round value, not fitted; ``studies/gait_events_study.py`` tabulates 0.05 / 0.10 / 0.20
+and the 20 N threshold on every shared trial and the synthetic one."""
 
 
-def estimated_events(estimated, *, peak_fraction: float = ESTIMATE_PEAK_FRACTION, min_threshold_n: float = FORCE_THRESHOLD_N) -> tuple:
+def estimated_events(estimated, *, peak_fraction: float = ESTIMATE_PEAK_FRACTION, off_peak_fraction: float | None = None,
+                     min_threshold_n: float = FORCE_THRESHOLD_N) -> tuple:
     """Foot strikes and foot offs from the estimated per-foot vertical force.
 
     Each stance is first bracketed by the ``min_threshold_n`` crossings of the estimate; inside the
-    bracket (widened by 0.2 s on the side of the event) the event is the crossing of ``peak_fraction``
-    times that stance's peak vertical force (never below ``min_threshold_n``), linearly interpolated.
+    bracket (widened by 0.2 s on the side of the event) the foot strike is the crossing of ``peak_fraction``
+    times that stance's peak vertical force (never below ``min_threshold_n``), linearly interpolated.  The
+    foot off is the bracket's end (``off_peak_fraction`` None, the default: the estimate's load already ends
+    early, as the split hands it to the leading foot, so a higher threshold would only make it earlier) or
+    the crossing of ``off_peak_fraction`` times the peak.
 
     Parameters
     ----------
     estimated : gaitopt.grf.types.ContactLoads
         Estimated loads, ``f_W`` (T, F, 3) N.
     peak_fraction : float
-        Fraction of the stance peak, in (0, 1) (default :data:`ESTIMATE_PEAK_FRACTION`).
+        Fraction of the stance peak for the foot strike, in (0, 1) (default :data:`ESTIMATE_PEAK_FRACTION`).
+    off_peak_fraction : float, optional
+        Fraction of the stance peak for the foot off, in (0, 1); default: ``min_threshold_n``.
     min_threshold_n : float
         N (default 20).
 
@@ -294,8 +302,9 @@ def estimated_events(estimated, *, peak_fraction: float = ESTIMATE_PEAK_FRACTION
     tuple of GaitEvent
         Source ``estimated``.
     """
-    if not 0.0 < peak_fraction < 1.0:
-        raise ValueError(f"peak_fraction must lie in (0, 1), got {peak_fraction}")
+    for name, v in (("peak_fraction", peak_fraction), ("off_peak_fraction", off_peak_fraction)):
+        if v is not None and not 0.0 < v < 1.0:
+            raise ValueError(f"{name} must lie in (0, 1), got {v}")
     t = np.asarray(estimated.times, float)
     out = []
     for j, side in enumerate(estimated.sides):
@@ -318,7 +327,9 @@ def estimated_events(estimated, *, peak_fraction: float = ESTIMATE_PEAK_FRACTION
             m = (t >= a) & (t <= b)
             if not m.any():
                 continue
-            thr = max(peak_fraction * float(fz[m].max()), min_threshold_n)
+            peak = float(fz[m].max())
+            thr = max(peak_fraction * peak, min_threshold_n)
+            thr_off = max(off_peak_fraction * peak, min_threshold_n) if off_peak_fraction is not None else min_threshold_n
             if np.isfinite(a):
                 w = (t >= a - 0.2) & (t <= min(b, a + 0.5))
                 u2, _ = threshold_crossings(t, np.where(w, fz, 0.0), thr)
@@ -327,7 +338,7 @@ def estimated_events(estimated, *, peak_fraction: float = ESTIMATE_PEAK_FRACTION
                     out.append(GaitEvent(float(u2[0]), side.upper(), "foot_strike", "estimated"))
             if np.isfinite(b):
                 w = (t >= max(a, b - 0.5)) & (t <= b + 0.2)
-                _, d2 = threshold_crossings(t, np.where(w, fz, 0.0), thr)
+                _, d2 = threshold_crossings(t, np.where(w, fz, 0.0), thr_off)
                 d2 = [x for x in d2 if x <= b + 0.2 and x < t[-1]]
                 if d2:
                     out.append(GaitEvent(float(d2[-1]), side.upper(), "foot_off", "estimated"))
@@ -463,6 +474,39 @@ def compare_events(events: Sequence, reference: Sequence, *, window_s: float = M
     return out
 
 
+def combine_foot_off(estimated: Sequence, kinematic: Sequence, *, window_s: float = 0.1) -> tuple:
+    """Foot offs of the GRF estimate averaged with Zeni's kinematic foot offs of the same side within ``window_s``.
+
+    The two err in opposite directions on real walking: the estimate's load ends early (the split hands it to
+    the leading foot while the trailing toe still pushes), Zeni's most posterior toe comes slightly after
+    the toe leaves the floor (the pelvis keeps moving forward while the foot lifts).  On the shared trials the
+    mean is closer to the plates than either (``studies/gait_events_study.py``).
+
+    Parameters
+    ----------
+    estimated, kinematic : sequence of GaitEvent
+    window_s : float
+        Largest time between the two to average them, s (default 0.1).
+
+    Returns
+    -------
+    events : tuple of GaitEvent
+        ``estimated`` with the foot offs replaced (source stays ``estimated``).
+    n_combined : int
+        Foot offs averaged.
+    """
+    out, n = [], 0
+    for e in estimated:
+        if e.kind == "foot_off":
+            k = [x.time_s for x in kinematic if x.kind == "foot_off" and x.side == e.side and abs(x.time_s - e.time_s) <= window_s]
+            if k:
+                tk = min(k, key=lambda x: abs(x - e.time_s))
+                e = GaitEvent(0.5 * (e.time_s + tk), e.side, e.kind, e.source)
+                n += 1
+        out.append(e)
+    return _sorted(out), n
+
+
 def _merge(primary: Sequence, secondary: Sequence, window_s: float) -> tuple:
     """``primary`` events, plus those of ``secondary`` with no primary event of the same side and kind
     within ``window_s``."""
@@ -505,11 +549,13 @@ def detect_events(trial, model, kinematics, *, estimated=None, measured=None, th
         by["plates"] = plate_events(trial, measured, model, kinematics.q, t, threshold_n=threshold_n)
         info["plates"] = {"threshold_n": threshold_n, "rate_hz": float(trial.forceplates[0].rate_hz),
                           "method": "vertical force of the plates assigned to the foot crossing the threshold (native rate, interpolated)"}
-    if estimated is not None:
-        by["estimated"] = estimated_events(estimated, peak_fraction=peak_fraction)
-        info["estimated"] = {"peak_fraction": peak_fraction, "min_threshold_n": FORCE_THRESHOLD_N,
-                             "method": "estimated vertical force crossing a fraction of each stance's peak"}
     by["kinematics"] = kinematic_events(model, kinematics)
+    if estimated is not None:
+        est = estimated_events(estimated, peak_fraction=peak_fraction)
+        by["estimated"], n_comb = combine_foot_off(est, by["kinematics"])
+        info["estimated"] = {"peak_fraction": peak_fraction, "min_threshold_n": FORCE_THRESHOLD_N, "n_foot_off_with_kinematics": n_comb,
+                             "method": "foot strike: estimated vertical force crossing a fraction of the stance's peak; foot off: mean of "
+                                       "the estimate's threshold crossing and Zeni's toe-off within 0.1 s (the estimate alone where Zeni has none)"}
     info["kinematics"] = {"method": "Zeni et al. 2008: heel most anterior / toe most posterior relative to the pelvis"}
     if trial.events:
         by["c3d"] = file_events(trial, time_range_s=rng)

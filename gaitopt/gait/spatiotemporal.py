@@ -12,7 +12,9 @@ Definitions (per stride of side X, from a foot strike of X to its next one; the 
 - step time: Y's strike to X's strike (s).
 
 Overall values average the two sides' stride means (cadence: over every stride of either side).  The heel
-point is each foot's rearmost sole contact point (``model.contacts``), from the fitted coordinates.
+point is each foot's rearmost sole contact point (``model.contacts``), from the fitted coordinates.  On a
+treadmill (:func:`floor_velocity`) positions are taken relative to the moving belt, so lengths and speed are
+those of walking over the belt, and the walking direction is against the belt.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import io
 
 import numpy as np
 
-__all__ = ["spatiotemporal_parameters", "spatiotemporal_csv", "PARAMETERS"]
+__all__ = ["spatiotemporal_parameters", "spatiotemporal_csv", "floor_velocity", "PARAMETERS"]
 
 PARAMETERS = (
     ("cadence_steps_per_min", "steps/min"),
@@ -65,12 +67,14 @@ def spatiotemporal_parameters(events, strides: dict, *, model, kinematics) -> di
     pos = model.contact_positions(q)
     ht = heel_toe_points(model)
     heel = {s.upper(): pos[s][:, ht[s][0], :2] for s in pos}
-    u = walking_direction(model, q)
+    v_g = floor_velocity(model, kinematics)
+    u = walking_direction(model, q) if not np.any(v_g) else -v_g / np.linalg.norm(v_g)
     lat = np.array([-u[1], u[0]])
 
     def heel_at(side, tm):
+        """Heel position at ``tm`` in a frame moving with the floor (a treadmill belt), m."""
         h = heel[side]
-        return np.array([np.interp(tm, t, h[:, 0]), np.interp(tm, t, h[:, 1])])
+        return np.array([np.interp(tm, t, h[:, 0]), np.interp(tm, t, h[:, 1])]) - v_g * tm
 
     strikes = {s: sorted(e.time_s for e in events if e.side == s and e.kind == "foot_strike") for s in ("L", "R")}
     offs = {s: sorted(e.time_s for e in events if e.side == s and e.kind == "foot_off") for s in ("L", "R")}
@@ -117,8 +121,40 @@ def spatiotemporal_parameters(events, strides: dict, *, model, kinematics) -> di
     if all_stride_times:
         overall["cadence_steps_per_min"] = float(np.mean([120.0 / x for x in all_stride_times]))
     return {"R": per_side["R"], "L": per_side["L"], "overall": overall, "n_strides": n,
-            "units": dict(PARAMETERS), "walking_direction_W": [float(u[0]), float(u[1])],
+            "units": dict(PARAMETERS), "walking_direction_W": [float(u[0]), float(u[1])], "floor_velocity_W": [float(v_g[0]), float(v_g[1])],
             "definitions": "per stride (foot strike to next foot strike of one side), mean over strides; see gaitopt.gait.spatiotemporal"}
+
+
+def floor_velocity(model, kinematics) -> np.ndarray:
+    """Horizontal velocity of the floor: a treadmill belt's, zero overground, m/s, world frame.
+
+    The stance feet's velocity (:func:`gaitopt.grf.estimate_ground_velocity`), accepted as the floor's only
+    when the body's net horizontal velocity is less than half of it (the body stays in place, as on a
+    treadmill); the same test as the contact detection's.
+
+    Parameters
+    ----------
+    model : gaitopt.model.model.Model
+    kinematics : gaitopt.kinematics.types.Kinematics
+
+    Returns
+    -------
+    ndarray, shape (2,)
+    """
+    from gaitopt.grf import estimate_ground_velocity
+
+    t = np.asarray(kinematics.times, float)
+    q = np.asarray(kinematics.q, float)
+    if len(t) < 3:
+        return np.zeros(2)
+    pos = model.contact_positions(q)
+    P = [pos[s] for s in pos]
+    v_g = estimate_ground_velocity(P, [np.gradient(p, t, axis=0) for p in P])[:2]
+    pel = model.points_positions(q[[0, -1]], [model.floating_base_body()], np.zeros((1, 3)))[:, 0, :2]
+    v_body = (pel[1] - pel[0]) / max(t[-1] - t[0], 1e-9)
+    if np.linalg.norm(v_g) < 0.1 or np.linalg.norm(v_body) >= 0.5 * np.linalg.norm(v_g):
+        return np.zeros(2)
+    return v_g
 
 
 def _stats(rows: dict) -> dict:
