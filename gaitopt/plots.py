@@ -468,7 +468,23 @@ def plot_cycles(cycles, variables: Sequence[tuple], path, *, title: str, ncols: 
 
 def cycles_svg(cycles, variables: Sequence[tuple], *, title: str, ncols: int = 3, foot_off: dict | None = None,
                compare: Sequence[tuple] = ()) -> str:
-    """The SVG text of :func:`plot_cycles` (same parameters, without ``path``)."""
+    """The SVG text of :func:`plot_cycles`.
+
+    Parameters
+    ----------
+    cycles : gaitopt.gait.cycles.GaitCycles
+    variables : sequence of (variable, panel title)
+    title : str
+    ncols : int
+    foot_off : dict, optional
+        ``side -> mean foot off (% of stride)``.
+    compare : sequence of (variable, other variable, label)
+
+    Returns
+    -------
+    str
+        ``<svg>`` element, or ``""`` when none of ``variables`` has a cycle.
+    """
     pct = cycles.percent
     cmp = {v: (o, lab) for v, o, lab in compare}
     panels = []
