@@ -2,8 +2,9 @@
 
 Each ``plot_*`` function takes stage results, writes one ``.svg`` file atomically and returns its path; the
 same text is embedded inline in ``report.html`` (vector, self-contained, readable offline).  Drawing is
-string formatting of polylines: a whole run's figures take milliseconds, where matplotlib with tight
-bounding boxes took most of ``gaitopt run``'s output time (issue #16).
+string formatting of polylines: the eight figures of a run on ``PiG_Motion3_FF.c3d`` (293 frames) take
+about 0.5 s (profiled on the shared 2-core machine), where the matplotlib PNGs with tight bounding boxes
+took most of the ~20 s ``gaitopt run`` spent writing outputs (issue #16).
 
 :func:`svg_panels` is the one drawing primitive: a grid of small panels, each with lines (solid or dashed)
 and optional shaded bands (mean ± SD of gait cycles), shared colours and a legend.
