@@ -101,6 +101,7 @@ def write_replay(path, model, times: np.ndarray, q: np.ndarray, *, markers_W: np
     fps = float(min(rate, 60.0) if fps is None else fps)
     step = max(1, int(round(rate / fps)))
     frames = np.arange(0, len(times), step)
+    fps = rate / step  # play the kept frames at the rate they were sampled at: real time (100 Hz, step 2 -> 50 fps)
     plant = model.plant
     ctx = plant.CreateDefaultContext()
     plant.SetPositions(ctx, model.drake_positions(model.default_q))

@@ -331,7 +331,7 @@ def write_report(path, *, title: str, summary: Mapping, figures: Sequence[str | 
             parts.append(_figure(f))
     scalars = [(k, v) for k, v in summary.items() if not isinstance(v, (dict, list))]
     nested = [(k, v) for k, v in summary.items() if isinstance(v, dict) and k not in ("events", "cycles")]
-    parts.append("<details id='raw-summary'><summary>All numbers (summary.json)</summary>")
+    parts.append("<details id='raw-summary'><summary><h2 style='display:inline'>Summary: all numbers (summary.json)</h2></summary>")
     parts.append(_table(scalars, ("quantity", "value")))
     for k, v in nested:
         parts.append(f"<h3>{html.escape(str(k))}</h3>")

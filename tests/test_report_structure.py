@@ -262,7 +262,6 @@ def test_report_is_self_contained_titled_with_figures_and_summary(report):
     assert str(summary["n_frames"]) in text
 
 
-@pytest.mark.xfail(strict=True, reason="report.py does not link to replay.html yet (the report rewrite adds it); remove this mark then")
 def test_report_links_to_the_replay(report):
     out, page, _ = report
     assert (out / "replay.html").is_file()
@@ -334,8 +333,6 @@ def test_replay_animates_every_body_and_each_grf(replay):
     assert len(markers) >= 3 and len(markers) == len({c["path"] for c in cmds if c["type"] == "set_object" and c["path"].startswith("/markers/")})
 
 
-@pytest.mark.xfail(strict=True, reason="replay.py subsamples frames by round(rate/fps) but plays them at fps: a 100 Hz trial "
-                                        "is subsampled to 50 Hz and played at 60 fps, 1.2x too fast; remove this mark when fixed")
 def test_replay_plays_in_real_time(replay):
     out, _, _, tracks, _ = replay
     t = _ik_times(out)
