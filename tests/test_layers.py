@@ -3,9 +3,10 @@
 Imports are read with ``ast`` from the source (top-level and function-level alike, so a deferred import
 cannot hide a tie), without importing anything.  The order is the README's architecture section:
 
-    base (errors, frames, numfmt, signal, _progress) -> io -> model -> kinematics -> grf -> dynamics -> pipeline
+    base (errors, frames, numfmt, signal, _progress) -> io -> model -> kinematics -> grf -> dynamics
+        -> reconstruct (the dynamically consistent solve) -> gait (events, cycles, spatio-temporal) -> pipeline -> batch
 
-and none of these imports the layers built on them (baseline, synthetic, batch, gait analysis, cli).
+and none of these imports the layers built on them (baseline, synthetic, cli).
 """
 
 from __future__ import annotations
@@ -17,8 +18,8 @@ import gaitopt
 
 ROOT = Path(gaitopt.__file__).parent
 BASE = ("errors", "frames", "numfmt", "signal", "_progress")
-STAGES = ("io", "model", "kinematics", "grf", "dynamics", "pipeline")
-ABOVE = ("baseline", "synthetic", "batch", "gait", "cli", "__main__")
+STAGES = ("io", "model", "kinematics", "grf", "dynamics", "reconstruct", "gait", "pipeline", "batch")
+ABOVE = ("baseline", "synthetic", "cli", "__main__")
 
 
 def _modules() -> dict:
