@@ -192,6 +192,9 @@ def test_prescribed_true_loads_satisfy_inverse_dynamics_and_total_is_recovered(b
 
 
 def _check_constraints(loads, mu):
+    # The solver's raw answer (before the final projection onto the cone) satisfies the constraints to
+    # its tolerance: a QP built without the friction or unilateral rows would fail here.
+    assert loads.info["raw_constraint_violation"] <= loads.info["raw_constraint_tolerance"]
     f = loads.info["point_forces_W"]
     assert f[..., 2].min() >= 0.0
     lim = mu * np.cos(np.pi / loads.info["n_facets"]) * f[..., 2]
@@ -379,7 +382,7 @@ def test_cli_grf_on_subject01_writes_opensim_files_consistent_with_body_weight(s
 
 
 def test_wrench_routes_agree_on_imported_osim_model_with_coupled_knee(shared):
-    from gaitopt.dynamics.io import kinematics_from_storage
+    from gaitopt.kinematics import kinematics_from_storage
     from gaitopt.model import load_model
 
     base = "opensim/gait2392_subject01/"
@@ -496,18 +499,33 @@ def test_exact_kinematics_qp_recovers_the_synthetic_total_and_leaves_only_the_in
     assert np.all(got <= best + 0.01)
 
 
-def test_qp_raises_solve_error_when_osqp_does_not_report_solved(biped):
-    """An iteration limit hit (OSQP status "maximum iterations reached") is an error, not a result."""
+def test_qp_raises_solve_error_when_osqp_does_not_report_solved(biped, monkeypatch):
+    """A solve OSQP does not report as solved (here: its answer relabelled "maximum iterations reached") is an
+    error naming the status, not a result; how many iterations OSQP needs is OSQP's business, not the test's."""
+    import copy
+
+    import osqp
+
     from gaitopt.errors import SolveError
 
     m = biped
     t = np.linspace(0.0, 0.5, 51)
     kin = sine_kin(m, t, GENTLE, FREQ, pose())
     cs = contact_state(m, kin, True, True)
+    real_solve = osqp.OSQP.solve
     for matching in ("exact", "least-squares"):
-        with pytest.raises(SolveError, match="OSQP returned"):
-            estimate_grf(m, kin, contacts=cs, matching=matching, max_iter=5)
         assert estimate_grf(m, kin, contacts=cs, matching=matching).info["status"] == "solved"
+
+        def not_solved(self, *a, **k):
+            res = copy.copy(real_solve(self, *a, **k))
+            res.info = copy.copy(res.info)
+            res.info.status, res.info.status_val = "maximum iterations reached", -2  # OSQP_MAX_ITER_REACHED
+            return res
+
+        with monkeypatch.context() as mp:
+            mp.setattr(osqp.OSQP, "solve", not_solved)
+            with pytest.raises(SolveError, match="OSQP returned 'maximum iterations reached'"):
+                estimate_grf(m, kin, contacts=cs, matching=matching)
 
 
 def test_public_api_is_documented():
@@ -530,7 +548,7 @@ def test_public_api_is_documented():
 def test_locked_trunk_is_held_at_its_mean_world_orientation_only_when_unobserved():
     """A lumbar joint the IK held locked: the GRF stage's kinematics keep the trunk upright in the world."""
     from gaitopt.grf import trunk_coordinates, unobserved_trunk_coordinates, upright_trunk
-    from gaitopt.grf.trunk import trunk_body
+    from gaitopt.kinematics.trunk import trunk_body
     from pydrake.multibody.tree import JacobianWrtVariable
 
     m = load_model_humanoid()
