@@ -9,8 +9,9 @@ from __future__ import annotations
 from fractions import Fraction
 
 import numpy as np
-import scipy.interpolate
-import scipy.signal
+
+# scipy.signal and scipy.interpolate take about a second to import: they are imported inside the
+# functions that use them, so that reading a file (``gaitopt inspect``) does not pay for them.
 
 __all__ = [
     "butter_filtfilt",
@@ -21,6 +22,7 @@ __all__ = [
     "spline_derivatives",
     "central_difference",
     "residual_analysis_cutoff",
+    "moving_mean",
 ]
 
 
@@ -53,6 +55,8 @@ def butter_filtfilt(x: np.ndarray, rate_hz: float, cutoff_hz: float, order: int 
     -------
     ndarray, same shape as ``x``
     """
+    import scipy.signal
+
     if not (rate_hz > 0 and 0 < cutoff_hz < rate_hz / 2):
         raise ValueError(f"butter_filtfilt: need 0 < cutoff_hz ({cutoff_hz}) < rate_hz/2 ({rate_hz / 2})")
     if order < 1:
@@ -79,6 +83,32 @@ def butter_filtfilt(x: np.ndarray, rate_hz: float, cutoff_hz: float, order: int 
             if len(seg) > padmin:
                 out[a:b, j] = scipy.signal.sosfiltfilt(sos, seg)
     return out.reshape(shape)
+
+
+def moving_mean(x: np.ndarray, width: int) -> np.ndarray:
+    """Centred moving mean over ``width`` samples, ends extended with the end values.
+
+    The same as ``scipy.ndimage.uniform_filter1d(x, width, axis=0, mode="nearest")`` (the window of
+    sample ``i`` is ``i - width // 2 … i - width // 2 + width - 1``), in numpy alone.
+
+    Parameters
+    ----------
+    x : ndarray, shape (T, ...)
+    width : int
+        Window length, samples (>= 1).
+
+    Returns
+    -------
+    ndarray, same shape as ``x``
+    """
+    X, shape = _as2d(x)
+    w = int(width)
+    if w < 1:
+        raise ValueError(f"moving_mean: width must be >= 1, not {width}")
+    left, right = w // 2, w - 1 - w // 2
+    Xp = np.concatenate([np.repeat(X[:1], left, axis=0), X, np.repeat(X[-1:], right, axis=0)])
+    c = np.concatenate([np.zeros((1, X.shape[1])), np.cumsum(Xp, axis=0)])
+    return ((c[w:] - c[:-w]) / w).reshape(shape)
 
 
 def _runs(mask: np.ndarray):
@@ -138,6 +168,8 @@ def fill_gaps(x: np.ndarray, times: np.ndarray, *, max_gap_s: float = 0.1, metho
     -------
     ndarray, same shape as ``x``
     """
+    import scipy.interpolate
+
     t = np.asarray(times, dtype=float)
     X, shape = _as2d(x)
     if len(t) != X.shape[0]:
@@ -171,7 +203,7 @@ def resample(
     """Resample a uniformly sampled signal onto new times, low-passing first when downsampling.
 
     When the rate ratio is a ratio of small integers (e.g. 2000 Hz -> 250 Hz) a polyphase FIR
-    anti-aliasing filter is used (``scipy.signal.resample_poly``, linear end padding, zero phase);
+    anti-aliasing filter is used (that of ``scipy.signal.resample_poly``, linear end padding, zero phase);
     otherwise a zero-lag Butterworth low-pass at ``cutoff_hz`` followed by linear interpolation.
     NaN samples are linearly bridged before filtering and set back to NaN afterwards (nearest output sample).
 
@@ -208,7 +240,7 @@ def resample(
         frac = Fraction(rate_out / rate_hz).limit_denominator(64)
         exact = abs(float(frac) - rate_out / rate_hz) < 1e-9 * (rate_out / rate_hz)
         if exact and cutoff_hz is None and Ta > 8 * frac.denominator:
-            Y = scipy.signal.resample_poly(Xf, frac.numerator, frac.denominator, axis=0, padtype="line")
+            Y = _resample_poly_line(Xf, frac.numerator, frac.denominator)
             ty = t0 + np.arange(Y.shape[0]) / (rate_hz * float(frac))
         else:
             fc = 0.4 * rate_out if cutoff_hz is None else cutoff_hz
@@ -228,6 +260,60 @@ def resample(
         idx = np.clip(np.rint((tout - t0) * rate_hz).astype(int), 0, Ta - 1)
         out[bad[idx]] = np.nan
     return out.reshape((len(tout),) + shape[1:])
+
+
+def _resample_poly_line(x: np.ndarray, up: int, down: int) -> np.ndarray:
+    """``scipy.signal.resample_poly(x, up, down, axis=0, padtype="line")`` in numpy alone.
+
+    The same Kaiser-windowed (beta 5) sinc FIR of ``20 max(up, down) + 1`` taps, cut-off
+    ``1 / max(up, down)`` of Nyquist, the same sample alignment and the same end extension (the
+    line through the first and last samples); numpy only, so that reading a C3D file with force
+    plates does not import ``scipy.signal`` (about a second). Agrees with scipy to rounding
+    (``tests/test_signal.py``).
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, C)
+    up, down : int
+        Positive; the output rate is ``up / down`` times the input rate.
+
+    Returns
+    -------
+    ndarray, shape (ceil(N up / down), C)
+    """
+    from math import gcd
+
+    g = gcd(up, down)
+    up, down = up // g, down // g
+    x = np.asarray(x, dtype=float)
+    n_in = x.shape[0]
+    if up == down == 1:
+        return x.copy()
+    n_out = -(-n_in * up // down)
+    max_rate = max(up, down)
+    f_c = 1.0 / max_rate
+    half_len = 10 * max_rate
+    numtaps = 2 * half_len + 1
+    m = np.arange(numtaps) - 0.5 * (numtaps - 1)
+    h = f_c * np.sinc(f_c * m) * np.kaiser(numtaps, 5.0)
+    h = h / h.sum() * up
+    n_pre_pad = down - half_len % down
+    n_pre_remove = (half_len + n_pre_pad) // down
+    h = np.concatenate([np.zeros(n_pre_pad), h])
+    # extend the input by the line through its end samples, far enough that the filter never sees past it
+    e = -(-len(h) // up) + 1
+    slope = (x[-1] - x[0]) / (n_in - 1) if n_in > 1 else np.zeros_like(x[0])
+    k = np.arange(1, e + 1, dtype=float)[:, None]
+    xe = np.concatenate([x[0] - k[::-1] * slope, x, x[-1] + k * slope])
+    xu = np.zeros(((xe.shape[0] - 1) * up + 1, x.shape[1]))
+    xu[::up] = xe
+    # y_full[j] = sum_i h[i] xu[j down - i] (zero-based on the unextended signal) = z[j down + e up]
+    idx = (np.arange(n_pre_remove, n_pre_remove + n_out) * down + e * up)
+    out = np.empty((n_out, x.shape[1]))
+    for c in range(x.shape[1]):
+        z = np.convolve(xu[:, c], h)
+        out[:, c] = z[idx]
+    return out
 
 
 def spline_derivatives(x: np.ndarray, times: np.ndarray, *, orders=(1, 2), smoothing: float | None = None) -> tuple:
@@ -250,6 +336,8 @@ def spline_derivatives(x: np.ndarray, times: np.ndarray, *, orders=(1, 2), smoot
     tuple of ndarray
         One array of the shape of ``x`` per requested order (units of x per s^order).
     """
+    import scipy.interpolate
+
     t = np.asarray(times, dtype=float)
     X, shape = _as2d(x)
     if not np.isfinite(X).all():

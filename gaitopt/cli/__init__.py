@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import math
 import os
 import pkgutil
 import sys
@@ -17,7 +18,8 @@ import warnings
 
 from gaitopt.errors import GaitoptError
 
-__all__ = ["main", "build_parser", "axis_argument", "positive_float"]
+__all__ = ["main", "build_parser", "axis_argument", "finite_float", "positive_float", "nonnegative_float", "nonnegative_int",
+           "bounded_float", "height_m", "mass_kg", "cutoff_argument", "TimeRange", "check_time_range", "check_below_nyquist"]
 
 
 def axis_argument(text: str) -> str:
@@ -30,11 +32,22 @@ def axis_argument(text: str) -> str:
     return t
 
 
+class _Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose usage errors are one line on stderr (exit status 2), like every other error."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message}; see {self.prog} --help\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    """Build the argument parser with every sub-command module found in this package."""
-    parser = argparse.ArgumentParser(prog="gaitopt", description=__doc__.splitlines()[0])
+    """Build the argument parser with every sub-command module found in this package.
+
+    The sub-command modules import only the standard library at module level (the library is
+    imported when a command runs), so building the parser, and ``gaitopt --help``, stay cheap.
+    """
+    parser = _Parser(prog="gaitopt", description=__doc__.splitlines()[0])
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
         if info.name.startswith("_") and not info.name.startswith("__"):
             module = importlib.import_module(f"{__name__}.{info.name}")
@@ -42,15 +55,155 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def positive_float(text: str) -> float:
-    """``argparse`` type for a strictly positive, finite number (a cut-off in Hz, a friction coefficient …)."""
+def _number(text: str) -> float:
     try:
-        x = float(text)
+        return float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (0 < x < float("inf")):
+
+
+def finite_float(text: str) -> float:
+    """``argparse`` type for a finite number (a floor height in m …); refuses ``nan`` and ``inf``."""
+    x = _number(text)
+    if not math.isfinite(x):
+        raise argparse.ArgumentTypeError(f"must be a finite number, not {text!r}")
+    return x
+
+
+def positive_float(text: str) -> float:
+    """``argparse`` type for a strictly positive, finite number (a cut-off in Hz, a friction coefficient …)."""
+    x = _number(text)
+    if not (0 < x < math.inf):
         raise argparse.ArgumentTypeError(f"must be a positive number, not {text!r}")
     return x
+
+
+def nonnegative_float(text: str) -> float:
+    """``argparse`` type for a finite number >= 0 (a noise level in mm, a cut-off where 0 means none …)."""
+    x = _number(text)
+    if not (0 <= x < math.inf):
+        raise argparse.ArgumentTypeError(f"must be a number >= 0, not {text!r}")
+    return x
+
+
+def nonnegative_int(text: str) -> int:
+    """``argparse`` type for an integer >= 0 (a random seed …)."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, not {text!r}")
+    return n
+
+
+def bounded_float(low: float, high: float, unit: str, *, low_open: bool = False, high_open: bool = False, hint: str = ""):
+    """``argparse`` type factory: a finite number in ``[low, high]`` (ends open when asked), in ``unit``.
+
+    Parameters
+    ----------
+    low, high : float
+        Allowed range.
+    unit : str
+        Unit named in the message (``"m"``, ``"kg"``).
+    low_open, high_open : bool
+        Exclude the end.
+    hint : str
+        Appended to the message (e.g. ``"the height is in metres"``).
+
+    Returns
+    -------
+    callable(str) -> float
+    """
+    def parse(text: str) -> float:
+        x = _number(text)
+        ok = math.isfinite(x) and (x > low if low_open else x >= low) and (x < high if high_open else x <= high)
+        if not ok:
+            lo, hi = ("(" if low_open else "["), (")" if high_open else "]")
+            raise argparse.ArgumentTypeError(f"must be in {lo}{low:g}, {high:g}{hi} {unit}, not {text!r}" + (f" ({hint})" if hint else ""))
+        return x
+
+    parse.__name__ = f"number in {unit}"
+    return parse
+
+
+# Plausible human stature and mass: they catch a height in cm or mm and a mass in g, not unusual subjects.
+height_m = bounded_float(0.3, 3.0, "m", hint="the stature in metres, e.g. 1.75")
+mass_kg = bounded_float(0.0, 1000.0, "kg", low_open=True, hint="the body mass in kilograms, e.g. 72")
+
+
+def cutoff_argument(text: str):
+    """``argparse`` type for a kinematics cut-off: a positive frequency in Hz, ``"auto"`` or ``"none"``."""
+    t = text.strip().lower()
+    if t in ("auto", "none"):
+        return t
+    try:
+        hz = float(t)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"takes a frequency in Hz, 'auto' or 'none', not {text!r}") from None
+    if not (0 < hz < math.inf):
+        raise argparse.ArgumentTypeError(f"must be a positive frequency in Hz ('none' for no low-pass), not {text!r}")
+    return hz
+
+
+class TimeRange(argparse.Action):
+    """``argparse`` action for ``--time-range T0 T1``: two finite times in s with ``T0 < T1``."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        t0, t1 = values
+        if not (math.isfinite(t0) and math.isfinite(t1)):
+            raise argparse.ArgumentError(self, f"times must be finite numbers, not {t0:g} {t1:g}")
+        if not t0 < t1:
+            raise argparse.ArgumentError(self, f"T0 must be before T1 (got {t0:g} {t1:g}); give the start first, e.g. 0.4 1.6")
+        setattr(namespace, self.dest, (t0, t1))
+
+
+def check_time_range(time_range, times, *, what) -> None:
+    """Raise :class:`gaitopt.errors.InputFileError` unless ``--time-range`` overlaps ``times``.
+
+    Parameters
+    ----------
+    time_range : (float, float) or None
+        s.
+    times : array-like, shape (T,)
+        Sample times of the file, s.
+    what : str
+        The file, for the message.
+    """
+    if time_range is None or len(times) == 0:
+        return
+    from gaitopt.errors import InputFileError
+
+    a, b = float(times[0]), float(times[-1])
+    t0, t1 = time_range
+    if t1 < a or t0 > b:
+        raise InputFileError(f"--time-range {t0:g} {t1:g} s is outside {what}, which covers {a:.3f}-{b:.3f} s; "
+                             "give times inside it")
+
+
+def check_below_nyquist(cutoff_hz, rate_hz: float, *, option: str, what, rate_name: str = "sample rate") -> None:
+    """Raise :class:`gaitopt.errors.InputFileError` unless ``cutoff_hz`` is below half of ``rate_hz``.
+
+    Parameters
+    ----------
+    cutoff_hz : float or None
+        Hz; None (no filter) always passes.
+    rate_hz : float
+        Sample rate of the file, Hz.
+    option : str
+        The option, for the message (``"--cutoff"``).
+    what : str
+        The file, for the message.
+    rate_name : str
+        What the rate is (``"marker rate"``), for the message.
+    """
+    if not isinstance(cutoff_hz, float) or not math.isfinite(rate_hz):
+        return
+    if not cutoff_hz < rate_hz / 2:
+        from gaitopt.errors import InputFileError
+
+        raise InputFileError(f"{what}: {option} {cutoff_hz:g} Hz is not below half the {rate_name} ({rate_hz / 2:g} Hz); "
+                             "choose a lower cut-off (6 Hz is usual for walking)")
 
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None):
@@ -73,9 +226,6 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"gaitopt {args.command}: error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("gaitopt: interrupted", file=sys.stderr)
-        return 130
     except BrokenPipeError:
         # output piped into e.g. ``head`` that exited early: not an error of the run
         try:
@@ -83,3 +233,14 @@ def main(argv: list[str] | None = None) -> int:
         except OSError:
             pass
         return 0
+    except OSError as e:
+        # the environment refused a file operation (permissions, disk full, ...): one line, no traceback
+        if args.debug:
+            raise
+        where = f"{e.filename}: " if getattr(e, "filename", None) else ""
+        print(f"gaitopt {args.command}: error: {where}{e.strerror or e}; check the path and its permissions "
+              "(gaitopt --debug shows the traceback)", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("gaitopt: interrupted", file=sys.stderr)
+        return 130

@@ -14,7 +14,7 @@ from __future__ import annotations
 import warnings
 from pathlib import Path
 
-from gaitopt.cli import axis_argument
+from gaitopt.cli import axis_argument, positive_float
 from gaitopt.errors import GaitoptError, UnsupportedFileError
 
 
@@ -28,13 +28,14 @@ def register(subparsers) -> None:
                    help="axes of the written files (default opensim: Y up, X forward)")
     p.add_argument("--vertical-axis", type=axis_argument, default=None, help="override the lab's up axis, e.g. +y (a negative axis needs '=': --vertical-axis=-y)")
     p.add_argument("--forward-axis", type=axis_argument, default=None, help="override the lab's walking axis, e.g. +x (a negative axis needs '=': --forward-axis=-x)")
-    p.add_argument("--threshold", type=float, default=20.0, help="CoP force threshold, N (default 20)")
+    p.add_argument("--threshold", type=positive_float, default=20.0, help="CoP force threshold, N (> 0, default 20)")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     """Run ``gaitopt convert``."""
     from gaitopt.io._export import export_opensim
+    from gaitopt.io._files import check_output_folder, output_folder
     from gaitopt.io.c3d import read_c3d
 
     src = Path(args.file)
@@ -43,11 +44,14 @@ def run(args) -> int:
     if args.vertical_axis and args.forward_axis and args.vertical_axis[-1] == args.forward_axis[-1]:
         raise GaitoptError(f"--vertical-axis {args.vertical_axis} and --forward-axis {args.forward_axis} are the same lab axis; "
                            "give two different axes")
+    out = check_output_folder(args.out)
     with warnings.catch_warnings(record=True) as rec:
         warnings.simplefilter("always")
         trial = read_c3d(src, vertical_axis=args.vertical_axis, forward_axis=args.forward_axis,
                          cop_threshold_n=args.threshold)
-        paths = export_opensim(trial, args.out, src.stem, frame=args.frame)
+        with output_folder(out) as tmp:
+            paths = export_opensim(trial, tmp, src.stem, frame=args.frame)
+        paths = {k: (out / v.name if isinstance(v, Path) else v) for k, v in paths.items()}
     for w in rec:
         print(f"warning: {w.message}")
     print(f"lab vertical axis {trial.provenance.lab_vertical_axis}; written in the {args.frame} frame:")

@@ -27,9 +27,7 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
-
-from gaitopt.cli import positive_float
+from gaitopt.cli import finite_float, nonnegative_float, positive_float
 from gaitopt.errors import InputFileError
 
 __all__ = ["register", "run"]
@@ -41,13 +39,30 @@ def register(subparsers) -> None:
     p.add_argument("--model", required=True, help="model: .osim, .sdf, a shipped model name, or a gaitopt calibration .json")
     p.add_argument("--coordinates", required=True, type=Path, help="coordinates .mot/.sto (e.g. IK output)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: current folder)")
-    p.add_argument("--lowpass", type=float, default=6.0, help="low-pass cut-off of the coordinates, Hz (default 6; 0 for none)")
-    p.add_argument("--floor-height", type=float, default=None, help="floor height in the OpenSim ground frame (Y), m (default: from the feet)")
+    p.add_argument("--lowpass", type=nonnegative_float, default=6.0, help="low-pass cut-off of the coordinates, Hz (default 6; 0 for none)")
+    p.add_argument("--floor-height", type=finite_float, default=None, help="floor height in the OpenSim ground frame (Y), m (default: from the feet)")
     p.add_argument("--mu", type=positive_float, default=None, help="friction coefficient (default 0.5)")
     p.add_argument("--matching", choices=("exact", "least-squares"), default=None,
                    help="how the QP matches the required wrench (default: least-squares; exact for error-free coordinates)")
-    p.add_argument("--name", default="grf_estimated", help="stem of the output files (default grf_estimated)")
+    p.add_argument("--name", type=file_stem, default="grf_estimated", help="stem of the output files (default grf_estimated)")
     p.set_defaults(func=run)
+
+
+def file_stem(text: str) -> str:
+    """``argparse`` type for ``--name``: a plain file-name stem (no folder part), so every file lands in ``--out``."""
+    import argparse
+
+    if not text or text in (".", "..") or Path(text).name != text or "/" in text or "\\" in text:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a plain file name; give a name without folders (use --out for the folder)")
+    return text
+
+
+def _rate_hz(times) -> float:
+    import numpy as np
+
+    d = np.diff(np.asarray(times, dtype=float))
+    d = d[d > 0]
+    return float(1.0 / np.median(d)) if len(d) else float("inf")
 
 
 def _load_model(spec: str):
@@ -75,14 +90,20 @@ def run(args) -> int:
     from gaitopt.grf import detect_contacts, estimate_grf, write_grf, write_unmatched
     from gaitopt.io._files import atomic_write_text, jsonable
 
+    import numpy as np
+
+    from gaitopt.cli import check_below_nyquist
+    from gaitopt.io import read_storage
+    from gaitopt.io._files import check_output_folder, check_readable, output_folder
+
     t0 = time.perf_counter()
-    if not Path(args.coordinates).exists():
-        raise InputFileError(f"{args.coordinates}: coordinates file not found")
-    if args.lowpass is not None and args.lowpass < 0:
-        raise InputFileError(f"--lowpass must be >= 0 Hz (0 for no filter), got {args.lowpass}")
-    model = _load_model(str(args.model))
+    check_readable(args.coordinates, what="coordinates file (--coordinates)")
+    out = check_output_folder(args.out if args.out is not None else Path.cwd())
+    storage = read_storage(args.coordinates)
     lowpass = args.lowpass if args.lowpass else None
-    kin = kinematics_from_storage(args.coordinates, model, lowpass_hz=lowpass)
+    check_below_nyquist(lowpass, _rate_hz(storage.times), option="--lowpass", what=args.coordinates)
+    model = _load_model(str(args.model))
+    kin = kinematics_from_storage(storage, model, lowpass_hz=lowpass)
     floor = None
     if args.floor_height is not None:
         floor = float(args.floor_height)  # OpenSim Y up = world Z
@@ -91,9 +112,8 @@ def run(args) -> int:
     if getattr(args, "matching", None):
         options["matching"] = args.matching
     loads = estimate_grf(model, kin, contacts=contacts, **options)
-    out = Path(args.out) if args.out is not None else Path.cwd()
-    mot, xml = write_grf(loads, out, stem=args.name)
-    unm = write_unmatched(loads, out / f"{args.name}_unmatched.sto")
+    mot, xml = out / f"{args.name}.mot", out / f"{args.name}.xml"
+    unm, js = out / f"{args.name}_unmatched.sto", out / f"{args.name}_summary.json"
     info = loads.info
     bw = model.total_mass * float(np.linalg.norm(model.gravity_W))
     summary = {
@@ -119,7 +139,10 @@ def run(args) -> int:
         "files": [str(mot), str(xml), str(unm)],
         "wall_s": time.perf_counter() - t0,
     }
-    js = atomic_write_text(out / f"{args.name}_summary.json", json.dumps(jsonable(summary), indent=2) + "\n")
+    with output_folder(out) as tmp:
+        write_grf(loads, tmp, stem=args.name)
+        write_unmatched(loads, tmp / unm.name)
+        atomic_write_text(tmp / js.name, json.dumps(jsonable(summary), indent=2) + "\n")
     print(f"gaitopt grf: {len(loads.times)} frames {loads.times[0]:.3f}-{loads.times[-1]:.3f} s, model {model.name} ({model.total_mass:.1f} kg)")
     print(f"  derivatives: {kin.derivative_method}")
     for s, iv in summary["contacts"].items():

@@ -23,8 +23,8 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
+from gaitopt.cli import TimeRange, finite_float, nonnegative_float
+from gaitopt.cli._grf import _rate_hz, file_stem
 from gaitopt.errors import InputFileError, MissingDataError, UnsupportedFileError
 
 __all__ = ["register", "run"]
@@ -39,10 +39,11 @@ def register(subparsers) -> None:
     p.add_argument("--grf", help="external loads: 'measured' (plates of --trial), 'estimated' (GRF stage) or a GRF .mot")
     p.add_argument("--external-loads", type=Path, help="OpenSim ExternalLoads .xml naming the bodies of the --grf .mot columns")
     p.add_argument("--trial", type=Path, help="C3D trial whose force plates are used with --grf measured")
-    p.add_argument("--lowpass", type=float, help="low-pass cut-off for the coordinates, Hz (default: the setup's, else none)")
-    p.add_argument("--time-range", type=float, nargs=2, metavar=("T0", "T1"), help="s (default: the setup's, else all frames)")
+    p.add_argument("--lowpass", type=nonnegative_float, help="low-pass cut-off for the coordinates, Hz (default: the setup's, else none; 0 for none)")
+    p.add_argument("--time-range", type=finite_float, nargs=2, action=TimeRange, metavar=("T0", "T1"),
+                   help="s (default: the setup's, else all frames)")
     p.add_argument("--out", type=Path, help="output folder")
-    p.add_argument("--name", help="prefix of the output files (default: setup or coordinates file name)")
+    p.add_argument("--name", type=file_stem, help="prefix of the output files (default: setup or coordinates file name)")
     p.set_defaults(func=run)
 
 
@@ -83,13 +84,18 @@ def run(args) -> int:
         write_power_storage,
         write_residual_storage,
     )
-    from gaitopt.io._files import atomic_write_text, jsonable
+    import numpy as np
+
+    from gaitopt.cli import check_below_nyquist, check_time_range
+    from gaitopt.io import read_storage
+    from gaitopt.io._files import atomic_write_text, check_output_folder, check_readable, jsonable, output_folder
 
     t_start = time.perf_counter()
     setup = None
     if args.setup is not None:
         from gaitopt.io.opensim import read_id_setup
 
+        check_readable(args.setup, what="ID setup file (--setup)")
         setup = read_id_setup(args.setup)
     model_src = args.model or (setup.model_file if setup else None)
     coords_path = args.coordinates or (setup.coordinates_file if setup else None)
@@ -99,14 +105,24 @@ def run(args) -> int:
         raise InputFileError("no coordinates; give --coordinates or a --setup whose <coordinates_file> is set")
     lowpass = args.lowpass if args.lowpass is not None else (setup.lowpass_cutoff_hz if setup else None)
     if lowpass is not None and lowpass <= 0:
-        lowpass = None  # OpenSim: a negative cut-off means no filtering
+        lowpass = None  # 0 here, a negative value in an OpenSim setup: no filtering
     time_range = tuple(args.time_range) if args.time_range else (setup.time_range if setup else None)
     if args.coordinates is None and setup is not None and not Path(coords_path).exists():
         raise InputFileError(f"{coords_path}: the <coordinates_file> of {args.setup} does not exist; "
                              "run IK first or give --coordinates IK.mot")
+    check_readable(coords_path, what="coordinates file (--coordinates)")
+    for opt, f in (("--external-loads", args.external_loads), ("--trial", args.trial)):
+        if f is not None:
+            check_readable(f, what=f"file ({opt})")
+    if args.grf not in (None, "measured", "estimated"):
+        check_readable(args.grf, what="GRF file (--grf)")
+    out = check_output_folder(args.out or (setup.results_directory if setup else Path.cwd()))
+    storage = read_storage(coords_path)
+    check_time_range(time_range, storage.times, what=str(coords_path))
+    check_below_nyquist(lowpass, _rate_hz(storage.times), option="--lowpass", what=coords_path)
 
     model = _load_model(model_src)
-    kin = kinematics_from_storage(coords_path, model, lowpass_hz=lowpass, time_range=time_range)
+    kin = kinematics_from_storage(storage, model, lowpass_hz=lowpass, time_range=time_range)
 
     grf = args.grf
     xml = args.external_loads or (setup.external_loads_file if setup and grf is None else None)
@@ -150,18 +166,13 @@ def run(args) -> int:
     loads = inverse_dynamics(model, kin, loads_in, loads_source=source)
 
     name = args.name or (setup.name if setup else Path(coords_path).stem)
-    out = args.out or (setup.results_directory if setup else Path.cwd())
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     units = model.coordinate_units
     main = out / (setup.output_gen_force_file.name if setup and setup.output_gen_force_file else f"{name}_id.sto")
-    write_id_storage(main, loads, units)
-    write_id_storage(out / f"{name}_id_per_kg.sto", loads, units, per_kg=True)
-    write_power_storage(out / f"{name}_power.sto", loads)
     written = [main, out / f"{name}_id_per_kg.sto", out / f"{name}_power.sto"]
-    if np.isfinite(loads.residual_force_W).all():
-        write_residual_storage(out / f"{name}_residuals.sto", loads)
+    with_residuals = bool(np.isfinite(loads.residual_force_W).all())
+    if with_residuals:
         written.append(out / f"{name}_residuals.sto")
+    written.append(out / f"{name}_id_summary.json")
     summary = {
         "model": str(model_src), "coordinates": str(coords_path), "loads": source, "lowpass_hz": lowpass,
         "time_range": time_range, "n_frames": len(loads.times), "body_mass_kg": loads.body_mass_kg,
@@ -169,8 +180,13 @@ def run(args) -> int:
         "plate_assignment": loads.info.get("plate_assignment"), "frames_per_second": loads.info["frames_per_second"],
         "wall_time_s": time.perf_counter() - t_start,
     }
-    atomic_write_text(out / f"{name}_id_summary.json", json.dumps(jsonable(summary), indent=2) + "\n")
-    written.append(out / f"{name}_id_summary.json")
+    with output_folder(out) as tmp:
+        write_id_storage(tmp / main.name, loads, units)
+        write_id_storage(tmp / f"{name}_id_per_kg.sto", loads, units, per_kg=True)
+        write_power_storage(tmp / f"{name}_power.sto", loads)
+        if with_residuals:
+            write_residual_storage(tmp / f"{name}_residuals.sto", loads)
+        atomic_write_text(tmp / f"{name}_id_summary.json", json.dumps(jsonable(summary), indent=2) + "\n")
     for line in _summary_lines(loads, name):
         print(line)
     print("wrote " + ", ".join(str(p) for p in written))

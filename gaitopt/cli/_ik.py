@@ -17,12 +17,8 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import numpy as np
-
-from gaitopt.cli import positive_float
-from gaitopt._progress import FrameProgress
+from gaitopt.cli import TimeRange, finite_float, height_m, mass_kg, positive_float
 from gaitopt.errors import InputFileError
-from gaitopt.kinematics.io import write_ik_outputs
 
 
 def register(subparsers) -> None:
@@ -33,21 +29,30 @@ def register(subparsers) -> None:
         description=__doc__.split("\n\n")[0],
     )
     p.add_argument("trial", nargs="?", help="C3D or TRC marker file (omit with --setup)")
-    p.add_argument("--setup", help="OpenSim IK setup .xml to run as it is")
+    p.add_argument("--setup", help="OpenSim IK setup .xml to run as it is (its model, markers, weights and time range)")
     p.add_argument("--model", default=None, help="shipped model name, a saved calibration (.json from an earlier run), or a .osim/.sdf file (default: the shipped humanoid, calibrated)")
     p.add_argument("--markerset", default=None, help="marker set of the shipped model (default: detected from the trial's labels)")
     p.add_argument("--static", default=None, help="static (standing) trial for calibration; default: calibrate on the trial itself")
     p.add_argument("--no-calibrate", action="store_true", help="use the model as it is (no segment scaling or marker offsets)")
-    p.add_argument("--height", type=float, default=None, help="subject height, m (default: from the file metadata or the markers)")
-    p.add_argument("--mass", type=float, default=None, help="subject mass, kg (default: from the file metadata)")
-    p.add_argument("--time-range", type=float, nargs=2, metavar=("T0", "T1"), default=None, help="solve only this time range, s")
+    p.add_argument("--height", type=height_m, default=None, help="subject height, m (default: from the file metadata or the markers)")
+    p.add_argument("--mass", type=mass_kg, default=None, help="subject mass, kg (default: from the file metadata)")
+    p.add_argument("--time-range", type=finite_float, nargs=2, action=TimeRange, metavar=("T0", "T1"), default=None,
+                   help="solve only this time range, s (TRIAL form; with --setup the setup's <time_range> is used)")
     p.add_argument("--trajectory", action="store_true", help="also solve all frames jointly with an acceleration penalty (smooth q, q̇, q̈)")
     p.add_argument("--cutoff", type=positive_float, default=None, help="trajectory mode: equivalent low-pass cut-off, Hz (default 6)")
     p.add_argument("--out", default=None, help="output folder (default: the setup's results_directory, or the trial's folder)")
     p.set_defaults(func=run)
 
 
+# options of the TRIAL form that a setup file fixes itself: refused with --setup rather than ignored
+_TRIAL_ONLY = (("model", "--model", "its <model_file>"), ("markerset", "--markerset", None), ("static", "--static", None),
+               ("no_calibrate", "--no-calibrate", None), ("height", "--height", None), ("mass", "--mass", None),
+               ("time_range", "--time-range", "its <time_range>"))
+
+
 def _print_summary(kin, solve_s: float, files) -> None:
+    import numpy as np
+
     from gaitopt.kinematics.ik import summarize
 
     s = summarize(kin)
@@ -71,25 +76,12 @@ def _print_summary(kin, solve_s: float, files) -> None:
         print(f"  wrote {f}")
 
 
-def _out_dir(args, default: Path) -> Path:
-    out = Path(args.out) if args.out else default
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise InputFileError(f"cannot create output folder {out}: {e}; choose another with --out") from None
-    probe = out / ".gaitopt_write_test"
-    try:
-        probe.write_text("")
-        probe.unlink()
-    except OSError:
-        raise InputFileError(f"output folder {out} is not writable; choose another with --out") from None
-    return out
-
-
 def run(args) -> int:
     """Run ``gaitopt ik``."""
     if args.setup and args.trial:
         raise InputFileError("give either --setup SETUP.xml or a TRIAL file, not both")
+    if args.cutoff is not None and not args.trajectory:
+        raise InputFileError("--cutoff sets the smoothing of --trajectory; add --trajectory, or leave out --cutoff")
     if args.setup:
         return _run_setup(args)
     if not args.trial:
@@ -98,11 +90,20 @@ def run(args) -> int:
 
 
 def _run_setup(args) -> int:
+    from gaitopt._progress import FrameProgress
+    from gaitopt.io._files import check_output_folder, check_readable, output_folder
     from gaitopt.io.opensim import read_ik_setup
-    from gaitopt.kinematics.ik import solve_ik_setup
 
+    for dest, opt, what in _TRIAL_ONLY:
+        if getattr(args, dest) not in (None, False):
+            raise InputFileError(f"{opt} does not apply to --setup, which runs the setup as it is"
+                                 + (f" ({what} is used)" if what else "") + f"; edit {args.setup}, or give a TRIAL file instead of --setup")
+    check_readable(args.setup, what="IK setup file (--setup)")
     setup = read_ik_setup(args.setup)
-    out = _out_dir(args, setup.results_directory)
+    out = check_output_folder(args.out if args.out else setup.results_directory)
+    from gaitopt.kinematics.ik import solve_ik_setup
+    from gaitopt.kinematics.io import write_ik_outputs
+
     bar = FrameProgress("IK")
     t0 = time.perf_counter()
     try:
@@ -112,12 +113,9 @@ def _run_setup(args) -> int:
     mot_name = setup.output_motion_file.name if setup.output_motion_file else f"{setup.name}_ik.mot"
     mot = out / mot_name
     sto = out / f"{setup.name}_ik_marker_errors.sto"
-    files = []
-    write_ik_outputs(kin, model, mot, sto)
-    files += [mot, sto] if setup.report_errors else [mot]
-    if not setup.report_errors:
-        sto.unlink(missing_ok=True)
+    files = [mot, sto] if setup.report_errors else [mot]
     solve_s = float(kin.info["wall_time_s"])
+    tk = None
     if args.trajectory:
         from gaitopt.io.opensim import read_trc
         from gaitopt.kinematics.ik import coordinate_tasks_from_setup
@@ -135,7 +133,13 @@ def _run_setup(args) -> int:
         finally:
             bar.close()
         tmot, tsto = out / f"{mot.stem}_trajectory.mot", out / f"{setup.name}_ik_trajectory_marker_errors.sto"
-        write_ik_outputs(tk, model, tmot, tsto)
+    with output_folder(out) as tmp:
+        write_ik_outputs(kin, model, tmp / mot.name, tmp / sto.name)
+        if not setup.report_errors:
+            (tmp / sto.name).unlink()
+        if tk is not None:
+            write_ik_outputs(tk, model, tmp / tmot.name, tmp / tsto.name)
+    if tk is not None:
         print("Per-frame IK:")
         _print_summary(kin, solve_s, files)
         print("Trajectory IK (all frames jointly, acceleration penalty):")
@@ -147,37 +151,51 @@ def _run_setup(args) -> int:
 
 
 def _run_trial(args) -> int:
-    from gaitopt.kinematics.ik import solve_ik, summarize  # noqa: F401
+    from gaitopt.cli import check_below_nyquist, check_time_range
+    from gaitopt.io._files import check_output_folder, check_readable, output_folder
 
     trial_path = Path(args.trial)
+    check_readable(trial_path, what="trial file")
+    if args.static:
+        check_readable(args.static, what="static trial (--static)")
+    out = check_output_folder(args.out if args.out else trial_path.resolve().parent)
     trial = _read_trial(trial_path)
-    if args.cutoff is not None and not args.cutoff < trial.rate_hz / 2:
-        raise InputFileError(f"{trial_path}: --cutoff {args.cutoff:g} Hz is not below half the marker rate ({trial.rate_hz / 2:g} Hz); "
-                             "choose a lower cut-off (6 Hz is usual for walking)")
-    out = _out_dir(args, trial_path.resolve().parent)
+    check_below_nyquist(args.cutoff, trial.rate_hz, option="--cutoff", what=trial_path, rate_name="marker rate")
+    check_time_range(args.time_range, trial.times, what=str(trial_path))
+    time_range = tuple(args.time_range) if args.time_range else None
+
+    from gaitopt._progress import FrameProgress
+    from gaitopt.kinematics.ik import solve_ik
+    from gaitopt.kinematics.io import write_ik_outputs
+
     t_all = time.perf_counter()
-    model, model_files = _model_for_trial(args, trial, out)
+    model, calibration, model_stem = _model_for_trial(args, trial)
     bar = FrameProgress("IK")
     try:
-        kin = solve_ik(model, trial, time_range=tuple(args.time_range) if args.time_range else None, progress=bar)
+        kin = solve_ik(model, trial, time_range=time_range, progress=bar)
     finally:
         bar.close()
     solve_s = float(kin.info["wall_time_s"])
     stem = trial_path.stem
     mot, sto = out / f"{stem}_ik.mot", out / f"{stem}_ik_marker_errors.sto"
-    write_ik_outputs(kin, model, mot, sto)
-    files = model_files + [mot, sto]
+    tk = None
     if args.trajectory:
         from gaitopt.kinematics.trajectory import DEFAULT_CUTOFF_HZ, solve_trajectory
 
         bar = FrameProgress("trajectory IK")
         try:
-            tk = solve_trajectory(model, trial, time_range=tuple(args.time_range) if args.time_range else None, initial=kin,
+            tk = solve_trajectory(model, trial, time_range=time_range, initial=kin,
                                   cutoff_hz=args.cutoff or DEFAULT_CUTOFF_HZ, progress=bar)
         finally:
             bar.close()
         tmot, tsto = out / f"{stem}_ik_trajectory.mot", out / f"{stem}_ik_trajectory_marker_errors.sto"
-        write_ik_outputs(tk, model, tmot, tsto)
+    with output_folder(out) as tmp:
+        model_files = [out / p.name for p in calibration.save(tmp / f"{model_stem}_calibrated")] if calibration is not None else []
+        write_ik_outputs(kin, model, tmp / mot.name, tmp / sto.name)
+        if tk is not None:
+            write_ik_outputs(tk, model, tmp / tmot.name, tmp / tsto.name)
+    files = model_files + [mot, sto]
+    if tk is not None:
         files += [tmot, tsto]
         print("Per-frame IK:")
         _print_summary(kin, solve_s, [])
@@ -208,14 +226,18 @@ def _read_trial(path: Path):
     raise InputFileError(f"{path}: unknown trial format {suffix!r}; give a .c3d or .trc file")
 
 
-def _model_for_trial(args, trial, out: Path):
-    """Model for the trial form: a given .osim/.sdf as it is, or a shipped model calibrated to the subject."""
+def _model_for_trial(args, trial):
+    """Model for the trial form: a given .osim as it is, or a shipped model / calibration calibrated to the subject.
+
+    Returns ``(model, calibration or None, stem)``: the calibration is saved as ``<stem>_calibrated.{sdf,json}``
+    with the other outputs, only when everything has been computed.
+    """
     spec = args.model or "humanoid"
     p = Path(spec)
     if p.suffix.lower() == ".osim":
         from gaitopt.model.osim import load_osim
 
-        return load_osim(p), []
+        return load_osim(p), None, None
     from gaitopt.kinematics.calibrate import calibrate_for_trial
 
     result = calibrate_for_trial(
@@ -227,16 +249,15 @@ def _model_for_trial(args, trial, out: Path):
         mass=args.mass,
         fit=not args.no_calibrate,
     )
-    files = []
-    if result.calibrated:
-        stem = Path(args.static).stem if args.static else Path(args.trial).stem
-        files = result.save(out / f"{stem}_calibrated")
-        print(f"Calibration ({result.source}): marker RMS {1000 * result.marker_rms_m:.2f} mm, "
-              f"height {result.height_m:.3f} m, mass {result.mass_kg:.1f} kg")
-        locked = result.model.metadata.get("locked_coordinates", ())
-        if locked:
-            print(f"  coordinates not measured by these markers, locked at default: {', '.join(locked)}")
-        att = {n: r["body"] for n, r in result.info.get("attached_markers", {}).items() if r.get("body")}
-        if att:
-            print(f"  markers of no shipped set attached to segments: " + ", ".join(f"{n}->{b}" for n, b in att.items()))
-    return result.model, files
+    if not result.calibrated:
+        return result.model, None, None
+    stem = Path(args.static).stem if args.static else Path(args.trial).stem
+    print(f"Calibration ({result.source}): marker RMS {1000 * result.marker_rms_m:.2f} mm, "
+          f"height {result.height_m:.3f} m, mass {result.mass_kg:.1f} kg")
+    locked = result.model.metadata.get("locked_coordinates", ())
+    if locked:
+        print(f"  coordinates not measured by these markers, locked at default: {', '.join(locked)}")
+    att = {n: r["body"] for n, r in result.info.get("attached_markers", {}).items() if r.get("body")}
+    if att:
+        print("  markers of no shipped set attached to segments: " + ", ".join(f"{n}->{b}" for n, b in att.items()))
+    return result.model, result, stem

@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import warnings
 
-from gaitopt.cli import axis_argument
+from gaitopt.cli import axis_argument, positive_float
 from gaitopt.errors import UnsupportedFileError
 
 
@@ -20,7 +20,7 @@ def register(subparsers) -> None:
                               description=__doc__.split("\n\n")[0])
     p.add_argument("file", help=".c3d, .trc, .mot or .sto file")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
-    p.add_argument("--threshold", type=float, default=20.0, help="plate contact threshold, N (default 20)")
+    p.add_argument("--threshold", type=positive_float, default=20.0, help="plate contact threshold, N (> 0, default 20)")
     p.add_argument("--vertical-axis", type=axis_argument, default=None, help="override the lab's up axis, e.g. +y (a negative axis needs '=': --vertical-axis=-y)")
     p.set_defaults(func=run)
 

@@ -6,7 +6,7 @@ import json
 import math
 import sys
 
-import numpy as np
+from gaitopt.cli import height_m, mass_kg
 
 
 def register(subparsers) -> None:
@@ -18,8 +18,8 @@ def register(subparsers) -> None:
                           description="Print the bodies, coordinates (units, ranges, defaults), markers, foot contacts and "
                                       "mass of a shipped model (humanoid, humanoid_female) or of any .osim/.sdf/.urdf file.")
     info.add_argument("model", metavar="NAME_OR_PATH", help="shipped model name or model file")
-    info.add_argument("--height", type=float, default=None, help="body height in m (shipped models)")
-    info.add_argument("--mass", type=float, default=None, help="body mass in kg (shipped models)")
+    info.add_argument("--height", type=height_m, default=None, help="body height in m (shipped models)")
+    info.add_argument("--mass", type=mass_kg, default=None, help="body mass in kg (shipped models)")
     info.add_argument("--json", action="store_true", help="print one JSON document (SI units) instead of text")
     info.set_defaults(func=_info)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
@@ -95,6 +95,8 @@ def _fmt_range(c):
 
 
 def _info(args) -> int:
+    import numpy as np
+
     from gaitopt.model import load_model
 
     model = load_model(args.model, height=args.height, mass=args.mass)

@@ -8,13 +8,11 @@
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
+from gaitopt.cli import bounded_float, cutoff_argument, height_m, mass_kg, nonnegative_float, nonnegative_int
 from gaitopt.errors import InputFileError
 
 
@@ -28,11 +26,11 @@ def register(subparsers) -> None:
     p.add_argument("--markerset", default=None, help="marker set of the shipped model (default: matched by label)")
     p.add_argument("--grf", choices=("estimated", "measured", "both"), default="both",
                    help="ground reaction loads for inverse dynamics (default both when the trial has plates)")
-    p.add_argument("--mass", type=float, default=None, help="subject mass, kg (default: from the file; needed for forces when the file has none)")
-    p.add_argument("--height", type=float, default=None, help="subject stature, m (default: from the file, else estimated by calibration)")
+    p.add_argument("--mass", type=mass_kg, default=None, help="subject mass, kg (default: from the file; needed for forces when the file has none)")
+    p.add_argument("--height", type=height_m, default=None, help="subject stature, m (default: from the file, else estimated by calibration)")
     p.add_argument("--ik-setup", default=None, help="take the IK marker weights from an OpenSim IK setup .xml (its task set)")
     p.add_argument("--forces", default=None, help="measured GRF for a TRC trial: an OpenSim GRF .mot (plates found by column names)")
-    p.add_argument("--cutoff", type=_cutoff, default=6.0,
+    p.add_argument("--cutoff", type=cutoff_argument, default=6.0,
                    help="kinematics low-pass cut-off: Hz (default 6, OpenSim practice), 'auto' (Winter's residual analysis) or 'none'")
     p.add_argument("--no-calibrate", action="store_true", help="use the shipped model scaled to height only (no calibration fit)")
     p.add_argument("--out", default=None, help="output folder (default: ./<trial stem>_gaitopt in the current folder; data folders are often read-only)")
@@ -45,35 +43,42 @@ def register(subparsers) -> None:
                                           "coordinates and per-foot GRF), run the pipeline with its force plates hidden, and print the "
                                           "accuracy against the truth.")
     d.add_argument("--out", default="gaitopt_demo", help="output folder (default ./gaitopt_demo)")
-    d.add_argument("--noise-mm", type=float, default=0.0, help="Gaussian marker noise, mm (default 0)")
-    d.add_argument("--gaps", type=float, default=0.0, help="fraction of marker samples removed at random (default 0)")
-    d.add_argument("--seed", type=int, default=0, help="seed of noise and gaps")
-    d.add_argument("--cutoff", type=_cutoff, default=None,
+    d.add_argument("--noise-mm", type=nonnegative_float, default=0.0, help="Gaussian marker noise, mm (>= 0, default 0)")
+    d.add_argument("--gaps", type=bounded_float(0.0, 1.0, "", high_open=True, hint="a fraction of the samples, e.g. 0.05"), default=0.0,
+                   help="fraction of marker samples removed at random (0 <= F < 1, default 0)")
+    d.add_argument("--seed", type=nonnegative_int, default=0, help="seed of noise and gaps (whole number >= 0)")
+    d.add_argument("--cutoff", type=cutoff_argument, default=None,
                    help="kinematics cut-off: Hz, 'auto' or 'none' (default: 'none' for noise-free markers, else 'auto')")
     d.add_argument("--no-replay", action="store_true", help="skip replay.html")
     d.add_argument("--quiet", action="store_true", help="no progress bars or stage messages")
     d.set_defaults(func=_demo)
 
 
-def _cutoff(text: str):
-    t = text.strip().lower()
-    if t == "auto":
-        return "auto"
-    if t == "none":
-        return "none"
-    try:
-        hz = float(t)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--cutoff takes a frequency in Hz, 'auto' or 'none', not {text!r}") from None
-    if not (hz > 0 and hz < float("inf")):
-        raise argparse.ArgumentTypeError(f"--cutoff must be a positive frequency in Hz ('none' for no low-pass), not {text!r}")
-    return hz
+def check_run_folder(path) -> Path:
+    """``--out`` of run/demo: the whole folder is replaced by the new results (atomically), so it must be
+    new, empty, or an earlier gaitopt output (it has ``summary.json``); checked before any work is done.
+
+    Parameters
+    ----------
+    path : path-like
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    from gaitopt.io._files import check_output_folder
+
+    out = check_output_folder(path)
+    if out.is_dir() and any(out.iterdir()) and not (out / "summary.json").is_file():
+        raise InputFileError(f"--out {out}: is a folder with other files in it, not an earlier gaitopt output (no summary.json); "
+                             "the results replace the whole folder: give a new or empty folder")
+    return out
 
 
-def _read_trial(path: str):
-    p = Path(path)
-    if not p.exists():
-        raise InputFileError(f"{p}: no such file")
+def _read_trial(path: str, what: str = "trial file"):
+    from gaitopt.io._files import check_readable
+
+    p = check_readable(path, what=what)
     from gaitopt.io import read_trial
 
     return read_trial(p)
@@ -111,32 +116,37 @@ def _print_summary(s: dict) -> None:
 
 
 def _run(args) -> int:
-    from gaitopt.pipeline import run
+    from gaitopt.cli import check_below_nyquist
+    from gaitopt.io._files import check_readable
 
+    for opt, f in (("--static", args.static), ("--forces", args.forces), ("--ik-setup", args.ik_setup)):
+        if f is not None:
+            check_readable(f, what=f"file ({opt})")
+    out = check_run_folder(args.out if args.out else Path.cwd() / (Path(args.trial).stem + "_gaitopt"))
     trial = _read_trial(args.trial)
     if args.forces:
         from dataclasses import replace
 
         from gaitopt.dynamics import plates_from_storage
 
-        if not Path(args.forces).exists():
-            raise InputFileError(f"{args.forces}: no such file (--forces)")
         trial = replace(trial, forceplates=tuple(plates_from_storage(args.forces, times=trial.times)))
-    if isinstance(args.cutoff, float) and not args.cutoff < trial.rate_hz / 2:
-        raise InputFileError(f"{args.trial}: --cutoff {args.cutoff:g} Hz is not below half the marker rate "
-                             f"({trial.rate_hz / 2:g} Hz); choose a lower cut-off (6 Hz is usual for walking), 'auto' or 'none'")
-    static = _read_trial(args.static) if args.static else None
+    check_below_nyquist(args.cutoff, trial.rate_hz, option="--cutoff", what=args.trial, rate_name="marker rate")
+    static = _read_trial(args.static, "static trial (--static)") if args.static else None
     weights = None
     if args.ik_setup:
         from gaitopt.io import read_ik_setup
 
         weights = read_ik_setup(args.ik_setup).marker_weights
         used = sorted(n for n, w in weights.items() if w > 0 and n in trial.marker_names)
+        if not weights:
+            raise InputFileError(f"{args.ik_setup}: its IK task set has no marker tasks; give a setup with IKMarkerTask entries, "
+                                 "or leave out --ik-setup")
         if not used:
             shown = ", ".join(sorted(weights)[:8]) + (", ..." if len(weights) > 8 else "")
             raise InputFileError(f"{args.ik_setup}: none of the markers weighted in its IK task set ({shown}) is in "
                                  f"{args.trial}; give an IK setup written for this trial's marker names, or leave out --ik-setup")
-    out = Path(args.out) if args.out else Path.cwd() / (Path(args.trial).stem + "_gaitopt")
+    from gaitopt.pipeline import run
+
     grf = args.grf
     if grf == "both" and not trial.forceplates:
         grf = "estimated"
@@ -162,6 +172,8 @@ def demo_accuracy(truth, results) -> dict:
         ``angle_rms_deg`` (rotational coordinates observed by markers), ``total_grf_rms_bw``,
         ``grf_rms_bw`` per foot and axis, ``moment_rms_nm_per_kg`` per hip/knee/ankle coordinate.
     """
+    import numpy as np
+
     from gaitopt.dynamics import inverse_dynamics
 
     k, tk = results.kinematics, truth.kinematics
@@ -194,6 +206,7 @@ def _demo(args) -> int:
     from gaitopt.pipeline import run
     from gaitopt.synthetic import make_walking_trial
 
+    out = check_run_folder(args.out)
     t0 = time.perf_counter()
     on_stage = _stage_printer(args.quiet)
     on_stage("synthetic trial")
@@ -203,7 +216,7 @@ def _demo(args) -> int:
     cutoff = None if cutoff == "none" else cutoff
     res = run(truth.trial, model=model, grf="both", cutoff_hz=cutoff, progress=not args.quiet, on_stage=on_stage)
     acc = demo_accuracy(truth, res)
-    res.write(Path(args.out), replay=not args.no_replay, extra={"demo_accuracy": acc, "demo": {"noise_mm": args.noise_mm, "gaps": args.gaps, "seed": args.seed, "cutoff_hz": cutoff},
+    res.write(out, replay=not args.no_replay, extra={"demo_accuracy": acc, "demo": {"noise_mm": args.noise_mm, "gaps": args.gaps, "seed": args.seed, "cutoff_hz": cutoff},
                                                                 "_reference_kinematics": truth.kinematics})
     print("gaitopt demo: synthetic walking, shipped humanoid "
           f"({truth.height_m:.2f} m, {truth.mass_kg:.0f} kg), {truth.trial.n_frames} frames at {truth.trial.rate_hz:.0f} Hz, "
@@ -211,7 +224,7 @@ def _demo(args) -> int:
     _print_summary(res.summary)
     c = res.summary["cutoff"]
     print("kinematics cut-off: " + (f"{c['cutoff_hz']:g} Hz ({c['method']})" if c["cutoff_hz"] is not None else c["method"]))
-    print(f"accuracy vs truth: joint angles RMS {acc['angle_rms_deg']:.3f} deg; total GRF RMS {100 * acc.get('total_grf_rms_bw', np.nan):.2f} %BW")
+    print(f"accuracy vs truth: joint angles RMS {acc['angle_rms_deg']:.3f} deg; total GRF RMS {100 * acc.get('total_grf_rms_bw', float('nan')):.2f} %BW")
     if "grf_rms_bw" in acc:
         for side, row in acc["grf_rms_bw"].items():
             print(f"  {side.upper()} foot GRF RMS vs truth: " + ", ".join(f"{ax} {100 * v:.2f} %BW" for ax, v in row.items()))

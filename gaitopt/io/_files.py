@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import tempfile
 from pathlib import Path
 from typing import Any, Iterator
@@ -12,7 +13,7 @@ import numpy as np
 
 from gaitopt.errors import InputFileError
 
-__all__ = ["atomic_output", "atomic_write_text", "check_readable", "jsonable"]
+__all__ = ["atomic_output", "atomic_write_text", "check_readable", "check_output_folder", "output_folder", "jsonable"]
 
 
 @contextlib.contextmanager
@@ -75,6 +76,95 @@ def atomic_write_text(path: str | os.PathLike, text: str, *, create_parents: boo
         with open(tmp, "w", encoding="utf-8", newline="\n") as f:
             f.write(text)
     return Path(path)
+
+
+def _existing_ancestor(path: Path) -> Path:
+    p = path.absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def check_output_folder(path: str | os.PathLike, *, option: str = "--out") -> Path:
+    """Check that ``path`` can become an output folder, before any work is done; return it as a Path.
+
+    Refused (:class:`InputFileError`, one line naming ``option``): an existing file that is not a
+    folder (it is never replaced), a path below a file, and a folder (or the nearest existing parent
+    of a folder to create) that this user cannot write to.
+
+    Parameters
+    ----------
+    path : str or path-like
+    option : str
+        The command-line option that gave the path, for the message.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise InputFileError(f"{option} {p}: is an existing file, not a folder; give a folder path (the file is left as it is)")
+    anc = _existing_ancestor(p)
+    if not anc.is_dir():
+        raise InputFileError(f"{option} {p}: cannot create this folder, {anc} is a file; give another folder")
+    if not os.access(anc, os.W_OK | os.X_OK):
+        what = "folder" if anc == p.absolute() else f"folder {anc} (where {p} would be created)"
+        raise InputFileError(f"{option} {p}: the {what} is not writable; choose another folder with {option}")
+    return p
+
+
+@contextlib.contextmanager
+def output_folder(path: str | os.PathLike, *, option: str = "--out") -> Iterator[Path]:
+    """All-or-nothing output into a folder: yield a temporary folder, move its files into ``path`` on success.
+
+    The temporary folder (``.gaitopt-partial-XXXX``) is created in ``path`` when it exists, else in
+    its nearest existing parent (same file system, so the final moves are renames). When the block
+    completes, each file written there is renamed into ``path`` (created, with missing parents, only
+    now; when it did not exist the whole temporary folder is renamed onto it). When the block raises,
+    the temporary folder is removed and ``path`` is left as it was: no half-written files, no new
+    empty folder. Other files already in ``path`` are kept; files of the same name are replaced.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Destination folder; checked with :func:`check_output_folder`.
+    option : str
+        The command-line option that gave the path, for messages.
+
+    Yields
+    ------
+    pathlib.Path
+        The temporary folder to write into (same file names as the final ones).
+    """
+    out = check_output_folder(path, option=option)
+    existed = out.is_dir()
+    base = out if existed else _existing_ancestor(out)
+    try:
+        stage = Path(tempfile.mkdtemp(prefix=".gaitopt-partial-", dir=base))
+    except OSError as e:
+        raise InputFileError(f"{option} {out}: cannot write in {base}: {e.strerror}; choose another folder with {option}") from None
+    try:
+        yield stage
+        umask = os.umask(0)
+        os.umask(umask)
+        try:
+            if not existed:
+                out.parent.mkdir(parents=True, exist_ok=True)
+                os.chmod(stage, 0o777 & ~umask)
+                os.replace(stage, out)
+            else:
+                for src in sorted(stage.rglob("*")):
+                    if src.is_dir():
+                        continue
+                    dest = out / src.relative_to(stage)
+                    dest.parent.mkdir(parents=True, exist_ok=True)
+                    os.replace(src, dest)
+        except OSError as e:
+            raise InputFileError(f"{option} {out}: cannot move the results into place ({e}); "
+                                 f"choose another folder with {option}") from None
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
 
 
 def check_readable(path: str | os.PathLike, *, what: str = "file") -> Path:

@@ -52,7 +52,7 @@ from gaitopt.io._c3d_check import check_c3d_structure
 from gaitopt.io._files import check_readable
 from gaitopt.io.opensim import _unique_names
 from gaitopt.io.trial import Event, ForcePlate, Provenance, Subject, Trial
-from gaitopt.signal import resample
+from gaitopt.signal import moving_mean, resample
 
 __all__ = ["read_c3d", "detect_lab_axes"]
 
@@ -378,14 +378,12 @@ def _unloaded_baseline(v: np.ndarray, rate_hz: float, threshold_n: float):
     -------
     ndarray of bool, shape (Ta,), or None
     """
-    from scipy.ndimage import uniform_filter1d
-
     n = len(v)
     w = max(5, int(round(0.05 * rate_hz)))
     if n < 2 * w or not np.isfinite(v).all():
         return None
-    mu = uniform_filter1d(v, w, mode="nearest")
-    var = uniform_filter1d(v * v, w, mode="nearest") - mu * mu
+    mu = moving_mean(v, w)  # numpy: scipy.ndimage costs about a second to import
+    var = moving_mean(v * v, w) - mu * mu
     sd = np.sqrt(np.maximum(var, 0.0))
     noise = float(np.percentile(sd, 10))
     quiet = sd < 3.0 * noise + 1.0

@@ -320,7 +320,8 @@ def read_trc(
         Missing or malformed header, unknown units, ragged rows.
     """
     path = check_readable(path, what="TRC file")
-    lines = _read_text(path, "TRC file").splitlines()
+    raw = _read_text(path, "TRC file")
+    lines = raw.splitlines()
     if len(lines) < 5 or not lines[0].startswith("PathFileType"):
         raise InputFileError(f"{path}: not a TRC file (first line must start with 'PathFileType')")
     keys = [k.strip() for k in lines[1].split("\t")]
@@ -365,6 +366,18 @@ def read_trc(
         rows.append([_to_float(toks[1], path, k + 1)] + [_to_float(t, path, k + 1) for t in vals_])
     if not rows:
         raise InputFileError(f"{path}: TRC file has no data rows")
+    try:
+        n_frames_declared = int(float(meta["NumFrames"]))
+    except (KeyError, ValueError):
+        n_frames_declared = None
+    if n_frames_declared is not None and len(rows) < n_frames_declared:
+        raise InputFileError(f"{path}: the header declares NumFrames={n_frames_declared} but the file has only {len(rows)} "
+                             "data rows: it is truncated; copy or export it again")
+    last = lines[-1].rstrip("\r\n")
+    last_toks = last.split("\t") if "\t" in last else last.split()
+    if not raw.endswith(("\n", "\r")) and len(last_toks) < 2 + 3 * M:
+        raise InputFileError(f"{path}: the last line ({len(lines)}) stops part-way through a row: the file is truncated; "
+                             "copy or export it again")
     arr = np.array(rows, dtype=float)
     times = arr[:, 0]
     p_LM = arr[:, 1:].reshape(len(rows), M, 3) * scale
@@ -833,10 +846,20 @@ def read_ik_setup(path: str | os.PathLike) -> IKSetup:
     in_base, res = _dirs(path, tool)
     base = path.resolve().parent
     mtasks, ctasks = [], []
-    for t in tool.iter("IKMarkerTask"):
+    roots = [tool]
+    for ts in list(tool.iter("IKTaskSet")):
+        # OpenSim's file= attribute: the task set is in another file, relative to this setup
+        ref = ts.get("file")
+        if ref and ref.strip().lower() != "unassigned":
+            p = _resolve(base, ref)
+            if not p.is_file():
+                raise InputFileError(f'{path}: <IKTaskSet file="{ref}"> refers to {p}, which does not exist; '
+                                     "put the task set file there or write the tasks into the setup")
+            roots.append(_parse_xml(p, "IK task set file"))
+    for t in (t for r in roots for t in r.iter("IKMarkerTask")):
         mtasks.append(IKMarkerTask(t.get("name", ""), _bool(_text(t, "apply"), True),
                                    _num(_text(t, "weight"), 1.0, path, "weight")))
-    for t in tool.iter("IKCoordinateTask"):
+    for t in (t for r in roots for t in r.iter("IKCoordinateTask")):
         ctasks.append(IKCoordinateTask(t.get("name", ""), _bool(_text(t, "apply"), True),
                                        _num(_text(t, "weight"), 1.0, path, "weight"),
                                        _text(t, "value_type", "default_value"),
