@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 __all__ = ["FrameProgress"]
 
 
@@ -18,7 +20,9 @@ class FrameProgress:
 
     def __init__(self, desc: str, *, enabled: bool = True):
         self.desc = desc
-        self.enabled = enabled
+        # tqdm would hide itself off a terminal anyway; deciding here spares its import (0.1 s)
+        stream = sys.stderr
+        self.enabled = enabled and stream is not None and hasattr(stream, "isatty") and stream.isatty()
         self.bar = None
 
     def __call__(self, done: int, total: int) -> None:
