@@ -118,3 +118,22 @@ def test_residual_analysis_estimates_white_noise_and_lowers_cutoff():
     assert 2.7 < fc1 < fc0
     with pytest.raises(ValueError):
         residual_analysis_cutoff(np.full((50, 2), np.nan), rate)
+
+
+def test_numpy_resampler_and_moving_mean_equal_scipy():
+    """The numpy versions that keep scipy.signal/scipy.ndimage off the file-reading path compute what scipy does."""
+    import scipy.signal
+    from scipy.ndimage import uniform_filter1d
+
+    from gaitopt.signal import _resample_poly_line, moving_mean
+
+    rng = np.random.default_rng(3)
+    for n, up, down in [(3000, 1, 10), (1000, 1, 8), (500, 2, 3), (700, 3, 2), (101, 1, 5), (40, 1, 3)]:
+        x = rng.normal(size=(n, 4)).cumsum(axis=0) + np.linspace(0.0, 50.0, n)[:, None]
+        ref = scipy.signal.resample_poly(x, up, down, axis=0, padtype="line")
+        got = _resample_poly_line(x, up, down)
+        assert got.shape == ref.shape
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+    for n, w in [(100, 5), (100, 6), (3000, 50), (7, 9)]:
+        v = rng.normal(size=n) * 100 + 500
+        np.testing.assert_allclose(moving_mean(v, w), uniform_filter1d(v, w, mode="nearest"), rtol=0, atol=1e-9)
