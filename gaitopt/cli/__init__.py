@@ -19,7 +19,8 @@ import warnings
 from gaitopt.errors import GaitoptError
 
 __all__ = ["main", "build_parser", "axis_argument", "finite_float", "positive_float", "nonnegative_float", "nonnegative_int",
-           "bounded_float", "height_m", "mass_kg", "cutoff_argument", "TimeRange", "check_time_range", "check_below_nyquist"]
+           "bounded_float", "height_m", "mass_kg", "cutoff_argument", "TimeRange", "check_time_range", "check_below_nyquist",
+           "start_reading_c3d"]
 
 
 def axis_argument(text: str) -> str:
@@ -204,6 +205,24 @@ def check_below_nyquist(cutoff_hz, rate_hz: float, *, option: str, what, rate_na
 
         raise InputFileError(f"{what}: {option} {cutoff_hz:g} Hz is not below half the {rate_name} ({rate_hz / 2:g} Hz); "
                              "choose a lower cut-off (6 Hz is usual for walking)")
+
+
+def start_reading_c3d(path) -> None:
+    """Start the guarded ezc3d child for a ``.c3d`` argument before the command imports the library.
+
+    The child (:mod:`gaitopt.io._c3d_child`, standard library only on this side) then reads the file
+    while this process imports numpy and the rest; :func:`gaitopt.io.read_c3d` claims its result.
+    Anything that is not an existing ``.c3d`` file is left to the command's own checks.
+
+    Parameters
+    ----------
+    path : str or path-like or None
+    """
+    if path is None or not str(path).lower().endswith(".c3d") or not os.path.isfile(path):
+        return
+    from gaitopt.io import _c3d_child
+
+    _c3d_child.start(path)
 
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None):

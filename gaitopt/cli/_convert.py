@@ -34,6 +34,9 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     """Run ``gaitopt convert``."""
+    from gaitopt.cli import start_reading_c3d
+
+    start_reading_c3d(args.file)
     from gaitopt.io._export import export_opensim
     from gaitopt.io._files import check_output_folder, output_folder
     from gaitopt.io.c3d import read_c3d

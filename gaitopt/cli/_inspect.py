@@ -55,6 +55,9 @@ def _text(s: dict, warns: list) -> str:
 
 def run(args) -> int:
     """Run ``gaitopt inspect``."""
+    from gaitopt.cli import start_reading_c3d
+
+    start_reading_c3d(args.file)
     from gaitopt.io._export import summarize_file
 
     suffix = args.file.lower().rsplit(".", 1)[-1] if "." in args.file else ""

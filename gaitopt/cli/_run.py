@@ -116,7 +116,9 @@ def _print_summary(s: dict) -> None:
 
 
 def _run(args) -> int:
-    from gaitopt.cli import check_below_nyquist
+    from gaitopt.cli import check_below_nyquist, start_reading_c3d
+
+    start_reading_c3d(args.trial)
     from gaitopt.io._files import check_readable
 
     for opt, f in (("--static", args.static), ("--forces", args.forces), ("--ik-setup", args.ik_setup)):

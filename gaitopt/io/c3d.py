@@ -98,17 +98,16 @@ def _read_raw(path: Path, *, isolate: bool, timeout_s: float | None) -> dict:
             return _extract(str(path))
         except Exception as e:  # noqa: BLE001 - ezc3d raises bare RuntimeError/OSError/ValueError
             raise _raw_error(path, type(e).__name__, str(e)) from None
-    timeout = timeout_s if timeout_s is not None else 60.0 + 2.0 * size / 1e6
-    mem = int(1.5e9 + 64 * size)
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
-    with tempfile.TemporaryDirectory(prefix="gaitopt_c3d_") as td:
-        out = Path(td) / "raw.pickle"
+    from gaitopt.io import _c3d_child
+
+    timeout = timeout_s if timeout_s is not None else _c3d_child.limits(size)[0]
+    # a child the command line started early (gaitopt.cli.start_reading_c3d), else a new one
+    default = Path(_CHILD).resolve() == Path(_c3d_child.__file__).resolve()
+    started = (_c3d_child.take(path) if default else None) or _c3d_child.spawn(path, script=_CHILD)
+    proc, _, out = started
+    try:
         try:
-            proc = subprocess.run(
-                [sys.executable, str(_CHILD), str(path), str(out), str(mem)],
-                stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                timeout=timeout, env=env,
-            )
+            _, stderr = proc.communicate(timeout=timeout)
         except subprocess.TimeoutExpired:
             raise InputFileError(
                 f"{path}: reading this C3D file took more than {timeout:.0f} s and was stopped; the file is "
@@ -119,11 +118,13 @@ def _read_raw(path: Path, *, isolate: bool, timeout_s: float | None) -> dict:
                 f"{path}: the C3D reader (ezc3d) crashed on this file (signal {-proc.returncode}); the file is "
                 "corrupt or non-standard: re-export it from the capture software"
             )
-        if proc.returncode != 0 or not out.exists():
-            tail = proc.stderr.decode("utf-8", "replace").strip().splitlines()[-1:] or ["no message"]
+        if proc.returncode != 0 or not os.path.exists(out):
+            tail = stderr.decode("utf-8", "replace").strip().splitlines()[-1:] or ["no message"]
             raise InputFileError(f"{path}: the C3D reader failed (exit {proc.returncode}): {tail[0]}")
         with open(out, "rb") as f:
             result = pickle.load(f)  # written by our own child process
+    finally:
+        _c3d_child.discard(started)
     if "error" in result:
         raise _raw_error(path, result["error"], result["message"])
     return result["ok"]
