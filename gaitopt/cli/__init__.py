@@ -210,7 +210,7 @@ def check_below_nyquist(cutoff_hz, rate_hz: float, *, option: str, what, rate_na
 def start_reading_c3d(path) -> None:
     """Start the guarded ezc3d child for a ``.c3d`` argument before the command imports the library.
 
-    The child (:mod:`gaitopt.io._c3d_child`, standard library only on this side) then reads the file
+    The child (:mod:`gaitopt._c3d_spawn`, standard library only) then reads the file
     while this process imports numpy and the rest; :func:`gaitopt.io.read_c3d` claims its result.
     Anything that is not an existing ``.c3d`` file is left to the command's own checks.
 
@@ -220,9 +220,9 @@ def start_reading_c3d(path) -> None:
     """
     if path is None or not str(path).lower().endswith(".c3d") or not os.path.isfile(path):
         return
-    from gaitopt.io import _c3d_child
+    from gaitopt import _c3d_spawn
 
-    _c3d_child.start(path)
+    _c3d_spawn.start(path)
 
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None):

@@ -98,12 +98,12 @@ def _read_raw(path: Path, *, isolate: bool, timeout_s: float | None) -> dict:
             return _extract(str(path))
         except Exception as e:  # noqa: BLE001 - ezc3d raises bare RuntimeError/OSError/ValueError
             raise _raw_error(path, type(e).__name__, str(e)) from None
-    from gaitopt.io import _c3d_child
+    from gaitopt import _c3d_spawn
 
-    timeout = timeout_s if timeout_s is not None else _c3d_child.limits(size)[0]
+    timeout = timeout_s if timeout_s is not None else _c3d_spawn.limits(size)[0]
     # a child the command line started early (gaitopt.cli.start_reading_c3d), else a new one
-    default = Path(_CHILD).resolve() == Path(_c3d_child.__file__).resolve()
-    started = (_c3d_child.take(path) if default else None) or _c3d_child.spawn(path, script=_CHILD)
+    default = Path(_CHILD).resolve() == Path(_c3d_spawn.CHILD).resolve()
+    started = (_c3d_spawn.take(path) if default else None) or _c3d_spawn.spawn(path, script=_CHILD)
     proc, _, out = started
     try:
         try:
@@ -124,7 +124,7 @@ def _read_raw(path: Path, *, isolate: bool, timeout_s: float | None) -> dict:
         with open(out, "rb") as f:
             result = pickle.load(f)  # written by our own child process
     finally:
-        _c3d_child.discard(started)
+        _c3d_spawn.discard(started)
     if "error" in result:
         raise _raw_error(path, result["error"], result["message"])
     return result["ok"]
