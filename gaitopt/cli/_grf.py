@@ -67,14 +67,9 @@ def _rate_hz(times) -> float:
 
 def _load_model(spec: str):
     """A shipped name, a model file, or a gaitopt calibration (``.json``, or the ``.sdf`` saved beside one)."""
-    from gaitopt.model import load_model
+    from gaitopt.kinematics import load_model_spec
 
-    p = Path(spec)
-    if p.suffix.lower() == ".json" or (p.suffix.lower() == ".sdf" and p.with_suffix(".json").exists()):
-        from gaitopt.kinematics.calibrate import load_calibrated
-
-        return load_calibrated(p)
-    return load_model(spec)
+    return load_model_spec(spec)
 
 
 def _intervals(times, mask):
@@ -86,7 +81,7 @@ def _intervals(times, mask):
 
 def run(args) -> int:
     """Run ``gaitopt grf`` with parsed arguments; returns the exit status."""
-    from gaitopt.dynamics.io import kinematics_from_storage
+    from gaitopt.kinematics import kinematics_from_storage
     from gaitopt.grf import detect_contacts, estimate_grf, write_grf, write_unmatched
     from gaitopt.io._files import atomic_write_text, jsonable
 

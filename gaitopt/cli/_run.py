@@ -129,7 +129,7 @@ def _run(args) -> int:
     if args.forces:
         from dataclasses import replace
 
-        from gaitopt.dynamics import plates_from_storage
+        from gaitopt.io import plates_from_storage
 
         trial = replace(trial, forceplates=tuple(plates_from_storage(args.forces, times=trial.times)))
     check_below_nyquist(args.cutoff, trial.rate_hz, option="--cutoff", what=args.trial, rate_name="marker rate")

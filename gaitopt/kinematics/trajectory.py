@@ -45,8 +45,10 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 
 from gaitopt.errors import InputFileError, SolveError
-from gaitopt.kinematics.ik import CoordinateTask, IKProblem, _package, _solve_frames, _supported_range, _trial_arrays, _trim_info
+from gaitopt.kinematics._solver import TRAJECTORY_IK, bound_active_set, project
+from gaitopt.kinematics.ik import CoordinateTask, IKProblem, package_kinematics, marker_errors, solve_frames, supported_range, trial_arrays, trim_info
 from gaitopt.kinematics.types import Kinematics
+from gaitopt.io.trial import source_name
 
 __all__ = ["solve_trajectory", "acceleration_weights", "DEFAULT_CUTOFF_HZ"]
 
@@ -154,7 +156,7 @@ def solve_trajectory(
     import scipy.sparse as sp
 
     t_start = time.perf_counter()
-    times, p_WM = _trial_arrays(trial, time_range)
+    times, p_WM = trial_arrays(trial, time_range)
     T = len(times)
     prob = IKProblem(model, trial.marker_names, marker_weights=marker_weights, coordinate_tasks=coordinate_tasks)
     targets, w = prob.targets(p_WM)
@@ -166,7 +168,7 @@ def solve_trajectory(
         # Files print times rounded (60 Hz TRC: 0.016/0.017 s steps): jitter below a tenth of a
         # sample is rounding, not irregular sampling.
         if np.max(np.abs(dts - dt)) > 0.1 * dt:
-            src = trial.provenance.source if getattr(trial, "provenance", None) else "trial"
+            src = source_name(trial)
             raise InputFileError(f"{src}: trajectory IK needs uniformly sampled frames (intervals range {dts.min():.6g}-{dts.max():.6g} s)")
     else:
         dt = 1.0
@@ -175,13 +177,13 @@ def solve_trajectory(
             raise ValueError(f"initial: expected q of shape {(T, nq)}, got {initial.q.shape}")
         q0 = np.array(initial.q, float)
     else:
-        q0, *_ = _solve_frames(prob, targets, w, warn_interpolated=not trim_unsupported)
+        q0, *_ = solve_frames(prob, targets, w, warn_interpolated=not trim_unsupported)
     q0 = np.clip(q0, prob.lower, prob.upper)
     support_range = None
     if trim_unsupported:
-        src = trial.provenance.source if getattr(trial, "provenance", None) else "trial"
-        sl, sup, obs, chk = _supported_range(prob, q0, w, times, src)
-        support_range = _trim_info(times, sl, sup, obs, chk, prob, source=src, w=w)
+        src = source_name(trial)
+        sl, sup, obs, chk = supported_range(prob, q0, w, times, src)
+        support_range = trim_info(times, sl, sup, obs, chk, prob, source=src, w=w)
         times, targets, w, q0 = times[sl], targets[sl], w[sl], q0[sl]
         T = len(times)
         support = (sup[sl], obs[sl], chk)
@@ -235,7 +237,7 @@ def solve_trajectory(
 
     q = q0.copy()
     cost = c_data + penalty(q)
-    mu = 1e-6
+    mu = TRAJECTORY_IK.initial
     rows_b = (np.arange(T)[:, None, None] * nq + np.arange(nq)[None, :, None]).repeat(nq, axis=2)
     cols_b = (np.arange(T)[:, None, None] * nq + np.arange(nq)[None, None, :]).repeat(nq, axis=1)
     Lpen = sp.kron(P, sp.csr_matrix(Lam), format="csr")
@@ -251,7 +253,7 @@ def solve_trajectory(
         g = g.reshape(-1) + Lpen @ q.reshape(-1)
         H = sp.coo_matrix((H_blocks.reshape(-1), (rows_b.reshape(-1), cols_b.reshape(-1))), shape=(T * nq, T * nq)).tocsr() + Lpen
         gq = g.reshape(T, nq)
-        fixed = (~free)[None, :] | ((q <= lo + 1e-12) & (gq > 0)) | ((q >= hi - 1e-12) & (gq < 0))
+        fixed = bound_active_set(q, gq, lo, hi, free)
         fx = fixed.reshape(-1)
         diag = H.diagonal()
         keep = sp.diags((~fx).astype(float))
@@ -260,7 +262,7 @@ def solve_trajectory(
         dx = _solve_banded_sparse(Hd, rhs)
         if not np.all(np.isfinite(dx)):
             raise SolveError(f"trajectory IK on model {model.name!r}: the Gauss-Newton step is not finite at iteration {n_it}")
-        q_try = np.clip(q + dx.reshape(T, nq), lo, hi)
+        q_try = project(q + dx.reshape(T, nq), lo, hi)
         c_try_data, rw_try, Jw_try = data_terms(q_try)
         c_try = c_try_data + penalty(q_try)
         if progress:
@@ -268,13 +270,13 @@ def solve_trajectory(
         if c_try <= cost:
             dec = cost - c_try
             q, rw, Jw, cost = q_try, rw_try, Jw_try, c_try
-            mu = max(mu / 3, 1e-12)
+            mu = TRAJECTORY_IK.accepted(mu)
             if dec <= tolerance * cost or np.abs(dx).max() < 1e-10:
                 gn_converged = True
                 break
         else:
-            mu *= 10
-            if mu > 1e6:  # no descent left at this damping: a stationary point to working precision
+            mu = TRAJECTORY_IK.rejected(mu)
+            if TRAJECTORY_IK.exhausted(mu):  # no descent left at this damping: a stationary point to working precision
                 gn_converged = True
                 break
     if not gn_converged:
@@ -302,7 +304,7 @@ def solve_trajectory(
         "support_range": support_range,
     }
     conv = np.full(T, gn_converged)
-    return _package(prob, times, q, targets, w, cst, np.full(T, n_it), conv, wall, derivative="trajectory-ik", qd=qd, qdd=qdd, extra=extra,
+    return package_kinematics(prob, times, q, targets, w, cst, np.full(T, n_it), conv, wall, derivative="trajectory-ik", qd=qd, qdd=qdd, extra=extra,
                     support=support, warn_unconverged=False)
 
 
@@ -319,8 +321,6 @@ def _solve_banded_sparse(H, rhs):
 
 
 def _mean_rms(prob, q, targets, w):
-    from gaitopt.kinematics.ik import marker_errors
-
     _, rms, _, _ = marker_errors(prob, q, targets, w)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
