@@ -1,0 +1,1140 @@
+"""A lab's whole study in one call: every C3D/TRC trial under some folders, on all cores, resumable.
+
+::
+
+    from concurrent.futures import ProcessPoolExecutor
+    import gaitopt.batch as B
+
+    trials = B.discover_trials(["study/"])                   # TrialSpec per dynamic trial, static paired
+    result = B.run_batch(trials, "out/", workers=2)          # or executor=Client(addr).get_executor()
+    result.n_failed, result.outcomes[0].row["marker_rms_m"]
+
+What it does, per study:
+
+- **Discovery** (:func:`discover_trials`): ``.c3d`` and ``.trc`` files under the given folders
+  (recursively). A trial's *subject* is the folder that holds it (``group_by="folder"``), or the
+  C3D's ``SUBJECTS:NAMES`` (``group_by="metadata"``; the folder when the file has none). A file is
+  a *static* trial when the C3D says so (``SUBJECTS:IS_STATIC`` = 1), when its name matches
+  ``static_pattern`` (a glob such as ``"*_st.c3d"``), or, without a pattern, when its stem contains
+  ``static`` or ``cal`` as a word part (``Static1``, ``PiG_Calibration``). Each subject's static
+  trial (the first by name if several) is paired with every dynamic trial of the subject. A TRC
+  trial ``X.trc`` with an ``X_grf.mot`` beside it gets those measured loads (as
+  ``gaitopt run X.trc --forces X_grf.mot``).
+- **Calibration once per subject**: with a shipped model and a static trial, the static trial is
+  calibrated once (``gaitopt.kinematics.calibrate``) and the calibrated model reused for each trial
+  through ``gaitopt.pipeline.run(trial, model=calibrated_model)``. A trial whose calibration inputs
+  differ (another marker set detected, another stature or mass, markers re-placed relative to the
+  static trial, no subject mass while plates exist) is calibrated on its own exactly as ``gaitopt
+  run --static`` does. Model files (``.osim``...) are loaded once per worker.
+- **Outputs**: ``OUT/<subject>/<trial>/`` written by ``gaitopt.pipeline.write_results`` (the same
+  files as ``gaitopt run``, written atomically), ``OUT/batch.csv`` (one row per trial, see
+  :data:`CSV_COLUMNS`), ``OUT/index.html`` (every report with its status), ``OUT/cycles.csv`` (the
+  trials' ``cycles.csv`` files concatenated, with ``trial`` and ``subject`` columns) when any trial
+  folder has one, and ``OUT/.batch/`` (per-trial state for ``resume``).
+- **Faults**: a trial that raises (corrupt or unsupported file, solver failure), exceeds
+  ``timeout_s``, or whose worker process dies, is ``failed`` with a one-line error; the others go
+  on. When a worker dies while one trial runs, that trial failed; when several were running, they
+  are re-run one at a time and a trial whose worker dies again is failed. A pool this module
+  created is recreated after a worker death.
+- **Resume**: a trial is skipped when its state file records ``ok`` with the same content hash
+  (trial, static, forces, IK setup and model files, the options, the gaitopt version) and every
+  output file it lists still exists; failed trials are re-run.
+- **Determinism**: workers pin BLAS to one thread (environment variables before numpy loads in a
+  spawned worker, and OpenBLAS' own ``set_num_threads`` when it is already loaded), so outputs do
+  not depend on the number of workers or on the executor.
+"""
+
+from __future__ import annotations
+
+import csv
+import fnmatch
+import hashlib
+import html
+import io
+import json
+import os
+import re
+import signal
+import tempfile
+import threading
+import time
+import traceback
+import warnings
+from concurrent.futures import FIRST_COMPLETED, Executor, wait
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Callable, Literal, Sequence
+
+from gaitopt.errors import GaitoptError, InputFileError
+
+__all__ = [
+    "RunOptions",
+    "TrialSpec",
+    "TrialOutcome",
+    "BatchResult",
+    "CSV_COLUMNS",
+    "discover_trials",
+    "run_batch",
+    "local_executor",
+    "pin_blas_threads",
+]
+
+TRIAL_SUFFIXES = (".c3d", ".trc")
+_STATIC_WORD = re.compile(r"(^|[^a-z])(static|cal)", re.IGNORECASE)
+
+CSV_COLUMNS = (
+    "trial", "subject", "status", "error", "source", "static", "n_frames",
+    "marker_rms_m", "marker_max_m",
+    "grf_r_x_rmse_bw", "grf_r_y_rmse_bw", "grf_r_z_rmse_bw", "grf_r_z_r",
+    "grf_l_x_rmse_bw", "grf_l_y_rmse_bw", "grf_l_z_rmse_bw", "grf_l_z_r",
+    "residual_force_rms_n_estimated", "residual_moment_rms_nm_estimated",
+    "residual_force_rms_n_measured", "residual_moment_rms_nm_measured",
+    "calibration", "time_model_s", "time_ik_s", "time_grf_s", "time_id_s", "time_write_s", "time_total_s",
+    "worker", "resumed", "warnings",
+)
+"""Columns of ``batch.csv``: marker RMS/max (m), GRF RMSE (fraction of body weight) and Pearson r per
+foot (``r``/``l``) and axis (x anteroposterior, y mediolateral, z vertical; empty without plates),
+pelvis residual RMS (N, N·m) with estimated and measured GRF, stage wall times (s), how the model was
+calibrated, the worker's host:pid, whether the row was carried over by ``resume``, and the warnings
+the trial raised (`` | `` separated)."""
+
+
+# ----------------------------------------------------------------------------- options and specs
+@dataclass(frozen=True)
+class RunOptions:
+    """The ``gaitopt run`` options applied to every trial of a batch.
+
+    Attributes
+    ----------
+    model : str or None
+        Shipped model name (default ``"humanoid"``) or an ``.osim``/``.sdf``/``.urdf`` path used as is.
+    markerset : str or None
+    grf : {"estimated", "measured", "both"}
+        ``both`` becomes ``estimated`` for a trial without plates (as ``gaitopt run``).
+    mass_kg, height_m : float or None
+        Subject mass (kg) and stature (m) for every trial (default: from the files).
+    ik_setup : str or None
+        OpenSim IK setup whose task-set weights are used.
+    cutoff : float, "auto" or None
+        Kinematics cut-off, Hz (default 6); None for no low-pass.
+    calibrate : bool
+        Calibrate the shipped model (default True).
+    replay : bool
+        Write ``replay.html`` (default True).
+    """
+
+    model: str | None = None
+    markerset: str | None = None
+    grf: str = "both"
+    mass_kg: float | None = None
+    height_m: float | None = None
+    ik_setup: str | None = None
+    cutoff: float | str | None = 6.0
+    calibrate: bool = True
+    replay: bool = True
+
+    def model_spec(self) -> str:
+        """The model argument as ``gaitopt run`` passes it on (``"humanoid"`` by default)."""
+        return str(self.model or "humanoid")
+
+    def is_shipped(self) -> bool:
+        """True for a shipped model name (calibrated per subject)."""
+        from gaitopt.model import humanoid
+
+        return self.model_spec() in humanoid.SHIPPED_NAMES
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """One dynamic trial to run.
+
+    Attributes
+    ----------
+    name : str
+        Output folder name (the file stem; ``<stem>_<ext>`` when two files of a subject share a stem).
+    subject : str
+        Subject folder name.
+    path : str
+        The C3D/TRC file.
+    static : str or None
+        The subject's static trial.
+    forces : str or None
+        Measured loads for a TRC trial (``<stem>_grf.mot`` beside it).
+    """
+
+    name: str
+    subject: str
+    path: str
+    static: str | None = None
+    forces: str | None = None
+
+    @property
+    def key(self) -> str:
+        """``<subject>/<trial>``: unique within a batch."""
+        return f"{self.subject}/{self.name}"
+
+
+@dataclass(frozen=True)
+class TrialOutcome:
+    """What happened to one trial.
+
+    Attributes
+    ----------
+    spec : TrialSpec
+    status : {"ok", "failed"}
+    error : str
+        One line; empty when ok.
+    row : dict
+        The trial's ``batch.csv`` row (keys :data:`CSV_COLUMNS`).
+    out_dir : pathlib.Path
+        ``OUT/<subject>/<trial>``.
+    resumed : bool
+        Skipped by ``resume`` (outputs of an earlier run kept).
+    """
+
+    spec: TrialSpec
+    status: str
+    error: str
+    row: dict
+    out_dir: Path
+    resumed: bool = False
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """A finished batch.
+
+    Attributes
+    ----------
+    out_dir : pathlib.Path
+    outcomes : tuple of TrialOutcome
+        In the order of the trial specs.
+    wall_s : float
+        Wall time of :func:`run_batch`, s.
+    n_calibrations : int
+        Subject calibrations run (not counting trials that had to calibrate on their own).
+    """
+
+    out_dir: Path
+    outcomes: tuple
+    wall_s: float
+    n_calibrations: int = 0
+
+    @property
+    def n_ok(self) -> int:
+        """Trials with status ok."""
+        return sum(o.status == "ok" for o in self.outcomes)
+
+    @property
+    def n_failed(self) -> int:
+        """Trials with status failed."""
+        return sum(o.status != "ok" for o in self.outcomes)
+
+    @property
+    def n_resumed(self) -> int:
+        """Trials skipped by resume."""
+        return sum(o.resumed for o in self.outcomes)
+
+
+# ----------------------------------------------------------------------------- discovery
+def _c3d_flags(path: Path) -> dict:
+    """``SUBJECTS:IS_STATIC`` from the C3D parameter section (pure Python, no ezc3d); {} when unreadable."""
+    try:
+        from gaitopt.io._c3d_check import check_c3d_structure
+
+        return dict(check_c3d_structure(path).parameters)
+    except Exception:  # a broken file is reported by its own trial
+        return {}
+
+
+def _c3d_subject_name(path: Path) -> str | None:
+    try:
+        from gaitopt.io import read_trial
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return read_trial(path).subject.name
+    except Exception:
+        return None
+
+
+def _safe_name(s: str) -> str:
+    s = re.sub(r"[^A-Za-z0-9._-]+", "_", s.strip()).strip("._")
+    return s or "subject"
+
+
+def discover_trials(paths: Sequence[str | os.PathLike], *, static_pattern: str | None = None,
+                    group_by: Literal["folder", "metadata"] = "folder") -> list:
+    """Find the trials of a study, group them by subject and pair each subject's static trial.
+
+    Parameters
+    ----------
+    paths : sequence of path-like
+        Folders (searched recursively for ``.c3d``/``.trc``) or trial files.
+    static_pattern : str, optional
+        Glob on the file name marking static trials (e.g. ``"*_static*"``); default: the C3D's
+        ``SUBJECTS:IS_STATIC`` flag, or ``static``/``cal`` starting a word of the stem.
+    group_by : {"folder", "metadata"}
+        Subject = the folder holding the file (default), or the C3D's ``SUBJECTS:NAMES``.
+
+    Returns
+    -------
+    list of TrialSpec
+        Dynamic trials, sorted by subject then name.
+
+    Raises
+    ------
+    gaitopt.errors.InputFileError
+        A path does not exist, or no trial file is found.
+    """
+    files: list[Path] = []
+    for p in paths:
+        p = Path(p)
+        if not p.exists():
+            raise InputFileError(f"{p}: no such file or folder; give folders holding C3D/TRC trials")
+        if p.is_dir():
+            files += sorted(f for f in p.rglob("*") if f.is_file() and f.suffix.lower() in TRIAL_SUFFIXES
+                            and not any(part.startswith(".") for part in f.relative_to(p).parts))
+        elif p.suffix.lower() in TRIAL_SUFFIXES:
+            files.append(p)
+        else:
+            raise InputFileError(f"{p}: not a C3D or TRC trial; give folders or .c3d/.trc files")
+    seen, unique = set(), []
+    for f in files:
+        r = f.resolve()  # absolute: workers (Dask) may run in another folder
+        if r not in seen:
+            seen.add(r)
+            unique.append(r)
+    if not unique:
+        raise InputFileError(f"no .c3d or .trc files under {', '.join(map(str, paths))}")
+    if group_by not in ("folder", "metadata"):
+        raise ValueError(f"group_by must be 'folder' or 'metadata', not {group_by!r}")
+
+    subjects: dict[str, dict] = {}
+    for f in unique:
+        is_c3d = f.suffix.lower() == ".c3d"
+        subject = None
+        if group_by == "metadata" and is_c3d:
+            subject = _c3d_subject_name(f)
+        subject = _safe_name(subject or f.resolve().parent.name)
+        if static_pattern:
+            static = fnmatch.fnmatch(f.name.lower(), static_pattern.lower())
+        else:
+            static = bool(is_c3d and _c3d_flags(f).get("SUBJECTS:IS_STATIC") == 1) or bool(_STATIC_WORD.search(f.stem))
+        g = subjects.setdefault(subject, {"static": [], "dynamic": []})
+        g["static" if static else "dynamic"].append(f)
+
+    specs = []
+    for subject in sorted(subjects):
+        g = subjects[subject]
+        static = str(sorted(g["static"], key=lambda x: x.name)[0]) if g["static"] else None
+        stems = [f.stem for f in g["dynamic"]]
+        for f in sorted(g["dynamic"], key=lambda x: (x.stem, x.suffix)):
+            name = _safe_name(f.stem if stems.count(f.stem) == 1 else f"{f.stem}_{f.suffix[1:].lower()}")
+            forces = None
+            if f.suffix.lower() == ".trc":
+                cand = f.with_name(f.stem + "_grf.mot")
+                forces = str(cand) if cand.exists() else None
+            specs.append(TrialSpec(name=name, subject=subject, path=str(f), static=static, forces=forces))
+    return specs
+
+
+# ----------------------------------------------------------------------------- worker side
+_BLAS_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS", "VECLIB_MAXIMUM_THREADS",
+              "NUMEXPR_NUM_THREADS")
+
+
+def pin_blas_threads(n: int = 1) -> list:
+    """Limit BLAS/OpenMP to ``n`` threads in this process.
+
+    Sets the usual environment variables (effective for libraries loaded later and for child
+    processes) and calls ``*openblas_set_num_threads*`` in every OpenBLAS already loaded (numpy's and
+    scipy's bundled copies), as threadpoolctl does.
+
+    Parameters
+    ----------
+    n : int
+
+    Returns
+    -------
+    list of str
+        The libraries whose thread count was set.
+    """
+    import ctypes
+
+    for v in _BLAS_VARS:
+        os.environ[v] = str(n)
+    done = []
+    try:
+        with open("/proc/self/maps") as f:
+            libs = sorted({ln.split()[-1] for ln in f if ln.split() and ln.split()[-1].startswith("/")
+                           and "openblas" in Path(ln.split()[-1]).name.lower() and ".so" in Path(ln.split()[-1]).name})
+    except OSError:
+        return done
+    for lib in libs:
+        try:
+            h = ctypes.CDLL(lib)
+        except OSError:
+            continue
+        for sym in ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads", "openblas_set_num_threads64_",
+                    "openblas_set_num_threads"):
+            fn = getattr(h, sym, None)
+            if fn is not None:
+                fn(ctypes.c_int(n))
+                done.append(f"{Path(lib).name}:{sym}")
+                break
+    return done
+
+
+_WORKER: dict = {"models": {}, "calibrations": {}, "pinned": False}
+
+
+def _init_worker(blas_threads: int = 1) -> None:
+    """Process-pool initializer: pin BLAS, import Drake and the pipeline once, warm the shipped model."""
+    pin_blas_threads(blas_threads)
+    _WORKER["pinned"] = True
+    warnings.simplefilter("ignore")
+    import pydrake.multibody.plant  # noqa: F401  (the import is the slow part)
+
+    import gaitopt.pipeline  # noqa: F401
+    from gaitopt.model import load_model
+
+    try:
+        load_model("humanoid")
+    except Exception:
+        pass
+
+
+def _worker_id() -> str:
+    import socket
+
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+class TrialTimeout(GaitoptError):
+    """A trial ran longer than the batch's ``timeout_s``."""
+
+
+class _Deadline:
+    """SIGALRM in the main thread of a process (the local pool); elsewhere checked at each stage start."""
+
+    def __init__(self, timeout_s: float | None):
+        self.timeout_s = timeout_s
+        self.t0 = time.perf_counter()
+        self.alarm = False
+
+    def __enter__(self):
+        if self.timeout_s and threading.current_thread() is threading.main_thread() and hasattr(signal, "setitimer"):
+            def handler(signum, frame):
+                raise TrialTimeout(f"timed out after {self.timeout_s:g} s (--timeout-s)")
+
+            self._old = signal.signal(signal.SIGALRM, handler)
+            signal.setitimer(signal.ITIMER_REAL, float(self.timeout_s))
+            self.alarm = True
+        return self
+
+    def check(self, stage: str = "") -> None:
+        if self.timeout_s and time.perf_counter() - self.t0 > self.timeout_s:
+            raise TrialTimeout(f"timed out after {self.timeout_s:g} s (--timeout-s), before stage {stage!r}")
+
+    def __exit__(self, *exc):
+        if self.alarm:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, self._old)
+        return False
+
+
+def _one_line(e: BaseException) -> str:
+    msg = str(e).strip().splitlines()
+    text = msg[0] if msg else ""
+    if isinstance(e, GaitoptError):
+        return text or type(e).__name__
+    return f"{type(e).__name__}: {text}" if text else type(e).__name__
+
+
+def _subject_value(tr, attr):
+    s = getattr(tr, "subject", None) if tr is not None else None
+    v = getattr(s, attr, None) if s is not None else None
+    return v if v else None
+
+
+def _calibration_key(trial, static, opts: RunOptions) -> dict:
+    """The inputs ``calibrate_for_trial`` derives from a (trial, static) pair: marker sets, stature, mass."""
+    from gaitopt.kinematics import detect_marker_set
+
+    src = getattr(getattr(trial, "provenance", None), "source", None) or "the trial"
+    sets = (opts.markerset,) if opts.markerset else detect_marker_set(trial.marker_names, source=src)
+    h = opts.height_m or _subject_value(static, "height_m") or _subject_value(trial, "height_m")
+    mk = opts.mass_kg or _subject_value(static, "mass_kg") or _subject_value(trial, "mass_kg")
+    return {"sets": list(sets), "height": h, "mass": mk}
+
+
+def _read(path: str):
+    from gaitopt.io import read_trial
+
+    p = Path(path)
+    if not p.exists():
+        raise InputFileError(f"{p}: no such file")
+    return read_trial(p)
+
+
+def _calibrate_subject(job: dict) -> dict:
+    """Worker task: calibrate the shipped model on a subject's static trial; plain data back."""
+    from gaitopt.kinematics import calibrate
+    from gaitopt.io._files import jsonable
+
+    if not _WORKER["pinned"]:
+        pin_blas_threads(job.get("blas_threads", 1))
+        _WORKER["pinned"] = True
+    opts = RunOptions(**job["options"])
+    t0 = time.perf_counter()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            trial = _read(job["first_trial"])
+            static = _read(job["static"])
+            key = _calibration_key(trial, static, opts)
+            cal = calibrate(opts.model_spec(), static, static=True, markerset=tuple(key["sets"]), height=key["height"], mass=key["mass"])
+        except Exception as e:
+            return {"ok": False, "error": _one_line(e)}
+    return {"ok": True, "key": key, "sdf_text": cal.sdf_text, "json": cal.to_json(),
+            "fields": {"base_model": cal.base_model, "height_m": float(cal.height_m), "mass_kg": float(cal.mass_kg),
+                       "marker_sets": list(cal.marker_sets), "segment_scales": {k: float(v) for k, v in cal.segment_scales.items()},
+                       "marker_offsets": {k: [float(x) for x in v] for k, v in cal.marker_offsets.items()},
+                       "marker_rms_m": float(cal.marker_rms_m), "source": cal.source, "frames_used": int(cal.frames_used),
+                       "info": jsonable(cal.info)},
+            "warnings": [str(w.message).splitlines()[0] for w in caught], "seconds": time.perf_counter() - t0}
+
+
+def _calibration_from_payload(payload: dict):
+    """Rebuild the subject's Calibration in this worker (cached by the SDF text's hash)."""
+    import numpy as np
+
+    from gaitopt.kinematics import Calibration, load_calibrated
+
+    h = hashlib.sha256(payload["sdf_text"].encode()).hexdigest()
+    if h not in _WORKER["calibrations"]:
+        with tempfile.TemporaryDirectory(prefix="gaitopt-batch-cal-") as d:
+            stem = Path(d) / "calibrated_model"
+            js = dict(payload["json"], sdf=stem.with_suffix(".sdf").name)
+            stem.with_suffix(".sdf").write_text(payload["sdf_text"])
+            stem.with_suffix(".json").write_text(json.dumps(js))
+            model = load_calibrated(stem.with_suffix(".json"))
+        f = payload["fields"]
+        _WORKER["calibrations"][h] = Calibration(
+            model=model, base_model=f["base_model"], height_m=f["height_m"], mass_kg=f["mass_kg"], marker_sets=tuple(f["marker_sets"]),
+            segment_scales=dict(f["segment_scales"]), marker_offsets={k: np.asarray(v) for k, v in f["marker_offsets"].items()},
+            marker_rms_m=f["marker_rms_m"], source=f["source"], frames_used=f["frames_used"], sdf_text=payload["sdf_text"],
+            info=dict(f["info"]), calibrated=True)
+    return _WORKER["calibrations"][h]
+
+
+def _file_model(spec: str):
+    """A model file loaded once per worker (keyed by path and content)."""
+    from gaitopt.kinematics import calibrate_for_trial
+
+    p = Path(spec)
+    key = (str(p.resolve()), _file_hash(p))
+    if key not in _WORKER["models"]:
+        # exactly what gaitopt run does with a model file (a saved calibration .json included)
+        _WORKER["models"][key] = calibrate_for_trial(spec, None)
+    return _WORKER["models"][key]
+
+
+def _model_info(spec: str, trial, static, cal, mass_kg) -> dict:
+    """``summary.json['model']`` as ``gaitopt run`` writes it for the same model (see pipeline._resolve_model)."""
+    known = mass_kg or trial.subject.mass_kg or (static.subject.mass_kg if static is not None else None)
+    unknown = not known and Path(spec).suffix.lower() not in (".osim", ".sdf", ".urdf", ".json")
+    src = trial.provenance.source if trial.provenance else "trial"
+    m = cal.model
+    info = {"model": spec, "calibrated": bool(cal.calibrated), "mass_unknown": bool(unknown), "source": src,
+            "locked_coordinates": [c for c, lk in zip(m.coordinate_names, m.locked) if lk],
+            "locked_values_rad": {k: float(v) for k, v in (m.metadata.get("locked_values") or {}).items()}}
+    if cal.calibrated:
+        info.update({"calibration_source": cal.source, "calibration_marker_rms_m": float(cal.marker_rms_m),
+                     "height_m": float(cal.height_m), "mass_kg": float(cal.mass_kg)})
+    return info
+
+
+def _num(x):
+    return "" if x is None else x
+
+
+def _row_from_summary(s: dict) -> dict:
+    row = {"n_frames": s.get("n_frames"), "marker_rms_m": s.get("marker_rms_m"), "marker_max_m": s.get("marker_max_m")}
+    g = s.get("grf") or {}
+    for side in ("r", "l"):
+        for ax in "xyz":
+            row[f"grf_{side}_{ax}_rmse_bw"] = ((g.get(side) or {}).get(ax) or {}).get("rmse_bw")
+        row[f"grf_{side}_z_r"] = ((g.get(side) or {}).get("z") or {}).get("r")
+    res = s.get("residuals") or {}
+    for k in ("estimated", "measured"):
+        row[f"residual_force_rms_n_{k}"] = (res.get(k) or {}).get("force_rms_n")
+        row[f"residual_moment_rms_nm_{k}"] = (res.get(k) or {}).get("moment_rms_nm")
+    t = s.get("timings_s") or {}
+    row["time_model_s"] = t.get("model", 0.0) + t.get("mass_from_plates", 0.0)
+    row["time_ik_s"] = t.get("ik")
+    row["time_grf_s"] = t.get("grf_estimated", 0.0) + t.get("grf_measured", 0.0)
+    row["time_id_s"] = t.get("id")
+    return row
+
+
+def _run_trial(job: dict) -> dict:
+    """Worker task: run one trial and write its folder; never raises for a trial's own failure."""
+    t_start = time.perf_counter()
+    if not _WORKER["pinned"]:
+        pin_blas_threads(job.get("blas_threads", 1))
+        _WORKER["pinned"] = True
+    spec = TrialSpec(**job["spec"])
+    opts = RunOptions(**job["options"])
+    out_dir = Path(job["out_dir"])
+    running = Path(job["running_dir"]) / f"{spec.subject}__{spec.name}.{os.getpid()}" if job.get("running_dir") else None
+    base = {"trial": spec.name, "subject": spec.subject, "source": spec.path, "static": spec.static or "", "worker": _worker_id()}
+    if running is not None:
+        try:
+            running.parent.mkdir(parents=True, exist_ok=True)
+            running.write_text(f"{os.getpid()}\n")
+        except OSError:
+            running = None
+    caught = []
+    try:
+        with warnings.catch_warnings(record=True) as caught, _Deadline(job.get("timeout_s")) as deadline:
+            warnings.simplefilter("always")
+            res, calibration_note = _pipeline_for(spec, opts, deadline, job.get("calibration"))
+            deadline.check("write")
+            t_w = time.perf_counter()
+            from gaitopt.pipeline import write_results
+
+            write_results(res, out_dir, replay=opts.replay)
+            t_write = time.perf_counter() - t_w
+        files = sorted(str(p.relative_to(out_dir)) for p in out_dir.rglob("*") if p.is_file())
+        row = {**base, "status": "ok", "error": "", **_row_from_summary(res.summary), "calibration": calibration_note,
+               "time_write_s": t_write, "time_total_s": time.perf_counter() - t_start}
+        cal_warnings = (job.get("calibration") or {}).get("warnings", []) if calibration_note.startswith("subject") else []
+        return {"status": "ok", "row": row, "files": files, "warnings": list(dict.fromkeys([*cal_warnings, *_warning_lines(caught)]))}
+    except BaseException as e:  # noqa: BLE001 -- one trial's failure of any kind is that trial's row
+        if isinstance(e, (KeyboardInterrupt, SystemExit)):
+            raise
+        err = _one_line(e)
+        if not isinstance(e, GaitoptError):
+            tb = traceback.extract_tb(e.__traceback__)
+            if tb:
+                err += f" (at {Path(tb[-1].filename).name}:{tb[-1].lineno})"
+        return {"status": "failed", "row": {**base, "status": "failed", "error": err, "time_total_s": time.perf_counter() - t_start},
+                "files": [], "warnings": _warning_lines(caught)}
+    finally:
+        if running is not None:
+            try:
+                running.unlink()
+            except OSError:
+                pass
+
+
+def _warning_lines(caught) -> list:
+    out = []
+    for w in caught or ():
+        line = str(w.message).strip().splitlines()[0] if str(w.message).strip() else w.category.__name__
+        if line not in out:
+            out.append(line)
+    return out
+
+
+def _pipeline_for(spec: TrialSpec, opts: RunOptions, deadline: _Deadline, cal_payload: dict | None):
+    """Read the trial as ``gaitopt run`` does and run the pipeline, reusing the subject's calibration when valid."""
+    import numpy as np  # noqa: F401
+
+    from gaitopt.pipeline import run
+
+    trial = _read(spec.path)
+    if spec.forces:
+        from gaitopt.dynamics import plates_from_storage
+
+        trial = replace(trial, forceplates=tuple(plates_from_storage(spec.forces, times=trial.times)))
+    if isinstance(opts.cutoff, float) and not opts.cutoff < trial.rate_hz / 2:
+        raise InputFileError(f"{spec.path}: --cutoff {opts.cutoff:g} Hz is not below half the marker rate "
+                             f"({trial.rate_hz / 2:g} Hz); choose a lower cut-off, 'auto' or 'none'")
+    static = _read(spec.static) if spec.static else None
+    weights = None
+    if opts.ik_setup:
+        from gaitopt.io import read_ik_setup
+
+        weights = read_ik_setup(opts.ik_setup).marker_weights
+        if not any(w > 0 and n in trial.marker_names for n, w in weights.items()):
+            raise InputFileError(f"{opts.ik_setup}: none of the markers weighted in its IK task set is in {spec.path}; "
+                                 "give an IK setup written for this trial's marker names, or leave out --ik-setup")
+    grf = opts.grf
+    if grf == "both" and not trial.forceplates:
+        grf = "estimated"
+    mdl_spec = opts.model_spec()
+    kw = dict(grf=grf, markerset=opts.markerset, cutoff_hz=opts.cutoff, marker_weights=weights, height_m=opts.height_m,
+              mass_kg=opts.mass_kg, calibrate=opts.calibrate, progress=False, on_stage=deadline.check)
+
+    cal, note = None, ""
+    if opts.is_shipped():
+        if cal_payload and cal_payload.get("ok") and static is not None and opts.calibrate:
+            known = opts.mass_kg or _subject_value(trial, "mass_kg") or _subject_value(static, "mass_kg")
+            if not known and trial.forceplates:
+                note = "own (no subject mass: recalibrated at the plates' mass)"
+            elif _calibration_key(trial, static, opts) != cal_payload["key"]:
+                note = "own (marker set, stature or mass differ from the subject's)"
+            else:
+                from gaitopt.kinematics import moved_markers
+
+                cal = _calibration_from_payload(cal_payload)
+                moved = moved_markers(cal.model, static, trial)
+                if moved:
+                    cal, note = None, f"own (markers {', '.join(moved)} moved since the static trial)"
+                else:
+                    note = f"subject ({Path(spec.static).name})"
+        else:
+            note = "own (static trial)" if static is not None else "own (dynamic trial)"
+            if not opts.calibrate:
+                note = "none (height scaling only)"
+    else:
+        cal = _file_model(mdl_spec)
+        note = "none (model file)"
+
+    if cal is None:
+        return run(trial, model=mdl_spec, static=static, **kw), note
+    if opts.is_shipped():
+        known = opts.mass_kg or trial.subject.mass_kg or static.subject.mass_kg
+        if not known and not trial.forceplates:
+            src = trial.provenance.source if trial.provenance else "trial"
+            warnings.warn(f"{src}: the file gives no subject mass; the shipped model's default mass is used and every force "
+                          "and moment scales with it: pass the subject's mass (gaitopt run --mass KG)")
+    res = run(trial, model=cal.model, static=static, **kw)
+    summary = dict(res.summary, model=_model_info(mdl_spec, trial, static, cal, opts.mass_kg))
+    return replace(res, calibration=cal, summary=summary), note
+
+
+# ----------------------------------------------------------------------------- hashing, state
+def _file_hash(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _input_hash(spec: TrialSpec, opts: RunOptions) -> str:
+    import gaitopt
+
+    h = hashlib.sha256()
+    h.update(json.dumps({"options": asdict(opts), "static": bool(spec.static), "forces": bool(spec.forces),
+                         "version": getattr(gaitopt, "__version__", "")}, sort_keys=True, default=str).encode())
+    for p in (spec.path, spec.static, spec.forces, opts.ik_setup, opts.model):
+        if p and Path(p).is_file():
+            h.update(_file_hash(p).encode())
+        else:
+            h.update(b"-")
+    return h.hexdigest()
+
+
+def _state_path(out: Path, spec: TrialSpec) -> Path:
+    return out / ".batch" / "state" / spec.subject / f"{spec.name}.json"
+
+
+def _resumable(out: Path, spec: TrialSpec, digest: str) -> dict | None:
+    p = _state_path(out, spec)
+    try:
+        st = json.loads(p.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    if st.get("status") != "ok" or st.get("hash") != digest:
+        return None
+    d = out / spec.subject / spec.name
+    if not st.get("files") or not all((d / f).is_file() for f in st["files"]):
+        return None
+    return st
+
+
+def _write_state(out: Path, spec: TrialSpec, digest: str, result: dict) -> None:
+    from gaitopt.io._files import atomic_write_text
+
+    atomic_write_text(_state_path(out, spec), json.dumps({"hash": digest, "status": result["status"], "row": result["row"],
+                                                          "files": result.get("files", []), "warnings": result.get("warnings", [])},
+                                                         indent=1, default=str), create_parents=True)
+
+
+# ----------------------------------------------------------------------------- executors
+def local_executor(workers: int | None = None, *, blas_threads: int = 1):
+    """A process pool of ``workers`` (default: the CPU count) spawned workers with Drake loaded and BLAS pinned.
+
+    Parameters
+    ----------
+    workers : int, optional
+    blas_threads : int
+        BLAS threads per worker (default 1).
+
+    Returns
+    -------
+    concurrent.futures.ProcessPoolExecutor
+    """
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    n = int(workers or os.cpu_count() or 1)
+    # Spawned children inherit the environment at start: pin BLAS before numpy loads there too.
+    saved = {v: os.environ.get(v) for v in _BLAS_VARS}
+    for v in _BLAS_VARS:
+        os.environ[v] = str(blas_threads)
+    try:
+        ex = ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"), initializer=_init_worker, initargs=(blas_threads,))
+    finally:
+        for v, old in saved.items():
+            if old is None:
+                os.environ.pop(v, None)
+            else:
+                os.environ[v] = old
+    ex._gaitopt_workers = n  # noqa: SLF001 (read back by run_batch)
+    ex._gaitopt_blas = blas_threads  # noqa: SLF001
+    return ex
+
+
+class _SpawnEnv:
+    """Set the BLAS variables while a pool of ours spawns its workers (they read them before numpy loads)."""
+
+    def __init__(self, n):
+        self.n = n
+
+    def __enter__(self):
+        self.saved = {v: os.environ.get(v) for v in _BLAS_VARS}
+        for v in _BLAS_VARS:
+            os.environ[v] = str(self.n)
+
+    def __exit__(self, *exc):
+        for v, old in self.saved.items():
+            if old is None:
+                os.environ.pop(v, None)
+            else:
+                os.environ[v] = old
+        return False
+
+
+def _is_broken_pool(e: BaseException) -> bool:
+    from concurrent.futures.process import BrokenProcessPool
+
+    return isinstance(e, BrokenProcessPool)
+
+
+def _drive(jobs: list, fn: Callable, get_executor: Callable, recreate: Callable | None, capacity: int, blas: int,
+           on_result: Callable, env_ctx) -> None:
+    """Submit ``fn(job)`` for every job with at most ``capacity`` in flight; survive worker deaths.
+
+    ``on_result(job, result_or_None, error_or_None)`` is called once per job.
+    """
+    from collections import deque
+
+    pending = deque(jobs)
+    suspects: deque = deque()
+    in_flight: dict = {}
+    while pending or suspects or in_flight:
+        # after a worker death with several trials running, the suspects run alone, one at a time
+        isolating = bool(suspects) or any(j.get("_suspect") for j in in_flight.values())
+        limit = 1 if isolating else capacity
+        while len(in_flight) < limit and (suspects or pending):
+            job = suspects.popleft() if suspects else pending.popleft()
+            with env_ctx:
+                fut = get_executor().submit(fn, job)
+            in_flight[fut] = job
+        done, _ = wait(list(in_flight), return_when=FIRST_COMPLETED)
+        broken = []
+        for f in done:
+            job = in_flight.pop(f)
+            try:
+                r = f.result()
+            except BaseException as e:  # noqa: BLE001
+                if isinstance(e, KeyboardInterrupt):
+                    raise
+                if _is_broken_pool(e):
+                    broken.append(job)
+                    continue
+                on_result(job, None, _one_line(e))
+                continue
+            on_result(job, r, None)
+        if broken:
+            # the pool is gone: every other job in flight died with it
+            for f, job in list(in_flight.items()):
+                try:
+                    r = f.result(timeout=60)
+                    on_result(job, r, None)
+                except BaseException as e:  # noqa: BLE001
+                    if isinstance(e, KeyboardInterrupt):
+                        raise
+                    broken.append(job)
+            in_flight.clear()
+            if recreate is None:
+                for job in broken:
+                    on_result(job, None, "the executor's worker process died (killed, out of memory or crashed) while running this trial")
+                for job in list(suspects) + list(pending):
+                    on_result(job, None, "not run: the executor broke (a worker process died) and cannot be recreated")
+                return
+            recreate()
+            if len(broken) == 1 or any(j.get("_suspect") for j in broken):
+                for job in broken:
+                    on_result(job, None, "worker process died (killed, out of memory or crashed) while running this trial")
+            else:
+                for job in broken:
+                    job["_suspect"] = True
+                    suspects.append(job)
+
+
+# ----------------------------------------------------------------------------- batch
+def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir, *, options: RunOptions | None = None,
+              executor: Executor | None = None, workers: int | None = None, resume: bool = False,
+              timeout_s: float | None = None, static_pattern: str | None = None, group_by: str = "folder",
+              progress: bool = True, blas_threads: int = 1) -> BatchResult:
+    """Run the pipeline on every trial of a study and write the batch outputs.
+
+    Parameters
+    ----------
+    trials : sequence of TrialSpec, or of folders/files
+        Specs from :func:`discover_trials`, or paths passed to it (with ``static_pattern``, ``group_by``).
+    out_dir : path-like
+        ``OUT``: gets ``<subject>/<trial>/``, ``batch.csv``, ``index.html``, ``cycles.csv``, ``.batch/``.
+    options : RunOptions, optional
+        The ``gaitopt run`` options for every trial.
+    executor : concurrent.futures.Executor, optional
+        Where the work runs, e.g. ``distributed.Client(address).get_executor()`` (the workers must see
+        the trial files and ``out_dir`` at the same paths). Default: :func:`local_executor` with
+        ``workers`` processes, shut down at the end and recreated if a worker dies.
+    workers : int, optional
+        Local pool size (default: the CPU count), or the number of trials kept in flight on ``executor``
+        (default 2 × its workers when known, else the CPU count).
+    resume : bool
+        Skip trials done earlier with the same inputs and options (see the module docstring).
+    timeout_s : float, optional
+        Wall-time limit per trial, s.
+    progress : bool
+        One tqdm bar over trials on stderr (hidden when stderr is not a terminal).
+    blas_threads : int
+        BLAS threads per worker of the local pool (default 1).
+
+    Returns
+    -------
+    BatchResult
+    """
+    t_all = time.perf_counter()
+    opts = options or RunOptions()
+    specs = list(trials)
+    if specs and not isinstance(specs[0], TrialSpec):
+        specs = discover_trials(specs, static_pattern=static_pattern, group_by=group_by)
+    keys = [s.key for s in specs]
+    if len(set(keys)) != len(keys):
+        raise InputFileError(f"two trials would write the same folder: {sorted({k for k in keys if keys.count(k) > 1})}")
+    if timeout_s is not None and not timeout_s > 0:
+        raise ValueError(f"timeout_s must be positive, got {timeout_s!r}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / ".batch").mkdir(exist_ok=True)
+
+    own = executor is None
+    holder = {"ex": executor}
+    if own:
+        n = int(workers or os.cpu_count() or 1)
+        holder["ex"] = local_executor(n, blas_threads=blas_threads)
+        capacity = n
+        env_ctx = _SpawnEnv(blas_threads)
+    else:
+        capacity = int(workers or _executor_size(executor) or os.cpu_count() or 1)
+        env_ctx = _NullCtx()
+
+    def recreate():
+        try:
+            holder["ex"].shutdown(wait=False, cancel_futures=True)
+        except Exception:
+            pass
+        holder["ex"] = local_executor(capacity, blas_threads=blas_threads)
+
+    digests = {s.key: _input_hash(s, opts) for s in specs}
+    outcomes: dict[str, TrialOutcome] = {}
+    todo = []
+    for s in specs:
+        st = _resumable(out, s, digests[s.key]) if resume else None
+        if st is not None:
+            row = {**{c: "" for c in CSV_COLUMNS}, **st["row"], "resumed": 1}
+            outcomes[s.key] = TrialOutcome(s, "ok", "", row, out / s.subject / s.name, resumed=True)
+        else:
+            todo.append(s)
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(specs), desc="gaitopt batch", unit="trial", disable=None, initial=len(specs) - len(todo))
+    n_cal = 0
+    try:
+        # 1. one calibration per subject that has a static trial (shipped model)
+        payloads: dict[str, dict] = {}
+        if opts.is_shipped() and opts.calibrate:
+            by_subject: dict[str, TrialSpec] = {}
+            for s in todo:
+                if s.static and s.subject not in by_subject:
+                    by_subject[s.subject] = s
+            cal_jobs = [{"subject": subj, "first_trial": s.path, "static": s.static, "options": asdict(opts), "blas_threads": blas_threads}
+                        for subj, s in by_subject.items()]
+
+            def on_cal(job, r, err):
+                payloads[job["subject"]] = r if r is not None else {"ok": False, "error": err}
+
+            if cal_jobs:
+                if bar is not None:
+                    bar.set_postfix_str(f"calibrating {len(cal_jobs)} subject(s)")
+                _drive(cal_jobs, _calibrate_subject, lambda: holder["ex"], recreate if own else None, capacity, blas_threads, on_cal, env_ctx)
+                n_cal = sum(1 for p in payloads.values() if p.get("ok"))
+
+        # 2. the trials
+        running_dir = out / ".batch" / "running"
+        jobs = [{"spec": asdict(s), "options": asdict(opts), "out_dir": str(out / s.subject / s.name), "timeout_s": timeout_s,
+                 "calibration": payloads.get(s.subject), "running_dir": str(running_dir), "blas_threads": blas_threads, "_key": s.key}
+                for s in todo]
+        by_key = {s.key: s for s in specs}
+        counts = {"ok": sum(o.status == "ok" for o in outcomes.values()), "failed": 0}
+
+        def on_trial(job, r, err):
+            s = by_key[job["_key"]]
+            if r is None:
+                r = {"status": "failed", "row": {"trial": s.name, "subject": s.subject, "source": s.path, "static": s.static or "",
+                                                 "status": "failed", "error": err}, "files": [], "warnings": []}
+            row = {**{c: "" for c in CSV_COLUMNS}, **r["row"], "resumed": 0,
+                   "warnings": " | ".join(r.get("warnings") or [])}
+            outcomes[s.key] = TrialOutcome(s, r["status"], row.get("error", ""), row, out / s.subject / s.name)
+            try:
+                _write_state(out, s, digests[s.key], {**r, "row": row})
+            except OSError:
+                pass
+            counts[r["status"] if r["status"] == "ok" else "failed"] += 1
+            if bar is not None:
+                bar.set_postfix(ok=counts["ok"], failed=counts["failed"], refresh=False)
+                bar.update(1)
+
+        if jobs:
+            _drive(jobs, _run_trial, lambda: holder["ex"], recreate if own else None, capacity, blas_threads, on_trial, env_ctx)
+    finally:
+        if bar is not None:
+            bar.close()
+        if own and holder["ex"] is not None:
+            holder["ex"].shutdown(wait=True, cancel_futures=True)
+
+    ordered = tuple(outcomes[s.key] for s in specs)
+    result = BatchResult(out_dir=out, outcomes=ordered, wall_s=time.perf_counter() - t_all, n_calibrations=n_cal)
+    write_batch_csv(result, out / "batch.csv")
+    write_index(result, out / "index.html")
+    combine_cycles(result, out / "cycles.csv")
+    return result
+
+
+class _NullCtx:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+def _executor_size(executor) -> int | None:
+    n = getattr(executor, "_max_workers", None)
+    if n:
+        return int(n)
+    client = getattr(executor, "_client", None)  # distributed.client.ClientExecutor
+    if client is not None:
+        try:
+            info = client.scheduler_info()
+            return max(1, sum(int(w.get("nthreads", 1)) for w in info.get("workers", {}).values()))
+        except Exception:
+            return None
+    return None
+
+
+# ----------------------------------------------------------------------------- batch files
+def _fmt_cell(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def write_batch_csv(result: BatchResult, path) -> Path:
+    """Write ``batch.csv`` (columns :data:`CSV_COLUMNS`, one row per trial) atomically."""
+    from gaitopt.io._files import atomic_write_text
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(CSV_COLUMNS)
+    for o in result.outcomes:
+        w.writerow([_fmt_cell(o.row.get(c)) for c in CSV_COLUMNS])
+    return atomic_write_text(path, buf.getvalue())
+
+
+def write_index(result: BatchResult, path) -> Path:
+    """Write ``index.html``: one line per trial with its status, error and a link to its report."""
+    from gaitopt.io._files import atomic_write_text
+
+    out = Path(path).parent
+    rows = []
+    for o in result.outcomes:
+        rep = o.out_dir / "report.html"
+        link = (f'<a href="{html.escape(os.path.relpath(rep, out))}">{html.escape(o.spec.name)}</a>'
+                if o.status == "ok" and rep.exists() else html.escape(o.spec.name))
+        rms = o.row.get("marker_rms_m")
+        rms_txt = f"{1000 * float(rms):.2f}" if rms not in (None, "") else ""
+        cls = "ok" if o.status == "ok" else "failed"
+        rows.append(f'<tr class="{cls}"><td>{html.escape(o.spec.subject)}</td><td>{link}</td><td>{cls}</td><td>{rms_txt}</td>'
+                    f'<td>{html.escape(str(o.row.get("error") or ""))}</td></tr>')
+    doc = f"""<!doctype html>
+<html><head><meta charset="utf-8"><title>gaitopt batch: {html.escape(out.name)}</title>
+<style>body{{font-family:sans-serif}} table{{border-collapse:collapse}} td,th{{border:1px solid #ccc;padding:2px 6px}}
+tr.failed td{{background:#fdd}} tr.ok td:nth-child(3){{color:#070}}</style></head>
+<body><h1>gaitopt batch</h1>
+<p>{result.n_ok} ok, {result.n_failed} failed of {len(result.outcomes)} trials ({result.n_resumed} kept from an earlier run);
+<a href="batch.csv">batch.csv</a></p>
+<table><tr><th>subject</th><th>trial</th><th>status</th><th>marker RMS (mm)</th><th>error</th></tr>
+{chr(10).join(rows)}
+</table></body></html>
+"""
+    return atomic_write_text(path, doc)
+
+
+def combine_cycles(result: BatchResult, path) -> Path | None:
+    """Concatenate every ok trial's ``cycles.csv`` into ``path`` with ``trial`` and ``subject`` first.
+
+    Columns are the union over the files (in first-seen order); a file without a column leaves it
+    empty. Nothing is written (and an old combined file removed) when no trial folder has one.
+
+    Returns
+    -------
+    pathlib.Path or None
+    """
+    from gaitopt.io._files import atomic_write_text
+
+    header: list = []
+    rows = []
+    for o in result.outcomes:
+        f = o.out_dir / "cycles.csv"
+        if o.status != "ok" or not f.is_file():
+            continue
+        with open(f, newline="", encoding="utf-8") as fh:
+            for r in csv.DictReader(fh):
+                for k in r:
+                    if k not in header and k not in ("trial", "subject"):
+                        header.append(k)
+                rows.append({**r, "trial": o.spec.name, "subject": o.spec.subject})
+    p = Path(path)
+    if not rows:
+        if p.exists():
+            p.unlink()
+        return None
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=["trial", "subject", *header], restval="", extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    return atomic_write_text(p, buf.getvalue())
+
+
+def read_batch_csv(path) -> list:
+    """Rows of a ``batch.csv`` as dicts of strings (for tests and studies)."""
+    with open(path, newline="", encoding="utf-8") as f:
+        return list(csv.DictReader(f))
+
+

@@ -1,0 +1,149 @@
+"""``gaitopt batch``: every trial of a study, on all cores (or a Dask cluster), resumable.
+
+::
+
+    gaitopt batch PATH... --out OUT [--workers N] [--dask tcp://HOST:PORT] [--resume] [--timeout-s S]
+                  [--static PATTERN] [--group-by folder|metadata] [run options]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from gaitopt.errors import GaitoptError
+
+
+class BatchUsageError(GaitoptError):
+    """A ``gaitopt batch`` option cannot be used as given."""
+
+
+def _positive_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, not {text!r}")
+    return n
+
+
+def _cutoff(text: str):
+    """``--cutoff``: Hz, 'auto' or 'none' (as gaitopt run)."""
+    t = text.strip().lower()
+    if t in ("auto", "none"):
+        return t
+    try:
+        hz = float(t)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--cutoff takes a frequency in Hz, 'auto' or 'none', not {text!r}") from None
+    if not (0 < hz < float("inf")):
+        raise argparse.ArgumentTypeError(f"--cutoff must be a positive frequency in Hz ('none' for no low-pass), not {text!r}")
+    return hz
+
+
+def register(subparsers) -> None:
+    """Add the ``batch`` sub-command."""
+    from gaitopt.cli import positive_float
+
+    p = subparsers.add_parser(
+        "batch", help="run every C3D/TRC trial under some folders (grouped by subject, static trials paired) in parallel",
+        description="Find the C3D/TRC trials under the folders, group them by subject (their folder, or the C3D's SUBJECTS "
+                    "metadata), pair each subject's static trial, calibrate each subject once and run the pipeline on every "
+                    "trial in parallel. Writes OUT/<subject>/<trial>/ exactly as 'gaitopt run', OUT/batch.csv, OUT/index.html "
+                    "and OUT/cycles.csv (when the trials have gait cycles). Exit status 1 when a trial failed, 2 for usage errors.")
+    p.add_argument("paths", nargs="+", metavar="PATH", help="folders (searched recursively) or trial files")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--workers", type=_positive_int, default=None,
+                   help="worker processes of the local pool (default: the CPU count); with --dask, trials kept in flight")
+    p.add_argument("--dask", default=None, metavar="ADDRESS",
+                   help="submit to a running dask.distributed scheduler (tcp://HOST:PORT; needs pip install 'gaitopt[dask]'; "
+                        "the workers must see the files and --out at the same paths)")
+    p.add_argument("--resume", action="store_true",
+                   help="skip trials whose outputs are complete and whose inputs and options are unchanged; re-run failed ones")
+    p.add_argument("--timeout-s", type=positive_float, default=None, help="wall-time limit per trial, s (that trial is failed)")
+    p.add_argument("--static", default=None, metavar="PATTERN",
+                   help="file-name glob of static trials, e.g. '*_st*.c3d' (default: the C3D's IS_STATIC flag or "
+                        "'static'/'cal' starting a word of the name)")
+    p.add_argument("--group-by", choices=("folder", "metadata"), default="folder",
+                   help="subject = the folder holding the trial (default) or the C3D's SUBJECTS:NAMES")
+    p.add_argument("--blas-threads", type=_positive_int, default=1, help="BLAS threads per local worker (default 1)")
+    g = p.add_argument_group("run options (as gaitopt run, for every trial)")
+    _add_run_options(g)
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no summary line")
+    p.set_defaults(func=_batch)
+
+
+def _add_run_options(g) -> None:
+    # gaitopt/cli/_run.py defines these inline (no shared helper): the same names, types and defaults.
+    g.add_argument("--model", default=None, help="shipped model name (default humanoid) or an .osim/.sdf path used as is")
+    g.add_argument("--markerset", default=None, help="marker set of the shipped model (default: matched by label)")
+    g.add_argument("--grf", choices=("estimated", "measured", "both"), default="both",
+                   help="ground reaction loads for inverse dynamics (default both when a trial has plates)")
+    g.add_argument("--mass", type=float, default=None, help="subject mass, kg, for every trial (default: from the files)")
+    g.add_argument("--height", type=float, default=None, help="subject stature, m, for every trial (default: from the files)")
+    g.add_argument("--ik-setup", default=None, help="take the IK marker weights from an OpenSim IK setup .xml (its task set)")
+    g.add_argument("--cutoff", type=_cutoff, default=6.0, help="kinematics low-pass cut-off: Hz (default 6), 'auto' or 'none'")
+    g.add_argument("--no-calibrate", action="store_true", help="use the shipped model scaled to height only")
+    g.add_argument("--no-replay", action="store_true", help="skip replay.html")
+
+
+def options_from_args(args):
+    """:class:`gaitopt.batch.RunOptions` from parsed ``gaitopt batch`` arguments."""
+    from gaitopt.batch import RunOptions
+    from gaitopt.errors import InputFileError
+
+    for opt, val in (("--ik-setup", args.ik_setup), ("--model", args.model)):
+        if val and (os.sep in val or Path(val).suffix) and not Path(val).is_file():
+            raise InputFileError(f"{val}: no such file ({opt})")
+    if args.mass is not None and not args.mass > 0:
+        raise BatchUsageError(f"--mass must be a positive mass in kg, not {args.mass:g}")
+    if args.height is not None and not args.height > 0:
+        raise BatchUsageError(f"--height must be a positive stature in m, not {args.height:g}")
+    model = args.model
+    if model and Path(model).is_file():
+        model = str(Path(model).resolve())
+    return RunOptions(model=model, markerset=args.markerset, grf=args.grf, mass_kg=args.mass, height_m=args.height,
+                      ik_setup=str(Path(args.ik_setup).resolve()) if args.ik_setup else None,
+                      cutoff=None if args.cutoff == "none" else args.cutoff, calibrate=not args.no_calibrate,
+                      replay=not args.no_replay)
+
+
+def _batch(args) -> int:
+    from gaitopt.batch import discover_trials, run_batch
+
+    opts = options_from_args(args)
+    if opts.model and not opts.is_shipped() and not Path(opts.model).is_file():
+        from gaitopt.model import humanoid
+
+        raise BatchUsageError(f"--model {opts.model}: not a shipped model ({', '.join(humanoid.SHIPPED_NAMES)}) nor a model file")
+    specs = discover_trials(args.paths, static_pattern=args.static, group_by=args.group_by)
+    executor = client = None
+    if args.dask:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise BatchUsageError("--dask needs the distributed package: pip install 'gaitopt[dask]'") from None
+        try:
+            client = Client(args.dask, timeout="20s")
+        except (OSError, TimeoutError, ValueError) as e:
+            raise BatchUsageError(f"--dask {args.dask}: cannot reach the scheduler ({e}); start one with 'dask scheduler' "
+                                  "and give its tcp://HOST:PORT") from None
+        executor = client.get_executor()
+    try:
+        res = run_batch(specs, args.out, options=opts, executor=executor, workers=args.workers, resume=args.resume,
+                        timeout_s=args.timeout_s, progress=not args.quiet, blas_threads=args.blas_threads)
+    finally:
+        if client is not None:
+            client.close()
+    if not args.quiet:
+        print(f"{res.n_ok} ok, {res.n_failed} failed of {len(res.outcomes)} trials"
+              + (f" ({res.n_resumed} unchanged, kept)" if res.n_resumed else "")
+              + f" in {res.wall_s:.1f} s; {res.n_calibrations} subject calibration(s)")
+        for o in res.outcomes:
+            if o.status != "ok":
+                print(f"  failed: {o.spec.key}: {o.error}", file=sys.stderr)
+        print(f"wrote {args.out}/ (batch.csv, index.html, <subject>/<trial>/)")
+    return 1 if res.n_failed else 0
