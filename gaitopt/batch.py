@@ -121,6 +121,8 @@ class RunOptions:
         Calibrate the shipped model (default True).
     replay : bool
         Write ``replay.html`` (default True).
+    plots : bool
+        Write the PNG figures (default True; about half the write time of a short trial).
     """
 
     model: str | None = None
@@ -132,6 +134,7 @@ class RunOptions:
     cutoff: float | str | None = 6.0
     calibrate: bool = True
     replay: bool = True
+    plots: bool = True
 
     def model_spec(self) -> str:
         """The model argument as ``gaitopt run`` passes it on (``"humanoid"`` by default)."""
@@ -605,7 +608,7 @@ def _run_trial(job: dict) -> dict:
             t_w = time.perf_counter()
             from gaitopt.pipeline import write_results
 
-            write_results(res, out_dir, replay=opts.replay)
+            write_results(res, out_dir, plots=opts.plots, replay=opts.replay)
             t_write = time.perf_counter() - t_w
         files = sorted(str(p.relative_to(out_dir)) for p in out_dir.rglob("*") if p.is_file())
         row = {**base, "status": "ok", "error": "", **_row_from_summary(res.summary), "calibration": calibration_note,

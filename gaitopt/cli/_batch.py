@@ -72,6 +72,7 @@ def register(subparsers) -> None:
     p.add_argument("--blas-threads", type=_positive_int, default=1, help="BLAS threads per local worker (default 1)")
     g = p.add_argument_group("run options (as gaitopt run, for every trial)")
     _add_run_options(g)
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures (report.html without them)")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no summary line")
     p.set_defaults(func=_batch)
 
@@ -108,7 +109,7 @@ def options_from_args(args):
     return RunOptions(model=model, markerset=args.markerset, grf=args.grf, mass_kg=args.mass, height_m=args.height,
                       ik_setup=str(Path(args.ik_setup).resolve()) if args.ik_setup else None,
                       cutoff=None if args.cutoff == "none" else args.cutoff, calibrate=not args.no_calibrate,
-                      replay=not args.no_replay)
+                      replay=not args.no_replay, plots=not args.no_plots)
 
 
 def _batch(args) -> int:

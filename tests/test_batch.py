@@ -1,0 +1,268 @@
+"""gaitopt batch: discovery, one calibration per subject, outputs equal to single runs, faults, resume, Dask."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gaitopt.batch import CSV_COLUMNS, RunOptions, TrialSpec, discover_trials, read_batch_csv, run_batch
+
+pytestmark = pytest.mark.filterwarnings("ignore")
+
+OPTS = RunOptions(mass_kg=72.0, height_m=1.75, plots=False, replay=False)
+NUMERIC = [c for c in CSV_COLUMNS if c.startswith(("n_frames", "marker_", "grf_", "residual_"))]
+
+
+def _write_trial(trial, folder: Path, stem: str) -> None:
+    """The trial as OpenSim files: <stem>.trc and, with plates, <stem>_grf.mot in OpenSim's column convention."""
+    from gaitopt.io import export_opensim, read_storage, write_storage
+
+    paths = export_opensim(trial, folder, stem)
+    if paths["grf"] is not None:
+        st = read_storage(paths["grf"])
+        labels = [re.sub(r"^ground_(force|torque)_(\d+)_", r"p\2_ground_\1_", lab) for lab in st.labels]
+        write_storage(paths["grf"], st.times, labels, st.data, in_degrees=False, kind="mot")
+        Path(paths["external_loads"]).unlink()
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    """S1: two synthetic walking trials (plates in <stem>_grf.mot) and a 3-frame static trial."""
+    from gaitopt.synthetic import make_walking_trial
+
+    root = tmp_path_factory.mktemp("study")
+    syn = make_walking_trial(duration_s=0.8, n_balance_iterations=0)
+    tr = syn.trial
+    s1 = root / "S1"
+    _write_trial(tr, s1, "walk_a")
+    wobble = 0.002 * np.sin(2 * np.pi * 3 * tr.times)[:, None, None] * np.array([1.0, 0.0, 0.0])
+    _write_trial(replace(tr, p_WM=tr.p_WM + wobble), s1, "walk_b")
+    _write_trial(replace(tr, times=tr.times[:3], p_WM=tr.p_WM[:3], forceplates=()), s1, "Static01")
+    return root
+
+
+@pytest.fixture(scope="module")
+def local_run(study, tmp_path_factory, shared):
+    """The study plus a C3D whose markers match no model and an empty C3D, on a 2-worker local pool."""
+    out = tmp_path_factory.mktemp("batch") / "out"
+    paths = [study, shared("c3d/walking/pc_real.c3d"), shared("c3d/edge/Empty.c3d")]
+    res = run_batch(paths, out, options=OPTS, workers=2, progress=False)
+    return res, out, paths
+
+
+def _numbers_equal(a: Path, b: Path, rtol=1e-6):
+    """Every file of folder ``a`` is in ``b`` with the same numbers (storage tables, JSON) or bytes."""
+    from gaitopt.io import read_storage
+
+    fa = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
+    fb = sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
+    assert fa == fb
+    for rel in fa:
+        x, y = a / rel, b / rel
+        if rel.suffix in (".mot", ".sto"):
+            sx, sy = read_storage(x), read_storage(y)
+            assert sx.labels == sy.labels, rel
+            np.testing.assert_allclose(sx.times, sy.times, rtol=rtol, atol=1e-12)
+            np.testing.assert_allclose(sx.data, sy.data, rtol=rtol, atol=1e-9, err_msg=str(rel))
+        elif rel.suffix == ".json":
+            _json_close(json.loads(x.read_text()), json.loads(y.read_text()), rtol, str(rel))
+
+
+def _json_close(x, y, rtol, where):
+    if isinstance(x, dict):
+        keys = set(x) - {"timings_s", "source", "calibration_source", "wall_time_s"}
+        assert keys == set(y) - {"timings_s", "source", "calibration_source", "wall_time_s"}, where
+        for k in keys:
+            _json_close(x[k], y[k], rtol, f"{where}.{k}")
+    elif isinstance(x, list):
+        assert len(x) == len(y), where
+        for i, (u, v) in enumerate(zip(x, y)):
+            _json_close(u, v, rtol, f"{where}[{i}]")
+    elif isinstance(x, float) and isinstance(y, (int, float)):
+        assert np.isclose(x, y, rtol=rtol, atol=1e-12) or (np.isnan(x) and np.isnan(y)), (where, x, y)
+    elif not (isinstance(x, str) and ("/" in x or "time" in where)):
+        assert x == y, (where, x, y)
+
+
+def test_discovery_groups_by_folder_and_pairs_static(study, shared):
+    specs = discover_trials([study])
+    assert [(s.subject, s.name) for s in specs] == [("S1", "walk_a"), ("S1", "walk_b")]
+    assert all(s.static.endswith("Static01.trc") and s.forces.endswith(f"{s.name}_grf.mot") for s in specs)
+    # --static PATTERN overrides the name rule: now walk_b is the static trial
+    specs = discover_trials([study], static_pattern="walk_b*")
+    assert [s.name for s in specs] == ["Static01", "walk_a"] and specs[1].static.endswith("walk_b.trc")
+    # a Plug-in Gait session: the calibration trial is paired by its name ("Calibration")
+    specs = discover_trials([shared("c3d/walking")])
+    assert "PiG_Calibration-FlatFoot-One" not in [s.name for s in specs]
+    assert all(Path(s.static).name == "PiG_Calibration-FlatFoot-One.c3d" for s in specs)
+    # SUBJECTS metadata: two files of one folder, two subjects
+    specs = discover_trials([shared("c3d/walking/gait-pig.c3d"), shared("c3d/walking/PiG_Motion3_FF.c3d")], group_by="metadata")
+    assert sorted(s.subject for s in specs) == ["A22", "flatFoot"]
+    from gaitopt.errors import InputFileError
+
+    with pytest.raises(InputFileError, match="no such file"):
+        discover_trials([study / "nope"])
+
+
+def test_batch_outputs_equal_single_runs_and_faults_are_rows(local_run, study):
+    from gaitopt.io import read_trial
+    from gaitopt.pipeline import run, write_results
+
+    res, out, _ = local_run
+    status = {o.spec.key: o.status for o in res.outcomes}
+    assert status == {"S1/walk_a": "ok", "S1/walk_b": "ok", "walking/pc_real": "failed", "edge/Empty": "failed"}
+    assert res.n_calibrations == 1
+    errors = {o.spec.name: o.error for o in res.outcomes if o.status != "ok"}
+    assert "Empty.c3d" in errors["Empty"] and "\n" not in errors["Empty"]
+    assert "pc_real.c3d" in errors["pc_real"] and "marker set" in errors["pc_real"]
+    # no half-written or failed trial folders, nothing temporary left behind
+    assert not (out / "walking").exists() and not (out / "edge").exists()
+    assert not [p for p in (out / "S1").iterdir() if p.name.startswith(".")]
+    assert not list((out / ".batch" / "running").glob("*"))
+
+    rows = {r["trial"]: r for r in read_batch_csv(out / "batch.csv")}
+    assert list(rows) == ["walk_a", "walk_b", "Empty", "pc_real"]  # by subject (S1, edge, walking), then name
+    assert rows["walk_a"]["calibration"].startswith("subject") and rows["walk_a"]["error"] == ""
+    assert rows["Empty"]["status"] == "failed" and rows["Empty"]["marker_rms_m"] == ""
+    idx = (out / "index.html").read_text()
+    assert 'href="S1/walk_a/report.html"' in idx and "Empty.c3d" in idx and idx.count('class="failed"') == 2
+
+    # each trial's outputs equal a separate gaitopt run (its own calibration on the static trial)
+    for name in ("walk_a", "walk_b"):
+        spec = next(o.spec for o in res.outcomes if o.spec.name == name)
+        from gaitopt.dynamics import plates_from_storage
+
+        trial = read_trial(spec.path)
+        trial = replace(trial, forceplates=tuple(plates_from_storage(spec.forces, times=trial.times)))
+        single = run(trial, model="humanoid", static=read_trial(spec.static), mass_kg=72.0, height_m=1.75, progress=False)
+        ref = write_results(single, out.parent / f"single_{name}", plots=False, replay=False)
+        _numbers_equal(out / "S1" / name, ref)
+        s = json.loads((out / "S1" / name / "summary.json").read_text())
+        assert np.isclose(float(rows[name]["marker_rms_m"]), s["marker_rms_m"], rtol=1e-12)
+        assert np.isclose(float(rows[name]["grf_r_z_rmse_bw"]), s["grf"]["r"]["z"]["rmse_bw"], rtol=1e-12)
+        assert s["model"]["calibrated"] and s["model"]["calibration_source"] == single.summary["model"]["calibration_source"]
+
+
+def test_cli_resume_skips_unchanged_and_reruns_changed_and_failed(local_run, study, shared, tmp_path):
+    from gaitopt.cli import main
+
+    res, out, paths = local_run
+    before = (out / "S1" / "walk_a" / "ik.mot").stat().st_mtime_ns
+    argv = ["batch", *map(str, paths), "--out", str(out), "--mass", "72", "--height", "1.75", "--no-plots", "--no-replay", "--quiet"]
+    t0 = time.perf_counter()
+    assert main([*argv, "--resume", "--workers", "1"]) == 1  # the broken files still fail
+    rows = {r["trial"]: r for r in read_batch_csv(out / "batch.csv")}
+    assert rows["walk_a"]["resumed"] == "1" and rows["walk_b"]["resumed"] == "1" and rows["Empty"]["resumed"] == "0"
+    assert (out / "S1" / "walk_a" / "ik.mot").stat().st_mtime_ns == before
+    first = {k: rows["walk_a"][k] for k in NUMERIC}
+    # a changed input is run again; options count as inputs
+    s1 = tmp_path / "S1"
+    shutil.copytree(study / "S1", s1)
+    out2 = tmp_path / "out"
+    shutil.copytree(out, out2)
+    text = (s1 / "walk_b.trc").read_text().splitlines()
+    text[-1] = text[-1].replace("\t", "\t ", 1)  # same numbers, other bytes: a changed file
+    (s1 / "walk_b.trc").write_text("\n".join(text) + "\n")
+    assert main(["batch", str(tmp_path), "--out", str(out2), "--mass", "72", "--height", "1.75", "--no-plots", "--no-replay",
+                 "--quiet", "--resume", "--workers", "1"]) == 0
+    rows2 = {r["trial"]: r for r in read_batch_csv(out2 / "batch.csv")}
+    assert rows2["walk_a"]["resumed"] == "1" and rows2["walk_b"]["resumed"] == "0" and rows2["walk_b"]["status"] == "ok"
+    # worker count does not change the numbers (walk_b re-run on 1 worker, 2 in the first batch)
+    for k in NUMERIC:
+        assert rows2["walk_b"][k] == rows["walk_b"][k], k
+    assert first == {k: rows2["walk_a"][k] for k in NUMERIC}
+    assert time.perf_counter() - t0 > 0
+    # usage errors: exit 2
+    assert main(["batch", str(tmp_path / "missing"), "--out", str(tmp_path / "x")]) == 2
+    with pytest.raises(SystemExit) as e:
+        main(["batch", str(tmp_path), "--out", str(tmp_path / "x"), "--workers", "0"])
+    assert e.value.code == 2
+
+
+def test_timeout_and_killed_worker_fail_only_that_trial(study, tmp_path):
+    specs = discover_trials([study])
+    out = tmp_path / "out"
+    res = run_batch(specs[:1], out, options=OPTS, workers=1, timeout_s=0.2, progress=False)
+    assert res.outcomes[0].status == "failed" and "timed out after 0.2 s" in res.outcomes[0].error
+    assert not (out / "S1" / "walk_a").exists()
+
+    # kill the worker running walk_a; walk_b runs on a recreated pool
+    killed = {}
+
+    def killer():
+        deadline = time.time() + 120
+        while time.time() < deadline and not killed:
+            for f in (out / ".batch" / "running").glob("S1__walk_a.*"):
+                pid = int(f.read_text())
+                os.kill(pid, signal.SIGKILL)
+                killed["pid"] = pid
+                return
+            time.sleep(0.05)
+
+    th = threading.Thread(target=killer, daemon=True)
+    th.start()
+    res = run_batch(specs, out, options=OPTS, workers=1, progress=False)
+    th.join(5)
+    assert killed, "walk_a never started"
+    by = {o.spec.name: o for o in res.outcomes}
+    assert by["walk_a"].status == "failed" and "worker process died" in by["walk_a"].error
+    assert by["walk_b"].status == "ok"
+    assert not (out / "S1" / "walk_a").exists()
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_dask_cluster_gives_the_local_pool_numbers(local_run, study, tmp_path):
+    pytest.importorskip("distributed")
+    from distributed import Client
+
+    _, out_local, _ = local_run
+    port = _free_port()
+    addr = f"tcp://127.0.0.1:{port}"
+    dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+    procs = [subprocess.Popen([*dask, "--host", "127.0.0.1", "--port", str(port), "--dashboard-address", ":0", "--no-show"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)]
+    try:
+        for _ in range(2):
+            procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", addr, "--nthreads", "1", "--nworkers", "1",
+                                           "--no-nanny", "--dashboard-address", ":0", "--host", "127.0.0.1"],
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env))
+        with Client(addr, timeout="30s") as client:
+            client.wait_for_workers(2, timeout=60)
+            assert len(client.scheduler_info()["workers"]) == 2
+            out = tmp_path / "dask_out"
+            res = run_batch([study], out, options=OPTS, executor=client.get_executor(), progress=False)
+        assert res.n_ok == 2
+        local = {r["trial"]: r for r in read_batch_csv(out_local / "batch.csv")}
+        remote = {r["trial"]: r for r in read_batch_csv(out / "batch.csv")}
+        assert {r["worker"] for r in remote.values()} != {local["walk_a"]["worker"]}
+        for name in ("walk_a", "walk_b"):
+            for k in NUMERIC:
+                assert remote[name][k] == local[name][k], (name, k)
+    finally:
+        for p in procs[::-1]:
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
