@@ -90,12 +90,12 @@ CSV_COLUMNS = (
     "residual_force_rms_n_estimated", "residual_moment_rms_nm_estimated",
     "residual_force_rms_n_measured", "residual_moment_rms_nm_measured",
     "calibration", "time_model_s", "time_ik_s", "time_grf_s", "time_id_s", "time_write_s", "time_total_s",
-    "worker", "resumed", "warnings",
+    "worker", "worker_max_rss_mb", "resumed", "warnings",
 )
 """Columns of ``batch.csv``: marker RMS/max (m), GRF RMSE (fraction of body weight) and Pearson r per
 foot (``r``/``l``) and axis (x anteroposterior, y mediolateral, z vertical; empty without plates),
 pelvis residual RMS (N, N·m) with estimated and measured GRF, stage wall times (s), how the model was
-calibrated, the worker's host:pid, whether the row was carried over by ``resume``, and the warnings
+calibrated, the worker's host:pid and its peak resident memory so far (MB), whether the row was carried over by ``resume``, and the warnings
 the trial raised (`` | `` separated)."""
 
 
@@ -612,7 +612,7 @@ def _run_trial(job: dict) -> dict:
             t_write = time.perf_counter() - t_w
         files = sorted(str(p.relative_to(out_dir)) for p in out_dir.rglob("*") if p.is_file())
         row = {**base, "status": "ok", "error": "", **_row_from_summary(res.summary), "calibration": calibration_note,
-               "time_write_s": t_write, "time_total_s": time.perf_counter() - t_start}
+               "time_write_s": t_write, "time_total_s": time.perf_counter() - t_start, "worker_max_rss_mb": _max_rss_mb()}
         cal_warnings = (job.get("calibration") or {}).get("warnings", []) if calibration_note.startswith("subject") else []
         return {"status": "ok", "row": row, "files": files, "warnings": list(dict.fromkeys([*cal_warnings, *_warning_lines(caught)]))}
     except BaseException as e:  # noqa: BLE001 -- one trial's failure of any kind is that trial's row
@@ -631,6 +631,15 @@ def _run_trial(job: dict) -> dict:
                 running.unlink()
             except OSError:
                 pass
+
+
+def _max_rss_mb() -> float | None:
+    try:
+        import resource
+
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
+    except (ImportError, OSError):
+        return None
 
 
 def _warning_lines(caught) -> list:

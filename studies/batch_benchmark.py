@@ -1,0 +1,328 @@
+"""Batch benchmark: a study of 8 trials with ``gaitopt batch`` against 8 separate ``gaitopt run`` calls,
+against itself on 1 and 2 workers and resumed, and against OpenSim's IK + ID tools.
+
+Method. The study is built in ``--out DIR/study`` from symbolic links to the shared data (nothing is
+copied): four subjects, each with one distinct dynamic trial linked twice under two names (the
+shared data has fewer than 8 distinct trials the shipped model fits; a re-run of the same file
+costs the same as a new one), so 8 trials:
+
+- ``s01``: ``subject01_walk1.trc`` (TRC, gait2392 markers, its ``_grf.mot`` plates) with the static
+  ``subject01_static.trc``;
+- ``pig``: ``PiG_Motion3_FF.c3d`` with the static ``PiG_Calibration-FlatFoot-One.c3d``;
+- ``vicon``: ``Vicon_analysis.c3d``; ``gaitpig``: ``gait-pig.c3d`` (no static trial, no mass in the
+  file: each trial calibrates on itself and takes its mass from the plates, as ``gaitopt run``).
+
+Every command runs as a subprocess of this script, one after another in the same run, and is timed
+from process start to exit (wall clock): (1) ``gaitopt run`` once per trial with the subject's
+``--static`` and ``--forces``; (2) ``gaitopt batch --workers 1``; (3) ``gaitopt batch --workers 2``;
+(4) ``gaitopt batch --workers 1 --resume`` on (2)'s finished output. The outputs of (1), (2) and (3)
+are compared file by file (largest relative difference over every number of every ``.mot``/``.sto``).
+Peak memory per worker is the largest ``worker_max_rss_mb`` of ``batch.csv`` (the worker's
+``ru_maxrss``). Against OpenSim: 8 copies of ``subject01_walk1.trc`` with the OpenSim model
+``subject01_simbody.osim`` and the IK task set ``subject01_Setup_IK.xml`` through ``gaitopt batch
+--model … --ik-setup … --grf measured`` (IK, measured-GRF ID; with and without figures/replay) vs
+OpenSim 4.6's ``InverseKinematicsTool`` then ``InverseDynamicsTool`` on the same setups, 8 times one
+after another in one OpenSim process (``$GAITOPT_OPENSIM_PYTHON``), timed from process start.
+
+Targets (issue 17): (2) ≤ 0.6 × (1); (3) ≤ 0.55 × (2); (4) ≤ 0.05 × (2); OpenSim ≥ 10 × gaitopt;
+≤ 1.5 GB per worker. The machine is shared: the ratios hold only within one run.
+
+Usage: ``python studies/batch_benchmark.py --out DIR [--trials 8]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import OPENSIM_PYTHON, atomic_text, md_table, opensim_python  # noqa: E402
+
+GAITOPT = [sys.executable, "-m", "gaitopt"]
+S01 = "opensim/gait2392_subject01"
+
+SUBJECTS = {
+    "s01": {"dynamic": f"{S01}/subject01_walk1.trc", "forces": f"{S01}/subject01_walk1_grf.mot", "static": f"{S01}/subject01_static.trc"},
+    "pig": {"dynamic": "c3d/walking/PiG_Motion3_FF.c3d", "static": "c3d/walking/PiG_Calibration-FlatFoot-One.c3d"},
+    "vicon": {"dynamic": "c3d/walking/Vicon_analysis.c3d"},
+    "gaitpig": {"dynamic": "c3d/walking/gait-pig.c3d"},
+}
+
+OSIM_SCRIPT = r"""
+import json, sys, time, os
+t_start = time.perf_counter()
+import opensim as osim
+ik_setup, id_setup, model, trc, loads, out_root, n = sys.argv[1:8]
+try:
+    osim.Logger.setLevelString("warn")
+except Exception:
+    pass
+t_import = time.perf_counter() - t_start
+runs = []
+for k in range(int(n)):
+    out = os.path.join(out_root, f"trial{k}")
+    os.makedirs(out, exist_ok=True)
+    t0 = time.perf_counter()
+    ik = osim.InverseKinematicsTool(ik_setup)
+    ik.setModel(osim.Model(model))
+    ik.setMarkerDataFileName(trc)
+    ik.setResultsDir(out)
+    ik.setOutputMotionFileName(os.path.join(out, "ik.mot"))
+    ok1 = ik.run()
+    t1 = time.perf_counter()
+    idt = osim.InverseDynamicsTool(id_setup)
+    idt.setModelFileName(model)
+    idt.setCoordinatesFileName(os.path.join(out, "ik.mot"))
+    idt.setExternalLoadsFileName(loads)
+    idt.setResultsDir(out)
+    idt.setOutputGenForceFileName("id.sto")
+    ok2 = idt.run()
+    t2 = time.perf_counter()
+    runs.append({"ok": bool(ok1 and ok2), "ik_s": t1 - t0, "id_s": t2 - t1})
+print("JSON" + json.dumps({"import_s": t_import, "runs": runs}))
+"""
+
+
+def shared_root() -> Path:
+    root = Path(os.environ.get("GAITOPT_SHARED_DATA") or Path(__file__).resolve().parents[1].parent / "shared" / "data")
+    if not root.is_dir():
+        sys.exit(f"shared data not found at {root} (set GAITOPT_SHARED_DATA)")
+    return root
+
+
+def link(src: Path, dst: Path) -> None:
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    if dst.is_symlink() or dst.exists():
+        dst.unlink()
+    dst.symlink_to(src)
+
+
+def build_study(root: Path, data: Path, n_trials: int) -> list:
+    """Symlinked study: per subject its static trial and ``copies`` names for its dynamic trial."""
+    if root.exists():
+        shutil.rmtree(root)
+    copies = max(1, -(-n_trials // len(SUBJECTS)))
+    trials = []
+    for subj, d in SUBJECTS.items():
+        src = data / d["dynamic"]
+        static = None
+        if d.get("static"):
+            s = data / d["static"]
+            static = root / subj / ("static_" + s.name if "static" not in s.name.lower() and "cal" not in s.name.lower() else s.name)
+            link(s, static)
+        for k in range(copies):
+            if len(trials) >= n_trials:
+                break
+            stem = src.stem if k == 0 else f"{src.stem}_copy{k}"
+            dst = root / subj / f"{stem}{src.suffix}"
+            link(src, dst)
+            forces = None
+            if d.get("forces"):
+                forces = root / subj / f"{stem}_grf.mot"
+                link(data / d["forces"], forces)
+            trials.append({"subject": subj, "name": stem, "path": dst, "static": static, "forces": forces})
+    return trials
+
+
+CPU = {"last": 0.0}
+
+
+def timed(cmd, **kw) -> tuple:
+    """Run ``cmd``; returns (wall s, CompletedProcess) and leaves its CPU time (user+sys of it and its
+    children, s) in ``CPU["last"]``: the machine is shared, so CPU time is reported next to wall time."""
+    import resource
+
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t = time.perf_counter()
+    p = subprocess.run(cmd, capture_output=True, text=True, **kw)
+    wall = time.perf_counter() - t
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    CPU["last"] = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    return wall, p
+
+
+def max_rel_diff(a: Path, b: Path) -> tuple:
+    """Largest relative difference over every number of every .mot/.sto in folder a vs b; files compared."""
+    from gaitopt.io import read_storage
+
+    worst, n = 0.0, 0
+    for fa in sorted(a.glob("*.[ms][ot][to]")):
+        fb = b / fa.name
+        if not fb.exists():
+            return float("inf"), n
+        x, y = read_storage(fa).data, read_storage(fb).data
+        if x.shape != y.shape:
+            return float("inf"), n
+        scale = np.maximum(np.abs(x), np.abs(y))
+        ok = np.isfinite(x) & np.isfinite(y) & (scale > 1e-9)
+        if ok.any():
+            worst = max(worst, float(np.max(np.abs(x[ok] - y[ok]) / scale[ok])))
+        n += 1
+    return worst, n
+
+
+def read_rows(path: Path) -> list:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--trials", type=int, default=8)
+    ap.add_argument("--skip-opensim", action="store_true")
+    args = ap.parse_args(argv)
+    out = Path(args.out).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    data = shared_root()
+    study = out / "study"
+    trials = build_study(study, data, args.trials)
+    n = len(trials)
+    distinct = len({str(t["path"].resolve()) for t in trials})
+    print(f"study: {n} trials ({distinct} distinct files, each linked under {-(-n // distinct)} names) in {len(SUBJECTS)} subjects")
+    env = {**os.environ}
+    results = {"n_trials": n, "n_distinct": distinct, "cpu_count": os.cpu_count()}
+
+    # (1) separate gaitopt run calls
+    sep = out / "separate"
+    shutil.rmtree(sep, ignore_errors=True)
+    t_sep, cpu_sep, fails = 0.0, 0.0, []
+    for t in trials:
+        cmd = [*GAITOPT, "run", str(t["path"]), "--out", str(sep / t["subject"] / t["name"]), "--quiet"]
+        if t["static"]:
+            cmd += ["--static", str(t["static"])]
+        if t["forces"]:
+            cmd += ["--forces", str(t["forces"])]
+        w, p = timed(cmd, env=env)
+        t_sep += w
+        cpu_sep += CPU["last"]
+        if p.returncode != 0:
+            fails.append(f"{t['subject']}/{t['name']}: {(p.stderr or '').strip().splitlines()[-1:] }")
+        print(f"  gaitopt run {t['subject']}/{t['name']}: {w:.1f} s, CPU {CPU['last']:.1f} s (exit {p.returncode})", flush=True)
+    results["separate_s"] = t_sep
+    results["separate_cpu_s"] = cpu_sep
+    results["separate_failures"] = fails
+
+    # (2)-(4) batch
+    def batch(dest, *extra):
+        w, p = timed([*GAITOPT, "batch", str(study), "--out", str(dest), "--quiet", *extra], env=env)
+        print(f"  gaitopt batch {' '.join(extra)}: {w:.1f} s, CPU {CPU['last']:.1f} s (exit {p.returncode})", flush=True)
+        if p.returncode not in (0, 1):
+            print(p.stderr[-2000:])
+        results[f"cpu_{'_'.join(extra)}"] = CPU["last"]
+        return w, p.returncode
+
+    b1, b2 = out / "batch_w1", out / "batch_w2"
+    for d in (b1, b2):
+        shutil.rmtree(d, ignore_errors=True)
+    results["workers1_s"], results["workers1_exit"] = batch(b1, "--workers", "1")
+    results["workers2_s"], results["workers2_exit"] = batch(b2, "--workers", "2")
+    results["resume_s"], results["resume_exit"] = batch(b1, "--workers", "1", "--resume")
+    rows1 = read_rows(b1 / "batch.csv")
+    rows2 = read_rows(b2 / "batch.csv")
+    results["status_workers1"] = {f"{r['subject']}/{r['trial']}": r["status"] + (f" ({r['error']})" if r["error"] else "") for r in rows1}
+    results["resumed_rows"] = sum(r["resumed"] == "1" for r in rows1)
+    rss = [float(r["worker_max_rss_mb"]) for r in rows1 + rows2 if r.get("worker_max_rss_mb")]
+    results["worker_max_rss_mb"] = max(rss) if rss else None
+    diffs = []
+    for t in trials:
+        key = (t["subject"], t["name"])
+        a, b, c = b1.joinpath(*key), b2.joinpath(*key), sep.joinpath(*key)
+        if a.exists() and b.exists():
+            d12, nf = max_rel_diff(a, b)
+            d1s, _ = max_rel_diff(a, c) if c.exists() else (float("nan"), 0)
+            diffs.append({"trial": "/".join(key), "files": nf, "w1_vs_w2": d12, "w1_vs_run": d1s})
+    results["output_differences"] = diffs
+
+    # OpenSim comparison
+    osim = {}
+    py = opensim_python()
+    if args.skip_opensim:
+        osim["error"] = "skipped (--skip-opensim)"
+    elif py is None:
+        osim["error"] = f"OpenSim 4.6 Python not found at {OPENSIM_PYTHON} (set GAITOPT_OPENSIM_PYTHON)"
+    else:
+        d = data / S01
+        os_study = out / "osim_study"
+        shutil.rmtree(os_study, ignore_errors=True)
+        for k in range(n):
+            link(d / "subject01_walk1.trc", os_study / "s01" / f"walk{k}.trc")
+            link(d / "subject01_walk1_grf.mot", os_study / "s01" / f"walk{k}_grf.mot")
+        common = [str(os_study), "--model", str(d / "subject01_simbody.osim"), "--ik-setup", str(d / "subject01_Setup_IK.xml"),
+                  "--grf", "measured", "--quiet"]
+        for tag, extra in (("w2", ["--workers", "2"]), ("w2_noplots", ["--workers", "2", "--no-plots", "--no-replay"]),
+                           ("w1_noplots", ["--workers", "1", "--no-plots", "--no-replay"])):
+            dest = out / f"osim_batch_{tag}"
+            shutil.rmtree(dest, ignore_errors=True)
+            w, p = timed([*GAITOPT, "batch", *common[:1], "--out", str(dest), *common[1:], *extra], env=env)
+            rows = read_rows(dest / "batch.csv") if (dest / "batch.csv").exists() else []
+            osim[f"gaitopt_{tag}_s"] = w
+            osim[f"gaitopt_{tag}_cpu_s"] = CPU["last"]
+            osim[f"gaitopt_{tag}_ok"] = sum(r["status"] == "ok" for r in rows)
+            if rows and rows[0]["status"] != "ok":
+                osim[f"gaitopt_{tag}_error"] = rows[0]["error"]
+            print(f"  gaitopt batch (OpenSim model) {' '.join(extra)}: {w:.1f} s, {osim[f'gaitopt_{tag}_ok']}/{n} ok", flush=True)
+        script = out / "_opensim_ik_id.py"
+        script.write_text(OSIM_SCRIPT)
+        od = out / "osim_opensim"
+        shutil.rmtree(od, ignore_errors=True)
+        w, p = timed([py, str(script), str(d / "subject01_Setup_IK.xml"), str(d / "subject01_Setup_InverseDynamics.xml"),
+                      str(d / "subject01_simbody.osim"), str(d / "subject01_walk1.trc"), str(d / "subject01_walk1_grf.xml"), str(od), str(n)],
+                     cwd=str(d))
+        line = [s for s in p.stdout.splitlines() if s.startswith("JSON")]
+        if p.returncode != 0 or not line:
+            osim["error"] = (p.stderr or p.stdout)[-1000:]
+        else:
+            r = json.loads(line[-1][4:])
+            osim.update({"opensim_s": w, "opensim_cpu_s": CPU["last"], "opensim_import_s": r["import_s"], "opensim_ik_s": sum(x["ik_s"] for x in r["runs"]),
+                         "opensim_id_s": sum(x["id_s"] for x in r["runs"]), "opensim_ok": sum(x["ok"] for x in r["runs"])})
+            print(f"  OpenSim IK+ID x{n} in one process: {w:.1f} s (IK {osim['opensim_ik_s']:.1f} s, ID {osim['opensim_id_s']:.1f} s)", flush=True)
+    results["opensim"] = osim
+
+    # report
+    r = results
+    c1, c2, cr = r["cpu_--workers_1"], r["cpu_--workers_2"], r["cpu_--workers_1_--resume"]
+    rows = [
+        [f"{n} separate `gaitopt run`", f"{r['separate_s']:.1f}", f"{r['separate_cpu_s']:.1f}", "1", ""],
+        ["`gaitopt batch --workers 1`", f"{r['workers1_s']:.1f}", f"{c1:.1f}",
+         f"{r['workers1_s'] / r['separate_s']:.2f} of separate (CPU {c1 / r['separate_cpu_s']:.2f})", "≤ 0.6"],
+        ["`gaitopt batch --workers 2`", f"{r['workers2_s']:.1f}", f"{c2:.1f}", f"{r['workers2_s'] / r['workers1_s']:.2f} of --workers 1", "≤ 0.55"],
+        ["`--resume` of the finished batch", f"{r['resume_s']:.1f}", f"{cr:.1f}", f"{r['resume_s'] / r['workers1_s']:.3f} of --workers 1", "≤ 0.05"],
+    ]
+    if "opensim_s" in osim:
+        for tag in ("w2", "w2_noplots", "w1_noplots"):
+            g = osim.get(f"gaitopt_{tag}_s")
+            if g:
+                rows.append([f"OpenSim model: `gaitopt batch` {tag.replace('_', ' ')}", f"{g:.1f}", f"{osim[f'gaitopt_{tag}_cpu_s']:.1f}",
+                             f"OpenSim IK+ID ({osim['opensim_s']:.1f} s, CPU {osim['opensim_cpu_s']:.1f} s) = {osim['opensim_s'] / g:.2f} × gaitopt", "≥ 10"])
+    table = md_table(["what", "wall s", "CPU s", "ratio", "target"], rows)
+    load = os.getloadavg()
+    lines = [f"# Batch benchmark ({n} trials, {distinct} distinct, {os.cpu_count()} cores; load average at the end {load[0]:.1f}/{load[1]:.1f}/{load[2]:.1f})",
+             "", table, "",
+             f"peak memory per worker: {r['worker_max_rss_mb']:.0f} MB (target ≤ 1536)" if r["worker_max_rss_mb"] else "peak memory: n/a",
+             f"resume kept {r['resumed_rows']} of {n} rows",
+             "largest relative difference of any number in any .mot/.sto: "
+             + ", ".join(f"{d['trial']}: w1 vs w2 {d['w1_vs_w2']:.1e}, w1 vs gaitopt run {d['w1_vs_run']:.1e}" for d in diffs),
+             "trial status (--workers 1): " + "; ".join(f"{k} {v}" for k, v in r["status_workers1"].items())]
+    if fails:
+        lines.append("gaitopt run failures: " + "; ".join(fails))
+    if "error" in osim:
+        lines.append(f"OpenSim: {osim['error']}")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    atomic_text(out / "batch_benchmark.md", text)
+    atomic_text(out / "batch_benchmark.json", json.dumps(results, indent=2, default=str) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
