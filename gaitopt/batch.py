@@ -1028,12 +1028,25 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
         if own and holder["ex"] is not None:
             holder["ex"].shutdown(wait=True, cancel_futures=True)
 
+    _remove_partial_folders(out, {s.subject for s in specs})
     ordered = tuple(outcomes[s.key] for s in specs)
     result = BatchResult(out_dir=out, outcomes=ordered, wall_s=time.perf_counter() - t_all, n_calibrations=n_cal)
     write_batch_csv(result, out / "batch.csv")
     write_index(result, out / "index.html")
     combine_cycles(result, out / "cycles.csv")
     return result
+
+
+def _remove_partial_folders(out: Path, subjects) -> None:
+    """Remove what a worker killed inside ``write_results`` left: hidden ``.<trial>.partial-*``/``.old-*`` folders."""
+    import shutil
+
+    for subj in subjects:
+        d = out / subj
+        if d.is_dir():
+            for p in d.iterdir():
+                if p.is_dir() and p.name.startswith(".") and (".partial-" in p.name or ".old-" in p.name):
+                    shutil.rmtree(p, ignore_errors=True)
 
 
 class _NullCtx:

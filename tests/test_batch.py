@@ -222,6 +222,7 @@ def test_timeout_and_killed_worker_fail_only_that_trial(study, tmp_path):
     assert by["walk_a"].status == "failed" and "worker process died" in by["walk_a"].error
     assert by["walk_b"].status == "ok"
     assert not (out / "S1" / "walk_a").exists()
+    assert not [p.name for p in (out / "S1").iterdir() if p.name.startswith(".")]  # no partial folder left
 
 
 def _free_port() -> int:
@@ -266,3 +267,26 @@ def test_dask_cluster_gives_the_local_pool_numbers(local_run, study, tmp_path):
                 p.wait(10)
             except subprocess.TimeoutExpired:
                 p.kill()
+
+
+def test_combined_cycles_csv_takes_every_trial_file_with_trial_and_subject(tmp_path):
+    from gaitopt.batch import BatchResult, TrialOutcome, combine_cycles
+
+    outs = []
+    for subj, name, text in (("S1", "a", "side,cycle,duration_s\nR,1,1.1\nL,1,1.2\n"), ("S2", "b", "side,duration_s,speed_mps\nR,1.0,1.3\n"),
+                             ("S2", "c", None)):
+        d = tmp_path / subj / name
+        d.mkdir(parents=True)
+        if text:
+            (d / "cycles.csv").write_text(text)
+        outs.append(TrialOutcome(TrialSpec(name, subj, str(d / "x.c3d")), "ok", "", {}, d))
+    res = BatchResult(tmp_path, tuple(outs), 0.0)
+    path = combine_cycles(res, tmp_path / "cycles.csv")
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0]) == ["trial", "subject", "side", "cycle", "duration_s", "speed_mps"]
+    assert [(r["trial"], r["subject"], r["side"], r["duration_s"], r["speed_mps"]) for r in rows] == [
+        ("a", "S1", "R", "1.1", ""), ("a", "S1", "L", "1.2", ""), ("b", "S2", "R", "1.0", "1.3")]
+    # no trial with cycles: no combined file (and a stale one removed)
+    res = BatchResult(tmp_path, (outs[2],), 0.0)
+    assert combine_cycles(res, tmp_path / "cycles.csv") is None and not (tmp_path / "cycles.csv").exists()
