@@ -16,7 +16,7 @@ What it does, per study:
   C3D's ``SUBJECTS:NAMES`` (``group_by="metadata"``; the folder when the file has none). A file is
   a *static* trial when the C3D says so (``SUBJECTS:IS_STATIC`` = 1), when its name matches
   ``static_pattern`` (a glob such as ``"*_st.c3d"``), or, without a pattern, when its stem contains
-  ``static`` or ``cal`` as a word part (``Static1``, ``PiG_Calibration``). Each subject's static
+  ``static``, ``calib`` or ``cal`` as a word part (``Static1``, ``PiG_Calibration``, ``s01_cal``; not ``calf_raise``). Each subject's static
   trial (the first by name if several) is paired with every dynamic trial of the subject. A TRC
   trial ``X.trc`` with an ``X_grf.mot`` beside it gets those measured loads (as
   ``gaitopt run X.trc --forces X_grf.mot``).
@@ -80,7 +80,7 @@ __all__ = [
 ]
 
 TRIAL_SUFFIXES = (".c3d", ".trc")
-_STATIC_WORD = re.compile(r"(^|[^a-z])(static|cal)", re.IGNORECASE)
+_STATIC_WORD = re.compile(r"(^|[^a-z])(static|cal(ib|[^a-z]|$))", re.IGNORECASE)  # Static1, PiG_Calibration, s01_cal; not calf_raise
 
 CSV_COLUMNS = (
     "trial", "subject", "status", "error", "source", "static", "n_frames",
@@ -304,7 +304,9 @@ def discover_trials(paths: Sequence[str | os.PathLike], *, static_pattern: str |
             raise InputFileError(f"{p}: not a C3D or TRC trial; give folders or .c3d/.trc files")
     seen, unique = set(), []
     for f in files:
-        r = f.resolve()  # absolute: workers (Dask) may run in another folder
+        # absolute (workers may run in another folder), symbolic links kept: a linked trial belongs to the
+        # folder holding the link, and two links to one file are two trials
+        r = Path(os.path.abspath(f))
         if r not in seen:
             seen.add(r)
             unique.append(r)
@@ -319,7 +321,7 @@ def discover_trials(paths: Sequence[str | os.PathLike], *, static_pattern: str |
         subject = None
         if group_by == "metadata" and is_c3d:
             subject = _c3d_subject_name(f)
-        subject = _safe_name(subject or f.resolve().parent.name)
+        subject = _safe_name(subject or f.parent.name)
         if static_pattern:
             static = fnmatch.fnmatch(f.name.lower(), static_pattern.lower())
         else:

@@ -73,7 +73,8 @@ for k in range(int(n)):
     os.makedirs(out, exist_ok=True)
     t0 = time.perf_counter()
     ik = osim.InverseKinematicsTool(ik_setup)
-    ik.setModel(osim.Model(model))
+    mdl = osim.Model(model)  # kept referenced: the tool does not own it
+    ik.setModel(mdl)
     ik.setMarkerDataFileName(trc)
     ik.setResultsDir(out)
     ik.setOutputMotionFileName(os.path.join(out, "ik.mot"))
