@@ -118,6 +118,14 @@ def test_discovery_groups_by_folder_and_pairs_static(study, shared):
         discover_trials([study / "nope"])
 
 
+def test_discovery_keeps_symbolic_links_as_trials_of_their_folder(study, tmp_path):
+    for name in ("one", "two"):
+        (tmp_path / "S9").mkdir(exist_ok=True)
+        (tmp_path / "S9" / f"{name}.trc").symlink_to(study / "S1" / "walk_a.trc")
+    specs = discover_trials([tmp_path])
+    assert [(s.subject, s.name, s.static) for s in specs] == [("S9", "one", None), ("S9", "two", None)]
+
+
 def test_batch_outputs_equal_single_runs_and_faults_are_rows(local_run, study):
     from gaitopt.io import read_trial
     from gaitopt.pipeline import run, write_results
