@@ -152,7 +152,8 @@ def timed(cmd, **kw) -> tuple:
 
 
 def max_rel_diff(a: Path, b: Path) -> tuple:
-    """Largest relative difference over every number of every .mot/.sto in folder a vs b; files compared."""
+    """Largest difference over every number of every .mot/.sto in folder a vs b, relative to the column's
+    largest magnitude; and the number of files compared."""
     from gaitopt.io import read_storage
 
     worst, n = 0.0, 0
@@ -163,10 +164,11 @@ def max_rel_diff(a: Path, b: Path) -> tuple:
         x, y = read_storage(fa).data, read_storage(fb).data
         if x.shape != y.shape:
             return float("inf"), n
-        scale = np.maximum(np.abs(x), np.abs(y))
-        ok = np.isfinite(x) & np.isfinite(y) & (scale > 1e-9)
+        # relative to each column's largest magnitude (a pointwise ratio is meaningless where a moment crosses zero)
+        scale = np.nanmax(np.maximum(np.abs(x), np.abs(y)), axis=0, initial=0.0)[None, :]
+        ok = np.isfinite(x) & np.isfinite(y) & (scale > 1e-12)
         if ok.any():
-            worst = max(worst, float(np.max(np.abs(x[ok] - y[ok]) / scale[ok])))
+            worst = max(worst, float(np.max(np.abs(x - y)[ok] / np.broadcast_to(scale, x.shape)[ok])))
         n += 1
     return worst, n
 
@@ -311,7 +313,7 @@ def main(argv=None) -> int:
              "", table, "",
              f"peak memory per worker: {r['worker_max_rss_mb']:.0f} MB (target ≤ 1536)" if r["worker_max_rss_mb"] else "peak memory: n/a",
              f"resume kept {r['resumed_rows']} of {n} rows",
-             "largest relative difference of any number in any .mot/.sto: "
+             "largest difference of any number in any .mot/.sto, relative to its column's largest magnitude: "
              + ", ".join(f"{d['trial']}: w1 vs w2 {d['w1_vs_w2']:.1e}, w1 vs gaitopt run {d['w1_vs_run']:.1e}" for d in diffs),
              "trial status (--workers 1): " + "; ".join(f"{k} {v}" for k, v in r["status_workers1"].items())]
     if fails:
