@@ -661,7 +661,7 @@ def _pipeline_for(spec: TrialSpec, opts: RunOptions, deadline: _Deadline, cal_pa
 
     trial = _read(spec.path)
     if spec.forces:
-        from gaitopt.dynamics import plates_from_storage
+        from gaitopt.io import plates_from_storage
 
         trial = replace(trial, forceplates=tuple(plates_from_storage(spec.forces, times=trial.times)))
     if isinstance(opts.cutoff, float) and not opts.cutoff < trial.rate_hz / 2:
@@ -1127,7 +1127,8 @@ def combine_cycles(result: BatchResult, path) -> Path | None:
     """Concatenate every ok trial's ``cycles.csv`` into ``path`` with ``trial`` and ``subject`` first.
 
     Columns are the union over the files (in first-seen order); a file without a column leaves it
-    empty. Nothing is written (and an old combined file removed) when no trial folder has one.
+    empty. Nothing is written (and an old combined file removed) when no trial folder has one; trials
+    whose file has no cycle (a header only) add their columns and no row.
 
     Returns
     -------
@@ -1137,18 +1138,21 @@ def combine_cycles(result: BatchResult, path) -> Path | None:
 
     header: list = []
     rows = []
+    found = False
     for o in result.outcomes:
         f = o.out_dir / "cycles.csv"
         if o.status != "ok" or not f.is_file():
             continue
+        found = True
         with open(f, newline="", encoding="utf-8") as fh:
-            for r in csv.DictReader(fh):
-                for k in r:
-                    if k not in header and k not in ("trial", "subject"):
-                        header.append(k)
+            reader = csv.DictReader(fh)
+            for k in reader.fieldnames or ():
+                if k not in header and k not in ("trial", "subject"):
+                    header.append(k)
+            for r in reader:
                 rows.append({**r, "trial": o.spec.name, "subject": o.spec.subject})
     p = Path(path)
-    if not rows:
+    if not found:
         if p.exists():
             p.unlink()
         return None

@@ -146,13 +146,16 @@ def test_batch_outputs_equal_single_runs_and_faults_are_rows(local_run, study):
     assert list(rows) == ["walk_a", "walk_b", "Empty", "pc_real"]  # by subject (S1, edge, walking), then name
     assert rows["walk_a"]["calibration"].startswith("subject") and rows["walk_a"]["error"] == ""
     assert rows["Empty"]["status"] == "failed" and rows["Empty"]["marker_rms_m"] == ""
+    if (out / "S1" / "walk_a" / "cycles.csv").exists():  # write_results' gait-cycle table, combined with trial/subject
+        with open(out / "cycles.csv", newline="") as f:
+            assert next(csv.reader(f))[:2] == ["trial", "subject"]
     idx = (out / "index.html").read_text()
     assert 'href="S1/walk_a/report.html"' in idx and "Empty.c3d" in idx and idx.count('class="failed"') == 2
 
     # each trial's outputs equal a separate gaitopt run (its own calibration on the static trial)
     for name in ("walk_a", "walk_b"):
         spec = next(o.spec for o in res.outcomes if o.spec.name == name)
-        from gaitopt.dynamics import plates_from_storage
+        from gaitopt.io import plates_from_storage
 
         trial = read_trial(spec.path)
         trial = replace(trial, forceplates=tuple(plates_from_storage(spec.forces, times=trial.times)))
@@ -295,6 +298,12 @@ def test_combined_cycles_csv_takes_every_trial_file_with_trial_and_subject(tmp_p
     assert list(rows[0]) == ["trial", "subject", "side", "cycle", "duration_s", "speed_mps"]
     assert [(r["trial"], r["subject"], r["side"], r["duration_s"], r["speed_mps"]) for r in rows] == [
         ("a", "S1", "R", "1.1", ""), ("a", "S1", "L", "1.2", ""), ("b", "S2", "R", "1.0", "1.3")]
+    # a header-only file adds its columns, no row
+    (tmp_path / "S2" / "c" / "cycles.csv").write_text("side,stride_m\n")
+    combine_cycles(res, tmp_path / "cycles.csv")
+    with open(tmp_path / "cycles.csv", newline="") as f:
+        assert next(csv.reader(f))[-1] == "stride_m" and len(f.read().splitlines()) == 3
+    (tmp_path / "S2" / "c" / "cycles.csv").unlink()
     # no trial with cycles: no combined file (and a stale one removed)
     res = BatchResult(tmp_path, (outs[2],), 0.0)
     assert combine_cycles(res, tmp_path / "cycles.csv") is None and not (tmp_path / "cycles.csv").exists()
