@@ -499,7 +499,10 @@ def _calibrate_subject(job: dict) -> dict:
             trial = _read(job["first_trial"])
             static = _read(job["static"])
             key = _calibration_key(trial, static, opts)
-            cal = calibrate(opts.model_spec(), static, static=True, markerset=tuple(key["sets"]), height=key["height"], mass=key["mass"])
+            # As calibrate_for_trial calibrates on a static trial for gaitopt run --static (protocol matched by the
+            # calibration itself unless the user named a marker set; unknown markers not attached in a standing trial).
+            cal = calibrate(opts.model_spec(), static, static=True, markerset=(opts.markerset,) if opts.markerset else None,
+                            height=key["height"], mass=key["mass"], attach_unknown=False)
         except Exception as e:
             return {"ok": False, "error": _one_line(e)}
     return {"ok": True, "key": key, "sdf_text": cal.sdf_text, "json": cal.to_json(),
@@ -544,21 +547,6 @@ def _file_model(spec: str):
         # exactly what gaitopt run does with a model file (a saved calibration .json included)
         _WORKER["models"][key] = calibrate_for_trial(spec, None)
     return _WORKER["models"][key]
-
-
-def _model_info(spec: str, trial, static, cal, mass_kg) -> dict:
-    """``summary.json['model']`` as ``gaitopt run`` writes it for the same model (see pipeline._resolve_model)."""
-    known = mass_kg or trial.subject.mass_kg or (static.subject.mass_kg if static is not None else None)
-    unknown = not known and Path(spec).suffix.lower() not in (".osim", ".sdf", ".urdf", ".json")
-    src = trial.provenance.source if trial.provenance else "trial"
-    m = cal.model
-    info = {"model": spec, "calibrated": bool(cal.calibrated), "mass_unknown": bool(unknown), "source": src,
-            "locked_coordinates": [c for c, lk in zip(m.coordinate_names, m.locked) if lk],
-            "locked_values_rad": {k: float(v) for k, v in (m.metadata.get("locked_values") or {}).items()}}
-    if cal.calibrated:
-        info.update({"calibration_source": cal.source, "calibration_marker_rms_m": float(cal.marker_rms_m),
-                     "height_m": float(cal.height_m), "mass_kg": float(cal.mass_kg)})
-    return info
 
 
 def _num(x):
@@ -657,7 +645,7 @@ def _pipeline_for(spec: TrialSpec, opts: RunOptions, deadline: _Deadline, cal_pa
     """Read the trial as ``gaitopt run`` does and run the pipeline, reusing the subject's calibration when valid."""
     import numpy as np  # noqa: F401
 
-    from gaitopt.pipeline import run
+    from gaitopt.pipeline import model_summary, run
 
     trial = _read(spec.path)
     if spec.forces:
@@ -717,7 +705,7 @@ def _pipeline_for(spec: TrialSpec, opts: RunOptions, deadline: _Deadline, cal_pa
             warnings.warn(f"{src}: the file gives no subject mass; the shipped model's default mass is used and every force "
                           "and moment scales with it: pass the subject's mass (gaitopt run --mass KG)")
     res = run(trial, model=cal.model, static=static, **kw)
-    summary = dict(res.summary, model=_model_info(mdl_spec, trial, static, cal, opts.mass_kg))
+    summary = dict(res.summary, model=model_summary(mdl_spec, trial, static, cal, mass_kg=opts.mass_kg))
     return replace(res, calibration=cal, summary=summary), note
 
 

@@ -89,21 +89,50 @@ def _resolve_model(trial, model, static, *, markerset, calibrate: bool, height=N
         return model, None, {"model": model.name, "calibrated": False,
                              "locked_coordinates": [c for c, lk in zip(model.coordinate_names, model.locked) if lk]}
     spec = str(model or "humanoid")
-    known = mass or trial.subject.mass_kg or (static.subject.mass_kg if static is not None else None)
-    unknown = not known and Path(spec).suffix.lower() not in (".osim", ".sdf", ".urdf", ".json")
-    src = source_name(trial)
+    unknown = _mass_unknown(spec, trial, static, mass)
     if unknown and warn and not trial.forceplates:
-        warnings.warn(f"{src}: the file gives no subject mass; the shipped model's default mass is used and every force "
+        warnings.warn(f"{source_name(trial)}: the file gives no subject mass; the shipped model's default mass is used and every force "
                       "and moment scales with it: pass the subject's mass (gaitopt run --mass KG)", stacklevel=3)
     cal = calibrate_for_trial(spec, trial, static=static, markerset=markerset, height=height, mass=mass, fit=calibrate)
-    info = {"model": str(model or "humanoid"), "calibrated": bool(cal.calibrated), "mass_unknown": bool(unknown), "source": src,
-            "locked_coordinates": [c for c, lk in zip(cal.model.coordinate_names, cal.model.locked) if lk],
-            "locked_values_rad": {k: float(v) for k, v in (cal.model.metadata.get("locked_values") or {}).items()}}
+    info = model_summary(spec, trial, static, cal, mass_kg=mass)
+    return cal.model, cal, info
+
+
+def _mass_unknown(spec: str, trial, static, mass_kg) -> bool:
+    """Whether neither the caller, the trial nor the static trial gives the subject's mass for a shipped model."""
+    known = mass_kg or trial.subject.mass_kg or (static.subject.mass_kg if static is not None else None)
+    return not known and Path(spec).suffix.lower() not in (".osim", ".sdf", ".urdf", ".json")
+
+
+def model_summary(spec: str, trial, static, cal, *, mass_kg: float | None = None) -> dict:
+    """``summary.json['model']`` for a trial fitted with calibration ``cal`` of model ``spec``.
+
+    One definition for ``gaitopt run`` and :mod:`gaitopt.batch` (which calibrates a subject once
+    and reuses it).
+
+    Parameters
+    ----------
+    spec : str
+        The model as the user named it (shipped name or path).
+    trial, static : Trial, Trial or None
+    cal : gaitopt.kinematics.Calibration
+    mass_kg : float, optional
+        The mass the user gave, kg.
+
+    Returns
+    -------
+    dict
+    """
+    m = cal.model
+    info = {"model": spec, "calibrated": bool(cal.calibrated), "mass_unknown": _mass_unknown(spec, trial, static, mass_kg),
+            "source": source_name(trial),
+            "locked_coordinates": [c for c, lk in zip(m.coordinate_names, m.locked) if lk],
+            "locked_values_rad": {k: float(v) for k, v in (m.metadata.get("locked_values") or {}).items()}}
     if cal.calibrated:
         info.update({"calibration_source": cal.source, "calibration_marker_rms_m": float(cal.marker_rms_m),
                      "height_m": float(cal.height_m), "mass_kg": float(cal.mass_kg),
                      "marker_protocol": cal.info.get("protocol"), "marker_labels_mapped": dict(cal.info.get("label_map") or {})})
-    return cal.model, cal, info
+    return info
 
 
 def mass_from_plates(model, kin, trial, *, min_duration_s: float = 0.5):

@@ -57,9 +57,10 @@ def study(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def local_run(study, tmp_path_factory, shared):
-    """The study plus a C3D whose markers match no model and an empty C3D, on a 2-worker local pool."""
+    """The study plus a C3D whose markers match no model and can't be placed from the data (giant.c3d: every
+    sample missing) and an empty C3D, on a 2-worker local pool."""
     out = tmp_path_factory.mktemp("batch") / "out"
-    paths = [study, shared("c3d/walking/pc_real.c3d"), shared("c3d/edge/Empty.c3d")]
+    paths = [study, shared("c3d/edge/giant.c3d"), shared("c3d/edge/Empty.c3d")]
     res = run_batch(paths, out, options=OPTS, workers=2, progress=False)
     return res, out, paths
 
@@ -132,18 +133,18 @@ def test_batch_outputs_equal_single_runs_and_faults_are_rows(local_run, study):
 
     res, out, _ = local_run
     status = {o.spec.key: o.status for o in res.outcomes}
-    assert status == {"S1/walk_a": "ok", "S1/walk_b": "ok", "walking/pc_real": "failed", "edge/Empty": "failed"}
+    assert status == {"S1/walk_a": "ok", "S1/walk_b": "ok", "edge/giant": "failed", "edge/Empty": "failed"}
     assert res.n_calibrations == 1
     errors = {o.spec.name: o.error for o in res.outcomes if o.status != "ok"}
     assert "Empty.c3d" in errors["Empty"] and "\n" not in errors["Empty"]
-    assert "pc_real.c3d" in errors["pc_real"] and "marker set" in errors["pc_real"]
+    assert "giant.c3d" in errors["giant"] and "marker set" in errors["giant"]
     # no half-written or failed trial folders, nothing temporary left behind
-    assert not (out / "walking").exists() and not (out / "edge").exists()
+    assert not (out / "edge").exists()
     assert not [p for p in (out / "S1").iterdir() if p.name.startswith(".")]
     assert not list((out / ".batch" / "running").glob("*"))
 
     rows = {r["trial"]: r for r in read_batch_csv(out / "batch.csv")}
-    assert list(rows) == ["walk_a", "walk_b", "Empty", "pc_real"]  # by subject (S1, edge, walking), then name
+    assert list(rows) == ["walk_a", "walk_b", "Empty", "giant"]  # by subject (S1, edge), then name
     assert rows["walk_a"]["calibration"].startswith("subject") and rows["walk_a"]["error"] == ""
     assert rows["Empty"]["status"] == "failed" and rows["Empty"]["marker_rms_m"] == ""
     if (out / "S1" / "walk_a" / "cycles.csv").exists():  # write_results' gait-cycle table, combined with trial/subject
