@@ -153,140 +153,28 @@ def solve_trajectory(
     SolveError
         The Gauss-Newton iteration produced non-finite values.
     """
-    import scipy.sparse as sp
-
     t_start = time.perf_counter()
     times, p_WM = trial_arrays(trial, time_range)
-    T = len(times)
     prob = IKProblem(model, trial.marker_names, marker_weights=marker_weights, coordinate_tasks=coordinate_tasks)
     targets, w = prob.targets(p_WM)
-    nq = model.nq
-    if T > 1:
-        dts = np.diff(times)
-        # The mean step: files print rounded times (60 Hz TRC: 0.016/0.017 s), whose median is off by 2 %.
-        dt = float((times[-1] - times[0]) / (T - 1))
-        # Files print times rounded (60 Hz TRC: 0.016/0.017 s steps): jitter below a tenth of a
-        # sample is rounding, not irregular sampling.
-        if np.max(np.abs(dts - dt)) > 0.1 * dt:
-            src = source_name(trial)
-            raise InputFileError(f"{src}: trajectory IK needs uniformly sampled frames (intervals range {dts.min():.6g}-{dts.max():.6g} s)")
-    else:
-        dt = 1.0
-    if initial is not None:
-        if initial.q.shape != (T, nq):
-            raise ValueError(f"initial: expected q of shape {(T, nq)}, got {initial.q.shape}")
-        q0 = np.array(initial.q, float)
-    else:
-        q0, *_ = solve_frames(prob, targets, w, warn_interpolated=not trim_unsupported)
-    q0 = np.clip(q0, prob.lower, prob.upper)
-    support_range = None
-    if trim_unsupported:
-        src = source_name(trial)
-        sl, sup, obs, chk = supported_range(prob, q0, w, times, src)
-        support_range = trim_info(times, sl, sup, obs, chk, prob, source=src, w=w)
-        times, targets, w, q0 = times[sl], targets[sl], w[sl], q0[sl]
-        T = len(times)
-        support = (sup[sl], obs[sl], chk)
-    else:
-        support = None
+    dt = _uniform_step(trial, times)
+    times, targets, w, q0, support_range, support = _start_and_support(prob, trial, times, targets, w, initial, trim_unsupported)
+    T = len(times)
     per_frame_rms = _mean_rms(prob, q0, targets, w)
 
-    ti, tw, tv = prob.task_index, prob.task_weight, prob.task_value
-    free = prob.free
-    lo, hi = prob.lower, prob.upper
-    D = _second_difference(T)
-    P = (D.T @ D).tocsr()
-
-    def data_terms(q):
-        p, J = prob.fk(q)
-        r = p - targets
-        sw = np.sqrt(w)[..., None]
-        rw = (r * sw).reshape(T, -1)
-        Jw = (J * sw[..., None]).reshape(T, -1, nq)
-        c = float(np.einsum("ti,ti->", rw, rw))
-        if len(ti):
-            c += float(((q[:, ti] - tv) ** 2 * tw).sum())
-        return c, rw, Jw
-
-    c_data, rw, Jw = data_terms(q0)
-    H_blocks = np.einsum("tri,trj->tij", Jw, Jw, optimize=True)
-    fmask = free.astype(float)
-    if acceleration_weight is None:
-        s_c = (2.0 - 2.0 * np.cos(2.0 * np.pi * cutoff_hz * dt)) ** 2
-        acceleration_weights(np.ones(1), dt, cutoff_hz)  # validates cutoff_hz
-        if coupling not in ("diagonal", "matrix"):
-            raise ValueError(f"coupling must be 'diagonal' or 'matrix', got {coupling!r}")
-        if coupling == "matrix":
-            Hbar = H_blocks.mean(axis=0) * np.outer(fmask, fmask)
-        else:
-            Hbar = np.diag(np.einsum("tii->i", H_blocks) / T * fmask)
-        dg = np.diag(Hbar)
-        Hbar = Hbar + np.diag(np.where(free, 1e-12 * max(dg.max(), 1e-12), 0.0))
-        Lam = Hbar / s_c
-        lam_source = f"cut-off {cutoff_hz:g} Hz" + (" (marker-information matrix)" if coupling == "matrix" else " (diagonal)")
-    else:
-        lam = np.broadcast_to(np.asarray(acceleration_weight, float), (nq,)).copy()
-        Lam = np.diag(np.where(free, lam, 0.0))
-        lam_source = "explicit"
-    Lam = 0.5 * (Lam + Lam.T)
+    # ---- acceleration weights: explicit, or from the cut-off and the marker information at the start
+    c_data, rw, Jw = _data_terms(prob, q0, targets, w)
+    Lam, lam_source = _penalty_matrix(prob, Jw, dt, cutoff_hz, acceleration_weight, coupling)
     lam = np.diag(Lam).copy()
 
-    def penalty(q):
-        dd = (D @ q) if T >= 3 else np.zeros((0, nq))
-        return float(np.einsum("ti,ij,tj->", dd, Lam, dd))
-
-    q = q0.copy()
-    cost = c_data + penalty(q)
-    mu = TRAJECTORY_IK.initial
-    rows_b = (np.arange(T)[:, None, None] * nq + np.arange(nq)[None, :, None]).repeat(nq, axis=2)
-    cols_b = (np.arange(T)[:, None, None] * nq + np.arange(nq)[None, None, :]).repeat(nq, axis=1)
-    Lpen = sp.kron(P, sp.csr_matrix(Lam), format="csr")
-    n_it = 0
-    gn_converged = False
-    for it in range(max_iterations):
-        n_it = it + 1
-        g = np.einsum("tri,tr->ti", Jw, rw)
-        H_blocks = np.einsum("tri,trj->tij", Jw, Jw, optimize=True)
-        if len(ti):
-            g[:, ti] += tw * (q[:, ti] - tv)
-            H_blocks[:, ti, ti] += tw
-        g = g.reshape(-1) + Lpen @ q.reshape(-1)
-        H = sp.coo_matrix((H_blocks.reshape(-1), (rows_b.reshape(-1), cols_b.reshape(-1))), shape=(T * nq, T * nq)).tocsr() + Lpen
-        gq = g.reshape(T, nq)
-        fixed = bound_active_set(q, gq, lo, hi, free)
-        fx = fixed.reshape(-1)
-        diag = H.diagonal()
-        keep = sp.diags((~fx).astype(float))
-        Hd = keep @ H @ keep + sp.diags(np.where(fx, 1.0, mu * np.maximum(diag, 1e-12)))
-        rhs = -np.where(fx, 0.0, g)
-        dx = _solve_banded_sparse(Hd, rhs)
-        if not np.all(np.isfinite(dx)):
-            raise SolveError(f"trajectory IK on model {model.name!r}: the Gauss-Newton step is not finite at iteration {n_it}")
-        q_try = project(q + dx.reshape(T, nq), lo, hi)
-        c_try_data, rw_try, Jw_try = data_terms(q_try)
-        c_try = c_try_data + penalty(q_try)
-        if progress:
-            progress(n_it, max_iterations)
-        if c_try <= cost:
-            dec = cost - c_try
-            q, rw, Jw, cost = q_try, rw_try, Jw_try, c_try
-            mu = TRAJECTORY_IK.accepted(mu)
-            if dec <= tolerance * cost or np.abs(dx).max() < 1e-10:
-                gn_converged = True
-                break
-        else:
-            mu = TRAJECTORY_IK.rejected(mu)
-            if TRAJECTORY_IK.exhausted(mu):  # no descent left at this damping: a stationary point to working precision
-                gn_converged = True
-                break
+    # ---- damped, bounded Gauss-Newton on all frames at once
+    q, rw, cost, n_it, gn_converged = _gauss_newton(model, prob, q0, targets, w, Lam, c_data, rw, Jw, max_iterations, tolerance, progress)
     if not gn_converged:
         warnings.warn(f"trajectory IK on model {model.name!r}: stopped after {max_iterations} Gauss-Newton iterations before the "
                       f"relative cost decrease fell below {tolerance:g}", stacklevel=2)
-    qd = np.gradient(q, dt, axis=0) if T > 1 else np.zeros_like(q)
-    qdd = np.zeros_like(q)
-    if T >= 3:
-        qdd[1:-1] = (q[2:] - 2 * q[1:-1] + q[:-2]) / dt**2
-        qdd[0], qdd[-1] = qdd[1], qdd[-2]
+
+    # ---- derivatives of the smooth q and the report
+    qd, qdd = _differences(q, dt)
     wall = time.perf_counter() - t_start
     smooth_rms = _mean_rms(prob, q, targets, w)
     cst = np.einsum("tr,tr->t", rw, rw)
@@ -306,6 +194,160 @@ def solve_trajectory(
     conv = np.full(T, gn_converged)
     return package_kinematics(prob, times, q, targets, w, cst, np.full(T, n_it), conv, wall, derivative="trajectory-ik", qd=qd, qdd=qdd, extra=extra,
                     support=support, warn_unconverged=False)
+
+
+def _uniform_step(trial, times) -> float:
+    """The sampling interval ``dt`` (s) of uniformly sampled ``times``; 1.0 for a single frame.
+
+    Raises :class:`InputFileError` when the intervals vary by more than a tenth of a sample.
+    """
+    T = len(times)
+    if T <= 1:
+        return 1.0
+    dts = np.diff(times)
+    # The mean step: files print rounded times (60 Hz TRC: 0.016/0.017 s), whose median is off by 2 %.
+    dt = float((times[-1] - times[0]) / (T - 1))
+    # Files print times rounded (60 Hz TRC: 0.016/0.017 s steps): jitter below a tenth of a
+    # sample is rounding, not irregular sampling.
+    if np.max(np.abs(dts - dt)) > 0.1 * dt:
+        src = source_name(trial)
+        raise InputFileError(f"{src}: trajectory IK needs uniformly sampled frames (intervals range {dts.min():.6g}-{dts.max():.6g} s)")
+    return dt
+
+
+def _start_and_support(prob, trial, times, targets, w, initial, trim_unsupported):
+    """The starting ``q0`` (clipped to the limits) and, with ``trim_unsupported``, the supported frames.
+
+    Returns ``(times, targets, w, q0, support_range, support)`` cut to the supported range
+    (unchanged without trimming; ``support_range`` and ``support`` are then ``None``).
+    """
+    T, nq = len(times), prob.model.nq
+    if initial is not None:
+        if initial.q.shape != (T, nq):
+            raise ValueError(f"initial: expected q of shape {(T, nq)}, got {initial.q.shape}")
+        q0 = np.array(initial.q, float)
+    else:
+        q0, *_ = solve_frames(prob, targets, w, warn_interpolated=not trim_unsupported)
+    q0 = np.clip(q0, prob.lower, prob.upper)
+    if not trim_unsupported:
+        return times, targets, w, q0, None, None
+    src = source_name(trial)
+    sl, sup, obs, chk = supported_range(prob, q0, w, times, src)
+    support_range = trim_info(times, sl, sup, obs, chk, prob, source=src, w=w)
+    return times[sl], targets[sl], w[sl], q0[sl], support_range, (sup[sl], obs[sl], chk)
+
+
+def _data_terms(prob, q, targets, w):
+    """Marker and coordinate-task cost at ``q`` (T, nq), the weighted residuals (T, 3M) and Jacobians (T, 3M, nq)."""
+    T, nq = q.shape
+    ti, tw, tv = prob.task_index, prob.task_weight, prob.task_value
+    p, J = prob.fk(q)
+    r = p - targets
+    sw = np.sqrt(w)[..., None]
+    rw = (r * sw).reshape(T, -1)
+    Jw = (J * sw[..., None]).reshape(T, -1, nq)
+    c = float(np.einsum("ti,ti->", rw, rw))
+    if len(ti):
+        c += float(((q[:, ti] - tv) ** 2 * tw).sum())
+    return c, rw, Jw
+
+
+def _penalty_matrix(prob, Jw, dt, cutoff_hz, acceleration_weight, coupling):
+    """The symmetric acceleration-weight matrix ``Λ`` (nq, nq) and a description of where it came from."""
+    T, _, nq = Jw.shape
+    free = prob.free
+    if acceleration_weight is None:
+        H_blocks = np.einsum("tri,trj->tij", Jw, Jw, optimize=True)
+        fmask = free.astype(float)
+        s_c = (2.0 - 2.0 * np.cos(2.0 * np.pi * cutoff_hz * dt)) ** 2
+        acceleration_weights(np.ones(1), dt, cutoff_hz)  # validates cutoff_hz
+        if coupling not in ("diagonal", "matrix"):
+            raise ValueError(f"coupling must be 'diagonal' or 'matrix', got {coupling!r}")
+        if coupling == "matrix":
+            Hbar = H_blocks.mean(axis=0) * np.outer(fmask, fmask)
+        else:
+            Hbar = np.diag(np.einsum("tii->i", H_blocks) / T * fmask)
+        dg = np.diag(Hbar)
+        Hbar = Hbar + np.diag(np.where(free, 1e-12 * max(dg.max(), 1e-12), 0.0))
+        Lam = Hbar / s_c
+        lam_source = f"cut-off {cutoff_hz:g} Hz" + (" (marker-information matrix)" if coupling == "matrix" else " (diagonal)")
+    else:
+        lam = np.broadcast_to(np.asarray(acceleration_weight, float), (nq,)).copy()
+        Lam = np.diag(np.where(free, lam, 0.0))
+        lam_source = "explicit"
+    return 0.5 * (Lam + Lam.T), lam_source
+
+
+def _gauss_newton(model, prob, q0, targets, w, Lam, c_data, rw, Jw, max_iterations, tolerance, progress):
+    """Minimise data cost + ``Σ_t (D q)_t Λ (D q)_t`` from ``q0`` with the shared damped, bounded GN step.
+
+    Returns ``(q, rw, cost, iterations, converged)``; ``rw`` the weighted residuals at ``q``.
+    """
+    import scipy.sparse as sp
+
+    T, nq = q0.shape
+    ti, tw, tv = prob.task_index, prob.task_weight, prob.task_value
+    lo, hi = prob.lower, prob.upper
+    D = _second_difference(T)
+    P = (D.T @ D).tocsr()
+
+    def penalty(q):
+        dd = (D @ q) if T >= 3 else np.zeros((0, nq))
+        return float(np.einsum("ti,ij,tj->", dd, Lam, dd))
+
+    q = q0.copy()
+    cost = c_data + penalty(q)
+    mu = TRAJECTORY_IK.initial
+    rows_b = (np.arange(T)[:, None, None] * nq + np.arange(nq)[None, :, None]).repeat(nq, axis=2)
+    cols_b = (np.arange(T)[:, None, None] * nq + np.arange(nq)[None, None, :]).repeat(nq, axis=1)
+    Lpen = sp.kron(P, sp.csr_matrix(Lam), format="csr")
+    n_it = 0
+    for it in range(max_iterations):
+        n_it = it + 1
+        g = np.einsum("tri,tr->ti", Jw, rw)
+        H_blocks = np.einsum("tri,trj->tij", Jw, Jw, optimize=True)
+        if len(ti):
+            g[:, ti] += tw * (q[:, ti] - tv)
+            H_blocks[:, ti, ti] += tw
+        g = g.reshape(-1) + Lpen @ q.reshape(-1)
+        H = sp.coo_matrix((H_blocks.reshape(-1), (rows_b.reshape(-1), cols_b.reshape(-1))), shape=(T * nq, T * nq)).tocsr() + Lpen
+        gq = g.reshape(T, nq)
+        fixed = bound_active_set(q, gq, lo, hi, prob.free)
+        fx = fixed.reshape(-1)
+        diag = H.diagonal()
+        keep = sp.diags((~fx).astype(float))
+        Hd = keep @ H @ keep + sp.diags(np.where(fx, 1.0, mu * np.maximum(diag, 1e-12)))
+        rhs = -np.where(fx, 0.0, g)
+        dx = _solve_banded_sparse(Hd, rhs)
+        if not np.all(np.isfinite(dx)):
+            raise SolveError(f"trajectory IK on model {model.name!r}: the Gauss-Newton step is not finite at iteration {n_it}")
+        q_try = project(q + dx.reshape(T, nq), lo, hi)
+        c_try_data, rw_try, Jw_try = _data_terms(prob, q_try, targets, w)
+        c_try = c_try_data + penalty(q_try)
+        if progress:
+            progress(n_it, max_iterations)
+        if c_try <= cost:
+            dec = cost - c_try
+            q, rw, Jw, cost = q_try, rw_try, Jw_try, c_try
+            mu = TRAJECTORY_IK.accepted(mu)
+            if dec <= tolerance * cost or np.abs(dx).max() < 1e-10:
+                return q, rw, cost, n_it, True
+        else:
+            mu = TRAJECTORY_IK.rejected(mu)
+            if TRAJECTORY_IK.exhausted(mu):  # no descent left at this damping: a stationary point to working precision
+                return q, rw, cost, n_it, True
+    return q, rw, cost, n_it, False
+
+
+def _differences(q, dt):
+    """Central first differences and second differences (ends copied from their neighbours) of ``q``."""
+    T = len(q)
+    qd = np.gradient(q, dt, axis=0) if T > 1 else np.zeros_like(q)
+    qdd = np.zeros_like(q)
+    if T >= 3:
+        qdd[1:-1] = (q[2:] - 2 * q[1:-1] + q[:-2]) / dt**2
+        qdd[0], qdd[-1] = qdd[1], qdd[-2]
+    return qd, qdd
 
 
 def _solve_banded_sparse(H, rhs):
