@@ -573,193 +573,19 @@ def load_osim(path, *, name: str | None = None) -> Model:
     UnsupportedFileError
         A joint, function or constraint type that gaitopt does not represent.
     """
-    from pydrake.math import RigidTransform, RotationMatrix
-    from pydrake.multibody.plant import MultibodyPlant
-    from pydrake.multibody.tree import (
-        FixedOffsetFrame,
-        PrismaticJoint,
-        RevoluteJoint,
-        RotationalInertia,
-        SpatialInertia,
-        WeldJoint,
-    )
-
     path = Path(os.fspath(path))
     if not path.exists():
         raise InputFileError(f"{path}: model file not found")
     P = _Parser(path)
     src = str(path)
-
-    # ---- OpenSim's motion type of each coordinate (CustomJoint::constructCoordinates): an axis whose
-    # function is a LinearFunction of slope ±1 makes it rotational/translational, anything else coupled.
-    motion = {}
-    for J in P.joints:
-        for ax in sorted(J.axes, key=lambda a: a.kind != "R"):
-            if ax.coord is None:
-                continue
-            pure = isinstance(ax.f, fn.Linear) and abs(ax.f.a) == 1.0
-            if pure:
-                motion[ax.coord] = "rotational" if ax.kind == "R" else "translational"
-            else:
-                motion.setdefault(ax.coord, "coupled")
-    for cn, c in P.coords.items():
-        if c.motion:
-            motion[cn] = c.motion.strip().lower()
-        motion.setdefault(cn, "rotational")
-
-    # ---- eliminate coupled coordinates
-    coupled = {}
-    for cname, dep, ind, f in P.couplers:
-        if dep not in P.coords or ind not in P.coords:
-            raise InputFileError(f"{src}: CoordinateCouplerConstraint {cname!r} refers to unknown coordinate {dep if dep not in P.coords else ind!r}")
-        coupled[dep] = (ind, f)
-    # resolve chains dep -> ind -> ...
-    def root_of(c, seen=()):
-        if c not in coupled:
-            return c, fn.Linear(1.0, 0.0)
-        if c in seen:
-            raise ModelError(f"{src}: circular CoordinateCouplerConstraints through {c!r}")
-        ind, f = coupled[c]
-        r, g = root_of(ind, seen + (c,))
-        return r, fn.Composed(f, g) if not isinstance(g, fn.Linear) or g.a != 1.0 or g.b != 0.0 else f
-
-    own = {}  # axes driven by a coordinate of their own joint (not through a coupler)
-    for J in P.joints:
-        for ax in J.axes:
-            own[id(ax)] = ax.coord not in coupled
-            if ax.coord in coupled:
-                r, g = root_of(ax.coord)
-                ax.f = fn.Composed(ax.f, g)
-                ax.coord = r
-
-    # ---- choose the Drake joint carrying each coordinate: the first axis of the coordinate's own
-    # joint whose function is ±q + c, else (a linear coupler) the first such axis anywhere.
-    primary = {}
-    for pass_own in (True, False):
-        for J in P.joints:
-            for ax in J.axes:
-                if ax.coord is None or ax.coord in primary or ax.f.is_constant or (pass_own and not own[id(ax)]):
-                    continue
-                lin = ax.f.linear()
-                if lin is not None and abs(abs(lin[0]) - 1.0) < 1e-15:
-                    primary[ax.coord] = (J.name, ax.label)
-
-    children = [J.child[0] for J in P.joints]
-    orphans = [b for b in P.bodies if b not in children]
-    if orphans:
-        raise ModelError(f"{src}: bodies {orphans} have no joint to a parent; every OpenSim body needs one")
-    twice = sorted({b for b in children if children.count(b) > 1})
-    if twice:
-        raise UnsupportedFileError(f"{src}: bodies {twice} are the child of several joints (closed loops are not supported)")
-
-    plant = MultibodyPlant(0.0)
-    g_W = R_WO @ P.gravity_O
-    plant.mutable_gravity_field().set_gravity_vector(g_W)
-    zero = SpatialInertia.Zero()
-    bodies = {}
-    ground = plant.AddRigidBody(P.ground, zero)
-    bodies[P.ground] = ground
-    plant.WeldFrames(plant.world_frame(), ground.body_frame(), RigidTransform(RotationMatrix(R_WO), np.zeros(3)))
-    for bname, (mass, com, I6) in P.bodies.items():
-        if mass > 0:
-            M = SpatialInertia.MakeFromCentralInertia(mass, com, RotationalInertia(*I6))
-        else:
-            if np.any(I6 != 0):
-                warnings.warn(f"{src}: body {bname!r} has zero mass but non-zero inertia; treated as massless", OsimWarning, stacklevel=2)
-            M = zero
-        bodies[bname] = plant.AddRigidBody(bname, M)
-
-    nframes = [0]
-
-    def frame_on(body, X, label):
-        if np.allclose(X, np.eye(4), atol=0, rtol=0):
-            return body.body_frame()
-        nframes[0] += 1
-        return plant.AddFrame(FixedOffsetFrame(label, body.body_frame(), RigidTransform(RotationMatrix(_orthonormal(X[:3, :3])), X[:3, 3].copy())))
-
-    joint_of_axis = {}
-    dependents = []
-    joint_centers = {}
-    root_joints = []
-    for J in P.joints:
-        pb, X_PF = J.parent
-        cb, X_CM = J.child
-        if pb == P.ground:
-            root_joints.append(J)
-        joint_centers[J.name] = (cb, X_CM[:3, 3].copy(), J.parent)
-        active = [ax for ax in J.axes if not (ax.coord is None or ax.f.is_constant)]
-        cur_body = bodies[pb]
-        X_cur = X_PF.copy()
-        k_active = 0
-        for ax in J.axes:
-            if ax.coord is None or ax.f.is_constant:
-                X_cur = X_cur @ _fixed(ax.kind, ax.axis, float(ax.f.f(np.zeros(1))[0]))
-                continue
-            k_active += 1
-            is_primary = primary.get(ax.coord) == (J.name, ax.label)
-            axis = ax.axis.copy()
-            if is_primary:
-                a, b = ax.f.linear()
-                if b != 0.0:
-                    X_cur = X_cur @ _fixed(ax.kind, axis, b)
-                axis = axis * np.sign(a)
-            last = k_active == len(active)
-            if last:
-                # constants after the last active axis
-                X_after = np.eye(4)
-                seen_self = False
-                for ax2 in J.axes:
-                    if ax2 is ax:
-                        seen_self = True
-                        continue
-                    if seen_self:
-                        X_after = X_after @ _fixed(ax2.kind, ax2.axis, float(ax2.f.f(np.zeros(1))[0]))
-                next_body = bodies[cb]
-                X_child = X_CM @ _Xinv(X_after)
-            else:
-                next_body = plant.AddRigidBody(f"{J.name}_{ax.label}_body", zero)
-                X_child = np.eye(4)
-            jn = f"{J.name}_{ax.label}"
-            fp = frame_on(cur_body, X_cur, f"{J.name}_{ax.label}_F")
-            fc = frame_on(next_body, X_child, f"{J.name}_{ax.label}_M")
-            if ax.kind == "R":
-                plant.AddJoint(RevoluteJoint(jn, fp, fc, axis, 0.0))
-            else:
-                plant.AddJoint(PrismaticJoint(jn, fp, fc, axis, -np.inf, np.inf, 0.0))
-            joint_of_axis[(J.name, ax.label)] = jn
-            if not is_primary:
-                f = ax.f
-                dependents.append(DependentDof(jn, ax.coord, f.f, f.df, f.d2f, f.scalar3))
-            cur_body = next_body
-            X_cur = np.eye(4)
-        if not active:
-            fp = frame_on(cur_body, X_cur, f"{J.name}_F")
-            fc = frame_on(bodies[cb], X_CM, f"{J.name}_M")
-            plant.AddJoint(WeldJoint(J.name, fp, fc, RigidTransform()))
-    # bodies without an inboard joint would float freely in Drake: refuse.
+    motion = _motion_types(P)
+    coupled, own = _eliminate_couplers(P, src)
+    primary = _primary_axes(P, own)
+    _check_tree(P, src)
+    plant, bodies = _new_plant(P, src)
+    joint_of_axis, dependents, joint_centers, root_joints = _add_joints(plant, P, bodies, primary)
     plant.Finalize()
-
-    coords = []
-    for cn in P.coord_order:
-        if cn in coupled:
-            continue
-        c = P.coords[cn]
-        if cn in primary:
-            jn = joint_of_axis[primary[cn]]
-            kind = next(ax.kind for J in P.joints for ax in J.axes if (J.name, ax.label) == primary[cn])
-        else:
-            used = [ax for J in P.joints for ax in J.axes if ax.coord == cn and not ax.f.is_constant]
-            if not used:
-                warnings.warn(f"{src}: coordinate {cn!r} drives no joint axis; it is dropped", OsimWarning, stacklevel=2)
-                continue
-            raise UnsupportedFileError(
-                f"{src}: coordinate {cn!r} drives its joint axes only through non-identity functions "
-                f"({', '.join(type(ax.f).__name__ for ax in used)}); gaitopt needs one axis with a LinearFunction of slope ±1 for each coordinate"
-            )
-        unit = "rad" if kind == "R" else "m"
-        if c.motion and c.motion.lower().startswith("transl"):
-            unit = "m"
-        coords.append(Coordinate(cn, jn, unit, c.lower, c.upper, c.default, c.locked, c.clamped))
+    coords = _coordinates(P, coupled, primary, joint_of_axis, src)
 
     markers = [MarkerSpec(n, b, p, fixed) for n, b, p, fixed in P.markers]
     floating = []
@@ -793,6 +619,243 @@ def load_osim(path, *, name: str | None = None) -> Model:
     if contacts:
         model = model.with_contacts(contacts)
     return model
+
+
+def _motion_types(P: _Parser) -> dict:
+    """OpenSim's motion type of each coordinate (``CustomJoint::constructCoordinates``).
+
+    An axis whose function is a LinearFunction of slope ±1 makes its coordinate rotational or
+    translational, anything else coupled; a ``motion_type`` in the file overrides.
+    """
+    motion = {}
+    for J in P.joints:
+        for ax in sorted(J.axes, key=lambda a: a.kind != "R"):
+            if ax.coord is None:
+                continue
+            pure = isinstance(ax.f, fn.Linear) and abs(ax.f.a) == 1.0
+            if pure:
+                motion[ax.coord] = "rotational" if ax.kind == "R" else "translational"
+            else:
+                motion.setdefault(ax.coord, "coupled")
+    for cn, c in P.coords.items():
+        if c.motion:
+            motion[cn] = c.motion.strip().lower()
+        motion.setdefault(cn, "rotational")
+    return motion
+
+
+def _eliminate_couplers(P: _Parser, src: str):
+    """Eliminate coupled coordinates: the axes they drive follow the composed function of the root one.
+
+    Rewrites ``ax.f`` and ``ax.coord`` of the parsed axes in place.  Returns ``coupled``
+    (dependent -> (independent, function)) and ``own`` (``id(axis)`` -> driven by a coordinate
+    of its own joint rather than through a coupler).
+    """
+    coupled = {}
+    for cname, dep, ind, f in P.couplers:
+        if dep not in P.coords or ind not in P.coords:
+            raise InputFileError(f"{src}: CoordinateCouplerConstraint {cname!r} refers to unknown coordinate {dep if dep not in P.coords else ind!r}")
+        coupled[dep] = (ind, f)
+
+    # resolve chains dep -> ind -> ...
+    def root_of(c, seen=()):
+        if c not in coupled:
+            return c, fn.Linear(1.0, 0.0)
+        if c in seen:
+            raise ModelError(f"{src}: circular CoordinateCouplerConstraints through {c!r}")
+        ind, f = coupled[c]
+        r, g = root_of(ind, seen + (c,))
+        return r, fn.Composed(f, g) if not isinstance(g, fn.Linear) or g.a != 1.0 or g.b != 0.0 else f
+
+    own = {}  # axes driven by a coordinate of their own joint (not through a coupler)
+    for J in P.joints:
+        for ax in J.axes:
+            own[id(ax)] = ax.coord not in coupled
+            if ax.coord in coupled:
+                r, g = root_of(ax.coord)
+                ax.f = fn.Composed(ax.f, g)
+                ax.coord = r
+    return coupled, own
+
+
+def _primary_axes(P: _Parser, own: dict) -> dict:
+    """The Drake joint carrying each coordinate, as coordinate -> (OpenSim joint, axis label).
+
+    The first axis of the coordinate's own joint whose function is ±q + c, else (a linear
+    coupler) the first such axis anywhere.
+    """
+    primary = {}
+    for pass_own in (True, False):
+        for J in P.joints:
+            for ax in J.axes:
+                if ax.coord is None or ax.coord in primary or ax.f.is_constant or (pass_own and not own[id(ax)]):
+                    continue
+                lin = ax.f.linear()
+                if lin is not None and abs(abs(lin[0]) - 1.0) < 1e-15:
+                    primary[ax.coord] = (J.name, ax.label)
+    return primary
+
+
+def _check_tree(P: _Parser, src: str) -> None:
+    """Refuse bodies without an inboard joint (they would float freely in Drake) and closed loops."""
+    children = [J.child[0] for J in P.joints]
+    orphans = [b for b in P.bodies if b not in children]
+    if orphans:
+        raise ModelError(f"{src}: bodies {orphans} have no joint to a parent; every OpenSim body needs one")
+    twice = sorted({b for b in children if children.count(b) > 1})
+    if twice:
+        raise UnsupportedFileError(f"{src}: bodies {twice} are the child of several joints (closed loops are not supported)")
+
+
+def _new_plant(P: _Parser, src: str):
+    """A MultibodyPlant with the file's gravity, ground welded to the world at ``R_WO`` and every body.
+
+    Returns ``(plant, bodies)`` with ``bodies`` OpenSim body name -> Drake RigidBody.
+    """
+    from pydrake.math import RigidTransform, RotationMatrix
+    from pydrake.multibody.plant import MultibodyPlant
+    from pydrake.multibody.tree import RotationalInertia, SpatialInertia
+
+    plant = MultibodyPlant(0.0)
+    g_W = R_WO @ P.gravity_O
+    plant.mutable_gravity_field().set_gravity_vector(g_W)
+    zero = SpatialInertia.Zero()
+    bodies = {}
+    ground = plant.AddRigidBody(P.ground, zero)
+    bodies[P.ground] = ground
+    plant.WeldFrames(plant.world_frame(), ground.body_frame(), RigidTransform(RotationMatrix(R_WO), np.zeros(3)))
+    for bname, (mass, com, I6) in P.bodies.items():
+        if mass > 0:
+            M = SpatialInertia.MakeFromCentralInertia(mass, com, RotationalInertia(*I6))
+        else:
+            if np.any(I6 != 0):
+                # stacklevel 3: the caller of load_osim
+                warnings.warn(f"{src}: body {bname!r} has zero mass but non-zero inertia; treated as massless", OsimWarning, stacklevel=3)
+            M = zero
+        bodies[bname] = plant.AddRigidBody(bname, M)
+    return plant, bodies
+
+
+def _add_joints(plant, P: _Parser, bodies: dict, primary: dict):
+    """Add every OpenSim joint as a chain of single-DoF Drake joints (a weld when it has no active axis).
+
+    Returns ``(joint_of_axis, dependents, joint_centers, root_joints)``: (OpenSim joint, axis
+    label) -> Drake joint name; the :class:`DependentDof` s; joint name -> (child body, p_CM,
+    parent); the joints whose parent is ground.
+    """
+    from pydrake.math import RigidTransform, RotationMatrix
+    from pydrake.multibody.tree import FixedOffsetFrame, WeldJoint
+
+    def frame_on(body, X, label):
+        if np.allclose(X, np.eye(4), atol=0, rtol=0):
+            return body.body_frame()
+        return plant.AddFrame(FixedOffsetFrame(label, body.body_frame(), RigidTransform(RotationMatrix(_orthonormal(X[:3, :3])), X[:3, 3].copy())))
+
+    joint_of_axis = {}
+    dependents = []
+    joint_centers = {}
+    root_joints = []
+    for J in P.joints:
+        pb, X_PF = J.parent
+        cb, X_CM = J.child
+        if pb == P.ground:
+            root_joints.append(J)
+        joint_centers[J.name] = (cb, X_CM[:3, 3].copy(), J.parent)
+        cur_body, X_cur = _add_axis_chain(plant, J, bodies, primary, frame_on, joint_of_axis, dependents)
+        if cur_body is not None:  # no active axis
+            fp = frame_on(cur_body, X_cur, f"{J.name}_F")
+            fc = frame_on(bodies[cb], X_CM, f"{J.name}_M")
+            plant.AddJoint(WeldJoint(J.name, fp, fc, RigidTransform()))
+    return joint_of_axis, dependents, joint_centers, root_joints
+
+
+def _add_axis_chain(plant, J: _Joint, bodies, primary, frame_on, joint_of_axis, dependents):
+    """Add joint ``J``'s active axes as Revolute/Prismatic joints separated by massless bodies.
+
+    Constant axes fold into fixed frames.  Fills ``joint_of_axis`` and ``dependents``; returns
+    ``(parent body, X)`` still to be welded to the child when ``J`` has no active axis, else
+    ``(None, None)``.
+    """
+    from pydrake.multibody.tree import PrismaticJoint, RevoluteJoint, SpatialInertia
+
+    zero = SpatialInertia.Zero()
+    pb, X_PF = J.parent
+    cb, X_CM = J.child
+    active = [ax for ax in J.axes if not (ax.coord is None or ax.f.is_constant)]
+    cur_body = bodies[pb]
+    X_cur = X_PF.copy()
+    k_active = 0
+    for ax in J.axes:
+        if ax.coord is None or ax.f.is_constant:
+            X_cur = X_cur @ _fixed(ax.kind, ax.axis, float(ax.f.f(np.zeros(1))[0]))
+            continue
+        k_active += 1
+        is_primary = primary.get(ax.coord) == (J.name, ax.label)
+        axis = ax.axis.copy()
+        if is_primary:
+            a, b = ax.f.linear()
+            if b != 0.0:
+                X_cur = X_cur @ _fixed(ax.kind, axis, b)
+            axis = axis * np.sign(a)
+        last = k_active == len(active)
+        if last:
+            # constants after the last active axis
+            X_after = np.eye(4)
+            seen_self = False
+            for ax2 in J.axes:
+                if ax2 is ax:
+                    seen_self = True
+                    continue
+                if seen_self:
+                    X_after = X_after @ _fixed(ax2.kind, ax2.axis, float(ax2.f.f(np.zeros(1))[0]))
+            next_body = bodies[cb]
+            X_child = X_CM @ _Xinv(X_after)
+        else:
+            next_body = plant.AddRigidBody(f"{J.name}_{ax.label}_body", zero)
+            X_child = np.eye(4)
+        jn = f"{J.name}_{ax.label}"
+        fp = frame_on(cur_body, X_cur, f"{J.name}_{ax.label}_F")
+        fc = frame_on(next_body, X_child, f"{J.name}_{ax.label}_M")
+        if ax.kind == "R":
+            plant.AddJoint(RevoluteJoint(jn, fp, fc, axis, 0.0))
+        else:
+            plant.AddJoint(PrismaticJoint(jn, fp, fc, axis, -np.inf, np.inf, 0.0))
+        joint_of_axis[(J.name, ax.label)] = jn
+        if not is_primary:
+            f = ax.f
+            dependents.append(DependentDof(jn, ax.coord, f.f, f.df, f.d2f, f.scalar3))
+        cur_body = next_body
+        X_cur = np.eye(4)
+    if not active:
+        return cur_body, X_cur
+    return None, None
+
+
+def _coordinates(P: _Parser, coupled: dict, primary: dict, joint_of_axis: dict, src: str) -> list:
+    """The gaitopt :class:`Coordinate` s in the file's order (eliminated ones left out)."""
+    coords = []
+    for cn in P.coord_order:
+        if cn in coupled:
+            continue
+        c = P.coords[cn]
+        if cn in primary:
+            jn = joint_of_axis[primary[cn]]
+            kind = next(ax.kind for J in P.joints for ax in J.axes if (J.name, ax.label) == primary[cn])
+        else:
+            used = [ax for J in P.joints for ax in J.axes if ax.coord == cn and not ax.f.is_constant]
+            if not used:
+                # stacklevel 3: the caller of load_osim
+                warnings.warn(f"{src}: coordinate {cn!r} drives no joint axis; it is dropped", OsimWarning, stacklevel=3)
+                continue
+            raise UnsupportedFileError(
+                f"{src}: coordinate {cn!r} drives its joint axes only through non-identity functions "
+                f"({', '.join(type(ax.f).__name__ for ax in used)}); gaitopt needs one axis with a LinearFunction of slope ±1 for each coordinate"
+            )
+        unit = "rad" if kind == "R" else "m"
+        if c.motion and c.motion.lower().startswith("transl"):
+            unit = "m"
+        coords.append(Coordinate(cn, jn, unit, c.lower, c.upper, c.default, c.locked, c.clamped))
+    return coords
 
 
 def _orthonormal(R):
