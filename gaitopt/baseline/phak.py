@@ -75,7 +75,6 @@ from __future__ import annotations
 
 import os
 import warnings
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal, Sequence
@@ -87,6 +86,7 @@ from gaitopt.baseline.hak import dh_chain
 from gaitopt.errors import InputFileError, MissingDataError, ModelError
 from gaitopt.frames import R_WO, apply_rotation
 from gaitopt.io._files import atomic_write_text
+from gaitopt.model.osim import read_osim_joints
 from gaitopt.numfmt import format_vector
 
 __all__ = [
@@ -176,92 +176,6 @@ class SegmentLengths:
     def as_array(self) -> np.ndarray:
         """``(l1, l2, l3, l4)``, shape (4,), m."""
         return np.array([self.pelvis_half_width, self.femur, self.tibia, self.foot])
-
-
-@dataclass(frozen=True)
-class _Spline:
-    """OpenSim ``SimmSpline`` (Forsythe–Malcolm–Moler natural-end cubic) times a scale."""
-
-    x: np.ndarray
-    y: np.ndarray
-    scale: float = 1.0
-    b: np.ndarray = field(init=False, repr=False)
-    c: np.ndarray = field(init=False, repr=False)
-    d: np.ndarray = field(init=False, repr=False)
-
-    def __post_init__(self):
-        x = np.asarray(self.x, dtype=float)
-        y = np.asarray(self.y, dtype=float)
-        object.__setattr__(self, "x", x)
-        object.__setattr__(self, "y", y)
-        b, c, d = _simm_spline_coefficients(x, y)
-        object.__setattr__(self, "b", b)
-        object.__setattr__(self, "c", c)
-        object.__setattr__(self, "d", d)
-
-    def __call__(self, t: np.ndarray) -> np.ndarray:
-        t = np.asarray(t, dtype=float)
-        x, y, b, c, d = self.x, self.y, self.b, self.c, self.d
-        n = len(x)
-        k = np.clip(np.searchsorted(x, t, side="right") - 1, 0, n - 2)
-        dx = t - x[k]
-        val = y[k] + dx * (b[k] + dx * (c[k] + dx * d[k]))
-        lo, hi = t < x[0], t > x[-1]
-        val = np.where(lo, y[0] + b[0] * (t - x[0]), val)
-        val = np.where(hi, y[-1] + b[-1] * (t - x[-1]), val)
-        return self.scale * val
-
-
-def _simm_spline_coefficients(x: np.ndarray, y: np.ndarray):
-    """Coefficients of OpenSim's ``SimmSpline`` (port of ``SimmSpline::calcCoefficients``)."""
-    n = len(x)
-    if n < 2 or len(y) != n:
-        raise ValueError("a spline needs at least 2 (x, y) pairs of equal length")
-    b = np.zeros(n)
-    c = np.zeros(n)
-    d = np.zeros(n)
-    if n < 4:
-        t = (y[1] - y[0]) / (x[1] - x[0])
-        b[:] = t
-        return b, c, d
-    nm1 = n - 1
-    d[0] = x[1] - x[0]
-    c[1] = (y[1] - y[0]) / d[0]
-    for i in range(1, nm1):
-        d[i] = x[i + 1] - x[i]
-        b[i] = 2.0 * (d[i - 1] + d[i])
-        c[i + 1] = (y[i + 1] - y[i]) / d[i]
-        c[i] = c[i + 1] - c[i]
-    b[0] = -d[0]
-    b[nm1] = -d[n - 2]
-    c[0] = 0.0
-    c[nm1] = 0.0
-    d31 = x[3] - x[1]
-    d20 = x[2] - x[0]
-    d1 = x[nm1] - x[n - 3]
-    d2 = x[nm1 - 1] - x[n - 4]
-    d30 = x[3] - x[0]
-    d3 = x[nm1] - x[n - 4]
-    c[0] = c[2] / d31 - c[1] / d20
-    c[nm1] = c[n - 2] / d1 - c[n - 3] / d2
-    c[0] = c[0] * d[0] * d[0] / d30
-    c[nm1] = -c[nm1] * d[n - 2] * d[n - 2] / d3
-    for i in range(1, n):
-        t = d[i - 1] / b[i - 1]
-        b[i] -= t * d[i - 1]
-        c[i] -= t * c[i - 1]
-    c[nm1] /= b[nm1]
-    for j in range(nm1):
-        i = nm1 - j - 1
-        c[i] = (c[i] - d[i] * c[i + 1]) / b[i]
-    b[nm1] = (y[nm1] - y[n - 2]) / d[n - 2] + d[n - 2] * (c[n - 2] + 2.0 * c[nm1])
-    for i in range(nm1):
-        b[i] = (y[i + 1] - y[i]) / d[i] - d[i] * (c[i + 1] + 2.0 * c[i])
-        d[i] = (c[i + 1] - c[i]) / d[i]
-        c[i] *= 3.0
-    c[nm1] *= 3.0
-    d[nm1] = d[n - 2]
-    return b, c, d
 
 
 @dataclass(frozen=True)
@@ -367,16 +281,16 @@ class PhakGeometry:
         gaitopt.errors.InputFileError
             Unreadable file, or a joint/offset missing (the message names it).
         """
-        joints = _read_osim_joints(osim_path)
+        parsed = _parse_osim(osim_path)
+        joints = _read_osim_joints(osim_path, parsed=parsed)
         hip = joints["hip_r"]
         knee = joints["knee_r"]
         ankle = joints["ankle_r"]
         sub = joints["subtalar_r"]
         mtp = joints["mtp_r"]
         for j in (hip, knee, ankle, sub, mtp):
-            for o in (j["parent_orientation"], j["child_orientation"]):
-                if np.any(np.abs(o) > 0):
-                    raise InputFileError(f"{osim_path}: joint {j['name']} has a rotated offset frame; not supported by PHAK")
+            if j["parent_rotated"] or j["child_rotated"]:
+                raise InputFileError(f"{osim_path}: joint {j['name']} has a rotated offset frame; not supported by PHAK")
             if np.any(np.abs(j["child_translation"]) > 0):
                 raise InputFileError(f"{osim_path}: joint {j['name']} has a child offset; not supported by PHAK")
         for j, coord in ((hip, "hip_flexion_r"), (knee, "knee_angle_r"), (ankle, "ankle_angle_r")):
@@ -385,7 +299,7 @@ class PhakGeometry:
                     f"{osim_path}: joint {j['name']} turns first about {j['rotation_coordinate'] or 'a constant'!r}, "
                     f"not {coord!r}; PHAK needs the gait2392 coordinate layout"
                 )
-        _warn_if_asymmetric(osim_path, joints)
+        _warn_if_asymmetric(osim_path, joints, parsed)
         fns = knee["translation_functions"]
         knee_translation = tuple(fns) if any(f is not None for f in fns) else None
         p_FK = knee["parent_translation"] + np.array([0.0 if f is None else float(f(np.array(0.0))) for f in fns])
@@ -474,104 +388,71 @@ class _Negated:
         return -self.f(t)
 
 
-def _floats(text: str | None, n: int, what: str, path) -> np.ndarray:
-    try:
-        v = np.array([float(t) for t in (text or "").split()], dtype=float)
-    except ValueError:
-        v = np.array([])
-    if v.shape != (n,):
-        raise InputFileError(f"{path}: {what} should be {n} numbers, found {text!r}")
-    return v
-
-
-def _function_of(axis_el: ET.Element, path, where: str):
-    """The function of one OpenSim TransformAxis: None (constant 0), a callable, or raises."""
-    fn = None
-    for child in axis_el:
-        if child.tag not in ("coordinates", "axis"):
-            fn = child
-            break
-    if fn is None:
-        return None
-    scale = 1.0
-    if fn.tag == "MultiplierFunction":
-        scale = float(fn.findtext("scale", "1"))
-        inner = fn.find("function")
-        fn = inner[0] if inner is not None and len(inner) else None
-        if fn is None:
-            raise InputFileError(f"{path}: {where}: MultiplierFunction without an inner function")
-    if fn.tag == "Constant":
-        value = float(fn.findtext("value", "0")) * scale
-        return None if value == 0 else value
-    if fn.tag == "SimmSpline":
-        x = np.array(fn.findtext("x").split(), float)
-        y = np.array(fn.findtext("y").split(), float)
-        return _Spline(x, y, scale)
-    if fn.tag == "LinearFunction":
-        a, b = _floats(fn.findtext("coefficients"), 2, f"{where} LinearFunction coefficients", path)
-        return ("linear", a * scale, b * scale)
-    raise InputFileError(f"{path}: {where}: function {fn.tag} is not supported by the PHAK reader")
-
-
 _NEEDED_JOINTS = ("hip_r", "knee_r", "ankle_r", "subtalar_r", "mtp_r")
 
 
-def _read_osim_joints(osim_path, names: Sequence[str] = _NEEDED_JOINTS) -> dict:
-    """Joint offsets, first rotation axis and translation functions of the named CustomJoints."""
+def _parse_osim(osim_path) -> dict:
+    """All joints of the file, read by the model package's OpenSim reader (one port of OpenSim's XML and functions)."""
     path = Path(osim_path)
     if not path.is_file():
         raise InputFileError(f"{path}: model file not found; pass the path of a gait2392 .osim")
     try:
-        root = ET.parse(path).getroot()
-    except ET.ParseError as exc:
-        raise InputFileError(f"{path}: not valid XML ({exc}); is it an .osim model?") from None
+        return read_osim_joints(path)
+    except InputFileError as exc:
+        raise InputFileError(f"{exc}; PHAK needs a gait2392-family model (joints {', '.join(_NEEDED_JOINTS)})") from None
+
+
+def _read_osim_joints(osim_path, names: Sequence[str] = _NEEDED_JOINTS, parsed: dict | None = None) -> dict:
+    """Joint offsets, first rotation axis and translation functions of the named CustomJoints."""
+    path = Path(osim_path)
+    parsed = _parse_osim(path) if parsed is None else parsed
     joints = {}
-    for j in root.iter("CustomJoint"):
-        name = j.get("name")
-        if name not in names:
-            continue
-        frames = {f.get("name"): f for f in j.iter("PhysicalOffsetFrame")}
-        pf, cf = j.findtext("socket_parent_frame"), j.findtext("socket_child_frame")
-        if pf not in frames or cf not in frames:
-            raise InputFileError(f"{path}: joint {name}: offset frames {pf!r}/{cf!r} not found (OpenSim 4 format needed)")
-        st = j.find("SpatialTransform")
-        axes = {ta.get("name"): ta for ta in st.iter("TransformAxis")}
+    for name in names:
+        J = parsed.get(name)
+        if J is None or J.type != "CustomJoint":
+            raise InputFileError(f"{path}: no CustomJoint {name!r}; PHAK needs a gait2392-family model")
+        axes = {ax.label: ax for ax in J.axes}
         rot1 = axes.get("rotation1")
         if rot1 is None:
             raise InputFileError(f"{path}: joint {name}: no rotation1 TransformAxis")
         trans = []
         for k in ("translation1", "translation2", "translation3"):
-            ta = axes[k]
-            axis = _floats(ta.findtext("axis"), 3, f"joint {name} {k} axis", path)
-            if not np.allclose(np.abs(axis), np.eye(3)[len(trans)]):
-                raise InputFileError(f"{path}: joint {name} {k} axis {axis} is not the frame's axis; not supported")
-            f = _function_of(ta, path, f"joint {name} {k}")
-            if isinstance(f, tuple):
+            i = len(trans)
+            ax = axes.get(k)
+            if ax is None:  # a zero axis: no translation
+                trans.append(None)
+                continue
+            if not np.allclose(np.abs(ax.axis), np.eye(3)[i]):
+                raise InputFileError(f"{path}: joint {name} {k} axis {ax.axis} is not the frame's axis; not supported")
+            if ax.f.is_constant or ax.coord is None:
+                value = float(ax.f.f(np.zeros(1))[0])
+                f = None if value == 0 else value
+            elif ax.f.linear() is not None:
                 raise InputFileError(f"{path}: joint {name} {k}: a translation linear in a coordinate is not supported")
-            if f is not None and np.sign(axis[len(trans)]) < 0:
+            else:
+                f = ax.f
+            if f is not None and np.sign(ax.axis[i]) < 0:
                 f = _Negated(f) if callable(f) else -f
             trans.append(f)
         const = np.array([f if isinstance(f, float) else 0.0 for f in trans])
+        (_, X_PF), (_, X_CM) = J.parent, J.child
         joints[name] = {
             "name": name,
-            "parent_translation": _floats(frames[pf].findtext("translation"), 3, f"{pf} translation", path) + const,
-            "parent_orientation": _floats(frames[pf].findtext("orientation"), 3, f"{pf} orientation", path),
-            "child_translation": _floats(frames[cf].findtext("translation"), 3, f"{cf} translation", path),
-            "child_orientation": _floats(frames[cf].findtext("orientation"), 3, f"{cf} orientation", path),
-            "rotation_axis": _floats(rot1.findtext("axis"), 3, f"joint {name} rotation1 axis", path),
-            "rotation_coordinate": (rot1.findtext("coordinates") or "").strip(),
+            "parent_translation": X_PF[:3, 3] + const,
+            "parent_rotated": not np.array_equal(X_PF[:3, :3], np.eye(3)),
+            "child_rotated": not np.array_equal(X_CM[:3, :3], np.eye(3)),
+            "child_translation": X_CM[:3, 3].copy(),
+            "rotation_axis": rot1.axis.copy(),
+            "rotation_coordinate": rot1.coord or "",
             "translation_functions": [f if callable(f) else None for f in trans],
         }
-    for needed in names:
-        if needed not in joints:
-            raise InputFileError(f"{path}: no CustomJoint {needed!r}; PHAK needs a gait2392-family model")
     return joints
 
 
-def _warn_if_asymmetric(osim_path, joints: dict) -> None:
+def _warn_if_asymmetric(osim_path, joints: dict, parsed: dict) -> None:
     """PHAK mirrors the right leg; warn when the model's left leg is not that mirror image."""
     try:
-        left = _read_osim_joints(osim_path, tuple(n[:-1] + "l" for n in _NEEDED_JOINTS))
+        left = _read_osim_joints(osim_path, tuple(n[:-1] + "l" for n in _NEEDED_JOINTS), parsed)
     except InputFileError:
         warnings.warn(f"{osim_path}: no left-leg joints found; PHAK uses the mirrored right leg", stacklevel=3)
         return

@@ -194,6 +194,12 @@ class _Piecewise(Function1D):
 class FMMSpline(_Piecewise):
     """OpenSim ``SimmSpline`` (and ``NaturalCubicSpline``): Forsythe–Malcolm–Moler cubic spline.
 
+    As ``SimmSpline::calcCoefficients``: the end conditions match the third divided differences
+    only for n >= 4; with 3 knots the end rows force equal second derivatives, so the spline is
+    the parabola through the 3 points; with 2 knots it is the straight line.  Beyond the ends
+    it continues linearly with the end slopes.  (Evaluated against ``opensim.SimmSpline`` of
+    OpenSim 4.6 at 29 points in and beyond [x0, xn] for 2, 3 and 4 knots: equal to the last bit.)
+
     Parameters
     ----------
     x, y : array_like, shape (n,)

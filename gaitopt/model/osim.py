@@ -80,7 +80,7 @@ from gaitopt.frames import R_WO
 from gaitopt.model import _spline as fn
 from gaitopt.model.model import ContactSpec, Coordinate, DependentDof, MarkerSpec, Model
 
-__all__ = ["load_osim", "OsimWarning"]
+__all__ = ["load_osim", "read_osim_joints", "OsimJoint", "OsimAxis", "OsimWarning"]
 
 
 class OsimWarning(UserWarning):
@@ -230,7 +230,11 @@ class _Coord:
 
 
 @dataclass
-class _Axis:
+class OsimAxis:
+    """One axis of a parsed OpenSim joint: ``kind`` "R"/"T", unit ``axis`` (3,) in the joint's parent
+    offset frame F, the driving coordinate (``None`` for a constant), its function ``f`` of that
+    coordinate (rad or m) and its label (``rotation1`` ... ``translation3`` for a CustomJoint)."""
+
     kind: str  # "R" or "T"
     axis: np.ndarray
     coord: str | None
@@ -239,7 +243,11 @@ class _Axis:
 
 
 @dataclass
-class _Joint:
+class OsimJoint:
+    """A parsed OpenSim joint: ``parent`` = (body, ``X_PF`` 4x4), ``child`` = (body, ``X_CM`` 4x4),
+    its coordinate names and :class:`OsimAxis` es in the order OpenSim applies them (as in the file,
+    before any coupler elimination)."""
+
     name: str
     type: str
     parent: tuple  # (body name, X_PF 4x4)
@@ -439,7 +447,7 @@ class _Parser:
             if b != self.ground and b not in self.bodies:
                 raise InputFileError(f"{src}: refers to unknown body {b!r}")
         cnames = [self._coord(c, jname) for c in coord_els]
-        J = _Joint(jname, jtype, parent, child, cnames)
+        J = OsimJoint(jname, jtype, parent, child, cnames)
         ex, ey, ez = np.eye(3)
 
         def need(n):
@@ -469,28 +477,28 @@ class _Parser:
                     f = _parse_function(fel, f"{src} {label}")
                 if cn and cn[0] not in cnames:
                     raise InputFileError(f"{src}: {label} refers to coordinate {cn[0]!r}, which the joint does not define")
-                J.axes.append(_Axis("T" if label.startswith("t") else "R", axis / np.linalg.norm(axis), cn[0] if cn else None, f, label))
+                J.axes.append(OsimAxis("T" if label.startswith("t") else "R", axis / np.linalg.norm(axis), cn[0] if cn else None, f, label))
         elif jtype == "PinJoint":
             need(1)
-            J.axes = [_Axis("R", ez, cnames[0], ident, "rz")]
+            J.axes = [OsimAxis("R", ez, cnames[0], ident, "rz")]
         elif jtype == "SliderJoint":
             need(1)
-            J.axes = [_Axis("T", ex, cnames[0], ident, "tx")]
+            J.axes = [OsimAxis("T", ex, cnames[0], ident, "tx")]
         elif jtype == "WeldJoint":
             need(0)
         elif jtype == "UniversalJoint":
             need(2)
-            J.axes = [_Axis("R", ex, cnames[0], ident, "rx"), _Axis("R", ey, cnames[1], ident, "ry")]
+            J.axes = [OsimAxis("R", ex, cnames[0], ident, "rx"), OsimAxis("R", ey, cnames[1], ident, "ry")]
         elif jtype in ("GimbalJoint", "BallJoint"):
             need(3)
-            J.axes = [_Axis("R", a, c, ident, lab) for a, c, lab in zip((ex, ey, ez), cnames, ("rx", "ry", "rz"))]
+            J.axes = [OsimAxis("R", a, c, ident, lab) for a, c, lab in zip((ex, ey, ez), cnames, ("rx", "ry", "rz"))]
         elif jtype == "FreeJoint":
             need(6)
-            J.axes = [_Axis("T", a, c, ident, lab) for a, c, lab in zip((ex, ey, ez), cnames[3:], ("tx", "ty", "tz"))]
-            J.axes += [_Axis("R", a, c, ident, lab) for a, c, lab in zip((ex, ey, ez), cnames[:3], ("rx", "ry", "rz"))]
+            J.axes = [OsimAxis("T", a, c, ident, lab) for a, c, lab in zip((ex, ey, ez), cnames[3:], ("tx", "ty", "tz"))]
+            J.axes += [OsimAxis("R", a, c, ident, lab) for a, c, lab in zip((ex, ey, ez), cnames[:3], ("rx", "ry", "rz"))]
         elif jtype == "PlanarJoint":
             need(3)
-            J.axes = [_Axis("T", ex, cnames[1], ident, "tx"), _Axis("T", ey, cnames[2], ident, "ty"), _Axis("R", ez, cnames[0], ident, "rz")]
+            J.axes = [OsimAxis("T", ex, cnames[1], ident, "tx"), OsimAxis("T", ey, cnames[2], ident, "ty"), OsimAxis("R", ez, cnames[0], ident, "rz")]
         return J
 
     # -------------------------------------------------------------- markers, constraints
@@ -547,6 +555,30 @@ def _rotation(axis, a):
 
 def _fixed(kind, axis, value):
     return _rotation(axis, value) if kind == "R" else _translation(axis, value)
+
+
+def read_osim_joints(path) -> dict:
+    """The joints of an ``.osim`` file as read, before any Drake model is built.
+
+    Parameters
+    ----------
+    path : str or path-like
+
+    Returns
+    -------
+    dict
+        Joint name -> :class:`OsimJoint` (offset frames, coordinates and axis functions, the
+        functions being this package's ports of OpenSim's, e.g. ``SimmSpline``).
+
+    Raises
+    ------
+    InputFileError, UnsupportedFileError, ModelError
+        As :func:`load_osim` for what the parser checks.
+    """
+    path = Path(os.fspath(path))
+    if not path.exists():
+        raise InputFileError(f"{path}: model file not found")
+    return {J.name: J for J in _Parser(path).joints}
 
 
 def load_osim(path, *, name: str | None = None) -> Model:
@@ -769,7 +801,7 @@ def _add_joints(plant, P: _Parser, bodies: dict, primary: dict):
     return joint_of_axis, dependents, joint_centers, root_joints
 
 
-def _add_axis_chain(plant, J: _Joint, bodies, primary, frame_on, joint_of_axis, dependents):
+def _add_axis_chain(plant, J: OsimJoint, bodies, primary, frame_on, joint_of_axis, dependents):
     """Add joint ``J``'s active axes as Revolute/Prismatic joints separated by massless bodies.
 
     Constant axes fold into fixed frames.  Fills ``joint_of_axis`` and ``dependents``; returns
