@@ -320,41 +320,29 @@ def benchmark(lengths, n: int, n_drake: int, chunk: int = 100_000, seed: int = 0
 
 
 # ----------------------------------------------------------------------------- main
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", required=True, type=Path, help="output folder (created)")
-    ap.add_argument("--speed-samples", type=int, default=1_000_000, help="PHAK samples for the speed test (default 10^6)")
-    ap.add_argument("--drake-samples", type=int, default=20_000, help="subset timed for the Drake per-sample loop (default 20000)")
-    args = ap.parse_args(argv)
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
-    t_start = time.perf_counter()
-
+def load_inputs():
+    """Segment lengths, document and gait2392 geometries and the three motions; ``None`` without the shared data."""
     osim = shared_file(OSIM_REL)
     if osim is None:
         print(f"shared data file {OSIM_REL} not found (set GAITOPT_SHARED_DATA)", file=sys.stderr)
-        return 2
-    lengths = phak.segment_lengths_from_osim(osim)
-    g_doc = phak.PhakGeometry.from_lengths(lengths)
-    g_ex = phak.PhakGeometry.gait2392(osim)
+        return None
     storages, angles, times = {}, {}, {}
     for key, _, _ in MOTIONS:
         p = shared_file(f"opensim/gait2392_motions/{key}.mot")
         if p is None:
             print(f"motion {key}.mot not found in the shared data", file=sys.stderr)
-            return 2
+            return None
         st = read_storage(p)
         storages[key] = st
         angles[key] = phak.phak_angles_from_storage(st)
         times[key] = (st.times - st.times[0]) / (st.times[-1] - st.times[0])
+    lengths = phak.segment_lengths_from_osim(osim)
+    return {"osim": osim, "lengths": lengths, "g_doc": phak.PhakGeometry.from_lengths(lengths), "g_ex": phak.PhakGeometry.gait2392(osim),
+            "storages": storages, "angles": angles, "times": times}
 
-    # --- PHAK (document geometry) --------------------------------------------------------------
-    pos = {k: phak.phak_quaternion(a, g_doc).p_OJ for k, a in angles.items()}
-    pos_docorder = {k: phak.phak_quaternion(a, g_doc, pelvis_order="document").p_OJ for k, a in angles.items()}
-    pos_ex = {k: phak.phak_quaternion(a, g_ex).p_OJ for k, a in angles.items()}
-    dist = {k: phak.phak_distances(phak.PhakPositions(p[:, 0], p[:, 1])) for k, p in pos.items()}
 
-    # --- equivalence table ---------------------------------------------------------------------
+def equivalence_table(out: Path, angles: dict, lengths, g_doc) -> dict:
+    """Step 3: HAK geometric vs D-H vs quaternion, PHAK quaternion vs D-H vs Drake; ``equivalence_max_abs_m.csv``."""
     rng = np.random.default_rng(42)
     A_rand = rng.uniform(-np.pi, np.pi, (2000, 8))
     sets = dict(angles)
@@ -385,12 +373,30 @@ def main(argv=None) -> int:
     equiv_cols = [c for c in equiv[0] if c not in ("angles", "samples")]
     worst = max(r[c] for r in equiv for c in equiv_cols)
     C.atomic_csv(out / "equivalence_max_abs_m.csv", ["angles", "samples"] + equiv_cols, [[r["angles"], r["samples"]] + [r[c] for c in equiv_cols] for r in equiv], float_format=".9g")
+    return {"rows": equiv, "cols": equiv_cols, "worst": worst, "sdf_current": sdf_current}
 
-    # --- 8 vs 23 DoF ---------------------------------------------------------------------------
+
+OMITTED_GROUPS = {
+    "pelvis_tilt": ("pelvis_tilt",),
+    "hip_adduction_r/l": ("hip_adduction_r", "hip_adduction_l"),
+    "hip_rotation_r/l": ("hip_rotation_r", "hip_rotation_l"),
+    "lumbar (3)": ("lumbar_bending", "lumbar_rotation", "lumbar_extension"),
+}
+"""The groups of coordinates PHAK omits, added one at a time to the 8 in step 4 (which omitted coordinates make the gap)."""
+
+
+def full_model_table(out: Path, osim, storages: dict, pos: dict, pos_ex: dict, pos_docorder: dict) -> dict:
+    """Step 4: the 8-DoF vs 23-DoF comparison per joint centre; ``phak_vs_full_model_mm.csv`` when a full model is available."""
     full_g, full_g_src = full_model_gaitopt(osim, storages)
     full_o, full_o_src = full_model_opensim(osim, storages)
     full = full_g if full_g is not None else full_o
     approx_rows, approx = [], {}
+
+    def add(cname, key, a, b):
+        stats = distance_stats(a, b)
+        approx.setdefault(cname, {})[key] = stats
+        approx_rows.append([cname, key] + [stats[j][m] for j in JOINTS for m in ("rms_mm", "max_mm")])
+
     if full is not None:
         for key, short, _ in MOTIONS:
             comps = {
@@ -402,27 +408,16 @@ def main(argv=None) -> int:
             if full_g is not None and full_o is not None:
                 comps["gaitopt import vs OpenSim 4.6 (23 DoF)"] = (full_g[key], full_o[key])
             for cname, (a, b) in comps.items():
-                stats = distance_stats(a, b)
-                approx.setdefault(cname, {})[key] = stats
-                approx_rows.append([cname, key] + [stats[j][m] for j in JOINTS for m in ("rms_mm", "max_mm")])
+                add(cname, key, a, b)
         # which omitted coordinates make the gap: the full model with the 8 PHAK coordinates plus one group
-        groups = {
-            "pelvis_tilt": ("pelvis_tilt",),
-            "hip_adduction_r/l": ("hip_adduction_r", "hip_adduction_l"),
-            "hip_rotation_r/l": ("hip_rotation_r", "hip_rotation_l"),
-            "lumbar (3)": ("lumbar_bending", "lumbar_rotation", "lumbar_extension"),
-        }
         sub = {}
         for key, _, _ in MOTIONS:
-            for gname, cols in groups.items():
+            for gname, cols in OMITTED_GROUPS.items():
                 sub[f"{key}|{gname}"] = restrict(storages[key], phak.PHAK_COORDINATES + cols)
         part = full_model_gaitopt(osim, sub)[0] if full_g is not None else full_model_opensim(osim, sub)[0]
-        for gname in groups:
-            cname = f"8 DoF + {gname} vs 8 DoF (full model)"
+        for gname in OMITTED_GROUPS:
             for key, _, _ in MOTIONS:
-                stats = distance_stats(part[f"{key}|{gname}"], pos_ex[key])
-                approx.setdefault(cname, {})[key] = stats
-                approx_rows.append([cname, key] + [stats[j][m] for j in JOINTS for m in ("rms_mm", "max_mm")])
+                add(f"8 DoF + {gname} vs 8 DoF (full model)", key, part[f"{key}|{gname}"], pos_ex[key])
         C.atomic_csv(
             out / "phak_vs_full_model_mm.csv",
             ["comparison", "motion"] + [f"{j}_{m}" for j in JOINTS for m in ("rms_mm", "max_mm")],
@@ -430,23 +425,19 @@ def main(argv=None) -> int:
             float_format=".9g",
         )
     full_src = full_g_src if full_g is not None else (full_o_src if full_o is not None else None)
+    return {"approx": approx, "full": full, "full_src": full_src, "full_g": full_g, "full_g_src": full_g_src, "full_o_src": full_o_src}
 
-    # --- figures --------------------------------------------------------------------------------
+
+def figures(out: Path, storages: dict, pos: dict, full, dist: dict, times: dict) -> None:
+    """Step 2: stick figures (Figures 5–7), sagittal traces (8–9), right–left distances (10)."""
     idx = {k: percent_indices(storages[k].times) for k in storages}
     plot_stick_figures(out, {k: centred(p) for k, p in pos.items()}, None if full is None else {k: centred(f) for k, f in full.items()}, idx)
     plot_traces(out, pos, times)
     plot_distances(out, dist, times)
 
-    # --- speed ----------------------------------------------------------------------------------
-    speed = benchmark(lengths, args.speed_samples, args.drake_samples)
-    q_rate = speed["quaternion"]["samples_per_s"]
 
-    # --- worked example -------------------------------------------------------------------------
-    ex = hak.worked_example()
-
-    # --- print + markdown -----------------------------------------------------------------------
-    lines = []
-    P = lines.append
+def md_inputs(P, osim, angles, lengths, ex) -> None:
+    """Report: model and motions, segment lengths, the worked example."""
     P("# Quaternion forward kinematics of the lower limbs — reproduction (González-Islas et al. 2020)")
     P("")
     P(f"Model: `{osim.name}`; motions: " + ", ".join(f"`{k}` ({s}, {len(angles[k])} samples)" for k, s, _ in MOTIONS) + ".")
@@ -465,45 +456,61 @@ def main(argv=None) -> int:
     P(f"- With the quaternion parameters exactly as printed (`u3R = i`, `OΣ2R = +l2 j`) eq. (15) gives {ex['quaternion_as_printed'].tolist()}: "
       "those two parameters are misprints too (the ankle axis must be `k`, the tibia `−l2 j`, as in eq. (1)–(2) and the PHAK section).")
     P("")
+
+
+def md_equivalence(P, eq: dict) -> None:
+    """Report: the maximum differences between implementations."""
+    equiv_cols, worst = eq["cols"], eq["worst"]
     P("## Maximum |difference| between implementations (m)")
     P("")
     P("| angles | samples | " + " | ".join(equiv_cols) + " |")
     P("|---|---|" + "---|" * len(equiv_cols))
-    for r in equiv:
+    for r in eq["rows"]:
         P(f"| {r['angles']} | {r['samples']} | " + " | ".join(f"{r[c]:.1e}" for c in equiv_cols) + " |")
     P("")
     P(f"Worst case {worst:.1e} m ({'≤' if worst <= 1e-12 else '>'} 1e-12 m). Drake FK uses `models/phak8.sdf` "
-      f"({'identical to' if sdf_current else 'DIFFERENT from — regenerate it —'} what `write_phak_sdf` produces now).")
+      f"({'identical to' if eq['sdf_current'] else 'DIFFERENT from — regenerate it —'} what `write_phak_sdf` produces now).")
     P("")
+
+
+def md_full_model(P, fm: dict) -> None:
+    """Report: 8-DoF PHAK vs the full 23-DoF model."""
+    approx, full_g = fm["approx"], fm["full_g"]
     P("## 8-DoF PHAK vs the full 23-DoF gait2392 (per joint centre, both sides pooled; mm)")
     P("")
-    if full is None:
-        P(f"Not available: {full_g_src}; {full_o_src}.")
-    else:
-        P(f"Full model: {full_src}. Cross-check: {full_o_src if full_g is not None else full_g_src}.")
+    if fm["full"] is None:
+        P(f"Not available: {fm['full_g_src']}; {fm['full_o_src']}.")
         P("")
-        P("| comparison | motion | " + " | ".join(f"{j} RMS / max" for j in JOINTS) + " |")
-        P("|---|---|" + "---|" * len(JOINTS))
-        for cname, per in approx.items():
-            for key, st in per.items():
-                P(f"| {cname} | {key} | " + " | ".join(f"{st[j]['rms_mm']:.1f} / {st[j]['max_mm']:.1f}" for j in JOINTS) + " |")
-        P("")
-        P("'document PHAK' uses straight segments of lengths l1…l4 from the hip midpoint Σ0; the full model's joint centres are "
-          "moved to their own hip midpoint. 'gait2392-geometry PHAK' is the same 8-DoF chain with the model's exact offsets, "
-          "oblique ankle axis and knee splines (origin: pelvis origin), so its difference is due only to the 15 coordinates "
-          "PHAK leaves out (pelvis tilt, hip adduction/rotation, lumbar — which does not move the legs — and the subtalar/MTP "
-          "angles, zero in these files). Pelvis translations are removed, as in the document. "
-          "The rows '8 DoF + X vs 8 DoF' drive the full model with the 8 PHAK coordinates plus only the group X, and compare with "
-          "the 8 alone (which equals gait2392-geometry PHAK to round-off): the share of the gap each omitted group causes.")
-        P("")
-        for key, _, long in MOTIONS:
-            gap = approx["document PHAK vs 23-DoF (hip-midpoint origin)"][key]
-            shares = {g: approx[f"8 DoF + {g} vs 8 DoF (full model)"][key]["ankle"]["rms_mm"] for g in groups}
-            top = max(shares, key=shares.get)
-            P(f"- `{key}` ({long}): document PHAK ankle RMS {gap['ankle']['rms_mm']:.0f} mm (max {gap['ankle']['max_mm']:.0f} mm); "
-              f"largest single omitted group: `{top}` (ankle RMS {shares[top]:.0f} mm on its own).")
+        return
+    P(f"Full model: {fm['full_src']}. Cross-check: {fm['full_o_src'] if full_g is not None else fm['full_g_src']}.")
     P("")
-    P(f"## Computational cost ({args.speed_samples:,} PHAK samples, both legs, 10 points per sample)")
+    P("| comparison | motion | " + " | ".join(f"{j} RMS / max" for j in JOINTS) + " |")
+    P("|---|---|" + "---|" * len(JOINTS))
+    for cname, per in approx.items():
+        for key, st in per.items():
+            P(f"| {cname} | {key} | " + " | ".join(f"{st[j]['rms_mm']:.1f} / {st[j]['max_mm']:.1f}" for j in JOINTS) + " |")
+    P("")
+    P("'document PHAK' uses straight segments of lengths l1…l4 from the hip midpoint Σ0; the full model's joint centres are "
+      "moved to their own hip midpoint. 'gait2392-geometry PHAK' is the same 8-DoF chain with the model's exact offsets, "
+      "oblique ankle axis and knee splines (origin: pelvis origin), so its difference is due only to the 15 coordinates "
+      "PHAK leaves out (pelvis tilt, hip adduction/rotation, lumbar — which does not move the legs — and the subtalar/MTP "
+      "angles, zero in these files). Pelvis translations are removed, as in the document. "
+      "The rows '8 DoF + X vs 8 DoF' drive the full model with the 8 PHAK coordinates plus only the group X, and compare with "
+      "the 8 alone (which equals gait2392-geometry PHAK to round-off): the share of the gap each omitted group causes.")
+    P("")
+    for key, _, long in MOTIONS:
+        gap = approx["document PHAK vs 23-DoF (hip-midpoint origin)"][key]
+        shares = {g: approx[f"8 DoF + {g} vs 8 DoF (full model)"][key]["ankle"]["rms_mm"] for g in OMITTED_GROUPS}
+        top = max(shares, key=shares.get)
+        P(f"- `{key}` ({long}): document PHAK ankle RMS {gap['ankle']['rms_mm']:.0f} mm (max {gap['ankle']['max_mm']:.0f} mm); "
+          f"largest single omitted group: `{top}` (ankle RMS {shares[top]:.0f} mm on its own).")
+    P("")
+
+
+def md_speed(P, speed: dict, n_samples: int) -> None:
+    """Report: the computational-cost table and its ratios."""
+    q_rate = speed["quaternion"]["samples_per_s"]
+    P(f"## Computational cost ({n_samples:,} PHAK samples, both legs, 10 points per sample)")
     P("")
     q_best = speed["quaternion"]["best_samples_per_s"]
     P("| method | samples timed | s | samples/s | relative to quaternion | best chunk samples/s | best relative |")
@@ -514,11 +521,15 @@ def main(argv=None) -> int:
           f"| {s['best_samples_per_s']:,.0f} | {s['best_samples_per_s'] / q_best:.3f} |")
     P("")
     P(f"Drake was timed on {speed['drake']['samples']:,} samples and extrapolated to {speed['drake']['extrapolated_seconds']:.1f} s for "
-      f"{args.speed_samples:,}. Ratios: quaternion / D-H = {q_rate / speed['dh']['samples_per_s']:.2f}, "
+      f"{n_samples:,}. Ratios: quaternion / D-H = {q_rate / speed['dh']['samples_per_s']:.2f}, "
       f"quaternion / Drake = {q_rate / speed['drake']['samples_per_s']:.1f}. The three methods run interleaved, chunk by chunk (100,000 samples for the numpy methods, an equal share of the Drake subset), so that load from other processes affects all of them alike; 'best chunk' is the fastest chunk of each. "
       "Quaternions use eq. (11) literally (two Hamilton products per rotated vector); D-H time is dominated by numpy's batched "
       "4×4 matrix products. One run on a shared 2-core machine: absolute rates vary with load, the ratios less so.")
     P("")
+
+
+def md_mapping_and_files(P) -> None:
+    """Report: the mapping to gait2392, the document's ambiguities (from the phak docstring) and the files."""
     P("## Mapping to gait2392 and the document's ambiguities")
     P("")
     P("| document symbol | axis (frame D: x forward, y up, z right) | gait2392 coordinate | sign |")
@@ -542,6 +553,42 @@ def main(argv=None) -> int:
     P("- `fig10_distances.png` + `fig10_distances.csv` (Figure 10, eq. 18–20)")
     P("- `equivalence_max_abs_m.csv`, `phak_vs_full_model_mm.csv`, `speed.csv`, `summary.json`, `phak8.sdf`")
     P("")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", required=True, type=Path, help="output folder (created)")
+    ap.add_argument("--speed-samples", type=int, default=1_000_000, help="PHAK samples for the speed test (default 10^6)")
+    ap.add_argument("--drake-samples", type=int, default=20_000, help="subset timed for the Drake per-sample loop (default 20000)")
+    args = ap.parse_args(argv)
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+    inp = load_inputs()
+    if inp is None:
+        return 2
+    lengths, g_doc, g_ex, angles = inp["lengths"], inp["g_doc"], inp["g_ex"], inp["angles"]
+
+    # --- PHAK (document geometry), equivalence, 8 vs 23 DoF, figures, speed -----------------------
+    pos = {k: phak.phak_quaternion(a, g_doc).p_OJ for k, a in angles.items()}
+    pos_docorder = {k: phak.phak_quaternion(a, g_doc, pelvis_order="document").p_OJ for k, a in angles.items()}
+    pos_ex = {k: phak.phak_quaternion(a, g_ex).p_OJ for k, a in angles.items()}
+    dist = {k: phak.phak_distances(phak.PhakPositions(p[:, 0], p[:, 1])) for k, p in pos.items()}
+    eq = equivalence_table(out, angles, lengths, g_doc)
+    fm = full_model_table(out, inp["osim"], inp["storages"], pos, pos_ex, pos_docorder)
+    figures(out, inp["storages"], pos, fm["full"], dist, inp["times"])
+    speed = benchmark(lengths, args.speed_samples, args.drake_samples)
+    q_rate = speed["quaternion"]["samples_per_s"]
+    ex = hak.worked_example()
+
+    # --- print + markdown -----------------------------------------------------------------------
+    lines = []
+    P = lines.append
+    md_inputs(P, inp["osim"], angles, lengths, ex)
+    md_equivalence(P, eq)
+    md_full_model(P, fm)
+    md_speed(P, speed, args.speed_samples)
+    md_mapping_and_files(P)
     P(f"Run time {time.perf_counter() - t_start:.1f} s.")
     text = "\n".join(lines) + "\n"
     C.atomic_text(out / "README.md", text)
@@ -554,9 +601,9 @@ def main(argv=None) -> int:
     summary = {
         "lengths_m": lengths.as_array().tolist(),
         "worked_example_toe": ex["quaternion"].tolist(),
-        "equivalence_max_abs_m": equiv,
-        "approximation_mm": approx,
-        "full_model_source": full_src,
+        "equivalence_max_abs_m": eq["rows"],
+        "approximation_mm": fm["approx"],
+        "full_model_source": fm["full_src"],
         "speed": speed,
         "distances_range_m": {k: {j: [float(getattr(d, j).min()), float(getattr(d, j).max())] for j in ("hip", "knee", "ankle", "toe")} for k, d in dist.items()},
     }
