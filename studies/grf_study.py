@@ -119,14 +119,14 @@ def notes(report: dict) -> str:
     s01 = T.get("subject01")
     if s01 and "qp" in s01["scores"]:
         qp = s01["scores"]["qp"]
-        ap_feet = np.mean([qp[sd]["ap"]["rmse_bw"] for sd in qp if "ap" in qp[sd]])
-        ap_tot = s01["total_force_vs_plates_sum"]["ap"]["rmse_bw"]
+        ap_feet = np.mean([qp[sd]["ap"]["rmse_pct_bw"] for sd in qp if "ap" in qp[sd]])
+        ap_tot = s01["total_force_vs_plates_sum"]["ap"]["rmse_pct_bw"]
         s = (f"- *subject01*: per foot the AP error is {ap_feet:.2f} %BW RMSE (mean of the feet), against {ap_tot:.2f} %BW in "
              "the total AP force from the kinematics alone (total-force table: the bound no split can beat), i.e. in the "
              "60 Hz marker data and the 6 Hz filtering of the propulsive peak.")
         lp = (s01.get("scores_vs_lowpassed_plates") or {}).get("qp")
         if lp:
-            ap_lp = np.mean([lp[sd]["ap"]["rmse_bw"] for sd in lp if "ap" in lp[sd]])
+            ap_lp = np.mean([lp[sd]["ap"]["rmse_pct_bw"] for sd in lp if "ap" in lp[sd]])
             s += (f"  Against plates low-passed at the same 6 Hz it is {ap_lp:.2f} %BW (target {TARGETS['ap'][1]:g}: "
                   f"{'met' if ap_lp <= TARGETS['ap'][1] else 'not met'}).")
         bias = [abs(qp[sd][k]) / 10 for sd in qp for k in ("cop_bias_ap_mm", "cop_bias_ml_mm") if k in qp[sd]]
