@@ -469,6 +469,140 @@ def series_csv(res, ref, out: Path):
 
 
 # ------------------------------------------------------------------------------ main
+def load_and_analyse(out: Path, log):
+    """Steps 1-4 per trial (:func:`analyse`); returns ``(trials, skipped)``."""
+    trials, skipped = [], []
+    loaders = [("subject01_walk1", load_subject01), ("subject01_walk1_gaitoptIK", lambda: load_subject01("gaitopt"))]
+    cdir = shared_data_dir() / C3D_DIR
+    for p in sorted(cdir.glob("*.c3d")):
+        loaders.append((p.stem, lambda p=p: load_c3d(p)))
+    for name, fn in loaders:
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                tr = fn()
+                trials.append(analyse(tr, out, log))
+                trials[-1]["ref"] = tr["ref"]
+                trials[-1]["loto"] = tr.get("loto", True)
+        except GaitoptError as e:
+            skipped.append((name, str(e)))
+            log(f"  {name}: skipped: {e}")
+    return trials, skipped
+
+
+def loto_corrections(trials: list, log) -> None:
+    """Step 5: leave-one-trial-out ridge / lasso on the near-singular frames; fills ``res["corrected"]``."""
+    Xs, Y, G = [], [], []
+    for gi, res in enumerate(trials):
+        if not res["loto"]:
+            continue  # the same walk as another entry: not an independent trial
+        e2 = res["est"]["2D Lagrangian+ZMP"]
+        R = res["R_HW"]
+        mH = res["grf"].f_W @ R.T
+        for k, s in enumerate(("r", "l")):
+            rows = res["singular"] & res["grf"].in_contact[:, k] & e2.in_contact[:, k]
+            Xs.append(regression_features(e2, s)[rows])
+            Y.append(mH[rows, k][:, [0, 2]])
+            G.append(np.full(rows.sum(), gi))
+    Xs, Y, G = np.concatenate(Xs), np.concatenate(Y), np.concatenate(G)
+    for gi, res in enumerate(trials):
+        res["corrected"] = {}
+        if not res["loto"]:
+            continue  # its walk is in the pool under another entry: a held-out test would leak
+        tr_rows = G != gi
+        n_other = len({int(g) for g in G[tr_rows]})
+        if n_other < 1 or tr_rows.sum() < Xs.shape[1] + 1:
+            log(f"  ridge/lasso: not run for {res['name']}: {tr_rows.sum()} training rows from {n_other} other trial(s)")
+            continue
+        for kind in ("ridge", "lasso"):
+            models = {ax: fit_grf_regression(Xs[tr_rows], Y[tr_rows, c], kind=kind, groups=G[tr_rows]) for c, ax in enumerate(("x", "z"))}
+            res["corrected"][f"2D Lagrangian+ZMP + {kind} (LOTO)"] = apply_correction(res["est"]["2D Lagrangian+ZMP"], models, res["singular"])
+
+
+def plate_free_moments(trials: list) -> None:
+    """Step 6: 2D Newton joint moments fed with the plate-free GRF; added to ``res["moments"]``."""
+    for res in trials:
+        jc = res["jc"]
+        for lab, e in (("2D with 3D CoM+ZMP GRF", res["est"]["3D CoM+ZMP"]), ("2D with 2D Lagrangian+ridge GRF", res["corrected"].get("2D Lagrangian+ZMP + ridge (LOTO)"))):
+            if e is None:
+                continue
+            for s in ("r", "l"):
+                r2 = planar_leg_inverse_dynamics(jc, e, res["seg"], side=s, method="fourier", R_HW=res["R_HW"], frames=res["sl"])
+                res["moments"][(lab, s)] = r2.tau
+
+
+def conditioning_rows(res: dict) -> list:
+    """Condition-number rows of one trial: per gait phase, near-singular and corrected intervals."""
+    crows = []
+    e2 = res["est"]["2D Lagrangian+ZMP"]
+    cond, ph = e2.info["cond"], e2.info["phase"]
+    med = float(np.nanmedian(cond))
+    for code, pn in ((1, "single R"), (2, "single L"), (3, "double")):
+        c = cond[ph == code]
+        c = c[np.isfinite(c)]
+        if c.size:
+            crows.append([res["name"], "phase", pn, int(c.size), float(np.median(c)), float(np.max(c)), ""])
+    for a, b, cm in near_singular_intervals(res["t"], cond, COND_FACTOR * med):
+        crows.append([res["name"], f"cond > {COND_FACTOR:g}x median ({COND_FACTOR * med:.0f})", f"{a:.3f}-{b:.3f} s", "", "", cm, ""])
+    mcond = np.where(res["singular"], cond, 0.0)
+    for a, b, cm in near_singular_intervals(res["t"], mcond, 0.5):
+        crows.append([res["name"], "corrected (near-singular or outside friction cone)", f"{a:.3f}-{b:.3f} s", "", "", cm, ""])
+    return crows
+
+
+def write_tables(trials: list, skipped: list, out: Path):
+    """The CSV tables (moments, GRF, conditioning, trials, skipped) and each trial's figures and series; returns the rows."""
+    mrows, grows, crows = [], [], []
+    for res in trials:
+        ref = res["ref"]
+        if ref is not None:
+            for (lab, s), tau in res["moments"].items():
+                mrows += moment_errors(res, ref, lab, tau, s)
+        for lab, e in {**res["est"], **res["corrected"]}.items():
+            grows += grf_errors(res, e, lab)
+        crows += conditioning_rows(res)
+        figures(res, ref, out)
+        series_csv(res, ref, out)
+    C.atomic_csv(out / "summary_moments.csv", ["trial", "method", "coordinate", "frames", "rms_diff_Nm_per_kg", "rms_diff_stance_Nm_per_kg", "ref_rms_Nm_per_kg", "pearson_r"], mrows)
+    C.atomic_csv(out / "summary_grf.csv", ["trial", "method", "foot", "axis", "stance_frames", "rmse_N", "rmse_pct_BW", "pearson_r"], grows)
+    C.atomic_csv(out / "conditioning.csv", ["trial", "kind", "what", "frames", "median_cond", "max_cond", "note"], crows)
+    C.atomic_csv(out / "trials.csv", list(trials[0]["info"].keys()), [list(r["info"].values()) for r in trials])
+    C.atomic_csv(out / "skipped.csv", ["trial", "reason"], skipped)
+    return mrows, grows, crows
+
+
+def log_moment_table(log, mrows: list) -> None:
+    """Console/report: joint-moment RMS difference to OpenSim's ID per trial and method."""
+    log("\nJoint-moment RMS difference to OpenSim 4.6 ID, N·m/kg, all frames of the window (stance-only in summary_moments.csv)")
+    coords = [f"{n}_{s}" for s in ("r", "l") for n in MOMENT_NAMES]
+    log(f"  {'trial':26s} {'method':58s} " + " ".join(f"{c:>13s}" for c in coords))
+    keyed = {(r[0], r[1], r[2]): r for r in mrows}
+    for tname in dict.fromkeys(r[0] for r in mrows):
+        for meth in dict.fromkeys(r[1] for r in mrows if r[0] == tname):
+            vals = [keyed.get((tname, meth, c)) for c in coords]
+            log(f"  {tname:26s} {meth:58s} " + " ".join(f"{v[4]:13.3f}" if v and np.isfinite(v[4]) else f"{'-':>13s}" for v in vals))
+    first = {}
+    for r in mrows:
+        first.setdefault(r[2], r[6])
+    log("  (RMS of the reference itself: " + ", ".join(f"{c} {v:.3f}" for c, v in first.items()) + ")")
+
+
+def log_grf_table(log, grows: list) -> None:
+    """Console/report: GRF error against the plates per trial, method, foot and axis."""
+    log("\nGRF error vs plates on each foot's plate-loaded frames: RMSE %BW (Pearson r)")
+    heads = [f"{s} {a}" for s in ("r", "l") for a in ("AP", "ML", "vertical")]
+    log(f"  {'trial':26s} {'method':44s} " + " ".join(f"{h:>15s}" for h in heads))
+    gk = {(r[0], r[1], r[2], r[3]): r for r in grows}
+    for tname in dict.fromkeys(r[0] for r in grows):
+        for meth in dict.fromkeys(r[1] for r in grows if r[0] == tname):
+            cells = []
+            for h in heads:
+                sd, ax = h.split()
+                r = gk.get((tname, meth, sd, ax))
+                cells.append(f"{r[6]:6.1f} ({r[7]:+.2f})" if r else f"{'-':>15s}")
+            log(f"  {tname:26s} {meth:44s} " + " ".join(f"{c:>15s}" for c in cells))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", required=True, type=Path)
@@ -486,115 +620,15 @@ def main(argv=None):
         lines.append(msg)
 
     log("Thesis baseline study (Manhas 2022, closed-form ID and plate-free GRF)")
-    trials, skipped = [], []
-    loaders = [("subject01_walk1", load_subject01), ("subject01_walk1_gaitoptIK", lambda: load_subject01("gaitopt"))]
-    cdir = shared_data_dir() / C3D_DIR
-    for p in sorted(cdir.glob("*.c3d")):
-        loaders.append((p.stem, lambda p=p: load_c3d(p)))
-    for name, fn in loaders:
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                tr = fn()
-                trials.append(analyse(tr, out, log))
-                trials[-1]["ref"] = tr["ref"]
-                trials[-1]["loto"] = tr.get("loto", True)
-        except GaitoptError as e:
-            skipped.append((name, str(e)))
-            log(f"  {name}: skipped: {e}")
+    trials, skipped = load_and_analyse(out, log)
     if not trials:
         log("no usable trial")
         return 1
-    # ---- leave one trial out ridge / lasso on the near-singular frames
-    Xs, Y, G = [], [], []
-    for gi, res in enumerate(trials):
-        if not res["loto"]:
-            continue  # the same walk as another entry: not an independent trial
-        e2 = res["est"]["2D Lagrangian+ZMP"]
-        R = res["R_HW"]
-        mH = res["grf"].f_W @ R.T
-        for k, s in enumerate(("r", "l")):
-            rows = res["singular"] & res["grf"].in_contact[:, k] & e2.in_contact[:, k]
-            Xs.append(regression_features(e2, s)[rows])
-            Y.append(mH[rows, k][:, [0, 2]])
-            G.append(np.full(rows.sum(), gi))
-    Xs, Y, G = np.concatenate(Xs), np.concatenate(Y), np.concatenate(G)
-    loto_note = ""
-    for gi, res in enumerate(trials):
-        res["corrected"] = {}
-        if not res["loto"]:
-            continue  # its walk is in the pool under another entry: a held-out test would leak
-        tr_rows = G != gi
-        n_other = len({int(g) for g in G[tr_rows]})
-        if n_other < 1 or tr_rows.sum() < Xs.shape[1] + 1:
-            loto_note = f"ridge/lasso: not run for {res['name']}: {tr_rows.sum()} training rows from {n_other} other trial(s)"
-            log("  " + loto_note)
-            continue
-        for kind in ("ridge", "lasso"):
-            models = {ax: fit_grf_regression(Xs[tr_rows], Y[tr_rows, c], kind=kind, groups=G[tr_rows]) for c, ax in enumerate(("x", "z"))}
-            res["corrected"][f"2D Lagrangian+ZMP + {kind} (LOTO)"] = apply_correction(res["est"]["2D Lagrangian+ZMP"], models, res["singular"])
-    # ---- moments with plate-free GRF
-    for res in trials:
-        jc = res["jc"]
-        for lab, e in (("2D with 3D CoM+ZMP GRF", res["est"]["3D CoM+ZMP"]), ("2D with 2D Lagrangian+ridge GRF", res["corrected"].get("2D Lagrangian+ZMP + ridge (LOTO)"))):
-            if e is None:
-                continue
-            for s in ("r", "l"):
-                r2 = planar_leg_inverse_dynamics(jc, e, res["seg"], side=s, method="fourier", R_HW=res["R_HW"], frames=res["sl"])
-                res["moments"][(lab, s)] = r2.tau
-    # ---- tables
-    mrows, grows, crows = [], [], []
-    for res in trials:
-        ref = res["ref"]
-        if ref is not None:
-            for (lab, s), tau in res["moments"].items():
-                mrows += moment_errors(res, ref, lab, tau, s)
-        for lab, e in {**res["est"], **res["corrected"]}.items():
-            grows += grf_errors(res, e, lab)
-        e2 = res["est"]["2D Lagrangian+ZMP"]
-        cond, ph = e2.info["cond"], e2.info["phase"]
-        med = float(np.nanmedian(cond))
-        for code, pn in ((1, "single R"), (2, "single L"), (3, "double")):
-            c = cond[ph == code]
-            c = c[np.isfinite(c)]
-            if c.size:
-                crows.append([res["name"], "phase", pn, int(c.size), float(np.median(c)), float(np.max(c)), ""])
-        for a, b, cm in near_singular_intervals(res["t"], cond, COND_FACTOR * med):
-            crows.append([res["name"], f"cond > {COND_FACTOR:g}x median ({COND_FACTOR * med:.0f})", f"{a:.3f}-{b:.3f} s", "", "", cm, ""])
-        mcond = np.where(res["singular"], cond, 0.0)
-        for a, b, cm in near_singular_intervals(res["t"], mcond, 0.5):
-            crows.append([res["name"], "corrected (near-singular or outside friction cone)", f"{a:.3f}-{b:.3f} s", "", "", cm, ""])
-        figures(res, ref, out)
-        series_csv(res, ref, out)
-    C.atomic_csv(out / "summary_moments.csv", ["trial", "method", "coordinate", "frames", "rms_diff_Nm_per_kg", "rms_diff_stance_Nm_per_kg", "ref_rms_Nm_per_kg", "pearson_r"], mrows)
-    C.atomic_csv(out / "summary_grf.csv", ["trial", "method", "foot", "axis", "stance_frames", "rmse_N", "rmse_pct_BW", "pearson_r"], grows)
-    C.atomic_csv(out / "conditioning.csv", ["trial", "kind", "what", "frames", "median_cond", "max_cond", "note"], crows)
-    C.atomic_csv(out / "trials.csv", list(trials[0]["info"].keys()), [list(r["info"].values()) for r in trials])
-    C.atomic_csv(out / "skipped.csv", ["trial", "reason"], skipped)
-    log("\nJoint-moment RMS difference to OpenSim 4.6 ID, N·m/kg, all frames of the window (stance-only in summary_moments.csv)")
-    coords = [f"{n}_{s}" for s in ("r", "l") for n in MOMENT_NAMES]
-    log(f"  {'trial':26s} {'method':58s} " + " ".join(f"{c:>13s}" for c in coords))
-    keyed = {(r[0], r[1], r[2]): r for r in mrows}
-    for tname in dict.fromkeys(r[0] for r in mrows):
-        for meth in dict.fromkeys(r[1] for r in mrows if r[0] == tname):
-            vals = [keyed.get((tname, meth, c)) for c in coords]
-            log(f"  {tname:26s} {meth:58s} " + " ".join(f"{v[4]:13.3f}" if v and np.isfinite(v[4]) else f"{'-':>13s}" for v in vals))
-    first = {}
-    for r in mrows:
-        first.setdefault(r[2], r[6])
-    log("  (RMS of the reference itself: " + ", ".join(f"{c} {v:.3f}" for c, v in first.items()) + ")")
-    log("\nGRF error vs plates on each foot's plate-loaded frames: RMSE %BW (Pearson r)")
-    heads = [f"{s} {a}" for s in ("r", "l") for a in ("AP", "ML", "vertical")]
-    log(f"  {'trial':26s} {'method':44s} " + " ".join(f"{h:>15s}" for h in heads))
-    gk = {(r[0], r[1], r[2], r[3]): r for r in grows}
-    for tname in dict.fromkeys(r[0] for r in grows):
-        for meth in dict.fromkeys(r[1] for r in grows if r[0] == tname):
-            cells = []
-            for h in heads:
-                sd, ax = h.split()
-                r = gk.get((tname, meth, sd, ax))
-                cells.append(f"{r[6]:6.1f} ({r[7]:+.2f})" if r else f"{'-':>15s}")
-            log(f"  {tname:26s} {meth:44s} " + " ".join(f"{c:>15s}" for c in cells))
+    loto_corrections(trials, log)
+    plate_free_moments(trials)
+    mrows, grows, crows = write_tables(trials, skipped, out)
+    log_moment_table(log, mrows)
+    log_grf_table(log, grows)
     log("\nCondition number of the 2D Lagrangian coefficient matrix")
     for r in crows:
         log("  " + "  ".join(str(x if not isinstance(x, float) else f"{x:.0f}") for x in r[:6]))
