@@ -583,172 +583,202 @@ def opensim_reads_estimate(out: Path, loads, trial_files) -> dict | None:
     return res
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--trials", nargs="*", default=None, help="subset: synthetic subject01 PiG_Motion3_FF ...")
-    args = ap.parse_args(argv)
-    out = args.out
-    out.mkdir(parents=True, exist_ok=True)
-    from gaitopt.grf import contact_events
-    from gaitopt.grf import loads_from_plates as assign_q
-
+def trial_makers(subset) -> list:
+    """``(name, make)`` of every trial of the study (optionally a subset by name)."""
     makers = [("synthetic", trial_synthetic), ("synthetic-ik", trial_synthetic_ik), ("subject01", trial_subject01)]
     for f in ("PiG_Motion3_FF.c3d", "Vicon_analysis.c3d", "walking2.c3d", "gait-pig.c3d", "pc_real.c3d"):
         makers.append((Path(f).stem, lambda f=f: trial_c3d(f)))
-    if args.trials:
-        makers = [m for m in makers if m[0] in args.trials]
-    report = {"trials": {}, "skipped": {}}
-    md = ["# GRF from kinematics: QP vs smooth transition vs ZMP vs plates", ""]
-    rows_raw, rows_lp, ev_rows, checks_all, tot_rows, sens_rows, mode_rows, diag_rows = [], [], [], [], [], [], [], []
-    timing = None
-    for name, make in makers:
-        print(f"== {name}", flush=True)
+    if subset:
+        makers = [m for m in makers if m[0] in subset]
+    return makers
+
+
+TABLES = ("raw", "lp", "events", "checks", "totals", "sensitivity", "modes", "diagnosis")
+"""The row lists the per-trial steps fill, one per table of the report."""
+
+
+def references(model, kin, plates, tr):
+    """The reference loads (synthetic truth, or the plates assigned to the feet) and the plates low-passed at 6 Hz."""
+    from gaitopt.grf import loads_from_plates as assign_q
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        if "truth" in tr:
+            ref = tr["truth"]
+        else:
+            ref = assign_q(model, kin.q, kin.times, plates)
+        ref_lp = assign_q(model, kin.q, kin.times, lowpass_plates(plates, 6.0)) if "truth" not in tr else None
+    return ref, ref_lp
+
+
+def total_force_rows(name, model, w, ref, contacts, bw, e_ap, rows):
+    """The total force from kinematics against the sum of the plates (a floor no split can go below).
+
+    Returns ``(total_diag, loaded, mass_plates)``; adds a row to ``rows["totals"]``.
+    """
+    tot_k, tot_p = components(w[:, 3:], e_ap), components(ref.f_W.sum(axis=1), e_ap)
+    # Frames where the plates carry the whole body: some foot on a plate and no foot that the
+    # kinematics put on the floor off the plates (overground trials have feet off the plates).
+    loaded = ref.in_contact.any(axis=1) & ~np.any(contacts.in_contact & ~ref.in_contact, axis=1)
+    if loaded.sum() < 3:
+        loaded = ref.in_contact.any(axis=1)
+    total_diag = {c: {"rmse_pct_bw": float(100 * np.sqrt(np.mean((tot_k[c] - tot_p[c])[loaded] ** 2)) / bw),
+                      "r": float(np.corrcoef(tot_k[c][loaded], tot_p[c][loaded])[0, 1])} for c in COMPONENTS}
+    # Body mass the plates imply: mean vertical force over the frames where the plates carry the body.
+    mass_plates = float(np.mean(ref.f_W.sum(axis=1)[loaded, 2]) / np.linalg.norm(model.gravity_W)) if loaded.any() else float("nan")
+    rows["totals"].append([name, *[f"{total_diag[c]['rmse_pct_bw']:.2f} / {total_diag[c]['r']:.3f}" for c in COMPONENTS],
+                           f"{model.total_mass:.1f}", f"{mass_plates:.1f}"])
+    return total_diag, loaded, mass_plates
+
+
+def diagnosis_row(name, model, kin, w, ref, loaded, bw, e_ap, com, est, trunk_upright, rows):
+    """Where the total-force error comes from (measured trials); adds a row to ``rows["diagnosis"]``."""
+    dg = total_wrench_diagnosis(model, kin, w, ref, loaded, bw, e_ap, com=com)
+    f3 = lambda d: " / ".join(f"{d[c]:.2f}" for c in COMPONENTS) if d else "-"
+    rows["diagnosis"].append([name, f3(dg["trunk"]["as given"]), f3(dg["trunk"]["default (upright if locked)"]), f3(dg.get("low")),
+                              f3(dg.get("high")), f3(dg.get("bias")), f"{model.total_mass:.1f}",
+                              ", ".join(f"{m_:.1f}" for m_ in dg["impulse_mass_kg"]) or "-",
+                              " / ".join(f"{v_:+.0f}" for v_ in dg["com_offset_mm"]) if "com_offset_mm" in dg else "-",
+                              "upright" if isinstance(est["qp"].info.get("trunk"), dict) or trunk_upright else "as given"])
+    return dg
+
+
+def event_rows(name, tr, kin, contacts, ref, plates, rows) -> dict:
+    """Detected contact events minus the truth, the plates' onsets and the C3D events; adds rows to ``rows["events"]``."""
+    from gaitopt.grf import contact_events
+
+    det = contact_events(kin.times, contacts.in_contact, contacts.sides)
+    if "truth" in tr:
+        ref_ev = [(e.side.lower(), e.kind, e.time_s) for e in tr["events"]]
+        evs = {"truth events": event_errors(det, ref_ev)}
+    else:
+        evs = {"plates": event_errors(det, plate_events(ref, plates, kin.times))}
+        if tr["events"]:
+            evs["c3d events"] = event_errors(det, [(e.side.lower(), e.kind, e.time_s) for e in tr["events"]
+                                                   if kin.times[0] < e.time_s < kin.times[-1]])
+    for src, errs in evs.items():
+        for kind in ("foot_strike", "foot_off"):
+            v = [x["error_ms"] for x in errs if x["kind"] == kind and x["error_ms"] is not None]
+            missed = sum(1 for x in errs if x["kind"] == kind and x["error_ms"] is None)
+            rows["events"].append([name, src, kind, len(v), f"{np.mean(v):+.0f}" if v else "-", f"{np.mean(np.abs(v)):.0f}" if v else "-",
+                                   f"{np.max(np.abs(v)):.0f}" if v else "-", missed])
+    return evs
+
+
+def sensitivity_rows(name, kin, w, com, contacts, bw, ref, e_ap, rows) -> None:
+    """Sensitivity of the QP to its smoothness time scale (same wrench, contacts, reference)."""
+    from gaitopt.grf import matching_for, split_wrench
+
+    for tau in SENSITIVITY_TAUS:
+        Ls = split_wrench(kin.times, w, com, contacts, body_weight=bw, smoothness_time=tau, matching=matching_for(kin))
+        ss = score(Ls, ref, bw=bw, e_ap=e_ap)
+        vals = [np.mean([ss[s][c]["rmse_pct_bw"] for s in ss if c in ss[s]]) for c in COMPONENTS]
+        rs = [np.mean([ss[s][c]["r"] for s in ss if c in ss[s]]) for c in COMPONENTS]
+        cop = np.mean([ss[s]["cop_median_mm"] for s in ss if "cop_median_mm" in ss[s]])
+        rows["sensitivity"].append([name, f"{tau * 1e3:.1f}", *[f"{v:.2f} / {r:.3f}" for v, r in zip(vals, rs)], f"{cop:.1f}", Ls.info["iterations"]])
+
+
+def mode_rows(name, kin, w, com, contacts, bw, ref, e_ap, est, rows) -> None:
+    """Both matching modes on the same wrench and contacts; the unmatched wrench about the floor point
+    under the contacts (one physical quantity per component: CoP x F_z, free moment, force)."""
+    from gaitopt.grf import matching_for, smoothness_time_for, split_wrench
+
+    for mode in ("exact", "least-squares"):
+        Lm = est["qp"] if mode == matching_for(kin) else split_wrench(kin.times, w, com, contacts, body_weight=bw,
+                                                                     smoothness_time=smoothness_time_for(kin), matching=mode)
+        sm = score(Lm, ref, bw=bw, e_ap=e_ap)
+        uq = np.sqrt(np.mean(Lm.info["unmatched_about_floor_W"] ** 2, axis=0))
+        rows["modes"].append([name, mode + (" (default)" if mode == matching_for(kin) else ""),
+                              *[" / ".join(f"{sm[sd][c]['rmse_pct_bw']:.2f}" for sd in sm if c in sm[sd]) for c in COMPONENTS],
+                              " / ".join(f"{sm[sd]['cop_median_mm']:.0f}" for sd in sm if "cop_median_mm" in sm[sd]),
+                              f"{100 * np.sqrt(np.mean(np.sum(Lm.unmatched_W[:, 3:] ** 2, axis=1))) / bw:.2f}",
+                              " / ".join(f"{v:.1f}" for v in uq[:3]), " / ".join(f"{v:.1f}" for v in uq[3:]), Lm.info["iterations"]])
+
+
+def trial_entry(tr, kin, contacts, qp, bw, wcheck, scores, scores_lp, evs, wall, total_diag, model, mass_plates, trunk_upright) -> dict:
+    """The trial's entry of ``grf_study.json``."""
+    return {
+        "note": tr["note"], "n_frames": len(kin.times), "rate_hz": float(1 / np.median(np.diff(kin.times))),
+        "derivative_method": kin.derivative_method, "body_weight_n": bw,
+        "wrench_momentum_vs_inverse_dynamics_max_rel": wcheck,
+        "floor": {"height_m": contacts.floor_height, "source": contacts.floor_source},
+        "contact_thresholds": {"height_on_m": contacts.height_on, "speed_on_m_s": contacts.speed_on,
+                               "ground_velocity_m_s": contacts.info["ground_velocity"][:2].tolist(),
+                               "walking_speed_m_s": contacts.info["walking_speed"]},
+        "qp": {k: qp.info[k] for k in ("matching", "status", "iterations", "solve_s", "total_s", "n_variables", "unmatched_force_rms",
+                                       "unmatched_moment_rms", "unmatched_frames", "constraint_violation", "smoothness_time")},
+        "unmatched_force_rms_percent_bw": 100 * qp.info["unmatched_force_rms"] / bw,
+        "scores": scores, "scores_vs_lowpassed_plates": scores_lp, "events": evs, "wall_s": wall,
+        "total_force_vs_plates_sum": total_diag, "model_mass_kg": model.total_mass, "plates_implied_mass_kg": mass_plates,
+        "trunk_held_upright": bool(isinstance(qp.info.get("trunk"), dict) or trunk_upright),
+    }
+
+
+def study_trial(name, tr, out, rows, report, timing):
+    """Every per-trial step: estimates, scores, tables' rows, figure, JSON entry; returns the (first) QP timing."""
+    from gaitopt.grf import plate_wrench, unobserved_trunk_coordinates
+
+    model, kin, plates = tr["model"], tr["kin"], tr["plates"]
+    bw = model.total_mass * float(np.linalg.norm(model.gravity_W))
+    t0 = time.perf_counter()
+    contacts, w, com, est, wcheck = run_estimates(model, kin, plates)
+    wall = time.perf_counter() - t0
+    ref, ref_lp = references(model, kin, plates, tr)
+    e_ap = heading(model, kin, contacts)
+    trunk_upright = bool(unobserved_trunk_coordinates(model, kin))
+    # The same QP splitting the *measured* combined wrench (as if both feet were on one plate or a
+    # single-belt treadmill): target from the plates' sum instead of the kinematics.
+    w_meas = plate_wrench(ref.f_W, ref.p_WCp, ref.tau_W, com)
+    est["measured-split"] = split_wrench_like(kin, w_meas, com, contacts, bw)
+    scores = {m: score(L, ref, bw=bw, e_ap=e_ap) for m, L in est.items()}
+    total_diag, loaded, mass_plates = total_force_rows(name, model, w, ref, contacts, bw, e_ap, rows)
+    dg = None if "truth" in tr else diagnosis_row(name, model, kin, w, ref, loaded, bw, e_ap, com, est, trunk_upright, rows)
+    rows["raw"] += score_rows(name, "truth" if "truth" in tr else "plates", scores)
+    scores_lp = None
+    if ref_lp is not None:
+        scores_lp = {m: score(L, ref_lp, bw=bw, e_ap=e_ap) for m, L in est.items()}
+        rows["lp"] += score_rows(name, "plates 6 Hz", scores_lp)
+    evs = event_rows(name, tr, kin, contacts, ref, plates, rows)
+    sensitivity_rows(name, kin, w, com, contacts, bw, ref, e_ap, rows)
+    mode_rows(name, kin, w, com, contacts, bw, ref, e_ap, est, rows)
+    checks = verdicts(scores["qp"], {m: s for m, s in scores.items() if m in ("smooth-transition", "zmp")})
+    rows["checks"] += [(name, *c) for c in checks]
+    plot_trial(out / f"{name}_grf.png", name, kin, est, ref, e_ap, bw)
+    qp = est["qp"]
+    entry = report["trials"][name] = trial_entry(tr, kin, contacts, qp, bw, wcheck, scores, scores_lp, evs, wall, total_diag, model, mass_plates, trunk_upright)
+    if dg is not None:
+        entry["total_force_diagnosis"] = dg
+    if "truth" in tr:
+        single = ref.in_contact.sum(axis=1) == 1
+        entry["truth_free_moment_peak_single_stance_nm"] = float(np.abs(ref.tau_W[single]).max()) if single.any() else None
+    print(f"   {len(kin.times)} frames, wrench routes agree to {wcheck:.1e}; QP ({qp.info['matching']}) {qp.info['status']} {qp.info['iterations']} it "
+          f"{qp.info['solve_s'] * 1e3:.0f} ms; unmatched {100 * qp.info['unmatched_force_rms'] / bw:.1f} %BW RMS")
+    if timing is None and len(kin.times) >= 150:
+        timing = qp_timing(model, kin, contacts, w, com)
+        timing["trial"] = name
+    if name == "subject01":
+        from gaitopt.datasets import shared_file
+
+        base = "opensim/gait2392_subject01/"
+        files = tuple(str(shared_file(base + f)) for f in ("subject01_simbody.osim", "reference_opensim46/subject01_walk1_ik.mot", "subject01_walk1_grf.xml"))
         try:
-            tr = make()
+            entry["opensim_id_pelvis_residual_rms"] = opensim_reads_estimate(out, qp, files)
         except Exception as e:
-            msg = f"{type(e).__name__}: {e}"
-            print(f"   skipped: {msg}")
-            report["skipped"][name] = msg
-            continue
-        try:
-            model, kin, plates = tr["model"], tr["kin"], tr["plates"]
-            bw = model.total_mass * float(np.linalg.norm(model.gravity_W))
-            t0 = time.perf_counter()
-            contacts, w, com, est, wcheck = run_estimates(model, kin, plates)
-            wall = time.perf_counter() - t0
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                if "truth" in tr:
-                    ref = tr["truth"]
-                else:
-                    ref = assign_q(model, kin.q, kin.times, plates)
-                ref_lp = assign_q(model, kin.q, kin.times, lowpass_plates(plates, 6.0)) if "truth" not in tr else None
-            e_ap = heading(model, kin, contacts)
-            from gaitopt.grf import unobserved_trunk_coordinates
+            entry["opensim_id_pelvis_residual_rms"] = {"error": str(e)}
+    return timing
 
-            trunk_upright = bool(unobserved_trunk_coordinates(model, kin))
-            # The same QP splitting the *measured* combined wrench (as if both feet were on one plate or a
-            # single-belt treadmill): target from the plates' sum instead of the kinematics.
-            from gaitopt.grf import plate_wrench
 
-            w_meas = plate_wrench(ref.f_W, ref.p_WCp, ref.tau_W, com)
-            est["measured-split"] = split_wrench_like(kin, w_meas, com, contacts, bw)
-            scores = {m: score(L, ref, bw=bw, e_ap=e_ap) for m, L in est.items()}
-            # The total from kinematics against the sum of the plates: a floor no split can go below.
-            tot_k, tot_p = components(w[:, 3:], e_ap), components(ref.f_W.sum(axis=1), e_ap)
-            # Frames where the plates carry the whole body: some foot on a plate and no foot that the
-            # kinematics put on the floor off the plates (overground trials have feet off the plates).
-            loaded = ref.in_contact.any(axis=1) & ~np.any(contacts.in_contact & ~ref.in_contact, axis=1)
-            if loaded.sum() < 3:
-                loaded = ref.in_contact.any(axis=1)
-            total_diag = {c: {"rmse_pct_bw": float(100 * np.sqrt(np.mean((tot_k[c] - tot_p[c])[loaded] ** 2)) / bw),
-                              "r": float(np.corrcoef(tot_k[c][loaded], tot_p[c][loaded])[0, 1])} for c in COMPONENTS}
-            # Body mass the plates imply: mean vertical force over the frames where the plates carry the body.
-            mass_plates = float(np.mean(ref.f_W.sum(axis=1)[loaded, 2]) / np.linalg.norm(model.gravity_W)) if loaded.any() else float("nan")
-            tot_rows.append([name, *[f"{total_diag[c]['rmse_pct_bw']:.2f} / {total_diag[c]['r']:.3f}" for c in COMPONENTS],
-                             f"{model.total_mass:.1f}", f"{mass_plates:.1f}"])
-            dg = None
-            if "truth" not in tr:
-                dg = total_wrench_diagnosis(model, kin, w, ref, loaded, bw, e_ap, com=com)
-                f3 = lambda d: " / ".join(f"{d[c]:.2f}" for c in COMPONENTS) if d else "-"
-                diag_rows.append([name, f3(dg["trunk"]["as given"]), f3(dg["trunk"]["default (upright if locked)"]), f3(dg.get("low")),
-                                  f3(dg.get("high")), f3(dg.get("bias")), f"{model.total_mass:.1f}",
-                                  ", ".join(f"{m_:.1f}" for m_ in dg["impulse_mass_kg"]) or "-",
-                                  " / ".join(f"{v_:+.0f}" for v_ in dg["com_offset_mm"]) if "com_offset_mm" in dg else "-",
-                                  "upright" if isinstance(est["qp"].info.get("trunk"), dict) or trunk_upright else "as given"])
-            rows_raw += score_rows(name, "truth" if "truth" in tr else "plates", scores)
-            scores_lp = None
-            if ref_lp is not None:
-                scores_lp = {m: score(L, ref_lp, bw=bw, e_ap=e_ap) for m, L in est.items()}
-                rows_lp += score_rows(name, "plates 6 Hz", scores_lp)
-            det = contact_events(kin.times, contacts.in_contact, contacts.sides)
-            if "truth" in tr:
-                ref_ev = [(e.side.lower(), e.kind, e.time_s) for e in tr["events"]]
-                evs = {"truth events": event_errors(det, ref_ev)}
-            else:
-                evs = {"plates": event_errors(det, plate_events(ref, plates, kin.times))}
-                if tr["events"]:
-                    evs["c3d events"] = event_errors(det, [(e.side.lower(), e.kind, e.time_s) for e in tr["events"]
-                                                           if kin.times[0] < e.time_s < kin.times[-1]])
-            for src, errs in evs.items():
-                for kind in ("foot_strike", "foot_off"):
-                    v = [x["error_ms"] for x in errs if x["kind"] == kind and x["error_ms"] is not None]
-                    missed = sum(1 for x in errs if x["kind"] == kind and x["error_ms"] is None)
-                    ev_rows.append([name, src, kind, len(v), f"{np.mean(v):+.0f}" if v else "-", f"{np.mean(np.abs(v)):.0f}" if v else "-",
-                                    f"{np.max(np.abs(v)):.0f}" if v else "-", missed])
-            # Sensitivity of the QP to its smoothness time scale (same wrench, contacts, reference).
-            from gaitopt.grf import matching_for, smoothness_time_for, split_wrench
-
-            for tau in SENSITIVITY_TAUS:
-                Ls = split_wrench(kin.times, w, com, contacts, body_weight=bw, smoothness_time=tau, matching=matching_for(kin))
-                ss = score(Ls, ref, bw=bw, e_ap=e_ap)
-                vals = [np.mean([ss[s][c]["rmse_pct_bw"] for s in ss if c in ss[s]]) for c in COMPONENTS]
-                rs = [np.mean([ss[s][c]["r"] for s in ss if c in ss[s]]) for c in COMPONENTS]
-                cop = np.mean([ss[s]["cop_median_mm"] for s in ss if "cop_median_mm" in ss[s]])
-                sens_rows.append([name, f"{tau * 1e3:.1f}", *[f"{v:.2f} / {r:.3f}" for v, r in zip(vals, rs)], f"{cop:.1f}", Ls.info["iterations"]])
-            # Both matching modes on the same wrench and contacts; the unmatched wrench about the floor point
-            # under the contacts (one physical quantity per component: CoP x F_z, free moment, force).
-            for mode in ("exact", "least-squares"):
-                Lm = est["qp"] if mode == matching_for(kin) else split_wrench(kin.times, w, com, contacts, body_weight=bw,
-                                                                             smoothness_time=smoothness_time_for(kin), matching=mode)
-                sm = score(Lm, ref, bw=bw, e_ap=e_ap)
-                uq = np.sqrt(np.mean(Lm.info["unmatched_about_floor_W"] ** 2, axis=0))
-                mode_rows.append([name, mode + (" (default)" if mode == matching_for(kin) else ""),
-                                  *[" / ".join(f"{sm[sd][c]['rmse_pct_bw']:.2f}" for sd in sm if c in sm[sd]) for c in COMPONENTS],
-                                  " / ".join(f"{sm[sd]['cop_median_mm']:.0f}" for sd in sm if "cop_median_mm" in sm[sd]),
-                                  f"{100 * np.sqrt(np.mean(np.sum(Lm.unmatched_W[:, 3:] ** 2, axis=1))) / bw:.2f}",
-                                  " / ".join(f"{v:.1f}" for v in uq[:3]), " / ".join(f"{v:.1f}" for v in uq[3:]), Lm.info["iterations"]])
-            checks = verdicts(scores["qp"], {m: s for m, s in scores.items() if m in ("smooth-transition", "zmp")})
-            checks_all += [(name, *c) for c in checks]
-            plot_trial(out / f"{name}_grf.png", name, kin, est, ref, e_ap, bw)
-            qp = est["qp"]
-            report["trials"][name] = {
-                "note": tr["note"], "n_frames": len(kin.times), "rate_hz": float(1 / np.median(np.diff(kin.times))),
-                "derivative_method": kin.derivative_method, "body_weight_n": bw,
-                "wrench_momentum_vs_inverse_dynamics_max_rel": wcheck,
-                "floor": {"height_m": contacts.floor_height, "source": contacts.floor_source},
-                "contact_thresholds": {"height_on_m": contacts.height_on, "speed_on_m_s": contacts.speed_on,
-                                       "ground_velocity_m_s": contacts.info["ground_velocity"][:2].tolist(),
-                                       "walking_speed_m_s": contacts.info["walking_speed"]},
-                "qp": {k: qp.info[k] for k in ("matching", "status", "iterations", "solve_s", "total_s", "n_variables", "unmatched_force_rms",
-                                               "unmatched_moment_rms", "unmatched_frames", "constraint_violation", "smoothness_time")},
-                "unmatched_force_rms_percent_bw": 100 * qp.info["unmatched_force_rms"] / bw,
-                "scores": scores, "scores_vs_lowpassed_plates": scores_lp, "events": evs, "wall_s": wall,
-                "total_force_vs_plates_sum": total_diag, "model_mass_kg": model.total_mass, "plates_implied_mass_kg": mass_plates,
-                "trunk_held_upright": bool(isinstance(qp.info.get("trunk"), dict) or trunk_upright),
-            }
-            if dg is not None:
-                report["trials"][name]["total_force_diagnosis"] = dg
-            if "truth" in tr:
-                single = ref.in_contact.sum(axis=1) == 1
-                report["trials"][name]["truth_free_moment_peak_single_stance_nm"] = float(np.abs(ref.tau_W[single]).max()) if single.any() else None
-            print(f"   {len(kin.times)} frames, wrench routes agree to {wcheck:.1e}; QP ({qp.info['matching']}) {qp.info['status']} {qp.info['iterations']} it "
-                  f"{qp.info['solve_s'] * 1e3:.0f} ms; unmatched {100 * qp.info['unmatched_force_rms'] / bw:.1f} %BW RMS")
-            if timing is None and len(kin.times) >= 150:
-                timing = qp_timing(model, kin, contacts, w, com)
-                timing["trial"] = name
-            if name == "subject01":
-                from gaitopt.datasets import shared_file
-
-                base = "opensim/gait2392_subject01/"
-                files = tuple(str(shared_file(base + f)) for f in ("subject01_simbody.osim", "reference_opensim46/subject01_walk1_ik.mot", "subject01_walk1_grf.xml"))
-                try:
-                    report["trials"][name]["opensim_id_pelvis_residual_rms"] = opensim_reads_estimate(out, qp, files)
-                except Exception as e:
-                    report["trials"][name]["opensim_id_pelvis_residual_rms"] = {"error": str(e)}
-        except Exception as e:
-            traceback.print_exc()
-            report["skipped"][name] = f"failed: {type(e).__name__}: {e}"
+def md_score_tables(rows) -> list:
+    """Report: per-foot scores (raw and low-passed plates), totals, their diagnosis."""
     header = ["trial", "reference", "method", "foot", "frames", "vertical RMSE N / %BW / r", "AP RMSE N / %BW / r", "ML RMSE N / %BW / r", "CoP median mm (bias AP, ML)"]
-    md += ["## Per-foot scores on stance frames (reference: raw plates or synthetic truth)", "", fmt_table(rows_raw, header), ""]
-    if rows_lp:
-        md += ["## Same, reference plates low-passed at 6 Hz (the kinematics' bandwidth)", "", fmt_table(rows_lp, header), ""]
+    md = ["## Per-foot scores on stance frames (reference: raw plates or synthetic truth)", "", fmt_table(rows["raw"], header), ""]
+    if rows["lp"]:
+        md += ["## Same, reference plates low-passed at 6 Hz (the kinematics' bandwidth)", "", fmt_table(rows["lp"], header), ""]
     md += ["## Total force from kinematics vs the sum of the plates: %BW RMSE / r", "",
            "Frames where the plates carry the whole body (no foot detected on the floor off the plates).", "",
            "At every frame the feet's errors add up to this error of the total: no split removes it.", "",
-           fmt_table(tot_rows, ["trial", "vertical", "AP", "ML", "model mass kg", "mass implied by plates kg"]), ""]
-    if diag_rows:
+           fmt_table(rows["totals"], ["trial", "vertical", "AP", "ML", "model mass kg", "mass implied by plates kg"]), ""]
+    if rows["diagnosis"]:
         md += ["## Where the total-force error comes from (frames the plates carry the body; %BW RMSE vertical / AP / ML)", "",
                "*trunk as given* vs *default*: the required total force with the trunk as the IK gave it and as the GRF stage "
                "uses it (held at its mean world orientation when the IK locked it: no trunk markers).  *< 1.5 Hz* / *> 1.5 Hz*: "
@@ -757,20 +787,25 @@ def main(argv=None) -> int:
                "loaded frames, the plates' force and the kinematics' CoM velocity: the mass the plates imply.  *CoM offset*: the horizontal shift of the model's CoM that best removes the mean "
                "error of the moment about it, along / across the walking direction: where the plates put the CoM "
                "relative to the model.", "",
-               fmt_table(diag_rows, ["trial", "trunk as given", "default", "< 1.5 Hz", "> 1.5 Hz", "bias", "model mass kg",
-                                     "impulse mass kg", "CoM offset AP / ML mm", "trunk"]), ""]
-    md += ["## QP matching modes on the same wrench and contacts (per-foot RMSE %BW r / l; unmatched RMS)", "",
-           "``exact`` (default for exact kinematics): L1 exact penalty about a floor point, reproduces every part of the "
-           "wrench the contacts can produce; ``least-squares`` (default for measured kinematics): quadratic fit about the "
-           "CoM traded against smoothness.  Unmatched moment/force about the floor point under the contacts, x / y / z.", "",
-           fmt_table(mode_rows, ["trial", "matching", "vertical", "AP", "ML", "CoP mm", "unmatched force %BW", "unmatched M N·m",
-                                 "unmatched F N", "iterations"]), ""]
+               fmt_table(rows["diagnosis"], ["trial", "trunk as given", "default", "< 1.5 Hz", "> 1.5 Hz", "bias", "model mass kg",
+                                             "impulse mass kg", "CoM offset AP / ML mm", "trunk"]), ""]
+    return md
+
+
+def md_qp_tables(rows, timing) -> list:
+    """Report: matching modes, smoothness sensitivity, contact timing, targets, QP timing."""
+    md = ["## QP matching modes on the same wrench and contacts (per-foot RMSE %BW r / l; unmatched RMS)", "",
+          "``exact`` (default for exact kinematics): L1 exact penalty about a floor point, reproduces every part of the "
+          "wrench the contacts can produce; ``least-squares`` (default for measured kinematics): quadratic fit about the "
+          "CoM traded against smoothness.  Unmatched moment/force about the floor point under the contacts, x / y / z.", "",
+          fmt_table(rows["modes"], ["trial", "matching", "vertical", "AP", "ML", "CoP mm", "unmatched force %BW", "unmatched M N·m",
+                                    "unmatched F N", "iterations"]), ""]
     md += ["## Sensitivity of the QP to the smoothness time scale τ_s (mean of the two feet; %BW RMSE / r)", "",
-           fmt_table(sens_rows, ["trial", "τ_s ms", "vertical", "AP", "ML", "CoP mm", "iterations"]), ""]
+           fmt_table(rows["sensitivity"], ["trial", "τ_s ms", "vertical", "AP", "ML", "CoP mm", "iterations"]), ""]
     md += ["## Contact timing (detected minus reference, ms)", "",
-           fmt_table(ev_rows, ["trial", "reference", "event", "n matched", "mean", "mean |err|", "max |err|", "unmatched"]), ""]
+           fmt_table(rows["events"], ["trial", "reference", "event", "n matched", "mean", "mean |err|", "max |err|", "unmatched"]), ""]
     chk = [[c[0], c[1], f"{c[2]:.3f}" if isinstance(c[2], float) else c[2], c[3], "yes" if c[4] else "NO",
-            "" if c[5] is None else f"{c[5]:+.3f}"] for c in checks_all]
+            "" if c[5] is None else f"{c[5]:+.3f}"] for c in rows["checks"]]
     md += ["## Targets (QP, raw plates / truth)", "", fmt_table(chk, ["trial", "check", "value", "target", "met", "margin"]), ""]
     if timing:
         md += [f"## QP timing: first {timing['n_frames']} frames of {timing['trial']}, best of 5 (2 shared cores)", ""]
@@ -779,10 +814,17 @@ def main(argv=None) -> int:
                       f"({c['solve_s'] * 1e3:.1f} ms OSQP solve, {c['iterations']} iterations, {c['n_variables']} variables); "
                       f"ratio to the 0.1 s target: {c['ratio_to_0.1s']:.2f}")
         md.append("")
+    return md
+
+
+def md_closing(report, rows) -> list:
+    """Report: OpenSim's ID reading the estimate, the missed targets, the notes, the skipped trials."""
+    md = []
     osr = report["trials"].get("subject01", {}).get("opensim_id_pelvis_residual_rms")
     if osr:
         md += ["## OpenSim 4.6 ID tool reading gaitopt's grf_estimated.xml (subject01, 0.5-2.4 s): pelvis residual RMS", "",
                "```", json.dumps(osr, indent=1), "```", ""]
+    checks_all = rows["checks"]
     missed = [c for c in checks_all if not c[4]]
     md += ["## Closing note", ""]
     if not missed:
@@ -794,6 +836,35 @@ def main(argv=None) -> int:
     md += ["", notes(report), ""]
     if report["skipped"]:
         md += ["## Skipped trials", ""] + [f"- {k}: {v}" for k, v in report["skipped"].items()] + [""]
+    return md
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--trials", nargs="*", default=None, help="subset: synthetic subject01 PiG_Motion3_FF ...")
+    args = ap.parse_args(argv)
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    report = {"trials": {}, "skipped": {}}
+    rows = {k: [] for k in TABLES}
+    timing = None
+    for name, make in trial_makers(args.trials):
+        print(f"== {name}", flush=True)
+        try:
+            tr = make()
+        except Exception as e:
+            msg = f"{type(e).__name__}: {e}"
+            print(f"   skipped: {msg}")
+            report["skipped"][name] = msg
+            continue
+        try:
+            timing = study_trial(name, tr, out, rows, report, timing)
+        except Exception as e:
+            traceback.print_exc()
+            report["skipped"][name] = f"failed: {type(e).__name__}: {e}"
+    md = ["# GRF from kinematics: QP vs smooth transition vs ZMP vs plates", ""]
+    md += md_score_tables(rows) + md_qp_tables(rows, timing) + md_closing(report, rows)
     report["timing"] = timing
     text = "\n".join(md)
     print(text)
