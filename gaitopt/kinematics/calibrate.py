@@ -58,7 +58,7 @@ from gaitopt.model import humanoid, load_model, markersets
 from gaitopt.model.model import ContactSpec, Coordinate, MarkerSpec, Model
 from gaitopt.numfmt import format_number, format_vector
 
-__all__ = ["Calibration", "calibrate", "calibrate_for_trial", "load_calibrated", "detect_marker_set", "moved_markers",
+__all__ = ["Calibration", "calibrate", "calibrate_for_trial", "load_calibrated", "detect_marker_set", "match_marker_labels", "moved_markers",
            "MARKER_NOISE_SD_M", "SCALE_PRIOR_SD", "OFFSET_PRIOR_SD_M", "STATIC_POSE_PRIOR_SD_RAD"]
 
 MARKER_NOISE_SD_M = 0.01
@@ -213,8 +213,46 @@ class Calibration:
 
 
 # ----------------------------------------------------------------------------- marker sets
+def match_marker_labels(labels: Sequence[str], *, source: str = "the trial", min_labels: int = 3):
+    """A trial's labels mapped onto the shipped placements, protocol recognised by its spelling.
+
+    Parameters
+    ----------
+    labels : sequence of str
+    source : str
+        Name of the trial file, for the error message.
+    min_labels : int
+        Fewest mapped labels accepted (default 3).
+
+    Returns
+    -------
+    gaitopt.model.labels.LabelMatch
+        ``mapping`` trial label -> shipped label, ``sets``, ``protocol``.
+
+    Raises
+    ------
+    MissingDataError
+        When fewer than ``min_labels`` labels map onto a shipped placement.
+    """
+    from gaitopt.model import markersets
+    from gaitopt.model.labels import match_labels
+
+    match = match_labels(labels)
+    if len(match.mapping) < min_labels:
+        have = [str(x) for x in labels]
+        shown = ", ".join(sorted(have)[:12]) + (f", ... ({len(have)} labels)" if len(have) > 12 else "")
+        examples = ", ".join(m.name for m in markersets.marker_set("plugin_gait")[:6])
+        raise MissingDataError(
+            f"{source}: its markers ({shown}) match no shipped marker set ({len(match.mapping)} labels name a known "
+            f"landmark of Plug-in Gait, Helen Hayes, CAST, ISB, gait2392 or Rajagopal), "
+            f"so the shipped model cannot be placed on them; run with --model MODEL.osim (an OpenSim model whose markers have "
+            f"these names), or relabel the anatomical markers with Plug-in Gait ({examples}, ...), ISB or gait2392 names"
+        )
+    return match
+
+
 def detect_marker_set(labels: Sequence[str], *, source: str = "the trial") -> tuple:
-    """The shipped marker set(s) that best match a trial's labels.
+    """The shipped marker set(s) that hold a trial's labels (after :mod:`gaitopt.model.labels` aliasing).
 
     Parameters
     ----------
@@ -225,30 +263,49 @@ def detect_marker_set(labels: Sequence[str], *, source: str = "the trial") -> tu
     Returns
     -------
     tuple of str
-        The set with the most labels in common (plus ``joint_centres`` when the trial has
-        virtual joint-centre markers of that name).
+        The sets holding the mapped placements, the one with the most first (``joint_centres``
+        last).
 
     Raises
     ------
     MissingDataError
-        When no set shares at least 3 labels with the trial.
+        When fewer than 3 labels map onto a shipped placement.
     """
-    have = set(labels)
-    counts = {n: sum(m.name in have for m in markersets.marker_set(n)) for n in markersets.SET_NAMES if n != "joint_centres"}
-    best = max(counts, key=counts.get)
-    if counts[best] < 3:
-        shown = ", ".join(sorted(have)[:12]) + (f", ... ({len(have)} labels)" if len(have) > 12 else "")
-        examples = ", ".join(m.name for m in markersets.marker_set("plugin_gait")[:6])
+    return _ordered_sets(match_marker_labels(labels, source=source))
+
+
+def _ordered_sets(match) -> tuple:
+    from gaitopt.model import markersets
+
+    targets = set(match.mapping.values())
+    counts = {n: sum(m.name in targets for m in markersets.marker_set(n)) for n in match.sets}
+    main = sorted((n for n in counts if n != "joint_centres"), key=lambda n: -counts[n])
+    return tuple(main + [n for n in counts if n == "joint_centres"])
+
+
+def _segments_from_data(trial, error, src):
+    """Clusters assigned to segments from the motion (:mod:`gaitopt.kinematics.segments`), or ``error``
+    (with what the data showed) when not even a pelvis-and-leg chain can be placed."""
+    from gaitopt.kinematics.segments import assign_segments
+
+    a = assign_segments(trial)
+    legs = [s for s in ("thigh_r", "shank_r", "thigh_l", "shank_l") if s in a.segments]
+    if "pelvis" not in a.segments or len(legs) < 2:
         raise MissingDataError(
-            f"{source}: its markers ({shown}) match no shipped marker set "
-            f"({', '.join(f'{k}: {v}' for k, v in counts.items())} labels in common), so the shipped model cannot be placed on them; "
-            f"run with --model MODEL.osim (an OpenSim model whose markers have these names), or relabel the anatomical markers "
-            f"with Plug-in Gait ({examples}, ...), ISB or gait2392 names"
-        )
-    sets = [best]
-    if "joint_centres" in markersets.SET_NAMES and sum(m.name in have for m in markersets.marker_set("joint_centres")) >= 2:
-        sets.append("joint_centres")
-    return tuple(sets)
+            f"{error}; nor could its markers be placed from the data ({len(a.clusters)} rigid clusters of >= 3 markers; "
+            f"{a.summary()})") from None
+    unplaced = [n for n in a.unplaced if not n.startswith("*") and not _MODEL_OUTPUT.match(n)]
+    warnings.warn(f"{src}: no protocol names these markers; placed from the data (rigid clusters, joint centres from the motion): "
+                  f"{a.summary()}" + (f"; not placed: {', '.join(unplaced)}" if unplaced else ""), stacklevel=3)
+    return a
+
+
+def _renamed_markers(model, mapping: dict):
+    """The model's markers under the trial's labels (``mapping`` trial label -> model label)."""
+    from gaitopt.model.model import MarkerSpec
+
+    by = {m.name: m for m in model.markers}
+    return [MarkerSpec(lab, by[t].body, np.asarray(by[t].p_BM, float)) for lab, t in mapping.items() if t in by]
 
 
 # ----------------------------------------------------------------------------- frames
@@ -546,14 +603,17 @@ def calibrate(
     if prior is not None:
         sets = tuple(prior.marker_sets)
         h_given, h0, M_kg = prior.height_m, float(prior.height_m), float(prior.mass_kg)
-        anat = humanoid.load_shipped(model_name, height_m=h0, mass_kg=M_kg, markerset=_shipped_sets(sets))
+        anat = humanoid.load_shipped(model_name, height_m=h0, mass_kg=M_kg, markerset=_shipped_sets(sets) or None)
         anat_p = {m.name: (m.body, m.p_BM) for m in anat.markers}
+        anat_p.update({lab: anat_p[t] for lab, t in (prior.info.get("label_map") or {}).items() if t in anat_p})
         prior_rel = {b: r for b, r in prior.info.get("body_scales", {}).items()}
         base_markers = {m.name: m for m in prior.model.markers}
         present = [n for n in anat_p if n in trial.marker_names]
         present += [n for n in base_markers if n not in anat_p and n in trial.marker_names]
         specs = []
         for n in present:
+            if n in set(moved_markers) and n not in anat_p:
+                continue  # attached from the data, not anatomical: judged again on this trial's motion
             if n in base_markers and (n not in set(moved_markers) or n not in anat_p):
                 specs.append(base_markers[n])
             else:  # anatomical placement on the calibrated segments
@@ -562,13 +622,29 @@ def calibrate(
         model = prior.model.with_markers(specs)
         scale_sd = scale_prior_sd / 3.0
     else:
-        sets = tuple([markerset] if isinstance(markerset, str) else markerset) if markerset else detect_marker_set(trial.marker_names, source=src)
+        match = placed = None
+        if markerset:
+            sets = tuple([markerset] if isinstance(markerset, str) else markerset)
+        else:
+            try:
+                match = match_marker_labels(trial.marker_names, source=src)
+                sets = _ordered_sets(match)
+            except MissingDataError as e:  # no protocol names these labels: place the markers from the data
+                placed = _segments_from_data(trial, e, src)
+                sets = ("auto",)
         subj = getattr(trial, "subject", None)
         h_given = height if height is not None else (subj.height_m if subj is not None and subj.height_m else None)
         m_given = mass if mass is not None else (subj.mass_kg if subj is not None and subj.mass_kg else None)
         h0 = float(h_given) if h_given else float(v["height_m"])
         M_kg = float(m_given) if m_given else float(v["mass_kg"])
-        prior_model = humanoid.load_shipped(model_name, height_m=h0, mass_kg=M_kg, markerset=sets)
+        prior_model = humanoid.load_shipped(model_name, height_m=h0, mass_kg=M_kg, markerset=_shipped_sets(sets) or None)
+        if placed is not None:
+            from gaitopt.kinematics.segments import place_markers
+
+            prior_model = prior_model.with_markers(place_markers(placed, trial, prior_model))
+        if match is not None and match.renamed:  # aliased labels: the model's markers take the trial's names
+            prior_model = prior_model.with_markers(_renamed_markers(prior_model, match.mapping))
+            sets = tuple(sets) + ("auto",)
         present = [m.name for m in prior_model.markers if m.name in trial.marker_names]
         model = prior_model.with_markers(keep=present) if len(present) >= 4 else prior_model
         prior_rel = {}
@@ -598,6 +674,8 @@ def calibrate(
     fit_groups = [(g, [kt.body_slot(b) for b in bodies]) for g, bodies in groups_b.items()]
     priors = {"sigma_m": marker_noise_sd, "sigma_s": scale_sd, "sigma_d": offset_prior_sd, "sigma_q": static_pose_prior_sd}
     loose = set(moved_markers) | {n for n, r in attached.items() if r.get("body")}
+    if prior is None and placed is not None:
+        loose |= set(present)
     sigma_d = np.array([(2.5 * offset_prior_sd if n in loose else offset_prior_sd) for n in present])
     fit = _Fit(model, targets, w, groups=fit_groups, static=static, priors=priors, sigma_d=sigma_d)
     G, Mk = len(fit_groups), len(present)
@@ -636,7 +714,7 @@ def calibrate(
     group_rel = {g: body_rel[bodies[0]] for g, bodies in groups_b.items()}
     p_final = fit.marker_p(s, d) / s_bar  # positions on the model regenerated at the fitted stature
     marker_pos = {n: (model.markers[i].body, p_final[i] * s_bar) for i, n in enumerate(present)}
-    anat = humanoid.load_shipped(model_name, height_m=height_m, mass_kg=M_kg, markerset=_shipped_sets(sets))
+    anat = humanoid.load_shipped(model_name, height_m=height_m, mass_kg=M_kg, markerset=_shipped_sets(sets) or None)
     anat_p = {m.name: m.p_BM for m in anat.markers}
     first = {m.name: np.asarray(m.p_BM) for m in model.markers}  # placement the fit started from (auto markers)
     offsets = {n: marker_pos[n][1] - (np.asarray(anat_p[n]) * body_rel.get(marker_pos[n][0], 1.0) if n in anat_p else first[n])
@@ -661,6 +739,11 @@ def calibrate(
         "refined_from": prior.source if prior is not None else None,
         "moved_markers": tuple(moved_markers),
         "attached_markers": attached,
+        "protocol": (prior.info.get("protocol") if prior is not None else (match.protocol if match is not None else
+                                                                            ("clusters placed from the data" if placed is not None else None))),
+        "segments_from_data": (prior.info.get("segments_from_data") if prior is not None else
+                               ({k: list(v) for k, v in placed.segments.items()} if placed is not None else None)),
+        "label_map": (dict(prior.info.get("label_map", {})) if prior is not None else (match.renamed if match is not None else {})),
         "coordinate_sd_rad": dict(zip(model.coordinate_names, sd_q.tolist())),
         "locked_coordinates": lock,
         "locked_values": locked_values,
@@ -1011,15 +1094,39 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height=None
     h = height or subj(static, "height_m") or subj(trial, "height_m")
     mk = mass or subj(static, "mass_kg") or subj(trial, "mass_kg")
     src_name = source_name(trial, "the trial")
-    sets = (markerset,) if markerset else detect_marker_set(trial.marker_names, source=src_name)
     if not fit:
         v = humanoid.VARIANTS[str(spec)]
-        m = humanoid.load_shipped(str(spec), height_m=h, mass_kg=mk, markerset=sets)
+        if markerset:
+            sets = (markerset,)
+            m = humanoid.load_shipped(str(spec), height_m=h, mass_kg=mk, markerset=sets)
+        else:
+            match = match_marker_labels(trial.marker_names, source=src_name)
+            sets = _ordered_sets(match)
+            m = humanoid.load_shipped(str(spec), height_m=h, mass_kg=mk, markerset=sets)
+            if match.renamed:
+                m = m.with_markers(_renamed_markers(m, match.mapping))
         return Calibration(m, str(spec), float(h or v["height_m"]), float(mk or v["mass_kg"]), sets, {}, {}, float("nan"),
                            "not calibrated (height scaling only)", 0, "", calibrated=False)
     if static is None:
-        return calibrate(str(spec), trial, static=False, markerset=sets, height=h, mass=mk)
-    cal = calibrate(str(spec), static, static=True, markerset=sets, height=h, mass=mk)
+        return calibrate(str(spec), trial, static=False, markerset=markerset, height=h, mass=mk)
+    # Markers of no known placement are attached from the motion of the dynamic trial: in a
+    # standing trial every marker is rigid with every segment.
+    if not markerset:
+        try:
+            match_marker_labels(static.marker_names, source=source_name(static, "the static trial"))
+        except MissingDataError:  # clusters only: placed from the motion, which a standing trial does not have
+            warnings.warn(f"{source_name(static, 'the static trial')}: no protocol names its markers and a standing "
+                          f"trial has no motion to place clusters from: calibrating on {src_name} instead", stacklevel=2)
+            return calibrate(str(spec), trial, static=False, markerset=markerset, height=h, mass=mk)
+    cal = calibrate(str(spec), static, static=True, markerset=markerset, height=h, mass=mk, attach_unknown=False)
+    unknown = [n for n in trial.marker_names if n not in cal.model.marker_names and not n.startswith("*") and not _MODEL_OUTPUT.match(n)]
+    if unknown:
+        named = [n for n in cal.model.marker_names if n in trial.marker_names]
+        if len(named) < 4:  # landmarks only in the static trial (CAST): the dynamic trial's clusters are placed from its motion
+            warnings.warn(f"{src_name}: only {len(named)} of the static trial's calibrated markers are in it: its markers are placed "
+                          f"from its own motion, with the stature calibrated on the static trial ({cal.height_m:.3f} m)", stacklevel=2)
+            return calibrate(str(spec), trial, static=False, markerset=markerset, height=h or cal.height_m, mass=mk)
+        return calibrate(str(spec), trial, static=False, prior=cal, moved_markers=moved_markers(cal.model, static, trial))
     moved = moved_markers(cal.model, static, trial)
     if not moved:
         return cal
