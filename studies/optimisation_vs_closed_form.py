@@ -68,6 +68,7 @@ import traceback
 import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -518,13 +519,12 @@ def run_thesis_id(th, grf):
 
 
 # ======================================================================================== one trial
-def study_trial(case: Case, tab: Table, figdir: Path, *, opensim: bool, log) -> dict:
-    """All rows of one trial; returns the series for the summary figures."""
+def run_pipeline(case: Case, log) -> SimpleNamespace:
+    """``pipeline.run`` on the case's trial and what every later step of :func:`study_trial` reads from it."""
     from gaitopt import pipeline
     from gaitopt.frames import STANDARD_GRAVITY
 
     name = case.name
-    series = {"name": name}
     trial = case.trial
     has_plates = len(trial.forceplates) > 0
     t0 = time.perf_counter()
@@ -534,164 +534,131 @@ def study_trial(case: Case, tab: Table, figdir: Path, *, opensim: bool, log) -> 
     wall_pipeline = time.perf_counter() - t0
     model, kin = res.model, res.kinematics
     mass = model.total_mass
-    bw = mass * STANDARD_GRAVITY
-    T = kin.n_frames
     minfo = res.summary.get("model", {})
     cal = "calibrated" if minfo.get("calibrated") else "not calibrated"
     model_desc = f"{model.name}, {mass:.1f} kg" + (f", {cal}" if isinstance(case.model, str) else "")
-    log(f"  {name}: {T} frames, model {model_desc}; pipeline {wall_pipeline:.1f} s")
-    s01 = name == SUBJECT01
+    log(f"  {name}: {kin.n_frames} frames, model {model_desc}; pipeline {wall_pipeline:.1f} s")
     if isinstance(case.model, str) and trial.subject.mass_kg is None:
         case.notes.append(f"the file gives no subject mass: the shipped model's {mass:.0f} kg scales the QP estimate and %BW")
-    note_common = "; ".join(case.notes)
+    return SimpleNamespace(name=name, trial=trial, has_plates=has_plates, res=res, model=model, kin=kin, mass=mass, bw=mass * STANDARD_GRAVITY,
+                           T=kin.n_frames, cal=cal, model_desc=model_desc, s01=name == SUBJECT01, note_common="; ".join(case.notes),
+                           ik_names=[f"{j}_{s}" for s in SIDES for j in JOINTS])
 
-    # ------------------------------------------------------------------ IK
-    ik_names = [f"{j}_{s}" for s in SIDES for j in JOINTS]
-    ref_ik = None
-    if s01:
-        from gaitopt.io import read_storage
 
-        ref_ik = opensim_angle_ref(read_storage(case.files["ref_ik"]))
-        ref_err = read_storage(case.files["ref_err"])
+def ik_row(tab: Table, ctx: SimpleNamespace, ref_ik, method: str, k, extra_note: str = "") -> None:
+    """One IK row: marker errors, frames with a flexion at its bound, angle differences to the reference."""
+    model, ik_names = ctx.model, ctx.ik_names
+    vals = {"marker RMS mean": (1e3 * float(np.nanmean(k.marker_rms)), "mm"), "marker RMS max": (1e3 * float(np.nanmax(k.marker_rms)), "mm"),
+            "largest marker error": (1e3 * float(np.nanmax(k.marker_max)), "mm")}
+    # frames (with markers) where a flexion coordinate sits on its bound: a fit the limits, not the markers, decided
+    lim = model.coordinate_limits()
+    seen = np.isfinite(k.marker_rms) if k.marker_rms is not None else np.ones(k.n_frames, bool)
+    at_any = np.zeros(k.n_frames, bool)
+    which = []
+    for c in ik_names:
+        lo, hi = lim[c]
+        qc = k.coordinate(c)
+        at = seen & ((qc <= lo + 1e-3) | (qc >= hi - 1e-3))
+        if at.any():
+            which.append(f"{c} {100 * at.sum() / max(seen.sum(), 1):.1f}%")
+        at_any |= at
+    vals["frames with a flexion at its bound"] = (100 * at_any.sum() / max(seen.sum(), 1), "%")
+    if which:
+        extra_note = "; ".join(x for x in (extra_note, "at bound: " + ", ".join(which)) if x)
+    ref = ""
+    if ref_ik is not None:
+        d, offs, _ = angle_diffs_deg(k.times, k.coordinate, ref_ik, names=ik_names, valid=seen)
+        vals.update({c: (v, "deg") for c, v in d.items()})
+        ref = ref_ik.label
+        if offs:
+            extra_note = "; ".join(x for x in (extra_note, "mean offsets removed (" + ", ".join(f"{c} {v:+.1f}°" for c, v in offs.items()) + ")") if x)
+    tab.add("IK", ctx.name, method, vals, reference=ref, frames=k.n_frames, note=extra_note)
+
+
+def opensim_setup_ik_rows(case: Case, tab: Table, ctx: SimpleNamespace, ref_ik) -> dict:
+    """subject01: gaitopt's per-frame and trajectory IK on OpenSim's IK setup, and OpenSim's own IK errors; returns the solves and their times."""
+    from gaitopt.io import read_storage
+    from gaitopt.kinematics import coordinate_tasks_from_setup, solve_ik_setup, solve_trajectory
+
+    model, name = ctx.model, ctx.name
+    ref_err = read_storage(case.files["ref_err"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        t = time.perf_counter()
+        kin_setup, setup, _ = solve_ik_setup(case.files["ik_setup"], model=model)
+        t_setup = time.perf_counter() - t
+    ik_row(tab, ctx, ref_ik, "gaitopt per-frame IK on OpenSim's IK setup", kin_setup, "same marker weights, coordinate tasks, 0.5-2.5 s")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        t = time.perf_counter()
+        tasks, _ = coordinate_tasks_from_setup(setup, model)
+        kin_tw = solve_trajectory(model, ctx.trial, cutoff_hz=6.0, marker_weights=setup.marker_weights, coordinate_tasks=tasks,
+                                  time_range=setup.time_range)
+        t_tw = time.perf_counter() - t
+    ik_row(tab, ctx, ref_ik, "gaitopt trajectory IK, OpenSim setup's weights + tasks", kin_tw,
+           "6 Hz-equivalent smoothing (OpenSim's IK is unfiltered); the weights, not the solver, explain the pipeline row's hip offset")
+    tab.add("IK", name, "OpenSim 4.6 IK (reference file)", {
+        "marker RMS mean": (1e3 * float(np.mean(ref_err.column("marker_error_RMS"))), "mm"),
+        "marker RMS max": (1e3 * float(np.max(ref_err.column("marker_error_RMS"))), "mm"),
+        "largest marker error": (1e3 * float(np.max(ref_err.column("marker_error_max"))), "mm")},
+        reference="OpenSim 4.6 IK", frames=len(ref_err.times), note="the reference itself (angle differences 0 by definition)")
+    return {"kin_setup": kin_setup, "t_setup": t_setup, "kin_tw": kin_tw, "t_tw": t_tw}
+
+
+def thesis_angle_rows(tab: Table, ctx: SimpleNamespace, th: dict, thesis_id, ref_ik, series: dict) -> None:
+    """The thesis' closed-form sagittal angles (eq. 3.9-3.11) and its marker joint centres against the fitted model's."""
+    name, kin, model, ik_names = ctx.name, ctx.kin, ctx.model, ctx.ik_names
+    # closed-form sagittal angles (eq. 3.9-3.11) need no GRF: use the thesis' own function via the 2D result when available
+    if thesis_id is not None:
+        theta = {s: thesis_id["2D"][s].theta_measured for s in SIDES}
     else:
-        ref_ik = plugin_gait_angle_ref(trial)
+        from gaitopt.baseline.thesis.planar2d import segment_angles_2d, to_sagittal
 
-    def ik_row(method, k, extra_note=""):
-        vals = {"marker RMS mean": (1e3 * float(np.nanmean(k.marker_rms)), "mm"), "marker RMS max": (1e3 * float(np.nanmax(k.marker_rms)), "mm"),
-                "largest marker error": (1e3 * float(np.nanmax(k.marker_max)), "mm")}
-        # frames (with markers) where a flexion coordinate sits on its bound: a fit the limits, not the markers, decided
-        lim = model.coordinate_limits()
-        seen = np.isfinite(k.marker_rms) if k.marker_rms is not None else np.ones(k.n_frames, bool)
-        at_any = np.zeros(k.n_frames, bool)
-        which = []
-        for c in ik_names:
-            lo, hi = lim[c]
-            qc = k.coordinate(c)
-            at = seen & ((qc <= lo + 1e-3) | (qc >= hi - 1e-3))
-            if at.any():
-                which.append(f"{c} {100 * at.sum() / max(seen.sum(), 1):.1f}%")
-            at_any |= at
-        vals["frames with a flexion at its bound"] = (100 * at_any.sum() / max(seen.sum(), 1), "%")
-        if which:
-            extra_note = "; ".join(x for x in (extra_note, "at bound: " + ", ".join(which)) if x)
-        ref = ""
-        if ref_ik is not None:
-            d, offs, _ = angle_diffs_deg(k.times, k.coordinate, ref_ik, names=ik_names, valid=seen)
-            vals.update({c: (v, "deg") for c, v in d.items()})
-            ref = ref_ik.label
-            if offs:
-                extra_note = "; ".join(x for x in (extra_note, "mean offsets removed (" + ", ".join(f"{c} {v:+.1f}°" for c, v in offs.items()) + ")") if x)
-        tab.add("IK", name, method, vals, reference=ref, frames=k.n_frames, note=extra_note)
-
-    ik_row("gaitopt trajectory IK (pipeline.run)", kin,
-           f"{len(kin.marker_names)} markers weight 1; model {model_desc}" + (f"; {note_common}" if note_common else ""))
-    kin_setup = None
-    if s01:
-        from gaitopt.kinematics import solve_ik_setup
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            t = time.perf_counter()
-            kin_setup, setup, _ = solve_ik_setup(case.files["ik_setup"], model=model)
-            t_setup = time.perf_counter() - t
-        ik_row("gaitopt per-frame IK on OpenSim's IK setup", kin_setup, "same marker weights, coordinate tasks, 0.5-2.5 s")
-        from gaitopt.kinematics import coordinate_tasks_from_setup, solve_trajectory
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            t = time.perf_counter()
-            tasks, _ = coordinate_tasks_from_setup(setup, model)
-            kin_tw = solve_trajectory(model, trial, cutoff_hz=6.0, marker_weights=setup.marker_weights, coordinate_tasks=tasks,
-                                      time_range=setup.time_range)
-            t_tw = time.perf_counter() - t
-        ik_row("gaitopt trajectory IK, OpenSim setup's weights + tasks", kin_tw,
-               "6 Hz-equivalent smoothing (OpenSim's IK is unfiltered); the weights, not the solver, explain the pipeline row's hip offset")
-        tab.add("IK", name, "OpenSim 4.6 IK (reference file)", {
-            "marker RMS mean": (1e3 * float(np.mean(ref_err.column("marker_error_RMS"))), "mm"),
-            "marker RMS max": (1e3 * float(np.max(ref_err.column("marker_error_RMS"))), "mm"),
-            "largest marker error": (1e3 * float(np.max(ref_err.column("marker_error_max"))), "mm")},
-            reference="OpenSim 4.6 IK", frames=len(ref_err.times), note="the reference itself (angle differences 0 by definition)")
-
-    # thesis landmarks, on gaitopt's fit
-    th = None
-    try:
-        th = thesis_inputs(model, kin, trial, res.grf_measured, fit_description="gaitopt trajectory IK")
-    except Exception as e:
-        tab.not_run("IK", name, "thesis closed form (Table 2.1 landmarks)", f"{type(e).__name__}: {e}")
-    if th is not None:
-        if th["why_not_markers"]:
-            tab.not_run("IK", name, "thesis landmarks from markers (Table 2.1)", th["why_not_markers"].split(". Add")[0])
-        series["thesis_jc_source"] = th["jc_source"]
-
-    # ------------------------------------------------------------------ GRF
-    grf_series = {}
-    if not has_plates:
-        tab.not_run("GRF", name, "all GRF methods", "the trial has no force plates to score against")
+        theta = {}
+        for s in SIDES:
+            P = [to_sagittal(th["jc"][f"{lm}_{s}"], th["R_HW"]) for lm in ("hip", "knee", "ankle", "heel", "forefoot")]
+            theta[s] = segment_angles_2d(*P)[0]
+            mask = np.zeros(ctx.T, bool)
+            mask[th["window"]] = True
+            theta[s][~mask] = np.nan
+    A = thesis_sagittal(theta)
+    jc_note = th["jc_source"]
+    if ref_ik is not None and all(ref_ik.has(c) for c in ("pelvis_tilt", *ik_names)):
+        qref = lambda n: np.radians(ref_ik.column(n))  # noqa: E731
+        d, offs, n = compare_sagittal(kin.times, A, ref_ik.times, sagittal_reference(qref))
+        ref = ref_ik.label
     else:
-        grf_series = study_grf(case, tab, res, th, bw, log)
-    # thesis ID + angles with measured GRF on gaitopt's fit
-    thesis_id = None
-    t_thesis = {}
-    if th is not None and res.grf_measured is not None:
-        try:
-            thesis_id, t_thesis = run_thesis_id(th, res.grf_measured)
-        except Exception as e:
-            tab.not_run("ID", name, "thesis 2D/3D on gaitopt's fit", f"{type(e).__name__}: {e}")
-    if th is not None:
-        # closed-form sagittal angles (eq. 3.9-3.11) need no GRF: use the thesis' own function via the 2D result when available
-        if thesis_id is not None:
-            theta = {s: thesis_id["2D"][s].theta_measured for s in SIDES}
-        else:
-            from gaitopt.baseline.thesis.planar2d import segment_angles_2d, to_sagittal
+        d, offs, n = compare_sagittal(kin.times, A, kin.times, sagittal_reference(kin.coordinate))
+        ref = "gaitopt trajectory IK"
+    vals = {f"{j}_{s}": (d[f"{j.split('_')[0]}_{s}"], "deg") for s in SIDES for j in JOINTS}
+    tab.add("IK", name, "thesis sagittal angles (eq. 3.9-3.11)", vals, reference=ref, frames=n,
+            note=f"hip = thigh inclination vs pelvis_tilt+hip_flexion; ankle offset removed ({', '.join(f'{k} {v:+.1f}°' for k, v in offs.items())}); "
+                 f"landmarks: {jc_note}")
+    series["angles_thesis"] = (kin.times, A)
+    if th["why_not_markers"] is None:
+        # marker-derived joint centres vs the fitted model's
+        centres = model.joint_centers(kin.q)
+        vals = {}
+        for s in SIDES:
+            for lm in ("hip", "knee", "ankle"):
+                jn = f"{lm}_{s}"
+                if jn in centres:
+                    vals[f"{lm}_{s} centre"] = (1e3 * C.rms(np.linalg.norm(th["jc"][jn][th["window"]] - centres[jn][th["window"]], axis=1)), "mm")
+        tab.add("IK", name, "thesis joint centres from markers vs fitted model's", vals, reference="gaitopt model joint centres",
+                frames=th["window"].stop - th["window"].start, note=jc_note)
 
-            theta = {}
-            for s in SIDES:
-                P = [to_sagittal(th["jc"][f"{lm}_{s}"], th["R_HW"]) for lm in ("hip", "knee", "ankle", "heel", "forefoot")]
-                theta[s] = segment_angles_2d(*P)[0]
-                mask = np.zeros(T, bool)
-                mask[th["window"]] = True
-                theta[s][~mask] = np.nan
-        A = thesis_sagittal(theta)
-        jc_note = th["jc_source"]
-        if ref_ik is not None and all(ref_ik.has(c) for c in ("pelvis_tilt", *ik_names)):
-            qref = lambda n: np.radians(ref_ik.column(n))  # noqa: E731
-            d, offs, n = compare_sagittal(kin.times, A, ref_ik.times, sagittal_reference(qref))
-            ref = ref_ik.label
-        else:
-            d, offs, n = compare_sagittal(kin.times, A, kin.times, sagittal_reference(kin.coordinate))
-            ref = "gaitopt trajectory IK"
-        vals = {f"{j}_{s}": (d[f"{j.split('_')[0]}_{s}"], "deg") for s in SIDES for j in JOINTS}
-        tab.add("IK", name, "thesis sagittal angles (eq. 3.9-3.11)", vals, reference=ref, frames=n,
-                note=f"hip = thigh inclination vs pelvis_tilt+hip_flexion; ankle offset removed ({', '.join(f'{k} {v:+.1f}°' for k, v in offs.items())}); "
-                     f"landmarks: {jc_note}")
-        series["angles_thesis"] = (kin.times, A)
-        if th["why_not_markers"] is None:
-            # marker-derived joint centres vs the fitted model's
-            centres = model.joint_centers(kin.q)
-            vals = {}
-            for s in SIDES:
-                for lm in ("hip", "knee", "ankle"):
-                    jn = f"{lm}_{s}"
-                    if jn in centres:
-                        vals[f"{lm}_{s} centre"] = (1e3 * C.rms(np.linalg.norm(th["jc"][jn][th["window"]] - centres[jn][th["window"]], axis=1)), "mm")
-            tab.add("IK", name, "thesis joint centres from markers vs fitted model's", vals, reference="gaitopt model joint centres",
-                    frames=th["window"].stop - th["window"].start, note=jc_note)
 
-    # ------------------------------------------------------------------ ID
-    id_series = {}
-    if has_plates:
-        id_series = study_id(case, tab, res, th, thesis_id, mass, log)
-    else:
-        tab.not_run("ID", name, "ID with measured GRF", "the trial has no force plates")
-
-    # ------------------------------------------------------------------ timings
-    tm = res.timings_s
+def timing_rows(case: Case, tab: Table, ctx: SimpleNamespace, setup_ik, grf_series: dict, t_thesis: dict, id_series: dict) -> None:
+    """The timing rows of one trial (gaitopt's stages, the thesis' ID, the setup IK solves)."""
+    name, T = ctx.name, ctx.T
+    tm = ctx.res.timings_s
     if isinstance(case.model, str):
-        tab.add("timing", name, "gaitopt model scaling + calibration", {"wall": (tm.get("model"), "s")}, note=cal)
+        tab.add("timing", name, "gaitopt model scaling + calibration", {"wall": (tm.get("model"), "s")}, note=ctx.cal)
     else:
         tab.add("timing", name, "gaitopt .osim import into Drake", {"wall": (case.files.get("import_s"), "s")})
     tab.add("timing", name, "gaitopt trajectory IK", {"wall": (tm.get("ik"), "s"), "frames/s": (T / tm["ik"], "")}, frames=T)
-    if kin_setup is not None:
+    if setup_ik is not None:
+        kin_tw, t_tw, kin_setup, t_setup = setup_ik["kin_tw"], setup_ik["t_tw"], setup_ik["kin_setup"], setup_ik["t_setup"]
         tab.add("timing", name, "gaitopt trajectory IK (setup weights)", {"wall": (t_tw, "s"), "frames/s": (kin_tw.n_frames / t_tw, "")}, frames=kin_tw.n_frames)
         tab.add("timing", name, "gaitopt per-frame IK (setup)", {"wall": (t_setup, "s"), "frames/s": (kin_setup.n_frames / t_setup, "")}, frames=kin_setup.n_frames,
                 note="includes reading the setup and TRC")
@@ -705,11 +672,65 @@ def study_trial(case: Case, tab: Table, figdir: Path, *, opensim: bool, log) -> 
     for lab, secs, n, extra in id_series.get("timings", []):
         tab.add("timing", name, lab, {"wall": (secs, "s"), "frames/s": (n / secs if secs else None, ""), **extra}, frames=n)
     tab.add("timing", name, "gaitopt pipeline.run total", {"wall": (tm.get("total"), "s")}, frames=T)
-    if s01 and opensim:
-        opensim_timings(case, tab, t_setup, kin_setup.n_frames, id_series.get("drake_opensim_inputs"), case.files.get("import_s", 0.0), log)
 
-    # ------------------------------------------------------------------ figures
-    series.update({"grf": grf_series, "id": id_series, "kin": kin, "kin_setup": kin_setup, "ref_ik": ref_ik, "mass": mass, "bw": bw})
+
+def study_trial(case: Case, tab: Table, figdir: Path, *, opensim: bool, log) -> dict:
+    """All rows of one trial; returns the series for the summary figures."""
+    ctx = run_pipeline(case, log)
+    name, res, model, kin = ctx.name, ctx.res, ctx.model, ctx.kin
+    series = {"name": name}
+
+    # ------------------------------------------------------------------ IK
+    if ctx.s01:
+        from gaitopt.io import read_storage
+
+        ref_ik = opensim_angle_ref(read_storage(case.files["ref_ik"]))
+    else:
+        ref_ik = plugin_gait_angle_ref(ctx.trial)
+    ik_row(tab, ctx, ref_ik, "gaitopt trajectory IK (pipeline.run)", kin,
+           f"{len(kin.marker_names)} markers weight 1; model {ctx.model_desc}" + (f"; {ctx.note_common}" if ctx.note_common else ""))
+    setup_ik = opensim_setup_ik_rows(case, tab, ctx, ref_ik) if ctx.s01 else None
+    # thesis landmarks, on gaitopt's fit
+    th = None
+    try:
+        th = thesis_inputs(model, kin, ctx.trial, res.grf_measured, fit_description="gaitopt trajectory IK")
+    except Exception as e:
+        tab.not_run("IK", name, "thesis closed form (Table 2.1 landmarks)", f"{type(e).__name__}: {e}")
+    if th is not None:
+        if th["why_not_markers"]:
+            tab.not_run("IK", name, "thesis landmarks from markers (Table 2.1)", th["why_not_markers"].split(". Add")[0])
+        series["thesis_jc_source"] = th["jc_source"]
+
+    # ------------------------------------------------------------------ GRF
+    grf_series = {}
+    if not ctx.has_plates:
+        tab.not_run("GRF", name, "all GRF methods", "the trial has no force plates to score against")
+    else:
+        grf_series = study_grf(case, tab, res, th, ctx.bw, log)
+    # thesis ID + angles with measured GRF on gaitopt's fit
+    thesis_id = None
+    t_thesis = {}
+    if th is not None and res.grf_measured is not None:
+        try:
+            thesis_id, t_thesis = run_thesis_id(th, res.grf_measured)
+        except Exception as e:
+            tab.not_run("ID", name, "thesis 2D/3D on gaitopt's fit", f"{type(e).__name__}: {e}")
+    if th is not None:
+        thesis_angle_rows(tab, ctx, th, thesis_id, ref_ik, series)
+
+    # ------------------------------------------------------------------ ID
+    id_series = {}
+    if ctx.has_plates:
+        id_series = study_id(case, tab, res, th, thesis_id, ctx.mass, log)
+    else:
+        tab.not_run("ID", name, "ID with measured GRF", "the trial has no force plates")
+
+    # ------------------------------------------------------------------ timings, figures
+    timing_rows(case, tab, ctx, setup_ik, grf_series, t_thesis, id_series)
+    kin_setup = setup_ik["kin_setup"] if setup_ik else None
+    if ctx.s01 and opensim:
+        opensim_timings(case, tab, setup_ik["t_setup"], kin_setup.n_frames, id_series.get("drake_opensim_inputs"), case.files.get("import_s", 0.0), log)
+    series.update({"grf": grf_series, "id": id_series, "kin": kin, "kin_setup": kin_setup, "ref_ik": ref_ik, "mass": ctx.mass, "bw": ctx.bw})
     figures_trial(series, figdir)
     return series
 
