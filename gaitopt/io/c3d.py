@@ -51,7 +51,7 @@ from gaitopt.io._c3d_check import check_c3d_structure
 from gaitopt.io._files import check_readable
 from gaitopt.io._markers import cloud_extent, detect_lab_axes, unique_names, warn_all_missing
 from gaitopt.io.trial import Event, ForcePlate, Provenance, Subject, Trial
-from gaitopt.signal import resample
+from gaitopt.signal import moving_mean, resample
 
 __all__ = ["read_c3d", "detect_lab_axes"]
 
@@ -96,17 +96,16 @@ def _read_raw(path: Path, *, isolate: bool, timeout_s: float | None) -> dict:
             return _extract(str(path))
         except Exception as e:  # noqa: BLE001 - ezc3d raises bare RuntimeError/OSError/ValueError
             raise _raw_error(path, type(e).__name__, str(e)) from None
-    timeout = timeout_s if timeout_s is not None else 60.0 + 2.0 * size / 1e6
-    mem = int(1.5e9 + 64 * size)
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
-    with tempfile.TemporaryDirectory(prefix="gaitopt_c3d_") as td:
-        out = Path(td) / "raw.pickle"
+    from gaitopt import _c3d_spawn
+
+    timeout = timeout_s if timeout_s is not None else _c3d_spawn.limits(size)[0]
+    # a child the command line started early (gaitopt.cli.start_reading_c3d), else a new one
+    default = Path(_CHILD).resolve() == Path(_c3d_spawn.CHILD).resolve()
+    started = (_c3d_spawn.take(path) if default else None) or _c3d_spawn.spawn(path, script=_CHILD)
+    proc, _, out = started
+    try:
         try:
-            proc = subprocess.run(
-                [sys.executable, str(_CHILD), str(path), str(out), str(mem)],
-                stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                timeout=timeout, env=env,
-            )
+            _, stderr = proc.communicate(timeout=timeout)
         except subprocess.TimeoutExpired:
             raise InputFileError(
                 f"{path}: reading this C3D file took more than {timeout:.0f} s and was stopped; the file is "
@@ -117,11 +116,13 @@ def _read_raw(path: Path, *, isolate: bool, timeout_s: float | None) -> dict:
                 f"{path}: the C3D reader (ezc3d) crashed on this file (signal {-proc.returncode}); the file is "
                 "corrupt or non-standard: re-export it from the capture software"
             )
-        if proc.returncode != 0 or not out.exists():
-            tail = proc.stderr.decode("utf-8", "replace").strip().splitlines()[-1:] or ["no message"]
+        if proc.returncode != 0 or not os.path.exists(out):
+            tail = stderr.decode("utf-8", "replace").strip().splitlines()[-1:] or ["no message"]
             raise InputFileError(f"{path}: the C3D reader failed (exit {proc.returncode}): {tail[0]}")
         with open(out, "rb") as f:
             result = pickle.load(f)  # written by our own child process
+    finally:
+        _c3d_spawn.discard(started)
     if "error" in result:
         raise _raw_error(path, result["error"], result["message"])
     return result["ok"]
@@ -202,14 +203,12 @@ def _unloaded_baseline(v: np.ndarray, rate_hz: float, threshold_n: float):
     -------
     ndarray of bool, shape (Ta,), or None
     """
-    from scipy.ndimage import uniform_filter1d
-
     n = len(v)
     w = max(5, int(round(0.05 * rate_hz)))
     if n < 2 * w or not np.isfinite(v).all():
         return None
-    mu = uniform_filter1d(v, w, mode="nearest")
-    var = uniform_filter1d(v * v, w, mode="nearest") - mu * mu
+    mu = moving_mean(v, w)  # numpy: scipy.ndimage costs about a second to import
+    var = moving_mean(v * v, w) - mu * mu
     sd = np.sqrt(np.maximum(var, 0.0))
     noise = float(np.percentile(sd, 10))
     quiet = sd < 3.0 * noise + 1.0
