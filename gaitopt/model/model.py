@@ -229,6 +229,7 @@ class Model:
         source: str = "",
         metadata: dict | None = None,
         joint_centers: dict | None = None,
+        body_inertias: dict | None = None,
     ):
         from pydrake.multibody.tree import JacobianWrtVariable
 
@@ -243,6 +244,9 @@ class Model:
         self.contacts = {c.side: c for c in contacts}
         self.floating_coordinates = tuple(floating_coordinates)
         self._context = plant.CreateDefaultContext()
+        self._body_inertias = {}
+        for b, (m, com, I_cm) in (body_inertias or {}).items():
+            self._set_body_inertia(b, float(m), np.asarray(com, float).reshape(3), np.asarray(I_cm, float).reshape(3, 3), source or name)
         self.nq_drake = plant.num_positions()
         if plant.num_velocities() != self.nq_drake:
             raise ModelError(f"{source or name}: every Drake joint must be single-DoF (found nq={plant.num_positions()} != nv={plant.num_velocities()})")
@@ -279,7 +283,8 @@ class Model:
         self._world = plant.world_frame()
         self._body_frames = {}
         self._ctor = dict(coordinates=self.coordinates, dependents=self.dependents, markers=self.markers, contacts=tuple(self.contacts.values()),
-                          floating_coordinates=self.floating_coordinates, name=name, source=source, metadata=self.metadata)
+                          floating_coordinates=self.floating_coordinates, name=name, source=source, metadata=self.metadata,
+                          body_inertias=dict(self._body_inertias))
         self._kV = JacobianWrtVariable.kV
         self._zero3 = np.zeros(3)
         if joint_centers is None:
@@ -724,6 +729,65 @@ class Model:
     def coordinate_limits(self) -> dict:
         """``coordinate name -> (lower, upper)`` in rad or m (``±inf`` when unbounded)."""
         return {c.name: (c.lower, c.upper) for c in self.coordinates}
+
+    def _set_body_inertia(self, body, m, com, I_cm, where):
+        from pydrake.multibody.tree import RotationalInertia, SpatialInertia
+
+        try:
+            b = self.plant.GetBodyByName(body)
+        except RuntimeError:
+            raise ModelError(f"{where}: no body {body!r} to set the inertia of") from None
+        if not (np.isfinite(m) and m >= 0 and np.all(np.isfinite(com)) and np.all(np.isfinite(I_cm))):
+            raise ModelError(f"{where}: body {body!r}: mass, centre of mass and inertia must be finite (mass >= 0)")
+        I = RotationalInertia(I_cm[0, 0], I_cm[1, 1], I_cm[2, 2], I_cm[0, 1], I_cm[0, 2], I_cm[1, 2])
+        b.SetSpatialInertiaInBodyFrame(self._context, SpatialInertia.MakeFromCentralInertia(m, com, I))
+        self._body_inertias[body] = (m, com.copy(), I_cm.copy())
+
+    def body_inertia(self, body: str) -> tuple:
+        """Mass properties of one body as this model uses them (its own values, not the file's if changed).
+
+        Parameters
+        ----------
+        body : str
+            Drake body name.
+
+        Returns
+        -------
+        mass : float
+            kg.
+        p_BoBcm_B : ndarray, shape (3,)
+            Centre of mass in the body frame, m.
+        I_BBcm_B : ndarray, shape (3, 3)
+            Rotational inertia about the centre of mass, body frame, kg·m².
+        """
+        b = self.body_frame(body).body()
+        M = b.CalcSpatialInertiaInBodyFrame(self._context)
+        com = np.asarray(M.get_com(), float).copy()
+        I_cm = M.Shift(com).CalcRotationalInertia().CopyToFullMatrix3()
+        return float(M.get_mass()), com, np.asarray(I_cm, float)
+
+    def with_body_inertias(self, changes: dict) -> "Model":
+        """A model sharing this plant with other masses, centres of mass or inertias of some bodies.
+
+        The values live in the new model's own context (the plant and this model are unchanged);
+        every method of the new model (inverse dynamics, centre of mass, momentum) uses them.
+
+        Parameters
+        ----------
+        changes : dict
+            ``body name -> (mass kg, p_BoBcm_B (3,) m, I_BBcm_B (3, 3) kg·m²)``; an entry may give
+            None for any of the three to keep this model's value.
+
+        Returns
+        -------
+        Model
+            ``total_mass`` recomputed.
+        """
+        inertias = dict(self._body_inertias)
+        for body, (m, com, I_cm) in changes.items():
+            m0, c0, I0 = self.body_inertia(body)
+            inertias[body] = (m0 if m is None else float(m), c0 if com is None else np.asarray(com, float), I0 if I_cm is None else np.asarray(I_cm, float))
+        return self._replace(body_inertias=inertias)
 
     def _replace(self, **changes) -> "Model":
         kw = dict(self._ctor)
