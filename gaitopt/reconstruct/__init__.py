@@ -1,0 +1,13 @@
+"""Reconstruction layer: kinematics, contact forces and body parameters solved together.
+
+Sits above :mod:`gaitopt.kinematics`, :mod:`gaitopt.grf` and :mod:`gaitopt.dynamics` (it uses their
+public functions) and below :mod:`gaitopt.pipeline`.
+
+- :func:`reconstruct` -- the dynamically consistent solve (see :mod:`gaitopt.reconstruct.consistent`).
+- :class:`Reconstruction` -- its frozen result.
+"""
+
+from gaitopt.reconstruct.consistent import DEFAULT_COM_PRIOR_SD_M, DEFAULT_MASS_PRIOR_SD, difference_operators, reconstruct
+from gaitopt.reconstruct.types import Reconstruction
+
+__all__ = ["reconstruct", "Reconstruction", "difference_operators", "DEFAULT_MASS_PRIOR_SD", "DEFAULT_COM_PRIOR_SD_M"]

@@ -1,0 +1,714 @@
+"""Dynamically consistent reconstruction: coordinates, sole contact forces and body parameters solved together.
+
+Problem
+-------
+Over all frames ``t = 0..T-1`` of a trial at once, find the coordinates ``q_t`` (T, nq), the force
+``f_tc`` (N, world) at every sole contact point ``c`` of every foot (``Model.contacts``) and a few
+body parameters ``θ`` that minimise
+
+.. math::  \\frac{1}{σ_m^2}\\Big[\\sum_t\\sum_m w_m |p_m(q_t) - y_{tm}|^2
+           + \\sum_i λ_i \\sum_t (Δ^2 q_{t,i})^2\\Big]
+           + \\sum ε |f|^2/BW^2 + ε_r |Δf|^2/BW^2 + \\sum_k θ_k^2/σ_k^2
+
+(the first bracket is exactly the trajectory-IK cost of :func:`gaitopt.kinematics.solve_trajectory`,
+the same marker weights ``w_m`` and the same acceleration weights ``λ_i`` for the same cut-off, so
+without dynamics the solution is plain trajectory IK), subject to
+
+- **the six floating-base (unactuated) rows of the equations of motion at every interior frame**,
+  written as the whole-body Newton-Euler balance about the world origin (equivalent to the six
+  floating rows of ``M(q)q̈ + C(q,q̇) − τ_g(q) = Σ J_cᵀ f`` by virtual work through the pelvis'
+  6×6 Jacobian): ``W_req(q, q̇, q̈; θ) = Σ_c [p_c(q) × f_c ; f_c] + W_plates``, with
+  ``q̇ = D₁q`` and ``q̈ = D₂q`` the central first and second differences of the *same* ``q`` that
+  is written out (the output ``qd``/``qdd`` are those differences, so another tool differentiating
+  ``ik_consistent.mot`` finds the same accelerations up to its own differentiation error);
+- contact forces unilateral and inside a linearised friction cone (4-facet pyramid, ``μ``), and
+  zero at points not in contact (they have no variable);
+- a point in contact is on the floor (its height within ``floor_tolerance_m`` of its rest height,
+  :func:`gaitopt.grf.detect_contacts`) and does not slide (its horizontal displacement between
+  consecutive contact frames within ``slide_speed_mps·Δt`` of the floor's own motion, zero
+  overground, the belt on a treadmill);
+- with measured plates: where a foot stands on a plate, the plate's wrench is the (known) load of
+  that foot and the foot's points get no free force; feet off the plates get free point forces
+  (hybrid trials);
+- coordinate bounds (as trajectory IK) and a per-iteration trust region.
+
+Body parameters ``θ``: the **mass scale** ``s`` of every segment (mass and central inertia; total
+mass ``s·m₀``; prior: the given or plate-derived mass, sd ``mass_prior_sd``, bounded by
+``±mass_bound``) and the **trunk CoM offset** ``δc`` in the trunk (heaviest non-base segment) body
+frame (prior 0, sd ``com_prior_sd``, bounded by ``±com_bound_m``), as RRA and AddBiomechanics report
+theirs.  Their effect on the wrench is exact: ``W_req`` is linear in ``s``, and a CoM shift changes the
+trunk's wrench by that of a point mass ``m_tr`` moving with ``R_WB δc``.
+
+Method, and why
+---------------
+A **sparse sequential QP on OSQP** around the current trajectory.  Each iteration linearises the
+constraints (the floating-base wrench by finite differences in ``q`` and ``q̇`` and exactly in ``q̈``,
+all per frame, so the Jacobian is block-banded in time; the contact wrench ``p × f`` by its exact
+bilinear linearisation; contact-point positions by their Jacobians) and solves one convex QP for the
+step over *all* frames at once.  Every block couples at most three neighbouring frames, so the cost
+of a QP (and of building it) grows linearly with the number of frames.  Drake's
+``MathematicalProgram`` with SNOPT/IPOPT over the same variables would be a dense-Jacobian NLP of
+~10⁴ unknowns with a generic sparsity pattern; OSQP exploits the banded structure, warm-starts,
+needs no licence, and reports primal infeasibility precisely, which the error messages use.
+
+Contact timing is decided with the solve by **iterating detection and solve** (an active-set outer
+loop) rather than relaxing complementarity: a complementarity constraint ``f·gap = 0`` is
+non-convex and would break the convexity of every QP (OSQP could no longer certify a step or an
+infeasibility).  After each QP the sole points are classified again from the new kinematics
+(height and speed, :func:`gaitopt.grf.detect_contacts`) together with the forces: a point that
+carries load stays on the floor; a point the kinematics lift off loses its force variable.  The
+iteration has converged when the contact set no longer changes, the step is below ``tolerance`` and
+the nonlinear equations of motion (re-evaluated exactly, not linearised) hold to ``1e-4·BW``.
+
+Convergence and failure
+-----------------------
+No unconverged result is returned: after ``max_iterations`` QPs without convergence, or when a QP
+is infeasible, :class:`gaitopt.errors.SolveError` says why.  Inputs the data make infeasible are
+named: a loaded plate whose centre of pressure is far from every foot (a plate under no foot), and
+measured loads that the markers cannot follow (plates and markers out of sync: the marker RMS
+would grow by more than ``max_marker_increase_m``).
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+
+import numpy as np
+
+from gaitopt.errors import InputFileError, SolveError
+from gaitopt.frames import STANDARD_GRAVITY
+
+__all__ = ["reconstruct", "difference_operators", "DEFAULT_MASS_PRIOR_SD", "DEFAULT_COM_PRIOR_SD_M"]
+
+#: Prior sd of the whole-body mass scale: a clinical scale plus clothing and shoes (about ±1.5 kg of 75 kg).
+DEFAULT_MASS_PRIOR_SD = 0.02
+#: Prior sd of the trunk CoM offset, m: the spread of trunk CoM locations across regression tables
+#: (de Leva 1996 vs Dempster/Winter differ by about 2 cm for the trunk).
+DEFAULT_COM_PRIOR_SD_M = 0.02
+#: Marker noise scale, m: soft-tissue artefact of skin markers (about 1 cm; Leardini et al. 2005).
+DEFAULT_MARKER_SD_M = 0.01
+OSQP_EPS = 1e-6
+#: Marker information (m²/rad² or m²/m²) below which a coordinate is unobserved: one unit-weight marker 1 cm from the axis.
+UNOBSERVED_INFORMATION = 1e-4
+OSQP_MAX_ITER = 40000
+
+
+def difference_operators(T: int, dt: float):
+    """First and second time-difference operators used for ``q̇ = D₁ q`` and ``q̈ = D₂ q``.
+
+    Central differences at interior frames; second-order one-sided differences at the two ends
+    (for ``q̈`` the end rows repeat the neighbouring interior row).
+
+    Parameters
+    ----------
+    T : int
+        Frames (>= 3).
+    dt : float
+        Sample interval, s.
+
+    Returns
+    -------
+    D1, D2 : scipy.sparse.csr_matrix, shape (T, T)
+        In 1/s and 1/s².
+    """
+    import scipy.sparse as sp
+
+    if T < 3:
+        raise ValueError(f"need at least 3 frames, got {T}")
+    r, c, v = [], [], []
+    for t in range(1, T - 1):
+        r += [t, t]
+        c += [t - 1, t + 1]
+        v += [-0.5 / dt, 0.5 / dt]
+    r += [0, 0, 0, T - 1, T - 1, T - 1]
+    c += [0, 1, 2, T - 1, T - 2, T - 3]
+    v += [-1.5 / dt, 2.0 / dt, -0.5 / dt, 1.5 / dt, -2.0 / dt, 0.5 / dt]
+    D1 = sp.csr_matrix((v, (r, c)), shape=(T, T))
+    r, c, v = [], [], []
+    for t in range(T):
+        k = min(max(t, 1), T - 2)
+        r += [t, t, t]
+        c += [k - 1, k, k + 1]
+        v += [1 / dt**2, -2 / dt**2, 1 / dt**2]
+    D2 = sp.csr_matrix((v, (r, c)), shape=(T, T))
+    return D1, D2
+
+
+def _skew(v):
+    """Cross-product matrices of vectors (..., 3) -> (..., 3, 3): ``skew(a) @ b = a × b``."""
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
+    return S
+
+
+class _Dynamics:
+    """Floating-base wrench ``W_req`` (about the world origin) and its per-frame Jacobians."""
+
+    def __init__(self, nominal, trunk: str):
+        self.nominal = nominal
+        self.trunk = trunk
+        self.m0 = {b: nominal.body_inertia(b) for b in nominal.body_names}
+        self.trunk_com0 = self.m0[trunk][1].copy()
+
+    def model(self, theta):
+        s, dc = 1.0 + theta[0], theta[1:4]
+        ch = {}
+        for b, (m, c, I) in self.m0.items():
+            ch[b] = (s * m, c + (dc if b == self.trunk else 0.0), s * I)
+        return self.nominal.with_body_inertias(ch)
+
+    @staticmethod
+    def floating_map(model, q):
+        """Per frame, ``Jᵀ`` (T, 6, 6) with ``τ_float = Jᵀ W``: the pelvis' spatial-velocity Jacobian at the
+        world origin with respect to the floating coordinates (every body moves rigidly with them)."""
+        from pydrake.multibody.tree import JacobianWrtVariable
+
+        fi = np.array([model.coordinate_index(c) for c in model.floating_coordinates])
+        from gaitopt.grf.wrench import floating_base_body
+
+        body = model.plant.GetBodyByName(floating_base_body(model))
+        frame, Wf = body.body_frame(), model.plant.world_frame()
+        out = np.empty((len(q), 6, 6))
+        for t in range(len(q)):
+            ctx = model.set_coordinates(q[t])
+            X = body.EvalPoseInWorld(ctx)
+            p_BoO_B = X.rotation().matrix().T @ (-X.translation())
+            Jd = model.plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, frame, p_BoO_B, Wf, Wf)
+            out[t] = ((Jd @ model.drake_map_jacobian(q[t]))[:, fi]).T
+        return out
+
+    @staticmethod
+    def wrench(model, times, q, qd, qdd, JT=None):
+        """``W_req`` (T, 6) about the world origin, ``[moment N·m, force N]``, world."""
+        if JT is None:
+            JT = _Dynamics.floating_map(model, q)
+        fi = np.array([model.coordinate_index(c) for c in model.floating_coordinates])
+        tau = model.inverse_dynamics(q, qd, qdd)[:, fi]
+        return np.linalg.solve(JT, tau[:, :, None])[:, :, 0]
+
+    def jacobians(self, model, times, q, qd, qdd, W0):
+        """``∂W/∂q``, ``∂W/∂q̇``, ``∂W/∂q̈``, each (T, 6, nq), by forward differences (exact in q̈)."""
+        nq = q.shape[1]
+        JT = self.floating_map(model, q)
+        out = []
+        for base, scale in ((0, 1e-6), (1, 1e-4), (2, 1.0)):
+            J = np.empty((len(q), 6, nq))
+            for i in range(nq):
+                x = [q, qd, qdd]
+                x[base] = x[base].copy()
+                x[base][:, i] += scale
+                J[:, :, i] = (self.wrench(model, times, *x, JT=None if base == 0 else JT) - W0) / scale
+            out.append(J)
+        return out
+
+    def parameter_jacobian(self, model, theta, q, W, D2):
+        """``∂W/∂θ`` (T, 6, 4): mass scale (exact, W is linear in it) and trunk CoM offset (point-mass shift)."""
+        T = len(q)
+        out = np.zeros((T, 6, 4))
+        out[:, :, 0] = W / (1.0 + theta[0])
+        m_tr, com, _ = model.body_inertia(self.trunk)
+        pts = np.vstack([com, com + np.eye(3)])
+        P = model.points_positions(q, [self.trunk] * 4, pts)  # (T, 4, 3)
+        p_c = P[:, 0]
+        u = P[:, 1:] - p_c[:, None, :]  # (T, 3 axes, 3): R_WB e_j
+        a_c = D2 @ p_c
+        g = np.asarray(model.gravity_W, float)
+        for j in range(3):
+            uj = u[:, j]
+            aj = D2 @ uj
+            out[:, :3, 1 + j] = m_tr * (np.cross(uj, a_c - g) + np.cross(p_c, aj))
+            out[:, 3:, 1 + j] = m_tr * aj
+        return out
+
+
+def _trial_rows(trial_times, times):
+    idx = np.clip(np.searchsorted(trial_times, times), 1, len(trial_times) - 1)
+    idx = np.where(np.abs(trial_times[idx - 1] - times) <= np.abs(trial_times[idx] - times), idx - 1, idx)
+    dt = float(np.median(np.diff(trial_times))) if len(trial_times) > 1 else 1.0
+    if np.max(np.abs(trial_times[idx] - times)) > 0.01 * dt:
+        raise InputFileError("the kinematics' times are not frames of the trial; reconstruct the trial the kinematics were solved on")
+    return idx
+
+
+def reconstruct(
+    model,
+    trial,
+    kinematics,
+    *,
+    measured=None,
+    marker_weights=None,
+    cutoff_hz: float | None = None,
+    mu: float | None = None,
+    estimate_parameters: bool = True,
+    mass_prior_sd: float = DEFAULT_MASS_PRIOR_SD,
+    mass_bound: float = 0.15,
+    com_prior_sd: float = DEFAULT_COM_PRIOR_SD_M,
+    com_bound_m: float = 0.05,
+    marker_sd_m: float = DEFAULT_MARKER_SD_M,
+    floor_tolerance_m: float = 0.005,
+    slide_speed_mps: float = 0.05,
+    max_marker_increase_m: float = 0.02,
+    plate_foot_distance_m: float = 0.15,
+    trust_region: float = 0.1,
+    max_iterations: int = 8,
+    tolerance: float = 1e-3,
+):
+    """Solve coordinates, sole contact forces and body parameters together (see the module docstring).
+
+    Parameters
+    ----------
+    model : gaitopt.model.model.Model
+        With six floating coordinates and sole contact points for each foot.
+    trial : gaitopt.io.trial.Trial
+        The markers (T_trial, M, 3) m, world; plates used only through ``measured``.
+    kinematics : gaitopt.kinematics.types.Kinematics
+        Initial guess on frames of ``trial`` (e.g. ``gaitopt.pipeline.run(...).kinematics``),
+        uniformly sampled, at least 5 frames.
+    measured : gaitopt.grf.types.ContactLoads, optional
+        The trial's plates assigned to the feet (:func:`gaitopt.grf.assign_plates_to_feet`) on the
+        kinematics' frames: where a foot's measured vertical force exceeds 20 N it is that foot's
+        known load.  Default None: every foot in contact gets free point forces.
+    marker_weights : mapping, optional
+        IK marker weights (as for :func:`gaitopt.kinematics.solve_trajectory`).
+    cutoff_hz : float, optional
+        Cut-off of the acceleration penalty (Hz); default the kinematics' own
+        (``kinematics.info["cutoff_hz"]``), else 6 Hz.
+    mu : float, optional
+        Friction coefficient of the pyramid (default :data:`gaitopt.grf.DEFAULT_FRICTION`).
+    estimate_parameters : bool
+        Solve the mass scale and trunk CoM offset (default True); False keeps the model's.
+    mass_prior_sd, mass_bound : float
+        Prior sd and bound of the mass scale's deviation from 1 (fractions).
+    com_prior_sd, com_bound_m : float
+        Prior sd and bound of each trunk CoM offset component, m.
+    marker_sd_m : float
+        Marker error scale of the cost, m (weights the data against the priors and force terms).
+    floor_tolerance_m : float
+        How far a point in contact may be from its rest height, m (shoe sole and heel-pad
+        compression under load are 5–10 mm).
+    slide_speed_mps : float
+        Largest horizontal speed of a point in contact relative to the floor, m/s.
+    max_marker_increase_m : float
+        Largest increase of the mean marker RMS over the input kinematics before the data are
+        declared inconsistent (plates and markers out of sync), m.
+    plate_foot_distance_m : float
+        Largest horizontal distance from a loaded plate's CoP to the nearest sole point, m.
+    trust_region : float
+        Largest change of any coordinate per iteration (rad or m).
+    max_iterations : int
+    tolerance : float
+        Largest coordinate step (rad or m) at convergence.
+
+    Returns
+    -------
+    gaitopt.reconstruct.types.Reconstruction
+
+    Raises
+    ------
+    gaitopt.errors.SolveError
+        An infeasible QP, a failed convergence, a plate under no foot, or plates and markers out of sync.
+    gaitopt.errors.InputFileError
+        Kinematics not on the trial's frames.
+    """
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    from gaitopt.dynamics import inverse_dynamics
+    from gaitopt.grf import DEFAULT_FRICTION, ContactLoads, detect_contacts, estimate_ground_velocity, foot_loads_from_point_forces
+    from gaitopt.grf.trunk import trunk_body
+    from gaitopt.grf.wrench import floating_base_body
+    from gaitopt.kinematics import DEFAULT_CUTOFF_HZ, IKProblem, Kinematics, acceleration_weights, marker_errors
+    from gaitopt.model.model import MarkerSpec
+    from gaitopt.reconstruct.types import Reconstruction
+
+    t_start = time.perf_counter()
+    mu = DEFAULT_FRICTION if mu is None else float(mu)
+    src = trial.provenance.source if getattr(trial, "provenance", None) else "trial"
+    floating_base_body(model)
+    if tuple(kinematics.coordinate_names) != tuple(model.coordinate_names):
+        raise InputFileError(f"{src}: the kinematics' coordinates are not the model's; solve them with this model")
+    times = np.asarray(kinematics.times, float)
+    T, nq = len(times), model.nq
+    if T < 5:
+        raise InputFileError(f"{src}: the consistent reconstruction needs at least 5 frames, got {T}")
+    dt = float((times[-1] - times[0]) / (T - 1))
+    if np.max(np.abs(np.diff(times) - dt)) > 0.1 * dt:
+        raise InputFileError(f"{src}: the consistent reconstruction needs uniformly sampled frames")
+    rows = _trial_rows(np.asarray(trial.times, float), times)
+    prob = IKProblem(model, trial.marker_names, marker_weights=marker_weights)
+    targets, w = prob.targets(np.asarray(trial.p_WM, float)[rows])
+    sides = tuple(model.contacts)
+    specs, slices, n = [], [], 0
+    for s in sides:
+        c = model.contacts[s]
+        specs += [MarkerSpec(f"__contact_{s}_{i}", b, np.asarray(p, float)) for i, (b, p) in enumerate(zip(c.point_bodies, c.p_BC))]
+        slices.append(slice(n, n + len(c.point_bodies)))
+        n += len(c.point_bodies)
+    cprob = IKProblem(model.with_markers(specs), [m.name for m in specs])
+    D1, D2 = difference_operators(T, dt)
+    interior = np.arange(1, T - 1)
+    BW = model.total_mass * STANDARD_GRAVITY
+    free = prob.free.copy()
+    lo, hi = prob.lower, prob.upper
+
+    # Known plate loads per foot and frame.
+    on_plate = np.zeros((T, len(sides)), bool)
+    W_pl = np.zeros((T, 6))
+    if measured is not None:
+        if len(measured.times) != T or np.max(np.abs(np.asarray(measured.times) - times)) > 0.01 * dt:
+            raise InputFileError(f"{src}: the measured loads must be on the kinematics' frames (assign_plates_to_feet(..., times=kinematics.times))")
+        for j, s in enumerate(sides):
+            if s not in measured.sides:
+                continue
+            k = measured.sides.index(s)
+            on = measured.f_W[:, k, 2] > 20.0
+            on_plate[:, j] = on
+            f = measured.f_W[on, k]
+            p = measured.p_WCp[on, k]
+            W_pl[on, 3:] += f
+            W_pl[on, :3] += np.cross(p, f)
+            W_pl[on, 2] += measured.tau_W[on, k]
+        _check_plates_under_feet(model, kinematics.q, measured, plate_foot_distance_m, src)
+
+    trunk = trunk_body(model)
+    dyn = _Dynamics(model, trunk)
+    n_theta = 4 if estimate_parameters else 0
+    theta = np.zeros(4)
+
+    # Acceleration weights: as trajectory IK, from the marker information per coordinate.
+    fc = cutoff_hz or kinematics.info.get("cutoff_hz") or DEFAULT_CUTOFF_HZ
+    q = np.array(kinematics.q, float)
+    _, J0 = prob.fk(q)
+    info_q = np.einsum("tm,tmki,tmki->i", w, J0, J0) / T
+    # A coordinate the markers do not observe (less information than one unit-weight marker 1 cm from
+    # its axis) would be a free lever for the dynamics: hold it at the input trajectory.
+    held = free & (info_q < UNOBSERVED_INFORMATION)
+    free &= ~held
+    lam = np.where(free, acceleration_weights(np.maximum(info_q, 1e-12), dt, min(float(fc), 0.45 / dt)), 0.0)
+    Dd = sp.diags([1.0, -2.0, 1.0], [0, 1, 2], shape=(T - 2, T))
+    P_acc = sp.kron((Dd.T @ Dd).tocsr(), sp.diags(lam)).tocsc()
+
+    # Contact state and floor.
+    def contact_state(qk):
+        kin_k = Kinematics(times=times, coordinate_names=model.coordinate_names, q=qk, qd=np.asarray(D1 @ qk), qdd=np.asarray(D2 @ qk), derivative_method="consistent")
+        return detect_contacts(model, kin_k, plates=trial.forceplates)
+
+    cs = contact_state(q)
+    floor = float(cs.floor_height)
+    pc0, _ = cprob.fk(q)
+    v_g = estimate_ground_velocity([pc0[:, sl] for sl in slices], [np.asarray(D1 @ pc0[:, sl].reshape(T, -1)).reshape(T, -1, 3) for sl in slices])
+    active = np.concatenate([np.asarray(a, bool) for a in cs.point_active], axis=1)  # (T, P)
+    rest = np.concatenate([np.asarray(r, float).reshape(-1) for r in cs.rest_offset])  # (P,)
+    side_of_point = np.concatenate([np.full(sl.stop - sl.start, j) for j, sl in enumerate(slices)])
+    P_n = len(side_of_point)
+    f_pts = np.zeros((T, P_n, 3))  # N
+
+    marker_rms0 = float(np.nanmean(marker_errors(prob, q, targets, w)[1]))
+    history = []
+    converged = False
+    jac = None
+    relin_every = 3
+    released = np.zeros((T, P_n), bool)
+    changed_prev = True
+    n_redetect = 0
+    sm2 = 1.0 / marker_sd_m**2
+    eps_f, eps_r = 1e-3, 1e-1  # force magnitude and rate regularisation (per BW²)
+    for it in range(max_iterations):
+        mdl = dyn.model(theta)
+        qd, qdd = np.asarray(D1 @ q), np.asarray(D2 @ q)
+        W = dyn.wrench(mdl, times, q, qd, qdd)
+        if jac is None or it % relin_every == 0:
+            jac = dyn.jacobians(mdl, times, q, qd, qdd, W)
+        A, B, C = jac
+        Wth = dyn.parameter_jacobian(mdl, theta, q, W, D2)[:, :, :n_theta]
+        pm, Jm = prob.fk(q)
+        pc, Jc = cprob.fk(q)
+        # --- variables: dq (T*nq), f (nf*3, in BW), dtheta (n_theta)
+        use = active & ~on_plate[:, side_of_point] & ~released
+        if it == 0 or changed_prev:
+            facet_set = set()  # (force variable, pyramid facet) held on the facet
+        fidx = -np.ones((T, P_n), int)
+        fidx[use] = np.arange(int(use.sum()))
+        nf = int(use.sum())
+        nx = T * nq
+        off_f = nx
+        off_th = nx + 3 * nf
+        N = off_th + n_theta
+        # --- cost
+        H_m = np.einsum("tm,tmki,tmkj->tij", w, Jm, Jm) * sm2
+        g_m = np.einsum("tm,tmki,tmk->ti", w, Jm, pm - targets) * sm2
+        Hq = sp.block_diag(list(H_m), format="csc") + P_acc * sm2
+        gq = g_m.reshape(-1) + (P_acc @ q.reshape(-1)) * sm2
+        # force regularisation: magnitude + rate between consecutive frames of the same point
+        Hf = eps_f * sp.identity(3 * nf, format="csc")
+        pairs = [(fidx[t - 1, p], fidx[t, p]) for t in range(1, T) for p in np.flatnonzero((fidx[t] >= 0) & (fidx[t - 1] >= 0))]
+        if pairs:
+            a_, b_ = np.array(pairs).T
+            npair = len(pairs)
+            Dr = sp.csr_matrix((np.r_[-np.ones(3 * npair), np.ones(3 * npair)],
+                                (np.r_[np.arange(3 * npair), np.arange(3 * npair)],
+                                 np.r_[(3 * a_[:, None] + np.arange(3)).ravel(), (3 * b_[:, None] + np.arange(3)).ravel()])),
+                               shape=(3 * npair, 3 * nf))
+            Hf = Hf + eps_r * (Dr.T @ Dr)
+        sd = np.array([mass_prior_sd, com_prior_sd, com_prior_sd, com_prior_sd])[:n_theta]
+        Hth = sp.diags(1.0 / sd**2) if n_theta else sp.csc_matrix((0, 0))
+        gth = theta[:n_theta] / sd**2 if n_theta else np.zeros(0)
+        Hmat = sp.block_diag([Hq, Hf, Hth], format="csc")
+        gvec = np.r_[gq, np.zeros(3 * nf), gth]
+        # EOM at interior frames, in units of BW (force) and BW·m (moment).
+        r_, c_, v_ = [], [], []
+        rhs = []
+        row = 0
+        for t in interior:
+            blocks = {t - 1: -B[t] / (2 * dt) + C[t] / dt**2, t: A[t] - 2 * C[t] / dt**2, t + 1: B[t] / (2 * dt) + C[t] / dt**2}
+            for p in np.flatnonzero(active[t]):
+                fk_ = f_pts[t, p]
+                if np.any(fk_):
+                    blocks[t] = blocks[t] + np.vstack([_skew(fk_) @ Jc[t, p], np.zeros((3, nq))])
+            for tt, Bk in blocks.items():
+                ii, jj = np.nonzero(Bk)
+                r_.append(row + ii)
+                c_.append(tt * nq + jj)
+                v_.append(Bk[ii, jj] / BW)
+            for p in np.flatnonzero(fidx[t] >= 0):
+                k = off_f + 3 * fidx[t, p]
+                Mblk = np.vstack([-_skew(pc[t, p]), -np.eye(3)])  # −[p×; I] f, f in BW
+                ii, jj = np.nonzero(Mblk)
+                r_.append(row + ii)
+                c_.append(k + jj)
+                v_.append(Mblk[ii, jj])
+            if n_theta:
+                r_.append(row + np.repeat(np.arange(6), n_theta))
+                c_.append(off_th + np.tile(np.arange(n_theta), 6))
+                v_.append(Wth[t].reshape(-1) / BW)
+            # W + ... − p^k×f − f − W_pl = 0  (bilinear term: + [f^k]× J δq already in the q block)
+            rhs.append((W_pl[t] - W[t]) / BW)
+            row += 6
+        Aeom = sp.csr_matrix((np.concatenate(v_), (np.concatenate(r_), np.concatenate(c_))), shape=(row, N))
+        rhs = np.concatenate(rhs)
+        # contact kinematics: on the floor at rest height and not sliding, as penalties with the
+        # stated tolerances as standard deviations (hard constraints would make a QP infeasible
+        # whenever the rest heights of a foot's points are not those of one rigid flat foot).
+        r_, c_, v_, d_, s_ = [], [], [], [], []
+        row = 0
+        for t in range(T):
+            for p in np.flatnonzero(active[t]):
+                r_.append(np.full(nq, row))
+                c_.append(t * nq + np.arange(nq))
+                v_.append(Jc[t, p, 2])
+                d_.append(floor + rest[p] - pc[t, p, 2])
+                s_.append(floor_tolerance_m)
+                row += 1
+                if t > 0 and active[t - 1, p]:
+                    for k in range(2):
+                        r_.append(np.full(2 * nq, row))
+                        c_.append(np.r_[t * nq + np.arange(nq), (t - 1) * nq + np.arange(nq)])
+                        v_.append(np.r_[Jc[t, p, k], -Jc[t - 1, p, k]])
+                        d_.append(v_g[k] * dt - (pc[t, p, k] - pc[t - 1, p, k]))
+                        s_.append(slide_speed_mps * dt)
+                        row += 1
+        if row:
+            K = sp.csr_matrix((np.concatenate(v_), (np.concatenate(r_), np.concatenate(c_))), shape=(row, N))
+            iw = 1.0 / np.asarray(s_) ** 2
+            Hmat = (Hmat + K.T @ sp.diags(iw) @ K).tocsc()
+            gvec = gvec - K.T @ (iw * np.asarray(d_))
+            contact_cost = float(np.sum(iw * np.asarray(d_) ** 2))
+        else:
+            contact_cost = 0.0
+        # Equality-constrained QP by one sparse KKT factorisation per active set; inequalities
+        # (friction pyramid, coordinate bounds) enter as equalities when violated (primal active set).
+        qf = q.reshape(-1)
+        fixed_q = np.flatnonzero(~np.tile(free, T))
+        lo_all, hi_all = np.tile(lo, T), np.tile(hi, T)
+        fr = np.array([[1, 0, -mu], [-1, 0, -mu], [0, 1, -mu], [0, -1, -mu]], float)
+        x, status, n_as = None, "solved", 0
+        bound_set = {}
+        while True:
+            Ar, br = [Aeom], [rhs]
+            if len(fixed_q):
+                Ar.append(sp.csr_matrix((np.ones(len(fixed_q)), (np.arange(len(fixed_q)), fixed_q)), shape=(len(fixed_q), N)))
+                br.append(np.zeros(len(fixed_q)))
+            if bound_set:
+                ks = np.array(sorted(bound_set))
+                Ar.append(sp.csr_matrix((np.ones(len(ks)), (np.arange(len(ks)), ks)), shape=(len(ks), N)))
+                br.append(np.array([bound_set[k] for k in ks]))
+            fkeys = [(v, k) for v, k in facet_set if v < nf]
+            if fkeys:
+                rr = np.repeat(np.arange(len(fkeys)), 3)
+                cc = np.concatenate([off_f + 3 * v + np.arange(3) for v, _ in fkeys])
+                vv = np.concatenate([fr[k] for _, k in fkeys])
+                Ar.append(sp.csr_matrix((vv, (rr, cc)), shape=(len(fkeys), N)))
+                br.append(np.zeros(len(fkeys)))
+            Aeq = sp.vstack(Ar, format="csc")
+            beq = np.concatenate(br)
+            m_eq = Aeq.shape[0]
+            KKT = sp.bmat([[Hmat, Aeq.T], [Aeq, -1e-12 * sp.identity(m_eq)]], format="csc")
+            try:
+                sol = spla.splu(KKT, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True}).solve(np.r_[-gvec, beq])
+            except RuntimeError:
+                raise SolveError(f"{src}: the consistent reconstruction's equations are singular at iteration {it + 1}: "
+                                 + _infeasibility_hint(measured)) from None
+            x = sol[:N]
+            if not np.all(np.isfinite(x)) or np.linalg.norm(Aeq @ x - beq, np.inf) > 1e-6 * max(1.0, np.linalg.norm(beq, np.inf)):
+                raise SolveError(f"{src}: the consistent reconstruction's QP has no solution at iteration {it + 1}: " + _infeasibility_hint(measured))
+            n_as += 1
+            added = False
+            if nf:
+                F3 = x[off_f:off_th].reshape(nf, 3)
+                viol = F3 @ fr.T  # (nf, 4): > 0 outside the pyramid
+                for v, k in zip(*np.nonzero(viol > 1e-9)):
+                    if (v, k) not in facet_set:
+                        facet_set.add((int(v), int(k)))
+                        added = True
+            qn = qf + x[:nx]
+            for k in np.flatnonzero((qn < lo_all - 1e-9) | (qn > hi_all + 1e-9)):
+                if k not in bound_set:
+                    bound_set[int(k)] = float(np.clip(qn[k], lo_all[k], hi_all[k]) - qf[k])
+                    added = True
+            if not added or n_as >= 30:
+                break
+        if n_as >= 30:
+            status = "active set not settled"
+            raise SolveError(f"{src}: the consistent reconstruction's contact/friction active set did not settle at iteration {it + 1}")
+        # pulling points leave contact (complementarity: no adhesion)
+        if nf:
+            F3 = x[off_f:off_th].reshape(nf, 3)
+            pull = np.zeros((T, P_n), bool)
+            pull[use] = F3[:, 2] < -1e-9
+            released |= pull
+        # Trust region: damp a step that would leave the linearisation's range.
+        smax = float(np.max(np.abs(x[:nx]))) if nx else 0.0
+        alpha = min(1.0, trust_region / smax) if smax > 0 else 1.0
+        x = x * alpha
+        dq = x[:nx].reshape(T, nq)
+        dq = x[:nx].reshape(T, nq)
+        f_new = np.zeros((T, P_n, 3))
+        f_new[use] = x[off_f:off_th].reshape(nf, 3) * BW / alpha  # forces are not damped (they enter linearly)
+        f_new[released] = 0.0
+        q = q + dq
+        f_pts = f_new
+        if n_theta:
+            theta[:n_theta] += x[off_th:]
+        step = float(np.max(np.abs(dq)))
+        # nonlinear residual at the new point
+        mdl = dyn.model(theta)
+        eom = _eom_residual(dyn, mdl, times, q, D1, D2, cprob, f_pts, W_pl)[interior]
+        rf = float(np.sqrt(np.mean(np.sum(eom[:, 3:] ** 2, axis=1)))) / BW
+        rm = float(np.sqrt(np.mean(np.sum(eom[:, :3] ** 2, axis=1)))) / BW
+        # contact re-detection: kinematics plus load
+        changed = False
+        if n_redetect < 3:
+            cs_new = contact_state(q)
+            act_new = np.concatenate([np.asarray(a, bool) for a in cs_new.point_active], axis=1)
+            act_new |= np.linalg.norm(f_pts, axis=2) > 1e-3 * BW
+            act_new &= ~released
+            changed = bool(np.any(act_new != active))
+            if changed:
+                n_redetect += 1
+                active = act_new
+        changed_prev = changed
+        history.append({"iteration": it + 1, "step": step, "eom_force_rms_bw": rf, "eom_moment_rms_bw_m": rm, "contact_changed": changed,
+                        "contact_misfit": contact_cost, "qp_status": status, "active_set_solves": n_as, "step_scale": alpha})
+        if step < tolerance and rf < 1e-4 and rm < 1e-4 and not changed:
+            converged = True
+            break
+    if not converged:
+        last = history[-1]
+        raise SolveError(f"{src}: the consistent reconstruction did not converge in {max_iterations} iterations (last step "
+                         f"{last['step']:.2e}, equations of motion off by {last['eom_force_rms_bw']:.2e} BW); the result is not usable")
+    # ---------------------------------------------------------------- results
+    model_c = dyn.model(theta)
+    qd, qdd = np.asarray(D1 @ q), np.asarray(D2 @ q)
+    err, rms, mx, _ = marker_errors(prob, q, targets, w)
+    marker_rms1 = float(np.nanmean(rms))
+    if marker_rms1 > marker_rms0 + max_marker_increase_m:
+        raise SolveError(f"{src}: the measured loads and the markers disagree: following the plates raises the marker RMS from "
+                         f"{1000 * marker_rms0:.1f} to {1000 * marker_rms1:.1f} mm; check that plates and markers are synchronised "
+                         "(the same time origin and rate) and that the subject mass is right")
+    kin_c = Kinematics(times=times, coordinate_names=model.coordinate_names, q=q, qd=qd, qdd=qdd,
+                       derivative_method="consistent reconstruction (central differences of the written q)",
+                       marker_names=prob.marker_names, marker_error=err, marker_rms=rms, marker_max=mx, model_name=model.name,
+                       info={"cutoff_hz": float(fc), "solver": "consistent"})
+    pc, _ = cprob.fk(q)
+    F = np.zeros((T, len(sides), 3))
+    Pc = np.full((T, len(sides), 3), np.nan)
+    tau = np.zeros((T, len(sides)))
+    for j, sl in enumerate(slices):
+        Fj, pj, tj = foot_loads_from_point_forces(f_pts[:, sl], pc[:, sl], floor)
+        F[:, j], Pc[:, j], tau[:, j] = Fj, pj, tj
+        if measured is not None and sides[j] in measured.sides:
+            k = measured.sides.index(sides[j])
+            on = on_plate[:, j]
+            F[on, j], Pc[on, j], tau[on, j] = measured.f_W[on, k], measured.p_WCp[on, k], measured.tau_W[on, k]
+    in_contact = F[:, :, 2] > 1.0
+    loads = ContactLoads(times=times, sides=sides, bodies=tuple(model.contacts[s].body for s in sides), f_W=F, p_WCp=Pc, tau_W=tau,
+                         in_contact=in_contact, source="consistent", info={"floor_height_m": floor, "on_plate": on_plate})
+    jl = inverse_dynamics(model_c, kin_c, loads, loads_source="consistent")
+    wall = time.perf_counter() - t_start
+    d = q - np.asarray(kinematics.q, float)
+    rot = np.array([u == "rad" for u in model.coordinate_units])
+    d_rms = np.sqrt(np.mean(d**2, axis=0))
+    coord_change = {n: float(np.rad2deg(v) if r else v) for n, v, r in zip(model.coordinate_names, d_rms, rot)}
+    m_nom = model.total_mass
+    params = {
+        "mass_scale": float(1.0 + theta[0]),
+        "total_mass_kg": {"before": float(m_nom), "after": float(model_c.total_mass)},
+        "trunk_body": trunk,
+        "trunk_com_offset_m": [float(v) for v in theta[1:4]],
+        "trunk_com_before_m": [float(v) for v in dyn.trunk_com0],
+        "estimated": bool(estimate_parameters),
+        "priors": {"mass_scale_sd": mass_prior_sd, "mass_scale_bound": mass_bound, "trunk_com_sd_m": com_prior_sd, "trunk_com_bound_m": com_bound_m},
+    }
+    info = {
+        "converged": True,
+        "iterations": len(history),
+        "history": history,
+        "solve_time_s": wall,
+        "eom_frames": "interior frames (the first and last frame have one-sided accelerations and are not constrained)",
+        "marker_rms_m": {"before": marker_rms0, "after": marker_rms1},
+        "coordinate_rms_change": coord_change,
+        "coordinate_rms_change_units": {n: ("deg" if r else "m") for n, r in zip(model.coordinate_names, rot)},
+        "max_rotation_rms_change_deg": float(np.rad2deg(np.max(d_rms[rot]))) if rot.any() else 0.0,
+        "ground_velocity_mps": [float(v) for v in v_g[:2]],
+        "floor_height_m": floor,
+        "options": {"mu": mu, "cutoff_hz": float(fc), "marker_sd_m": marker_sd_m, "floor_tolerance_m": floor_tolerance_m,
+                    "slide_speed_mps": slide_speed_mps, "measured_loads": measured is not None},
+        "n_frames": T,
+        "held_coordinates": [n for n, h in zip(model.coordinate_names, held) if h],
+        "n_point_force_variables": int(nf),
+    }
+    return Reconstruction(model=model_c, kinematics=kin_c, loads=loads, joint_loads=jl,
+                          point_forces=tuple(f_pts[:, sl] for sl in slices), point_active=tuple(active[:, sl] for sl in slices),
+                          parameters=params, info=info)
+
+
+def _eom_residual(dyn, model, times, q, D1, D2, cprob, f_pts, W_pl):
+    """``W_req − W_contact − W_plates`` (T, 6), N·m and N, about the world origin."""
+    W = dyn.wrench(model, times, q, np.asarray(D1 @ q), np.asarray(D2 @ q))
+    pc, _ = cprob.fk(q)
+    Wc = np.zeros_like(W)
+    Wc[:, 3:] = f_pts.sum(axis=1)
+    Wc[:, :3] = np.cross(pc, f_pts).sum(axis=1)
+    return W - Wc - W_pl
+
+
+def _check_plates_under_feet(model, q, measured, max_distance, src):
+    for a in measured.info.get("assignment", []) or []:
+        d = a.get("distance_m")
+        side = a.get("side")
+        if isinstance(d, dict):
+            d = d.get(side)
+        if d is not None and np.isfinite(d) and d > max_distance:
+            raise SolveError(f"{src}: plate {a.get('plate')} is loaded from {a.get('t0', float('nan')):.3f} to {a.get('t1', float('nan')):.3f} s "
+                             f"but no foot is near it (nearest sole point {d:.2f} m from its centre of pressure); check the plate "
+                             "calibration and the plate/marker synchronisation, or run without --grf measured")
+
+
+def _infeasibility_hint(measured) -> str:
+    if measured is not None:
+        return ("the measured loads cannot be balanced by the motion with the contacts the kinematics allow; check the plate/marker "
+                "synchronisation and that every loaded plate is under a foot")
+    return "the motion needs ground forces outside the friction cones of the feet in contact; check the contact detection and the markers"
