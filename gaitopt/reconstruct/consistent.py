@@ -7,12 +7,14 @@ Over all frames ``t = 0..T-1`` of a trial at once, find the coordinates ``q_t`` 
 body parameters ``θ`` that minimise
 
 .. math::  \\frac{1}{σ_m^2}\\Big[\\sum_t\\sum_m w_m |p_m(q_t) - y_{tm}|^2
-           + \\sum_i λ_i \\sum_t (Δ^2 q_{t,i})^2\\Big]
+           + \\sum_i λ_i \\sum_t (Δ^2 (q - q^{in})_{t,i})^2\\Big]
            + \\sum ε |f|^2/BW^2 + ε_r |Δf|^2/BW^2 + \\sum_k θ_k^2/σ_k^2
 
-(the first bracket is exactly the trajectory-IK cost of :func:`gaitopt.kinematics.solve_trajectory`,
-the same marker weights ``w_m`` and the same acceleration weights ``λ_i`` for the same cut-off, so
-without dynamics the solution is plain trajectory IK), subject to
+(the marker term and the acceleration weights ``λ_i`` are those of trajectory IK,
+:func:`gaitopt.kinematics.solve_trajectory`, for the same cut-off; the acceleration penalty acts on
+the *correction* to the input kinematics ``q^in``, which already carry IK's smoothing: the output is
+the input plus a correction as smooth as IK's own solution, and exact input kinematics are not
+biased by the smoothing), subject to
 
 - **the six floating-base (unactuated) rows of the equations of motion at every interior frame**,
   written as the whole-body Newton-Euler balance about the world origin (equivalent to the six
@@ -381,6 +383,7 @@ def reconstruct(
     # Acceleration weights: as trajectory IK, from the marker information per coordinate.
     fc = cutoff_hz or kinematics.info.get("cutoff_hz") or DEFAULT_CUTOFF_HZ
     q = np.array(kinematics.q, float)
+    q_in = q.copy()
     _, J0 = prob.fk(q)
     info_q = np.einsum("tm,tmki,tmki->i", w, J0, J0) / T
     # A coordinate the markers do not observe (less information than one unit-weight marker 1 cm from
@@ -441,7 +444,7 @@ def reconstruct(
         H_m = np.einsum("tm,tmki,tmkj->tij", w, Jm, Jm) * sm2
         g_m = np.einsum("tm,tmki,tmk->ti", w, Jm, pm - targets) * sm2
         Hq = sp.block_diag(list(H_m), format="csc") + P_acc * sm2
-        gq = g_m.reshape(-1) + (P_acc @ q.reshape(-1)) * sm2
+        gq = g_m.reshape(-1) + (P_acc @ (q - q_in).reshape(-1)) * sm2
         # force regularisation: magnitude + rate between consecutive frames of the same point
         Hf = eps_f * sp.identity(3 * nf, format="csc")
         pairs = [(fidx[t - 1, p], fidx[t, p]) for t in range(1, T) for p in np.flatnonzero((fidx[t] >= 0) & (fidx[t - 1] >= 0))]
@@ -618,7 +621,8 @@ def reconstruct(
     if not converged:
         last = history[-1]
         raise SolveError(f"{src}: the consistent reconstruction did not converge in {max_iterations} iterations (last step "
-                         f"{last['step']:.2e}, equations of motion off by {last['eom_force_rms_bw']:.2e} BW); the result is not usable")
+                         f"{last['step']:.2e}, equations of motion off by {last['eom_force_rms_bw']:.2e} BW); the result is not usable: "
+                         + _infeasibility_hint(measured))
     # ---------------------------------------------------------------- results
     model_c = dyn.model(theta)
     qd, qdd = np.asarray(D1 @ q), np.asarray(D2 @ q)
