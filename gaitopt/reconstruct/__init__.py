@@ -8,6 +8,8 @@ public functions) and below :mod:`gaitopt.pipeline`.
 """
 
 from gaitopt.reconstruct.consistent import DEFAULT_COM_PRIOR_SD_M, DEFAULT_MASS_PRIOR_SD, difference_operators, reconstruct
+from gaitopt.reconstruct.io import consistent_summary, residual_stats, write_consistent
 from gaitopt.reconstruct.types import Reconstruction
 
-__all__ = ["reconstruct", "Reconstruction", "difference_operators", "DEFAULT_MASS_PRIOR_SD", "DEFAULT_COM_PRIOR_SD_M"]
+__all__ = ["reconstruct", "Reconstruction", "difference_operators", "write_consistent", "consistent_summary", "residual_stats",
+           "DEFAULT_MASS_PRIOR_SD", "DEFAULT_COM_PRIOR_SD_M"]

@@ -93,6 +93,8 @@ DEFAULT_MARKER_SD_M = 0.01
 OSQP_EPS = 1e-6
 #: Marker information (m²/rad² or m²/m²) below which a coordinate is unobserved: one unit-weight marker 1 cm from the axis.
 UNOBSERVED_INFORMATION = 1e-4
+#: Coordinate step (rad or m) above which the dynamics are linearised again.
+RELINEARISE_STEP = 0.02
 OSQP_MAX_ITER = 40000
 
 
@@ -255,8 +257,9 @@ def reconstruct(
     max_marker_increase_m: float = 0.02,
     plate_foot_distance_m: float = 0.15,
     trust_region: float = 0.1,
-    max_iterations: int = 8,
+    max_iterations: int = 20,
     tolerance: float = 1e-3,
+    eom_sd_bw: float = 1e-3,
 ):
     """Solve coordinates, sole contact forces and body parameters together (see the module docstring).
 
@@ -301,6 +304,11 @@ def reconstruct(
     trust_region : float
         Largest change of any coordinate per iteration (rad or m).
     max_iterations : int
+    eom_sd_bw : float
+        Standard deviation, in body weights (and body weight × 1 m for moments), of the residual the
+        equations of motion may keep (default 0.1 % BW, below force-plate accuracy): the floating-base
+        rows are enforced as a stiff penalty, so that data no motion can balance exactly (an end
+        frame, a plate artefact) leave a small reported residual instead of an infeasible QP.
     tolerance : float
         Largest coordinate step (rad or m) at convergence.
 
@@ -423,7 +431,9 @@ def reconstruct(
         mdl = dyn.model(theta)
         qd, qdd = np.asarray(D1 @ q), np.asarray(D2 @ q)
         W = dyn.wrench(mdl, times, q, qd, qdd)
-        if jac is None or it % relin_every == 0:
+        # Fresh Jacobians while the steps are large; then they are kept (the residual is always
+        # evaluated exactly, so the iteration still converges to a point satisfying the equations).
+        if jac is None or (history and history[-1]["step"] > RELINEARISE_STEP):
             jac = dyn.jacobians(mdl, times, q, qd, qdd, W)
         A, B, C = jac
         Wth = dyn.parameter_jacobian(mdl, theta, q, W, D2)[:, :, :n_theta]
@@ -439,7 +449,9 @@ def reconstruct(
         nx = T * nq
         off_f = nx
         off_th = nx + 3 * nf
-        N = off_th + n_theta
+        off_r = off_th + n_theta
+        n_r = 6 * len(interior)
+        N = off_r + n_r
         # --- cost
         H_m = np.einsum("tm,tmki,tmkj->tij", w, Jm, Jm) * sm2
         g_m = np.einsum("tm,tmki,tmk->ti", w, Jm, pm - targets) * sm2
@@ -459,8 +471,9 @@ def reconstruct(
         sd = np.array([mass_prior_sd, com_prior_sd, com_prior_sd, com_prior_sd])[:n_theta]
         Hth = sp.diags(1.0 / sd**2) if n_theta else sp.csc_matrix((0, 0))
         gth = theta[:n_theta] / sd**2 if n_theta else np.zeros(0)
-        Hmat = sp.block_diag([Hq, Hf, Hth], format="csc")
-        gvec = np.r_[gq, np.zeros(3 * nf), gth]
+        Hr = sp.identity(n_r) / eom_sd_bw**2
+        Hmat = sp.block_diag([Hq, Hf, Hth, Hr], format="csc")
+        gvec = np.r_[gq, np.zeros(3 * nf), gth, np.zeros(n_r)]
         # EOM at interior frames, in units of BW (force) and BW·m (moment).
         r_, c_, v_ = [], [], []
         rhs = []
@@ -490,6 +503,9 @@ def reconstruct(
             # W + ... − p^k×f − f − W_pl = 0  (bilinear term: + [f^k]× J δq already in the q block)
             rhs.append((W_pl[t] - W[t]) / BW)
             row += 6
+        r_.append(np.arange(row))
+        c_.append(off_r + np.arange(row))
+        v_.append(np.ones(row))  # the residual the solve leaves, r (in BW), penalised with sd eom_sd_bw
         Aeom = sp.csr_matrix((np.concatenate(v_), (np.concatenate(r_), np.concatenate(c_))), shape=(row, N))
         rhs = np.concatenate(rhs)
         # contact kinematics: on the floor at rest height and not sliding, as penalties with the
@@ -529,6 +545,7 @@ def reconstruct(
         fr = np.array([[1, 0, -mu], [-1, 0, -mu], [0, 1, -mu], [0, -1, -mu]], float)
         x, status, n_as = None, "solved", 0
         bound_set = {}
+        th_bound = np.array([mass_bound, com_bound_m, com_bound_m, com_bound_m])[:n_theta]
         while True:
             Ar, br = [Aeom], [rhs]
             if len(fixed_q):
@@ -571,6 +588,12 @@ def reconstruct(
                 if k not in bound_set:
                     bound_set[int(k)] = float(np.clip(qn[k], lo_all[k], hi_all[k]) - qf[k])
                     added = True
+            if n_theta:  # parameter bounds, same treatment
+                tn = theta[:n_theta] + x[off_th:off_r]
+                for j in np.flatnonzero(np.abs(tn) > th_bound + 1e-12):
+                    if off_th + j not in bound_set:
+                        bound_set[int(off_th + j)] = float(np.clip(tn[j], -th_bound[j], th_bound[j]) - theta[j])
+                        added = True
             if not added or n_as >= 30:
                 break
         if n_as >= 30:
@@ -594,7 +617,7 @@ def reconstruct(
         q = q + dq
         f_pts = f_new
         if n_theta:
-            theta[:n_theta] += x[off_th:]
+            theta[:n_theta] += x[off_th:off_r]
         step = float(np.max(np.abs(dq)))
         # nonlinear residual at the new point
         mdl = dyn.model(theta)
@@ -613,13 +636,16 @@ def reconstruct(
                 n_redetect += 1
                 active = act_new
         changed_prev = changed
-        history.append({"iteration": it + 1, "step": step, "eom_force_rms_bw": rf, "eom_moment_rms_bw_m": rm, "contact_changed": changed,
+        t_max, c_max = np.unravel_index(int(np.argmax(np.abs(dq))), dq.shape)
+        history.append({"iteration": it + 1, "step": step, "step_coordinate": model.coordinate_names[c_max], "step_time_s": float(times[t_max]), "eom_force_rms_bw": rf, "eom_moment_rms_bw_m": rm, "contact_changed": changed,
                         "contact_misfit": contact_cost, "qp_status": status, "active_set_solves": n_as, "step_scale": alpha})
-        if step < tolerance and rf < 1e-4 and rm < 1e-4 and not changed:
+        if step < tolerance and not changed:
             converged = True
             break
     if not converged:
         last = history[-1]
+        warnings.warn("consistent reconstruction history: " + "; ".join(f"{h['iteration']}: step {h['step']:.3g} ({h['step_coordinate']} at "
+                      f"{h['step_time_s']:.3f} s), EOM {h['eom_force_rms_bw']:.2e} BW" for h in history), stacklevel=2)
         raise SolveError(f"{src}: the consistent reconstruction did not converge in {max_iterations} iterations (last step "
                          f"{last['step']:.2e}, equations of motion off by {last['eom_force_rms_bw']:.2e} BW); the result is not usable: "
                          + _infeasibility_hint(measured))
