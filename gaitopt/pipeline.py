@@ -67,6 +67,7 @@ class Results:
     timings_s: dict = field(default_factory=dict)
     stages_run: tuple = ()
     summary: dict = field(default_factory=dict)
+    consistent: object = None  # gaitopt.reconstruct.Reconstruction (run(..., consistent=True))
 
     def write(self, out_dir, *, plots: bool = True, report: bool = True, replay: bool = True, extra: dict | None = None) -> Path:
         """Write every output file into ``out_dir`` (see :func:`write_results`)."""
@@ -227,6 +228,7 @@ def run(
     calibrate: bool = True,
     progress: bool = True,
     on_stage: Callable[[str], None] | None = None,
+    consistent: bool = False,
 ) -> Results:
     """Run the whole chain on one trial.
 
@@ -263,6 +265,10 @@ def run(
         Show progress bars.
     on_stage : callable, optional
         Called with each stage's name as it starts (for CLIs).
+    consistent : bool
+        Also run the dynamically consistent reconstruction (:func:`gaitopt.reconstruct.reconstruct`)
+        from the IK and, with ``grf="measured"|"both"``, the measured plates; written as
+        ``ik_consistent.mot``, ``grf_consistent.mot``/``.xml``, ``id_consistent.sto`` and summary key ``consistent``.
 
     Returns
     -------
@@ -351,6 +357,18 @@ def run(
     if meas is not None:
         id_meas = inverse_dynamics(mdl, kin, meas, loads_source="measured")
     timings["id"] = time.perf_counter() - t0
+
+    # ---- dynamically consistent reconstruction (gaitopt.reconstruct), optional
+    recon = consistent_block = None
+    if consistent:
+        from gaitopt.reconstruct import consistent_summary, reconstruct
+
+        t0 = stage("consistent")
+        recon = reconstruct(mdl, trial, kin, measured=meas, marker_weights=marker_weights)
+        full = _fully_measured(est, meas) if meas is not None else None
+        consistent_block = consistent_summary(recon, before=id_meas if meas is not None else id_est, frames=full)
+        consistent_block["loads"] = "measured plates (free point forces off the plates)" if meas is not None else "estimated (free point forces)"
+        timings["consistent"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
 
     bw = mdl.total_mass * STANDARD_GRAVITY
@@ -368,8 +386,10 @@ def run(
         "timings_s": timings,
         "stages_run": list(stages),
     }
+    if consistent_block is not None:
+        summary["consistent"] = consistent_block
     return Results(trial=trial, model=mdl, calibration=calibration, kinematics=kin, grf_estimated=est, grf_measured=meas, id_estimated=id_est,
-                   id_measured=id_meas, timings_s=timings, stages_run=tuple(stages), summary=summary)
+                   id_measured=id_meas, timings_s=timings, stages_run=tuple(stages), summary=summary, consistent=recon)
 
 
 def _residual_summary(est, meas, id_est, id_meas, supported=None) -> dict:
@@ -483,6 +503,10 @@ def write_results(results: Results, out_dir, *, plots: bool = True, report: bool
             write_id_storage(tmp / "id_estimated_grf.sto", r.id_estimated, units)
         if r.id_measured is not None:
             write_id_storage(tmp / "id_measured_grf.sto", r.id_measured, units)
+        if r.consistent is not None:
+            from gaitopt.reconstruct import write_consistent
+
+            write_consistent(r.consistent, tmp)
         summary = dict(r.summary)
         if extra:
             summary.update(extra)

@@ -38,6 +38,9 @@ def register(subparsers) -> None:
     p.add_argument("--out", default=None, help="output folder (default: ./<trial stem>_gaitopt in the current folder; data folders are often read-only)")
     p.add_argument("--no-replay", action="store_true", help="skip replay.html")
     p.add_argument("--quiet", action="store_true", help="no progress bars or stage messages")
+    p.add_argument("--consistent", action="store_true",
+                   help="also solve kinematics, contact forces and body parameters together (dynamically consistent; "
+                        "ik_consistent.mot, grf_consistent.mot/.xml, id_consistent.sto)")
     p.set_defaults(func=_run)
 
     d = subparsers.add_parser("demo", help="run the whole pipeline on the embedded synthetic walking trial and score it against the truth",
@@ -106,6 +109,12 @@ def _print_summary(s: dict) -> None:
                 print(f"GRF {side.upper()} foot (estimated vs plates, stance):  " + "   ".join(parts))
     for k, v in s.get("residuals", {}).items():
         print(f"residuals ({k} GRF): force RMS {v['force_rms_n']:.1f} N (peak {v['force_peak_n']:.1f}), moment RMS {v['moment_rms_nm']:.1f} N·m (peak {v['moment_peak_nm']:.1f})")
+    c = s.get("consistent")
+    if c:
+        a, b = c["residuals"]["after"], c["residuals"].get("before") or {}
+        print(f"consistent: residual force RMS {b.get('force_rms_n', float('nan')):.1f} -> {a['force_rms_n']:.1f} N, moment RMS "
+              f"{b.get('moment_rms_nm', float('nan')):.1f} -> {a['moment_rms_nm']:.1f} N·m; marker RMS {1000 * c['marker_rms_m']['before']:.1f} -> "
+              f"{1000 * c['marker_rms_m']['after']:.1f} mm; mass {c['parameters']['total_mass_kg']['after']:.1f} kg; {c['solve_time_s']:.1f} s")
     t = s.get("timings_s", {})
     print("timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in t.items()))
 
@@ -141,7 +150,8 @@ def _run(args) -> int:
     if grf == "both" and not trial.forceplates:
         grf = "estimated"
     res = run(trial, model=args.model, static=static, grf=grf, markerset=args.markerset, cutoff_hz=None if args.cutoff == "none" else args.cutoff, marker_weights=weights, height_m=args.height, mass_kg=args.mass,
-              calibrate=not args.no_calibrate, progress=not args.quiet, on_stage=_stage_printer(args.quiet))
+              calibrate=not args.no_calibrate, progress=not args.quiet, on_stage=_stage_printer(args.quiet),
+              consistent=args.consistent)
     res.write(out, replay=not args.no_replay)
     _print_summary(res.summary)
     print(f"wrote {out}/ (report.html, summary.json, ...)")
