@@ -1,0 +1,221 @@
+"""Dynamically consistent reconstruction vs plain IK + ID vs OpenSim RRA, on the shared trials with plates.
+
+Usage::
+
+    python studies/consistency_study.py --out DIR [--trials subject01_walk1 run] [--no-opensim] [--no-rra]
+
+Method
+------
+Trials: OpenSim's ``gait2392_subject01/subject01_walk1`` (TRC, two plates, the scaled ``subject01_simbody.osim``
+and its IK task weights) and the Rajagopal running trial (``rajagopal_running``: ``ExpData/motion_capture_run.trc``,
+``grf_run.mot``, ``Scale/subject_scaled_run.osim``, IK weights of ``IK/ik_setup_run.xml``) on the window of its RRA setup
+(0.833–1.546 s).  For each trial:
+
+1. gaitopt's pipeline (trajectory IK at 6 Hz, measured plates assigned to the feet, Drake ID) gives the plain
+   residuals;
+2. :func:`gaitopt.reconstruct.reconstruct` from that IK with the measured plates, twice: with the body parameters
+   estimated (the result a user gets) and with them fixed (``estimate_parameters=False``, so that the unchanged
+   ``.osim`` is the model OpenSim can check);
+3. **independent check**: OpenSim 4.6's ID tool (``$GAITOPT_OPENSIM_PYTHON``, no low-pass filter) on
+   ``ik_consistent.mot`` of the fixed-parameter solve with ``grf_consistent.xml`` and the original ``.osim``: its
+   pelvis residuals (the six ``pelvis_*`` columns) are compared with those gaitopt reports for the same file;
+4. OpenSim RRA (pass 1 of the shipped setup, running trial only) on a writable copy of ``RRA/run`` with OpenSim's own
+   IK output (``reference_opensim46/ik_run.mot``) as desired kinematics, timed in the same run.
+
+Residuals are pelvis residual force / moment magnitudes over the interior frames where every foot in contact stands
+on a plate.  Targets of issue #14: force RMS <= 1 %BW, peak <= 5 % of the peak external force, moment RMS <= 1 % of
+(1 m x peak external force); marker RMS <= plain IK + 5 mm; joint angles within 5 deg RMS of plain IK; >= 10x faster than RRA.
+The tables (markdown and CSV) are printed and written to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(os.environ.get("GAITOPT_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
+OSIM_PY = os.environ.get("GAITOPT_OPENSIM_PYTHON", str(Path(__file__).resolve().parents[2] / "venv-osim" / "bin" / "python"))
+
+TRIALS = {
+    "subject01_walk1": {"dir": "opensim/gait2392_subject01", "trc": "subject01_walk1.trc", "grf": "subject01_walk1_grf.mot",
+                        "osim": "subject01_simbody.osim", "ik_setup": "subject01_Setup_IK.xml", "window": None},
+    "run": {"dir": "opensim/rajagopal_running", "trc": "ExpData/motion_capture_run.trc", "grf": "ExpData/grf_run.mot",
+            "osim": "Scale/subject_scaled_run.osim", "ik_setup": "IK/ik_setup_run.xml", "window": (0.833, 1.546)},
+}
+
+OSIM_ID = r'''
+import sys, opensim as osim
+model, mot, xml, out = sys.argv[1:5]
+tool = osim.InverseDynamicsTool()
+tool.setModel(osim.Model(model))
+tool.setCoordinatesFileName(mot)
+tool.setExternalLoadsFileName(xml)
+tool.setLowpassCutoffFrequency(-1)
+sto = osim.Storage(mot)
+tool.setStartTime(sto.getFirstTime()); tool.setEndTime(sto.getLastTime())
+tool.setResultsDir(out); tool.setOutputGenForceFileName("id.sto")
+tool.run()
+'''
+
+OSIM_RRA = r'''
+import sys, time, opensim as osim
+setup = sys.argv[1]
+t = time.perf_counter(); tool = osim.RRATool(setup); tool.run(); print("RRA_WALL", time.perf_counter() - t)
+'''
+
+
+def _trial(name):
+    from gaitopt.dynamics import plates_from_storage
+    from gaitopt.io import read_ik_setup, read_trial
+
+    spec = TRIALS[name]
+    d = ROOT / spec["dir"]
+    trial = read_trial(d / spec["trc"])
+    trial = dataclasses.replace(trial, forceplates=tuple(plates_from_storage(d / spec["grf"], times=trial.times)))
+    if spec["window"]:
+        a, b = spec["window"]
+        keep = (trial.times >= a - 1e-9) & (trial.times <= b + 1e-9)
+        trial = dataclasses.replace(trial, times=trial.times[keep], p_WM=trial.p_WM[keep])
+    return trial, d / spec["osim"], read_ik_setup(d / spec["ik_setup"]).marker_weights
+
+
+def _opensim_residuals(osim_model, mot, xml, workdir):
+    """OpenSim ID (no filter) pelvis residual columns, or None without OpenSim."""
+    if not Path(OSIM_PY).exists():
+        return None
+    script = Path(workdir) / "osim_id.py"
+    script.write_text(OSIM_ID)
+    subprocess.run([OSIM_PY, str(script), str(osim_model), str(mot), str(xml), str(workdir)], check=True, capture_output=True, timeout=900)
+    from gaitopt.io import read_storage
+
+    s = read_storage(Path(workdir) / "id.sto")
+    cols = {c: np.asarray(s.column(c), float) for c in s.labels if c.startswith("pelvis_")}
+    return s.times, cols
+
+
+def _stats(v):
+    return float(np.sqrt(np.mean(v**2))), float(np.max(np.abs(v)))
+
+
+def run_trial(name, out, *, opensim=True):
+    from gaitopt.pipeline import run
+    from gaitopt.reconstruct import consistent_summary, reconstruct, write_consistent
+
+    trial, osim_path, w = _trial(name)
+    t0 = time.perf_counter()
+    res = run(trial, model=str(osim_path), grf="measured", marker_weights=w, progress=False)
+    t_pipe = time.perf_counter() - t0
+    from gaitopt.grf import detect_contacts
+
+    # Frames where every foot the kinematics put on the floor is loaded on a plate (as the pipeline's summary).
+    meas = res.grf_measured
+    cs = detect_contacts(res.model, res.kinematics, plates=trial.forceplates)
+    loaded = meas.f_W[:, :, 2] > 20.0
+    need = np.column_stack([cs.in_contact[:, cs.sides.index(s)] if s in cs.sides else np.zeros(len(loaded), bool) for s in meas.sides])
+    full = np.all(loaded | ~need, axis=1) & loaded.any(axis=1)
+    rows = {}
+    for label, est in (("estimated parameters", True), ("fixed parameters", False)):
+        t0 = time.perf_counter()
+        rec = reconstruct(res.model, trial, res.kinematics, measured=res.grf_measured, marker_weights=w, estimate_parameters=est)
+        wall = time.perf_counter() - t0
+        summ = consistent_summary(rec, before=res.id_measured, frames=full)
+        rows[label] = {"summary": summ, "wall_s": wall, "recon": rec}
+    d = Path(out) / name
+    d.mkdir(parents=True, exist_ok=True)
+    rec = rows["fixed parameters"]["recon"]
+    write_consistent(rec, d)
+    check = None
+    if opensim:
+        with tempfile.TemporaryDirectory() as tmp:
+            r = _opensim_residuals(osim_path, d / "ik_consistent.mot", d / "grf_consistent.xml", tmp)
+        if r is not None:
+            t_os, cols = r
+            inner = (t_os > rec.kinematics.times[0] + 1e-6) & (t_os < rec.kinematics.times[-1] - 1e-6)
+            F = np.sqrt(sum(cols[c][inner] ** 2 for c in cols if c.endswith("_force")))
+            M = np.sqrt(sum(cols[c][inner] ** 2 for c in cols if c.endswith("_moment")))
+            check = {"opensim_force_rms_n": _stats(F)[0], "opensim_force_peak_n": _stats(F)[1],
+                     "opensim_moment_rms_nm": _stats(M)[0], "opensim_moment_peak_nm": _stats(M)[1],
+                     "gaitopt_reported": rows["fixed parameters"]["summary"]["residuals"]["after"]}
+    return {"trial": name, "pipeline_s": t_pipe, "rows": {k: {"summary": v["summary"], "wall_s": v["wall_s"]} for k, v in rows.items()},
+            "opensim_check": check}
+
+
+def run_rra(out):
+    """OpenSim RRA pass 1 of the running trial, timed; None without OpenSim."""
+    if not Path(OSIM_PY).exists():
+        return None
+    src = ROOT / "opensim/rajagopal_running"
+    with tempfile.TemporaryDirectory() as tmp:
+        dst = Path(tmp) / "rajagopal_running"
+        for sub in ("RRA", "Scale", "ExpData"):
+            shutil.copytree(src / sub, dst / sub)
+        (dst / "IK/results_run").mkdir(parents=True)
+        shutil.copy(src / "reference_opensim46/ik_run.mot", dst / "IK/results_run/ik_output_run.mot")
+        script = Path(tmp) / "rra.py"
+        script.write_text(OSIM_RRA)
+        p = subprocess.run([OSIM_PY, str(script), "rra_setup_run_1.xml"], cwd=dst / "RRA/run", capture_output=True, text=True, timeout=1800)
+        wall = [float(line.split()[1]) for line in p.stdout.splitlines() if line.startswith("RRA_WALL")]
+        return {"wall_s": wall[0] if wall else None, "returncode": p.returncode}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--trials", nargs="+", default=list(TRIALS))
+    ap.add_argument("--no-opensim", action="store_true")
+    ap.add_argument("--no-rra", action="store_true")
+    a = ap.parse_args(argv)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    results = []
+    for name in a.trials:
+        try:
+            results.append(run_trial(name, out, opensim=not a.no_opensim))
+        except Exception as e:  # the row says why
+            results.append({"trial": name, "error": f"{type(e).__name__}: {e}"})
+    rra = None if (a.no_rra or a.no_opensim or "run" not in a.trials) else run_rra(out)
+    table = [["trial", "variant", "force RMS before→after (N)", "force peak after (N)", "moment RMS before→after (N·m)", "%BW force RMS",
+              "marker RMS before→after (mm)", "max coord RMS change (deg)", "mass after (kg)", "solve (s)"]]
+    for r in results:
+        if "error" in r:
+            table.append([r["trial"], "failed", r["error"]] + [""] * 7)
+            continue
+        for k, v in r["rows"].items():
+            s = v["summary"]
+            b, af = s["residuals"]["before"], s["residuals"]["after"]
+            table.append([r["trial"], k, f"{b['force_rms_n']:.1f}→{af['force_rms_n']:.2f}", f"{af['force_peak_n']:.2f}",
+                          f"{b['moment_rms_nm']:.1f}→{af['moment_rms_nm']:.2f}", f"{af['force_rms_percent_bw']:.2f}",
+                          f"{1000 * s['marker_rms_m']['before']:.1f}→{1000 * s['marker_rms_m']['after']:.1f}",
+                          f"{s['max_rotation_rms_change_deg']:.2f}", f"{s['parameters']['total_mass_kg']['after']:.2f}", f"{v['wall_s']:.1f}"])
+    md = "\n".join("| " + " | ".join(map(str, row)) + " |" for row in table)
+    print(md)
+    for r in results:
+        if r.get("opensim_check"):
+            c = r["opensim_check"]
+            print(f"{r['trial']}: OpenSim ID on ik_consistent.mot: force RMS {c['opensim_force_rms_n']:.2f} N (peak {c['opensim_force_peak_n']:.2f}), "
+                  f"moment RMS {c['opensim_moment_rms_nm']:.2f} N·m (peak {c['opensim_moment_peak_nm']:.2f}); gaitopt reports "
+                  f"{c['gaitopt_reported']['force_rms_n']:.2f} N / {c['gaitopt_reported']['moment_rms_nm']:.2f} N·m")
+    if rra:
+        run_rows = [r for r in results if r.get("trial") == "run" and "rows" in r]
+        ratio = (rra["wall_s"] / run_rows[0]["rows"]["estimated parameters"]["wall_s"]) if (run_rows and rra["wall_s"]) else None
+        print(f"OpenSim RRA (running, pass 1): {rra['wall_s']} s; gaitopt consistent / RRA speed ratio: {ratio}")
+    (out / "consistency_table.md").write_text(md + "\n")
+    with open(out / "consistency_table.csv", "w", newline="") as f:
+        csv.writer(f).writerows(table)
+    (out / "consistency_results.json").write_text(json.dumps({"results": results, "rra": rra}, indent=2, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
