@@ -58,7 +58,7 @@ OSIM_ID = r'''
 import sys, opensim as osim
 model, mot, xml, out = sys.argv[1:5]
 tool = osim.InverseDynamicsTool()
-tool.setModel(osim.Model(model))
+tool.setModelFileName(model)
 tool.setCoordinatesFileName(mot)
 tool.setExternalLoadsFileName(xml)
 tool.setLowpassCutoffFrequency(-1)
@@ -96,7 +96,9 @@ def _opensim_residuals(osim_model, mot, xml, workdir):
         return None
     script = Path(workdir) / "osim_id.py"
     script.write_text(OSIM_ID)
-    subprocess.run([OSIM_PY, str(script), str(osim_model), str(mot), str(xml), str(workdir)], check=True, capture_output=True, timeout=900)
+    # run in the files' folder: the ExternalLoads file names its data file relative to itself
+    subprocess.run([OSIM_PY, str(script), str(osim_model), Path(mot).name, Path(xml).name, str(workdir)], check=True, capture_output=True,
+                   timeout=900, cwd=Path(mot).parent)
     from gaitopt.io import read_storage
 
     s = read_storage(Path(workdir) / "id.sto")
@@ -138,7 +140,10 @@ def run_trial(name, out, *, opensim=True):
     check = None
     if opensim:
         with tempfile.TemporaryDirectory() as tmp:
-            r = _opensim_residuals(osim_path, d / "ik_consistent.mot", d / "grf_consistent.xml", tmp)
+            try:
+                r = _opensim_residuals(osim_path, d / "ik_consistent.mot", d / "grf_consistent.xml", tmp)
+            except (subprocess.SubprocessError, OSError) as e:
+                r, check = None, {"error": f"OpenSim ID failed: {type(e).__name__}: {e}"}
         if r is not None:
             t_os, cols = r
             inner = (t_os > rec.kinematics.times[0] + 1e-6) & (t_os < rec.kinematics.times[-1] - 1e-6)
@@ -201,7 +206,7 @@ def main(argv=None):
     md = "\n".join("| " + " | ".join(map(str, row)) + " |" for row in table)
     print(md)
     for r in results:
-        if r.get("opensim_check"):
+        if r.get("opensim_check") and "error" not in r["opensim_check"]:
             c = r["opensim_check"]
             print(f"{r['trial']}: OpenSim ID on ik_consistent.mot: force RMS {c['opensim_force_rms_n']:.2f} N (peak {c['opensim_force_peak_n']:.2f}), "
                   f"moment RMS {c['opensim_moment_rms_nm']:.2f} N·m (peak {c['opensim_moment_peak_nm']:.2f}); gaitopt reports "

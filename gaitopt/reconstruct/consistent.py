@@ -652,6 +652,10 @@ def reconstruct(
     # ---------------------------------------------------------------- results
     model_c = dyn.model(theta)
     qd, qdd = np.asarray(D1 @ q), np.asarray(D2 @ q)
+    # The outputs are on the uniform grid the differences assume (files often print rounded times,
+    # e.g. 60 Hz as 0.017/0.033 s; a tool differentiating the written file must see the same grid).
+    times_in = times
+    times = times[0] + dt * np.arange(T)
     err, rms, mx, _ = marker_errors(prob, q, targets, w)
     marker_rms1 = float(np.nanmean(rms))
     if marker_rms1 > marker_rms0 + max_marker_increase_m:
@@ -707,6 +711,7 @@ def reconstruct(
         "options": {"mu": mu, "cutoff_hz": float(fc), "marker_sd_m": marker_sd_m, "floor_tolerance_m": floor_tolerance_m,
                     "slide_speed_mps": slide_speed_mps, "measured_loads": measured is not None},
         "n_frames": T,
+        "retimed_max_shift_s": float(np.max(np.abs(times - times_in))),
         "held_coordinates": [n for n, h in zip(model.coordinate_names, held) if h],
         "n_point_force_variables": int(nf),
     }
