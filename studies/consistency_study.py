@@ -76,7 +76,7 @@ t = time.perf_counter(); tool = osim.RRATool(setup); tool.run(); print("RRA_WALL
 
 
 def _trial(name):
-    from gaitopt.dynamics import plates_from_storage
+    from gaitopt.io import plates_from_storage
     from gaitopt.io import read_ik_setup, read_trial
 
     spec = TRIALS[name]

@@ -40,14 +40,22 @@ import os
 import time
 import warnings
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
 from gaitopt.errors import InputFileError, MissingDataError, ModelError, SolveError
+from gaitopt.frames import GRAVITY_W
 from gaitopt.io._files import atomic_write_text
+from gaitopt.io.trial import source_name
+from gaitopt.kinematics._fastfk import KinematicTree
+from gaitopt.kinematics._solver import CALIBRATION, bound_active_set, project
+from gaitopt.kinematics.ik import IKProblem, solve_frames
+from gaitopt.kinematics.trunk import upright_trunk_values
+from gaitopt.model import humanoid, load_model, markersets
+from gaitopt.model.model import ContactSpec, Coordinate, MarkerSpec, Model
 from gaitopt.numfmt import format_number, format_vector
 
 __all__ = ["Calibration", "calibrate", "calibrate_for_trial", "load_calibrated", "detect_marker_set", "moved_markers",
@@ -142,6 +150,47 @@ class Calibration:
             "priors": self.info.get("priors", {}),
         }
 
+    def with_mass(self, mass_kg: float) -> "Calibration":
+        """The same subject at another body mass, without fitting again.
+
+        Every segment's mass and inertia scale with the body mass; segment lengths, joint centres,
+        marker placements and locked values do not depend on it, so they are kept exactly (the
+        kinematics solved on this model stay valid).  For a fitted calibration the SDF is generated again
+        at ``mass_kg`` with the same scales and markers; for a shipped model only scaled to a stature it
+        is loaded again at that stature and mass.
+
+        Parameters
+        ----------
+        mass_kg : float
+            Body mass, kg (> 0).
+
+        Returns
+        -------
+        Calibration
+            Same fields, ``mass_kg`` and ``model`` (and ``sdf_text``) at the new mass.
+
+        Raises
+        ------
+        gaitopt.errors.ModelError
+            When the model is not a shipped humanoid (a file model's masses are its own).
+        """
+        if not (mass_kg > 0 and np.isfinite(mass_kg)):
+            raise ValueError(f"mass_kg must be a positive number of kg, got {mass_kg!r}")
+        if self.base_model not in humanoid.SHIPPED_NAMES:
+            raise ModelError(f"{self.source}: only a shipped model's mass can be changed (this model is {self.base_model or 'a file'})")
+        if not self.calibrated:
+            m = humanoid.load_shipped(self.base_model, height_m=self.height_m, mass_kg=float(mass_kg), markerset=self.marker_sets)
+            return replace(self, model=m, mass_kg=float(mass_kg))
+        md = dict(self.model.metadata)
+        markers = {m.name: (m.body, np.asarray(m.p_BM, float)) for m in self.model.markers}
+        sdf_text = _calibrated_sdf(self.base_model, self.height_m, float(mass_kg), md.get("sex", humanoid.VARIANTS[self.base_model]["sex"]), self.info["body_scales"], markers,
+                                   self.marker_sets)
+        keys = ("height_m", "mass_kg", "sex", "segment_scales", "locked_coordinates", "locked_values")
+        meta = {k: md[k] for k in keys if k in md}
+        meta["mass_kg"] = float(mass_kg)
+        model = _model_from_sdf(sdf_text, self.base_model, self.marker_sets, keep=list(markers), source=self.model.source, metadata=meta)
+        return replace(self, model=model, mass_kg=float(mass_kg), sdf_text=sdf_text, info={**self.info, "mass_changed_from_kg": self.mass_kg})
+
     def save(self, stem: str | os.PathLike) -> list:
         """Write ``<stem>.sdf`` and ``<stem>.json`` atomically; returns both paths.
 
@@ -184,8 +233,6 @@ def detect_marker_set(labels: Sequence[str], *, source: str = "the trial") -> tu
     MissingDataError
         When no set shares at least 3 labels with the trial.
     """
-    from gaitopt.model import markersets
-
     have = set(labels)
     counts = {n: sum(m.name in have for m in markersets.marker_set(n)) for n in markersets.SET_NAMES if n != "joint_centres"}
     best = max(counts, key=counts.get)
@@ -212,7 +259,7 @@ def _pick_frames(trial, names, max_frames, *, min_fraction=0.8):
     n = ok.sum(1)
     good = np.flatnonzero(n >= max(3, min_fraction * n.max()))
     if len(good) == 0:
-        src = trial.provenance.source if trial.provenance else "trial"
+        src = source_name(trial)
         raise MissingDataError(f"{src}: no frame has enough of the model's markers for calibration")
     if len(good) <= max_frames:
         return good
@@ -225,8 +272,6 @@ class _Fit:
     """Joint LM over frame poses, segment scales and marker offsets."""
 
     def __init__(self, model, frames_p, frames_w, *, groups, static, priors, sigma_d=None):
-        from gaitopt.kinematics._fastfk import KinematicTree
-
         self.model = model
         self.tree = KinematicTree(model)
         self.targets = frames_p  # (F, M, 3), zeros where missing
@@ -297,7 +342,7 @@ class _Fit:
         n_s = self.G if mode == "full" else 1
         n_d = 3 * M if use_offsets else 0
         n_t = n_s + n_d
-        mu = 1e-3
+        mu = CALIBRATION.initial
         cost = self.cost(q, s, d, s_bar, use_scales, use_offsets)
         it = 0
         for it in range(1, max_iterations + 1):
@@ -352,10 +397,9 @@ class _Fit:
                 sd2 = np.repeat(self.sigma_d, 3) ** 2
                 Htt[n_s + np.arange(n_d), n_s + np.arange(n_d)] += 1.0 / sd2
                 gt[n_s:] += d.reshape(-1) / sd2
-            fixed = np.broadcast_to(~free, (F, nq)).copy()
-            fixed |= ((q <= lo + 1e-12) & (gq > 0)) | ((q >= hi - 1e-12) & (gq < 0))
+            fixed = bound_active_set(q, gq, lo, hi, free)
             dq_all, dt = _schur_step(Hqq, gq, Hqt, Htt, gt, fixed, mu)
-            q_try = np.clip(q + dq_all, lo, hi)
+            q_try = project(q + dq_all, lo, hi)
             if mode == "full":
                 s_try = np.clip(s + dt[:n_s], 0.5, 2.0)
             else:
@@ -365,12 +409,12 @@ class _Fit:
             if c_try <= cost:
                 dec = cost - c_try
                 q, s, d, cost = q_try, s_try, d_try, c_try
-                mu = max(mu / 3, 1e-9)
+                mu = CALIBRATION.accepted(mu)
                 if dec <= tol * cost:
                     break
             else:
-                mu *= 5
-                if mu > 1e8:
+                mu = CALIBRATION.rejected(mu)
+                if CALIBRATION.exhausted(mu):
                     break
         return q, s, d, cost, it
 
@@ -484,10 +528,6 @@ def calibrate(
     SolveError
         The fit produced non-finite values.
     """
-    from gaitopt.kinematics._fastfk import KinematicTree
-    from gaitopt.kinematics.ik import IKProblem, _solve_frames
-    from gaitopt.model import humanoid
-
     t0 = time.perf_counter()
     if not isinstance(model_name, str):  # a loaded shipped model
         md = getattr(model_name, "metadata", {}) or {}
@@ -502,7 +542,7 @@ def calibrate(
     if model_name not in humanoid.VARIANTS:
         raise ModelError(f"calibration needs a shipped model ({', '.join(humanoid.SHIPPED_NAMES)}); got {model_name!r}")
     v = humanoid.VARIANTS[model_name]
-    src = (trial.provenance.source if trial.provenance else "trial") if hasattr(trial, "provenance") else "trial"
+    src = source_name(trial)
     if prior is not None:
         sets = tuple(prior.marker_sets)
         h_given, h0, M_kg = prior.height_m, float(prior.height_m), float(prior.mass_kg)
@@ -512,8 +552,6 @@ def calibrate(
         base_markers = {m.name: m for m in prior.model.markers}
         present = [n for n in anat_p if n in trial.marker_names]
         present += [n for n in base_markers if n not in anat_p and n in trial.marker_names]
-        from gaitopt.model.model import MarkerSpec
-
         specs = []
         for n in present:
             if n in base_markers and (n not in set(moved_markers) or n not in anat_p):
@@ -541,7 +579,7 @@ def calibrate(
     # Initial poses: per-frame IK with the prior model.
     prob = IKProblem(model, trial.marker_names)
     targets, w = prob.targets(trial.p_WM[frames])
-    q, *_ = _solve_frames(prob, targets, w, keyframe_interval=4)
+    q, *_ = solve_frames(prob, targets, w, keyframe_interval=4)
     attached = {}
     if attach_unknown and len(frames) >= 5:
         extra, report = _attach_unknown(model, trial, frames, q, known=set(present))
@@ -606,7 +644,7 @@ def calibrate(
     sdf_text = _calibrated_sdf(model_name, height_m, M_kg, v["sex"], body_rel, marker_pos, sets)
     # A trunk no marker sees is held upright (its mean long axis vertical over the fitted frames)
     # instead of following the pelvis frame, which sits 10-15° reclined in walking.
-    locked_values = _upright_trunk(model, q, lock, marker_bodies={marker_pos[n][0] for n in present})
+    locked_values = upright_trunk_values(model, q, lock, marker_bodies={marker_pos[n][0] for n in present})
     cal_model = _model_from_sdf(sdf_text, model_name, sets, keep=present,
                                 source=f"{model_name} calibrated on {src}",
                                 metadata={"height_m": height_m, "mass_kg": M_kg, "sex": v["sex"], "segment_scales": group_rel,
@@ -643,62 +681,6 @@ def calibrate(
         sdf_text=sdf_text,
         info=info,
     )
-
-
-TRUNK_COORDINATES = ("lumbar_extension", "lumbar_bending")
-"""Lumbar coordinates set to hold an unobserved trunk upright (lumbar rotation stays at 0)."""
-
-
-def _upright_trunk(model, q, lock, *, marker_bodies, body="torso", parent="pelvis", iterations=8) -> dict:
-    """Values of the locked trunk coordinates that make the trunk's long axis vertical on average.
-
-    Used only when no marker is on the trunk (otherwise the fit already placed it).  The mean
-    world-up direction in the pelvis frame over the frames ``q`` (F, nq) is found, and the locked
-    lumbar extension/bending are solved (Gauss-Newton, finite differences) so that the trunk's
-    Y (long) axis points along it.  Walking trunks lean only a few degrees from vertical; the
-    pelvis frame of the shipped model is 10-15° reclined in walking, and a trunk locked at
-    zero lumbar angles would follow it, shifting the centre of mass backwards.
-
-    Returns
-    -------
-    dict
-        Coordinate name -> value (rad); empty when nothing applies.
-    """
-    names = [c for c in TRUNK_COORDINATES if c in lock and c in model.coordinate_names]
-    if not names or body in marker_bodies or body not in _body_names(model):
-        return {}
-    idx = [model.coordinate_index(c) for c in names]
-    q = np.asarray(q, float)
-    frames = q[np.linspace(0, len(q) - 1, min(len(q), 12)).round().astype(int)]
-    up_P = np.zeros(3)
-    for qf in frames:
-        up_P += model.body_pose(qf, parent)[:3, :3].T @ np.array([0.0, 0.0, 1.0])
-    up_P /= np.linalg.norm(up_P)
-    q0 = frames[len(frames) // 2].copy()
-
-    def axis(x):
-        qq = q0.copy()
-        qq[idx] = x
-        R_WP = model.body_pose(qq, parent)[:3, :3]
-        R_WT = model.body_pose(qq, body)[:3, :3]
-        return R_WP.T @ R_WT[:, 1]
-
-    x = np.zeros(len(idx))
-    for _ in range(iterations):
-        r = axis(x) - up_P
-        J = np.column_stack([(axis(x + 1e-6 * e) - axis(x)) / 1e-6 for e in np.eye(len(idx))])
-        dx = np.linalg.lstsq(J, -r, rcond=None)[0]
-        x = np.clip(x + dx, model.lower[idx], model.upper[idx])
-        if np.abs(dx).max() < 1e-9:
-            break
-    return {c: float(v) for c, v in zip(names, x)}
-
-
-def _body_names(model) -> set:
-    from pydrake.multibody.tree import BodyIndex
-
-    plant = model.plant
-    return {plant.get_body(BodyIndex(i)).name() for i in range(plant.num_bodies())}
 
 
 def moved_markers(model, static_trial, dynamic_trial, *, tolerance_m: float = 0.02) -> tuple:
@@ -771,9 +753,6 @@ def _attach_unknown(model, trial, frames, q, *, known):
     report : dict
         ``name -> {"body": str or None, "scatter_m": float}``.
     """
-    from gaitopt.kinematics._fastfk import KinematicTree
-    from gaitopt.model.model import MarkerSpec
-
     cand = [n for n in trial.marker_names if n not in known and not n.startswith("*") and not _MODEL_OUTPUT.match(n)]
     if not cand:
         return [], {}
@@ -804,8 +783,6 @@ def _attach_unknown(model, trial, frames, q, *, known):
 # ----------------------------------------------------------------------------- SDF
 def _calibrated_sdf(model_name, height_m, mass_kg, sex, body_rel, marker_pos, sets) -> str:
     """The generator's SDF at ``height_m`` with segment offsets/inertia scaled and markers moved."""
-    from gaitopt.model import humanoid
-
     import re
 
     text = humanoid.generate_sdf(height_m=height_m, mass_kg=mass_kg, sex=sex, name=model_name)
@@ -869,10 +846,6 @@ def _model_from_sdf(sdf_text, model_name, sets, *, keep=None, source="", metadat
     """Build a Model from a (calibrated) humanoid SDF, with the shipped loader's conventions."""
     from pydrake.multibody.parsing import Parser
     from pydrake.multibody.plant import MultibodyPlant
-
-    from gaitopt.frames import GRAVITY_W
-    from gaitopt.model import humanoid
-    from gaitopt.model.model import ContactSpec, Coordinate, MarkerSpec, Model
 
     plant = MultibodyPlant(0.0)
     try:
@@ -955,6 +928,47 @@ def load_calibrated(path: str | os.PathLike):
                                                       "locked_values": dict(d.get("locked_values", {}))})
 
 
+# ----------------------------------------------------------------------------- model specs
+def is_calibration_file(spec) -> bool:
+    """Whether a model spec names a saved calibration: a ``.json``, or an ``.sdf`` with its ``.json`` beside it.
+
+    Parameters
+    ----------
+    spec : str or path-like
+
+    Returns
+    -------
+    bool
+    """
+    p = Path(str(spec))
+    return p.suffix.lower() == ".json" or (p.suffix.lower() == ".sdf" and p.with_suffix(".json").exists())
+
+
+def load_model_spec(spec):
+    """The model a ``--model`` option names: a saved calibration, a shipped name, or a model file.
+
+    The one resolver of model specs (the CLI's ``grf``/``id``/``ik`` and :func:`calibrate_for_trial`).
+
+    Parameters
+    ----------
+    spec : str or path-like
+        A calibration written by :meth:`Calibration.save` (``.json``, or the ``.sdf`` beside it), a
+        shipped model name, or an ``.osim``/``.sdf``/``.urdf`` file.
+
+    Returns
+    -------
+    gaitopt.model.model.Model
+
+    Raises
+    ------
+    gaitopt.errors.InputFileError, gaitopt.errors.ModelError, gaitopt.errors.UnsupportedFileError
+        As :func:`load_calibrated` and :func:`gaitopt.model.load_model`.
+    """
+    if is_calibration_file(spec):
+        return load_calibrated(Path(str(spec)))
+    return load_model(spec)
+
+
 # ----------------------------------------------------------------------------- CLI helper
 def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height=None, mass=None, fit: bool = True) -> Calibration:
     """Model for ``gaitopt ik TRIAL``: calibrated on the static trial, or on the trial itself.
@@ -979,16 +993,14 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height=None
     Calibration
         ``calibrated`` is False when nothing was fitted (file models, ``calibrate=False``).
     """
-    from gaitopt.model import humanoid, load_model
-
     p = Path(str(spec))
-    if p.suffix.lower() in (".json",) or (p.suffix.lower() == ".sdf" and p.with_suffix(".json").exists()):
+    if is_calibration_file(p):
         m = load_calibrated(p)
         return Calibration(m, m.metadata.get("base_model", ""), float(m.metadata.get("height_m", np.nan)), float(m.metadata.get("mass_kg", np.nan)),
                            tuple(m.metadata.get("marker_sets", ())), dict(m.metadata.get("segment_scales", {})), {}, float("nan"),
                            str(p), 0, "", calibrated=False)
     if str(spec) not in humanoid.SHIPPED_NAMES:
-        m = load_model(spec)
+        m = load_model_spec(spec)
         return Calibration(m, str(spec), float("nan"), float(m.total_mass), (), {}, {}, float("nan"), str(spec), 0, "", calibrated=False)
 
     def subj(tr, attr):
@@ -998,7 +1010,7 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height=None
 
     h = height or subj(static, "height_m") or subj(trial, "height_m")
     mk = mass or subj(static, "mass_kg") or subj(trial, "mass_kg")
-    src_name = getattr(getattr(trial, "provenance", None), "source", None) or "the trial"
+    src_name = source_name(trial, "the trial")
     sets = (markerset,) if markerset else detect_marker_set(trial.marker_names, source=src_name)
     if not fit:
         v = humanoid.VARIANTS[str(spec)]
@@ -1013,6 +1025,6 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height=None
         return cal
     warnings.warn(
         f"markers {', '.join(moved)} sit more than 2 cm away, relative to the other markers of their segment, in "
-        f"{getattr(trial.provenance, 'source', 'the trial')} than in the static trial (re-placed markers, or markers on parts "
+        f"{source_name(trial, 'the trial')} than in the static trial (re-placed markers, or markers on parts "
         f"the model treats as rigid): refining the calibration on the dynamic trial", stacklevel=2)
     return calibrate(str(spec), trial, static=False, prior=cal, moved_markers=moved)

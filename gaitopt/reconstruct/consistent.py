@@ -328,7 +328,7 @@ def reconstruct(
 
     from gaitopt.dynamics import inverse_dynamics
     from gaitopt.grf import DEFAULT_FRICTION, ContactLoads, detect_contacts, estimate_ground_velocity, foot_loads_from_point_forces
-    from gaitopt.grf.trunk import trunk_body
+    from gaitopt.kinematics.trunk import trunk_body
     from gaitopt.grf.wrench import floating_base_body
     from gaitopt.kinematics import DEFAULT_CUTOFF_HZ, IKProblem, Kinematics, acceleration_weights, marker_errors
     from gaitopt.model.model import MarkerSpec
