@@ -25,14 +25,14 @@ biased by the smoothing), subject to
   ``ik_consistent.mot`` finds the same accelerations up to its own differentiation error);
 - contact forces unilateral and inside a linearised friction cone (4-facet pyramid, ``μ``), and
   zero at points not in contact (they have no variable);
-- a point in contact is on the floor (its height within ``floor_tolerance_m`` of its rest height,
+- (as penalties, see below) a point in contact is on the floor (its height within ``floor_tolerance_m`` of its rest height,
   :func:`gaitopt.grf.detect_contacts`) and does not slide (its horizontal displacement between
   consecutive contact frames within ``slide_speed_mps·Δt`` of the floor's own motion, zero
   overground, the belt on a treadmill);
 - with measured plates: where a foot stands on a plate, the plate's wrench is the (known) load of
   that foot and the foot's points get no free force; feet off the plates get free point forces
   (hybrid trials);
-- coordinate bounds (as trajectory IK) and a per-iteration trust region.
+- coordinate bounds (as trajectory IK); a step larger than ``trust_region`` is scaled down.
 
 Body parameters ``θ``: the **mass scale** ``s`` of every segment (mass and central inertia; total
 mass ``s·m₀``; prior: the given or plate-derived mass, sd ``mass_prior_sd``, bounded by
@@ -43,15 +43,23 @@ trunk's wrench by that of a point mass ``m_tr`` moving with ``R_WB δc``.
 
 Method, and why
 ---------------
-A **sparse sequential QP on OSQP** around the current trajectory.  Each iteration linearises the
-constraints (the floating-base wrench by finite differences in ``q`` and ``q̇`` and exactly in ``q̈``,
-all per frame, so the Jacobian is block-banded in time; the contact wrench ``p × f`` by its exact
-bilinear linearisation; contact-point positions by their Jacobians) and solves one convex QP for the
-step over *all* frames at once.  Every block couples at most three neighbouring frames, so the cost
-of a QP (and of building it) grows linearly with the number of frames.  Drake's
-``MathematicalProgram`` with SNOPT/IPOPT over the same variables would be a dense-Jacobian NLP of
-~10⁴ unknowns with a generic sparsity pattern; OSQP exploits the banded structure, warm-starts,
-needs no licence, and reports primal infeasibility precisely, which the error messages use.
+A **sparse sequential QP** around the current trajectory.  Each iteration linearises the
+equations of motion (the floating-base wrench by finite differences in ``q`` and ``q̇`` and exactly
+in ``q̈``, per frame, so the Jacobian is block-banded in time; the contact wrench ``p × f`` by its
+exact bilinear linearisation; contact-point positions by their Jacobians) and solves one QP for the
+step over *all* frames at once: one sparse KKT factorisation (SuperLU, symmetric ordering) per
+active set, with the inequalities (friction pyramid facets, coordinate and parameter bounds) added
+as equalities when violated (a primal active set) and points that would pull released from
+contact.  OSQP was tried first: on the 1.2 s synthetic trial it needed 7,000–14,000 ADMM iterations
+(about 20 s) per QP and stopped at its iteration limit with the contact constraints hard, while a
+KKT factorisation takes about 0.15 s; Drake's ``MathematicalProgram`` with SNOPT/IPOPT would treat
+the banded problem as a generic sparse NLP.  Every block couples at most three neighbouring frames.
+
+Deviations from exact constraints, and why: the floating-base rows carry a residual penalised with
+sd ``eom_sd_bw`` (0.1 % BW; an end frame or a plate artefact would otherwise make the QP infeasible
+or force huge steps), and "on the floor, not sliding" are penalties with sd ``floor_tolerance_m``
+and ``slide_speed_mps·Δt`` (hard, they made the QP infeasible on the synthetic trial, whose
+detected rest heights are not those of one rigid flat foot).  Both are reported, not hidden.
 
 Contact timing is decided with the solve by **iterating detection and solve** (an active-set outer
 loop) rather than relaxing complementarity: a complementarity constraint ``f·gap = 0`` is
