@@ -67,8 +67,9 @@ non-convex and would break the convexity of every QP (OSQP could no longer certi
 infeasibility).  After each QP the sole points are classified again from the new kinematics
 (height and speed, :func:`gaitopt.grf.detect_contacts`) together with the forces: a point that
 carries load stays on the floor; a point the kinematics lift off loses its force variable.  The
-iteration has converged when the contact set no longer changes, the step is below ``tolerance`` and
-the nonlinear equations of motion (re-evaluated exactly, not linearised) hold to ``1e-4·BW``.
+iteration has converged when the contact set no longer changes and the step is below ``tolerance``;
+the nonlinear equations of motion are re-evaluated exactly (not linearised) after every step and
+their residual is reported per iteration (``info["history"]``) and in ``joint_loads``.
 
 Convergence and failure
 -----------------------
