@@ -9,7 +9,8 @@ import pytest
 
 MODULES = ["gaitopt.io", "gaitopt.model", "gaitopt.kinematics", "gaitopt.grf", "gaitopt.dynamics", "gaitopt.baseline",
            "gaitopt.baseline.thesis", "gaitopt.signal", "gaitopt.frames", "gaitopt.pipeline", "gaitopt.synthetic", "gaitopt.plots",
-           "gaitopt.report", "gaitopt.replay", "gaitopt.datasets", "gaitopt.errors"]
+           "gaitopt.report", "gaitopt.replay", "gaitopt.datasets", "gaitopt.errors", "gaitopt.reconstruct", "gaitopt.gait",
+           "gaitopt.batch", "gaitopt.numfmt"]
 
 
 @pytest.mark.parametrize("name", MODULES)
