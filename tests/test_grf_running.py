@@ -95,3 +95,35 @@ def test_stance_outside_the_flight_window_matches_the_truth(lifted):
     assert matched.mean() > 0.5
     Fz_err = F[np.arange(single.sum()), k, 2] - ref.f_W[single][np.arange(single.sum()), k, 2]
     assert np.abs(Fz_err[matched]).max() < 5e-3 * bw
+
+
+def _running_trial(shared):
+    from gaitopt.io import plates_from_storage, read_ik_setup, read_trial
+
+    d = "opensim/rajagopal_running"
+    trial = read_trial(shared(f"{d}/ExpData/motion_capture_run.trc"))
+    plates = tuple(plates_from_storage(shared(f"{d}/ExpData/grf_run.mot"), times=trial.times))
+    trial = dataclasses.replace(trial, forceplates=plates)
+    return trial, shared(f"{d}/Scale/subject_scaled_run.osim"), read_ik_setup(shared(f"{d}/IK/ik_setup_run.xml")).marker_weights
+
+
+def test_running_trial_flight_phases_are_zero_and_stance_follows_the_plates(shared):
+    """The shared treadmill running trial (Rajagopal model, its IK weights), kinematics cut-off chosen from
+    the markers (residual analysis): no foot is in contact and the estimate is exactly zero wherever the
+    plates read < 20 N under both feet; per foot the vertical force follows the plates.  Measured: 146
+    flight frames, all zero; vertical RMSE 6.1 / 5.8 %BW, r 0.998 / 0.998 (r / l)."""
+    from gaitopt.pipeline import run
+
+    trial, osim, w = _running_trial(shared)
+    res = run(trial, model=str(osim), grf="both", marker_weights=w, cutoff_hz="auto", progress=False)
+    est, meas = res.grf_estimated, res.grf_measured
+    assert est.sides == meas.sides
+    bw = res.model.total_mass * G
+    Fe, Fm = est.f_W[:, :, 2], meas.f_W[:, :, 2]
+    flight = np.all(Fm < 20.0, axis=1)
+    assert flight.sum() > 0.2 * len(flight)  # running: a flight phase between every two stances
+    assert not est.in_contact[flight].any()
+    assert np.all(est.f_W[flight] == 0.0)
+    for j in range(len(est.sides)):
+        assert np.sqrt(np.mean((Fe[:, j] - Fm[:, j]) ** 2)) < 0.10 * bw
+        assert np.corrcoef(Fe[:, j], Fm[:, j])[0, 1] > 0.99
