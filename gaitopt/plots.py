@@ -23,7 +23,7 @@ import numpy as np
 
 __all__ = [
     "Series", "Panel", "svg_panels", "write_svg", "plot_joint_angles", "plot_grf", "plot_joint_moments", "plot_residuals",
-    "plot_marker_errors", "plot_cycles", "cycles_svg", "write_figures", "SIDE_COLOURS", "CYCLE_KINEMATICS", "CYCLE_KINETICS", "CYCLE_GRF",
+    "plot_marker_errors", "plot_cycles", "cycles_svg", "write_figures", "consistent_residuals_svg", "SIDE_COLOURS", "CYCLE_KINEMATICS", "CYCLE_KINETICS", "CYCLE_GRF",
 ]
 
 SIDE_COLOURS = {"L": "#d62728", "R": "#2ca02c"}
@@ -578,3 +578,41 @@ def write_figures(out_dir, results, *, gait=None, reference=None) -> list:
     if r.kinematics.marker_rms is not None:
         figs.append(plot_marker_errors(r.kinematics, out / "marker_errors.svg"))
     return figs
+
+
+# ---- dynamically consistent reconstruction (gaitopt.reconstruct): residuals before/after --------------------------------------
+
+def consistent_residuals_svg(before, after, *, limits: tuple | None = None,
+                             title: str = "Pelvis residuals: plain IK vs dynamically consistent") -> str:
+    """Pelvis residual force (N) and moment (N·m) magnitudes over time, before and after the consistent reconstruction.
+
+    The first and last frame are left out (their accelerations are one-sided and the reconstruction does not
+    constrain them), as in the summary's ``consistent.residuals``.
+
+    Parameters
+    ----------
+    before : gaitopt.dynamics.types.JointLoads
+        Inverse dynamics of the plain IK with the same loads source.
+    after : gaitopt.dynamics.types.JointLoads
+        ``Reconstruction.joint_loads``.
+    limits : tuple of float, optional
+        ``(force limit N, moment limit N·m)`` (Hicks et al. 2015), drawn as dashed grey lines.
+    title : str
+
+    Returns
+    -------
+    str
+        One ``<svg>`` element with two panels (``force``, ``moment``).
+    """
+    panels = []
+    for k, (what, attr, unit) in enumerate((("|residual force|", "residual_force_W", "N"), ("|residual moment|", "residual_moment_W", "N·m"))):
+        ser = []
+        for ld, colour, label, dash in ((before, _PALETTE[1], "plain IK", "6,3"), (after, _PALETTE[0], "consistent", "")):
+            y = np.linalg.norm(np.asarray(getattr(ld, attr), float), axis=1)
+            y[[0, -1]] = np.nan
+            ser.append(Series(np.asarray(ld.times, float), y, colour, label, dash))
+        if limits is not None and limits[k] is not None and np.isfinite(limits[k]):
+            t = np.asarray(after.times, float)[[0, -1]]
+            ser.append(Series(t, np.full(2, float(limits[k])), "#777", "Hicks et al. 2015 limit", "2,2"))
+        panels.append(Panel(what, tuple(ser), "time (s)", unit))
+    return svg_panels(panels, ncols=2, panel_w=450, panel_h=220, title=title)

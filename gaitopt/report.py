@@ -256,6 +256,57 @@ def _quality(summary: Mapping, results) -> str:
     return "\n".join(out)
 
 
+# ---- dynamically consistent reconstruction (``gaitopt run --consistent``): residuals before/after ---------------------------------
+
+def _consistent_section(summary: Mapping, results) -> str:
+    """The ``consistent`` block as a figure (residual magnitudes over time, plain IK vs consistent, with the
+    Hicks et al. 2015 limits) and a before/after table; empty when the run has no such block."""
+    c = summary.get("consistent")
+    if not c:
+        return ""
+    out = ["<h2 id='consistent-reconstruction'>Dynamically consistent reconstruction</h2>",
+           f"<p>Kinematics, contact forces and body parameters solved together (loads: {html.escape(str(c.get('loads', '?')))}); "
+           "files <code>ik_consistent.mot</code>, <code>grf_consistent.mot</code>/<code>.xml</code>, <code>id_consistent.sto</code>. "
+           f"Residual statistics over {html.escape(str(c.get('residual_frames', 'interior frames')))}.</p>"]
+    before = after = None
+    if results is not None and getattr(results, "consistent", None) is not None:
+        after = results.consistent.joint_loads
+        before = results.id_measured if results.id_measured is not None else results.id_estimated
+    if before is not None and after is not None:
+        from gaitopt.plots import consistent_residuals_svg
+
+        h = (before.info.get("residuals") or {}).get("hicks2015") or {}
+        lim = (h["force_limit_n"], h["moment_limit_nm"]) if h.get("force_limit_n") else None
+        out.append(f"<figure id='fig-residuals_consistent'>{consistent_residuals_svg(before, after, limits=lim)}</figure>")
+    res = c.get("residuals") or {}
+    b, a = res.get("before") or {}, res.get("after") or {}
+
+    def num(d, key, scale=1.0, nd=1):
+        v = d.get(key)
+        return "–" if v is None else f"{scale * v:.{nd}f}"
+
+    rows = [("pelvis residual force RMS (N)", num(b, "force_rms_n"), num(a, "force_rms_n", nd=2)),
+            ("pelvis residual force RMS (%BW)", num(b, "force_rms_percent_bw", nd=2), num(a, "force_rms_percent_bw", nd=3)),
+            ("pelvis residual force peak (N)", num(b, "force_peak_n"), num(a, "force_peak_n", nd=2)),
+            ("pelvis residual moment RMS (N·m)", num(b, "moment_rms_nm"), num(a, "moment_rms_nm", nd=2)),
+            ("pelvis residual moment peak (N·m)", num(b, "moment_peak_nm"), num(a, "moment_peak_nm", nd=2))]
+    mk = c.get("marker_rms_m") or {}
+    rows.append(("marker RMS (mm)", num(mk, "before", 1000.0, 2), num(mk, "after", 1000.0, 2)))
+    p = c.get("parameters") or {}
+    tm = p.get("total_mass_kg") or {}
+    rows.append((f"total mass (kg; mass scale {p.get('mass_scale', 1.0):.4f})", num(tm, "before", nd=2), num(tm, "after", nd=2)))
+    c0, dc = p.get("trunk_com_before_m"), p.get("trunk_com_offset_m")
+    if c0 is not None and dc is not None:
+        rows.append((f"{p.get('trunk_body', 'trunk')} CoM in its body frame (mm)", ", ".join(f"{1000 * v:.1f}" for v in c0),
+                     ", ".join(f"{1000 * (v + d):.1f}" for v, d in zip(c0, dc))))
+    rows.append(("largest joint-angle RMS change from plain IK (deg)", "–", f"{c.get('max_rotation_rms_change_deg', float('nan')):.2f}"))
+    st = c.get("solve_time_s")
+    rows.append(("solve time (s)", "–", "–" if st is None else f"{st:.2f}"))
+    rows.append(("converged (iterations)", "–", f"{'yes' if c.get('converged') else 'no'} ({c.get('iterations', '?')})"))
+    out.append("<table id='consistent'>" + _table(rows, ("quantity", "plain IK", "consistent"))[len("<table>"):])
+    return "\n".join(out)
+
+
 def write_report(path, *, title: str, summary: Mapping, figures: Sequence[str | os.PathLike] = (), tables: Mapping[str, tuple] | None = None,
                  results=None, gait=None) -> Path:
     """Write ``report.html``: headline, spatio-temporal table, gait-cycle plots, GRF, events, data quality,
@@ -318,6 +369,7 @@ def write_report(path, *, title: str, summary: Mapping, figures: Sequence[str | 
         parts.append(_figure(figs.pop("marker_errors")))
     if "residuals" in figs:
         parts.append(_figure(figs.pop("residuals")))
+    parts.append(_consistent_section(summary, results))
     acc = summary.get("demo_accuracy")
     if isinstance(acc, dict) and acc:
         parts.append("<h2>Accuracy against the synthetic truth</h2>")
