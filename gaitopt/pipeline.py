@@ -528,7 +528,8 @@ def write_results(results: Results, out_dir, *, plots: bool = True, report: bool
     folder first, which replaces ``out_dir`` only when every file is written.
 
     Files: ``ik.mot``, ``marker_errors.sto``, ``grf_estimated.mot`` + ``.xml``, ``id_estimated_grf.sto``,
-    ``id_measured_grf.sto`` (when plates exist), ``cycles.csv``, ``spatiotemporal.csv``, ``events.csv`` (:mod:`gaitopt.gait`),
+    ``id_measured_grf.sto`` (when plates exist), the consistent reconstruction's files (``model_consistent.osim`` for an
+    ``.osim`` model), ``cycles.csv``, ``spatiotemporal.csv``, ``events.csv`` (:mod:`gaitopt.gait`),
     ``summary.json``, SVG figures, ``report.html``, ``replay.html``.
 
     Parameters
@@ -564,6 +565,10 @@ def write_results(results: Results, out_dir, *, plots: bool = True, report: bool
             from gaitopt.reconstruct import write_consistent
 
             write_consistent(r.consistent, tmp)
+            if (r.model.metadata or {}).get("format") == "osim" and r.model.source:
+                from gaitopt.reconstruct import write_consistent_osim
+
+                write_consistent_osim(r.model.source, r.consistent.model, tmp / "model_consistent.osim")
         summary = dict(r.summary)
         if extra:
             summary.update(extra)

@@ -9,7 +9,7 @@ import numpy as np
 
 from gaitopt.frames import STANDARD_GRAVITY
 
-__all__ = ["write_consistent", "consistent_summary", "residual_stats"]
+__all__ = ["write_consistent", "consistent_summary", "residual_stats", "write_consistent_osim"]
 
 
 def residual_stats(joint_loads, frames=None) -> dict:
@@ -103,3 +103,80 @@ def write_consistent(recon, out_dir: str | os.PathLike) -> list:
     files += list(g) if isinstance(g, (tuple, list)) else [g]
     files.append(write_id_storage(out / "id_consistent.sto", recon.joint_loads, list(recon.model.coordinate_units)))
     return files
+
+
+_INERTIA_KEYS = ("inertia_xx", "inertia_yy", "inertia_zz", "inertia_xy", "inertia_xz", "inertia_yz")
+
+
+def write_consistent_osim(source_osim: str | os.PathLike, model, path: str | os.PathLike) -> Path:
+    """Write ``model_consistent.osim``: the input ``.osim`` with the body masses, centres of mass and inertias of ``model``.
+
+    Only the ``<mass>``, ``<mass_center>`` and inertia elements (``<inertia>``, or OpenSim 3.x's ``<inertia_xx>`` ...)
+    of the bodies with mass in the file are rewritten; everything else (joints, markers, geometry, comments) is kept
+    as read by :mod:`xml.etree.ElementTree`.  The values are ``model.body_inertia(body)`` (mass kg, CoM m and
+    inertia about the CoM kg·m², body frame: the OpenSim body frame, as :func:`gaitopt.model.osim.load_osim` builds it).
+
+    Parameters
+    ----------
+    source_osim : str or path-like
+        The ``.osim`` the model was loaded from.
+    model : gaitopt.model.model.Model
+        The adjusted model (``Reconstruction.model``), loaded from ``source_osim``.
+    path : str or path-like
+        Output ``.osim`` (written atomically).
+
+    Returns
+    -------
+    pathlib.Path
+
+    Raises
+    ------
+    gaitopt.errors.InputFileError
+        ``source_osim`` is missing or not XML.
+    gaitopt.errors.ModelError
+        A body with mass in the file is not in ``model`` (the model was not loaded from this file).
+    """
+    import xml.etree.ElementTree as ET
+
+    from gaitopt.errors import InputFileError, ModelError
+    from gaitopt.io._files import atomic_write_text
+
+    src = Path(os.fspath(source_osim))
+    if not src.is_file():
+        raise InputFileError(f"{src}: model file not found (needed to write model_consistent.osim)")
+    try:
+        tree = ET.parse(src, parser=ET.XMLParser(target=ET.TreeBuilder(insert_comments=True)))
+    except ET.ParseError as e:
+        raise InputFileError(f"{src}: not a readable .osim (XML) file: {e}") from None
+
+    def num(v) -> str:
+        return repr(float(v))
+
+    names = set(model.body_names)
+    for objects in tree.getroot().iter("BodySet"):
+        for b in objects.iter("Body"):
+            name, me = b.get("name"), b.find("mass")
+            if me is None or float(me.text or 0.0) <= 0.0:
+                continue
+            if name not in names:
+                raise ModelError(f"{src}: body {name!r} is not in the model {model.name!r}: write model_consistent.osim from the model loaded from this file")
+            m, c, I = model.body_inertia(name)
+            me.text = num(m)
+            ce = b.find("mass_center")
+            if ce is None:
+                ce = ET.SubElement(b, "mass_center")
+            ce.text = " ".join(num(v) for v in c)
+            six = (I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2])
+            ie = b.find("inertia")
+            if ie is not None or b.find("inertia_xx") is None:
+                if ie is None:
+                    ie = ET.SubElement(b, "inertia")
+                ie.text = " ".join(num(v) for v in six)
+            else:
+                for k, v in zip(_INERTIA_KEYS, six):
+                    e = b.find(k)
+                    if e is None:
+                        e = ET.SubElement(b, k)
+                    e.text = num(v)
+    text = '<?xml version="1.0" encoding="UTF-8" ?>\n' + ET.tostring(tree.getroot(), encoding="unicode") + "\n"
+    return atomic_write_text(path, text, create_parents=True)
