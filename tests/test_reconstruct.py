@@ -126,3 +126,27 @@ def test_public_names_documented():
             assert "Parameters" in (inspect.getdoc(obj) or ""), n
         elif inspect.isclass(obj):
             assert inspect.getdoc(obj), n
+
+
+def test_segment_mass_scale_factors_move_the_wrong_segments(model, syn):
+    """Both thighs 20 % too heavy (the rest true): their own scale factors take most of the error back."""
+    from gaitopt.reconstruct import reconstruct
+
+    plates = _operator_consistent_plates(model, syn)
+    thighs = ("femur_r", "femur_l")
+    wrong = model.with_body_inertias({b: (1.2 * m, None, 1.2 * I) for b in thighs for m, _, I in [model.body_inertia(b)]})
+    r = reconstruct(wrong, syn.trial, syn.kinematics, measured=plates, segment_masses=thighs)
+    p = r.parameters
+    print("segments", p["segment_scale_factors"], p["total_mass_kg"], {b: p["segment_mass_kg"][b] for b in thighs})
+    assert set(p["segment_scale_factors"]) == set(thighs) and set(p["segment_mass_kg"]) == set(model.body_names)
+    for b in thighs:
+        true, before, after = model.body_inertia(b)[0], p["segment_mass_kg"][b]["before"], p["segment_mass_kg"][b]["after"]
+        assert before == pytest.approx(1.2 * true)
+        # measured: 12.23 kg -> 10.51 / 10.67 kg, true 10.20 kg (the 0.1 prior sd keeps a little of the error)
+        assert abs(after - true) < 0.3 * abs(before - true), b
+        assert p["segment_mass_scale"][b] == pytest.approx(p["mass_scale"] * p["segment_scale_factors"][b])
+        assert r.model.body_inertia(b)[0] == pytest.approx(after)
+    assert p["total_mass_kg"]["after"] == pytest.approx(model.total_mass, rel=0.01)  # measured 72.38 kg, true 72.0
+    assert r.info["marker_rms_m"]["after"] < 3e-3
+    with pytest.raises(ValueError, match="segment_masses"):
+        reconstruct(model, syn.trial, syn.kinematics, measured=plates, segment_masses=("no_such_body",))

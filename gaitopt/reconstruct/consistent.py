@@ -38,8 +38,13 @@ Body parameters ``θ``: the **mass scale** ``s`` of every segment (mass and cent
 mass ``s·m₀``; prior: the given or plate-derived mass, sd ``mass_prior_sd``, bounded by
 ``±mass_bound``) and the **trunk CoM offset** ``δc`` in the trunk (heaviest non-base segment) body
 frame (prior 0, sd ``com_prior_sd``, bounded by ``±com_bound_m``), as RRA and AddBiomechanics report
-theirs.  Their effect on the wrench is exact: ``W_req`` is linear in ``s``, and a CoM shift changes the
-trunk's wrench by that of a point mass ``m_tr`` moving with ``R_WB δc``.
+theirs; optionally (``segment_masses``) a **segment scale factor** ``1 + σ_k`` of chosen segments on top
+of ``s`` (mass and central inertia ``s·(1 + σ_k)·m₀``; prior 0, sd ``segment_prior_sd``, bounded by
+``±segment_bound``).  Their effect on the wrench is exact: ``W_req`` is linear in ``s`` and in each segment's
+mass and inertia (its column is the segment's own share of ``W_req``), and a CoM shift changes the
+trunk's wrench by that of a point mass ``m_tr`` moving with ``R_WB δc``.  On the 1.2 s synthetic trial with
+both thighs 20 % too heavy, the thigh factors bring their masses from 12.23 kg to 10.51 / 10.67 kg (true
+10.20 kg; the prior keeps the rest), ``tests/test_reconstruct.py::test_segment_mass_scale_factors_move_the_wrong_segments``.
 
 Method, and why
 ---------------
@@ -90,13 +95,17 @@ import numpy as np
 from gaitopt.errors import InputFileError, SolveError
 from gaitopt.frames import STANDARD_GRAVITY
 
-__all__ = ["reconstruct", "difference_operators", "DEFAULT_MASS_PRIOR_SD", "DEFAULT_COM_PRIOR_SD_M"]
+__all__ = ["reconstruct", "difference_operators", "DEFAULT_MASS_PRIOR_SD", "DEFAULT_COM_PRIOR_SD_M", "DEFAULT_SEGMENT_PRIOR_SD"]
 
 #: Prior sd of the whole-body mass scale: a clinical scale plus clothing and shoes (about ±1.5 kg of 75 kg).
 DEFAULT_MASS_PRIOR_SD = 0.02
 #: Prior sd of the trunk CoM offset, m: the spread of trunk CoM locations across regression tables
 #: (de Leva 1996 vs Dempster/Winter differ by about 2 cm for the trunk).
 DEFAULT_COM_PRIOR_SD_M = 0.02
+#: Prior sd of a segment's own mass scale factor (a chosen value, not fitted): segment mass fractions differ between
+#: regression tables (the thigh is 10.0 % of body mass in Dempster/Winter, 14.2 % in de Leva 1996), so the prior is
+#: weak and the data decide within the default ±0.3 bound.
+DEFAULT_SEGMENT_PRIOR_SD = 0.1
 #: Marker noise scale, m: soft-tissue artefact of skin markers (about 1 cm; Leardini et al. 2005).
 DEFAULT_MARKER_SD_M = 0.01
 OSQP_EPS = 1e-6
@@ -160,17 +169,26 @@ def _skew(v):
 class _Dynamics:
     """Floating-base wrench ``W_req`` (about the world origin) and its per-frame Jacobians."""
 
-    def __init__(self, nominal, trunk: str):
+    def __init__(self, nominal, trunk: str, segments=()):
         self.nominal = nominal
         self.trunk = trunk
+        self.segments = tuple(segments)  # bodies with their own mass scale factor theta[4 + k]
         self.m0 = {b: nominal.body_inertia(b) for b in nominal.body_names}
         self.trunk_com0 = self.m0[trunk][1].copy()
 
+    def scales(self, theta):
+        """Mass scale of every body: ``(1 + θ₀)·(1 + θ_{4+k})`` for segment ``k``, ``1 + θ₀`` for the others."""
+        s = {b: 1.0 + theta[0] for b in self.m0}
+        for k, b in enumerate(self.segments):
+            s[b] *= 1.0 + theta[4 + k]
+        return s
+
     def model(self, theta):
-        s, dc = 1.0 + theta[0], theta[1:4]
+        dc = theta[1:4]
+        sc = self.scales(theta)
         ch = {}
         for b, (m, c, I) in self.m0.items():
-            ch[b] = (s * m, c + (dc if b == self.trunk else 0.0), s * I)
+            ch[b] = (sc[b] * m, c + (dc if b == self.trunk else 0.0), sc[b] * I)
         return self.nominal.with_body_inertias(ch)
 
     @staticmethod
@@ -217,11 +235,19 @@ class _Dynamics:
             out.append(J)
         return out
 
-    def parameter_jacobian(self, model, theta, q, W, D2):
-        """``∂W/∂θ`` (T, 6, 4): mass scale (exact, W is linear in it) and trunk CoM offset (point-mass shift)."""
+    def parameter_jacobian(self, model, theta, q, W, D2, qd=None, qdd=None):
+        """``∂W/∂θ`` (T, 6, 4 + K): mass scale (exact, W is linear in it), trunk CoM offset (point-mass shift) and
+        the K segment scale factors (exact: the segment's own share of W, divided by its factor)."""
         T = len(q)
-        out = np.zeros((T, 6, 4))
+        out = np.zeros((T, 6, 4 + len(self.segments)))
         out[:, :, 0] = W / (1.0 + theta[0])
+        if self.segments:
+            JT = self.floating_map(model, q)
+            for k, b in enumerate(self.segments):
+                m, c, I = model.body_inertia(b)
+                # W is linear in each body's mass and inertia: doubling them adds exactly the body's own share.
+                W_twice = self.wrench(model.with_body_inertias({b: (2.0 * m, c, 2.0 * I)}), None, q, qd, qdd, JT=JT)
+                out[:, :, 4 + k] = (W_twice - W) / (1.0 + theta[4 + k])
         m_tr, com, _ = model.body_inertia(self.trunk)
         pts = np.vstack([com, com + np.eye(3)])
         P = model.points_positions(q, [self.trunk] * 4, pts)  # (T, 4, 3)
@@ -260,6 +286,9 @@ def reconstruct(
     mass_bound: float = 0.15,
     com_prior_sd: float = DEFAULT_COM_PRIOR_SD_M,
     com_bound_m: float = 0.05,
+    segment_masses=None,
+    segment_prior_sd: float = DEFAULT_SEGMENT_PRIOR_SD,
+    segment_bound: float = 0.3,
     marker_sd_m: float = DEFAULT_MARKER_SD_M,
     floor_tolerance_m: float = 0.005,
     slide_speed_mps: float = 0.05,
@@ -298,6 +327,12 @@ def reconstruct(
         Prior sd and bound of the mass scale's deviation from 1 (fractions).
     com_prior_sd, com_bound_m : float
         Prior sd and bound of each trunk CoM offset component, m.
+    segment_masses : sequence of str or "all", optional
+        Bodies that get their own mass scale factor ``1 + σ_k`` (mass and central inertia) on top of
+        the whole-body scale (default None: none); ``"all"`` is every body with mass.  Reported per
+        segment in ``parameters["segment_mass_scale"]``.
+    segment_prior_sd, segment_bound : float
+        Prior sd (default :data:`DEFAULT_SEGMENT_PRIOR_SD`) and bound of each ``σ_k`` (fractions).
     marker_sd_m : float
         Marker error scale of the cost, m (weights the data against the priors and force terms).
     floor_tolerance_m : float
@@ -393,9 +428,18 @@ def reconstruct(
         _check_plates_under_feet(model, kinematics.q, measured, plate_foot_distance_m, src)
 
     trunk = trunk_body(model)
-    dyn = _Dynamics(model, trunk)
-    n_theta = 4 if estimate_parameters else 0
-    theta = np.zeros(4)
+    if segment_masses is None:
+        segments = ()
+    elif isinstance(segment_masses, str) and segment_masses == "all":
+        segments = tuple(model.body_names)
+    else:
+        segments = tuple(segment_masses)
+        bad = [b for b in segments if b not in model.body_names]
+        if bad:
+            raise ValueError(f"segment_masses: {bad} are not bodies with mass of the model; bodies are {', '.join(model.body_names)}")
+    dyn = _Dynamics(model, trunk, segments if estimate_parameters else ())
+    n_theta = 4 + len(dyn.segments) if estimate_parameters else 0
+    theta = np.zeros(4 + len(dyn.segments))
 
     # Acceleration weights: as trajectory IK, from the marker information per coordinate.
     fc = cutoff_hz or kinematics.info.get("cutoff_hz") or DEFAULT_CUTOFF_HZ
@@ -445,7 +489,7 @@ def reconstruct(
         if jac is None or (history and history[-1]["step"] > RELINEARISE_STEP):
             jac = dyn.jacobians(mdl, times, q, qd, qdd, W)
         A, B, C = jac
-        Wth = dyn.parameter_jacobian(mdl, theta, q, W, D2)[:, :, :n_theta]
+        Wth = dyn.parameter_jacobian(mdl, theta, q, W, D2, qd, qdd)[:, :, :n_theta]
         pm, Jm = prob.fk(q)
         pc, Jc = cprob.fk(q)
         # --- variables: dq (T*nq), f (nf*3, in BW), dtheta (n_theta)
@@ -477,7 +521,7 @@ def reconstruct(
                                  np.r_[(3 * a_[:, None] + np.arange(3)).ravel(), (3 * b_[:, None] + np.arange(3)).ravel()])),
                                shape=(3 * npair, 3 * nf))
             Hf = Hf + eps_r * (Dr.T @ Dr)
-        sd = np.array([mass_prior_sd, com_prior_sd, com_prior_sd, com_prior_sd])[:n_theta]
+        sd = np.r_[mass_prior_sd, com_prior_sd, com_prior_sd, com_prior_sd, np.full(len(dyn.segments), segment_prior_sd)][:n_theta]
         Hth = sp.diags(1.0 / sd**2) if n_theta else sp.csc_matrix((0, 0))
         gth = theta[:n_theta] / sd**2 if n_theta else np.zeros(0)
         Hr = sp.identity(n_r) / eom_sd_bw**2
@@ -554,7 +598,7 @@ def reconstruct(
         fr = np.array([[1, 0, -mu], [-1, 0, -mu], [0, 1, -mu], [0, -1, -mu]], float)
         x, status, n_as = None, "solved", 0
         bound_set = {}
-        th_bound = np.array([mass_bound, com_bound_m, com_bound_m, com_bound_m])[:n_theta]
+        th_bound = np.r_[mass_bound, com_bound_m, com_bound_m, com_bound_m, np.full(len(dyn.segments), segment_bound)][:n_theta]
         while True:
             Ar, br = [Aeom], [rhs]
             if len(fixed_q):
@@ -703,7 +747,11 @@ def reconstruct(
         "trunk_com_offset_m": [float(v) for v in theta[1:4]],
         "trunk_com_before_m": [float(v) for v in dyn.trunk_com0],
         "estimated": bool(estimate_parameters),
-        "priors": {"mass_scale_sd": mass_prior_sd, "mass_scale_bound": mass_bound, "trunk_com_sd_m": com_prior_sd, "trunk_com_bound_m": com_bound_m},
+        "priors": {"mass_scale_sd": mass_prior_sd, "mass_scale_bound": mass_bound, "trunk_com_sd_m": com_prior_sd, "trunk_com_bound_m": com_bound_m,
+                   "segment_scale_sd": segment_prior_sd, "segment_scale_bound": segment_bound},
+        "segment_scale_factors": {b: float(1.0 + theta[4 + k]) for k, b in enumerate(dyn.segments)},
+        "segment_mass_scale": {b: float(v) for b, v in dyn.scales(theta).items()},
+        "segment_mass_kg": {b: {"before": float(dyn.m0[b][0]), "after": float(model_c.body_inertia(b)[0])} for b in dyn.m0},
     }
     info = {
         "converged": True,

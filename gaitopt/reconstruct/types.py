@@ -35,8 +35,10 @@ class Reconstruction:
         Contact state of each sole point at convergence.
     parameters : dict
         Body-parameter corrections: ``mass_scale`` (dimensionless, all segments), ``total_mass_kg``
-        before/after, ``trunk_body``, ``trunk_com_offset_m`` (3,) in the trunk body frame, and their
-        prior standard deviations and bounds.
+        before/after, ``trunk_body``, ``trunk_com_offset_m`` (3,) in the trunk body frame,
+        ``segment_scale_factors`` (the segments' own factors, when asked for), ``segment_mass_scale``
+        (each body's total scale) and ``segment_mass_kg`` (before/after per body), and their prior
+        standard deviations and bounds.
     info : dict
         ``converged`` (bool, always True: an unconverged solve raises), ``iterations``,
         ``solve_time_s``, per-iteration history (step, cost, nonlinear residual), the residual and
