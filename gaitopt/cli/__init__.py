@@ -18,7 +18,7 @@ import warnings
 
 from gaitopt.errors import GaitoptError
 
-__all__ = ["main", "build_parser", "axis_argument", "finite_float", "positive_float", "nonnegative_float", "nonnegative_int",
+__all__ = ["main", "build_parser", "axis_argument", "finite_float", "positive_float", "nonnegative_float", "nonnegative_int", "positive_int",
            "bounded_float", "height_m", "mass_kg", "cutoff_argument", "TimeRange", "check_time_range", "check_below_nyquist",
            "start_reading_c3d"]
 
@@ -87,15 +87,24 @@ def nonnegative_float(text: str) -> float:
     return x
 
 
-def nonnegative_int(text: str) -> int:
-    """``argparse`` type for an integer >= 0 (a random seed …)."""
+def _whole_number(text: str, low: int) -> int:
     try:
         n = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, not {text!r}")
+    if n < low:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= {low}, not {text!r}")
     return n
+
+
+def nonnegative_int(text: str) -> int:
+    """``argparse`` type for an integer >= 0 (a random seed …)."""
+    return _whole_number(text, 0)
+
+
+def positive_int(text: str) -> int:
+    """``argparse`` type for an integer >= 1 (a number of workers or threads …)."""
+    return _whole_number(text, 1)
 
 
 def bounded_float(low: float, high: float, unit: str, *, low_open: bool = False, high_open: bool = False, hint: str = ""):

@@ -13,21 +13,12 @@ import os
 import sys
 from pathlib import Path
 
+from gaitopt.cli import positive_int
 from gaitopt.errors import GaitoptError
 
 
 class BatchUsageError(GaitoptError):
     """A ``gaitopt batch`` option cannot be used as given."""
-
-
-def _positive_int(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, not {text!r}")
-    return n
 
 
 def _cutoff(text: str):
@@ -56,7 +47,7 @@ def register(subparsers) -> None:
                     "and OUT/cycles.csv (when the trials have gait cycles). Exit status 1 when a trial failed, 2 for usage errors.")
     p.add_argument("paths", nargs="+", metavar="PATH", help="folders (searched recursively) or trial files")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--workers", type=_positive_int, default=None,
+    p.add_argument("--workers", type=positive_int, default=None,
                    help="worker processes of the local pool (default: the CPU count); with --dask, trials kept in flight")
     p.add_argument("--dask", default=None, metavar="ADDRESS",
                    help="submit to a running dask.distributed scheduler (tcp://HOST:PORT; needs pip install 'gaitopt[dask]'; "
@@ -69,7 +60,7 @@ def register(subparsers) -> None:
                         "'static'/'cal' starting a word of the name)")
     p.add_argument("--group-by", choices=("folder", "metadata"), default="folder",
                    help="subject = the folder holding the trial (default) or the C3D's SUBJECTS:NAMES")
-    p.add_argument("--blas-threads", type=_positive_int, default=1, help="BLAS threads per local worker (default 1)")
+    p.add_argument("--blas-threads", type=positive_int, default=1, help="BLAS threads per local worker (default 1)")
     g = p.add_argument_group("run options (as gaitopt run, for every trial)")
     _add_run_options(g)
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures (report.html without them)")
