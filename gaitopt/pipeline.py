@@ -416,7 +416,7 @@ def _apply_plate_mass(mdl, calibration, kin, trial, model_info):
     model_info["mass_unknown"] = False
     model_info["mass_kg"] = float(mdl.total_mass)
     model_info["mass_source"] = f"force plates ({n_used} frames with every foot in contact on a plate)"
-    warnings.warn(f"{model_info.get('source', 'trial')}: no subject mass in the file: {mdl.total_mass:.1f} kg from the force plates "
+    warnings.warn(f"{source_name(trial)}: no subject mass in the file: {mdl.total_mass:.1f} kg from the force plates "
                   f"({n_used} frames); pass --mass to override", stacklevel=3)
     return mdl, calibration
 

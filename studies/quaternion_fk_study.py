@@ -45,6 +45,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from gaitopt.baseline import hak, phak  # noqa: E402
 from gaitopt.datasets import shared_file  # noqa: E402
+from gaitopt.numfmt import same_numbers  # noqa: E402
 from gaitopt.frames import R_OW  # noqa: E402
 from gaitopt.io.opensim import read_storage  # noqa: E402
 
@@ -348,7 +349,7 @@ def equivalence_table(out: Path, angles: dict, lengths, g_doc) -> dict:
     sets = dict(angles)
     sets["random (2000, ±π)"] = A_rand
     drake = phak.PhakDrakeModel(REPO / "models" / "phak8.sdf")
-    sdf_current = (REPO / "models" / "phak8.sdf").read_text() == phak.phak_sdf(lengths)
+    sdf_current = same_numbers((REPO / "models" / "phak8.sdf").read_text(), phak.phak_sdf(lengths))[0]  # by value, not text
     C.atomic_text(out / "phak8.sdf", phak.phak_sdf(lengths))
     L3 = lengths.as_array()[1:]
     equiv = []

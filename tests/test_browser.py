@@ -34,24 +34,9 @@ W, H = 1280, 900
 def report_page(tmp_path_factory):
     """A real report: the synthetic trial's true kinematics, the GRF estimated from them, the true loads
     as plates, inverse dynamics, written by ``Results.write`` (gait analysis, SVG figures, report)."""
-    import warnings
+    from _synthetic_results import synthetic_results
 
-    from gaitopt.dynamics import inverse_dynamics
-    from gaitopt.grf import assign_plates_to_feet, estimate_grf
-    from gaitopt.model import load_model
-    from gaitopt.pipeline import Results
-    from gaitopt.synthetic import make_walking_trial
-
-    s = make_walking_trial(duration_s=3.5)
-    m = load_model(s.model_name, height=s.height_m, mass=s.mass_kg, markerset=s.markerset)
-    kin = s.kinematics
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        est = estimate_grf(m, kin)
-        meas = assign_plates_to_feet(s.trial, m, kin.q, times=kin.times)
-    res = Results(trial=s.trial, model=m, kinematics=kin, grf_estimated=est, grf_measured=meas,
-                  id_estimated=inverse_dynamics(m, kin, est, loads_source="estimated"),
-                  summary={"source": "synthetic_walk.c3d", "n_frames": kin.n_frames, "model": {"model": "humanoid", "mass_kg": m.total_mass}})
+    _, _, res = synthetic_results(source="synthetic_walk.c3d")
     out = res.write(tmp_path_factory.mktemp("report") / "out", replay=False)
     return out / "report.html"
 

@@ -29,22 +29,10 @@ PERIOD_S, SPEED = 1.1, 0.95
 def synth_run():
     """The synthetic trial (3.5 s: two complete strides per side) with its true kinematics, the GRF estimated
     from them, the true loads assigned as plates and inverse dynamics: every input of the gait analysis."""
-    from gaitopt.dynamics import inverse_dynamics
-    from gaitopt.grf import assign_plates_to_feet, estimate_grf
-    from gaitopt.model import load_model
-    from gaitopt.pipeline import Results
-    from gaitopt.synthetic import make_walking_trial
+    from _synthetic_results import synthetic_results
 
-    s = make_walking_trial(duration_s=3.5, period_s=PERIOD_S, speed_mps=SPEED)
-    m = load_model(s.model_name, height=s.height_m, mass=s.mass_kg, markerset=s.markerset)
-    kin = s.kinematics
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        est = estimate_grf(m, kin)
-        meas = assign_plates_to_feet(s.trial, m, kin.q, times=kin.times)
-    ide = inverse_dynamics(m, kin, est, loads_source="estimated")
-    res = Results(trial=s.trial, model=m, kinematics=kin, grf_estimated=est, grf_measured=meas, id_estimated=ide,
-                  summary={"source": "synthetic", "n_frames": kin.n_frames, "model": {"model": "humanoid"}})
+    s, m, res = synthetic_results(source="synthetic", period_s=PERIOD_S, speed_mps=SPEED)
+    kin, est, meas, ide = res.kinematics, res.grf_estimated, res.grf_measured, res.id_estimated
     ga = analyse_gait(s.trial, m, kin, grf_estimated=est, grf_measured=meas, id_estimated=ide)
     return s, m, res, ga
 

@@ -13,26 +13,12 @@ import os
 import sys
 from pathlib import Path
 
-from gaitopt.cli import positive_int
+from gaitopt.cli import cutoff_argument, height_m, mass_kg, positive_int
 from gaitopt.errors import GaitoptError
 
 
 class BatchUsageError(GaitoptError):
     """A ``gaitopt batch`` option cannot be used as given."""
-
-
-def _cutoff(text: str):
-    """``--cutoff``: Hz, 'auto' or 'none' (as gaitopt run)."""
-    t = text.strip().lower()
-    if t in ("auto", "none"):
-        return t
-    try:
-        hz = float(t)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--cutoff takes a frequency in Hz, 'auto' or 'none', not {text!r}") from None
-    if not (0 < hz < float("inf")):
-        raise argparse.ArgumentTypeError(f"--cutoff must be a positive frequency in Hz ('none' for no low-pass), not {text!r}")
-    return hz
 
 
 def register(subparsers) -> None:
@@ -69,15 +55,15 @@ def register(subparsers) -> None:
 
 
 def _add_run_options(g) -> None:
-    # gaitopt/cli/_run.py defines these inline (no shared helper): the same names, types and defaults.
+    # gaitopt/cli/_run.py defines these inline: the same names, types (gaitopt.cli's checked types) and defaults.
     g.add_argument("--model", default=None, help="shipped model name (default humanoid) or an .osim/.sdf path used as is")
     g.add_argument("--markerset", default=None, help="marker set of the shipped model (default: matched by label)")
     g.add_argument("--grf", choices=("estimated", "measured", "both"), default="both",
                    help="ground reaction loads for inverse dynamics (default both when a trial has plates)")
-    g.add_argument("--mass", type=float, default=None, help="subject mass, kg, for every trial (default: from the files)")
-    g.add_argument("--height", type=float, default=None, help="subject stature, m, for every trial (default: from the files)")
+    g.add_argument("--mass", type=mass_kg, default=None, help="subject mass, kg, for every trial (default: from the files)")
+    g.add_argument("--height", type=height_m, default=None, help="subject stature, m, for every trial (default: from the files)")
     g.add_argument("--ik-setup", default=None, help="take the IK marker weights from an OpenSim IK setup .xml (its task set)")
-    g.add_argument("--cutoff", type=_cutoff, default=6.0, help="kinematics low-pass cut-off: Hz (default 6), 'auto' or 'none'")
+    g.add_argument("--cutoff", type=cutoff_argument, default=6.0, help="kinematics low-pass cut-off: Hz (default 6), 'auto' or 'none'")
     g.add_argument("--no-calibrate", action="store_true", help="use the shipped model scaled to height only")
     g.add_argument("--no-replay", action="store_true", help="skip replay.html")
 
@@ -90,10 +76,6 @@ def options_from_args(args):
     for opt, val in (("--ik-setup", args.ik_setup), ("--model", args.model)):
         if val and (os.sep in val or Path(val).suffix) and not Path(val).is_file():
             raise InputFileError(f"{val}: no such file ({opt})")
-    if args.mass is not None and not args.mass > 0:
-        raise BatchUsageError(f"--mass must be a positive mass in kg, not {args.mass:g}")
-    if args.height is not None and not args.height > 0:
-        raise BatchUsageError(f"--height must be a positive stature in m, not {args.height:g}")
     model = args.model
     if model and Path(model).is_file():
         model = str(Path(model).resolve())
