@@ -2,24 +2,37 @@
 
 Method
 ------
-Trials: every shared walking trial with plates that ``gaitopt run`` reconstructs (C3D files in
-``c3d/walking``, OpenSim's subject01 with its ``.osim`` model and plate file) and the synthetic trial
-(:func:`gaitopt.synthetic.make_walking_trial`, 3.5 s, markers through the same pipeline; the generator's
-own event instants are stored as the trial's file events).  Each is run through :func:`gaitopt.pipeline.run`
-with its defaults (shipped humanoid calibrated on the trial, trajectory IK at 6 Hz, GRF estimate), then
-:func:`gaitopt.gait.detect_events` finds foot strikes and foot offs from
+Trials, in three sets (column ``set``):
 
-- **plates**: the plates assigned to each foot, 20 N, native rate (the reference);
-- **estimated**: foot strike where the GRF estimate crosses 10 % of the stance's peak, foot off the mean of
-  its 20 N crossing and Zeni's foot off (:func:`gaitopt.gait.detect_events`); for comparison the rows
-  ``estimated@20N`` (a plain 20 N threshold on the estimate, both events), ``estimated, off w/o kinematics``
-  (foot off from the estimate alone) and ``estimated@5%`` / ``estimated@20%`` (other strike fractions);
+- **shared**: the shared walking trials with plates that ``gaitopt run`` reconstructs (C3D files in
+  ``c3d/walking``, OpenSim's subject01 with its ``.osim`` model and plate file): the rules were chosen on them;
+- **held out**: never used to choose a rule: the running trial (``opensim/rajagopal_running``, its scaled
+  Rajagopal model and plates; flight phases, ~0.23 s stance) and the ``c3d/edge`` files with plates or an
+  EVENT section that the pipeline reconstructs (``TYPE-3``, ``Eb015pi``, ``gait-pig-nz``);
+- **synthetic**: :func:`gaitopt.synthetic.make_walking_trial` (3.5 s, 1 mm marker noise) at 0.95 m/s / 1.1 s
+  and, held out, 0.8 m/s / 1.25 s; the generator's own instants are stored as the trial's file events.
+
+Each is run through :func:`gaitopt.pipeline.run` with its defaults (shipped humanoid calibrated on the trial,
+trajectory IK at 6 Hz, GRF estimate), then :func:`gaitopt.gait.detect_events` finds foot strikes and foot
+offs from
+
+- **plates**: the plates assigned to each foot, 20 N, native rate, contacts of at least 30 ms (the reference);
+- **estimated**: foot strike where the GRF estimate crosses 10 % of the stance's peak; foot off its 20 N
+  crossing, averaged with Zeni's foot off where the other foot is loaded (double support: walking), alone in
+  running; comparison rows: ``estimated@20N raw`` (20 N crossings, both events), ``previous rule`` (foot off
+  always averaged with Zeni's), ``estimated, off with Zeni`` (20 N strike), ``estimated@5% / 10% peak``
+  (estimate alone);
 - **kinematics**: Zeni et al. (2008) heel/toe relative to the pelvis, from the fitted model;
-- **c3d**: the file's own EVENT section (the generator's instants for the synthetic trial).
+- **c3d**: the file's own EVENT section (the generator's instants for the synthetic trials).
 
 Each source is paired with the reference events (same side and kind, nearest within 150 ms,
 :func:`gaitopt.gait.compare_events`); the table gives the number paired, the median and largest |Δt| and
-the mean signed Δt (negative: early), in ms, per trial and pooled over the real trials.
+the mean signed Δt (negative: early), in ms, per trial and pooled per set.
+
+Spatio-temporal parameters are compared on every trial with a computation that uses neither the model nor
+the estimate: speed from a straight-line fit of the pelvis markers' mean horizontal position over the
+analysed strides, cadence from consecutive strikes of alternate feet (the file's events, else the plates,
+else Zeni's).  Targets: speed within 5 %, cadence within 3 %.
 
 Output writing: on ``PiG_Motion3_FF.c3d`` (293 frames, ~3 s) the study times one whole ``gaitopt run``
 in-process (imports and reading, pipeline, :func:`gaitopt.pipeline.write_results` with every output) and
@@ -47,6 +60,11 @@ import _common as C  # noqa: E402
 T_START = time.perf_counter()
 
 C3D_TRIALS = ("PiG_Motion3_FF.c3d", "Vicon_analysis.c3d", "gait-pig.c3d", "walking2.c3d", "pc_real.c3d")
+HELD_OUT_C3D = ("TYPE-3.c3d", "Eb015pi.c3d", "gait-pig-nz.c3d")
+"""Edge-folder C3D files with plates or an EVENT section that the pipeline reconstructs (TYPE-2/-4 have no
+known marker names; the others have no loaded plates and no events): never used to choose a rule."""
+
+SETS = {"synthetic": "synthetic", "synthetic 0.8 m/s 1.25 s": "synthetic (held out)", "running": "held out"}
 
 
 def _shared() -> Path:
@@ -68,11 +86,17 @@ def load_trials(names=None):
         from gaitopt.synthetic import make_walking_trial
 
         out.append(("synthetic", lambda: (make_walking_trial(duration_s=3.5, noise_m=0.001, seed=1).trial, {})))
+    if not names or "synthetic_slow" in names:
+        from gaitopt.synthetic import make_walking_trial
+
+        # Another speed and cadence (96 steps/min, 0.8 m/s; faster ones are beyond the generator's reach).
+        out.append(("synthetic 0.8 m/s 1.25 s", lambda: (make_walking_trial(duration_s=3.5, noise_m=0.001, seed=2, speed_mps=0.8,
+                                                                              period_s=1.25).trial, {})))
     if not names or "subject01" in names:
         d = root / "opensim/gait2392_subject01"
 
         def s01():
-            from gaitopt.dynamics import plates_from_storage
+            from gaitopt.io import plates_from_storage
 
             tr = read_trial(d / "subject01_walk1.trc")
             tr = replace(tr, forceplates=tuple(plates_from_storage(d / "subject01_walk1_grf.mot", times=tr.times)))
@@ -85,11 +109,58 @@ def load_trials(names=None):
         p = root / "c3d/walking" / f
         if p.exists():
             out.append((Path(f).stem, lambda p=p: (read_trial(p), {})))
+    for f in HELD_OUT_C3D:
+        if names and Path(f).stem not in names:
+            continue
+        p = root / "c3d/edge" / f
+        if p.exists():
+            SETS[Path(f).stem] = "held out"
+            out.append((Path(f).stem, lambda p=p: (read_trial(p), {})))
+    if not names or "running" in names:
+        r = root / "opensim/rajagopal_running"
+
+        def running():
+            from gaitopt.io import plates_from_storage
+
+            tr = read_trial(r / "ExpData/motion_capture_run.trc")
+            tr = replace(tr, forceplates=tuple(plates_from_storage(r / "ExpData/grf_run.mot", times=tr.times)))
+            return tr, {"model": str(r / "Scale/subject_scaled_run.osim")}
+
+        if (r / "ExpData/grf_run.mot").exists():
+            out.append(("running", running))
     return out
 
 
+def independent_spatiotemporal(trial, by_source: dict, t_range) -> dict:
+    """Speed and cadence computed without the model or the estimate: pelvis markers and consecutive strikes.
+
+    Speed: slope of a straight-line fit of the pelvis markers' mean horizontal position over ``t_range``
+    (markers named ASI/PSI/SACR/PV, else every marker), m/s.  Cadence: 60 / median time between
+    consecutive foot strikes of alternate feet, from the file's events, else the plates, else Zeni's
+    (the source with strikes of both feet), steps/min.
+    """
+    import re
+
+    names = [i for i, n in enumerate(trial.marker_names) if re.search(r"asi|psi|sacr|pv\d", n, re.I)]
+    idx = names if len(names) >= 2 else list(range(len(trial.marker_names)))
+    t = np.asarray(trial.times, float)
+    p = np.nanmean(np.asarray(trial.p_WM, float)[:, idx, :2], axis=1)
+    m = (t >= t_range[0]) & (t <= t_range[1]) & np.isfinite(p).all(axis=1)
+    speed = float(np.linalg.norm(np.polyfit(t[m], p[m], 1)[0])) if m.sum() > 10 else None
+    cadence, src = None, None
+    for s in ("c3d", "plates", "kinematics"):
+        st = sorted((e.time_s, e.side) for e in by_source.get(s, ()) if e.kind == "foot_strike")
+        steps = [b[0] - a[0] for a, b in zip(st, st[1:]) if a[1] != b[1]]
+        if steps:
+            cadence, src = 60.0 / float(np.median(steps)), s
+            break
+    return {"speed_m_s": speed, "speed_markers": "pelvis" if len(names) >= 2 else "all", "cadence_steps_per_min": cadence, "cadence_from": src}
+
+
 def variants(res):
-    """Extra 'estimated' variants for the sensitivity rows: plain 20 N threshold and other peak fractions."""
+    """Extra 'estimated' variants for the comparison rows: the 20 N crossings without stance bracketing, the
+    previous rule (strike at 10 % of the stance peak, foot off averaged with Zeni's), Zeni averaging alone,
+    strike at a fraction of the peak."""
     from gaitopt.gait import GaitEvent, combine_foot_off, estimated_events, kinematic_events, threshold_crossings
 
     est = res.grf_estimated
@@ -99,9 +170,16 @@ def variants(res):
         plain += [GaitEvent(float(x), side.upper(), "foot_strike", "estimated") for x in up]
         plain += [GaitEvent(float(x), side.upper(), "foot_off", "estimated") for x in down]
     kz = kinematic_events(res.model, res.kinematics)
-    return {"estimated@20N": plain, "estimated, off w/o kinematics": estimated_events(est),
-            "estimated@5%": combine_foot_off(estimated_events(est, peak_fraction=0.05), kz)[0],
-            "estimated@20%": combine_foot_off(estimated_events(est, peak_fraction=0.20), kz)[0]}
+    return {"estimated@20N raw": plain,
+            "previous rule (10 % peak, off with Zeni)": combine_foot_off(estimated_events(est, peak_fraction=0.10), kz)[0],
+            "estimated, off with Zeni": combine_foot_off(estimated_events(est), kz)[0],
+            "estimated@5% peak": estimated_events(est, peak_fraction=0.05), "estimated@10% peak": estimated_events(est, peak_fraction=0.10)}
+
+
+def _stride_range(ga) -> tuple:
+    """First and last time of the analysed strides (both sides), s; the events' range without strides."""
+    b = [x for side in ga.cycles.strides.values() for st in side for x in (st[0], st[2])]
+    return (min(b), max(b)) if b else ga.events.time_range_s
 
 
 def time_gaitopt_run(path: Path, out: Path) -> dict:
@@ -160,36 +238,45 @@ def main(argv=None) -> int:
         for ref in ("plates", "c3d"):
             if not by.get(ref):
                 continue
-            for src in ("estimated", "estimated@20N", "estimated, off w/o kinematics", "estimated@5%", "estimated@20%", "kinematics", "c3d", "plates"):
+            for src in ("estimated", "estimated@20N raw", "previous rule (10 % peak, off with Zeni)", "estimated, off with Zeni", "estimated@5% peak",
+                        "estimated@10% peak", "kinematics", "c3d", "plates"):
                 if src == ref or src not in by:
                     continue
                 cmp = compare_events(by[src], by[ref])
                 for kind, d in cmp.items():
-                    rows.append([name, src, ref, kind, d["n_matched"], d["n_reference"],
+                    rows.append([name, SETS.get(name, "shared"), src, ref, kind, d["n_matched"], d["n_reference"],
                                  None if d["median_abs_dt_s"] is None else 1000 * d["median_abs_dt_s"],
                                  None if d["max_abs_dt_s"] is None else 1000 * d["max_abs_dt_s"],
                                  None if d["mean_dt_s"] is None else 1000 * d["mean_dt_s"]])
-                    if name != "synthetic":
-                        pooled.setdefault((src, ref, kind), []).extend(d["dt_s"])
+                    pooled.setdefault((SETS.get(name, "shared"), src, ref, kind), []).extend(d["dt_s"])
         o = ga.spatiotemporal["overall"]
-        st_rows.append([name, ga.cycles.n_cycles("L"), ga.cycles.n_cycles("R"), o["cadence_steps_per_min"], o["walking_speed_m_s"],
+        ind = independent_spatiotemporal(res.trial, ga.events.by_source, _stride_range(ga))
+
+        def rel(a, b):
+            return None if a is None or b is None else 100.0 * (a - b) / b
+
+        st_rows.append([name, SETS.get(name, "shared"), ga.cycles.n_cycles("L"), ga.cycles.n_cycles("R"), o["cadence_steps_per_min"],
+                        ind["cadence_steps_per_min"], ind["cadence_from"], rel(o["cadence_steps_per_min"], ind["cadence_steps_per_min"]),
+                        o["walking_speed_m_s"], ind["speed_m_s"], ind["speed_markers"], rel(o["walking_speed_m_s"], ind["speed_m_s"]),
                         o["stride_length_m"], o["stance_percent"], o["double_support_percent"]])
         print(f"{name}: {sum(len(v) for v in ga.events.by_source.values())} events, strides L {ga.cycles.n_cycles('L')} R {ga.cycles.n_cycles('R')}",
               flush=True)
-    for (src, ref, kind), dts in sorted(pooled.items()):
+    for (group, src, ref, kind), dts in sorted(pooled.items()):
         a = np.abs(dts)
-        rows.append(["pooled (real trials)", src, ref, kind, len(dts), None, float(np.median(a)) * 1000 if len(a) else None,
+        rows.append(["pooled", group, src, ref, kind, len(dts), None, float(np.median(a)) * 1000 if len(a) else None,
                      float(a.max()) * 1000 if len(a) else None, float(np.mean(dts)) * 1000 if len(a) else None])
-    head = ["trial", "source", "reference", "event", "paired", "n_reference", "median_abs_dt_ms", "max_abs_dt_ms", "mean_dt_ms"]
+    head = ["trial", "set", "source", "reference", "event", "paired", "n_reference", "median_abs_dt_ms", "max_abs_dt_ms", "mean_dt_ms"]
     C.atomic_csv(out / "event_errors.csv", head, rows)
-    st_head = ["trial", "strides_L", "strides_R", "cadence_steps_per_min", "speed_m_s", "stride_length_m", "stance_percent", "double_support_percent"]
+    st_head = ["trial", "set", "strides_L", "strides_R", "cadence_steps_per_min", "cadence_independent", "cadence_from", "cadence_diff_percent",
+               "speed_m_s", "speed_independent", "speed_markers", "speed_diff_percent", "stride_length_m", "stance_percent", "double_support_percent"]
     C.atomic_csv(out / "spatiotemporal.csv", st_head, st_rows)
-    fmt = [[r[0], r[1], r[2], r[3], f"{r[4]}/{r[5] if r[5] is not None else '-'}"] + ["-" if v is None else f"{v:.1f}" for v in r[6:]] for r in rows]
+    fmt = [[r[0], r[1], r[2], r[3], r[4], f"{r[5]}/{r[6] if r[6] is not None else '-'}"] + ["-" if v is None else f"{v:.1f}" for v in r[7:]] for r in rows]
     md = ["# Gait events: timing errors per trial and source", "", __doc__.split("Method\n------\n")[1].split("Run:")[0].strip(), "",
           "## Event timing (ms; Δt = source - reference)", "",
-          C.md_table(["trial", "source", "reference", "event", "paired", "median |Δt|", "max |Δt|", "mean Δt"], fmt), "",
+          C.md_table(["trial", "set", "source", "reference", "event", "paired", "median |Δt|", "max |Δt|", "mean Δt"], fmt), "",
           "## Spatio-temporal parameters", "",
-          C.md_table(st_head, [[r[0], r[1], r[2]] + ["-" if v is None else f"{v:.3g}" for v in r[3:]] for r in st_rows])]
+          C.md_table(st_head, [[v if isinstance(v, str) or v is None and i < 4 else ("-" if v is None else (f"{v:.3g}" if isinstance(v, float) else str(v)))
+                                for i, v in enumerate(r)] for r in st_rows])]
     if timing:
         md += ["", "## Output writing on PiG_Motion3_FF.c3d (in-process gaitopt run)", "",
                C.md_table(["imports (s)", "read (s)", "pipeline (s)", "write (s)", "total (s)", "write share"],

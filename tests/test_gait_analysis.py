@@ -268,3 +268,31 @@ def test_combine_foot_off_averages_nearby_kinematic_events_only():
     assert n == 1
     assert [(e.time_s, e.kind, e.source) for e in out] == [(0.50, "foot_strike", "estimated"), (pytest.approx(1.02), "foot_off", "estimated"),
                                                            (2.00, "foot_off", "estimated")]
+
+
+def test_plate_contacts_shorter_than_a_stance_are_noise():
+    from gaitopt.gait.events import MIN_CONTACT_S, _drop_short_contacts
+
+    t = np.arange(0, 1.0, 0.001)
+    f = np.where((t > 0.2) & (t < 0.6), 600.0, 0.0)
+    f[(t > 0.70) & (t < 0.71)] = 25.0  # an unloaded plate's noise hovering at 20 N: 10 ms
+    f[(t > 0.40) & (t < 0.41)] = 0.0  # a 10 ms drop-out inside the contact
+    up, down = _drop_short_contacts(*threshold_crossings(t, f, 20.0), f[0] > 20.0, MIN_CONTACT_S)
+    assert up == pytest.approx([0.2005], abs=1e-3) and down == pytest.approx([0.5995], abs=1e-3)
+
+
+def test_zeni_foot_off_is_averaged_in_double_support_only():
+    """Walking (the other foot loaded at foot off) averages the estimate's foot off with Zeni's; running
+    (flight phase: the other foot unloaded) keeps the estimate's."""
+    from types import SimpleNamespace
+
+    from gaitopt.gait.events import in_double_support
+
+    t = np.arange(0, 2.0, 0.01)
+    fz = np.zeros((len(t), 2, 3))
+    fz[(t > 0.1) & (t < 0.7), 0, 2] = 700.0  # right stance
+    fz[(t > 0.6) & (t < 1.2), 1, 2] = 700.0  # left stance overlapping: double support at 0.6-0.7 s
+    fz[(t > 1.3) & (t < 1.6), 0, 2] = 700.0  # right stance after a flight phase
+    est = SimpleNamespace(times=t, f_W=fz, sides=("r", "l"))
+    assert in_double_support(est, GaitEvent(0.695, "R", "foot_off", "estimated"))
+    assert not in_double_support(est, GaitEvent(1.195, "L", "foot_off", "estimated"))

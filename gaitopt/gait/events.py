@@ -9,14 +9,17 @@ Sources
     samples.  Only contacts that start (or end) on a plate give an event: a foot standing beside the
     plates, or a contact cut by the trial's ends, gives none.
 ``estimated``
-    The estimated contact forces (:func:`gaitopt.grf.estimate_grf`) everywhere.  Their vertical force
-    is built from kinematics that are low-passed (6 Hz by default) and a contact detection with
-    hysteresis, so its onset is smeared early (a 20 N threshold on it is 29 ms early on PiG_Motion3_FF),
-    and the split hands the load to the leading foot before the trailing toe leaves, so its end is early
-    too.  The estimate says *which* contact it is (it brackets each stance); foot strike is its crossing
-    of 10 % of the stance's peak (cutting the smeared tail, :func:`estimated_events`), foot off the mean of
-    its 20 N crossing and the kinematic (Zeni) foot off, whose error has the opposite sign
-    (:func:`combine_foot_off`).
+    The estimated contact forces (:func:`gaitopt.grf.estimate_grf`) everywhere, with the plates' own
+    definition: the foot's estimated vertical force crossing the same threshold (20 N), both events
+    (:func:`estimated_events`).  No constant is fitted to a trial.  Earlier rules (foot strike at 10 % of
+    the stance peak; foot off averaged with Zeni's) were chosen on the shared walking trials and did not
+    carry over: Zeni's foot off is 80-100 ms late in running (``rajagopal_running``), so the average was
+    +52 ms there, against +14 ms for the 20 N crossing alone (``studies/gait_events_study.py``).  Its
+    known limits: the estimate loads a foot as soon as the contact detection (:mod:`gaitopt.grf.contact`)
+    opens its contact, and the double-support split is not observable from kinematics, so a contact
+    opened while the heel is still descending (walking2: 15 mm above its stance level) starts the
+    estimate early, and a toe that lifts with no speed (the synthetic trial's minimum-jerk swing start)
+    ends it late.
 ``kinematics``
     Zeni et al. (2008): foot strike at the most anterior position of the heel relative to the pelvis
     along the walking direction, foot off at the most posterior position of the toe.  Heel and toe are
@@ -39,7 +42,7 @@ import numpy as np
 
 __all__ = [
     "GaitEvent", "GaitEvents", "detect_events", "plate_events", "estimated_events", "kinematic_events", "file_events",
-    "threshold_crossings", "compare_events", "combine_foot_off", "SOURCES",
+    "threshold_crossings", "compare_events", "combine_foot_off", "in_double_support", "SOURCES",
 ]
 
 SOURCES = ("plates", "estimated", "kinematics", "c3d")
@@ -47,6 +50,11 @@ SOURCES = ("plates", "estimated", "kinematics", "c3d")
 
 FORCE_THRESHOLD_N = 20.0
 """Vertical force above which a foot is loaded, N (common force-plate practice, e.g. 10-20 N)."""
+
+MIN_CONTACT_S = 0.03
+"""Shortest loaded interval of a plate that counts as a contact, s (the contact detection's ``min_duration``:
+shorter than any physiological stance, running's included; longer than the noise of an unloaded plate
+hovering at the threshold, e.g. ``gait-pig-nz.c3d``'s plate 1)."""
 
 MATCH_WINDOW_S = 0.15
 """Largest time between two events of different sources paired as the same event, s (about half a
@@ -186,6 +194,30 @@ def file_events(trial, *, time_range_s: tuple | None = None) -> tuple:
     return _sorted(GaitEvent(float(e.time_s), e.side, e.kind, "c3d") for e in trial.events if lo <= e.time_s <= hi)
 
 
+def _drop_short_contacts(up: np.ndarray, down: np.ndarray, loaded_at_start: bool, min_s: float) -> tuple:
+    """Upward and downward crossings without the loaded intervals shorter than ``min_s`` (and the unloaded
+    gaps shorter than ``min_s`` inside a contact): threshold noise, not a foot."""
+    edges = sorted([(float(x), 1) for x in up] + [(float(x), -1) for x in down])
+    # Loaded intervals [a, b] (a = -inf / b = +inf where the record starts / ends loaded).
+    ivals, a = [], (-np.inf if loaded_at_start else None)
+    for x, k in edges:
+        if k == 1 and a is None:
+            a = x
+        elif k == -1 and a is not None:
+            ivals.append([a, x])
+            a = None
+    if a is not None:
+        ivals.append([a, np.inf])
+    merged = []
+    for iv in ivals:  # a gap shorter than min_s inside a contact is noise too
+        if merged and iv[0] - merged[-1][1] < min_s:
+            merged[-1][1] = iv[1]
+        else:
+            merged.append(iv)
+    keep = [iv for iv in merged if iv[1] - iv[0] >= min_s]
+    return (np.array([iv[0] for iv in keep if np.isfinite(iv[0])]), np.array([iv[1] for iv in keep if np.isfinite(iv[1])]))
+
+
 def _plate_polygon_contains(corners_W: np.ndarray, p_xy: np.ndarray, margin: float = 0.0) -> bool:
     """Whether a horizontal point lies on a plate (its corners' convex quadrilateral, grown by ``margin``)."""
     c = np.asarray(corners_W, float)[:, :2]
@@ -207,7 +239,8 @@ def plate_events(trial, measured, model, q: np.ndarray, times: np.ndarray, *, th
 
     Per foot, the vertical forces of the plates assigned to it (``measured.info["assignment"]``) are
     summed at the plates' native rate; the foot strikes at an upward crossing of ``threshold_n``, leaves
-    at a downward one (linear interpolation between samples).  An event is kept only when the foot's sole
+    at a downward one (linear interpolation between samples); loaded intervals (and gaps) shorter than
+    :data:`MIN_CONTACT_S` are threshold noise and give no event.  An event is kept only when the foot's sole
     centre lies on an assigned plate at that instant (a foot landing beside a plate and rolling onto it is
     not a foot strike).
 
@@ -253,7 +286,7 @@ def plate_events(trial, measured, model, q: np.ndarray, times: np.ndarray, *, th
             win = (tn >= a["t0"] - pad) & (tn <= a["t1"] + pad)
             fz = fz + np.where(win, f, 0.0)
             used.append(p)
-        up, down = threshold_crossings(tn, fz, threshold_n)
+        up, down = _drop_short_contacts(*threshold_crossings(tn, fz, threshold_n), fz[0] > threshold_n, MIN_CONTACT_S)
         c = feet[side]
         for kind, ts in (("foot_strike", up), ("foot_off", down)):
             for t in ts:
@@ -265,37 +298,35 @@ def plate_events(trial, measured, model, q: np.ndarray, times: np.ndarray, *, th
 
 
 ESTIMATE_PEAK_FRACTION = 0.10
-"""Fraction of each stance's peak estimated vertical force at which the estimate's stance begins and ends.
+"""Fraction of each stance's peak estimated vertical force at which :func:`detect_events` puts the foot strike.
 
-The estimate is computed from low-passed kinematics and a contact detection with hysteresis, so its
-vertical force rises and falls over tens of milliseconds more than the plates' (a 20 N threshold on it is
-22-28 ms early at foot strike on the Plug-in Gait trials).  Its shape, not its absolute level, carries the
-timing: a threshold relative to the stance's own peak is independent of body weight and ignores the
-smeared tail.  0.10 is a round value, not fitted; ``studies/gait_events_study.py`` tabulates 0.05 / 0.10 / 0.20
-and the 20 N threshold on every shared trial and the synthetic one."""
+The estimate loads a foot as soon as the contact detection opens its contact and its rise is smeared
+by the 6 Hz kinematics, so a 20 N threshold on it is early where the contact opens before the heel is
+down (PiG_Motion3_FF -32 ms, walking2 -38 ms mean); a threshold relative to the stance's own peak is
+independent of body weight and ignores the smeared tail.  0.10 is a round value chosen on the shared
+trials; ``studies/gait_events_study.py`` gives it and the 20 N crossing on held-out trials too."""
 
 
-def estimated_events(estimated, *, peak_fraction: float = ESTIMATE_PEAK_FRACTION, off_peak_fraction: float | None = None,
-                     min_threshold_n: float = FORCE_THRESHOLD_N) -> tuple:
+def estimated_events(estimated, *, threshold_n: float = FORCE_THRESHOLD_N, peak_fraction: float | None = None,
+                     off_peak_fraction: float | None = None) -> tuple:
     """Foot strikes and foot offs from the estimated per-foot vertical force.
 
-    Each stance is first bracketed by the ``min_threshold_n`` crossings of the estimate; inside the
-    bracket (widened by 0.2 s on the side of the event) the foot strike is the crossing of ``peak_fraction``
-    times that stance's peak vertical force (never below ``min_threshold_n``), linearly interpolated.  The
-    foot off is the bracket's end (``off_peak_fraction`` None, the default: the estimate's load already ends
-    early, as the split hands it to the leading foot, so a higher threshold would only make it earlier) or
-    the crossing of ``off_peak_fraction`` times the peak.
+    By default the plates' own definition: each stance of the estimate begins at an upward crossing of
+    ``threshold_n`` and ends at the next downward one (linear interpolation between samples); a stance
+    cut by the trial's ends gives no event there.  ``peak_fraction`` / ``off_peak_fraction`` (the
+    sensitivity rows of ``studies/gait_events_study.py``) instead place the foot strike / foot off at that
+    fraction of the stance's peak estimated force (never below ``threshold_n``), searched within 0.2 s
+    outside the stance's ``threshold_n`` bracket.
 
     Parameters
     ----------
     estimated : gaitopt.grf.types.ContactLoads
         Estimated loads, ``f_W`` (T, F, 3) N.
-    peak_fraction : float
-        Fraction of the stance peak for the foot strike, in (0, 1) (default :data:`ESTIMATE_PEAK_FRACTION`).
-    off_peak_fraction : float, optional
-        Fraction of the stance peak for the foot off, in (0, 1); default: ``min_threshold_n``.
-    min_threshold_n : float
-        N (default 20).
+    threshold_n : float
+        N (default :data:`FORCE_THRESHOLD_N`, as for the plates).
+    peak_fraction, off_peak_fraction : float, optional
+        Fraction of the stance peak, in (0, 1), for the foot strike / foot off (default: none, the
+        ``threshold_n`` crossing).
 
     Returns
     -------
@@ -309,12 +340,11 @@ def estimated_events(estimated, *, peak_fraction: float = ESTIMATE_PEAK_FRACTION
     out = []
     for j, side in enumerate(estimated.sides):
         fz = np.nan_to_num(np.asarray(estimated.f_W[:, j, 2], float))
-        up, down = threshold_crossings(t, fz, min_threshold_n)
-        loaded = fz > min_threshold_n
-        # Stance brackets: (start, end) with None where the stance runs past the trial's ends.
+        up, down = threshold_crossings(t, fz, threshold_n)
+        # Stance brackets: (start, end), +-inf where the stance runs past the trial's ends.
         edges = sorted([(x, +1) for x in up] + [(x, -1) for x in down])
         brackets = []
-        start = None if not loaded[0] else -np.inf
+        start = -np.inf if fz[0] > threshold_n else None
         for x, kind in edges:
             if kind == +1:
                 start = x
@@ -328,20 +358,24 @@ def estimated_events(estimated, *, peak_fraction: float = ESTIMATE_PEAK_FRACTION
             if not m.any():
                 continue
             peak = float(fz[m].max())
-            thr = max(peak_fraction * peak, min_threshold_n)
-            thr_off = max(off_peak_fraction * peak, min_threshold_n) if off_peak_fraction is not None else min_threshold_n
             if np.isfinite(a):
-                w = (t >= a - 0.2) & (t <= min(b, a + 0.5))
-                u2, _ = threshold_crossings(t, np.where(w, fz, 0.0), thr)
-                u2 = [x for x in u2 if x >= a - 0.2 and x > t[0]]
-                if u2:
-                    out.append(GaitEvent(float(u2[0]), side.upper(), "foot_strike", "estimated"))
+                ts = a
+                if peak_fraction is not None:
+                    w = (t >= a - 0.2) & (t <= min(b, a + 0.5))
+                    u2, _ = threshold_crossings(t, np.where(w, fz, 0.0), max(peak_fraction * peak, threshold_n))
+                    u2 = [x for x in u2 if x >= a - 0.2 and x > t[0]]
+                    ts = u2[0] if u2 else None
+                if ts is not None:
+                    out.append(GaitEvent(float(ts), side.upper(), "foot_strike", "estimated"))
             if np.isfinite(b):
-                w = (t >= max(a, b - 0.5)) & (t <= b + 0.2)
-                _, d2 = threshold_crossings(t, np.where(w, fz, 0.0), thr_off)
-                d2 = [x for x in d2 if x <= b + 0.2 and x < t[-1]]
-                if d2:
-                    out.append(GaitEvent(float(d2[-1]), side.upper(), "foot_off", "estimated"))
+                to = b
+                if off_peak_fraction is not None:
+                    w = (t >= max(a, b - 0.5)) & (t <= b + 0.2)
+                    _, d2 = threshold_crossings(t, np.where(w, fz, 0.0), max(off_peak_fraction * peak, threshold_n))
+                    d2 = [x for x in d2 if x <= b + 0.2 and x < t[-1]]
+                    to = d2[-1] if d2 else None
+                if to is not None:
+                    out.append(GaitEvent(float(to), side.upper(), "foot_off", "estimated"))
     return _sorted(out)
 
 
@@ -477,10 +511,10 @@ def compare_events(events: Sequence, reference: Sequence, *, window_s: float = M
 def combine_foot_off(estimated: Sequence, kinematic: Sequence, *, window_s: float = 0.1) -> tuple:
     """Foot offs of the GRF estimate averaged with Zeni's kinematic foot offs of the same side within ``window_s``.
 
-    The two err in opposite directions on real walking: the estimate's load ends early (the split hands it to
-    the leading foot while the trailing toe still pushes), Zeni's most posterior toe comes slightly after
-    the toe leaves the floor (the pelvis keeps moving forward while the foot lifts).  On the shared trials the
-    mean is closer to the plates than either (``studies/gait_events_study.py``).
+    The two err in opposite directions in walking: the estimate's load ends early (the split hands it to the
+    leading foot while the trailing toe still pushes), Zeni's most posterior toe comes slightly after the toe
+    leaves the floor.  Zeni's method is for walking: in running (rajagopal_running) it is 80-100 ms late, so
+    :func:`detect_events` averages only foot offs in double support (:func:`in_double_support`).
 
     Parameters
     ----------
@@ -507,6 +541,26 @@ def combine_foot_off(estimated: Sequence, kinematic: Sequence, *, window_s: floa
     return _sorted(out), n
 
 
+def in_double_support(estimated, event, *, threshold_n: float = FORCE_THRESHOLD_N) -> bool:
+    """Whether the other foot's estimated vertical force exceeds ``threshold_n`` at ``event`` (walking's
+    double support; running has a flight phase instead).
+
+    Parameters
+    ----------
+    estimated : gaitopt.grf.types.ContactLoads
+    event : GaitEvent
+    threshold_n : float
+        N.
+
+    Returns
+    -------
+    bool
+    """
+    others = [j for j, s in enumerate(estimated.sides) if s.upper() != event.side]
+    t = np.asarray(estimated.times, float)
+    return any(np.interp(event.time_s, t, np.nan_to_num(np.asarray(estimated.f_W[:, j, 2], float))) > threshold_n for j in others)
+
+
 def _merge(primary: Sequence, secondary: Sequence, window_s: float) -> tuple:
     """``primary`` events, plus those of ``secondary`` with no primary event of the same side and kind
     within ``window_s``."""
@@ -517,8 +571,7 @@ def _merge(primary: Sequence, secondary: Sequence, window_s: float) -> tuple:
     return _sorted(out)
 
 
-def detect_events(trial, model, kinematics, *, estimated=None, measured=None, threshold_n: float = FORCE_THRESHOLD_N,
-                  peak_fraction: float = ESTIMATE_PEAK_FRACTION) -> GaitEvents:
+def detect_events(trial, model, kinematics, *, estimated=None, measured=None, threshold_n: float = FORCE_THRESHOLD_N) -> GaitEvents:
     """Gait events from every source available, and the ones gait cycles are cut at.
 
     Parameters
@@ -532,9 +585,7 @@ def detect_events(trial, model, kinematics, *, estimated=None, measured=None, th
     measured : gaitopt.grf.types.ContactLoads, optional
         The plates assigned to the feet (``plates`` source).
     threshold_n : float
-        Plate force threshold, N (default 20).
-    peak_fraction : float
-        See :func:`estimated_events`.
+        Force threshold of the plates and of the estimate, N (default 20).
 
     Returns
     -------
@@ -548,14 +599,18 @@ def detect_events(trial, model, kinematics, *, estimated=None, measured=None, th
     if measured is not None and trial.forceplates:
         by["plates"] = plate_events(trial, measured, model, kinematics.q, t, threshold_n=threshold_n)
         info["plates"] = {"threshold_n": threshold_n, "rate_hz": float(trial.forceplates[0].rate_hz),
+                          "min_contact_s": MIN_CONTACT_S,
                           "method": "vertical force of the plates assigned to the foot crossing the threshold (native rate, interpolated)"}
     by["kinematics"] = kinematic_events(model, kinematics)
     if estimated is not None:
-        est = estimated_events(estimated, peak_fraction=peak_fraction)
-        by["estimated"], n_comb = combine_foot_off(est, by["kinematics"])
-        info["estimated"] = {"peak_fraction": peak_fraction, "min_threshold_n": FORCE_THRESHOLD_N, "n_foot_off_with_kinematics": n_comb,
-                             "method": "foot strike: estimated vertical force crossing a fraction of the stance's peak; foot off: mean of "
-                                       "the estimate's threshold crossing and Zeni's toe-off within 0.1 s (the estimate alone where Zeni has none)"}
+        est = estimated_events(estimated, threshold_n=threshold_n, peak_fraction=ESTIMATE_PEAK_FRACTION)
+        walking = [e for e in est if e.kind == "foot_off" and in_double_support(estimated, e, threshold_n=threshold_n)]
+        comb, n_comb = combine_foot_off(walking, by["kinematics"])
+        by["estimated"] = _sorted([e for e in est if e not in walking] + list(comb))
+        info["estimated"] = {"threshold_n": threshold_n, "peak_fraction": ESTIMATE_PEAK_FRACTION, "n_foot_off_with_kinematics": n_comb,
+                             "method": "foot strike: estimated vertical force crossing a fraction of the stance's peak; foot off: its "
+                                       "threshold crossing, averaged with Zeni's toe-off within 0.1 s where the other foot is loaded "
+                                       "(double support: walking; Zeni's method is for walking, in running it is 80-100 ms late)"}
     info["kinematics"] = {"method": "Zeni et al. 2008: heel most anterior / toe most posterior relative to the pelvis"}
     if trial.events:
         by["c3d"] = file_events(trial, time_range_s=rng)
