@@ -17,11 +17,11 @@ trajectory IK at 6 Hz, GRF estimate), then :func:`gaitopt.gait.detect_events` fi
 offs from
 
 - **plates**: the plates assigned to each foot, 20 N, native rate, contacts of at least 30 ms (the reference);
-- **estimated**: foot strike where the GRF estimate crosses 10 % of the stance's peak; foot off its 20 N
-  crossing, averaged with Zeni's foot off where the other foot is loaded (double support: walking), alone in
-  running; comparison rows: ``estimated@20N raw`` (20 N crossings, both events), ``previous rule`` (foot off
-  always averaged with Zeni's), ``estimated, off with Zeni`` (20 N strike), ``estimated@5% / 10% peak``
-  (estimate alone);
+- **estimated**: the GRF estimate's 20 N crossings (the plates' definition), the foot off averaged with Zeni's
+  where the other foot is loaded (double support: walking), alone in running; comparison rows:
+  ``estimated@20N raw`` (every 20 N crossing, no 30 ms minimum), ``previous rule (10 % peak, off with Zeni)``
+  (foot strike at 10 % of the stance's peak, every foot off averaged with Zeni's), ``estimated, off always
+  with Zeni``, ``estimated@5% / 10% peak`` (strike at that fraction, foot off from the estimate alone);
 - **kinematics**: Zeni et al. (2008) heel/toe relative to the pelvis, from the fitted model;
 - **c3d**: the file's own EVENT section (the generator's instants for the synthetic trials).
 
@@ -31,8 +31,8 @@ the mean signed Δt (negative: early), in ms, per trial and pooled per set.
 
 Spatio-temporal parameters are compared on every trial with a computation that uses neither the model nor
 the estimate: speed from a straight-line fit of the pelvis markers' mean horizontal position over the
-analysed strides, cadence from consecutive strikes of alternate feet (the file's events, else the plates,
-else Zeni's).  Targets: speed within 5 %, cadence within 3 %.
+analysed strides (relative to the belt on a treadmill, whose velocity comes from the stance foot's markers
+over the loaded plates), cadence from consecutive strikes of alternate feet (the file's events, else Zeni's).  Targets: speed within 5 %, cadence within 3 %.
 
 Output writing: on ``PiG_Motion3_FF.c3d`` (293 frames, ~3 s) the study times one whole ``gaitopt run``
 in-process (imports and reading, pipeline, :func:`gaitopt.pipeline.write_results` with every output) and
@@ -132,29 +132,51 @@ def load_trials(names=None):
 
 
 def independent_spatiotemporal(trial, by_source: dict, t_range) -> dict:
-    """Speed and cadence computed without the model or the estimate: pelvis markers and consecutive strikes.
+    """Speed and cadence computed without the model or the GRF estimate: markers, plates, consecutive strikes.
 
     Speed: slope of a straight-line fit of the pelvis markers' mean horizontal position over ``t_range``
-    (markers named ASI/PSI/SACR/PV, else every marker), m/s.  Cadence: 60 / median time between
-    consecutive foot strikes of alternate feet, from the file's events, else the plates, else Zeni's
-    (the source with strikes of both feet), steps/min.
+    (markers named ASI/PSI/SACR/PV, else every marker), relative to the floor: on a treadmill the floor's
+    velocity is the median horizontal velocity of the markers within 0.3 m of a loaded plate's centre of
+    pressure and below 0.15 m (the stance foot's markers, which move with the belt), zero when that is
+    under 0.1 m/s (overground), m/s.  Cadence: 60 / median time between consecutive foot strikes of
+    alternate feet, from the file's events, else Zeni's kinematic strikes (every stride; the plates see only
+    the few steps on them), steps/min.
     """
     import re
 
+    t = np.asarray(trial.times, float)
+    P = np.asarray(trial.p_WM, float)
     names = [i for i, n in enumerate(trial.marker_names) if re.search(r"asi|psi|sacr|pv\d", n, re.I)]
     idx = names if len(names) >= 2 else list(range(len(trial.marker_names)))
-    t = np.asarray(trial.times, float)
-    p = np.nanmean(np.asarray(trial.p_WM, float)[:, idx, :2], axis=1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # frames with every pelvis marker missing
+        p = np.nanmean(P[:, idx, :2], axis=1)
     m = (t >= t_range[0]) & (t <= t_range[1]) & np.isfinite(p).all(axis=1)
-    speed = float(np.linalg.norm(np.polyfit(t[m], p[m], 1)[0])) if m.sum() > 10 else None
+    v_pelvis = np.polyfit(t[m], p[m], 1)[0] if m.sum() > 10 else None
+    # The floor's velocity from the stance foot's markers over loaded plates.
+    v_m = np.gradient(P[:, :, :2], t, axis=0)
+    samples = []
+    for pl in trial.forceplates:
+        fz = np.asarray(pl.f_W_resampled, float)[:, 2]
+        cop = np.asarray(pl.p_WCp_resampled, float)
+        if len(fz) != len(t):
+            continue
+        for k in np.flatnonzero((fz > 20.0) & np.isfinite(cop).all(axis=1)):
+            near = (np.linalg.norm(P[k, :, :2] - cop[k, :2], axis=1) < 0.3) & (P[k, :, 2] < 0.15) & np.isfinite(v_m[k]).all(axis=1)
+            samples += list(v_m[k, near])
+    v_floor = np.median(np.array(samples), axis=0) if len(samples) > 10 else np.zeros(2)
+    if np.linalg.norm(v_floor) < 0.1:
+        v_floor = np.zeros(2)
+    speed = None if v_pelvis is None else float(np.linalg.norm(v_pelvis - v_floor))
     cadence, src = None, None
-    for s in ("c3d", "plates", "kinematics"):
-        st = sorted((e.time_s, e.side) for e in by_source.get(s, ()) if e.kind == "foot_strike")
+    for s in ("c3d", "kinematics"):
+        st = sorted((e.time_s, e.side) for e in by_source.get(s, ()) if e.kind == "foot_strike" and t_range[0] - 0.1 <= e.time_s <= t_range[1] + 0.1)
         steps = [b[0] - a[0] for a, b in zip(st, st[1:]) if a[1] != b[1]]
         if steps:
             cadence, src = 60.0 / float(np.median(steps)), s
             break
-    return {"speed_m_s": speed, "speed_markers": "pelvis" if len(names) >= 2 else "all", "cadence_steps_per_min": cadence, "cadence_from": src}
+    return {"speed_m_s": speed, "speed_markers": ("pelvis" if len(names) >= 2 else "all") + (", treadmill" if np.any(v_floor) else ""),
+            "cadence_steps_per_min": cadence, "cadence_from": src}
 
 
 def variants(res):
@@ -172,7 +194,7 @@ def variants(res):
     kz = kinematic_events(res.model, res.kinematics)
     return {"estimated@20N raw": plain,
             "previous rule (10 % peak, off with Zeni)": combine_foot_off(estimated_events(est, peak_fraction=0.10), kz)[0],
-            "estimated, off with Zeni": combine_foot_off(estimated_events(est), kz)[0],
+            "estimated, off always with Zeni": combine_foot_off(estimated_events(est), kz)[0],
             "estimated@5% peak": estimated_events(est, peak_fraction=0.05), "estimated@10% peak": estimated_events(est, peak_fraction=0.10)}
 
 
@@ -238,7 +260,7 @@ def main(argv=None) -> int:
         for ref in ("plates", "c3d"):
             if not by.get(ref):
                 continue
-            for src in ("estimated", "estimated@20N raw", "previous rule (10 % peak, off with Zeni)", "estimated, off with Zeni", "estimated@5% peak",
+            for src in ("estimated", "estimated@20N raw", "previous rule (10 % peak, off with Zeni)", "estimated, off always with Zeni", "estimated@5% peak",
                         "estimated@10% peak", "kinematics", "c3d", "plates"):
                 if src == ref or src not in by:
                     continue

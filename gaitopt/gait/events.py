@@ -10,16 +10,17 @@ Sources
     plates, or a contact cut by the trial's ends, gives none.
 ``estimated``
     The estimated contact forces (:func:`gaitopt.grf.estimate_grf`) everywhere, with the plates' own
-    definition: the foot's estimated vertical force crossing the same threshold (20 N), both events
-    (:func:`estimated_events`).  No constant is fitted to a trial.  Earlier rules (foot strike at 10 % of
-    the stance peak; foot off averaged with Zeni's) were chosen on the shared walking trials and did not
-    carry over: Zeni's foot off is 80-100 ms late in running (``rajagopal_running``), so the average was
-    +52 ms there, against +14 ms for the 20 N crossing alone (``studies/gait_events_study.py``).  Its
-    known limits: the estimate loads a foot as soon as the contact detection (:mod:`gaitopt.grf.contact`)
-    opens its contact, and the double-support split is not observable from kinematics, so a contact
-    opened while the heel is still descending (walking2: 15 mm above its stance level) starts the
-    estimate early, and a toe that lifts with no speed (the synthetic trial's minimum-jerk swing start)
-    ends it late.
+    definition (:func:`estimated_events`): foot strike where the foot's estimated vertical force rises
+    through the same threshold (20 N), foot off where it falls through it, averaged with Zeni's foot off
+    when the other foot is loaded then (double support, i.e. walking; :func:`combine_foot_off`): there the
+    estimate's load ends early (the split hands it to the leading foot while the trailing toe still pushes)
+    and Zeni's late.  Zeni's method is for walking: in running it is 80-100 ms late, and the estimate alone
+    is used.  Known limits, measured in ``studies/gait_events_study.py``: the estimate loads a foot as soon
+    as the contact detection (:mod:`gaitopt.grf.contact`) opens its contact, so its timing is that of the
+    contact set (walking2: opened 67 ms before the plate, the heel still 15 mm above its stance level and
+    descending; PiG_Motion3_FF ~25 ms early; running, TYPE-3 20-50 ms late), and the double-support split
+    is not observable from kinematics: the synthetic trial's toe leaves the floor with zero velocity and
+    acceleration (minimum-jerk swing start), so the contact, and the estimate's load, last ~60 ms too long.
 ``kinematics``
     Zeni et al. (2008): foot strike at the most anterior position of the heel relative to the pelvis
     along the walking direction, foot off at the most posterior position of the toe.  Heel and toe are
@@ -298,13 +299,14 @@ def plate_events(trial, measured, model, q: np.ndarray, times: np.ndarray, *, th
 
 
 ESTIMATE_PEAK_FRACTION = 0.10
-"""Fraction of each stance's peak estimated vertical force at which :func:`detect_events` puts the foot strike.
+"""Fraction of each stance's peak estimated vertical force of the previous foot-strike rule (a comparison
+row of ``studies/gait_events_study.py``, not used by :func:`detect_events`).
 
-The estimate loads a foot as soon as the contact detection opens its contact and its rise is smeared
-by the 6 Hz kinematics, so a 20 N threshold on it is early where the contact opens before the heel is
-down (PiG_Motion3_FF -32 ms, walking2 -38 ms mean); a threshold relative to the stance's own peak is
-independent of body weight and ignores the smeared tail.  0.10 is a round value chosen on the shared
-trials; ``studies/gait_events_study.py`` gives it and the 20 N crossing on held-out trials too."""
+It was chosen on the shared trials, where a 20 N threshold on the estimate is early (PiG_Motion3_FF
+-32 ms mean: the contact detection opens the contact ~25 ms before the heel is down).  On held-out trials
+it is worse than the 20 N crossing: a relative threshold assumes a loading rate that scales with the
+stance peak, and a slow walk loads gradually (``c3d/edge/Eb015pi.c3d``, 0.3 m/s: +83 ms, and +280 ms on
+a second strike, against +26 ms for 20 N; TYPE-3 22 vs 16 ms; running 17 vs 12 ms)."""
 
 
 def estimated_events(estimated, *, threshold_n: float = FORCE_THRESHOLD_N, peak_fraction: float | None = None,
@@ -313,7 +315,8 @@ def estimated_events(estimated, *, threshold_n: float = FORCE_THRESHOLD_N, peak_
 
     By default the plates' own definition: each stance of the estimate begins at an upward crossing of
     ``threshold_n`` and ends at the next downward one (linear interpolation between samples); a stance
-    cut by the trial's ends gives no event there.  ``peak_fraction`` / ``off_peak_fraction`` (the
+    cut by the trial's ends gives no event there; as for the plates, loaded intervals and gaps shorter
+    than :data:`MIN_CONTACT_S` are not stances.  ``peak_fraction`` / ``off_peak_fraction`` (the
     sensitivity rows of ``studies/gait_events_study.py``) instead place the foot strike / foot off at that
     fraction of the stance's peak estimated force (never below ``threshold_n``), searched within 0.2 s
     outside the stance's ``threshold_n`` bracket.
@@ -340,7 +343,7 @@ def estimated_events(estimated, *, threshold_n: float = FORCE_THRESHOLD_N, peak_
     out = []
     for j, side in enumerate(estimated.sides):
         fz = np.nan_to_num(np.asarray(estimated.f_W[:, j, 2], float))
-        up, down = threshold_crossings(t, fz, threshold_n)
+        up, down = _drop_short_contacts(*threshold_crossings(t, fz, threshold_n), fz[0] > threshold_n, MIN_CONTACT_S)
         # Stance brackets: (start, end), +-inf where the stance runs past the trial's ends.
         edges = sorted([(x, +1) for x in up] + [(x, -1) for x in down])
         brackets = []
@@ -603,12 +606,12 @@ def detect_events(trial, model, kinematics, *, estimated=None, measured=None, th
                           "method": "vertical force of the plates assigned to the foot crossing the threshold (native rate, interpolated)"}
     by["kinematics"] = kinematic_events(model, kinematics)
     if estimated is not None:
-        est = estimated_events(estimated, threshold_n=threshold_n, peak_fraction=ESTIMATE_PEAK_FRACTION)
+        est = estimated_events(estimated, threshold_n=threshold_n)
         walking = [e for e in est if e.kind == "foot_off" and in_double_support(estimated, e, threshold_n=threshold_n)]
         comb, n_comb = combine_foot_off(walking, by["kinematics"])
         by["estimated"] = _sorted([e for e in est if e not in walking] + list(comb))
-        info["estimated"] = {"threshold_n": threshold_n, "peak_fraction": ESTIMATE_PEAK_FRACTION, "n_foot_off_with_kinematics": n_comb,
-                             "method": "foot strike: estimated vertical force crossing a fraction of the stance's peak; foot off: its "
+        info["estimated"] = {"threshold_n": threshold_n, "min_contact_s": MIN_CONTACT_S, "n_foot_off_with_kinematics": n_comb,
+                             "method": "foot strike: estimated vertical force of the foot crossing the plates' threshold; foot off: its "
                                        "threshold crossing, averaged with Zeni's toe-off within 0.1 s where the other foot is loaded "
                                        "(double support: walking; Zeni's method is for walking, in running it is 80-100 ms late)"}
     info["kinematics"] = {"method": "Zeni et al. 2008: heel most anterior / toe most posterior relative to the pelvis"}
