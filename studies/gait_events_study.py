@@ -137,8 +137,8 @@ def independent_spatiotemporal(trial, by_source: dict, t_range) -> dict:
     Speed: slope of a straight-line fit of the pelvis markers' mean horizontal position over ``t_range``
     (markers named ASI/PSI/SACR/PV, else every marker), relative to the floor: on a treadmill the floor's
     velocity is the median horizontal velocity of the markers within 0.3 m of a loaded plate's centre of
-    pressure and below 0.15 m (the stance foot's markers, which move with the belt), zero when that is
-    under 0.1 m/s (overground), m/s.  Cadence: 60 / median time between consecutive foot strikes of
+    pressure and below 0.15 m (the stance foot's markers, which move with the belt), taken as zero
+    (overground) when under 0.1 m/s or when the pelvis travels at least half as fast, m/s.  Cadence: 60 / median time between consecutive foot strikes of
     alternate feet, from the file's events, else Zeni's kinematic strikes (every stride; the plates see only
     the few steps on them), steps/min.
     """
@@ -165,7 +165,9 @@ def independent_spatiotemporal(trial, by_source: dict, t_range) -> dict:
             near = (np.linalg.norm(P[k, :, :2] - cop[k, :2], axis=1) < 0.3) & (P[k, :, 2] < 0.15) & np.isfinite(v_m[k]).all(axis=1)
             samples += list(v_m[k, near])
     v_floor = np.median(np.array(samples), axis=0) if len(samples) > 10 else np.zeros(2)
-    if np.linalg.norm(v_floor) < 0.1:
+    # A treadmill only when the body stays in place (the contact detection's test): overground, markers of
+    # the swing foot passing the stance foot would bias the median.
+    if v_pelvis is None or np.linalg.norm(v_floor) < 0.1 or np.linalg.norm(v_pelvis) >= 0.5 * np.linalg.norm(v_floor):
         v_floor = np.zeros(2)
     speed = None if v_pelvis is None else float(np.linalg.norm(v_pelvis - v_floor))
     cadence, src = None, None

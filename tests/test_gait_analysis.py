@@ -315,3 +315,8 @@ def test_estimated_events_use_the_plates_threshold_and_skip_short_gaps():
     ev = estimated_events(est)
     assert [(e.kind, round(e.time_s, 4)) for e in ev] == [("foot_strike", pytest.approx(0.2 + 0.1 * 20 / 700, abs=1e-4)),
                                                           ("foot_off", pytest.approx(0.9 - 0.1 * 20 / 700, abs=1e-4))]
+    # The estimate unloads the trailing foot, then loads its toe again for 20 ms 0.1 s later: the end of
+    # that stance (no foot swings in 0.1 s), not a stance of its own.
+    fz[(t > 0.995) & (t < 1.015), 0, 2] = 100.0  # 20 ms
+    ev = estimated_events(SimpleNamespace(times=t, f_W=fz, sides=("r",)))
+    assert [e.kind for e in ev] == ["foot_strike", "foot_off"] and ev[1].time_s == pytest.approx(1.01 + 0.01 * 80 / 100, abs=1e-3)

@@ -57,6 +57,23 @@ MIN_CONTACT_S = 0.03
 shorter than any physiological stance, running's included; longer than the noise of an unloaded plate
 hovering at the threshold, e.g. ``gait-pig-nz.c3d``'s plate 1)."""
 
+WHOLE_FOOT_FRACTION = 0.5
+"""Smallest peak vertical force of a plate contact that gives plate events, as a fraction of body weight.
+A foot wholly on a plate carries about body weight or more in single support (walking: two peaks of
+1.0-1.2 BW; slow walking about 1 BW; running 2-3 BW); a contact peaking below half of it is a foot's edge
+on the plate or an unloaded plate's noise (``gait-pig-nz.c3d``: plates 1 and 3 peak at 34 and 145 N, and
+their 20 N crossings are 46-86 ms from the file's own events)."""
+
+MIN_SWING_S = 0.2
+"""Shortest time a foot can be off the floor between two stances, s (swing lasts about 0.4 s in walking and
+0.3-0.5 s in running): a shorter gap in the estimate's load is a drop-out inside one stance."""
+
+SAME_EVENT_S = 0.3
+"""Largest time between a plate event and an event of the estimate of the same side and kind taken as the
+same event when choosing the ``used`` events, s: half the shortest stride (running, ~0.6 s), so that the
+next stride's event is always nearer to its own (Eb015pi.c3d, 0.3 m/s: the estimate's strike is 186 ms
+after the plate's, and both were kept as two strikes)."""
+
 MATCH_WINDOW_S = 0.15
 """Largest time between two events of different sources paired as the same event, s (about half a
 double-support phase at a slow walk; any physiological stance or swing is longer)."""
@@ -195,9 +212,10 @@ def file_events(trial, *, time_range_s: tuple | None = None) -> tuple:
     return _sorted(GaitEvent(float(e.time_s), e.side, e.kind, "c3d") for e in trial.events if lo <= e.time_s <= hi)
 
 
-def _drop_short_contacts(up: np.ndarray, down: np.ndarray, loaded_at_start: bool, min_s: float) -> tuple:
-    """Upward and downward crossings without the loaded intervals shorter than ``min_s`` (and the unloaded
-    gaps shorter than ``min_s`` inside a contact): threshold noise, not a foot."""
+def _drop_short_contacts(up: np.ndarray, down: np.ndarray, loaded_at_start: bool, min_s: float, *,
+                         min_gap_s: float | None = None) -> tuple:
+    """Upward and downward crossings without the unloaded gaps shorter than ``min_gap_s`` (default
+    ``min_s``) inside a contact, then without the loaded intervals shorter than ``min_s``."""
     edges = sorted([(float(x), 1) for x in up] + [(float(x), -1) for x in down])
     # Loaded intervals [a, b] (a = -inf / b = +inf where the record starts / ends loaded).
     ivals, a = [], (-np.inf if loaded_at_start else None)
@@ -209,9 +227,10 @@ def _drop_short_contacts(up: np.ndarray, down: np.ndarray, loaded_at_start: bool
             a = None
     if a is not None:
         ivals.append([a, np.inf])
+    gap = min_s if min_gap_s is None else min_gap_s
     merged = []
-    for iv in ivals:  # a gap shorter than min_s inside a contact is noise too
-        if merged and iv[0] - merged[-1][1] < min_s:
+    for iv in ivals:
+        if merged and iv[0] - merged[-1][1] < gap:
             merged[-1][1] = iv[1]
         else:
             merged.append(iv)
@@ -241,9 +260,10 @@ def plate_events(trial, measured, model, q: np.ndarray, times: np.ndarray, *, th
     Per foot, the vertical forces of the plates assigned to it (``measured.info["assignment"]``) are
     summed at the plates' native rate; the foot strikes at an upward crossing of ``threshold_n``, leaves
     at a downward one (linear interpolation between samples); loaded intervals (and gaps) shorter than
-    :data:`MIN_CONTACT_S` are threshold noise and give no event.  An event is kept only when the foot's sole
-    centre lies on an assigned plate at that instant (a foot landing beside a plate and rolling onto it is
-    not a foot strike).
+    :data:`MIN_CONTACT_S` are threshold noise and give no event, and neither does a contact whose peak is
+    below :data:`WHOLE_FOOT_FRACTION` of the model's body weight (only part of the foot on the plate).  An
+    event is kept only when the foot's sole centre lies on an assigned plate at that instant (a foot landing
+    beside a plate and rolling onto it is not a foot strike).
 
     Parameters
     ----------
@@ -265,6 +285,7 @@ def plate_events(trial, measured, model, q: np.ndarray, times: np.ndarray, *, th
     """
     plates = {p.index: p for p in trial.forceplates}
     assignment = measured.info.get("assignment", []) if measured is not None else []
+    body_weight = float(model.total_mass) * float(np.linalg.norm(model.gravity_W))
     if not plates or not assignment:
         return ()
     ref = next(iter(plates.values()))
@@ -291,6 +312,16 @@ def plate_events(trial, measured, model, q: np.ndarray, times: np.ndarray, *, th
         c = feet[side]
         for kind, ts in (("foot_strike", up), ("foot_off", down)):
             for t in ts:
+                # The contact this event begins or ends must carry the weight of a whole foot.
+                if kind == "foot_strike":
+                    nxt = down[down > t]
+                    lo, hi = t, (nxt[0] if len(nxt) else tn[-1])
+                else:
+                    prv = up[up < t]
+                    lo, hi = (prv[-1] if len(prv) else tn[0]), t
+                seg = fz[(tn >= lo) & (tn <= hi)]
+                if not len(seg) or seg.max() < WHOLE_FOOT_FRACTION * body_weight:
+                    continue
                 k = int(np.clip(np.searchsorted(times, t), 0, len(times) - 1))
                 centre = c[k, :, :2].mean(axis=0)
                 if any(_plate_polygon_contains(p.corners_W, centre, margin=0.02) for p in used):
@@ -315,9 +346,11 @@ def estimated_events(estimated, *, threshold_n: float = FORCE_THRESHOLD_N, peak_
 
     By default the plates' own definition: each stance of the estimate begins at an upward crossing of
     ``threshold_n`` and ends at the next downward one (linear interpolation between samples); a stance
-    cut by the trial's ends gives no event there; as for the plates, loaded intervals and gaps shorter
-    than :data:`MIN_CONTACT_S` are not stances.  ``peak_fraction`` / ``off_peak_fraction`` (the
-    sensitivity rows of ``studies/gait_events_study.py``) instead place the foot strike / foot off at that
+    cut by the trial's ends gives no event there.  An unloaded gap shorter than :data:`MIN_SWING_S` does not
+    end a stance (no foot swings that fast: TYPE-3.c3d's estimate unloads the trailing foot 100 ms before the
+    plate does, then loads its toe again for 29 ms, up to the plate's foot off), and, as for the plates, a
+    loaded interval shorter than :data:`MIN_CONTACT_S` is not a stance.  ``peak_fraction`` /
+    ``off_peak_fraction`` (the comparison rows of ``studies/gait_events_study.py``) instead place the foot strike / foot off at that
     fraction of the stance's peak estimated force (never below ``threshold_n``), searched within 0.2 s
     outside the stance's ``threshold_n`` bracket.
 
@@ -343,7 +376,8 @@ def estimated_events(estimated, *, threshold_n: float = FORCE_THRESHOLD_N, peak_
     out = []
     for j, side in enumerate(estimated.sides):
         fz = np.nan_to_num(np.asarray(estimated.f_W[:, j, 2], float))
-        up, down = _drop_short_contacts(*threshold_crossings(t, fz, threshold_n), fz[0] > threshold_n, MIN_CONTACT_S)
+        up, down = _drop_short_contacts(*threshold_crossings(t, fz, threshold_n), fz[0] > threshold_n, MIN_CONTACT_S,
+                                        min_gap_s=MIN_SWING_S)
         # Stance brackets: (start, end), +-inf where the stance runs past the trial's ends.
         edges = sorted([(x, +1) for x in up] + [(x, -1) for x in down])
         brackets = []
@@ -594,7 +628,7 @@ def detect_events(trial, model, kinematics, *, estimated=None, measured=None, th
     -------
     GaitEvents
         ``used``: plate events, completed by estimated events (kinematic ones without an estimate) where no
-        plate event of that side and kind lies within :data:`MATCH_WINDOW_S`.
+        plate event of that side and kind lies within :data:`SAME_EVENT_S`.
     """
     t = np.asarray(kinematics.times, float)
     rng = (float(t[0]), float(t[-1]))
@@ -602,7 +636,7 @@ def detect_events(trial, model, kinematics, *, estimated=None, measured=None, th
     if measured is not None and trial.forceplates:
         by["plates"] = plate_events(trial, measured, model, kinematics.q, t, threshold_n=threshold_n)
         info["plates"] = {"threshold_n": threshold_n, "rate_hz": float(trial.forceplates[0].rate_hz),
-                          "min_contact_s": MIN_CONTACT_S,
+                          "min_contact_s": MIN_CONTACT_S, "whole_foot_fraction_of_body_weight": WHOLE_FOOT_FRACTION,
                           "method": "vertical force of the plates assigned to the foot crossing the threshold (native rate, interpolated)"}
     by["kinematics"] = kinematic_events(model, kinematics)
     if estimated is not None:
@@ -610,7 +644,7 @@ def detect_events(trial, model, kinematics, *, estimated=None, measured=None, th
         walking = [e for e in est if e.kind == "foot_off" and in_double_support(estimated, e, threshold_n=threshold_n)]
         comb, n_comb = combine_foot_off(walking, by["kinematics"])
         by["estimated"] = _sorted([e for e in est if e not in walking] + list(comb))
-        info["estimated"] = {"threshold_n": threshold_n, "min_contact_s": MIN_CONTACT_S, "n_foot_off_with_kinematics": n_comb,
+        info["estimated"] = {"threshold_n": threshold_n, "min_contact_s": MIN_CONTACT_S, "min_swing_s": MIN_SWING_S, "n_foot_off_with_kinematics": n_comb,
                              "method": "foot strike: estimated vertical force of the foot crossing the plates' threshold; foot off: its "
                                        "threshold crossing, averaged with Zeni's toe-off within 0.1 s where the other foot is loaded "
                                        "(double support: walking; Zeni's method is for walking, in running it is 80-100 ms late)"}
@@ -619,6 +653,6 @@ def detect_events(trial, model, kinematics, *, estimated=None, measured=None, th
         by["c3d"] = file_events(trial, time_range_s=rng)
         info["c3d"] = {"method": "the file's EVENT section", "n_in_file": len(trial.events)}
     fill = by.get("estimated", by["kinematics"])
-    used = _merge(by.get("plates", ()), fill, MATCH_WINDOW_S)
+    used = _merge(by.get("plates", ()), fill, SAME_EVENT_S)
     info["used"] = "plates where the foot is on one, " + ("estimated GRF" if "estimated" in by else "kinematics (Zeni)") + " elsewhere"
     return GaitEvents(by_source=by, used=used, time_range_s=rng, info=info)
