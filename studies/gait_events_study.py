@@ -32,7 +32,8 @@ the mean signed Δt (negative: early), in ms, per trial and pooled per set.
 Spatio-temporal parameters are compared on every trial with a computation that uses neither the model nor
 the estimate: speed from a straight-line fit of the pelvis markers' mean horizontal position over the
 analysed strides (relative to the belt on a treadmill, whose velocity comes from the stance foot's markers
-over the loaded plates), cadence from consecutive strikes of alternate feet (the file's events, else Zeni's).  Targets: speed within 5 %, cadence within 3 %.
+over the loaded plates), cadence as steps per minute over the span of consecutive strikes of alternate feet
+(the file's events, else Zeni's), both over the analysed strides.  Targets: speed within 5 %, cadence within 3 %.
 
 Output writing: on ``PiG_Motion3_FF.c3d`` (293 frames, ~3 s) the study times one whole ``gaitopt run``
 in-process (imports and reading, pipeline, :func:`gaitopt.pipeline.write_results` with every output) and
@@ -138,9 +139,10 @@ def independent_spatiotemporal(trial, by_source: dict, t_range) -> dict:
     (markers named ASI/PSI/SACR/PV, else every marker), relative to the floor: on a treadmill the floor's
     velocity is the median horizontal velocity of the markers within 0.3 m of a loaded plate's centre of
     pressure and below 0.15 m (the stance foot's markers, which move with the belt), taken as zero
-    (overground) when under 0.1 m/s or when the pelvis travels at least half as fast, m/s.  Cadence: 60 / median time between consecutive foot strikes of
-    alternate feet, from the file's events, else Zeni's kinematic strikes (every stride; the plates see only
-    the few steps on them), steps/min.
+    (overground) when under 0.1 m/s or when the pelvis travels at least half as fast, m/s.  Cadence: steps
+    per minute over the time spanned by consecutive foot strikes of alternate feet within ``t_range`` (the
+    file's events, else Zeni's kinematic strikes: every stride, where the plates see only the few steps on
+    them).
     """
     import re
 
@@ -173,9 +175,11 @@ def independent_spatiotemporal(trial, by_source: dict, t_range) -> dict:
     cadence, src = None, None
     for s in ("c3d", "kinematics"):
         st = sorted((e.time_s, e.side) for e in by_source.get(s, ()) if e.kind == "foot_strike" and t_range[0] - 0.1 <= e.time_s <= t_range[1] + 0.1)
-        steps = [b[0] - a[0] for a, b in zip(st, st[1:]) if a[1] != b[1]]
-        if steps:
-            cadence, src = 60.0 / float(np.median(steps)), s
+        # Runs of alternating strikes: steps counted over the time they span.
+        n_steps = sum(1 for a, b in zip(st, st[1:]) if a[1] != b[1])
+        span = sum(b[0] - a[0] for a, b in zip(st, st[1:]) if a[1] != b[1])
+        if n_steps:
+            cadence, src = 60.0 * n_steps / span, s
             break
     return {"speed_m_s": speed, "speed_markers": ("pelvis" if len(names) >= 2 else "all") + (", treadmill" if np.any(v_floor) else ""),
             "cadence_steps_per_min": cadence, "cadence_from": src}
