@@ -8,8 +8,11 @@ Notation (Drake's monogram notation, see Drake's ``multibody_doxygen.h``):
   (``v_W = R_WL @ v_L``).  ``X_WB``: pose (rotation and translation) of B in W.
 - ``R_WG``: from the ground frame G of a given OpenSim file to world (keyword of the GRF readers;
   :data:`R_WO` unless the file's ground is rotated).
-- ``p_WCp``: centre of pressure in world; with it ``f_W`` the force at the CoP and ``tau_W`` the free
-  moment about the vertical there (per foot, :class:`gaitopt.grf.types.ContactLoads`).
+- ``p_WCp``: centre of pressure in world; with it ``f_W`` the force at the CoP and ``free_moment`` the free
+  moment about the world vertical (+z) there, a scalar per frame (N·m; per foot in
+  :class:`gaitopt.grf.types.ContactLoads`, per plate in :class:`gaitopt.io.trial.ForcePlate`).
+- ``tau_W``: a torque 3-vector (T, 3) expressed in W, N·m (``ExternalWrench``, the OpenSim
+  ``ExternalForce`` loads); the free moment is its z component.
 - ``p_WCom``: whole-body centre of mass in world; ``p_WQ`` a floor point under the active contacts.
 - ``w_W``: a wrench ``[moment (N·m), force (N)]`` (T, 6) expressed in W, about the point its name or
   docstring gives.

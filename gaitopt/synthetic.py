@@ -489,7 +489,7 @@ def make_walking_trial(
         for t in np.flatnonzero(loaded[:, j]):
             inside.append(bool(_inside_polygon(cop[t, j, :2][None], cpos[side][t, :, :2])[0]))
     bodies = tuple(model.contacts[s].body for s in sides)
-    loads = ContactLoads(times=times, sides=sides, bodies=bodies, f_W=f, p_WCp=cop, tau_W=tau, in_contact=stance.copy(),
+    loads = ContactLoads(times=times, sides=sides, bodies=bodies, f_W=f, p_WCp=cop, free_moment=tau, in_contact=stance.copy(),
                          unmatched_W=np.zeros((T, 6)), source="truth", info={"split": "cosine ramp trailing->leading; CoP nearest trailing mtp / leading heel"})
 
     # Markers.
@@ -503,8 +503,8 @@ def make_walking_trial(
     plates = []
     nan4 = np.full((4, 3), np.nan)
     for j in range(2):
-        plates.append(ForcePlate(index=j + 1, plate_type=0, rate_hz=rate_hz, times=times, f_W=f[:, j], p_WCp=cop[:, j], tau_W=tau[:, j],
-                                 corners_W=nan4, f_W_resampled=f[:, j].copy(), p_WCp_resampled=cop[:, j].copy(), tau_W_resampled=tau[:, j].copy(), threshold_n=20.0))
+        plates.append(ForcePlate(index=j + 1, plate_type=0, rate_hz=rate_hz, times=times, f_W=f[:, j], p_WCp=cop[:, j], free_moment=tau[:, j],
+                                 corners_W=nan4, f_W_resampled=f[:, j].copy(), p_WCp_resampled=cop[:, j].copy(), free_moment_resampled=tau[:, j].copy(), threshold_n=20.0))
     prov = Provenance(source=f"gaitopt.synthetic.make_walking_trial(seed={seed}, noise_m={noise_m}, gap_fraction={gap_fraction})",
                       units={"points": "m", "force": "N", "moment": "Nm"}, lab_vertical_axis="+z", R_WL=np.eye(3),
                       notes=("synthetic: virtual split-belt plates, plate 1 right foot, plate 2 left foot",))

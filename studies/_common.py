@@ -143,7 +143,7 @@ def uniform_times(trial):
 def subset_loads(loads, index):
     """ContactLoads restricted to some frames (``index``: bool mask or integer indices over ``loads.times``)."""
     idx = np.asarray(index)
-    return replace(loads, times=loads.times[idx], f_W=loads.f_W[idx], p_WCp=loads.p_WCp[idx], tau_W=loads.tau_W[idx],
+    return replace(loads, times=loads.times[idx], f_W=loads.f_W[idx], p_WCp=loads.p_WCp[idx], free_moment=loads.free_moment[idx],
                    in_contact=loads.in_contact[idx], unmatched_W=None if loads.unmatched_W is None else loads.unmatched_W[idx])
 
 

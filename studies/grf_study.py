@@ -430,7 +430,7 @@ def total_wrench_diagnosis(model, kin, w, ref, loaded, bw, e_ap, *, com=None, sp
     if com is not None and loaded.sum() > 3:
         from gaitopt.grf import plate_wrench
 
-        wp = plate_wrench(ref.f_W, ref.p_WCp, ref.tau_W, com)
+        wp = plate_wrench(ref.f_W, ref.p_WCp, ref.free_moment, com)
         eM, Fz = (w[:, :3] - wp[:, :3])[loaded], wp[loaded, 5]
         d = np.array([np.sum(eM[:, 1] * Fz), -np.sum(eM[:, 0] * Fz)]) / np.sum(Fz**2)  # δ_x = e_y/F_z, δ_y = −e_x/F_z
         e_ml = np.array([-e_ap[1], e_ap[0]])
@@ -728,7 +728,7 @@ def study_trial(name, tr, out, rows, report, timing):
     trunk_upright = bool(unobserved_trunk_coordinates(model, kin))
     # The same QP splitting the *measured* combined wrench (as if both feet were on one plate or a
     # single-belt treadmill): target from the plates' sum instead of the kinematics.
-    w_meas = plate_wrench(ref.f_W, ref.p_WCp, ref.tau_W, com)
+    w_meas = plate_wrench(ref.f_W, ref.p_WCp, ref.free_moment, com)
     est["measured-split"] = split_wrench_like(kin, w_meas, com, contacts, bw)
     scores = {m: score(L, ref, bw=bw, e_ap=e_ap) for m, L in est.items()}
     total_diag, loaded, mass_plates = total_force_rows(name, model, w, ref, contacts, bw, e_ap, rows)
@@ -750,7 +750,7 @@ def study_trial(name, tr, out, rows, report, timing):
         entry["total_force_diagnosis"] = dg
     if "truth" in tr:
         single = ref.in_contact.sum(axis=1) == 1
-        entry["truth_free_moment_peak_single_stance_nm"] = float(np.abs(ref.tau_W[single]).max()) if single.any() else None
+        entry["truth_free_moment_peak_single_stance_nm"] = float(np.abs(ref.free_moment[single]).max()) if single.any() else None
     print(f"   {len(kin.times)} frames, wrench routes agree to {wcheck:.1e}; QP ({qp.info['matching']}) {qp.info['status']} {qp.info['iterations']} it "
           f"{qp.info['solve_s'] * 1e3:.0f} ms; unmatched {100 * qp.info['unmatched_force_rms'] / bw:.1f} %BW RMS")
     if timing is None and len(kin.times) >= 150:

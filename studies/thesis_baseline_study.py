@@ -126,7 +126,7 @@ def plates_to_feet(trial, jc, threshold_n=20.0) -> ContactLoads:
             k = 0 if s == "r" else 1
             f[run, k] += F[run]
             m_cop[run, k] += np.nan_to_num(P[run]) * F[run, 2:3]
-            tz[run, k] += np.nan_to_num(pl.tau_W_resampled[run])
+            tz[run, k] += np.nan_to_num(pl.free_moment_resampled[run])
             log.append(f"plate {pl.index} {trial.times[run[0]]:.2f}-{trial.times[run[-1]]:.2f}s -> {s} ({d[s]*100:.0f} cm)")
     in_c = f[:, :, 2] > threshold_n
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -138,7 +138,7 @@ def _replay_inputs():
 
     def loads(scale, dp, source):
         return ContactLoads(times=times, sides=sides, bodies=("calcn_r", "calcn_l"), f_W=scale * f, p_WCp=p + dp,
-                            tau_W=np.zeros((T, F)), in_contact=np.ones((T, F), bool), source=source)
+                            free_moment=np.zeros((T, F)), in_contact=np.ones((T, F), bool), source=source)
 
     return model, times, q, markers_W, {"estimated": loads(1.0, 0.0, "estimated"), "measured": loads(1.1, np.array([0.03, 0.0, 0.0]), "measured")}
 

@@ -98,7 +98,7 @@ def test_convert_writes_opensim_files(converted):
         on = p.f_W[:, 2] > p.threshold_n
         np.testing.assert_allclose(ld.f_W[on], p.f_W[on], atol=1e-9)
         np.testing.assert_allclose(ld.p_WP[on], p.p_WCp[on], atol=1e-12)
-        np.testing.assert_allclose(ld.tau_W[on, 2], p.tau_W[on], atol=1e-9)
+        np.testing.assert_allclose(ld.tau_W[on, 2], p.free_moment[on], atol=1e-9)
 
 
 def test_convert_frames(converted, tmp_path):

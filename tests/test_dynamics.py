@@ -239,7 +239,7 @@ def test_static_stance_body_weight_under_com_gives_zero_residuals_and_ankle_mome
     mg = model.total_mass * G
     cop = np.array([[[p_com[0], p_com[1], 0.0]]])
     loads = ContactLoads(times=np.array([0.0]), sides=("r",), bodies=("foot_r",), f_W=np.array([[[0, 0, mg]]]),
-                         p_WCp=cop, tau_W=np.zeros((1, 1)), in_contact=np.ones((1, 1), bool), source="measured")
+                         p_WCp=cop, free_moment=np.zeros((1, 1)), in_contact=np.ones((1, 1), bool), source="measured")
     out = inverse_dynamics(model, kin, loads)
     assert np.allclose(out.residual_force_W, 0, atol=1e-9 * mg)
     assert np.allclose(out.residual_moment_W, 0, atol=1e-9 * mg)
@@ -272,7 +272,7 @@ def test_contact_loads_are_resampled_to_kinematics_times():
     contact[:4] = False
     p[:4] = np.nan
     f[:4] = 0
-    loads = ContactLoads(times=lt, sides=("r",), bodies=("foot_r",), f_W=f, p_WCp=p, tau_W=np.zeros((41, 1)), in_contact=contact, source="measured")
+    loads = ContactLoads(times=lt, sides=("r",), bodies=("foot_r",), f_W=f, p_WCp=p, free_moment=np.zeros((41, 1)), in_contact=contact, source="measured")
     out = inverse_dynamics(model, kinematics(model, times, q, z, z), loads)
     ref = inverse_dynamics(model, kinematics(model, times, q, z, z), [
         ExternalWrench("foot_r", np.where(times[:, None] > 0.03, [0.1, -0.09, 0.0], np.nan), np.c_[0 * times, 0 * times, np.where(times > 0.03, 500 + 100 * times, 0)], np.zeros((5, 3)))])
@@ -314,8 +314,8 @@ def test_plates_are_assigned_to_the_nearest_foot():
         p[frames] = feet[side][frames].mean(axis=1) * [1, 1, 0]
         tz = np.zeros(T)
         tz[frames] = 1.5
-        return ForcePlate(index=index, plate_type=2, rate_hz=10.0, times=times, f_W=f, p_WCp=p, tau_W=tz, corners_W=np.full((4, 3), np.nan),
-                          f_W_resampled=f, p_WCp_resampled=p, tau_W_resampled=tz)
+        return ForcePlate(index=index, plate_type=2, rate_hz=10.0, times=times, f_W=f, p_WCp=p, free_moment=tz, corners_W=np.full((4, 3), np.nan),
+                          f_W_resampled=f, p_WCp_resampled=p, free_moment_resampled=tz)
 
     # plate 1 under the left foot early, plate 2 under the right foot late, double stance in the middle
     loads = loads_from_plates(model, q, times, [plate(1, "l", slice(0, 5)), plate(2, "r", slice(3, 7))])
@@ -326,7 +326,7 @@ def test_plates_are_assigned_to_the_nearest_foot():
     assert loads.in_contact[:, r].tolist() == [False] * 3 + [True] * 4
     assert np.allclose(loads.f_W[4, r], [25, 0, 400]) and np.allclose(loads.f_W[4, l], [25, 0, 400])
     assert np.allclose(loads.p_WCp[4, l, :2], feet["l"][4].mean(axis=0)[:2], atol=1e-12)
-    assert np.allclose(loads.tau_W[4], 1.5, atol=1e-12)
+    assert np.allclose(loads.free_moment[4], 1.5, atol=1e-12)
     out = inverse_dynamics(model, kinematics(model, times, q, 0 * q, 0 * q), loads)
     assert out.info["plate_assignment"] == loads.info["assignment"]
 

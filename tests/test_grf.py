@@ -339,7 +339,7 @@ def test_write_grf_files_readable_as_opensim_external_loads(biped, tmp_path):
         on = np.isfinite(loads.p_WCp[:, k, 0])
         assert np.allclose(back[body].f_W[on], loads.f_W[on, k], atol=1e-9)
         assert np.allclose(back[body].p_WP[on], loads.p_WCp[on, k], atol=1e-12)
-        assert np.allclose(back[body].tau_W[on, 2], loads.tau_W[on, k], atol=1e-9)
+        assert np.allclose(back[body].tau_W[on, 2], loads.free_moment[on, k], atol=1e-9)
         assert np.all(back[body].f_W[~on] == 0)
     header = mot.read_text().splitlines()[:8]
     cols = next(h for h in header if h.startswith("time")).split("\t")

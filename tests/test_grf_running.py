@@ -65,7 +65,7 @@ def test_flight_frames_carry_exactly_zero_force_and_leave_the_required_wrench_un
     assert not cs.in_contact[flight].any()
     loads = estimate_grf(m, kin, contacts=cs, eps=1e-6, smoothness_time=0.0)
     assert np.all(loads.f_W[flight] == 0.0)
-    assert np.all(loads.tau_W[flight] == 0.0)
+    assert np.all(loads.free_moment[flight] == 0.0)
     assert np.all(np.isnan(loads.p_WCp[flight]))
     # Nothing of the required wrench is spread onto the feet: all of it is reported as unmatched.
     w = loads.info["required_wrench_W"]

@@ -89,7 +89,7 @@ def _check_plate(tr, fp):
     assert np.ptp(fp.corners_W[:, 2]) < 0.01 and abs(fp.corners_W[:, 2].mean()) < 0.05
     loaded = fp.f_W[:, 2] > fp.threshold_n
     assert np.isnan(fp.p_WCp[~loaded]).all() and np.isfinite(fp.p_WCp[loaded]).all()
-    assert (fp.tau_W[~loaded] == 0).all()
+    assert (fp.free_moment[~loaded] == 0).all()
     if loaded.sum() > 5 and fp.f_W[:, 2].max() > 200:
         lo, hi = fp.corners_W.min(axis=0), fp.corners_W.max(axis=0)
         firm = fp.f_W[:, 2] > 100.0  # CoP is noisy at the edges of contact
@@ -141,7 +141,7 @@ def test_walking2_matches_opensim_reference(walking2):
         k = np.rint((ref.times - fp.times[0]) * fp.rate_hz).astype(int)
         f_L = (fp.f_W @ R_LW.T)[k]
         p_L_mm = (fp.p_WCp @ R_LW.T)[k] * 1000.0
-        tau_nmm = fp.tau_W[k] * 1000.0
+        tau_nmm = fp.free_moment[k] * 1000.0
         f_ref = np.column_stack([ref.column(f"f{i}_{c}") for c in (1, 2, 3)])
         p_ref = np.column_stack([ref.column(f"p{i}_{c}") for c in (1, 2, 3)])
         m_ref = np.column_stack([ref.column(f"m{i}_{c}") for c in (1, 2, 3)])
@@ -391,7 +391,7 @@ def test_synthetic_type2_plate_exact_cop_free_moment_and_baseline(shared, tmp_pa
     loaded = f_L[:, 2] > 100.0
     np.testing.assert_allclose(f_got, f_L, atol=1e-3)  # offset removed everywhere
     np.testing.assert_allclose((fp.p_WCp @ R_LW.T)[loaded], p_L[loaded], atol=1e-6)
-    np.testing.assert_allclose(fp.tau_W[loaded], tau[loaded], atol=1e-4)
+    np.testing.assert_allclose(fp.free_moment[loaded], tau[loaded], atol=1e-4)
     # without baseline removal the constant offset stays in the force
     raw = read_c3d(tmp_path / "syn.c3d", remove_baseline=False).forceplates[0]
     off_L = (raw.f_W @ R_LW.T - f_L)

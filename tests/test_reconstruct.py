@@ -34,7 +34,7 @@ def _operator_consistent_plates(model, syn):
     kfd = dataclasses.replace(kin, qd=np.asarray(D1 @ kin.q), qdd=np.asarray(D2 @ kin.q))
     dW = required_wrench(model, kfd, method="inverse-dynamics", about="origin") - required_wrench(model, kin, method="inverse-dynamics", about="origin")
     z0 = float(np.nanmedian(L.p_WCp[..., 2]))
-    f, p, tau = L.f_W.copy(), L.p_WCp.copy(), L.tau_W.copy()
+    f, p, tau = L.f_W.copy(), L.p_WCp.copy(), L.free_moment.copy()
     j = np.argmax(f[:, :, 2], axis=1)
     rows = np.arange(len(f))
     pj = np.nan_to_num(p[rows, j])
@@ -42,7 +42,7 @@ def _operator_consistent_plates(model, syn):
     M = np.cross(pj, f[rows, j]) + np.array([0, 0, 1.0]) * tau[rows, j][:, None] + dW[:, :3]
     pc, tc = cop_from_wrench(F, M, z0)
     f[rows, j], p[rows, j], tau[rows, j] = F, pc, tc
-    return dataclasses.replace(L, f_W=f, p_WCp=p, tau_W=tau, source="measured")
+    return dataclasses.replace(L, f_W=f, p_WCp=p, free_moment=tau, source="measured")
 
 
 def test_difference_operators_exact_on_quadratics():
@@ -110,7 +110,7 @@ def test_plates_out_of_sync_raise(model, syn):
 
     L = syn.loads
     k = 10  # 0.1 s late
-    late = dataclasses.replace(L, f_W=np.roll(L.f_W, k, axis=0), p_WCp=np.roll(L.p_WCp, k, axis=0), tau_W=np.roll(L.tau_W, k, axis=0))
+    late = dataclasses.replace(L, f_W=np.roll(L.f_W, k, axis=0), p_WCp=np.roll(L.p_WCp, k, axis=0), free_moment=np.roll(L.free_moment, k, axis=0))
     with pytest.raises(SolveError, match="synchronisation"):
         reconstruct(model, syn.trial, syn.kinematics, measured=late, max_iterations=3)
 

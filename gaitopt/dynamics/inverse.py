@@ -95,8 +95,8 @@ def wrenches_from_contact_loads(loads: ContactLoads, times: np.ndarray | None = 
     Parameters
     ----------
     loads : ContactLoads
-        ``f_W`` (T, F, 3) N, ``p_WCp`` (T, F, 3) m (NaN when unloaded), free moment ``tau_W`` (T, F)
-        N·m about the world vertical at the CoP.
+        ``f_W`` (T, F, 3) N, ``p_WCp`` (T, F, 3) m (NaN when unloaded), ``free_moment`` (T, F)
+        N·m, the free moment about the world vertical (+z) at the CoP.
     times : ndarray, shape (T2,), optional
         s. When given and different from ``loads.times``, forces and free moments are interpolated
         linearly and the CoP is interpolated where the foot is loaded at both neighbouring samples
@@ -108,7 +108,7 @@ def wrenches_from_contact_loads(loads: ContactLoads, times: np.ndarray | None = 
         ``p_WP`` the CoP (NaN rows: no load), ``f_P_W`` the force, ``tau_W = [0, 0, free moment]``.
     """
     lt = np.asarray(loads.times, float)
-    f, p, tz = loads.f_W, loads.p_WCp, loads.tau_W
+    f, p, tz = loads.f_W, loads.p_WCp, loads.free_moment
     loaded = np.asarray(loads.in_contact, bool) & np.all(np.isfinite(p), axis=2)
     if times is not None:
         times = np.asarray(times, float)

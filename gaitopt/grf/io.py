@@ -59,7 +59,7 @@ def grf_columns(loads) -> tuple:
         p = np.where(loaded[:, None], p, 0.0)
         f = np.where(loaded[:, None], f, 0.0)
         tau = np.zeros((T, 3))
-        tau[:, 2] = np.where(loaded, np.nan_to_num(np.asarray(loads.tau_W[:, k], float)), 0.0)
+        tau[:, 2] = np.where(loaded, np.nan_to_num(np.asarray(loads.free_moment[:, k], float)), 0.0)
         labels += grf_labels(side)
         cols += [apply_rotation(R_OW, f), apply_rotation(R_OW, p), apply_rotation(R_OW, tau)]
     return labels, np.concatenate(cols, axis=1) if cols else np.zeros((T, 0))

@@ -118,7 +118,7 @@ def loads_from_plates(
         if cop_ok.sum() == 0:
             continue
         p = np.column_stack([np.interp(times, plate.times[cop_ok], plate.p_WCp[cop_ok, k]) for k in range(3)])
-        tz = np.interp(times, plate.times, np.nan_to_num(plate.tau_W))
+        tz = np.interp(times, plate.times, np.nan_to_num(plate.free_moment))
         near = np.clip(np.searchsorted(plate.times, times), 0, len(plate.times) - 1)
         loaded = (f[:, 2] > thr) & cop_ok[near]
         for i0, stop in true_runs(loaded):
@@ -158,7 +158,7 @@ def loads_from_plates(
         tau_out[on, k] = Mz - (x * Fy - y * Fx)
     return ContactLoads(
         times=times, sides=tuple(sides), bodies=tuple(model.contacts[s].body for s in sides), f_W=f_sum, p_WCp=p_out,
-        tau_W=tau_out, in_contact=n_plates > 0, source="measured",
+        free_moment=tau_out, in_contact=n_plates > 0, source="measured",
         info={"assignment": report, "method": "nearest foot (horizontal CoP distance to sole points, median per loaded interval)"},
     )
 
@@ -180,7 +180,7 @@ def measured_contact_loads(loads, *, threshold_n: float = 20.0, times: np.ndarra
     Returns
     -------
     gaitopt.grf.types.ContactLoads
-        ``tau_W`` is the vertical component of the measured torque at the CoP (N·m).
+        ``free_moment`` is the vertical component of the measured torque at the CoP (N·m).
     """
     if not loads:
         raise InputFileError("no measured loads to convert")
@@ -202,6 +202,6 @@ def measured_contact_loads(loads, *, threshold_n: float = 20.0, times: np.ndarra
         F.append(f), P.append(p), TZ.append(tz), C.append(c)
     return ContactLoads(
         times=t, sides=tuple(sides), bodies=tuple(bodies), f_W=np.stack(F, axis=1), p_WCp=np.stack(P, axis=1),
-        tau_W=np.stack(TZ, axis=1), in_contact=np.stack(C, axis=1), source="measured",
+        free_moment=np.stack(TZ, axis=1), in_contact=np.stack(C, axis=1), source="measured",
         info={"threshold_n": threshold_n, "names": [ld.name for ld in loads]},
     )

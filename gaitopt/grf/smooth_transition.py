@@ -110,7 +110,7 @@ def smooth_transition_split(times, w_W, p_Wref, contacts, *, end_fraction: float
         bodies=tuple(contacts.bodies),
         f_W=F,
         p_WCp=p,
-        tau_W=tau,
+        free_moment=tau,
         in_contact=ic.copy(),
         unmatched_W=unmatched,
         source="smooth-transition",

@@ -157,7 +157,7 @@ def foot_loads_from_point_forces(f_W: np.ndarray, p_WC: np.ndarray, floor_height
     return F, p, tau
 
 
-def plate_wrench(f_W: np.ndarray, p_WCp: np.ndarray, tau_W: np.ndarray, p_Wref: np.ndarray) -> np.ndarray:
+def plate_wrench(f_W: np.ndarray, p_WCp: np.ndarray, free_moment: np.ndarray, p_Wref: np.ndarray) -> np.ndarray:
     """6-D wrench ``[moment about ref, force]`` of loads given as force, CoP and free moment.
 
     Parameters
@@ -166,7 +166,7 @@ def plate_wrench(f_W: np.ndarray, p_WCp: np.ndarray, tau_W: np.ndarray, p_Wref: 
         Forces, N (several plates along axis 1 are summed).
     p_WCp : ndarray, same shape as ``f_W``
         Centres of pressure, m (NaN where unloaded: contributes nothing).
-    tau_W : ndarray, shape (T,) or (T, K)
+    free_moment : ndarray, shape (T,) or (T, K)
         Free moments about the vertical, N·m.
     p_Wref : ndarray, shape (3,) or (T, 3)
         Reference point, m.
@@ -177,7 +177,7 @@ def plate_wrench(f_W: np.ndarray, p_WCp: np.ndarray, tau_W: np.ndarray, p_Wref: 
     """
     f = np.asarray(f_W, float)
     p = np.asarray(p_WCp, float)
-    tau = np.asarray(tau_W, float)
+    tau = np.asarray(free_moment, float)
     if f.ndim == 2:
         f, p, tau = f[:, None], p[:, None], tau[:, None]
     loaded = np.all(np.isfinite(p), axis=2) & np.all(np.isfinite(f), axis=2)
@@ -424,7 +424,7 @@ def split_wrench(
         bodies=tuple(contacts.bodies),
         f_W=np.stack(F_feet, axis=1),
         p_WCp=np.stack(p_feet, axis=1),
-        tau_W=np.stack(tau_feet, axis=1),
+        free_moment=np.stack(tau_feet, axis=1),
         in_contact=in_contact.copy(),
         unmatched_W=unmatched,
         source=source,
@@ -675,7 +675,7 @@ def estimate_grf(
     return loads
 
 
-def split_measured_wrench(model, kin, f_W, p_WCp, tau_W, *, contacts=None, plates=(), **options) -> ContactLoads:
+def split_measured_wrench(model, kin, f_W, p_WCp, free_moment, *, contacts=None, plates=(), **options) -> ContactLoads:
     """Split a *measured* combined wrench (both feet on one plate, single-belt treadmill) between the feet.
 
     Parameters
@@ -685,7 +685,7 @@ def split_measured_wrench(model, kin, f_W, p_WCp, tau_W, *, contacts=None, plate
         Kinematics at the same times as the measured loads.
     f_W, p_WCp : ndarray, shape (T, 3) or (T, K, 3)
         Measured force (N) and CoP (m) of one or several plates, world frame.
-    tau_W : ndarray, shape (T,) or (T, K)
+    free_moment : ndarray, shape (T,) or (T, K)
         Measured free moment, N·m.
     contacts : gaitopt.grf.contact.ContactState, optional
     plates : sequence of gaitopt.io.trial.ForcePlate, optional
@@ -701,7 +701,7 @@ def split_measured_wrench(model, kin, f_W, p_WCp, tau_W, *, contacts=None, plate
     if contacts is None:
         contacts = detect_contacts(model, kin, plates=plates)
     com = model.com_position(np.asarray(kin.q, float))
-    w = plate_wrench(f_W, p_WCp, tau_W, com)
+    w = plate_wrench(f_W, p_WCp, free_moment, com)
     loads = split_wrench(
         kin.times, w, com, contacts, body_weight=model.total_mass * float(np.linalg.norm(model.gravity_W)), source="measured-split", **options
     )

@@ -25,8 +25,9 @@ class ContactLoads:
         Ground reaction force on the foot, N, world frame (zero when not loaded).
     p_WCp : ndarray, shape (T, F, 3)
         Centre of pressure on the floor, m, world frame; NaN when not loaded.
-    tau_W : ndarray, shape (T, F)
-        Free moment about the vertical at the CoP, N·m.
+    free_moment : ndarray, shape (T, F)
+        Free moment about the world vertical (+z) at the CoP, N·m (a scalar per foot and frame;
+        zero when not loaded).
     in_contact : ndarray of bool, shape (T, F)
     unmatched_W : ndarray, shape (T, 6) or None
         Part of the required external wrench the estimate could not match,
@@ -41,7 +42,7 @@ class ContactLoads:
     bodies: tuple
     f_W: np.ndarray
     p_WCp: np.ndarray
-    tau_W: np.ndarray
+    free_moment: np.ndarray
     in_contact: np.ndarray
     unmatched_W: np.ndarray | None = None
     source: str = ""
@@ -49,7 +50,7 @@ class ContactLoads:
 
     def __post_init__(self):
         T, F = len(self.times), len(self.sides)
-        for name, shape in (("f_W", (T, F, 3)), ("p_WCp", (T, F, 3)), ("tau_W", (T, F)), ("in_contact", (T, F))):
+        for name, shape in (("f_W", (T, F, 3)), ("p_WCp", (T, F, 3)), ("free_moment", (T, F)), ("in_contact", (T, F))):
             a = getattr(self, name)
             if a.shape != shape:
                 raise ValueError(f"ContactLoads.{name}: expected shape {shape}, got {a.shape}")

@@ -84,7 +84,7 @@ def grf_table(trial: Trial, frame: Frame = "opensim"):
         f = np.where(loaded[:, None], p.f_W, 0.0)
         centre = p.corners_W.mean(axis=0)
         cop = np.where(loaded[:, None], np.nan_to_num(p.p_WCp), centre)
-        tq = np.where(loaded, p.tau_W, 0.0)[:, None] * up_F[None, :]
+        tq = np.where(loaded, p.free_moment, 0.0)[:, None] * up_F[None, :]
         cols += [apply_rotation(R, f), apply_rotation(R, cop), tq]
         labels += [f"ground_force_{i}_v{c}" for c in "xyz"] + [f"ground_force_{i}_p{c}" for c in "xyz"]
         labels += [f"ground_torque_{i}_{c}" for c in "xyz"]

@@ -354,8 +354,8 @@ def _plates(raw: dict, params: dict, *, scale_len: float, t0: float, analog_rate
         rot = lambda a: apply_rotation(R_WL, a)  # noqa: E731
         out.append(ForcePlate(
             index=idx, plate_type=ptype, rate_hz=float(analog_rate), times=ta, f_W=rot(F), p_WCp=rot(p),
-            tau_W=tau, corners_W=rot(corners), f_W_resampled=rot(Fr), p_WCp_resampled=rot(pr),
-            tau_W_resampled=taur, threshold_n=float(threshold_n),
+            free_moment=tau, corners_W=rot(corners), f_W_resampled=rot(Fr), p_WCp_resampled=rot(pr),
+            free_moment_resampled=taur, threshold_n=float(threshold_n),
             baseline_W=None if baseline is None else np.concatenate([rot(baseline[:3]), rot(baseline[3:])]),
             m_W=rot(M),
         ))

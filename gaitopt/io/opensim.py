@@ -1038,7 +1038,7 @@ def plates_from_storage(storage: Storage | str | os.PathLike, *, R_WG: np.ndarra
     Returns
     -------
     list of gaitopt.io.trial.ForcePlate
-        World frame, SI; ``tau_W`` the vertical (world z) component of the torque column.
+        World frame, SI; ``free_moment`` the vertical (world z) component of the torque column.
     """
     st = storage if isinstance(storage, Storage) else read_storage(storage)
     R = R_WO if R_WG is None else np.asarray(R_WG, float)
@@ -1063,8 +1063,8 @@ def plates_from_storage(storage: Storage | str | os.PathLike, *, R_WG: np.ndarra
             pr = resample(np.where(np.isfinite(p), p, np.nan), rate, times, t0=float(st.times[0]))
             pr = np.where((np.nan_to_num(fr[:, 2]) > threshold_n)[:, None], pr, np.nan)
             tr = resample(tq[:, 2], rate, times, t0=float(st.times[0]))
-        plates.append(ForcePlate(index=k + 1, plate_type=0, rate_hz=rate, times=st.times.copy(), f_W=f, p_WCp=p, tau_W=tq[:, 2],
-                                 corners_W=np.full((4, 3), np.nan), f_W_resampled=fr, p_WCp_resampled=pr, tau_W_resampled=tr,
+        plates.append(ForcePlate(index=k + 1, plate_type=0, rate_hz=rate, times=st.times.copy(), f_W=f, p_WCp=p, free_moment=tq[:, 2],
+                                 corners_W=np.full((4, 3), np.nan), f_W_resampled=fr, p_WCp_resampled=pr, free_moment_resampled=tr,
                                  threshold_n=threshold_n))
     if not plates:
         src = storage if not isinstance(storage, Storage) else st.name

@@ -101,14 +101,15 @@ class ForcePlate:
     p_WCp : ndarray, shape (Ta, 3)
         Centre of pressure, m, world frame; NaN while the vertical force is below the
         plate's threshold.
-    tau_W : ndarray, shape (Ta,)
-        Free moment about the vertical axis at the CoP, N·m.
+    free_moment : ndarray, shape (Ta,)
+        Free moment about the world vertical (+z) at the CoP, N·m (scalar per sample).
     corners_W : ndarray, shape (4, 3)
         Plate corners, m, world frame (NaN when the file does not give them).
     f_W_resampled, p_WCp_resampled : ndarray, shape (T, 3)
         The same resampled to the marker times (anti-aliasing low-pass, then decimation or
         interpolation); NaN CoP where unloaded.
-    tau_W_resampled : ndarray, shape (T,)
+    free_moment_resampled : ndarray, shape (T,)
+        ``free_moment`` resampled the same way, N·m.
     threshold_n : float
         Vertical force below which the CoP is undefined (NaN), N.
     baseline_W : ndarray, shape (6,) or None
@@ -125,11 +126,11 @@ class ForcePlate:
     times: np.ndarray
     f_W: np.ndarray
     p_WCp: np.ndarray
-    tau_W: np.ndarray
+    free_moment: np.ndarray
     corners_W: np.ndarray
     f_W_resampled: np.ndarray
     p_WCp_resampled: np.ndarray
-    tau_W_resampled: np.ndarray
+    free_moment_resampled: np.ndarray
     threshold_n: float = 20.0
     baseline_W: np.ndarray | None = None
     m_W: np.ndarray | None = None
@@ -141,12 +142,12 @@ class ForcePlate:
         _check("ForcePlate.times", self.times, (Ta,))
         _check("ForcePlate.f_W", self.f_W, (Ta, 3))
         _check("ForcePlate.p_WCp", self.p_WCp, (Ta, 3))
-        _check("ForcePlate.tau_W", self.tau_W, (Ta,))
+        _check("ForcePlate.free_moment", self.free_moment, (Ta,))
         _check("ForcePlate.corners_W", self.corners_W, (4, 3))
         T = len(self.f_W_resampled)
         _check("ForcePlate.f_W_resampled", self.f_W_resampled, (T, 3))
         _check("ForcePlate.p_WCp_resampled", self.p_WCp_resampled, (T, 3))
-        _check("ForcePlate.tau_W_resampled", self.tau_W_resampled, (T,))
+        _check("ForcePlate.free_moment_resampled", self.free_moment_resampled, (T,))
 
     def contact_intervals(self, threshold_n: float | None = None) -> list[tuple[float, float]]:
         """Intervals ``[(t0, t1), ...]`` (s, native rate) where the vertical force exceeds the threshold.

@@ -173,7 +173,8 @@ class ExternalWrench:
     f_P_W : ndarray, shape (T, 3)
         Force at P, world frame, N.
     tau_W : ndarray, shape (T, 3)
-        Moment (free moment) about P, world frame, N·m.
+        Torque 3-vector applied at P (besides the force), world frame, N·m; for a foot load
+        ``[0, 0, free moment]`` (the scalar ``ContactLoads.free_moment``).
     """
 
     body: str

@@ -424,7 +424,7 @@ def reconstruct(
             p = measured.p_WCp[on, k]
             W_pl[on, 3:] += f
             W_pl[on, :3] += np.cross(p, f)
-            W_pl[on, 2] += measured.tau_W[on, k]
+            W_pl[on, 2] += measured.free_moment[on, k]
         _check_plates_under_feet(model, kinematics.q, measured, plate_foot_distance_m, src)
 
     trunk = trunk_body(model)
@@ -729,9 +729,9 @@ def reconstruct(
         if measured is not None and sides[j] in measured.sides:
             k = measured.sides.index(sides[j])
             on = on_plate[:, j]
-            F[on, j], Pc[on, j], tau[on, j] = measured.f_W[on, k], measured.p_WCp[on, k], measured.tau_W[on, k]
+            F[on, j], Pc[on, j], tau[on, j] = measured.f_W[on, k], measured.p_WCp[on, k], measured.free_moment[on, k]
     in_contact = F[:, :, 2] > 1.0
-    loads = ContactLoads(times=times, sides=sides, bodies=tuple(model.contacts[s].body for s in sides), f_W=F, p_WCp=Pc, tau_W=tau,
+    loads = ContactLoads(times=times, sides=sides, bodies=tuple(model.contacts[s].body for s in sides), f_W=F, p_WCp=Pc, free_moment=tau,
                          in_contact=in_contact, source="consistent", info={"floor_height_m": floor, "on_plate": on_plate})
     jl = inverse_dynamics(model_c, kin_c, loads, loads_source="consistent")
     wall = time.perf_counter() - t_start
