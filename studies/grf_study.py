@@ -274,7 +274,7 @@ def split_wrench_like(kin, w, com, contacts, bw):
     """The QP with the study's settings on another target wrench."""
     from gaitopt.grf import smoothness_time_for, split_wrench
 
-    return split_wrench(kin.times, w, com, contacts, body_weight=bw, smoothness_time=smoothness_time_for(kin), source="measured-split")
+    return split_wrench(kin.times, w, com, contacts, body_weight_n=bw, smoothness_time=smoothness_time_for(kin), source="measured-split")
 
 
 def zmp_baseline(model, kin, contacts):
@@ -304,7 +304,7 @@ def run_estimates(model, kin, plates, *, floor_from_plates=True, trunk="auto"):
     w = required_wrench(model, kin, about=com)
     w_id = required_wrench(model, kin, method="inverse-dynamics", about=com)
     bw = model.total_mass * float(np.linalg.norm(model.gravity_W))
-    qp = split_wrench(kin.times, w, com, contacts, body_weight=bw, smoothness_time=smoothness_time_for(kin), matching=matching_for(kin))
+    qp = split_wrench(kin.times, w, com, contacts, body_weight_n=bw, smoothness_time=smoothness_time_for(kin), matching=matching_for(kin))
     st = smooth_transition_split(kin.times, w, com, contacts)
     est = {"qp": qp, "smooth-transition": st}
     try:
@@ -543,7 +543,7 @@ def qp_timing(model, kin, contacts, w, com, *, n_frames=150, repeats=5):
         best_total, best_solve = np.inf, np.inf
         for _ in range(repeats):
             t0 = time.perf_counter()
-            L = split_wrench(kin.times[sl], w[sl], com[sl], cs, body_weight=bw, smoothness_time=tau, matching=mode)
+            L = split_wrench(kin.times[sl], w[sl], com[sl], cs, body_weight_n=bw, smoothness_time=tau, matching=mode)
             best_total = min(best_total, time.perf_counter() - t0)
             best_solve = min(best_solve, L.info["solve_s"])
         res[label] = {"matching": mode, "smoothness_time_s": tau, "total_s": best_total, "solve_s": best_solve, "iterations": L.info["iterations"],
@@ -670,7 +670,7 @@ def sensitivity_rows(name, kin, w, com, contacts, bw, ref, e_ap, rows) -> None:
     from gaitopt.grf import matching_for, split_wrench
 
     for tau in SENSITIVITY_TAUS:
-        Ls = split_wrench(kin.times, w, com, contacts, body_weight=bw, smoothness_time=tau, matching=matching_for(kin))
+        Ls = split_wrench(kin.times, w, com, contacts, body_weight_n=bw, smoothness_time=tau, matching=matching_for(kin))
         ss = score(Ls, ref, bw=bw, e_ap=e_ap)
         vals = [np.mean([ss[s][c]["rmse_pct_bw"] for s in ss if c in ss[s]]) for c in COMPONENTS]
         rs = [np.mean([ss[s][c]["r"] for s in ss if c in ss[s]]) for c in COMPONENTS]
@@ -684,7 +684,7 @@ def mode_rows(name, kin, w, com, contacts, bw, ref, e_ap, est, rows) -> None:
     from gaitopt.grf import matching_for, smoothness_time_for, split_wrench
 
     for mode in ("exact", "least-squares"):
-        Lm = est["qp"] if mode == matching_for(kin) else split_wrench(kin.times, w, com, contacts, body_weight=bw,
+        Lm = est["qp"] if mode == matching_for(kin) else split_wrench(kin.times, w, com, contacts, body_weight_n=bw,
                                                                      smoothness_time=smoothness_time_for(kin), matching=mode)
         sm = score(Lm, ref, bw=bw, e_ap=e_ap)
         uq = np.sqrt(np.mean(Lm.info["unmatched_about_floor_W"] ** 2, axis=0))

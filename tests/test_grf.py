@@ -212,7 +212,7 @@ def test_qp_double_stance_matches_total_and_respects_friction_exactly(biped):
     mu = 0.5
     # A short smoothness time: the check is that a feasible target is matched (the default τ_s = 1/(2π 6 Hz)
     # deliberately trades matching of fast content for smooth forces).
-    loads = split_wrench(t, w, com, cs, body_weight=m.total_mass * G, mu=mu, smoothness_time=0.001)
+    loads = split_wrench(t, w, com, cs, body_weight_n=m.total_mass * G, mu=mu, smoothness_time=0.001)
     assert loads.info["status"] == "solved"
     _check_constraints(loads, mu)
     # Feasible target: matched to 1e-3 of body weight at every frame.
@@ -224,7 +224,7 @@ def test_qp_double_stance_matches_total_and_respects_friction_exactly(biped):
         assert np.all(loads.p_WCp[:, k, 0] >= pts[:, :, 0].min(1) - 1e-9) and np.all(loads.p_WCp[:, k, 0] <= pts[:, :, 0].max(1) + 1e-9)
         assert np.all(loads.p_WCp[:, k, 1] >= pts[:, :, 1].min(1) - 1e-9) and np.all(loads.p_WCp[:, k, 1] <= pts[:, :, 1].max(1) + 1e-9)
     # More facets: still exact.
-    _check_constraints(split_wrench(t, w, com, cs, body_weight=m.total_mass * G, mu=0.3, n_facets=8), 0.3)
+    _check_constraints(split_wrench(t, w, com, cs, body_weight_n=m.total_mass * G, mu=0.3, n_facets=8), 0.3)
 
 
 def test_measured_combined_wrench_is_split_between_the_feet(biped):

@@ -33,7 +33,7 @@ def _split(force, cop, *, mu=0.5, n_facets=4):
     m = np.cross(np.asarray(cop, float) - CENTRE, f)
     w = np.tile(np.concatenate([m, f]), (T, 1))
     cs = _one_foot()
-    loads = split_wrench(cs.times, w, np.tile(CENTRE, (T, 1)), cs, body_weight=BW, matching="exact", mu=mu,
+    loads = split_wrench(cs.times, w, np.tile(CENTRE, (T, 1)), cs, body_weight_n=BW, matching="exact", mu=mu,
                          n_facets=n_facets, smoothness_time=0.0)
     assert loads.info["raw_constraint_violation"] <= loads.info["raw_constraint_tolerance"]
     return loads

@@ -4,7 +4,7 @@ Pipeline (each a plain function of its inputs)::
 
     w = required_wrench(model, kin)                  # (T, 6) total ground wrench about the CoM, world
     contacts = detect_contacts(model, kin)           # which sole points touch the floor
-    loads = split_wrench(kin.times, w, com, contacts, body_weight=m*g)   # OSQP, whole trial
+    loads = split_wrench(kin.times, w, com, contacts, body_weight_n=m*g)   # OSQP, whole trial
     # or, in one call:
     loads = estimate_grf(model, kin)                 # ContactLoads per foot: F, CoP, free moment, unmatched
     write_grf(loads, out_dir)                        # grf_estimated.mot + .xml for OpenSim

@@ -196,7 +196,7 @@ def split_wrench(
     p_Wref: np.ndarray,
     contacts,
     *,
-    body_weight: float,
+    body_weight_n: float,
     matching: str = "least-squares",
     mu: float = DEFAULT_FRICTION,
     n_facets: int = 4,
@@ -221,7 +221,7 @@ def split_wrench(
         CoM for kinematics-derived targets).
     contacts : gaitopt.grf.contact.ContactState
         Sole points and which are active.
-    body_weight : float
+    body_weight_n : float
         ``m·g``, N: scale of forces in the objective.
     matching : {"least-squares", "exact"}
         How the target is matched (module docstring, "Matching").  ``"exact"`` (an exact L1 penalty about a
@@ -307,7 +307,7 @@ def split_wrench(
         L = L if L > 1e-3 else 0.25  # a single point per foot: a typical foot length
     else:
         L = float(moment_length)
-    s_f = float(body_weight)
+    s_f = float(body_weight_n)
     s_m = s_f * L
     D = _pyramid(n_facets, mu)
     # Floor point under the active contacts (their centroid; under p_Wref where none is active).
@@ -659,7 +659,7 @@ def estimate_grf(
         options["smoothness_time"] = smoothness_time_for(kin)
     if "matching" not in options:
         options["matching"] = matching_for(kin)
-    loads = split_wrench(kin.times, w, com, contacts, body_weight=model.total_mass * float(np.linalg.norm(model.gravity_W)), **options)
+    loads = split_wrench(kin.times, w, com, contacts, body_weight_n=model.total_mass * float(np.linalg.norm(model.gravity_W)), **options)
     loads.info.update(
         {
             "derivative_method": kin.derivative_method,
@@ -703,7 +703,7 @@ def split_measured_wrench(model, kin, f_W, p_WCp, free_moment, *, contacts=None,
     com = model.com_position(np.asarray(kin.q, float))
     w = plate_wrench(f_W, p_WCp, free_moment, com)
     loads = split_wrench(
-        kin.times, w, com, contacts, body_weight=model.total_mass * float(np.linalg.norm(model.gravity_W)), source="measured-split", **options
+        kin.times, w, com, contacts, body_weight_n=model.total_mass * float(np.linalg.norm(model.gravity_W)), source="measured-split", **options
     )
     loads.info["target_wrench_W"] = w
     return loads
