@@ -471,7 +471,7 @@ def _calibration_key(trial, static, opts: RunOptions) -> dict:
     sets = (opts.markerset,) if opts.markerset else detect_marker_set(trial.marker_names, source=src)
     h = opts.height_m or _subject_value(static, "height_m") or _subject_value(trial, "height_m")
     mk = opts.mass_kg or _subject_value(static, "mass_kg") or _subject_value(trial, "mass_kg")
-    return {"sets": list(sets), "height": h, "mass": mk}
+    return {"sets": list(sets), "height_m": h, "mass_kg": mk}
 
 
 def _read(path: str):
@@ -502,7 +502,7 @@ def _calibrate_subject(job: dict) -> dict:
             # As calibrate_for_trial calibrates on a static trial for gaitopt run --static (protocol matched by the
             # calibration itself unless the user named a marker set; unknown markers not attached in a standing trial).
             cal = calibrate(opts.model_spec(), static, static=True, markerset=(opts.markerset,) if opts.markerset else None,
-                            height=key["height"], mass=key["mass"], attach_unknown=False)
+                            height_m=key["height_m"], mass_kg=key["mass_kg"], attach_unknown=False)
         except Exception as e:
             return {"ok": False, "error": _one_line(e)}
     return {"ok": True, "key": key, "sdf_text": cal.sdf_text, "json": cal.to_json(),

@@ -82,7 +82,7 @@ class Results:
         return write_results(self, out_dir, plots=plots, report=report, replay=replay, extra=extra)
 
 
-def _resolve_model(trial, model, static, *, markerset, calibrate: bool, height=None, mass=None, warn: bool = True):
+def _resolve_model(trial, model, static, *, markerset, calibrate: bool, height_m=None, mass_kg=None, warn: bool = True):
     """The model to fit: a Model as given, a model file as is, or a shipped model calibrated to the subject
     (on the static trial when given, else on the dynamic trial itself); specs are resolved by
     :func:`gaitopt.kinematics.calibrate_for_trial` (:func:`gaitopt.kinematics.load_model_spec`)."""
@@ -90,12 +90,12 @@ def _resolve_model(trial, model, static, *, markerset, calibrate: bool, height=N
         return model, None, {"model": model.name, "calibrated": False,
                              "locked_coordinates": [c for c, lk in zip(model.coordinate_names, model.locked) if lk]}
     spec = str(model or "humanoid")
-    unknown = _mass_unknown(spec, trial, static, mass)
+    unknown = _mass_unknown(spec, trial, static, mass_kg)
     if unknown and warn and not trial.forceplates:
         warnings.warn(f"{source_name(trial)}: the file gives no subject mass; the shipped model's default mass is used and every force "
                       "and moment scales with it: pass the subject's mass (gaitopt run --mass KG)", stacklevel=3)
-    cal = calibrate_for_trial(spec, trial, static=static, markerset=markerset, height=height, mass=mass, fit=calibrate)
-    info = model_summary(spec, trial, static, cal, mass_kg=mass)
+    cal = calibrate_for_trial(spec, trial, static=static, markerset=markerset, height_m=height_m, mass_kg=mass_kg, fit=calibrate)
+    info = model_summary(spec, trial, static, cal, mass_kg=mass_kg)
     return cal.model, cal, info
 
 
@@ -331,7 +331,7 @@ def run(
     # 1. The model: as given, or a shipped model calibrated to the subject.
     t0 = stage("model")
     mdl, calibration, model_info = _resolve_model(trial, model, static, markerset=markerset, calibrate=calibrate,
-                                                  height=height_m, mass=mass_kg)
+                                                  height_m=height_m, mass_kg=mass_kg)
     timings["model"] = time.perf_counter() - t0
 
     # 2. Kinematics: IK at the chosen cut-off, then a trunk no marker sees held upright.

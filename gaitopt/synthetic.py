@@ -364,7 +364,7 @@ def make_walking_trial(
 
     from gaitopt.model import load_model
 
-    model = load_model(model_name, height=height_m, mass=mass_kg, markerset=markerset)
+    model = load_model(model_name, height_m=height_m, mass_kg=mass_kg, markerset=markerset)
     g = _Gait(period_s=period_s, speed_mps=speed_mps)
     stride = g.speed_mps * g.period_s
     times = np.arange(int(round(duration_s * rate_hz)) + 1) / rate_hz

@@ -320,7 +320,7 @@ def trial_synthetic():
     from gaitopt.synthetic import make_walking_trial
 
     syn = make_walking_trial()
-    model = load_model(syn.model_name, height=syn.height_m, mass=syn.mass_kg)
+    model = load_model(syn.model_name, height_m=syn.height_m, mass_kg=syn.mass_kg)
     kin = syn.kinematics
     return {"name": "synthetic", "model": model, "kin": kin, "plates": syn.trial.forceplates, "events": syn.trial.events,
             "truth": syn.loads, "note": "shipped humanoid, exact kinematics; truth = the model's own dynamics with a prescribed split"}
@@ -332,7 +332,7 @@ def trial_synthetic_ik(noise_m: float = 0.002):
     from gaitopt.synthetic import make_walking_trial
 
     syn = make_walking_trial(noise_m=noise_m, seed=1)
-    model = load_model(syn.model_name, height=syn.height_m, mass=syn.mass_kg)
+    model = load_model(syn.model_name, height_m=syn.height_m, mass_kg=syn.mass_kg)
     kin = solve_trajectory(model, syn.trial)
     return {"name": "synthetic-ik", "model": model, "kin": kin, "plates": syn.trial.forceplates, "events": syn.trial.events,
             "truth": syn.loads, "note": f"synthetic markers with {noise_m * 1000:.0f} mm Gaussian noise -> gaitopt trajectory IK (6 Hz) -> GRF"}

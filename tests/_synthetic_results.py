@@ -29,7 +29,7 @@ def synthetic_results(*, source: str, duration_s: float = 3.5, **trial_options):
     from gaitopt.synthetic import make_walking_trial
 
     s = make_walking_trial(duration_s=duration_s, **trial_options)
-    m = load_model(s.model_name, height=s.height_m, mass=s.mass_kg, markerset=s.markerset)
+    m = load_model(s.model_name, height_m=s.height_m, mass_kg=s.mass_kg, markerset=s.markerset)
     kin = s.kinematics
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -45,16 +45,16 @@ def truth():
     return subject, h, m
 
 
-def trial_from(model, t, q, *, name="synthetic", height=None, mass=None):
+def trial_from(model, t, q, *, name="synthetic", height_m=None, mass_kg=None):
     p = model.marker_positions(q)
     return Trial(times=t, marker_names=model.marker_names, p_WM=p, rate_hz=100.0,
-                 subject=Subject(mass_kg=mass, height_m=height), provenance=Provenance(name, {}, "+z", np.eye(3)))
+                 subject=Subject(mass_kg=mass_kg, height_m=height_m), provenance=Provenance(name, {}, "+z", np.eye(3)))
 
 
 def test_dynamic_calibration_recovers_subject(truth):
     subject, h, m = truth
     t, q = gait_like(subject)
-    trial = trial_from(subject, t, q, height=h, mass=m)
+    trial = trial_from(subject, t, q, height_m=h, mass_kg=m)
     cal = calibrate("humanoid", trial)
     assert cal.marker_sets == ("plugin_gait",)
     # Segment scales recovered within 2 % despite the priors pulling toward 1.
@@ -86,7 +86,7 @@ def test_stature_estimated_when_unknown(truth):
 def test_save_and_reload_reproduce_the_model(truth, tmp_path):
     subject, h, m = truth
     t, q = gait_like(subject, T=20)
-    cal = calibrate("humanoid", trial_from(subject, t, q, height=h, mass=m), max_frames=10)
+    cal = calibrate("humanoid", trial_from(subject, t, q, height_m=h, mass_kg=m), max_frames=10)
     sdf, js = cal.save(tmp_path / "s01_calibrated")
     assert sdf.exists() and js.exists()
     again = load_calibrated(js)
@@ -160,7 +160,7 @@ def test_unknown_cluster_markers_are_attached(truth, tmp_path):
                MarkerSpec("RSK1", "tibia_r", np.array([0.04, -0.18, 0.06])), MarkerSpec("RSK2", "tibia_r", np.array([-0.02, -0.25, 0.07]))]
     subj2 = subject.with_markers(cluster, replace=False)
     t, q = gait_like(subj2, T=40)
-    trial = trial_from(subj2, t, q, height=h, mass=m)
+    trial = trial_from(subj2, t, q, height_m=h, mass_kg=m)
     cal = calibrate("humanoid", trial)
     att = cal.info["attached_markers"]
     assert att["RTH1"]["body"] == "femur_r" and att["RSK2"]["body"] == "tibia_r"

@@ -401,7 +401,7 @@ def test_shipped_humanoid_synthetic_walking_total_and_single_stance():
     from gaitopt.synthetic import make_walking_trial
 
     syn = make_walking_trial(duration_s=1.2, n_balance_iterations=2)
-    m = load_model(syn.model_name, height=syn.height_m, mass=syn.mass_kg)
+    m = load_model(syn.model_name, height_m=syn.height_m, mass_kg=syn.mass_kg)
     kin = syn.kinematics
     w = required_wrench(m, kin, about="origin")
     assert np.abs(w - syn.wrench_W).max() <= 1e-6 * np.abs(syn.wrench_W).max()
@@ -467,7 +467,7 @@ def test_exact_kinematics_qp_recovers_the_synthetic_total_and_leaves_only_the_in
     from gaitopt.synthetic import make_walking_trial
 
     syn = make_walking_trial(duration_s=1.2, n_balance_iterations=2)
-    m = load_model(syn.model_name, height=syn.height_m, mass=syn.mass_kg)
+    m = load_model(syn.model_name, height_m=syn.height_m, mass_kg=syn.mass_kg)
     kin = syn.kinematics
     bw = m.total_mass * G
     cs = detect_contacts(m, kin, plates=syn.trial.forceplates)

@@ -40,7 +40,7 @@ def lifted():
     from gaitopt.synthetic import make_walking_trial
 
     syn = make_walking_trial(duration_s=1.2, n_balance_iterations=2)
-    m = load_model(syn.model_name, height=syn.height_m, mass=syn.mass_kg)
+    m = load_model(syn.model_name, height_m=syn.height_m, mass_kg=syn.mass_kg)
     kin = syn.kinematics
     t = kin.times
     t0, t1 = 0.45, 0.80

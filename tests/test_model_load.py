@@ -53,7 +53,7 @@ def test_load_model_errors(tmp_path):
     with pytest.raises(InputFileError, match="not found"):
         load_model(tmp_path / "gone.sdf")
     with pytest.raises(ModelError, match="shipped models only"):
-        load_model(DATA / "leg_30000.osim", height=1.8)
+        load_model(DATA / "leg_30000.osim", height_m=1.8)
     broken = tmp_path / "broken.sdf"
     broken.write_text("<sdf version='1.9'><model name='x'><link name='a'/><joint name='j' type='revolute'><parent>a</parent></joint></model></sdf>")
     with pytest.raises(InputFileError, match="broken.sdf"):
@@ -63,7 +63,7 @@ def test_load_model_errors(tmp_path):
 def test_shipped_names_dispatch_to_humanoid():
     names = shipped_names()
     assert "humanoid" in names
-    m = load_model("humanoid", height=1.80, mass=80.0)
+    m = load_model("humanoid", height_m=1.80, mass_kg=80.0)
     assert m.total_mass == pytest.approx(80.0, rel=1e-9)
     assert "knee_angle_r" in m.coordinate_names and set(m.contacts) == {"r", "l"}
     # joint centres carry the OpenSim joint names, as for imported .osim models

@@ -23,7 +23,7 @@ def test_synthetic_truth_is_dynamically_consistent(synth):
     from gaitopt.dynamics import inverse_dynamics
     from gaitopt.model import load_model
 
-    m = load_model(synth.model_name, height=synth.height_m, mass=synth.mass_kg, markerset=synth.markerset)
+    m = load_model(synth.model_name, height_m=synth.height_m, mass_kg=synth.mass_kg, markerset=synth.markerset)
     jl = inverse_dynamics(m, synth.kinematics, synth.loads, loads_source="truth")
     bw = m.total_mass * 9.80665
     # The true per-foot loads balance the motion exactly: no residual force or moment.
@@ -43,7 +43,7 @@ def test_synthetic_truth_is_dynamically_consistent(synth):
 def test_synthetic_stance_feet_do_not_slide(synth):
     from gaitopt.model import load_model
 
-    m = load_model(synth.model_name, height=synth.height_m, mass=synth.mass_kg, markerset=synth.markerset)
+    m = load_model(synth.model_name, height_m=synth.height_m, mass_kg=synth.mass_kg, markerset=synth.markerset)
     c = m.contact_positions(synth.kinematics.q)
     dt = np.diff(synth.kinematics.times)[:, None]
     for j, side in enumerate(synth.loads.sides):
@@ -214,7 +214,7 @@ def test_failed_write_leaves_no_partial_output(tmp_path, monkeypatch, synth):
     from gaitopt.model import load_model
     from gaitopt.pipeline import run
 
-    m = load_model(synth.model_name, height=synth.height_m, mass=synth.mass_kg, markerset=synth.markerset)
+    m = load_model(synth.model_name, height_m=synth.height_m, mass_kg=synth.mass_kg, markerset=synth.markerset)
     short = synth.trial.__class__(times=synth.trial.times[:60], marker_names=synth.trial.marker_names, p_WM=synth.trial.p_WM[:60],
                                   rate_hz=synth.trial.rate_hz, subject=synth.trial.subject, provenance=synth.trial.provenance)
     res = run(short, model=m, grf="estimated", cutoff_hz=None, progress=False)

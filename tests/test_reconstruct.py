@@ -19,7 +19,7 @@ def syn():
 def model(syn):
     from gaitopt.model import load_model
 
-    return load_model(syn.model_name, height=syn.height_m, mass=syn.mass_kg, markerset=syn.markerset)
+    return load_model(syn.model_name, height_m=syn.height_m, mass_kg=syn.mass_kg, markerset=syn.markerset)
 
 
 def _operator_consistent_plates(model, syn):

@@ -17,7 +17,7 @@ def consistent_run(tmp_path_factory):
     from gaitopt.synthetic import make_walking_trial
 
     syn = make_walking_trial(duration_s=1.2, n_balance_iterations=2)
-    model = load_model(syn.model_name, height=syn.height_m, mass=syn.mass_kg, markerset=syn.markerset)
+    model = load_model(syn.model_name, height_m=syn.height_m, mass_kg=syn.mass_kg, markerset=syn.markerset)
     res = run(syn.trial, model=model, consistent=True, progress=False)
     out = res.write(tmp_path_factory.mktemp("consistent") / "run", replay=False)
     return res, out

@@ -245,8 +245,8 @@ def _model_for_trial(args, trial):
         trial,
         static=_read_trial(Path(args.static)) if args.static else None,
         markerset=args.markerset,
-        height=args.height,
-        mass=args.mass,
+        height_m=args.height,
+        mass_kg=args.mass,
         fit=not args.no_calibrate,
     )
     if not result.calibrated:

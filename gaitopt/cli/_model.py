@@ -99,7 +99,7 @@ def _info(args) -> int:
 
     from gaitopt.model import load_model
 
-    model = load_model(args.model, height=args.height, mass=args.mass)
+    model = load_model(args.model, height_m=args.height, mass_kg=args.mass)
     s = model_summary(model)
     if args.json:
         json.dump(s, sys.stdout, indent=1)

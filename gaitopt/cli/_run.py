@@ -223,7 +223,7 @@ def _demo(args) -> int:
     on_stage = _stage_printer(args.quiet)
     on_stage("synthetic trial")
     truth = make_walking_trial(noise_m=args.noise_mm / 1000.0, gap_fraction=args.gaps, seed=args.seed)
-    model = load_model(truth.model_name, height=truth.height_m, mass=truth.mass_kg, markerset=truth.markerset)
+    model = load_model(truth.model_name, height_m=truth.height_m, mass_kg=truth.mass_kg, markerset=truth.markerset)
     cutoff = args.cutoff if args.cutoff is not None else ("auto" if (args.noise_mm > 0 or args.gaps > 0) else "none")
     cutoff = None if cutoff == "none" else cutoff
     res = run(truth.trial, model=model, grf="both", cutoff_hz=cutoff, progress=not args.quiet, on_stage=on_stage)

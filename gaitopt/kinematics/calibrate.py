@@ -528,8 +528,8 @@ def calibrate(
     *,
     static: bool = False,
     markerset: str | Sequence[str] | None = None,
-    height: float | None = None,
-    mass: float | None = None,
+    height_m: float | None = None,
+    mass_kg: float | None = None,
     max_frames: int = 40,
     marker_noise_sd: float = MARKER_NOISE_SD_M,
     scale_prior_sd: float = SCALE_PRIOR_SD,
@@ -553,7 +553,7 @@ def calibrate(
         The trial is a static (standing) trial: adds the upright-pose prior.
     markerset : str or sequence of str, optional
         Marker set(s) of the shipped model; default: detected from the trial's labels.
-    height, mass : float, optional
+    height_m, mass_kg : float, optional
         Stature (m) and mass (kg); default from ``trial.subject``, else the stature is
         estimated by the fit (common scale) and the mass is the shipped model's.
     max_frames : int
@@ -591,10 +591,10 @@ def calibrate(
         if markerset is None and md.get("marker_sets"):
             markerset = tuple(md["marker_sets"])
         subj = getattr(trial, "subject", None)
-        if height is None and not (subj is not None and subj.height_m):
-            height = md.get("height_m")
-        if mass is None and not (subj is not None and subj.mass_kg):
-            mass = md.get("mass_kg")
+        if height_m is None and not (subj is not None and subj.height_m):
+            height_m = md.get("height_m")
+        if mass_kg is None and not (subj is not None and subj.mass_kg):
+            mass_kg = md.get("mass_kg")
         model_name = str(md.get("base_model", getattr(model_name, "name", "")))
     if model_name not in humanoid.VARIANTS:
         raise ModelError(f"calibration needs a shipped model ({', '.join(humanoid.SHIPPED_NAMES)}); got {model_name!r}")
@@ -633,8 +633,8 @@ def calibrate(
                 placed = _segments_from_data(trial, e, src)
                 sets = ("auto",)
         subj = getattr(trial, "subject", None)
-        h_given = height if height is not None else (subj.height_m if subj is not None and subj.height_m else None)
-        m_given = mass if mass is not None else (subj.mass_kg if subj is not None and subj.mass_kg else None)
+        h_given = height_m if height_m is not None else (subj.height_m if subj is not None and subj.height_m else None)
+        m_given = mass_kg if mass_kg is not None else (subj.mass_kg if subj is not None and subj.mass_kg else None)
         h0 = float(h_given) if h_given else float(v["height_m"])
         M_kg = float(m_given) if m_given else float(v["mass_kg"])
         prior_model = humanoid.load_shipped(model_name, height_m=h0, mass_kg=M_kg, markerset=_shipped_sets(sets) or None)
@@ -1053,7 +1053,7 @@ def load_model_spec(spec):
 
 
 # ----------------------------------------------------------------------------- CLI helper
-def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height=None, mass=None, fit: bool = True) -> Calibration:
+def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height_m=None, mass_kg=None, fit: bool = True) -> Calibration:
     """Model for ``gaitopt ik TRIAL``: calibrated on the static trial, or on the trial itself.
 
     Parameters
@@ -1065,8 +1065,8 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height=None
         The dynamic trial.
     static : gaitopt.io.trial.Trial, optional
         Static calibration trial of the same subject.
-    markerset, height, mass
-        See :func:`calibrate`; height and mass default to the static trial's then the
+    markerset, height_m, mass_kg
+        See :func:`calibrate`; stature and mass default to the static trial's then the
         dynamic trial's metadata.
     fit : bool
         False: only scale the shipped model to the height (no calibration fit).
@@ -1091,8 +1091,8 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height=None
         v = getattr(s, attr, None) if s is not None else None
         return v if v else None
 
-    h = height or subj(static, "height_m") or subj(trial, "height_m")
-    mk = mass or subj(static, "mass_kg") or subj(trial, "mass_kg")
+    h = height_m or subj(static, "height_m") or subj(trial, "height_m")
+    mk = mass_kg or subj(static, "mass_kg") or subj(trial, "mass_kg")
     src_name = source_name(trial, "the trial")
     if not fit:
         v = humanoid.VARIANTS[str(spec)]
@@ -1108,7 +1108,7 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height=None
         return Calibration(m, str(spec), float(h or v["height_m"]), float(mk or v["mass_kg"]), sets, {}, {}, float("nan"),
                            "not calibrated (height scaling only)", 0, "", calibrated=False)
     if static is None:
-        return calibrate(str(spec), trial, static=False, markerset=markerset, height=h, mass=mk)
+        return calibrate(str(spec), trial, static=False, markerset=markerset, height_m=h, mass_kg=mk)
     # Markers of no known placement are attached from the motion of the dynamic trial: in a
     # standing trial every marker is rigid with every segment.
     if not markerset:
@@ -1117,15 +1117,15 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height=None
         except MissingDataError:  # clusters only: placed from the motion, which a standing trial does not have
             warnings.warn(f"{source_name(static, 'the static trial')}: no protocol names its markers and a standing "
                           f"trial has no motion to place clusters from: calibrating on {src_name} instead", stacklevel=2)
-            return calibrate(str(spec), trial, static=False, markerset=markerset, height=h, mass=mk)
-    cal = calibrate(str(spec), static, static=True, markerset=markerset, height=h, mass=mk, attach_unknown=False)
+            return calibrate(str(spec), trial, static=False, markerset=markerset, height_m=h, mass_kg=mk)
+    cal = calibrate(str(spec), static, static=True, markerset=markerset, height_m=h, mass_kg=mk, attach_unknown=False)
     unknown = [n for n in trial.marker_names if n not in cal.model.marker_names and not n.startswith("*") and not _MODEL_OUTPUT.match(n)]
     if unknown:
         named = [n for n in cal.model.marker_names if n in trial.marker_names]
         if len(named) < 4:  # landmarks only in the static trial (CAST): the dynamic trial's clusters are placed from its motion
             warnings.warn(f"{src_name}: only {len(named)} of the static trial's calibrated markers are in it: its markers are placed "
                           f"from its own motion, with the stature calibrated on the static trial ({cal.height_m:.3f} m)", stacklevel=2)
-            return calibrate(str(spec), trial, static=False, markerset=markerset, height=h or cal.height_m, mass=mk)
+            return calibrate(str(spec), trial, static=False, markerset=markerset, height_m=h or cal.height_m, mass_kg=mk)
         return calibrate(str(spec), trial, static=False, prior=cal, moved_markers=moved_markers(cal.model, static, trial))
     moved = moved_markers(cal.model, static, trial)
     if not moved:

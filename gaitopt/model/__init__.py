@@ -34,16 +34,16 @@ def shipped_names() -> tuple:
     return tuple(getattr(humanoid, "SHIPPED_NAMES", ()))
 
 
-def load_model(name_or_path, *, height: float | None = None, mass: float | None = None, markerset: str | None = None) -> Model:
+def load_model(name_or_path, *, height_m: float | None = None, mass_kg: float | None = None, markerset: str | None = None) -> Model:
     """Load a model by shipped name or from a file.
 
     Parameters
     ----------
     name_or_path : str or path-like
         A shipped model name, or a path to a ``.osim``, ``.sdf`` or ``.urdf`` file.
-    height : float, optional
+    height_m : float, optional
         Body height, m: scales a shipped model (ignored, with an error, for files).
-    mass : float, optional
+    mass_kg : float, optional
         Body mass, kg: scales a shipped model.
     markerset : str, optional
         Keep only the markers of this named set (shipped models: the set's name; files: a
@@ -67,7 +67,7 @@ def load_model(name_or_path, *, height: float | None = None, mass: float | None 
     if s in names:
         from gaitopt.model import humanoid
 
-        kwargs = {"height_m": height, "mass_kg": mass}
+        kwargs = {"height_m": height_m, "mass_kg": mass_kg}
         if markerset is not None:
             try:
                 return humanoid.load_shipped(s, markerset=markerset, **kwargs)
@@ -84,7 +84,7 @@ def load_model(name_or_path, *, height: float | None = None, mass: float | None 
         raise UnsupportedFileError(f"{p}: model files must be .osim, .sdf or .urdf (got {ext or 'no extension'})")
     if not p.exists():
         raise InputFileError(f"{p}: model file not found")
-    if height is not None or mass is not None:
+    if height_m is not None or mass_kg is not None:
         raise ModelError(f"{p}: height/mass scaling applies to shipped models only; scale the file model with its own tools (e.g. OpenSim's Scale tool)")
     if ext == ".osim":
         from gaitopt.model.osim import load_osim
