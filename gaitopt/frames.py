@@ -13,7 +13,8 @@ Notation (Drake's monogram notation, see Drake's ``multibody_doxygen.h``):
   :class:`gaitopt.grf.types.ContactLoads`, per plate in :class:`gaitopt.io.trial.ForcePlate`).
 - ``tau_W``: a torque 3-vector (T, 3) expressed in W, N·m (``ExternalWrench``, the OpenSim
   ``ExternalForce`` loads); the free moment is its z component.
-- ``p_WCom``: whole-body centre of mass in world; ``p_WQ`` a floor point under the active contacts.
+- ``p_WCom``: whole-body centre of mass in world (``a_WCom`` its acceleration); ``p_WQ`` a floor point
+  under the active contacts.
 - ``w_W``: a wrench ``[moment (N·m), force (N)]`` (T, 6) expressed in W, about the point its name or
   docstring gives.
 

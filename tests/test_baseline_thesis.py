@@ -175,7 +175,7 @@ def test_com_zmp_total_force_equals_m_g_plus_com_acceleration():
     contact[130:, 0] = True
     m = 70.0
     est = com_zmp_grf(t, com, m, feet, contact)
-    a = est.info["a_com_W"]
+    a = est.info["a_WCom"]
     stance = contact.any(axis=1)
     total = est.f_W.sum(axis=1)
     assert np.allclose(total[stance, 2], m * (G + a[stance, 2]), rtol=0, atol=1e-9)

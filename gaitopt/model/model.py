@@ -600,7 +600,7 @@ class Model:
         return {s: self.points_positions(np.atleast_2d(q), c.point_bodies, c.p_BC) for s, c in self.contacts.items()}
 
     def com_position(self, q: np.ndarray) -> np.ndarray:
-        """Whole-body centre of mass ``p_WCcm``, shape (T, 3) (or (3,)), m."""
+        """Whole-body centre of mass ``p_WCom``, shape (T, 3) (or (3,)), m."""
         qb, single = self._as_batch(q, self.nq)
         q_d = self.drake_positions(qb)
         out = np.empty((len(qb), 3))

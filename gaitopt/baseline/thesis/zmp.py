@@ -512,7 +512,7 @@ def com_zmp_grf(
     gaitopt.grf.types.ContactLoads
         Sides ``("r", "l")``; sum of vertical forces ``m (g + z̈_CoM)`` in every stance frame;
         CoP at the ZMP (CoM projection) in single stance and at the foot centres on the floor in
-        double stance. ``info``: ``a_com_W`` (T, 3), ``phase``, ``p_com_W``.
+        double stance. ``info``: ``a_WCom`` (T, 3) m/s², ``phase``, ``p_WCom`` (T, 3) m.
     """
     from gaitopt.baseline.thesis.joint_centres import progression_rotation
     from gaitopt.baseline.thesis.planar2d import differentiate
@@ -560,5 +560,5 @@ def com_zmp_grf(
     nan_rows = ~np.all(np.isfinite(a_full), axis=1)
     f_W[nan_rows] = np.nan
     return ContactLoads(t, ("r", "l"), ("foot_r", "foot_l"), f_W, p_W, np.zeros((Tn, 2)), in_contact, None, "thesis-3d-com-zmp",
-                        {"a_com_W": a_full, "p_com_W": c_full, "phase": gait_phases(contact), "R_HW": R_HW, "mass_kg": mass_kg,
+                        {"a_WCom": a_full, "p_WCom": c_full, "phase": gait_phases(contact), "R_HW": R_HW, "mass_kg": mass_kg,
                          "ml_double_stance": "zero (thesis: GRF_z negligible)"})
