@@ -522,6 +522,235 @@ def _groups_for(model):
     return out
 
 
+@dataclass(frozen=True)
+class _Start:
+    """Where a calibration starts: the model whose markers are fitted and the priors on it.
+
+    ``model`` carries the prior marker placements (``present``, fitted in that order);
+    ``h_given`` the stature given (m; None or 0: the fit estimates it), ``h0`` the stature (m)
+    and ``mass_kg`` the mass (kg) of the prior model; ``prior_rel`` body -> scale a prior
+    calibration already applied; ``scale_sd`` σ_s; ``match`` / ``placed`` how the markers were
+    named (label match) or placed from the data (no protocol names the labels), else None.
+    """
+
+    model: Model
+    sets: tuple
+    present: list
+    h_given: float | None
+    h0: float
+    mass_kg: float
+    prior_rel: dict
+    scale_sd: float
+    match: object = None
+    placed: object = None
+
+
+def _shipped_defaults(model_name, trial, markerset, height_m, mass_kg):
+    """``(name, markerset, height_m, mass_kg)``: a loaded shipped model gives its name, and its marker
+    sets, stature and mass where neither the caller nor ``trial.subject`` does."""
+    if isinstance(model_name, str):
+        return model_name, markerset, height_m, mass_kg
+    md = getattr(model_name, "metadata", {}) or {}
+    if markerset is None and md.get("marker_sets"):
+        markerset = tuple(md["marker_sets"])
+    subj = getattr(trial, "subject", None)
+    if height_m is None and not (subj is not None and subj.height_m):
+        height_m = md.get("height_m")
+    if mass_kg is None and not (subj is not None and subj.mass_kg):
+        mass_kg = md.get("mass_kg")
+    return str(md.get("base_model", getattr(model_name, "name", ""))), markerset, height_m, mass_kg
+
+
+def _start_from_prior(prior, model_name, trial, moved_markers, scale_prior_sd) -> _Start:
+    """Refinement: the prior calibration's model, its markers at their calibrated placements except
+    the moved ones (anatomical placement again, or judged again from this trial's motion)."""
+    sets = tuple(prior.marker_sets)
+    h_given, h0, M_kg = prior.height_m, float(prior.height_m), float(prior.mass_kg)
+    anat = humanoid.load_shipped(model_name, height_m=h0, mass_kg=M_kg, markerset=_shipped_sets(sets) or None)
+    anat_p = {m.name: (m.body, m.p_BM) for m in anat.markers}
+    anat_p.update({lab: anat_p[t] for lab, t in (prior.info.get("label_map") or {}).items() if t in anat_p})
+    prior_rel = {b: r for b, r in prior.info.get("body_scales", {}).items()}
+    base_markers = {m.name: m for m in prior.model.markers}
+    present = [n for n in anat_p if n in trial.marker_names]
+    present += [n for n in base_markers if n not in anat_p and n in trial.marker_names]
+    specs = []
+    for n in present:
+        if n in set(moved_markers) and n not in anat_p:
+            continue  # attached from the data, not anatomical: judged again on this trial's motion
+        if n in base_markers and (n not in set(moved_markers) or n not in anat_p):
+            specs.append(base_markers[n])
+        else:  # anatomical placement on the calibrated segments
+            b, p = anat_p[n]
+            specs.append(MarkerSpec(n, b, np.asarray(p) * prior_rel.get(b, 1.0)))
+    return _Start(model=prior.model.with_markers(specs), sets=sets, present=present, h_given=h_given, h0=h0, mass_kg=M_kg,
+                  prior_rel=prior_rel, scale_sd=scale_prior_sd / 3.0)
+
+
+def _start_from_labels(model_name, trial, markerset, height_m, mass_kg, scale_prior_sd, src) -> _Start:
+    """First calibration: the shipped model at the given (or default) stature and mass, with the marker
+    set(s) named, matched from the labels, or placed from the data."""
+    v = humanoid.VARIANTS[model_name]
+    match = placed = None
+    if markerset:
+        sets = tuple([markerset] if isinstance(markerset, str) else markerset)
+    else:
+        try:
+            match = match_marker_labels(trial.marker_names, source=src)
+            sets = _ordered_sets(match)
+        except MissingDataError as e:  # no protocol names these labels: place the markers from the data
+            placed = _segments_from_data(trial, e, src)
+            sets = ("auto",)
+    subj = getattr(trial, "subject", None)
+    h_given = height_m if height_m is not None else (subj.height_m if subj is not None and subj.height_m else None)
+    m_given = mass_kg if mass_kg is not None else (subj.mass_kg if subj is not None and subj.mass_kg else None)
+    h0 = float(h_given) if h_given else float(v["height_m"])
+    M_kg = float(m_given) if m_given else float(v["mass_kg"])
+    prior_model = humanoid.load_shipped(model_name, height_m=h0, mass_kg=M_kg, markerset=_shipped_sets(sets) or None)
+    if placed is not None:
+        from gaitopt.kinematics.segments import place_markers
+
+        prior_model = prior_model.with_markers(place_markers(placed, trial, prior_model))
+    if match is not None and match.renamed:  # aliased labels: the model's markers take the trial's names
+        prior_model = prior_model.with_markers(_renamed_markers(prior_model, match.mapping))
+        sets = tuple(sets) + ("auto",)
+    present = [m.name for m in prior_model.markers if m.name in trial.marker_names]
+    model = prior_model.with_markers(keep=present) if len(present) >= 4 else prior_model
+    return _Start(model=model, sets=sets, present=present, h_given=h_given, h0=h0, mass_kg=M_kg, prior_rel={},
+                  scale_sd=scale_prior_sd, match=match, placed=placed)
+
+
+def _initial_poses(start: _Start, trial, frames, attach_unknown: bool):
+    """Per-frame IK with the prior model, then the trial's unknown markers attached.
+
+    Returns ``(start, q, targets, w, attached)``: the start with the attached markers added,
+    poses (F, nq), targets (F, M, 3) m and weights (F, M) in ``start.present`` order, and the
+    attachment report (marker -> dict).
+    """
+    model, present, sets = start.model, start.present, start.sets
+    prob = IKProblem(model, trial.marker_names)
+    targets, w = prob.targets(trial.p_WM[frames])
+    q, *_ = solve_frames(prob, targets, w, keyframe_interval=4)
+    attached = {}
+    if attach_unknown and len(frames) >= 5:
+        extra, report = _attach_unknown(model, trial, frames, q, known=set(present))
+        attached = report
+        if extra:
+            model = model.with_markers(extra, replace=False)
+            present = present + [m.name for m in extra]
+            if "auto" not in sets:
+                sets = tuple(sets) + ("auto",)
+            prob = IKProblem(model, trial.marker_names)
+            targets, w = prob.targets(trial.p_WM[frames])
+    order = [prob.marker_names.index(n) for n in present]
+    return replace(start, model=model, present=present, sets=sets), q, targets[:, order], w[:, order], attached
+
+
+@dataclass(frozen=True)
+class _Solved:
+    """The joint fit's result: ``q`` (F, nq) poses, ``s`` (G,) group scales, ``d`` (M, 3) m marker
+    offsets, ``s_bar`` the common scale (stature / prior stature), ``iterations`` (global, full)."""
+
+    fit: _Fit
+    groups_b: dict
+    fit_groups: list
+    priors: dict
+    q: np.ndarray
+    s: np.ndarray
+    d: np.ndarray
+    s_bar: float
+    iterations: tuple
+
+
+def _solve_fit(start: _Start, q, targets, w, *, static, loose, marker_noise_sd, offset_prior_sd, static_pose_prior_sd,
+               what: str) -> _Solved:
+    """Joint LM over poses, segment scales and marker offsets: first the common scale alone when no
+    stature is given, then everything with the group scales' prior at that scale."""
+    model, present = start.model, start.present
+    groups_b = _groups_for(model)
+    kt = KinematicTree(model)
+    fit_groups = [(g, [kt.body_slot(b) for b in bodies]) for g, bodies in groups_b.items()]
+    priors = {"sigma_m": marker_noise_sd, "sigma_s": start.scale_sd, "sigma_d": offset_prior_sd, "sigma_q": static_pose_prior_sd}
+    sigma_d = np.array([(2.5 * offset_prior_sd if n in loose else offset_prior_sd) for n in present])
+    fit = _Fit(model, targets, w, groups=fit_groups, static=static, priors=priors, sigma_d=sigma_d)
+    G, Mk = len(fit_groups), len(present)
+    s = np.ones(G)
+    d = np.zeros((Mk, 3))
+    it1 = 0
+    if not start.h_given:
+        q, s, d, _, it1 = fit.solve(q, s, d, s_bar=np.ones(G), mode="global")
+    s_bar = float(s[0])
+    q, s, d, cost, it2 = fit.solve(q, s, d, s_bar=np.full(G, s_bar), mode="full")
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(s)) and np.all(np.isfinite(d))):
+        raise SolveError(f"calibration of {what}: the fit diverged (non-finite values)")
+    return _Solved(fit=fit, groups_b=groups_b, fit_groups=fit_groups, priors=priors, q=q, s=s, d=d, s_bar=s_bar, iterations=(it1, it2))
+
+
+def _unresolved_coordinates(model, w, Jq, n_frames, marker_noise_sd, src):
+    """Coordinates the marker set cannot resolve, to lock at their default: ``(lock, sd_q)``.
+
+    A rotational coordinate whose posterior sd (at the marker noise σ_m, from the mean information
+    over the ``n_frames`` calibration frames) is above OBSERVABILITY_SD_RAD is locked, as OpenSim
+    users lock an unmeasured subtalar or mtp joint; warns for those the markers see at all.
+    """
+    info_q = np.einsum("fm,fmki,fmkj->ij", w, Jq, Jq) / n_frames / marker_noise_sd**2
+    sd_q = np.sqrt(np.clip(np.diag(np.linalg.pinv(info_q + 1e-12 * np.eye(model.nq))), 0, None))
+    sd_q[np.diag(info_q) <= 1e-12] = np.inf
+    root = set(model.coordinate_index(c) for c in model.floating_coordinates)
+    lock = tuple(c for i, c in enumerate(model.coordinate_names)
+                 if model.locked[i] or (i not in root and model.coordinate_units[i] == "rad" and sd_q[i] > OBSERVABILITY_SD_RAD))
+    weak = [c for c in lock if np.isfinite(sd_q[model.coordinate_index(c)]) and not model.locked[model.coordinate_index(c)]]
+    if weak:
+        warnings.warn(
+            f"calibration on {src}: the markers barely resolve {', '.join(weak)} (posterior sd "
+            + ", ".join(f"{np.rad2deg(sd_q[model.coordinate_index(c)]):.0f}°" for c in weak)
+            + f" > {np.rad2deg(OBSERVABILITY_SD_RAD):.0f}° at σ_m = {marker_noise_sd * 1000:.0f} mm): locked at their default in the calibrated model",
+            stacklevel=3)  # the caller of calibrate
+    return lock, sd_q
+
+
+def _calibrated_model(model_name, start: _Start, sol: _Solved, lock, src):
+    """The calibrated model: generator at the fitted stature, segments scaled by s_g / s̄, markers moved.
+
+    Returns ``(cal_model, sdf_text, height_m, body_rel, group_rel, offsets, locked_values)``.
+    """
+    v = humanoid.VARIANTS[model_name]
+    model, present, sets, M_kg = start.model, start.present, start.sets, start.mass_kg
+    s, s_bar = sol.s, sol.s_bar
+    height_m = start.h0 * s_bar
+    rel = {g: float(s[k] / s_bar) for k, (g, _) in enumerate(sol.fit_groups)}
+    body_rel = {b: rel[g] * start.prior_rel.get(b, 1.0) for g, bodies in sol.groups_b.items() for b in bodies}
+    group_rel = {g: body_rel[bodies[0]] for g, bodies in sol.groups_b.items()}
+    p_final = sol.fit.marker_p(s, sol.d) / s_bar  # positions on the model regenerated at the fitted stature
+    marker_pos = {n: (model.markers[i].body, p_final[i] * s_bar) for i, n in enumerate(present)}
+    anat = humanoid.load_shipped(model_name, height_m=height_m, mass_kg=M_kg, markerset=_shipped_sets(sets) or None)
+    anat_p = {m.name: m.p_BM for m in anat.markers}
+    first = {m.name: np.asarray(m.p_BM) for m in model.markers}  # placement the fit started from (auto markers)
+    offsets = {n: marker_pos[n][1] - (np.asarray(anat_p[n]) * body_rel.get(marker_pos[n][0], 1.0) if n in anat_p else first[n])
+               for n in present}
+    sdf_text = _calibrated_sdf(model_name, height_m, M_kg, v["sex"], body_rel, marker_pos, sets)
+    # A trunk no marker sees is held upright (its mean long axis vertical over the fitted frames)
+    # instead of following the pelvis frame, which sits 10-15° reclined in walking.
+    locked_values = upright_trunk_values(model, sol.q, lock, marker_bodies={marker_pos[n][0] for n in present})
+    cal_model = _model_from_sdf(sdf_text, model_name, sets, keep=present,
+                                source=f"{model_name} calibrated on {src}",
+                                metadata={"height_m": height_m, "mass_kg": M_kg, "sex": v["sex"], "segment_scales": group_rel,
+                                          "locked_coordinates": lock, "locked_values": locked_values})
+    return cal_model, sdf_text, height_m, body_rel, group_rel, offsets, locked_values
+
+
+def _provenance_info(start: _Start, prior) -> dict:
+    """``protocol``, ``segments_from_data``, ``label_map`` of ``Calibration.info``: from the prior
+    calibration when refining, else from how the markers were named or placed."""
+    match, placed = start.match, start.placed
+    return {
+        "protocol": (prior.info.get("protocol") if prior is not None else (match.protocol if match is not None else
+                                                                            ("clusters placed from the data" if placed is not None else None))),
+        "segments_from_data": (prior.info.get("segments_from_data") if prior is not None else
+                               ({k: list(v) for k, v in placed.segments.items()} if placed is not None else None)),
+        "label_map": (dict(prior.info.get("label_map", {})) if prior is not None else (match.renamed if match is not None else {})),
+    }
+
+
 def calibrate(
     model_name,
     trial,
@@ -586,165 +815,43 @@ def calibrate(
         The fit produced non-finite values.
     """
     t0 = time.perf_counter()
-    if not isinstance(model_name, str):  # a loaded shipped model
-        md = getattr(model_name, "metadata", {}) or {}
-        if markerset is None and md.get("marker_sets"):
-            markerset = tuple(md["marker_sets"])
-        subj = getattr(trial, "subject", None)
-        if height_m is None and not (subj is not None and subj.height_m):
-            height_m = md.get("height_m")
-        if mass_kg is None and not (subj is not None and subj.mass_kg):
-            mass_kg = md.get("mass_kg")
-        model_name = str(md.get("base_model", getattr(model_name, "name", "")))
+    model_name, markerset, height_m, mass_kg = _shipped_defaults(model_name, trial, markerset, height_m, mass_kg)
     if model_name not in humanoid.VARIANTS:
         raise ModelError(f"calibration needs a shipped model ({', '.join(humanoid.SHIPPED_NAMES)}); got {model_name!r}")
-    v = humanoid.VARIANTS[model_name]
     src = source_name(trial)
     if prior is not None:
-        sets = tuple(prior.marker_sets)
-        h_given, h0, M_kg = prior.height_m, float(prior.height_m), float(prior.mass_kg)
-        anat = humanoid.load_shipped(model_name, height_m=h0, mass_kg=M_kg, markerset=_shipped_sets(sets) or None)
-        anat_p = {m.name: (m.body, m.p_BM) for m in anat.markers}
-        anat_p.update({lab: anat_p[t] for lab, t in (prior.info.get("label_map") or {}).items() if t in anat_p})
-        prior_rel = {b: r for b, r in prior.info.get("body_scales", {}).items()}
-        base_markers = {m.name: m for m in prior.model.markers}
-        present = [n for n in anat_p if n in trial.marker_names]
-        present += [n for n in base_markers if n not in anat_p and n in trial.marker_names]
-        specs = []
-        for n in present:
-            if n in set(moved_markers) and n not in anat_p:
-                continue  # attached from the data, not anatomical: judged again on this trial's motion
-            if n in base_markers and (n not in set(moved_markers) or n not in anat_p):
-                specs.append(base_markers[n])
-            else:  # anatomical placement on the calibrated segments
-                b, p = anat_p[n]
-                specs.append(MarkerSpec(n, b, np.asarray(p) * prior_rel.get(b, 1.0)))
-        model = prior.model.with_markers(specs)
-        scale_sd = scale_prior_sd / 3.0
+        start = _start_from_prior(prior, model_name, trial, moved_markers, scale_prior_sd)
     else:
-        match = placed = None
-        if markerset:
-            sets = tuple([markerset] if isinstance(markerset, str) else markerset)
-        else:
-            try:
-                match = match_marker_labels(trial.marker_names, source=src)
-                sets = _ordered_sets(match)
-            except MissingDataError as e:  # no protocol names these labels: place the markers from the data
-                placed = _segments_from_data(trial, e, src)
-                sets = ("auto",)
-        subj = getattr(trial, "subject", None)
-        h_given = height_m if height_m is not None else (subj.height_m if subj is not None and subj.height_m else None)
-        m_given = mass_kg if mass_kg is not None else (subj.mass_kg if subj is not None and subj.mass_kg else None)
-        h0 = float(h_given) if h_given else float(v["height_m"])
-        M_kg = float(m_given) if m_given else float(v["mass_kg"])
-        prior_model = humanoid.load_shipped(model_name, height_m=h0, mass_kg=M_kg, markerset=_shipped_sets(sets) or None)
-        if placed is not None:
-            from gaitopt.kinematics.segments import place_markers
-
-            prior_model = prior_model.with_markers(place_markers(placed, trial, prior_model))
-        if match is not None and match.renamed:  # aliased labels: the model's markers take the trial's names
-            prior_model = prior_model.with_markers(_renamed_markers(prior_model, match.mapping))
-            sets = tuple(sets) + ("auto",)
-        present = [m.name for m in prior_model.markers if m.name in trial.marker_names]
-        model = prior_model.with_markers(keep=present) if len(present) >= 4 else prior_model
-        prior_rel = {}
-        scale_sd = scale_prior_sd
-    if len(present) < 4:
-        raise MissingDataError(f"{src}: only {len(present)} markers of the {'/'.join(sets)} set(s) are in the trial; calibration needs at least 4")
-    frames = _pick_frames(trial, present, max_frames)
-    # Initial poses: per-frame IK with the prior model.
-    prob = IKProblem(model, trial.marker_names)
-    targets, w = prob.targets(trial.p_WM[frames])
-    q, *_ = solve_frames(prob, targets, w, keyframe_interval=4)
-    attached = {}
-    if attach_unknown and len(frames) >= 5:
-        extra, report = _attach_unknown(model, trial, frames, q, known=set(present))
-        attached = report
-        if extra:
-            model = model.with_markers(extra, replace=False)
-            present = present + [m.name for m in extra]
-            if "auto" not in sets:
-                sets = tuple(sets) + ("auto",)
-            prob = IKProblem(model, trial.marker_names)
-            targets, w = prob.targets(trial.p_WM[frames])
-    order = [prob.marker_names.index(n) for n in present]
-    targets, w = targets[:, order], w[:, order]
-    groups_b = _groups_for(model)
-    kt = KinematicTree(model)
-    fit_groups = [(g, [kt.body_slot(b) for b in bodies]) for g, bodies in groups_b.items()]
-    priors = {"sigma_m": marker_noise_sd, "sigma_s": scale_sd, "sigma_d": offset_prior_sd, "sigma_q": static_pose_prior_sd}
+        start = _start_from_labels(model_name, trial, markerset, height_m, mass_kg, scale_prior_sd, src)
+    if len(start.present) < 4:
+        raise MissingDataError(f"{src}: only {len(start.present)} markers of the {'/'.join(start.sets)} set(s) are in the trial; calibration needs at least 4")
+    frames = _pick_frames(trial, start.present, max_frames)
+    start, q, targets, w, attached = _initial_poses(start, trial, frames, attach_unknown)
     loose = set(moved_markers) | {n for n, r in attached.items() if r.get("body")}
-    if prior is None and placed is not None:
-        loose |= set(present)
-    sigma_d = np.array([(2.5 * offset_prior_sd if n in loose else offset_prior_sd) for n in present])
-    fit = _Fit(model, targets, w, groups=fit_groups, static=static, priors=priors, sigma_d=sigma_d)
-    G, Mk = len(fit_groups), len(present)
-    s = np.ones(G)
-    d = np.zeros((Mk, 3))
-    it1 = 0
-    if not h_given:
-        q, s, d, _, it1 = fit.solve(q, s, d, s_bar=np.ones(G), mode="global")
-    s_bar = float(s[0])
-    q, s, d, cost, it2 = fit.solve(q, s, d, s_bar=np.full(G, s_bar), mode="full")
-    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(s)) and np.all(np.isfinite(d))):
-        raise SolveError(f"calibration of {model_name!r} on {src}: the fit diverged (non-finite values)")
-    p, _, Jq = fit.residual_parts(q, s, d)
+    if start.placed is not None:  # markers placed from the data: their placement is loose
+        loose |= set(start.present)
+    sol = _solve_fit(start, q, targets, w, static=static, loose=loose, marker_noise_sd=marker_noise_sd, offset_prior_sd=offset_prior_sd,
+                     static_pose_prior_sd=static_pose_prior_sd, what=f"{model_name!r} on {src}")
+    q, present = sol.q, start.present
+    p, _, Jq = sol.fit.residual_parts(q, sol.s, sol.d)
     err = np.where(w > 0, np.linalg.norm(p - targets, axis=2), np.nan)
-    # Coordinates the marker set cannot resolve (posterior sd above OBSERVABILITY_SD_RAD at the
-    # marker noise σ_m, from the mean information over the calibration frames) are locked at
-    # their default, as OpenSim users lock an unmeasured subtalar or mtp joint.
-    info_q = np.einsum("fm,fmki,fmkj->ij", w, Jq, Jq) / len(q) / marker_noise_sd**2
-    sd_q = np.sqrt(np.clip(np.diag(np.linalg.pinv(info_q + 1e-12 * np.eye(model.nq))), 0, None))
-    sd_q[np.diag(info_q) <= 1e-12] = np.inf
-    root = set(model.coordinate_index(c) for c in model.floating_coordinates)
-    lock = tuple(c for i, c in enumerate(model.coordinate_names)
-                 if model.locked[i] or (i not in root and model.coordinate_units[i] == "rad" and sd_q[i] > OBSERVABILITY_SD_RAD))
-    weak = [c for c in lock if np.isfinite(sd_q[model.coordinate_index(c)]) and not model.locked[model.coordinate_index(c)]]
-    if weak:
-        warnings.warn(
-            f"calibration on {src}: the markers barely resolve {', '.join(weak)} (posterior sd "
-            + ", ".join(f"{np.rad2deg(sd_q[model.coordinate_index(c)]):.0f}°" for c in weak)
-            + f" > {np.rad2deg(OBSERVABILITY_SD_RAD):.0f}° at σ_m = {marker_noise_sd * 1000:.0f} mm): locked at their default in the calibrated model",
-            stacklevel=2)
+    lock, sd_q = _unresolved_coordinates(start.model, w, Jq, len(q), marker_noise_sd, src)
     rms = float(np.sqrt(np.nanmean(err**2)))
-    height_m = h0 * s_bar
-    # The calibrated model: generator at the fitted stature, segments scaled by s_g / s̄, markers moved.
-    rel = {g: float(s[k] / s_bar) for k, (g, _) in enumerate(fit_groups)}
-    body_rel = {b: rel[g] * prior_rel.get(b, 1.0) for g, bodies in groups_b.items() for b in bodies}
-    group_rel = {g: body_rel[bodies[0]] for g, bodies in groups_b.items()}
-    p_final = fit.marker_p(s, d) / s_bar  # positions on the model regenerated at the fitted stature
-    marker_pos = {n: (model.markers[i].body, p_final[i] * s_bar) for i, n in enumerate(present)}
-    anat = humanoid.load_shipped(model_name, height_m=height_m, mass_kg=M_kg, markerset=_shipped_sets(sets) or None)
-    anat_p = {m.name: m.p_BM for m in anat.markers}
-    first = {m.name: np.asarray(m.p_BM) for m in model.markers}  # placement the fit started from (auto markers)
-    offsets = {n: marker_pos[n][1] - (np.asarray(anat_p[n]) * body_rel.get(marker_pos[n][0], 1.0) if n in anat_p else first[n])
-               for n in present}
-    sdf_text = _calibrated_sdf(model_name, height_m, M_kg, v["sex"], body_rel, marker_pos, sets)
-    # A trunk no marker sees is held upright (its mean long axis vertical over the fitted frames)
-    # instead of following the pelvis frame, which sits 10-15° reclined in walking.
-    locked_values = upright_trunk_values(model, q, lock, marker_bodies={marker_pos[n][0] for n in present})
-    cal_model = _model_from_sdf(sdf_text, model_name, sets, keep=present,
-                                source=f"{model_name} calibrated on {src}",
-                                metadata={"height_m": height_m, "mass_kg": M_kg, "sex": v["sex"], "segment_scales": group_rel,
-                                          "locked_coordinates": lock, "locked_values": locked_values})
+    cal_model, sdf_text, height_m, body_rel, group_rel, offsets, locked_values = _calibrated_model(model_name, start, sol, lock, src)
     info = {
-        "iterations": (it1, it2),
+        "iterations": sol.iterations,
         "wall_time_s": time.perf_counter() - t0,
-        "priors": priors,
+        "priors": sol.priors,
         "per_marker_rms_m": {n: float(np.sqrt(np.nanmean(err[:, i] ** 2))) for i, n in enumerate(present)},
         "frames": frames,
         "q": q,
-        "height_estimated": not h_given,
+        "height_estimated": not start.h_given,
         "body_scales": body_rel,
         "refined_from": prior.source if prior is not None else None,
         "moved_markers": tuple(moved_markers),
         "attached_markers": attached,
-        "protocol": (prior.info.get("protocol") if prior is not None else (match.protocol if match is not None else
-                                                                            ("clusters placed from the data" if placed is not None else None))),
-        "segments_from_data": (prior.info.get("segments_from_data") if prior is not None else
-                               ({k: list(v) for k, v in placed.segments.items()} if placed is not None else None)),
-        "label_map": (dict(prior.info.get("label_map", {})) if prior is not None else (match.renamed if match is not None else {})),
-        "coordinate_sd_rad": dict(zip(model.coordinate_names, sd_q.tolist())),
+        **_provenance_info(start, prior),
+        "coordinate_sd_rad": dict(zip(start.model.coordinate_names, sd_q.tolist())),
         "locked_coordinates": lock,
         "locked_values": locked_values,
     }
@@ -754,8 +861,8 @@ def calibrate(
         model=cal_model,
         base_model=model_name,
         height_m=float(height_m),
-        mass_kg=M_kg,
-        marker_sets=sets,
+        mass_kg=start.mass_kg,
+        marker_sets=start.sets,
         segment_scales=group_rel,
         marker_offsets=offsets,
         marker_rms_m=rms,
