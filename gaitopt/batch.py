@@ -65,6 +65,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Callable, Literal, Sequence
 
+import gaitopt
 from gaitopt.errors import GaitoptError, InputFileError
 
 __all__ = [
@@ -142,6 +143,7 @@ class RunOptions:
 
     def is_shipped(self) -> bool:
         """True for a shipped model name (calibrated per subject)."""
+        # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
         from gaitopt.model import humanoid
 
         return self.model_spec() in humanoid.SHIPPED_NAMES
@@ -243,6 +245,7 @@ class BatchResult:
 def _c3d_flags(path: Path) -> dict:
     """``SUBJECTS:IS_STATIC`` from the C3D parameter section (pure Python, no ezc3d); {} when unreadable."""
     try:
+        # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
         from gaitopt.io._c3d_check import check_c3d_structure
 
         return dict(check_c3d_structure(path).parameters)
@@ -252,6 +255,7 @@ def _c3d_flags(path: Path) -> dict:
 
 def _c3d_subject_name(path: Path) -> str | None:
     try:
+        # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
         from gaitopt.io import read_trial
 
         with warnings.catch_warnings():
@@ -401,6 +405,7 @@ def _init_worker(blas_threads: int = 1) -> None:
     warnings.simplefilter("ignore")
     import pydrake.multibody.plant  # noqa: F401  (the import is the slow part)
 
+    # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
     import gaitopt.pipeline  # noqa: F401
     from gaitopt.model import load_model
 
@@ -465,6 +470,7 @@ def _subject_value(tr, attr):
 
 def _calibration_key(trial, static, opts: RunOptions) -> dict:
     """The inputs ``calibrate_for_trial`` derives from a (trial, static) pair: marker sets, stature, mass."""
+    # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
     from gaitopt.kinematics import detect_marker_set
 
     src = getattr(getattr(trial, "provenance", None), "source", None) or "the trial"
@@ -475,6 +481,7 @@ def _calibration_key(trial, static, opts: RunOptions) -> dict:
 
 
 def _read(path: str):
+    # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
     from gaitopt.io import read_trial
 
     p = Path(path)
@@ -485,6 +492,7 @@ def _read(path: str):
 
 def _calibrate_subject(job: dict) -> dict:
     """Worker task: calibrate the shipped model on a subject's static trial; plain data back."""
+    # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
     from gaitopt.kinematics import calibrate
     from gaitopt.io._files import jsonable
 
@@ -518,6 +526,7 @@ def _calibration_from_payload(payload: dict):
     """Rebuild the subject's Calibration in this worker (cached by the SDF text's hash)."""
     import numpy as np
 
+    # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
     from gaitopt.kinematics import Calibration, load_calibrated
 
     h = hashlib.sha256(payload["sdf_text"].encode()).hexdigest()
@@ -539,6 +548,7 @@ def _calibration_from_payload(payload: dict):
 
 def _file_model(spec: str):
     """A model file loaded once per worker (keyed by path and content)."""
+    # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
     from gaitopt.kinematics import calibrate_for_trial
 
     p = Path(spec)
@@ -596,6 +606,7 @@ def _run_trial(job: dict) -> dict:
             res, calibration_note = _pipeline_for(spec, opts, deadline, job.get("calibration"))
             deadline.check("write")
             t_w = time.perf_counter()
+            # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
             from gaitopt.pipeline import write_results
 
             write_results(res, out_dir, plots=opts.plots, replay=opts.replay)
@@ -645,6 +656,7 @@ def _pipeline_for(spec: TrialSpec, opts: RunOptions, deadline: _Deadline, cal_pa
     """Read the trial as ``gaitopt run`` does and run the pipeline, reusing the subject's calibration when valid."""
     import numpy as np  # noqa: F401
 
+    # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
     from gaitopt.pipeline import model_summary, run
 
     trial = _read(spec.path)
@@ -719,8 +731,6 @@ def _file_hash(path) -> str:
 
 
 def _input_hash(spec: TrialSpec, opts: RunOptions) -> str:
-    import gaitopt
-
     h = hashlib.sha256()
     h.update(json.dumps({"options": asdict(opts), "static": bool(spec.static), "forces": bool(spec.forces),
                          "version": getattr(gaitopt, "__version__", "")}, sort_keys=True, default=str).encode())
@@ -751,6 +761,7 @@ def _resumable(out: Path, spec: TrialSpec, digest: str) -> dict | None:
 
 
 def _write_state(out: Path, spec: TrialSpec, digest: str, result: dict) -> None:
+    # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
     from gaitopt.io._files import atomic_write_text
 
     atomic_write_text(_state_path(out, spec), json.dumps({"hash": digest, "status": result["status"], "row": result["row"],
@@ -1072,6 +1083,7 @@ def _fmt_cell(v) -> str:
 
 def write_batch_csv(result: BatchResult, path) -> Path:
     """Write ``batch.csv`` (columns :data:`CSV_COLUMNS`, one row per trial) atomically."""
+    # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
     from gaitopt.io._files import atomic_write_text
 
     buf = io.StringIO()
@@ -1084,6 +1096,7 @@ def write_batch_csv(result: BatchResult, path) -> Path:
 
 def write_index(result: BatchResult, path) -> Path:
     """Write ``index.html``: one line per trial with its status, error and a link to its report."""
+    # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
     from gaitopt.io._files import atomic_write_text
 
     out = Path(path).parent
@@ -1122,6 +1135,7 @@ def combine_cycles(result: BatchResult, path) -> Path | None:
     -------
     pathlib.Path or None
     """
+    # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
     from gaitopt.io._files import atomic_write_text
 
     header: list = []

@@ -20,16 +20,22 @@ from typing import Callable, Literal
 
 import numpy as np
 
+from gaitopt import plots as P
 from gaitopt._progress import FrameProgress
 from gaitopt.dynamics import JointLoads, inverse_dynamics, write_id_storage
 from gaitopt.errors import MissingDataError
 from gaitopt.frames import STANDARD_GRAVITY
+from gaitopt.gait import write_gait_outputs
 from gaitopt.grf import ContactLoads, assign_plates_to_feet, detect_contacts, estimate_grf, write_grf
+from gaitopt.io._files import atomic_write_text
 from gaitopt.io.trial import Trial, source_name
 from gaitopt.kinematics import Calibration, Kinematics, calibrate_for_trial, run_info, solve_ik, solve_trajectory
 from gaitopt.kinematics.io import write_ik_outputs
 from gaitopt.kinematics.trunk import unobserved_trunk_coordinates, upright_trunk
 from gaitopt.model.model import Model
+from gaitopt.reconstruct import consistent_summary, reconstruct, write_consistent, write_consistent_osim
+from gaitopt.replay import write_replay
+from gaitopt.report import write_report
 from gaitopt.signal import residual_analysis_cutoff, spline_derivatives
 
 __all__ = ["Results", "run", "build_summary", "grf_scores", "mass_from_plates", "write_results"]
@@ -375,8 +381,6 @@ def run(
     # ---- dynamically consistent reconstruction (gaitopt.reconstruct), optional
     recon = consistent_block = None
     if consistent:
-        from gaitopt.reconstruct import consistent_summary, reconstruct
-
         t0 = stage("consistent")
         recon = reconstruct(mdl, trial, kin, measured=meas, marker_weights=marker_weights)
         full = _fully_measured(est, meas) if meas is not None else None
@@ -562,36 +566,24 @@ def write_results(results: Results, out_dir, *, plots: bool = True, report: bool
         if r.id_measured is not None:
             write_id_storage(tmp / "id_measured_grf.sto", r.id_measured, units)
         if r.consistent is not None:
-            from gaitopt.reconstruct import write_consistent
-
             write_consistent(r.consistent, tmp)
             if (r.model.metadata or {}).get("format") == "osim" and r.model.source:
-                from gaitopt.reconstruct import write_consistent_osim
-
                 write_consistent_osim(r.model.source, r.consistent.model, tmp / "model_consistent.osim")
         summary = dict(r.summary)
         if extra:
             summary.update(extra)
         # Gait analysis (gaitopt.gait): events, cycles, spatio-temporal parameters -> CSV files and summary blocks.
-        from gaitopt.gait import write_gait_outputs
-
         gait, gait_summary = write_gait_outputs(tmp, r)
         summary.update(gait_summary)
         figures = []
         if plots:
-            from gaitopt import plots as P
-
             figures = P.write_figures(tmp, r, gait=gait, reference=(extra or {}).get("_reference_kinematics"))
         summary = {k: v for k, v in summary.items() if not k.startswith("_")}
-        from gaitopt.report import atomic_write_text, write_report
-
         atomic_write_text(tmp / "summary.json", json.dumps(summary, indent=2, default=_json_default))
         if report:
             write_report(tmp / "report.html", title=f"gaitopt: {Path(str(summary.get('source', 'trial'))).name}", summary=json.loads(json.dumps(summary, default=_json_default)), figures=figures,
                          results=r, gait=gait)
         if replay:
-            from gaitopt.replay import write_replay
-
             loads = {k: v for k, v in (("estimated", r.grf_estimated), ("measured", r.grf_measured)) if v is not None}
             idx = _trial_rows(r.trial.times, r.kinematics.times)
             write_replay(tmp / "replay.html", r.model, r.kinematics.times, r.kinematics.q, markers_W=r.trial.p_WM[idx], loads=loads)

@@ -21,6 +21,9 @@ from typing import Sequence
 
 import numpy as np
 
+from gaitopt.frames import STANDARD_GRAVITY
+from gaitopt.io._files import atomic_write_text
+
 __all__ = [
     "Series", "Panel", "svg_panels", "write_svg", "plot_joint_angles", "plot_grf", "plot_joint_moments", "plot_residuals",
     "plot_marker_errors", "plot_cycles", "cycles_svg", "write_figures", "consistent_residuals_svg", "SIDE_COLOURS", "CYCLE_KINEMATICS", "CYCLE_KINETICS", "CYCLE_GRF",
@@ -236,8 +239,6 @@ def write_svg(svg: str, path: str | os.PathLike) -> Path:
     -------
     pathlib.Path
     """
-    from gaitopt.io._files import atomic_write_text
-
     return atomic_write_text(Path(path), "<?xml version='1.0' encoding='UTF-8'?>\n" + svg + "\n", create_parents=True)
 
 
@@ -548,8 +549,6 @@ def write_figures(out_dir, results, *, gait=None, reference=None) -> list:
         Cycle figures first, then the figures over time (``joint_angles``, ``grf``, ``joint_moments``,
         ``residuals``, ``marker_errors``).
     """
-    from gaitopt.frames import STANDARD_GRAVITY
-
     out = Path(out_dir)
     r = results
     figs = []

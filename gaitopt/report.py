@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Mapping, Sequence
 
 from gaitopt.io._files import atomic_write_text
+from gaitopt.plots import consistent_residuals_svg, cycles_svg
 
 __all__ = ["write_report", "atomic_write_text", "plain_warnings"]
 # ``atomic_write_text`` is re-exported from :mod:`gaitopt.io._files` (the one atomic writer) for older callers.
@@ -273,8 +274,6 @@ def _consistent_section(summary: Mapping, results) -> str:
         after = results.consistent.joint_loads
         before = results.id_measured if results.id_measured is not None else results.id_estimated
     if before is not None and after is not None:
-        from gaitopt.plots import consistent_residuals_svg
-
         h = (before.info.get("residuals") or {}).get("hicks2015") or {}
         lim = (h["force_limit_n"], h["moment_limit_nm"]) if h.get("force_limit_n") else None
         out.append(f"<figure id='fig-residuals_consistent'>{consistent_residuals_svg(before, after, limits=lim)}</figure>")
@@ -342,8 +341,6 @@ def write_report(path, *, title: str, summary: Mapping, figures: Sequence[str | 
     st = summary.get("spatiotemporal")
     key = ""
     if gait is not None:
-        from gaitopt.plots import cycles_svg
-
         fo = {s: (st or {}).get(s, {}).get("stance_percent") for s in ("L", "R")}
         key = cycles_svg(gait.cycles, (("knee_angle", "knee angle (deg)"), ("hip_flexion", "hip flexion (deg)"),
                                        ("ankle_angle", "ankle angle (deg)"), ("grf_vertical", "vertical GRF (%BW)")),

@@ -38,6 +38,7 @@ from gaitopt.errors import SolveError
 from gaitopt.grf.types import ContactLoads
 from gaitopt.io.trial import Event, ForcePlate, Provenance, Subject, Trial
 from gaitopt.kinematics.types import Kinematics
+from gaitopt.model import load_model
 from gaitopt.model.model import ExternalWrench, MarkerSpec
 
 __all__ = ["SyntheticTrial", "make_walking_trial", "total_external_wrench"]
@@ -361,8 +362,6 @@ def make_walking_trial(
         by more than 0.1 mm).
     """
     from scipy.interpolate import make_interp_spline
-
-    from gaitopt.model import load_model
 
     model = load_model(model_name, height_m=height_m, mass_kg=mass_kg, markerset=markerset)
     g = _Gait(period_s=period_s, speed_mps=speed_mps)

@@ -182,6 +182,7 @@ def check_time_range(time_range, times, *, what) -> None:
     """
     if time_range is None or len(times) == 0:
         return
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.errors import InputFileError
 
     a, b = float(times[0]), float(times[-1])
@@ -210,6 +211,7 @@ def check_below_nyquist(cutoff_hz, rate_hz: float, *, option: str, what, rate_na
     if not isinstance(cutoff_hz, float) or not math.isfinite(rate_hz):
         return
     if not cutoff_hz < rate_hz / 2:
+        # deferred: building the parser (gaitopt --help) must not load numpy or Drake
         from gaitopt.errors import InputFileError
 
         raise InputFileError(f"{what}: {option} {cutoff_hz:g} Hz is not below half the {rate_name} ({rate_hz / 2:g} Hz); "
@@ -229,6 +231,7 @@ def start_reading_c3d(path) -> None:
     """
     if path is None or not str(path).lower().endswith(".c3d") or not os.path.isfile(path):
         return
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt import _c3d_spawn
 
     _c3d_spawn.start(path)

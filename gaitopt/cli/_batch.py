@@ -23,6 +23,7 @@ class BatchUsageError(GaitoptError):
 
 def register(subparsers) -> None:
     """Add the ``batch`` sub-command."""
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.cli import positive_float
 
     p = subparsers.add_parser(
@@ -70,6 +71,7 @@ def _add_run_options(g) -> None:
 
 def options_from_args(args):
     """:class:`gaitopt.batch.RunOptions` from parsed ``gaitopt batch`` arguments."""
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.batch import RunOptions
     from gaitopt.errors import InputFileError
 
@@ -86,6 +88,7 @@ def options_from_args(args):
 
 
 def _batch(args) -> int:
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.batch import discover_trials, run_batch
 
     opts = options_from_args(args)

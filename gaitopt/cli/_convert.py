@@ -34,6 +34,7 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     """Run ``gaitopt convert``."""
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.cli import start_reading_c3d
 
     start_reading_c3d(args.file)

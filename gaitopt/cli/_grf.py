@@ -67,6 +67,7 @@ def _rate_hz(times) -> float:
 
 def _load_model(spec: str):
     """A shipped name, a model file, or a gaitopt calibration (``.json``, or the ``.sdf`` saved beside one)."""
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.kinematics import load_model_spec
 
     return load_model_spec(spec)
@@ -74,6 +75,7 @@ def _load_model(spec: str):
 
 def _intervals(times, mask):
     """``[[t_first, t_last], ...]`` (s) of the runs of True in ``mask``."""
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.signal import true_runs
 
     return [[float(times[a]), float(times[b - 1])] for a, b in true_runs(mask)]
@@ -81,6 +83,7 @@ def _intervals(times, mask):
 
 def run(args) -> int:
     """Run ``gaitopt grf`` with parsed arguments; returns the exit status."""
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.kinematics import kinematics_from_storage
     from gaitopt.grf import detect_contacts, estimate_grf, write_grf, write_unmatched
     from gaitopt.io._files import atomic_write_text, jsonable

@@ -74,6 +74,7 @@ def _summary_lines(loads, name) -> list[str]:
 
 def run(args) -> int:
     """Run the ``id`` sub-command; returns the exit status."""
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.dynamics import (
         external_wrenches,
         inverse_dynamics,

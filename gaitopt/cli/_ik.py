@@ -53,6 +53,7 @@ _TRIAL_ONLY = (("model", "--model", "its <model_file>"), ("markerset", "--marker
 def _print_summary(kin, solve_s: float, files) -> None:
     import numpy as np
 
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.kinematics.ik import summarize
 
     s = summarize(kin)
@@ -90,6 +91,7 @@ def run(args) -> int:
 
 
 def _run_setup(args) -> int:
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt._progress import FrameProgress
     from gaitopt.io._files import check_output_folder, check_readable, output_folder
     from gaitopt.io.opensim import read_ik_setup
@@ -151,6 +153,7 @@ def _run_setup(args) -> int:
 
 
 def _run_trial(args) -> int:
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.cli import check_below_nyquist, check_time_range
     from gaitopt.io._files import check_output_folder, check_readable, output_folder
 
@@ -210,6 +213,7 @@ def _run_trial(args) -> int:
 def _read_trial(path: Path):
     suffix = path.suffix.lower()
     if suffix == ".trc":
+        # deferred: building the parser (gaitopt --help) must not load numpy or Drake
         from gaitopt.io.opensim import read_trc
 
         return read_trc(path)
@@ -235,6 +239,7 @@ def _model_for_trial(args, trial):
     spec = args.model or "humanoid"
     p = Path(spec)
     if p.suffix.lower() == ".osim":
+        # deferred: building the parser (gaitopt --help) must not load numpy or Drake
         from gaitopt.model.osim import load_osim
 
         return load_osim(p), None, None

@@ -62,6 +62,7 @@ def run(args) -> int:
     if suffix == "c3d":
         s, warns = _summarize_c3d_in_child(args.file, args.threshold, kw)
     else:
+        # deferred: building the parser (gaitopt --help) must not load numpy or Drake
         from gaitopt.io._export import summarize_file
 
         with warnings.catch_warnings(record=True) as rec:
@@ -90,6 +91,7 @@ def _summarize_c3d_in_child(path: str, threshold_n: float, kw: dict):
 
     from pathlib import Path
 
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt import _c3d_spawn
     from gaitopt import errors as E
 
@@ -127,6 +129,7 @@ def _summarize_c3d_in_child(path: str, threshold_n: float, kw: dict):
 def _child_main(argv: list) -> int:
     """Child side of :func:`_summarize_c3d_in_child`: ``FILE THRESHOLD AXIS OUT.json MEM_LIMIT``."""
     path, threshold, axis, out, mem = argv
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.io._c3d_child import _limit_memory
 
     _limit_memory(int(mem))

@@ -97,6 +97,7 @@ def _fmt_range(c):
 def _info(args) -> int:
     import numpy as np
 
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.model import load_model
 
     model = load_model(args.model, height_m=args.height, mass_kg=args.mass)

@@ -69,6 +69,7 @@ def check_run_folder(path) -> Path:
     -------
     pathlib.Path
     """
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.io._files import check_output_folder
 
     out = check_output_folder(path)
@@ -79,6 +80,7 @@ def check_run_folder(path) -> Path:
 
 
 def _read_trial(path: str, what: str = "trial file"):
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.io._files import check_readable
 
     p = check_readable(path, what=what)
@@ -125,6 +127,7 @@ def _print_summary(s: dict) -> None:
 
 
 def _run(args) -> int:
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.cli import check_below_nyquist, start_reading_c3d
 
     start_reading_c3d(args.trial)
@@ -186,6 +189,7 @@ def demo_accuracy(truth, results) -> dict:
     """
     import numpy as np
 
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.dynamics import inverse_dynamics
 
     k, tk = results.kinematics, truth.kinematics
@@ -213,6 +217,7 @@ def demo_accuracy(truth, results) -> dict:
 def _demo(args) -> int:
     from dataclasses import replace
 
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.kinematics.types import Kinematics
     from gaitopt.model import load_model
     from gaitopt.pipeline import run

@@ -21,6 +21,7 @@ from gaitopt.gait.events import (
     threshold_crossings,
 )
 from gaitopt.gait.spatiotemporal import PARAMETERS, spatiotemporal_csv, spatiotemporal_parameters
+from gaitopt.io._files import atomic_write_text
 
 __all__ = [
     "GaitAnalysis", "analyse_gait", "write_gait_outputs", "GaitEvent", "GaitEvents", "GaitCycles", "detect_events", "plate_events",
@@ -111,8 +112,6 @@ def write_gait_outputs(out_dir, results) -> tuple:
     summary_blocks : dict
         ``events``, ``spatiotemporal``, ``cycles`` for ``summary.json``.
     """
-    from gaitopt.io._files import atomic_write_text
-
     r = results
     ga = analyse_gait(r.trial, r.model, r.kinematics, grf_estimated=r.grf_estimated, grf_measured=r.grf_measured,
                       id_estimated=r.id_estimated)

@@ -26,6 +26,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gaitopt.gait.events import heel_toe_points, walking_direction
+
 __all__ = ["GaitCycles", "cut_cycles", "N_POINTS", "stride_bounds"]
 
 N_POINTS = 101
@@ -229,7 +231,6 @@ def cut_cycles(events, *, kinematics, model, grf_estimated=None, grf_measured=No
     central = [n for n in rot if not n.endswith(("_r", "_l"))]
     mass = float(model.total_mass)
     bw = mass * float(np.linalg.norm(model.gravity_W))
-    from gaitopt.gait.events import heel_toe_points, walking_direction
 
     u = walking_direction(model, kin.q) if walking_direction_W is None else np.asarray(walking_direction_W, float)
     lat = np.array([-u[1], u[0]])

@@ -24,6 +24,9 @@ import io
 
 import numpy as np
 
+from gaitopt.gait.events import heel_toe_points, walking_direction
+from gaitopt.grf import estimate_ground_velocity
+
 __all__ = ["spatiotemporal_parameters", "spatiotemporal_csv", "floor_velocity", "PARAMETERS"]
 
 PARAMETERS = (
@@ -60,8 +63,6 @@ def spatiotemporal_parameters(events, strides: dict, *, model, kinematics) -> di
         each parameter the mean over that side's strides (None when it cannot be computed), with
         ``<key>_sd`` the standard deviation over strides (None with fewer than two).
     """
-    from gaitopt.gait.events import heel_toe_points, walking_direction
-
     t = np.asarray(kinematics.times, float)
     q = np.asarray(kinematics.q, float)
     pos = model.contact_positions(q)
@@ -141,8 +142,6 @@ def floor_velocity(model, kinematics) -> np.ndarray:
     -------
     ndarray, shape (2,)
     """
-    from gaitopt.grf import estimate_ground_velocity
-
     t = np.asarray(kinematics.times, float)
     q = np.asarray(kinematics.q, float)
     if len(t) < 3:

@@ -45,9 +45,11 @@ from pathlib import Path
 
 import numpy as np
 
+from gaitopt import _c3d_spawn
 from gaitopt.errors import InputFileError, UnsupportedFileError
 from gaitopt.frames import apply_rotation, rotation_to_world
 from gaitopt.io._c3d_check import check_c3d_structure
+from gaitopt.io._c3d_child import _extract
 from gaitopt.io._files import check_readable
 from gaitopt.io._markers import cloud_extent, detect_lab_axes, unique_names, warn_all_missing
 from gaitopt.io.trial import Event, ForcePlate, Provenance, Subject, Trial
@@ -90,13 +92,10 @@ def _raw_error(path: Path, kind: str, msg: str) -> InputFileError:
 def _read_raw(path: Path, *, isolate: bool, timeout_s: float | None) -> dict:
     size = path.stat().st_size
     if not isolate:
-        from gaitopt.io._c3d_child import _extract
-
         try:
             return _extract(str(path))
         except Exception as e:  # noqa: BLE001 - ezc3d raises bare RuntimeError/OSError/ValueError
             raise _raw_error(path, type(e).__name__, str(e)) from None
-    from gaitopt import _c3d_spawn
 
     timeout = timeout_s if timeout_s is not None else _c3d_spawn.limits(size)[0]
     # a child the command line started early (gaitopt.cli.start_reading_c3d), else a new one

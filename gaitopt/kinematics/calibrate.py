@@ -53,8 +53,10 @@ from gaitopt.io.trial import source_name
 from gaitopt.kinematics._fastfk import KinematicTree
 from gaitopt.kinematics._solver import CALIBRATION, bound_active_set, project
 from gaitopt.kinematics.ik import IKProblem, solve_frames
+from gaitopt.kinematics.segments import assign_segments, place_markers
 from gaitopt.kinematics.trunk import upright_trunk_values
 from gaitopt.model import humanoid, load_model, markersets
+from gaitopt.model.labels import match_labels
 from gaitopt.model.model import ContactSpec, Coordinate, MarkerSpec, Model
 from gaitopt.numfmt import format_number, format_vector
 
@@ -234,9 +236,6 @@ def match_marker_labels(labels: Sequence[str], *, source: str = "the trial", min
     MissingDataError
         When fewer than ``min_labels`` labels map onto a shipped placement.
     """
-    from gaitopt.model import markersets
-    from gaitopt.model.labels import match_labels
-
     match = match_labels(labels)
     if len(match.mapping) < min_labels:
         have = [str(x) for x in labels]
@@ -275,8 +274,6 @@ def detect_marker_set(labels: Sequence[str], *, source: str = "the trial") -> tu
 
 
 def _ordered_sets(match) -> tuple:
-    from gaitopt.model import markersets
-
     targets = set(match.mapping.values())
     counts = {n: sum(m.name in targets for m in markersets.marker_set(n)) for n in match.sets}
     main = sorted((n for n in counts if n != "joint_centres"), key=lambda n: -counts[n])
@@ -286,8 +283,6 @@ def _ordered_sets(match) -> tuple:
 def _segments_from_data(trial, error, src):
     """Clusters assigned to segments from the motion (:mod:`gaitopt.kinematics.segments`), or ``error``
     (with what the data showed) when not even a pelvis-and-leg chain can be placed."""
-    from gaitopt.kinematics.segments import assign_segments
-
     a = assign_segments(trial)
     legs = [s for s in ("thigh_r", "shank_r", "thigh_l", "shank_l") if s in a.segments]
     if "pelvis" not in a.segments or len(legs) < 2:
@@ -302,8 +297,6 @@ def _segments_from_data(trial, error, src):
 
 def _renamed_markers(model, mapping: dict):
     """The model's markers under the trial's labels (``mapping`` trial label -> model label)."""
-    from gaitopt.model.model import MarkerSpec
-
     by = {m.name: m for m in model.markers}
     return [MarkerSpec(lab, by[t].body, np.asarray(by[t].p_BM, float)) for lab, t in mapping.items() if t in by]
 
@@ -607,8 +600,6 @@ def _start_from_labels(model_name, trial, markerset, height_m, mass_kg, scale_pr
     M_kg = float(m_given) if m_given else float(v["mass_kg"])
     prior_model = humanoid.load_shipped(model_name, height_m=h0, mass_kg=M_kg, markerset=_shipped_sets(sets) or None)
     if placed is not None:
-        from gaitopt.kinematics.segments import place_markers
-
         prior_model = prior_model.with_markers(place_markers(placed, trial, prior_model))
     if match is not None and match.renamed:  # aliased labels: the model's markers take the trial's names
         prior_model = prior_model.with_markers(_renamed_markers(prior_model, match.mapping))

@@ -39,6 +39,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gaitopt.model import humanoid
+from gaitopt.model.model import MarkerSpec
+
 __all__ = ["SegmentAssignment", "assign_segments", "place_markers", "rigid_threshold", "cluster_poses", "joint_centre",
            "SKIN_ARTEFACT_SD_M", "JOINT_RESIDUAL_MAX_M", "SEGMENT_BODIES"]
 
@@ -365,9 +368,6 @@ def place_markers(assignment: SegmentAssignment, trial, model) -> list:
     list of gaitopt.model.model.MarkerSpec
         ``p_BM`` (m) in the bodies of :data:`SEGMENT_BODIES`.
     """
-    from gaitopt.model import humanoid
-    from gaitopt.model.model import MarkerSpec
-
     s = float(model.metadata.get("height_m", humanoid.VARIANTS["humanoid"]["height_m"])) / humanoid.GENERIC_STATURE_M
     J = assignment.joints
     up = np.array([0.0, 0.0, 1.0])

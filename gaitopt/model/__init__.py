@@ -12,6 +12,7 @@ from pathlib import Path
 
 from gaitopt.errors import InputFileError, ModelError, UnsupportedFileError
 from gaitopt.model.model import ContactSpec, Coordinate, DependentDof, ExternalWrench, MarkerSpec, Model
+from gaitopt.model.osim import load_osim
 
 __all__ = [
     "load_model",
@@ -28,6 +29,7 @@ __all__ = [
 def shipped_names() -> tuple:
     """Names of the models gaitopt ships (empty when the shipped-model module is unavailable)."""
     try:
+        # deferred: python -m gaitopt.model.humanoid must not find humanoid already imported by this package
         from gaitopt.model import humanoid
     except ImportError:
         return ()
@@ -65,6 +67,7 @@ def load_model(name_or_path, *, height_m: float | None = None, mass_kg: float | 
     s = os.fspath(name_or_path)
     names = shipped_names()
     if s in names:
+        # deferred: python -m gaitopt.model.humanoid must not find humanoid already imported by this package
         from gaitopt.model import humanoid
 
         kwargs = {"height_m": height_m, "mass_kg": mass_kg}
@@ -87,8 +90,6 @@ def load_model(name_or_path, *, height_m: float | None = None, mass_kg: float | 
     if height_m is not None or mass_kg is not None:
         raise ModelError(f"{p}: height/mass scaling applies to shipped models only; scale the file model with its own tools (e.g. OpenSim's Scale tool)")
     if ext == ".osim":
-        from gaitopt.model.osim import load_osim
-
         model = load_osim(p)
     elif p.stem in names and _is_shipped_file(p):
         from gaitopt.model import humanoid
@@ -101,6 +102,7 @@ def load_model(name_or_path, *, height_m: float | None = None, mass_kg: float | 
 
 def _is_shipped_file(p: Path) -> bool:
     try:
+        # deferred: python -m gaitopt.model.humanoid must not find humanoid already imported by this package
         from gaitopt.model import humanoid
 
         return Path(humanoid.shipped_path(p.stem)).resolve() == p.resolve()
@@ -116,6 +118,7 @@ def _select_markers(model: Model, markerset: str) -> Model:
 def _load_drake_file(p: Path) -> Model:
     """A plain SDFormat/URDF file: every single-DoF joint is a coordinate, frames named ``marker_*`` are markers."""
     try:
+        # deferred: python -m gaitopt.model.humanoid must not find humanoid already imported by this package
         from gaitopt.model import humanoid
 
         loader = getattr(humanoid, "load_file", None)

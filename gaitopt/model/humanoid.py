@@ -69,6 +69,7 @@ from gaitopt.errors import ModelError
 from gaitopt.frames import GRAVITY_W, R_WO
 from gaitopt.io._files import atomic_write_text
 from gaitopt.model import anthropometry, markersets
+from gaitopt.model.model import ContactSpec, Coordinate, MarkerSpec, Model
 from gaitopt.numfmt import format_number, format_vector, same_numbers, snap_zeros
 
 __all__ = [
@@ -525,8 +526,6 @@ def load_shipped(name: str = "humanoid", *, height_m: float | None = None, mass_
     """
     from pydrake.multibody.parsing import Parser
     from pydrake.multibody.plant import MultibodyPlant
-
-    from gaitopt.model.model import ContactSpec, Coordinate, MarkerSpec, Model
 
     v = _variant(name)
     sets = _select_sets(markerset)

@@ -32,6 +32,8 @@ import re
 from dataclasses import dataclass, field
 from typing import Sequence
 
+from gaitopt.model import markersets
+
 __all__ = ["normalise", "split_side", "ALIASES", "PROTOCOLS", "LabelMatch", "match_labels"]
 
 _SEP = re.compile(r"[\s._\-:;,/|]+")
@@ -261,8 +263,6 @@ def match_labels(labels: Sequence[str]) -> LabelMatch:
     -------
     LabelMatch
     """
-    from gaitopt.model import markersets
-
     set_of = {}
     for n in markersets.SET_NAMES:
         for m in markersets.marker_set(n):

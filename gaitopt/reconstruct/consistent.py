@@ -92,8 +92,15 @@ import warnings
 
 import numpy as np
 
+from gaitopt.dynamics import inverse_dynamics
 from gaitopt.errors import InputFileError, SolveError
 from gaitopt.frames import STANDARD_GRAVITY
+from gaitopt.grf import ContactLoads, DEFAULT_FRICTION, detect_contacts, estimate_ground_velocity, foot_loads_from_point_forces
+from gaitopt.grf.wrench import floating_base_body
+from gaitopt.kinematics import DEFAULT_CUTOFF_HZ, IKProblem, Kinematics, acceleration_weights, marker_errors
+from gaitopt.kinematics.trunk import trunk_body
+from gaitopt.model.model import MarkerSpec
+from gaitopt.reconstruct.types import Reconstruction
 
 __all__ = ["reconstruct", "difference_operators", "DEFAULT_MASS_PRIOR_SD", "DEFAULT_COM_PRIOR_SD_M", "DEFAULT_SEGMENT_PRIOR_SD"]
 
@@ -198,7 +205,6 @@ class _Dynamics:
         from pydrake.multibody.tree import JacobianWrtVariable
 
         fi = np.array([model.coordinate_index(c) for c in model.floating_coordinates])
-        from gaitopt.grf.wrench import floating_base_body
 
         body = model.plant.GetBodyByName(floating_base_body(model))
         frame, Wf = body.body_frame(), model.plant.world_frame()
@@ -369,14 +375,6 @@ def reconstruct(
     """
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
-
-    from gaitopt.dynamics import inverse_dynamics
-    from gaitopt.grf import DEFAULT_FRICTION, ContactLoads, detect_contacts, estimate_ground_velocity, foot_loads_from_point_forces
-    from gaitopt.kinematics.trunk import trunk_body
-    from gaitopt.grf.wrench import floating_base_body
-    from gaitopt.kinematics import DEFAULT_CUTOFF_HZ, IKProblem, Kinematics, acceleration_weights, marker_errors
-    from gaitopt.model.model import MarkerSpec
-    from gaitopt.reconstruct.types import Reconstruction
 
     t_start = time.perf_counter()
     mu = DEFAULT_FRICTION if mu is None else float(mu)

@@ -7,7 +7,12 @@ from pathlib import Path
 
 import numpy as np
 
+from gaitopt.dynamics import write_id_storage
+from gaitopt.errors import InputFileError, ModelError
 from gaitopt.frames import STANDARD_GRAVITY
+from gaitopt.grf import write_grf
+from gaitopt.io._files import atomic_write_text
+from gaitopt.kinematics.io import write_ik_outputs
 
 __all__ = ["write_consistent", "consistent_summary", "residual_stats", "write_consistent_osim"]
 
@@ -93,10 +98,6 @@ def write_consistent(recon, out_dir: str | os.PathLike) -> list:
         The files written.  ``ik_consistent.mot`` has OpenSim coordinate columns (degrees);
         its numerical second differences are the accelerations the solve balanced.
     """
-    from gaitopt.dynamics import write_id_storage
-    from gaitopt.grf import write_grf
-    from gaitopt.kinematics.io import write_ik_outputs
-
     out = Path(out_dir)
     files = list(write_ik_outputs(recon.kinematics, recon.model, out / "ik_consistent.mot", out / "marker_errors_consistent.sto"))
     g = write_grf(recon.loads, out, stem="grf_consistent")
@@ -137,9 +138,6 @@ def write_consistent_osim(source_osim: str | os.PathLike, model, path: str | os.
         A body with mass in the file is not in ``model`` (the model was not loaded from this file).
     """
     import xml.etree.ElementTree as ET
-
-    from gaitopt.errors import InputFileError, ModelError
-    from gaitopt.io._files import atomic_write_text
 
     src = Path(os.fspath(source_osim))
     if not src.is_file():

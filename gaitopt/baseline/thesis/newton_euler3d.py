@@ -32,6 +32,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gaitopt.baseline.hak import dh_transform  # the link transform T^{i-1}_i of eq. 3.21 (phi=theta, beta=alpha)
+from gaitopt.baseline.thesis.joint_centres import progression_rotation
+from gaitopt.baseline.thesis.planar2d import differentiate
 from gaitopt.errors import MissingDataError
 from gaitopt.frames import STANDARD_GRAVITY
 
@@ -525,9 +527,6 @@ def leg_inverse_dynamics_3d(
     -------
     Leg3DLoads
     """
-    from gaitopt.baseline.thesis.joint_centres import progression_rotation
-    from gaitopt.baseline.thesis.planar2d import differentiate
-
     s = side
     need = [f"hip_{s}", f"knee_{s}", f"ankle_{s}"] + ([f"forefoot_{s}"] if with_foot else [])
     for nm in need:

@@ -38,8 +38,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gaitopt.baseline.thesis.joint_centres import progression_rotation
 from gaitopt.errors import MissingDataError
 from gaitopt.frames import STANDARD_GRAVITY
+from gaitopt.signal import butter_filtfilt, fill_gaps, spline_derivatives
 
 __all__ = [
     "FourierSeries",
@@ -155,8 +157,6 @@ def fourier_fit(t: np.ndarray, y: np.ndarray, *, max_frequency_hz: float = 6.0) 
 
 
 def _butterworth(t, Y, cutoff_hz, max_gap_s):
-    from gaitopt.signal import butter_filtfilt, fill_gaps, spline_derivatives
-
     fs = 1.0 / float(np.median(np.diff(t)))
     Y = fill_gaps(Y, t, max_gap_s=max_gap_s)
     Yf = butter_filtfilt(Y, fs, cutoff_hz, order=2)
@@ -415,8 +415,6 @@ def planar_leg_inverse_dynamics(
     -------
     PlanarLegLoads
     """
-    from gaitopt.baseline.thesis.joint_centres import progression_rotation
-
     s = side
     names = [f"{n}_{s}" for n in ("hip", "knee", "ankle", "heel", "forefoot")]
     for n in names:

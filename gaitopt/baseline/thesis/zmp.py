@@ -42,8 +42,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from gaitopt.baseline.thesis.joint_centres import progression_rotation
+from gaitopt.baseline.thesis.planar2d import differentiate, segment_angles_2d, to_sagittal
 from gaitopt.errors import MissingDataError
 from gaitopt.frames import STANDARD_GRAVITY
+from gaitopt.grf.types import ContactLoads
 from gaitopt.signal import true_runs
 
 __all__ = [
@@ -119,9 +122,6 @@ def contacts_from_kinematics(jc, *, R_HW: np.ndarray | None = None, shortest_str
         Right, left.
     """
     from scipy.signal import find_peaks
-
-    from gaitopt.baseline.thesis.joint_centres import progression_rotation
-    from gaitopt.baseline.thesis.planar2d import differentiate
 
     t = jc.times
     pel = 0.5 * (jc["hip_r"] + jc["hip_l"])
@@ -271,10 +271,6 @@ def lagrangian_zmp_grf(
         ``lambda`` (T, 4), ``tau`` (T, 6) (hip, knee, ankle torques of right and left: τ2, τ4,
         τ6, τ3, τ5, τ7 reordered as ``tau_names``), ``q``, ``qd``, ``qdd`` (T, 9), ``R_HW``.
     """
-    from gaitopt.baseline.thesis.joint_centres import progression_rotation
-    from gaitopt.baseline.thesis.planar2d import differentiate, segment_angles_2d, to_sagittal
-    from gaitopt.grf.types import ContactLoads
-
     need = [f"{lm}_{s}" for s in ("r", "l") for lm in ("hip", "knee", "ankle", "heel", "forefoot")]
     if trunk == "markers":
         need.append("trunk")
@@ -514,10 +510,6 @@ def com_zmp_grf(
         CoP at the ZMP (CoM projection) in single stance and at the foot centres on the floor in
         double stance. ``info``: ``a_WCom`` (T, 3) m/s², ``phase``, ``p_WCom`` (T, 3) m.
     """
-    from gaitopt.baseline.thesis.joint_centres import progression_rotation
-    from gaitopt.baseline.thesis.planar2d import differentiate
-    from gaitopt.grf.types import ContactLoads
-
     t = np.asarray(times, float)
     Tn = len(t)
     sl = frames if frames is not None else slice(0, Tn)
