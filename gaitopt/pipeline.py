@@ -33,7 +33,6 @@ from gaitopt.kinematics import Calibration, Kinematics, calibrate_for_trial, run
 from gaitopt.kinematics.io import write_ik_outputs
 from gaitopt.kinematics.trunk import unobserved_trunk_coordinates, upright_trunk
 from gaitopt.model.model import Model
-from gaitopt.reconstruct import consistent_summary, reconstruct, write_consistent, write_consistent_osim
 from gaitopt.replay import write_replay
 from gaitopt.report import write_report
 from gaitopt.signal import residual_analysis_cutoff, spline_derivatives
@@ -381,6 +380,9 @@ def run(
     # ---- dynamically consistent reconstruction (gaitopt.reconstruct), optional
     recon = consistent_block = None
     if consistent:
+        # deferred: the optional --consistent stage (a large module) costs nothing to runs without it
+        from gaitopt.reconstruct import consistent_summary, reconstruct
+
         t0 = stage("consistent")
         recon = reconstruct(mdl, trial, kin, measured=meas, marker_weights=marker_weights)
         full = _fully_measured(est, meas) if meas is not None else None
@@ -566,6 +568,9 @@ def write_results(results: Results, out_dir, *, plots: bool = True, report: bool
         if r.id_measured is not None:
             write_id_storage(tmp / "id_measured_grf.sto", r.id_measured, units)
         if r.consistent is not None:
+            # deferred: the optional --consistent stage (a large module) costs nothing to runs without it
+            from gaitopt.reconstruct import write_consistent, write_consistent_osim
+
             write_consistent(r.consistent, tmp)
             if (r.model.metadata or {}).get("format") == "osim" and r.model.source:
                 write_consistent_osim(r.model.source, r.consistent.model, tmp / "model_consistent.osim")
