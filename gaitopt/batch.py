@@ -494,7 +494,7 @@ def _calibrate_subject(job: dict) -> dict:
     """Worker task: calibrate the shipped model on a subject's static trial; plain data back."""
     # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
     from gaitopt.kinematics import calibrate
-    from gaitopt.io._files import jsonable
+    from gaitopt.io.files import jsonable
 
     if not _WORKER["pinned"]:
         pin_blas_threads(job.get("blas_threads", 1))
@@ -762,7 +762,7 @@ def _resumable(out: Path, spec: TrialSpec, digest: str) -> dict | None:
 
 def _write_state(out: Path, spec: TrialSpec, digest: str, result: dict) -> None:
     # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
-    from gaitopt.io._files import atomic_write_text
+    from gaitopt.io.files import atomic_write_text
 
     atomic_write_text(_state_path(out, spec), json.dumps({"hash": digest, "status": result["status"], "row": result["row"],
                                                           "files": result.get("files", []), "warnings": result.get("warnings", [])},
@@ -1084,7 +1084,7 @@ def _fmt_cell(v) -> str:
 def write_batch_csv(result: BatchResult, path) -> Path:
     """Write ``batch.csv`` (columns :data:`CSV_COLUMNS`, one row per trial) atomically."""
     # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
-    from gaitopt.io._files import atomic_write_text
+    from gaitopt.io.files import atomic_write_text
 
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -1097,7 +1097,7 @@ def write_batch_csv(result: BatchResult, path) -> Path:
 def write_index(result: BatchResult, path) -> Path:
     """Write ``index.html``: one line per trial with its status, error and a link to its report."""
     # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
-    from gaitopt.io._files import atomic_write_text
+    from gaitopt.io.files import atomic_write_text
 
     out = Path(path).parent
     rows = []
@@ -1136,7 +1136,7 @@ def combine_cycles(result: BatchResult, path) -> Path | None:
     pathlib.Path or None
     """
     # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
-    from gaitopt.io._files import atomic_write_text
+    from gaitopt.io.files import atomic_write_text
 
     header: list = []
     rows = []

@@ -16,7 +16,7 @@ import time
 import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Callable, Literal
+from typing import TYPE_CHECKING, Callable, Literal
 
 import numpy as np
 
@@ -27,7 +27,7 @@ from gaitopt.errors import MissingDataError
 from gaitopt.frames import STANDARD_GRAVITY
 from gaitopt.gait import write_gait_outputs
 from gaitopt.grf import ContactLoads, assign_plates_to_feet, detect_contacts, estimate_grf, write_grf
-from gaitopt.io._files import atomic_write_text
+from gaitopt.io.files import atomic_write_text
 from gaitopt.io.trial import Trial, source_name
 from gaitopt.kinematics import Calibration, Kinematics, calibrate_for_trial, run_info, solve_ik, solve_trajectory
 from gaitopt.kinematics.io import write_ik_outputs
@@ -36,6 +36,9 @@ from gaitopt.model.model import Model
 from gaitopt.replay import write_replay
 from gaitopt.report import write_report
 from gaitopt.signal import residual_analysis_cutoff, spline_derivatives
+
+if TYPE_CHECKING:  # the reconstruct stage is imported only when a run asks for it (start-up time)
+    from gaitopt.reconstruct import Reconstruction
 
 __all__ = ["Results", "run", "build_summary", "grf_scores", "mass_from_plates", "write_results"]
 
@@ -80,7 +83,7 @@ class Results:
     timings_s: dict = field(default_factory=dict)
     stages_run: tuple = ()
     summary: dict = field(default_factory=dict)
-    consistent: object = None  # gaitopt.reconstruct.Reconstruction (run(..., consistent=True))
+    consistent: Reconstruction | None = None  # set by run(..., consistent=True)
 
     def write(self, out_dir, *, plots: bool = True, report: bool = True, replay: bool = True, extra: dict | None = None) -> Path:
         """Write every output file into ``out_dir`` (see :func:`write_results`)."""

@@ -13,7 +13,7 @@ from typing import Mapping
 
 import numpy as np
 
-from gaitopt.io._files import atomic_write_text
+from gaitopt.io.files import atomic_write_text
 
 __all__ = ["write_replay"]
 

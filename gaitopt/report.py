@@ -17,11 +17,11 @@ import os
 from pathlib import Path
 from typing import Mapping, Sequence
 
-from gaitopt.io._files import atomic_write_text
+from gaitopt.io.files import atomic_write_text
 from gaitopt.plots import consistent_residuals_svg, cycles_svg
 
 __all__ = ["write_report", "atomic_write_text", "plain_warnings"]
-# ``atomic_write_text`` is re-exported from :mod:`gaitopt.io._files` (the one atomic writer) for older callers.
+# ``atomic_write_text`` is re-exported from :mod:`gaitopt.io.files` (the one atomic writer) for older callers.
 
 _CSS = """
 body{font-family:system-ui,-apple-system,'Segoe UI',sans-serif;margin:0 auto;padding:0.6em 1.4em;max-width:1500px;color:#222}

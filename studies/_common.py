@@ -41,8 +41,8 @@ OPENSIM_PYTHON = os.environ.get("GAITOPT_OPENSIM_PYTHON") or str(Path(sys.prefix
 
 # ------------------------------------------------------------------------------------------ files
 def atomic_text(path, text: str) -> Path:
-    """Write text through a temporary file in the same folder, then rename (:func:`gaitopt.io._files.atomic_write_text`)."""
-    from gaitopt.io._files import atomic_write_text
+    """Write text through a temporary file in the same folder, then rename (:func:`gaitopt.io.files.atomic_write_text`)."""
+    from gaitopt.io.files import atomic_write_text
 
     return atomic_write_text(path, text, create_parents=True)
 
@@ -70,7 +70,7 @@ def atomic_png(fig, path, *, dpi: int = 90) -> Path:
     """Save a matplotlib figure atomically and close it."""
     import matplotlib.pyplot as plt
 
-    from gaitopt.io._files import atomic_output
+    from gaitopt.io.files import atomic_output
 
     path = Path(path)
     try:

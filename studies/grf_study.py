@@ -65,7 +65,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gaitopt.io._files import atomic_output, atomic_write_text, jsonable
+from gaitopt.io.files import atomic_output, atomic_write_text, jsonable
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import OPENSIM_PYTHON  # noqa: E402  ($GAITOPT_OPENSIM_PYTHON or /work/venv-osim/bin/python)

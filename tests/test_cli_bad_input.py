@@ -255,7 +255,7 @@ def test_out_in_read_only_folder_is_one_line(command, files, capsys, monkeypatch
 
 def test_output_folder_is_all_or_nothing(tmp_path):
     from gaitopt.errors import InputFileError
-    from gaitopt.io._files import output_folder
+    from gaitopt.io.files import output_folder
 
     out = tmp_path / "a" / "b"
     with pytest.raises(RuntimeError):

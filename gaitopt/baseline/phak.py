@@ -85,7 +85,7 @@ from gaitopt.baseline import quaternion as qa
 from gaitopt.baseline.hak import dh_chain
 from gaitopt.errors import InputFileError, MissingDataError, ModelError
 from gaitopt.frames import R_WO, apply_rotation
-from gaitopt.io._files import atomic_write_text
+from gaitopt.io.files import atomic_write_text
 from gaitopt.model.osim import read_osim_joints
 from gaitopt.numfmt import format_vector
 

@@ -39,7 +39,7 @@ def run(args) -> int:
 
     start_reading_c3d(args.file)
     from gaitopt.io._export import export_opensim
-    from gaitopt.io._files import check_output_folder, output_folder
+    from gaitopt.io.files import check_output_folder, output_folder
     from gaitopt.io.c3d import read_c3d
 
     src = Path(args.file)

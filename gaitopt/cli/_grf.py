@@ -86,13 +86,13 @@ def run(args) -> int:
     # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.kinematics import kinematics_from_storage
     from gaitopt.grf import detect_contacts, estimate_grf, write_grf, write_unmatched
-    from gaitopt.io._files import atomic_write_text, jsonable
+    from gaitopt.io.files import atomic_write_text, jsonable
 
     import numpy as np
 
     from gaitopt.cli import check_below_nyquist
     from gaitopt.io import read_storage
-    from gaitopt.io._files import check_output_folder, check_readable, output_folder
+    from gaitopt.io.files import check_output_folder, check_readable, output_folder
 
     t0 = time.perf_counter()
     check_readable(args.coordinates, what="coordinates file (--coordinates)")

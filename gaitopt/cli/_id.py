@@ -87,7 +87,7 @@ def run(args) -> int:
     from gaitopt.cli import check_below_nyquist, check_time_range
     from gaitopt.grf import loads_from_plates
     from gaitopt.io import plates_from_storage, read_storage
-    from gaitopt.io._files import atomic_write_text, check_output_folder, check_readable, jsonable, output_folder
+    from gaitopt.io.files import atomic_write_text, check_output_folder, check_readable, jsonable, output_folder
     from gaitopt.kinematics import kinematics_from_storage
 
     t_start = time.perf_counter()

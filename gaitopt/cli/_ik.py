@@ -93,7 +93,7 @@ def run(args) -> int:
 def _run_setup(args) -> int:
     # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt._progress import FrameProgress
-    from gaitopt.io._files import check_output_folder, check_readable, output_folder
+    from gaitopt.io.files import check_output_folder, check_readable, output_folder
     from gaitopt.io.opensim import read_ik_setup
 
     for dest, opt, what in _TRIAL_ONLY:
@@ -155,7 +155,7 @@ def _run_setup(args) -> int:
 def _run_trial(args) -> int:
     # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.cli import check_below_nyquist, check_time_range
-    from gaitopt.io._files import check_output_folder, check_readable, output_folder
+    from gaitopt.io.files import check_output_folder, check_readable, output_folder
 
     trial_path = Path(args.trial)
     check_readable(trial_path, what="trial file")

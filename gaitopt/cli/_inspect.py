@@ -95,7 +95,7 @@ def _summarize_c3d_in_child(path: str, threshold_n: float, kw: dict):
     from gaitopt import _c3d_spawn
     from gaitopt import errors as E
 
-    p = Path(path)  # the checks of gaitopt.io._files.check_readable, without importing gaitopt.io (numpy)
+    p = Path(path)  # the checks of gaitopt.io.files.check_readable, without importing gaitopt.io (numpy)
     if not p.exists():
         raise E.InputFileError(f"{p}: C3D file not found; check the path")
     if p.is_dir():

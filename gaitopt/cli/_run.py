@@ -70,7 +70,7 @@ def check_run_folder(path) -> Path:
     pathlib.Path
     """
     # deferred: building the parser (gaitopt --help) must not load numpy or Drake
-    from gaitopt.io._files import check_output_folder
+    from gaitopt.io.files import check_output_folder
 
     out = check_output_folder(path)
     if out.is_dir() and any(out.iterdir()) and not (out / "summary.json").is_file():
@@ -81,7 +81,7 @@ def check_run_folder(path) -> Path:
 
 def _read_trial(path: str, what: str = "trial file"):
     # deferred: building the parser (gaitopt --help) must not load numpy or Drake
-    from gaitopt.io._files import check_readable
+    from gaitopt.io.files import check_readable
 
     p = check_readable(path, what=what)
     from gaitopt.io import read_trial
@@ -131,7 +131,7 @@ def _run(args) -> int:
     from gaitopt.cli import check_below_nyquist, start_reading_c3d
 
     start_reading_c3d(args.trial)
-    from gaitopt.io._files import check_readable
+    from gaitopt.io.files import check_readable
 
     for opt, f in (("--static", args.static), ("--forces", args.forces), ("--ik-setup", args.ik_setup)):
         if f is not None:

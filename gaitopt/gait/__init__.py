@@ -21,7 +21,7 @@ from gaitopt.gait.events import (
     threshold_crossings,
 )
 from gaitopt.gait.spatiotemporal import PARAMETERS, spatiotemporal_csv, spatiotemporal_parameters
-from gaitopt.io._files import atomic_write_text
+from gaitopt.io.files import atomic_write_text
 
 __all__ = [
     "GaitAnalysis", "analyse_gait", "write_gait_outputs", "GaitEvent", "GaitEvents", "GaitCycles", "detect_events", "plate_events",

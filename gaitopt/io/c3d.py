@@ -50,7 +50,7 @@ from gaitopt.errors import InputFileError, UnsupportedFileError
 from gaitopt.frames import apply_rotation, rotation_to_world
 from gaitopt.io._c3d_check import check_c3d_structure
 from gaitopt.io._c3d_child import _extract
-from gaitopt.io._files import check_readable
+from gaitopt.io.files import check_readable
 from gaitopt.io._markers import cloud_extent, detect_lab_axes, unique_names, warn_all_missing
 from gaitopt.io.trial import Event, ForcePlate, Provenance, Subject, Trial
 from gaitopt.signal import moving_mean, resample

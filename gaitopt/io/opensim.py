@@ -23,7 +23,7 @@ import numpy as np
 
 from gaitopt.errors import InputFileError, UnsupportedFileError
 from gaitopt.frames import R_WO, apply_rotation, rotation_to_world
-from gaitopt.io._files import atomic_write_text, check_readable
+from gaitopt.io.files import atomic_write_text, check_readable
 from gaitopt.io._markers import cloud_extent_per_axis, detect_lab_axes, unique_names, warn_all_missing
 from gaitopt.io.trial import ForcePlate, Provenance, Trial
 from gaitopt.signal import resample

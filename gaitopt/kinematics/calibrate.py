@@ -48,7 +48,7 @@ import numpy as np
 
 from gaitopt.errors import InputFileError, MissingDataError, ModelError, SolveError
 from gaitopt.frames import GRAVITY_W
-from gaitopt.io._files import atomic_write_text
+from gaitopt.io.files import atomic_write_text
 from gaitopt.io.trial import source_name
 from gaitopt.kinematics._fastfk import KinematicTree
 from gaitopt.kinematics._solver import CALIBRATION, bound_active_set, project

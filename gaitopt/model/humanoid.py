@@ -67,7 +67,7 @@ import numpy as np
 
 from gaitopt.errors import ModelError
 from gaitopt.frames import GRAVITY_W, R_WO
-from gaitopt.io._files import atomic_write_text
+from gaitopt.io.files import atomic_write_text
 from gaitopt.model import anthropometry, markersets
 from gaitopt.model.model import ContactSpec, Coordinate, MarkerSpec, Model
 from gaitopt.numfmt import format_number, format_vector, same_numbers, snap_zeros

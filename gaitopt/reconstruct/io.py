@@ -11,7 +11,7 @@ from gaitopt.dynamics import write_id_storage
 from gaitopt.errors import InputFileError, ModelError
 from gaitopt.frames import STANDARD_GRAVITY
 from gaitopt.grf import write_grf
-from gaitopt.io._files import atomic_write_text
+from gaitopt.io.files import atomic_write_text
 from gaitopt.kinematics.io import write_ik_outputs
 
 __all__ = ["write_consistent", "consistent_summary", "residual_stats", "write_consistent_osim"]
