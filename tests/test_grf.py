@@ -212,7 +212,7 @@ def test_qp_double_stance_matches_total_and_respects_friction_exactly(biped):
     mu = 0.5
     # A short smoothness time: the check is that a feasible target is matched (the default τ_s = 1/(2π 6 Hz)
     # deliberately trades matching of fast content for smooth forces).
-    loads = split_wrench(t, w, com, cs, body_weight=m.total_mass * G, mu=mu, smoothness_time=0.001)
+    loads = split_wrench(t, w, com, cs, body_weight_n=m.total_mass * G, mu=mu, smoothness_time=0.001)
     assert loads.info["status"] == "solved"
     _check_constraints(loads, mu)
     # Feasible target: matched to 1e-3 of body weight at every frame.
@@ -224,7 +224,7 @@ def test_qp_double_stance_matches_total_and_respects_friction_exactly(biped):
         assert np.all(loads.p_WCp[:, k, 0] >= pts[:, :, 0].min(1) - 1e-9) and np.all(loads.p_WCp[:, k, 0] <= pts[:, :, 0].max(1) + 1e-9)
         assert np.all(loads.p_WCp[:, k, 1] >= pts[:, :, 1].min(1) - 1e-9) and np.all(loads.p_WCp[:, k, 1] <= pts[:, :, 1].max(1) + 1e-9)
     # More facets: still exact.
-    _check_constraints(split_wrench(t, w, com, cs, body_weight=m.total_mass * G, mu=0.3, n_facets=8), 0.3)
+    _check_constraints(split_wrench(t, w, com, cs, body_weight_n=m.total_mass * G, mu=0.3, n_facets=8), 0.3)
 
 
 def test_measured_combined_wrench_is_split_between_the_feet(biped):
@@ -339,7 +339,7 @@ def test_write_grf_files_readable_as_opensim_external_loads(biped, tmp_path):
         on = np.isfinite(loads.p_WCp[:, k, 0])
         assert np.allclose(back[body].f_W[on], loads.f_W[on, k], atol=1e-9)
         assert np.allclose(back[body].p_WP[on], loads.p_WCp[on, k], atol=1e-12)
-        assert np.allclose(back[body].tau_W[on, 2], loads.tau_W[on, k], atol=1e-9)
+        assert np.allclose(back[body].tau_W[on, 2], loads.free_moment[on, k], atol=1e-9)
         assert np.all(back[body].f_W[~on] == 0)
     header = mot.read_text().splitlines()[:8]
     cols = next(h for h in header if h.startswith("time")).split("\t")
@@ -401,7 +401,7 @@ def test_shipped_humanoid_synthetic_walking_total_and_single_stance():
     from gaitopt.synthetic import make_walking_trial
 
     syn = make_walking_trial(duration_s=1.2, n_balance_iterations=2)
-    m = load_model(syn.model_name, height=syn.height_m, mass=syn.mass_kg)
+    m = load_model(syn.model_name, height_m=syn.height_m, mass_kg=syn.mass_kg)
     kin = syn.kinematics
     w = required_wrench(m, kin, about="origin")
     assert np.abs(w - syn.wrench_W).max() <= 1e-6 * np.abs(syn.wrench_W).max()
@@ -467,7 +467,7 @@ def test_exact_kinematics_qp_recovers_the_synthetic_total_and_leaves_only_the_in
     from gaitopt.synthetic import make_walking_trial
 
     syn = make_walking_trial(duration_s=1.2, n_balance_iterations=2)
-    m = load_model(syn.model_name, height=syn.height_m, mass=syn.mass_kg)
+    m = load_model(syn.model_name, height_m=syn.height_m, mass_kg=syn.mass_kg)
     kin = syn.kinematics
     bw = m.total_mass * G
     cs = detect_contacts(m, kin, plates=syn.trial.forceplates)

@@ -92,8 +92,15 @@ import warnings
 
 import numpy as np
 
+from gaitopt.dynamics import inverse_dynamics
 from gaitopt.errors import InputFileError, SolveError
 from gaitopt.frames import STANDARD_GRAVITY
+from gaitopt.grf import ContactLoads, DEFAULT_FRICTION, detect_contacts, estimate_ground_velocity, foot_loads_from_point_forces
+from gaitopt.grf.wrench import floating_base_body
+from gaitopt.kinematics import DEFAULT_CUTOFF_HZ, IKProblem, Kinematics, acceleration_weights, marker_errors
+from gaitopt.kinematics.trunk import trunk_body
+from gaitopt.model.model import MarkerSpec
+from gaitopt.reconstruct.types import Reconstruction
 
 __all__ = ["reconstruct", "difference_operators", "DEFAULT_MASS_PRIOR_SD", "DEFAULT_COM_PRIOR_SD_M", "DEFAULT_SEGMENT_PRIOR_SD"]
 
@@ -198,7 +205,6 @@ class _Dynamics:
         from pydrake.multibody.tree import JacobianWrtVariable
 
         fi = np.array([model.coordinate_index(c) for c in model.floating_coordinates])
-        from gaitopt.grf.wrench import floating_base_body
 
         body = model.plant.GetBodyByName(floating_base_body(model))
         frame, Wf = body.body_frame(), model.plant.world_frame()
@@ -370,14 +376,6 @@ def reconstruct(
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
 
-    from gaitopt.dynamics import inverse_dynamics
-    from gaitopt.grf import DEFAULT_FRICTION, ContactLoads, detect_contacts, estimate_ground_velocity, foot_loads_from_point_forces
-    from gaitopt.kinematics.trunk import trunk_body
-    from gaitopt.grf.wrench import floating_base_body
-    from gaitopt.kinematics import DEFAULT_CUTOFF_HZ, IKProblem, Kinematics, acceleration_weights, marker_errors
-    from gaitopt.model.model import MarkerSpec
-    from gaitopt.reconstruct.types import Reconstruction
-
     t_start = time.perf_counter()
     mu = DEFAULT_FRICTION if mu is None else float(mu)
     src = trial.provenance.source if getattr(trial, "provenance", None) else "trial"
@@ -424,7 +422,7 @@ def reconstruct(
             p = measured.p_WCp[on, k]
             W_pl[on, 3:] += f
             W_pl[on, :3] += np.cross(p, f)
-            W_pl[on, 2] += measured.tau_W[on, k]
+            W_pl[on, 2] += measured.free_moment[on, k]
         _check_plates_under_feet(model, kinematics.q, measured, plate_foot_distance_m, src)
 
     trunk = trunk_body(model)
@@ -729,9 +727,9 @@ def reconstruct(
         if measured is not None and sides[j] in measured.sides:
             k = measured.sides.index(sides[j])
             on = on_plate[:, j]
-            F[on, j], Pc[on, j], tau[on, j] = measured.f_W[on, k], measured.p_WCp[on, k], measured.tau_W[on, k]
+            F[on, j], Pc[on, j], tau[on, j] = measured.f_W[on, k], measured.p_WCp[on, k], measured.free_moment[on, k]
     in_contact = F[:, :, 2] > 1.0
-    loads = ContactLoads(times=times, sides=sides, bodies=tuple(model.contacts[s].body for s in sides), f_W=F, p_WCp=Pc, tau_W=tau,
+    loads = ContactLoads(times=times, sides=sides, bodies=tuple(model.contacts[s].body for s in sides), f_W=F, p_WCp=Pc, free_moment=tau,
                          in_contact=in_contact, source="consistent", info={"floor_height_m": floor, "on_plate": on_plate})
     jl = inverse_dynamics(model_c, kin_c, loads, loads_source="consistent")
     wall = time.perf_counter() - t_start
