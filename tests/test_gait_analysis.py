@@ -320,3 +320,25 @@ def test_estimated_events_use_the_plates_threshold_and_skip_short_gaps():
     fz[(t > 0.995) & (t < 1.015), 0, 2] = 100.0  # 20 ms
     ev = estimated_events(SimpleNamespace(times=t, f_W=fz, sides=("r",)))
     assert [e.kind for e in ev] == ["foot_strike", "foot_off"] and ev[1].time_s == pytest.approx(1.01 + 0.01 * 80 / 100, abs=1e-3)
+
+
+def test_plate_contacts_of_part_of_a_foot_give_no_events():
+    """A plate contact peaking below half the body weight (a foot's edge on the plate, an unloaded plate's
+    drift) gives no foot strike or foot off; a whole foot's contact does."""
+    from types import SimpleNamespace
+
+    from gaitopt.gait import plate_events
+
+    tn = np.arange(0, 2.0, 0.001)
+    fz = np.interp(tn, [0, 0.2, 0.25, 0.8, 0.85, 1.2, 1.25, 1.6, 1.65, 2.0], [0, 0, 700, 700, 0, 0, 100, 100, 0, 0])
+    f_W = np.zeros((len(tn), 3))
+    f_W[:, 2] = fz
+    plate = SimpleNamespace(index=1, times=tn, f_W=f_W, corners_W=np.full((4, 3), np.nan), rate_hz=1000.0)
+    trial = SimpleNamespace(forceplates=(plate,))
+    measured = SimpleNamespace(sides=("r",), info={"assignment": [{"side": "r", "plate": 1, "t0": 0.0, "t1": 2.0}]})
+    t = np.arange(0, 2.0, 0.01)
+    model = SimpleNamespace(total_mass=72.0, gravity_W=np.array([0.0, 0.0, -9.81]),
+                            contact_positions=lambda q: {"r": np.zeros((len(q), 2, 3))})
+    ev = plate_events(trial, measured, model, np.zeros((len(t), 1)), t)
+    assert [(e.kind, round(e.time_s, 3)) for e in ev] == [("foot_strike", pytest.approx(0.2 + 0.05 * 20 / 700, abs=1e-3)),
+                                                          ("foot_off", pytest.approx(0.85 - 0.05 * 20 / 700, abs=1e-3))]
