@@ -40,7 +40,7 @@ from gaitopt.io.trial import Event, ForcePlate, Provenance, Subject, Trial
 from gaitopt.kinematics.types import Kinematics
 from gaitopt.model.model import ExternalWrench, MarkerSpec
 
-__all__ = ["SyntheticTrial", "make_walking_trial", "total_external_wrench"]
+__all__ = ["SyntheticTrial", "make_treadmill_trial", "make_walking_trial", "total_external_wrench"]
 
 
 @dataclass(frozen=True)
@@ -102,8 +102,12 @@ class _Gait:
     clearance_m: float = 0.05
 
 
-def _foot_paths(times, g, *, side_offset):
+def _foot_paths(times, g, *, side_offset, strike="heel"):
     """Per-sample foot motion for one foot whose cycle is shifted by ``side_offset`` (cycles).
+
+    ``strike="heel"``: the foot lands toe up and rolls about the heel; ``"forefoot"``: it lands toe
+    down (``g.pitch_strike`` below horizontal, toes flat on the floor) and the heel comes down about
+    the metatarsophalangeal joint.
 
     Returns
     -------
@@ -118,9 +122,12 @@ def _foot_paths(times, g, *, side_offset):
     toe = np.zeros_like(ph)
     kind = np.ones(len(ph), dtype=int)
     s = np.zeros_like(ph)
+    sign = 1.0 if strike == "heel" else -1.0  # forefoot strike: toe down at contact
     m = ph < g.heel_rocker_end
     s[m] = ph[m] / g.heel_rocker_end
-    pitch[m] = g.pitch_strike * (1 - _smooth(s[m]))
+    pitch[m] = sign * g.pitch_strike * (1 - _smooth(s[m]))
+    if strike != "heel":
+        toe[m] = g.pitch_strike * (1 - _smooth(s[m]))
     kind[m] = 0
     m = (ph >= g.heel_rise_start) & (ph < g.toe_off)
     s[m] = (ph[m] - g.heel_rise_start) / (g.toe_off - g.heel_rise_start)
@@ -130,29 +137,35 @@ def _foot_paths(times, g, *, side_offset):
     m = ph >= g.toe_off
     s[m] = (ph[m] - g.toe_off) / (1 - g.toe_off)
     e = _smooth(s[m])
-    pitch[m] = -g.pitch_toe_off + (g.pitch_toe_off + g.pitch_strike) * e
-    toe[m] = g.pitch_toe_off * (1 - e)
+    pitch[m] = -g.pitch_toe_off + (g.pitch_toe_off + sign * g.pitch_strike) * e
+    toe[m] = g.pitch_toe_off * (1 - e) + (0.0 if strike == "heel" else g.pitch_strike * e)
     kind[m] = 3
     return pitch, toe, kind, s, k
 
 
-def _foot_targets(p0, on_toes, heel0, mtp0, paths, offsets_x, stride, g):
+def _foot_targets(p0, on_toes, heel0, mtp0, paths, offsets_x, stride, g, *, offsets_y=None, offsets_y_next=None, strike="heel"):
     """World targets (T, P, 3) of foot points whose flat-foot default positions are ``p0`` (P, 3).
 
-    ``offsets_x[t]`` is the X offset of the current footprint from the default foot position.
+    ``offsets_x[t]`` is the X offset of the current footprint from the default foot position;
+    ``offsets_y[t]`` / ``offsets_y_next[t]`` the lateral (Y) offsets of the current and the next
+    footprint (default 0).
     """
     pitch, toe, kind, s, _ = paths
     T = len(pitch)
+    dy = np.zeros(T) if offsets_y is None else np.asarray(offsets_y, float)
+    dy_next = dy if offsets_y_next is None else np.asarray(offsets_y_next, float)
     out = np.empty((T,) + p0.shape)
-    R2 = _Ry_pitch(g.pitch_strike)
+    R2 = _Ry_pitch(g.pitch_strike if strike == "heel" else -g.pitch_strike)
     for t in range(T):
         p = p0.copy()
         if toe[t] != 0.0:  # toes pitch about the mtp centre relative to the foot
             p[on_toes] = mtp0 + (p0[on_toes] - mtp0) @ _Ry_pitch(toe[t]).T
         R = _Ry_pitch(pitch[t])
-        off = np.array([offsets_x[t], 0.0, 0.0])
-        if kind[t] == 0:
+        off = np.array([offsets_x[t], dy[t], 0.0])
+        if kind[t] == 0 and strike == "heel":
             tr = heel0 + off - R @ heel0
+        elif kind[t] == 0:  # forefoot strike: the forefoot stays planted while the heel comes down
+            tr = mtp0 + off - R @ mtp0
         elif kind[t] == 1:
             tr = off
         elif kind[t] == 2:
@@ -162,7 +175,8 @@ def _foot_targets(p0, on_toes, heel0, mtp0, paths, offsets_x, stride, g):
             # (plus a clearance bump) while the foot pitches about it.
             e = _smooth(s[t])
             m1 = mtp0 + off
-            m2 = heel0 + off + np.array([stride, 0.0, 0.0]) + R2 @ (mtp0 - heel0)
+            step = np.array([stride, dy_next[t] - dy[t], 0.0])
+            m2 = (heel0 + off + step + R2 @ (mtp0 - heel0)) if strike == "heel" else (mtp0 + off + step)
             m = (1 - e) * m1 + e * m2 + np.array([0.0, 0.0, g.clearance_m * np.sin(np.pi * s[t]) ** 2])
             tr = m - R @ mtp0
         out[t] = p @ R.T + tr
@@ -321,6 +335,7 @@ def make_walking_trial(
     gap_fraction: float = 0.0,
     seed: int = 0,
     n_balance_iterations: int = 4,
+    strike: str = "heel",
 ) -> SyntheticTrial:
     """Generate the deterministic synthetic walking trial (at least two strides, with double stance).
 
@@ -349,6 +364,10 @@ def make_walking_trial(
     n_balance_iterations : int
         Fixed-point iterations that shift the pelvis so the CoM follows the inverted-pendulum path
         of the reference ZMP (0: constant-speed pelvis, CoP often outside the feet).
+    strike : {"heel", "forefoot"}
+        Heel strike (default: toe up at contact, rolling about the heel) or forefoot strike (toe down
+        at contact by the same angle, toes flat on the floor, the heel comes down about the
+        metatarsophalangeal joint; the reference CoP starts under the forefoot).
 
     Returns
     -------
@@ -360,6 +379,16 @@ def make_walking_trial(
         If the prescribed paths cannot be reached by the model (the foot points miss their targets
         by more than 0.1 mm).
     """
+    if strike not in ("heel", "forefoot"):
+        raise ValueError(f"strike must be 'heel' or 'forefoot', got {strike!r}")
+    return _make_trial(model_name=model_name, height_m=height_m, mass_kg=mass_kg, markerset=markerset, duration_s=duration_s,
+                       rate_hz=rate_hz, speed_mps=speed_mps, period_s=period_s, noise_m=noise_m, gap_fraction=gap_fraction,
+                       seed=seed, n_balance_iterations=n_balance_iterations, strike=strike, lateral_steps=None)
+
+
+def _make_trial(*, model_name, height_m, mass_kg, markerset, duration_s, rate_hz, speed_mps, period_s, noise_m, gap_fraction,
+                seed, n_balance_iterations, strike, lateral_steps):
+    """:func:`make_walking_trial`; ``lateral_steps`` maps ``(side, footprint index)`` to a lateral offset (m)."""
     from scipy.interpolate import make_interp_spline
 
     from gaitopt.model import load_model
@@ -419,10 +448,13 @@ def make_walking_trial(
     events = []
     for j, side in enumerate(sides):
         shift = 0.0 if side == "r" else 0.5
-        paths = _foot_paths(times, g, side_offset=shift)
+        paths = _foot_paths(times, g, side_offset=shift, strike=strike)
         off_x = (paths[4] + shift) * stride + alpha
+        dy = np.array([(lateral_steps or {}).get((side, int(k)), 0.0) for k in paths[4]])
+        dy_next = np.array([(lateral_steps or {}).get((side, int(k) + 1), 0.0) for k in paths[4]])
         start, n, p_def, on_toes, heel0, mtp0 = per_side[side]
-        targets[:, start : start + n] = _foot_targets(p_def, on_toes, heel0, mtp0, paths, off_x, stride, g)
+        targets[:, start : start + n] = _foot_targets(p_def, on_toes, heel0, mtp0, paths, off_x, stride, g,
+                                                      offsets_y=dy, offsets_y_next=dy_next, strike=strike)
         mtp_name = f"mtp_angle_{side}"
         if mtp_name in model.coordinate_names:
             qs[:, ix(mtp_name)] = _toe_up_sign(model, q0, side) * paths[1]
@@ -445,7 +477,7 @@ def make_walking_trial(
 
     # Reference centres of pressure: each foot's CoP runs from its heel to its mtp centre over its
     # stance; in double stance the load moves from the trailing to the leading foot (cosine ramp).
-    w_trail, trail, cop_ref = _load_sharing(times, g, stance, targets, per_side, sides, alpha)
+    w_trail, trail, cop_ref = _load_sharing(times, g, stance, targets, per_side, sides, alpha, strike=strike, lateral_steps=lateral_steps)
     zmp_ref = np.where(stance.all(axis=1)[:, None],
                        w_trail[:, None] * cop_ref[np.arange(T), trail] + (1 - w_trail[:, None]) * cop_ref[np.arange(T), 1 - trail],
                        cop_ref[np.arange(T), np.argmax(stance, axis=1)])
@@ -534,8 +566,12 @@ def _toe_up_sign(model, q0, side):
     return 1.0 if z1 > z0 else -1.0
 
 
-def _load_sharing(times, g, stance, targets, per_side, sides, alpha):
-    """Trailing-foot load share, trailing foot index and reference CoP per foot (T, 2, 3)."""
+def _load_sharing(times, g, stance, targets, per_side, sides, alpha, *, strike="heel", lateral_steps=None):
+    """Trailing-foot load share, trailing foot index and reference CoP per foot (T, 2, 3).
+
+    Heel strike: the CoP runs from the heel to the mtp centre over the stance.  Forefoot strike: it
+    starts at the mtp centre, moves back to mid-foot while the heel comes down, then forward again.
+    """
     T = len(times)
     w = np.zeros(T)
     trail = np.zeros(T, dtype=int)
@@ -547,8 +583,12 @@ def _load_sharing(times, g, stance, targets, per_side, sides, alpha):
         u = np.clip(ph / g.toe_off, 0.0, 1.0)
         start, n, p_def, on_toes, heel0, mtp0 = per_side[side]
         k = np.floor(c)
-        off = np.column_stack([(k + shift) * g.speed_mps * g.period_s + alpha, np.zeros(T), np.zeros(T)])
+        dy = np.array([(lateral_steps or {}).get((side, int(kk)), 0.0) for kk in k])
+        off = np.column_stack([(k + shift) * g.speed_mps * g.period_s + alpha, dy, np.zeros(T)])
         heel, mtp = heel0 + off, mtp0 + off
+        if strike != "heel":
+            r = g.heel_rocker_end / g.toe_off
+            u = np.where(u < r, 1.0 - 0.5 * u / r, 0.5 + 0.5 * (u - r) / (1.0 - r))
         cop[:, j] = heel + u[:, None] * (mtp - heel)
         cop[:, j, 2] = 0.0
         # This foot trails while its phase is in [0.5, toe_off): the other foot has just struck.
@@ -580,3 +620,134 @@ def _lipm_correction(times, z_com, zmp_error_xy, g):
         b = np.concatenate([-zmp_error_xy[1:-1, a], np.zeros(T)])
         out[:, a] = lsqr(M, b, atol=1e-12, btol=1e-12, iter_lim=20000)[0]
     return out
+
+
+def make_treadmill_trial(
+    *,
+    model_name: str = "humanoid",
+    height_m: float = 1.75,
+    mass_kg: float = 72.0,
+    markerset: str = "plugin_gait",
+    duration_s: float = 3.4,
+    rate_hz: float = 100.0,
+    speed_mps: float = 0.95,
+    period_s: float = 1.1,
+    noise_m: float = 0.0,
+    gap_fraction: float = 0.0,
+    seed: int = 0,
+    n_balance_iterations: int = 4,
+    strike: str = "heel",
+    crossover_steps=(("r", 1), ("l", 2)),
+    crossover_m: float = 0.15,
+    belt_length_m: float = 2.0,
+    belt_width_m: float = 0.5,
+) -> SyntheticTrial:
+    """Synthetic walking on an instrumented split-belt treadmill, with exact truth.
+
+    The walk of :func:`make_walking_trial` seen from a frame moving forward with the subject at the
+    walking speed ``v`` (a Galilean change of frame, so the dynamics and the loads are exactly the
+    same): the subject stays in place while each stance foot moves backwards with the belt at
+    ``-v``.  Two long plates lie side by side, their border on the line ``y = 0`` between the feet:
+    plate 1 is the right belt (``y < 0``), plate 2 the left belt.  On the footprints listed in
+    ``crossover_steps`` the foot lands ``crossover_m`` towards the other side, wholly on the other
+    belt, so that a plate is loaded by either foot and, in double stance, by both at once.  Each plate
+    reads the summed wrench of the feet standing on it.
+
+    Parameters
+    ----------
+    model_name, height_m, mass_kg, markerset, duration_s, rate_hz, speed_mps, period_s, noise_m, gap_fraction, seed, n_balance_iterations, strike
+        As :func:`make_walking_trial` (``speed_mps`` is the belt speed).
+    crossover_steps : sequence of (str, int)
+        ``(side, footprint index)`` of the steps that land on the other belt (footprint 0 of the
+        right foot is its strike at t = 0; the left foot's footprint k strikes at ``(k + 0.5) period``).
+    crossover_m : float
+        Lateral shift of those footprints towards the other side, m (default 0.15: the humanoid's
+        sole points lie 0.064-0.128 m from the midline, so the shifted foot is wholly across it).
+    belt_length_m, belt_width_m : float
+        Plate size, m (default 2.0 x 0.5).
+
+    Returns
+    -------
+    SyntheticTrial
+        ``loads`` are the true per-foot loads; ``trial.forceplates`` the two belts; the treadmill
+        ground velocity ``[-v, 0, 0]`` (m/s) and, per frame, the plate under each foot
+        (``-1`` off the plates... here always 0 or 1 in stance, -1 in swing) are in
+        ``kinematics.info["belt_velocity_W"]`` and ``kinematics.info["foot_plate"]`` (T, 2).
+
+    Raises
+    ------
+    gaitopt.errors.SolveError
+        As :func:`make_walking_trial`, and when a stance foot would straddle the two belts.
+    """
+    if strike not in ("heel", "forefoot"):
+        raise ValueError(f"strike must be 'heel' or 'forefoot', got {strike!r}")
+    lateral = {}
+    for side, k in crossover_steps:
+        if side not in ("r", "l"):
+            raise ValueError(f"crossover_steps: side must be 'r' or 'l', got {side!r}")
+        lateral[(side, int(k))] = crossover_m if side == "r" else -crossover_m
+    syn = _make_trial(model_name=model_name, height_m=height_m, mass_kg=mass_kg, markerset=markerset, duration_s=duration_s,
+                      rate_hz=rate_hz, speed_mps=speed_mps, period_s=period_s, noise_m=noise_m, gap_fraction=gap_fraction,
+                      seed=seed, n_balance_iterations=n_balance_iterations, strike=strike, lateral_steps=lateral)
+    from gaitopt.model import load_model
+
+    model = load_model(model_name, height=height_m, mass=mass_kg, markerset=markerset)
+    return _to_treadmill(syn, model, speed_mps, belt_length_m=belt_length_m, belt_width_m=belt_width_m)
+
+
+def _to_treadmill(syn: SyntheticTrial, model, v: float, *, belt_length_m: float, belt_width_m: float) -> SyntheticTrial:
+    """Express an overground synthetic trial in the frame moving at ``v`` along +X, on two belt plates."""
+    import dataclasses
+
+    kin, loads, trial = syn.kinematics, syn.loads, syn.trial
+    t = kin.times
+    T = len(t)
+    shift = np.zeros((T, 3))
+    shift[:, 0] = v * t
+    ix = model.coordinate_index("pelvis_tx")
+    q, qd = kin.q.copy(), kin.qd.copy()
+    q[:, ix] -= v * t
+    qd[:, ix] -= v
+    x_mid = float(np.mean(model.com_position(q)[:, 0]))
+    # Which belt each foot stands on (0 right, 1 left; -1 in swing), from its sole points.
+    cpos = model.contact_positions(q)
+    foot_plate = np.full((T, 2), -1, dtype=int)
+    for j, side in enumerate(loads.sides):
+        y = cpos[side][:, :, 1]
+        st = loads.in_contact[:, j]
+        right, left = (y < 0).all(axis=1), (y > 0).all(axis=1)
+        if np.any(st & ~right & ~left):
+            raise SolveError(f"synthetic treadmill: the {side} stance foot straddles the two belts; change crossover_m")
+        foot_plate[st & right, j] = 0
+        foot_plate[st & left, j] = 1
+    p_cop = loads.p_WCp - shift[:, None, :]
+    new_loads = dataclasses.replace(loads, p_WCp=p_cop, info={**loads.info, "foot_plate": foot_plate})
+    M = syn.wrench_W[:, :3] - np.cross(shift, syn.wrench_W[:, 3:])  # moment about the new origin
+    wrench = np.column_stack([M, syn.wrench_W[:, 3:]])
+    plates = []
+    hw, hl = belt_width_m, belt_length_m / 2
+    for k, (y0, y1) in enumerate(((-hw, 0.0), (0.0, hw))):
+        on = foot_plate == k  # (T, 2)
+        f = np.where(on[:, :, None], loads.f_W, 0.0).sum(axis=1)
+        m = np.zeros((T, 3))
+        for j in range(2):
+            pj = np.nan_to_num(p_cop[:, j])
+            m += np.where(on[:, j, None], np.cross(pj, loads.f_W[:, j]) + loads.tau_W[:, j, None] * np.array([0.0, 0.0, 1.0]), 0.0)
+        ok = f[:, 2] > 1e-9
+        cop = np.full((T, 3), np.nan)
+        tau = np.zeros(T)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = -m[:, 1] / f[:, 2]
+            y = m[:, 0] / f[:, 2]
+        cop[ok] = np.column_stack([x[ok], y[ok], np.zeros(ok.sum())])
+        tau[ok] = m[ok, 2] - (x[ok] * f[ok, 1] - y[ok] * f[ok, 0])
+        corners = np.array([[x_mid + hl, y1, 0.0], [x_mid + hl, y0, 0.0], [x_mid - hl, y0, 0.0], [x_mid - hl, y1, 0.0]])
+        plates.append(ForcePlate(index=k + 1, plate_type=0, rate_hz=trial.rate_hz, times=t, f_W=f, p_WCp=cop, tau_W=tau,
+                                 corners_W=corners, f_W_resampled=f.copy(), p_WCp_resampled=cop.copy(), tau_W_resampled=tau.copy(),
+                                 threshold_n=20.0))
+    v_g = np.array([-v, 0.0, 0.0])
+    new_kin = dataclasses.replace(kin, q=q, qd=qd, info={**kin.info, "belt_velocity_W": v_g, "foot_plate": foot_plate})
+    prov = dataclasses.replace(trial.provenance, source=trial.provenance.source.replace("make_walking_trial", "make_treadmill_trial"),
+                               notes=(f"synthetic split-belt treadmill: belt speed {v:g} m/s; plate 1 right belt (y < 0), plate 2 left belt (y > 0)",))
+    new_trial = dataclasses.replace(trial, p_WM=trial.p_WM - shift[:, None, :], forceplates=tuple(plates), provenance=prov)
+    return dataclasses.replace(syn, trial=new_trial, kinematics=new_kin, loads=new_loads, wrench_W=wrench)
