@@ -98,6 +98,7 @@ class _Gait:
     heel_rocker_end: float = 0.10
     heel_rise_start: float = 0.40
     pitch_strike: float = np.radians(15.0)
+    pitch_forefoot: float = np.radians(10.0)  # toe down at a forefoot strike
     pitch_toe_off: float = np.radians(25.0)
     clearance_m: float = 0.05
 
@@ -106,7 +107,7 @@ def _foot_paths(times, g, *, side_offset, strike="heel"):
     """Per-sample foot motion for one foot whose cycle is shifted by ``side_offset`` (cycles).
 
     ``strike="heel"``: the foot lands toe up and rolls about the heel; ``"forefoot"``: it lands toe
-    down (``g.pitch_strike`` below horizontal, toes flat on the floor) and the heel comes down about
+    down (``g.pitch_forefoot`` below horizontal, toes flat on the floor) and the heel comes down about
     the metatarsophalangeal joint.
 
     Returns
@@ -123,11 +124,12 @@ def _foot_paths(times, g, *, side_offset, strike="heel"):
     kind = np.ones(len(ph), dtype=int)
     s = np.zeros_like(ph)
     sign = 1.0 if strike == "heel" else -1.0  # forefoot strike: toe down at contact
+    a = g.pitch_strike if strike == "heel" else g.pitch_forefoot
     m = ph < g.heel_rocker_end
     s[m] = ph[m] / g.heel_rocker_end
-    pitch[m] = sign * g.pitch_strike * (1 - _smooth(s[m]))
+    pitch[m] = sign * a * (1 - _smooth(s[m]))
     if strike != "heel":
-        toe[m] = g.pitch_strike * (1 - _smooth(s[m]))
+        toe[m] = a * (1 - _smooth(s[m]))
     kind[m] = 0
     m = (ph >= g.heel_rise_start) & (ph < g.toe_off)
     s[m] = (ph[m] - g.heel_rise_start) / (g.toe_off - g.heel_rise_start)
@@ -137,8 +139,8 @@ def _foot_paths(times, g, *, side_offset, strike="heel"):
     m = ph >= g.toe_off
     s[m] = (ph[m] - g.toe_off) / (1 - g.toe_off)
     e = _smooth(s[m])
-    pitch[m] = -g.pitch_toe_off + (g.pitch_toe_off + sign * g.pitch_strike) * e
-    toe[m] = g.pitch_toe_off * (1 - e) + (0.0 if strike == "heel" else g.pitch_strike * e)
+    pitch[m] = -g.pitch_toe_off + (g.pitch_toe_off + sign * a) * e
+    toe[m] = g.pitch_toe_off * (1 - e) + (0.0 if strike == "heel" else a * e)
     kind[m] = 3
     return pitch, toe, kind, s, k
 

@@ -3,10 +3,11 @@
 Measured loads score the estimates and feed inverse dynamics. Two sources:
 
 - force plates (:class:`gaitopt.io.trial.ForcePlate`, from a C3D or :func:`gaitopt.io.plates_from_storage`):
-  :func:`loads_from_plates` assigns each loaded interval of a plate to the foot in contact — the foot whose
-  sole contact point is nearest (horizontally) to the plate's centre of pressure over that interval —
-  and reports the assignment in ``info["assignment"]``; :func:`assign_plates_to_feet` does the same for a
-  :class:`gaitopt.io.trial.Trial`'s plates;
+  :func:`loads_from_plates` assigns a plate's load frame by frame to the foot whose sole polygon is
+  nearest (horizontally) to the plate's centre of pressure — so a foot crossing onto the other belt of a
+  split-belt treadmill takes its load with it — splits it where both feet stand on the plate (by the
+  estimate when given), and reports the assignment in ``info["assignment"]``; :func:`assign_plates_to_feet`
+  does the same for a :class:`gaitopt.io.trial.Trial`'s plates;
 - loads already given per body (an OpenSim GRF ``.mot`` with its ExternalLoads ``.xml``, read by
   :func:`gaitopt.io.read_grf_mot`): :func:`measured_contact_loads`.
 """
@@ -27,8 +28,9 @@ from gaitopt.io.trial import source_name
 __all__ = ["assign_plates_to_feet", "loads_from_plates", "measured_contact_loads"]
 
 
-def assign_plates_to_feet(trial, model, q: np.ndarray, *, times: np.ndarray | None = None, threshold_n: float | None = None):
-    """Assign a trial's force plates to the feet (nearest foot to the CoP while loaded).
+def assign_plates_to_feet(trial, model, q: np.ndarray, *, times: np.ndarray | None = None, threshold_n: float | None = None,
+                          estimate: ContactLoads | None = None):
+    """Assign a trial's force plates to the feet, frame by frame (see :func:`loads_from_plates`).
 
     :func:`loads_from_plates` for the plates of a :class:`~gaitopt.io.trial.Trial`.
 
@@ -43,6 +45,9 @@ def assign_plates_to_feet(trial, model, q: np.ndarray, *, times: np.ndarray | No
         Times of ``q``, s (default ``trial.times``).
     threshold_n : float, optional
         Vertical force above which a plate is loaded, N (default each plate's ``threshold_n``).
+    estimate : gaitopt.grf.types.ContactLoads, optional
+        Estimated loads at ``times``: where both feet stand on one plate its load is split between
+        them in the estimate's proportion.
 
     Returns
     -------
@@ -58,7 +63,96 @@ def assign_plates_to_feet(trial, model, q: np.ndarray, *, times: np.ndarray | No
         src = source_name(trial)
         raise MissingDataError(f"{src}: no force plates; measured loads cannot be assigned to the feet")
     t = np.asarray(trial.times if times is None else times, float)
-    return loads_from_plates(model, q, t, trial.forceplates, threshold_n=threshold_n)
+    return loads_from_plates(model, q, t, trial.forceplates, threshold_n=threshold_n, estimate=estimate)
+
+
+def _sole_distance(p_xy: np.ndarray, pts_xy: np.ndarray):
+    """Horizontal distance of points to the convex hull of a foot's sole points, per frame.
+
+    Parameters
+    ----------
+    p_xy : ndarray, shape (T, 2)
+    pts_xy : ndarray, shape (T, C, 2)
+
+    Returns
+    -------
+    dist : ndarray, shape (T,)
+        0 inside the hull, else the distance to its nearest edge (or point), m.
+    nearest : ndarray, shape (T, 2)
+        The nearest point of the hull (``p_xy`` itself inside).
+    """
+    T, C, _ = pts_xy.shape
+    best = np.full(T, np.inf)
+    near = np.array(pts_xy[:, 0])
+    # the hull's edges are among the segments between point pairs, its interior among their triangles
+    for a in range(C):
+        for b in range(a, C):
+            A, B = pts_xy[:, a], pts_xy[:, b]
+            AB = B - A
+            L2 = np.einsum("ij,ij->i", AB, AB)
+            u = np.where(L2 > 0, np.einsum("ij,ij->i", p_xy - A, AB) / np.where(L2 > 0, L2, 1.0), 0.0)
+            X = A + np.clip(u, 0.0, 1.0)[:, None] * AB
+            d = np.linalg.norm(p_xy - X, axis=1)
+            better = d < best
+            best[better] = d[better]
+            near[better] = X[better]
+    inside = np.zeros(T, dtype=bool)
+    for a in range(C):
+        for b in range(a + 1, C):
+            for c in range(b + 1, C):
+                A, B, Cc = pts_xy[:, a], pts_xy[:, b], pts_xy[:, c]
+                s1 = _cross2(B - A, p_xy - A)
+                s2 = _cross2(Cc - B, p_xy - B)
+                s3 = _cross2(A - Cc, p_xy - Cc)
+                inside |= ((s1 >= 0) & (s2 >= 0) & (s3 >= 0)) | ((s1 <= 0) & (s2 <= 0) & (s3 <= 0))
+    best[inside] = 0.0
+    near[inside] = p_xy[inside]
+    return best, near
+
+
+def _cross2(a, b):
+    return a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+
+
+def _over_plate(pts_xy: np.ndarray, corners: np.ndarray) -> np.ndarray | None:
+    """True per frame where the centroid of a foot's sole points (T, C, 2) lies over the plate outline
+    (corners (4, 3), world); None when the corners are unknown."""
+    c = np.asarray(corners, float)
+    if c.shape != (4, 3) or not np.isfinite(c).all():
+        return None
+    m = pts_xy.mean(axis=1)
+    poly = c[:, :2]
+    sign = None
+    ok = np.ones(len(m), dtype=bool)
+    for k in range(4):
+        A, B = poly[k], poly[(k + 1) % 4]
+        s = (B[0] - A[0]) * (m[:, 1] - A[1]) - (B[1] - A[1]) * (m[:, 0] - A[0])
+        if sign is None:
+            sign = np.sign(np.sum(np.sign(s))) or 1.0
+        ok &= s * sign >= 0
+    return ok
+
+
+def _split_two(f, p, tz, w0, ref0, ref1):
+    """Split one plate's wrench between two feet: shares ``w0`` / ``1 - w0`` of force and free
+    moment; CoPs nearest to ``ref0``/``ref1`` (T, 2) that keep the plate's moment exactly.
+
+    Returns ``(f0, f1, p0, p1, tz0, tz1)`` with ``p`` (T, 3) at the plate CoP's height."""
+    w = np.clip(w0, 0.0, 1.0)[:, None]
+    f0, f1 = w * f, (1 - w) * f
+    fz = np.column_stack([f0[:, 2], f1[:, 2]])
+    nn = np.maximum(np.einsum("ij,ij->i", fz, fz), 1e-12)
+    out = []
+    for a in range(2):  # x then y: sum fz_i x_i = Fz x_cop
+        r = np.column_stack([ref0[:, a], ref1[:, a]])
+        target = f[:, 2] * p[:, a]
+        r = r + fz * ((target - np.einsum("ij,ij->i", fz, r)) / nn)[:, None]
+        out.append(r)
+    p0 = np.column_stack([out[0][:, 0], out[1][:, 0], p[:, 2]])
+    p1 = np.column_stack([out[0][:, 1], out[1][:, 1], p[:, 2]])
+    # vertical moment about the origin: plate = both feet's (CoP x force)_z + free moments
+    mz = tz + (p[:, 0] * f[:, 1] - p[:, 1] * f[:, 0]) - (p0[:, 0] * f0[:, 1] - p0[:, 1] * f0[:, 0]) - (p1[:, 0] * f1[:, 1] - p1[:, 1] * f1[:, 0])
+    return f0, f1, p0, p1, w[:, 0] * mz, (1 - w[:, 0]) * mz
 
 
 def loads_from_plates(
@@ -68,14 +162,29 @@ def loads_from_plates(
     plates: Sequence,
     *,
     threshold_n: float | None = None,
+    estimate: ContactLoads | None = None,
 ) -> ContactLoads:
-    """Measured force plates assigned to the foot in contact, as per-foot :class:`ContactLoads`.
+    """Measured force plates assigned to the feet in contact, frame by frame, as per-foot :class:`ContactLoads`.
 
-    Each plate's loaded intervals (vertical force above the threshold) are assigned, interval by
-    interval, to the foot whose nearest sole contact point (``model.contacts``) is horizontally
-    closest to the plate's CoP (median over the interval).  When two plates load one foot at once their
-    wrenches are combined: summed force, CoP where the horizontal moment about the floor vanishes,
-    residual vertical moment as free moment.
+    At every frame a plate is loaded (vertical force above the threshold) its wrench goes to the foot
+    whose sole polygon (convex hull of its ``model.contacts`` points, horizontal) is nearest to the
+    plate's CoP — a foot may cross from one plate (treadmill belt) onto another between steps and
+    the assignment follows it.  A frame whose CoP lies under neither sole (farther than the margin
+    below: light loads at the ends of a stance, a CoP running past the model's toes) takes the
+    assignment of the nearest frame of the same loaded interval that is under a sole, and a loaded
+    interval with no such frame goes wholly to the foot nearest over it (median distance).  *Both feet on one plate* is recognised where the CoP lies between the
+    feet, farther than a margin from either sole (the CoP of one foot lies inside its sole), while both
+    feet are down (their lowest sole points within the margin of their rest levels, the 5th percentile
+    over the trial); the margin is a quarter of the foot's length (the largest distance between its
+    sole points), which covers the model sole's misplacement relative to the real foot (at toe-off the
+    CoP runs ahead of a model sole by about 0.1 m on the shared running trial, with the other foot up).  With ``estimate`` given, it is
+    also recognised wherever the estimate puts both feet in contact over the plate (outline from its
+    corners).  Such frames are flagged and the plate's load is split between the feet: in the
+    estimate's proportion of vertical force when ``estimate`` is given (CoPs nearest to the
+    estimated ones), otherwise by the lever rule along the line joining the soles' nearest points;
+    either way the two feet's wrenches sum to the plate's.  When two plates load one foot at once
+    their wrenches are combined: summed force, CoP where the horizontal moment about the floor
+    vanishes, residual vertical moment as free moment.
 
     Parameters
     ----------
@@ -88,13 +197,18 @@ def loads_from_plates(
     plates : sequence of gaitopt.io.trial.ForcePlate
     threshold_n : float, keyword-only, optional
         Vertical force above which a plate is loaded, N; default each plate's ``threshold_n``.
+    estimate : ContactLoads, keyword-only, optional
+        Estimated loads on ``times`` (same sides), for splitting a plate both feet stand on.
 
     Returns
     -------
     ContactLoads
-        ``source="measured"``; ``info["assignment"]`` lists per loaded interval: ``plate``, ``t0``,
-        ``t1`` (s), ``side``, ``body``, ``distance_m`` (median horizontal CoP-to-foot distance per side)
-        and ``ambiguous`` (the other foot was within 2x the distance of the chosen one).
+        ``source="measured"``; ``info["assignment"]`` lists per run of frames with one assignment:
+        ``plate``, ``t0``, ``t1`` (s), ``side`` (``"both"`` for a split plate), ``body``,
+        ``distance_m`` (median horizontal CoP-to-sole distance per side), ``ambiguous`` (the other foot
+        was within 2x the distance of the chosen one, or the plate was split) and, for a split,
+        ``share`` (median share of the first side) and ``split`` (``"estimate"`` or ``"lever"``);
+        ``info["both_feet_on_one_plate"]`` (T,) bool.
     """
     if not plates:
         raise MissingDataError("no force plates to assign to feet")
@@ -106,11 +220,35 @@ def loads_from_plates(
     T = len(times)
     feet = model.contact_positions(q)  # side -> (T, C, 3)
     F = len(sides)
+    est_fz = est_p = est_on = None
+    if estimate is not None:
+        if len(estimate.times) != T or not np.allclose(estimate.times, times):
+            raise ValueError("loads_from_plates: estimate must be on the same times as q")
+        ke = [estimate.sides.index(s) if s in estimate.sides else None for s in sides]
+        if None not in ke:
+            est_fz = np.column_stack([np.maximum(estimate.f_W[:, k, 2], 0.0) for k in ke])
+            est_p = np.stack([estimate.p_WCp[:, k, :2] for k in ke], axis=1)
+            est_on = np.column_stack([estimate.in_contact[:, k] for k in ke])
+    q0 = model.default_q[None]
+    p0 = model.contact_positions(q0)
+    margin = {s: 0.25 * float(np.max(np.linalg.norm(p0[s][0, :, None, :2] - p0[s][0, None, :, :2], axis=2))) for s in sides}
+    # height of each foot's lowest sole point above its rest level (5th percentile over the trial)
+    low = np.column_stack([feet[s][:, :, 2].min(axis=1) for s in sides])
+    lift = low - np.percentile(low, 5, axis=0)[None, :]
     f_sum = np.zeros((T, F, 3))
     m_sum = np.zeros((T, F, 3))  # moment about world origin
     n_plates = np.zeros((T, F), int)
     zc = [[] for _ in range(F)]
+    both_any = np.zeros(T, dtype=bool)
     report = []
+    ez = np.array([0.0, 0.0, 1.0])
+
+    def add(k, sel, f, p, tz):
+        f_sum[sel, k] += f
+        m_sum[sel, k] += np.cross(p, f) + tz[:, None] * ez
+        n_plates[sel, k] += 1
+        zc[k].append(p[:, 2])
+
     for plate in plates:
         thr = plate.threshold_n if threshold_n is None else threshold_n
         f = np.column_stack([np.interp(times, plate.times, np.nan_to_num(plate.f_W[:, k])) for k in range(3)])
@@ -121,28 +259,119 @@ def loads_from_plates(
         tz = np.interp(times, plate.times, np.nan_to_num(plate.tau_W))
         near = np.clip(np.searchsorted(plate.times, times), 0, len(plate.times) - 1)
         loaded = (f[:, 2] > thr) & cop_ok[near]
+        if not loaded.any():
+            continue
+        dist = np.zeros((T, F))
+        nearest = np.zeros((T, F, 2))
+        for k, s in enumerate(sides):
+            dist[:, k], nearest[:, k] = _sole_distance(p[:, :2], feet[s][:, :, :2])
+        best = np.argmin(dist, axis=1)
+        if F == 2:
+            # Both soles over the CoP (a swing foot passing over the stance foot, e.g. crossing onto
+            # the other belt): the load is the lower foot's, heights taken above each foot's own rest
+            # level (a model sole rarely sits exactly on the floor).
+            tie = (dist[:, 0] <= margin[sides[0]]) & (dist[:, 1] <= margin[sides[1]])
+            if tie.any():
+                best[tie] = np.argmin(lift[tie], axis=1)
+        # both feet on this plate?
+        both = np.zeros(T, dtype=bool)
+        lever = np.zeros(T, dtype=bool)
+        if F == 2:
+            a, b = nearest[:, 0], nearest[:, 1]
+            ab = b - a
+            L2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
+            lam = np.einsum("ij,ij->i", p[:, :2] - a, ab) / L2
+            off_line = np.abs(_cross2(ab, p[:, :2] - a)) / np.sqrt(L2)
+            between = (lam > 0) & (lam < 1) & (off_line < max(margin.values()))
+            far = (dist[:, 0] > margin[sides[0]]) & (dist[:, 1] > margin[sides[1]])
+            over = [_over_plate(feet[s][:, :, :2], plate.corners_W) for s in sides]
+            over_both = np.ones(T, dtype=bool) if over[0] is None else (over[0] & over[1])
+            # both feet must be down: their lowest sole points within the margin of their rest levels
+            down = (lift[:, 0] < margin[sides[0]]) & (lift[:, 1] < margin[sides[1]])
+            lever = loaded & far & between & over_both & down
+            both = lever.copy()
+            if est_on is not None:
+                by_est = loaded & est_on.all(axis=1) & over_both & ((est_fz.sum(axis=1) > 0))
+                if over[0] is None:  # no outline: the CoP must lie between the soles or inside one
+                    by_est &= between | (dist.min(axis=1) <= max(margin.values()))
+                both |= by_est
+                lever &= ~by_est
+        # Frames whose CoP lies under neither sole (light loads at the ends of a stance, a CoP running
+        # past a model sole) take the assignment of the nearest frame of the same loaded interval that
+        # is under a sole; an interval with no such frame goes wholly to the foot nearest over it
+        # (median distance).
+        mvec = np.array([margin[s] for s in sides])
+        sure = dist[np.arange(T), best] <= mvec[best]
         for i0, stop in true_runs(loaded):
-            i1 = stop - 1  # last loaded frame
-            sl = slice(i0, i1 + 1)
-            dist = {}
-            for s in sides:
-                d = np.linalg.norm(feet[s][sl, :, :2] - p[sl, None, :2], axis=2).min(axis=1)
-                dist[s] = float(np.median(d))
-            order = sorted(dist, key=dist.get)
-            best = order[0]
-            ambiguous = len(order) > 1 and dist[order[1]] < 2 * dist[best]
-            if ambiguous:
-                warnings.warn(
-                    f"force plate {plate.index}: {times[i0]:.3f}-{times[i1]:.3f} s assigned to foot {best!r} but the other "
-                    f"foot is nearly as close ({dist[order[1]]:.3f} m vs {dist[best]:.3f} m)", stacklevel=2)
-            k = sides.index(best)
-            f_sum[sl, k] += f[sl]
-            m_sum[sl, k] += np.cross(p[sl], f[sl])
-            m_sum[sl, k, 2] += tz[sl]
-            n_plates[sl, k] += 1
-            zc[k].append(p[sl, 2])
-            report.append({"plate": int(plate.index), "t0": float(times[i0]), "t1": float(times[i1]), "side": best,
-                           "body": model.contacts[best].body, "distance_m": dist, "ambiguous": bool(ambiguous)})
+            idx = np.arange(i0, stop)
+            ok = idx[sure[idx] & ~both[idx]]
+            vague = idx[~sure[idx] & ~both[idx]]
+            if len(vague) == 0:
+                continue
+            if len(ok) == 0:
+                best[vague] = int(np.argmin(np.median(dist[idx], axis=0)))
+            else:
+                nearest_ok = ok[np.clip(np.searchsorted(ok, vague), 0, len(ok) - 1)]
+                prev_ok = ok[np.clip(np.searchsorted(ok, vague) - 1, 0, len(ok) - 1)]
+                pick = np.where(np.abs(prev_ok - vague) <= np.abs(nearest_ok - vague), prev_ok, nearest_ok)
+                best[vague] = best[pick]
+        single = loaded & ~both
+        for k in range(F):
+            sel = single & (best == k)
+            if sel.any():
+                add(k, sel, f[sel], p[sel], tz[sel])
+        share = np.full(T, np.nan)
+        if both.any():
+            w0 = np.zeros(T)
+            ref0, ref1 = nearest[:, 0].copy(), nearest[:, 1].copy()
+            w0[lever] = 1.0 - np.clip(lam[lever], 0.0, 1.0)
+            est = both & ~lever
+            if est.any():
+                tot = est_fz[est].sum(axis=1)
+                w0[est] = est_fz[est, 0] / tot
+                for k, ref in ((0, ref0), (1, ref1)):
+                    e = est_p[:, k]
+                    ok = est & np.isfinite(e).all(axis=1)
+                    ref[ok] = e[ok]
+            sel = both
+            f0, f1, q0_, q1_, t0_, t1_ = _split_two(f[sel], p[sel], tz[sel], w0[sel], ref0[sel], ref1[sel])
+            add(0, sel, f0, q0_, t0_)
+            add(1, sel, f1, q1_, t1_)
+            share[sel] = w0[sel]
+            both_any |= both
+            warnings.warn(
+                f"force plate {plate.index}: both feet on the plate in {int(both.sum())} frames "
+                f"({times[both][0]:.3f}-{times[both][-1]:.3f} s); its load is split between them "
+                f"({'by the estimate' if est.any() else 'by the lever rule'})", stacklevel=2)
+        # report: runs of one assignment
+        label = np.where(both, F, best)
+        label[~loaded] = -1
+        i = 0
+        while i < T:
+            if label[i] < 0:
+                i += 1
+                continue
+            j = i
+            while j + 1 < T and label[j + 1] == label[i]:
+                j += 1
+            sl = slice(i, j + 1)
+            d = {s: float(np.median(dist[sl, k])) for k, s in enumerate(sides)}
+            if label[i] == F:
+                report.append({"plate": int(plate.index), "t0": float(times[i]), "t1": float(times[j]), "side": "both",
+                               "body": None, "distance_m": d, "ambiguous": True, "share": float(np.median(share[sl])),
+                               "split": "lever" if lever[sl].any() else "estimate"})
+            else:
+                k = int(label[i])
+                s_best = sides[k]
+                others = [d[s] for s in sides if s != s_best]
+                ambiguous = bool(others and min(others) < 2 * d[s_best])
+                if ambiguous and (j - i + 1) >= 3:
+                    warnings.warn(
+                        f"force plate {plate.index}: {times[i]:.3f}-{times[j]:.3f} s assigned to foot {s_best!r} but the other "
+                        f"foot is nearly as close ({min(others):.3f} m vs {d[s_best]:.3f} m)", stacklevel=2)
+                report.append({"plate": int(plate.index), "t0": float(times[i]), "t1": float(times[j]), "side": s_best,
+                               "body": model.contacts[s_best].body, "distance_m": d, "ambiguous": ambiguous})
+            i = j + 1
     p_out = np.full((T, F, 3), np.nan)
     tau_out = np.zeros((T, F))
     for k in range(F):
@@ -159,7 +388,9 @@ def loads_from_plates(
     return ContactLoads(
         times=times, sides=tuple(sides), bodies=tuple(model.contacts[s].body for s in sides), f_W=f_sum, p_WCp=p_out,
         tau_W=tau_out, in_contact=n_plates > 0, source="measured",
-        info={"assignment": report, "method": "nearest foot (horizontal CoP distance to sole points, median per loaded interval)"},
+        info={"assignment": report, "both_feet_on_one_plate": both_any,
+              "method": "per frame: foot whose sole polygon is nearest to the CoP (horizontal); both feet on one plate split "
+                        + ("by the estimate" if est_fz is not None else "by the lever rule")},
     )
 
 
