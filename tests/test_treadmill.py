@@ -170,3 +170,38 @@ def test_contact_detection_holds_for_heel_and_forefoot_strikes(model, strike):
                 assert set(first) <= set(heel_like), (i, first)
             else:
                 assert not (set(first) & set(heel_like)), (i, first)
+
+
+def test_shared_treadmill_running_contacts_follow_the_plates(shared):
+    """The shared running trial (a treadmill, heel strikes at 3.8 m/s) with OpenSim 4.6's IK on the scaled
+    Rajagopal model, coordinates low-passed at 12 Hz as its ID setup does: the belt velocity is found
+    from the stance feet, and every plate stance (> 20 N, the plates assigned to the feet frame by frame)
+    has one detected contact, strike and off within 30 ms of the plates' (measured: strikes 0-10 ms late,
+    offs 0-20 ms early; 7 + 7 strikes)."""
+    from gaitopt.io import plates_from_storage
+    from gaitopt.kinematics import kinematics_from_storage
+    from gaitopt.model import load_model
+
+    d = "opensim/rajagopal_running"
+    m = load_model(str(shared(f"{d}/Scale/subject_scaled_run.osim")))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        kin = kinematics_from_storage(shared(f"{d}/reference_opensim46/ik_run.mot"), m, lowpass_hz=12.0)
+    plates = tuple(plates_from_storage(shared(f"{d}/ExpData/grf_run.mot"), times=kin.times))
+    meas = loads_from_plates(m, kin.q, kin.times, plates)
+    cs = detect_contacts(m, kin, plates=plates)
+    v = cs.info["ground_velocity"]
+    assert v[0] < -3.0 and abs(v[1]) < 0.1  # the belt runs backwards at about 3.8 m/s
+    t = kin.times
+    n_checked = 0
+    for j, s in enumerate(meas.sides):
+        on_m = meas.f_W[:, j, 2] > 20.0
+        on_c = cs.in_contact[:, cs.sides.index(s)]
+        for val in (1, -1):
+            tm = t[1:][np.diff(on_m.astype(int)) == val]
+            tc = t[1:][np.diff(on_c.astype(int)) == val]
+            assert len(tc) == len(tm)
+            for a in tm:
+                assert np.min(np.abs(tc - a)) <= 0.03
+                n_checked += 1
+    assert n_checked >= 28
