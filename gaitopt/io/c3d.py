@@ -11,7 +11,8 @@ What :func:`read_c3d` does, in order:
    If force-platform extraction fails, the file is re-read without it: markers load and a
    warning names the parameter ezc3d complained about.
 3. **Markers**: ``POINT:UNITS`` (mm, cm, m; inferred from the size of the marker cloud when the
-   parameter is missing) to metres; residual < 0, NaN and exact ``(0, 0, 0)`` samples become NaN;
+   parameter is missing, or, in a file with plates and no markers, from the plates' size:
+   :func:`_unit_from_plate_span`; a warning says which) to metres; residual < 0, NaN and exact ``(0, 0, 0)`` samples become NaN;
    labels are stripped of the subject prefix, made unique (``LABEL``, ``LABEL_2``) with a
    warning; points listed in ``POINT:ANGLES/FORCES/MOMENTS/POWERS/SCALARS/REACTIONS`` are model
    outputs, not markers (kept in ``Trial.model_outputs``). Time of frame k is
@@ -260,6 +261,42 @@ def _param_corners(params: dict, scale: float) -> list:
         if np.isfinite(k).all() and np.linalg.norm(np.cross(k[0] - k[1], k[0] - k[3])) > 1e-8:
             out.append(k)
     return out
+
+
+def _corner_span(params: dict) -> float | None:
+    """Largest corner-to-corner distance of any plate in FORCE_PLATFORM:CORNERS, in file units (None if none)."""
+    n = int(_first_num(_p(params, "FORCE_PLATFORM", "USED"), 0) or 0)
+    try:
+        c = np.asarray(_p(params, "FORCE_PLATFORM", "CORNERS", []), dtype=float).reshape(-1, order="F")
+    except (TypeError, ValueError):
+        return None
+    spans = []
+    for i in range(min(n, c.size // 12)):
+        k = c[12 * i:12 * (i + 1)].reshape(4, 3)
+        if np.isfinite(k).all():
+            d = float(np.max(np.linalg.norm(k[:, None] - k[None], axis=2)))
+            if d > 0:
+                spans.append(d)
+    return max(spans) if spans else None
+
+
+def _unit_from_plate_span(span: float) -> tuple:
+    """Length unit of a C3D without POINT:UNITS and without markers, from the plates' size.
+
+    A force plate or an instrumented treadmill belt measures 0.3-2.5 m a side, so its corner-to-corner
+    span is about 0.42-2.6 m: 420-2600 in mm, 42-260 in cm, 0.42-2.6 in m.  The ranges do not overlap;
+    the cuts are put between them (above 300: mm; above 10: cm; else m).
+
+    Returns
+    -------
+    (float, str)
+        Metres per file unit and a phrase for the warning.
+    """
+    if span > 300:
+        return 1e-3, f"inferred mm from the force plates' size ({span:.0f} corner to corner)"
+    if span > 10:
+        return 1e-2, f"inferred cm from the force plates' size ({span:.1f} corner to corner)"
+    return 1.0, f"inferred m from the force plates' size ({span:.2f} corner to corner)"
 
 
 def _plates(raw: dict, params: dict, *, scale_len: float, t0: float, analog_rate: float, times: np.ndarray,
@@ -522,8 +559,11 @@ def read_c3d(
         scale = _LEN[unit]
     else:
         ext = cloud_extent(p_LM)
-        if ext is None:
-            scale, how = 1e-3, "assumed mm (no POINT:UNITS, no markers to judge)"
+        span = _corner_span(params)
+        if ext is None and span is not None:
+            scale, how = _unit_from_plate_span(span)
+        elif ext is None:
+            scale, how = 1e-3, "assumed mm (no POINT:UNITS, no markers and no plate corners to judge)"
         elif ext > 100:
             scale, how = 1e-3, f"inferred mm from the marker cloud's size ({ext:.0f})"
         elif ext > 10:
