@@ -360,7 +360,7 @@ def run(
         timings["grf_estimated"] = time.perf_counter() - t0
     if has_plates and grf in ("measured", "both"):
         t0 = stage("grf_measured")
-        meas = assign_plates_to_feet(trial, mdl, kin.q, times=kin.times)
+        meas = assign_plates_to_feet(trial, mdl, kin.q, times=kin.times, estimate=est)
         timings["grf_measured"] = time.perf_counter() - t0
 
     # 5. Inverse dynamics with each set of loads.

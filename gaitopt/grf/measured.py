@@ -179,7 +179,9 @@ def loads_from_plates(
     sole points), which covers the model sole's misplacement relative to the real foot (at toe-off the
     CoP runs ahead of a model sole by about 0.1 m on the shared running trial, with the other foot up).  With ``estimate`` given, it is
     also recognised wherever the estimate puts both feet in contact over the plate (outline from its
-    corners).  Such frames are flagged and the plate's load is split between the feet: in the
+    corners), unless one of them stands alone under another loaded plate's CoP at that frame; a plate
+    without corners (e.g. from an OpenSim GRF ``.mot``) is split only on the CoP test, since a foot
+    in contact may stand beside it.  Such frames are flagged and the plate's load is split between the feet: in the
     estimate's proportion of vertical force when ``estimate`` is given (CoPs nearest to the
     estimated ones), otherwise by the lever rule along the line joining the soles' nearest points;
     either way the two feet's wrenches sum to the plate's.  When two plates load one foot at once
@@ -249,6 +251,8 @@ def loads_from_plates(
         n_plates[sel, k] += 1
         zc[k].append(p[:, 2])
 
+    mvec = np.array([margin[s] for s in sides])
+    per_plate = []
     for plate in plates:
         thr = plate.threshold_n if threshold_n is None else threshold_n
         f = np.column_stack([np.interp(times, plate.times, np.nan_to_num(plate.f_W[:, k])) for k in range(3)])
@@ -265,6 +269,16 @@ def loads_from_plates(
         nearest = np.zeros((T, F, 2))
         for k, s in enumerate(sides):
             dist[:, k], nearest[:, k] = _sole_distance(p[:, :2], feet[s][:, :, :2])
+        per_plate.append((plate, f, p, tz, loaded, dist, nearest))
+    # A foot under the CoP of a plate (and the other foot not) stands on that plate: it is not a
+    # candidate for sharing another plate's load at that frame.
+    under = [loaded[:, None] & (dist <= mvec[None, :]) & ((dist <= mvec[None, :]).sum(axis=1) == 1)[:, None]
+             for (_, _, _, _, loaded, dist, _) in per_plate]
+    for ip, (plate, f, p, tz, loaded, dist, nearest) in enumerate(per_plate):
+        elsewhere = np.zeros((T, F), dtype=bool)
+        for jp in range(len(per_plate)):
+            if jp != ip:
+                elsewhere |= under[jp]
         best = np.argmin(dist, axis=1)
         if F == 2:
             # Both soles over the CoP (a swing foot passing over the stance foot, e.g. crossing onto
@@ -288,19 +302,20 @@ def loads_from_plates(
             over_both = np.ones(T, dtype=bool) if over[0] is None else (over[0] & over[1])
             # both feet must be down: their lowest sole points within the margin of their rest levels
             down = (lift[:, 0] < margin[sides[0]]) & (lift[:, 1] < margin[sides[1]])
-            lever = loaded & far & between & over_both & down
+            free = ~elsewhere.any(axis=1)
+            lever = loaded & far & between & over_both & down & free
             both = lever.copy()
             if est_on is not None:
-                by_est = loaded & est_on.all(axis=1) & over_both & ((est_fz.sum(axis=1) > 0))
-                if over[0] is None:  # no outline: the CoP must lie between the soles or inside one
-                    by_est &= between | (dist.min(axis=1) <= max(margin.values()))
+                by_est = loaded & est_on.all(axis=1) & (est_fz.sum(axis=1) > 0)
+                # with the plate's outline, both feet in contact over it; without it only the CoP can
+                # tell (a foot in contact may stand beside the plate): the geometric test above
+                by_est &= (over_both & free) if over[0] is not None else lever
                 both |= by_est
                 lever &= ~by_est
         # Frames whose CoP lies under neither sole (light loads at the ends of a stance, a CoP running
         # past a model sole) take the assignment of the nearest frame of the same loaded interval that
         # is under a sole; an interval with no such frame goes wholly to the foot nearest over it
         # (median distance).
-        mvec = np.array([margin[s] for s in sides])
         sure = dist[np.arange(T), best] <= mvec[best]
         for i0, stop in true_runs(loaded):
             idx = np.arange(i0, stop)
