@@ -205,3 +205,21 @@ def test_shared_treadmill_running_contacts_follow_the_plates(shared):
                 assert np.min(np.abs(tc - a)) <= 0.03
                 n_checked += 1
     assert n_checked >= 28
+
+
+def test_gaitopt_run_on_the_treadmill_trial_scores_against_correctly_assigned_loads(treadmill):
+    """``gaitopt run``'s chain from the markers (shipped humanoid, calibration, trajectory IK, estimate,
+    plates assigned with the estimate): per-foot vertical GRF r >= 0.95 between the estimate and the
+    measured loads over the stance frames.  Measured: r 0.980 / 0.975, RMSE 6.3 / 7.7 %BW (r / l); the
+    interval-wise assignment of before scored the same estimate against loads of the wrong foot."""
+    from gaitopt.pipeline import grf_scores, run
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = run(treadmill.trial, progress=False)
+    est, meas = res.grf_estimated, res.grf_measured
+    assert meas.info["both_feet_on_one_plate"].any()
+    scores = grf_scores(est, meas, body_weight_n=res.model.total_mass * 9.81)
+    for side in ("r", "l"):
+        assert scores[side]["z"]["r"] >= 0.95
+        assert scores[side]["z"]["rmse_bw"] < 0.12

@@ -26,6 +26,14 @@ Method
    it stays active until its height exceeds ``h_off = 1.5 h_on`` or its speed ``v_off = 1.5 v_on``.
    A foot is in contact while any of its points is active; contacts shorter than ``min_duration`` (default
    0.03 s, shorter than any physiological stance) are dropped.
+
+Nothing in the rule is specific to which part of the foot lands first: each sole point has its own rest
+height, and the first point to come to rest starts the contact.  Checked (``tests/test_treadmill.py``) on
+the synthetic walk with heel strikes and with forefoot strikes (the first active points are the heel
+points, resp. forefoot points; strikes 30 ms early and offs 48 ms late either way, the generator's
+minimum-jerk landings being slow just before contact), on the synthetic split-belt treadmill (belt speed
+found within 0.01 m/s; the same event times as overground) and on the shared treadmill running trial
+(heel strikes at 3.8 m/s: strikes 0-10 ms late, offs 0-20 ms early against the plates).
 """
 
 from __future__ import annotations
