@@ -30,6 +30,7 @@ from +10° to −15°: 55–62 N·m peak).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,6 +39,7 @@ from gaitopt.errors import SolveError
 from gaitopt.grf.types import ContactLoads
 from gaitopt.io.trial import Event, ForcePlate, Provenance, Subject, Trial
 from gaitopt.kinematics.types import Kinematics
+from gaitopt.model import load_model
 from gaitopt.model.model import ExternalWrench, MarkerSpec
 
 __all__ = ["SyntheticTrial", "make_treadmill_trial", "make_walking_trial", "total_external_wrench"]
@@ -393,9 +395,7 @@ def _make_trial(*, model_name, height_m, mass_kg, markerset, duration_s, rate_hz
     """:func:`make_walking_trial`; ``lateral_steps`` maps ``(side, footprint index)`` to a lateral offset (m)."""
     from scipy.interpolate import make_interp_spline
 
-    from gaitopt.model import load_model
-
-    model = load_model(model_name, height=height_m, mass=mass_kg, markerset=markerset)
+    model = load_model(model_name, height_m=height_m, mass_kg=mass_kg, markerset=markerset)
     g = _Gait(period_s=period_s, speed_mps=speed_mps)
     stride = g.speed_mps * g.period_s
     times = np.arange(int(round(duration_s * rate_hz)) + 1) / rate_hz
@@ -523,7 +523,7 @@ def _make_trial(*, model_name, height_m, mass_kg, markerset, duration_s, rate_hz
         for t in np.flatnonzero(loaded[:, j]):
             inside.append(bool(_inside_polygon(cop[t, j, :2][None], cpos[side][t, :, :2])[0]))
     bodies = tuple(model.contacts[s].body for s in sides)
-    loads = ContactLoads(times=times, sides=sides, bodies=bodies, f_W=f, p_WCp=cop, tau_W=tau, in_contact=stance.copy(),
+    loads = ContactLoads(times=times, sides=sides, bodies=bodies, f_W=f, p_WCp=cop, free_moment=tau, in_contact=stance.copy(),
                          unmatched_W=np.zeros((T, 6)), source="truth", info={"split": "cosine ramp trailing->leading; CoP nearest trailing mtp / leading heel"})
 
     # Markers.
@@ -537,8 +537,8 @@ def _make_trial(*, model_name, height_m, mass_kg, markerset, duration_s, rate_hz
     plates = []
     nan4 = np.full((4, 3), np.nan)
     for j in range(2):
-        plates.append(ForcePlate(index=j + 1, plate_type=0, rate_hz=rate_hz, times=times, f_W=f[:, j], p_WCp=cop[:, j], tau_W=tau[:, j],
-                                 corners_W=nan4, f_W_resampled=f[:, j].copy(), p_WCp_resampled=cop[:, j].copy(), tau_W_resampled=tau[:, j].copy(), threshold_n=20.0))
+        plates.append(ForcePlate(index=j + 1, plate_type=0, rate_hz=rate_hz, times=times, f_W=f[:, j], p_WCp=cop[:, j], free_moment=tau[:, j],
+                                 corners_W=nan4, f_W_resampled=f[:, j].copy(), p_WCp_resampled=cop[:, j].copy(), free_moment_resampled=tau[:, j].copy(), threshold_n=20.0))
     prov = Provenance(source=f"gaitopt.synthetic.make_walking_trial(seed={seed}, noise_m={noise_m}, gap_fraction={gap_fraction})",
                       units={"points": "m", "force": "N", "moment": "Nm"}, lab_vertical_axis="+z", R_WL=np.eye(3),
                       notes=("synthetic: virtual split-belt plates, plate 1 right foot, plate 2 left foot",))
@@ -691,16 +691,12 @@ def make_treadmill_trial(
     syn = _make_trial(model_name=model_name, height_m=height_m, mass_kg=mass_kg, markerset=markerset, duration_s=duration_s,
                       rate_hz=rate_hz, speed_mps=speed_mps, period_s=period_s, noise_m=noise_m, gap_fraction=gap_fraction,
                       seed=seed, n_balance_iterations=n_balance_iterations, strike=strike, lateral_steps=lateral)
-    from gaitopt.model import load_model
-
-    model = load_model(model_name, height=height_m, mass=mass_kg, markerset=markerset)
+    model = load_model(model_name, height_m=height_m, mass_kg=mass_kg, markerset=markerset)
     return _to_treadmill(syn, model, speed_mps, belt_length_m=belt_length_m, belt_width_m=belt_width_m)
 
 
 def _to_treadmill(syn: SyntheticTrial, model, v: float, *, belt_length_m: float, belt_width_m: float) -> SyntheticTrial:
     """Express an overground synthetic trial in the frame moving at ``v`` along +X, on two belt plates."""
-    import dataclasses
-
     kin, loads, trial = syn.kinematics, syn.loads, syn.trial
     t = kin.times
     T = len(t)
@@ -734,7 +730,7 @@ def _to_treadmill(syn: SyntheticTrial, model, v: float, *, belt_length_m: float,
         m = np.zeros((T, 3))
         for j in range(2):
             pj = np.nan_to_num(p_cop[:, j])
-            m += np.where(on[:, j, None], np.cross(pj, loads.f_W[:, j]) + loads.tau_W[:, j, None] * np.array([0.0, 0.0, 1.0]), 0.0)
+            m += np.where(on[:, j, None], np.cross(pj, loads.f_W[:, j]) + loads.free_moment[:, j, None] * np.array([0.0, 0.0, 1.0]), 0.0)
         ok = f[:, 2] > 1e-9
         cop = np.full((T, 3), np.nan)
         tau = np.zeros(T)
@@ -744,8 +740,8 @@ def _to_treadmill(syn: SyntheticTrial, model, v: float, *, belt_length_m: float,
         cop[ok] = np.column_stack([x[ok], y[ok], np.zeros(ok.sum())])
         tau[ok] = m[ok, 2] - (x[ok] * f[ok, 1] - y[ok] * f[ok, 0])
         corners = np.array([[x_mid + hl, y1, 0.0], [x_mid + hl, y0, 0.0], [x_mid - hl, y0, 0.0], [x_mid - hl, y1, 0.0]])
-        plates.append(ForcePlate(index=k + 1, plate_type=0, rate_hz=trial.rate_hz, times=t, f_W=f, p_WCp=cop, tau_W=tau,
-                                 corners_W=corners, f_W_resampled=f.copy(), p_WCp_resampled=cop.copy(), tau_W_resampled=tau.copy(),
+        plates.append(ForcePlate(index=k + 1, plate_type=0, rate_hz=trial.rate_hz, times=t, f_W=f, p_WCp=cop, free_moment=tau,
+                                 corners_W=corners, f_W_resampled=f.copy(), p_WCp_resampled=cop.copy(), free_moment_resampled=tau.copy(),
                                  threshold_n=20.0))
     v_g = np.array([-v, 0.0, 0.0])
     new_kin = dataclasses.replace(kin, q=q, qd=qd, info={**kin.info, "belt_velocity_W": v_g, "foot_plate": foot_plate})

@@ -41,8 +41,8 @@ OPENSIM_PYTHON = os.environ.get("GAITOPT_OPENSIM_PYTHON") or str(Path(sys.prefix
 
 # ------------------------------------------------------------------------------------------ files
 def atomic_text(path, text: str) -> Path:
-    """Write text through a temporary file in the same folder, then rename (:func:`gaitopt.io._files.atomic_write_text`)."""
-    from gaitopt.io._files import atomic_write_text
+    """Write text through a temporary file in the same folder, then rename (:func:`gaitopt.io.files.atomic_write_text`)."""
+    from gaitopt.io.files import atomic_write_text
 
     return atomic_write_text(path, text, create_parents=True)
 
@@ -70,7 +70,7 @@ def atomic_png(fig, path, *, dpi: int = 90) -> Path:
     """Save a matplotlib figure atomically and close it."""
     import matplotlib.pyplot as plt
 
-    from gaitopt.io._files import atomic_output
+    from gaitopt.io.files import atomic_output
 
     path = Path(path)
     try:
@@ -143,7 +143,7 @@ def uniform_times(trial):
 def subset_loads(loads, index):
     """ContactLoads restricted to some frames (``index``: bool mask or integer indices over ``loads.times``)."""
     idx = np.asarray(index)
-    return replace(loads, times=loads.times[idx], f_W=loads.f_W[idx], p_WCp=loads.p_WCp[idx], tau_W=loads.tau_W[idx],
+    return replace(loads, times=loads.times[idx], f_W=loads.f_W[idx], p_WCp=loads.p_WCp[idx], free_moment=loads.free_moment[idx],
                    in_contact=loads.in_contact[idx], unmatched_W=None if loads.unmatched_W is None else loads.unmatched_W[idx])
 
 

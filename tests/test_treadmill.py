@@ -26,7 +26,7 @@ V_BELT = 0.95
 def model():
     from gaitopt.model import load_model
 
-    return load_model("humanoid", height=1.75, mass=72.0, markerset="plugin_gait")
+    return load_model("humanoid", height_m=1.75, mass_kg=72.0, markerset="plugin_gait")
 
 
 @pytest.fixture(scope="module")
