@@ -671,10 +671,10 @@ def make_treadmill_trial(
     Returns
     -------
     SyntheticTrial
-        ``loads`` are the true per-foot loads; ``trial.forceplates`` the two belts; the treadmill
-        ground velocity ``[-v, 0, 0]`` (m/s) and, per frame, the plate under each foot
-        (``-1`` off the plates... here always 0 or 1 in stance, -1 in swing) are in
-        ``kinematics.info["belt_velocity_W"]`` and ``kinematics.info["foot_plate"]`` (T, 2).
+        ``loads`` are the true per-foot loads; ``trial.forceplates`` the two belts; the belt velocity
+        ``[-v, 0, 0]`` (m/s, world) is ``kinematics.info["belt_velocity_W"]`` and the belt under each
+        foot per frame (0 right belt, 1 left belt, -1 in swing), shape (T, 2), is
+        ``kinematics.info["foot_plate"]`` and ``loads.info["foot_plate"]``.
 
     Raises
     ------
