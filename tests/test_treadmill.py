@@ -223,3 +223,23 @@ def test_gaitopt_run_on_the_treadmill_trial_scores_against_correctly_assigned_lo
     for side in ("r", "l"):
         assert scores[side]["z"]["r"] >= 0.95
         assert scores[side]["z"]["rmse_bw"] < 0.12
+
+
+def test_plate_events_where_both_feet_share_a_belt(model, treadmill):
+    """A belt loaded by both feet in double stance gives each foot's strike and foot off from its own share
+    (before, the shared window was left out: the trailing foot's foot off came 110 ms early and the leading
+    foot's strike 110 ms late)."""
+    from gaitopt.gait.events import plate_events
+    from gaitopt.grf.measured import assign_plates_to_feet
+
+    k = treadmill.kinematics
+    meas = assign_plates_to_feet(treadmill.trial, model, k.q, times=k.times, estimate=treadmill.loads)
+    assert any(a["side"] == "both" for a in meas.info["assignment"])
+    found = plate_events(treadmill.trial, meas, model, k.q, k.times)
+    for e in treadmill.trial.events:
+        if not (k.times[0] + 0.05 < e.time_s < k.times[-1] - 0.05):
+            continue
+        c = [x.time_s for x in found if x.side == e.side and x.kind == e.kind]
+        assert c, f"no plate {e.kind} near {e.time_s:.3f} s ({e.side})"
+        # the 20 N threshold against the synthetic truth's instant: one or two 10 ms frames
+        assert abs(min(c, key=lambda x: abs(x - e.time_s)) - e.time_s) <= 0.025, (e, c)

@@ -294,7 +294,7 @@ def plate_events(trial, measured, model, q: np.ndarray, times: np.ndarray, *, th
     out = []
     for side in measured.sides:
         recs = [a for a in assignment if a["side"] == side and a["plate"] in plates]
-        if not recs:
+        if not recs and not any(a["side"] == "both" for a in assignment):
             continue
         fz = np.zeros(len(tn))
         used = []
@@ -308,6 +308,16 @@ def plate_events(trial, measured, model, q: np.ndarray, times: np.ndarray, *, th
             win = (tn >= a["t0"] - pad) & (tn <= a["t1"] + pad)
             fz = fz + np.where(win, f, 0.0)
             used.append(p)
+        # Where both feet stand on one plate (a treadmill belt) the plate's force is the sum of both feet's:
+        # there the foot's own share, as the measured loads split it, at the kinematics times.
+        k_side = measured.sides.index(side)
+        for a in assignment:
+            if a["side"] != "both" or a["plate"] not in plates:
+                continue
+            pad = 2.0 * float(np.median(np.diff(times))) if len(times) > 1 else 0.0
+            win = (tn >= a["t0"] - pad) & (tn <= a["t1"] + pad)
+            fz[win] = np.interp(tn[win], measured.times, measured.f_W[:, k_side, 2])
+            used.append(plates[a["plate"]])
         up, down = _drop_short_contacts(*threshold_crossings(tn, fz, threshold_n), fz[0] > threshold_n, MIN_CONTACT_S)
         c = feet[side]
         for kind, ts in (("foot_strike", up), ("foot_off", down)):
