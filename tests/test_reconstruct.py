@@ -24,14 +24,15 @@ def model(syn):
 
 def _operator_consistent_plates(model, syn):
     """The true per-foot loads, corrected so that they balance the motion with the solve's own
-    difference accelerations (the synthetic truth balances its spline accelerations): the
-    difference is added to the more loaded foot, its CoP and free moment recomputed exactly."""
+    accelerations, those of the natural quintic spline OpenSim's ID fits (the synthetic truth balances a not-a-knot
+    quintic spline; they differ near the ends): the difference is added to the more loaded foot, its CoP and free
+    moment recomputed exactly."""
     from gaitopt.grf.wrench import cop_from_wrench, required_wrench
-    from gaitopt.reconstruct import difference_operators
+    from gaitopt.reconstruct import SplineDerivatives
 
     kin, L = syn.kinematics, syn.loads
-    D1, D2 = difference_operators(kin.n_frames, float(kin.times[1] - kin.times[0]))
-    kfd = dataclasses.replace(kin, qd=np.asarray(D1 @ kin.q), qdd=np.asarray(D2 @ kin.q))
+    qd, qdd = SplineDerivatives(kin.n_frames, float(kin.times[1] - kin.times[0])).derivatives(kin.q)
+    kfd = dataclasses.replace(kin, qd=qd, qdd=qdd)
     dW = required_wrench(model, kfd, method="inverse-dynamics", about="origin") - required_wrench(model, kin, method="inverse-dynamics", about="origin")
     z0 = float(np.nanmedian(L.p_WCp[..., 2]))
     f, p, tau = L.f_W.copy(), L.p_WCp.copy(), L.tau_W.copy()
@@ -53,6 +54,37 @@ def test_difference_operators_exact_on_quadratics():
     D1, D2 = difference_operators(len(t), 0.1)
     np.testing.assert_allclose(D1 @ x, 6.0 * t - 2.0, atol=1e-9)
     np.testing.assert_allclose(D2 @ x, 6.0, atol=1e-9)
+
+
+def _natural_quintic(t, y, nu):
+    """The nu-th derivative at the samples of the interpolating quintic spline with zero third and fourth derivatives
+    at both ends (OpenSim's GCVSplineSet(5, ...) with zero error variance), by scipy's own construction."""
+    from scipy.interpolate import make_interp_spline
+
+    z = np.zeros(y.shape[1:])
+    return make_interp_spline(t, y, k=5, bc_type=([(3, z), (4, z)], [(3, z), (4, z)])).derivative(nu)(t)
+
+
+@pytest.mark.parametrize("T", [6, 7, 40])
+def test_spline_derivatives_are_the_natural_quintic_spline(T):
+    from gaitopt.reconstruct import SplineDerivatives
+
+    rng = np.random.default_rng(T)
+    dt = 0.01
+    t = 0.3 + dt * np.arange(T)
+    y = rng.normal(size=(T, 3))
+    S = SplineDerivatives(T, dt)
+    qd, qdd = S.derivatives(y)
+    np.testing.assert_allclose(qd, _natural_quintic(t, y, 1), rtol=1e-9, atol=1e-9 * np.abs(qd).max())
+    np.testing.assert_allclose(qdd, _natural_quintic(t, y, 2), rtol=1e-9, atol=1e-9 * np.abs(qdd).max())
+    c = S.coefficients(y)
+    np.testing.assert_allclose(S.B0 @ c, y, atol=1e-12)  # interpolating
+    assert np.abs(S.E @ c).max() < 1e-7 * np.abs(qdd).max() / dt**2  # natural ends
+    # exact on quadratics (the natural end conditions do not bend them)
+    x = 3.0 * t**2 - 2.0 * t + 1.0
+    np.testing.assert_allclose(S.derivatives(x)[1], 6.0, rtol=1e-8)
+    with pytest.raises(ValueError, match="6 frames"):
+        SplineDerivatives(5, dt)
 
 
 def test_with_body_inertias_changes_dynamics_and_keeps_through_copies(model):
@@ -79,13 +111,16 @@ def test_recovers_perturbed_mass_and_trunk_com_with_plates(model, syn):
     assert r.parameters["trunk_com_offset_m"][0] == pytest.approx(-shift[0], abs=0.004)
     # ... without moving the kinematics away from the (exact) markers
     assert r.info["marker_rms_m"]["after"] < 3e-3  # measured 1.5 mm: priors and the sole-contact penalties pull a little
-    # Residuals vanish (inverse dynamics of the written q, differentiated by the same operator).
+    # Residuals vanish (inverse dynamics of the written q, differentiated as OpenSim's ID does).
     inner = slice(1, -1)
     bw = r.model.total_mass * 9.80665
-    assert np.max(np.linalg.norm(r.joint_loads.residual_force_W[inner], axis=1)) < 1e-3 * bw
+    # measured with the spline accelerations: RMS 0.08 N; max 0.88 N (0.12 % BW) at 0.69 s, the right toe-off, where the
+    # plate reads under the 20 N plate threshold and the toe's free point forces are weakly determined
+    F = np.linalg.norm(r.joint_loads.residual_force_W[inner], axis=1)
+    assert np.sqrt(np.mean(F**2)) < 2e-4 * bw and F.max() < 2e-3 * bw
     assert np.max(np.linalg.norm(r.joint_loads.residual_moment_W[inner], axis=1)) < 1e-3 * bw
-    np.testing.assert_allclose(r.kinematics.qdd[2:-2], (r.kinematics.q[4:] - 2 * r.kinematics.q[2:-2] + r.kinematics.q[:-4]) * 0 +
-                               np.diff(r.kinematics.q, 2, axis=0)[1:-1] / (r.kinematics.times[1] - r.kinematics.times[0]) ** 2, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(r.kinematics.qdd, _natural_quintic(r.kinematics.times, r.kinematics.q, 2), rtol=1e-7, atol=1e-6)
+    np.testing.assert_allclose(r.kinematics.qd, _natural_quintic(r.kinematics.times, r.kinematics.q, 1), rtol=1e-7, atol=1e-8)
 
 
 def test_without_plates_forces_are_physical_and_residuals_vanish(model, syn):
@@ -100,8 +135,10 @@ def test_without_plates_forces_are_physical_and_residuals_vanish(model, syn):
         assert np.all(np.linalg.norm(f[..., :2], axis=-1) <= 0.5 * np.sqrt(2) * f[..., 2] + 1e-6 * bw)  # friction pyramid
         assert np.all(f[~a] == 0.0)  # no force off contact
     # The total ground force is the one the (nearly unchanged) motion needs: close to the truth.
+    # measured: RMS 39.8 N (5.6 % BW) with the spline accelerations OpenSim's ID takes (25.9 N with central differences),
+    # the largest errors (up to 196 N) at the frames where a foot's contact starts or ends
     err = np.abs(r.loads.f_W.sum(axis=1) - syn.loads.f_W.sum(axis=1))[inner, 2]
-    assert np.sqrt(np.mean(err**2)) < 0.05 * bw
+    assert np.sqrt(np.mean(err**2)) < 0.07 * bw
     assert r.info["max_rotation_rms_change_deg"] < 5.0
 
 

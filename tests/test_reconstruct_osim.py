@@ -102,3 +102,46 @@ def test_model_consistent_osim_loads_in_opensim_with_the_reported_parameters(sub
     print("opensim", got, "gaitopt", p["total_mass_kg"], p["trunk_com_before_m"], p["trunk_com_offset_m"])
     assert got["mass"] == pytest.approx(p["total_mass_kg"]["after"], rel=1e-9)
     np.testing.assert_allclose(got["com"], np.asarray(p["trunk_com_before_m"]) + np.asarray(p["trunk_com_offset_m"]), atol=1e-9)
+
+
+OSIM_ID = r'''
+import sys, opensim as osim
+model, mot, xml, out = sys.argv[1:5]
+tool = osim.InverseDynamicsTool()
+tool.setModelFileName(model); tool.setCoordinatesFileName(mot); tool.setExternalLoadsFileName(xml)
+tool.setLowpassCutoffFrequency(-1)  # no filter: OpenSim differentiates the written coordinates as they are
+ex = osim.ArrayStr(); ex.append("Muscles"); tool.setExcludedForces(ex)
+sto = osim.Storage(mot)
+tool.setStartTime(sto.getFirstTime()); tool.setEndTime(sto.getLastTime())
+tool.setResultsDir(out); tool.setOutputGenForceFileName("id_opensim.sto")
+tool.run()
+'''
+
+
+def test_opensim_id_on_the_consistent_outputs_gives_gaitopt_residuals(subject01_consistent, opensim_python, tmp_path):
+    """Independent check of issue #14: OpenSim 4.6's own ID tool (no low-pass filter, its quintic GCV splines) on
+    ik_consistent.mot + grf_consistent.xml + model_consistent.osim reproduces id_consistent.sto, pelvis residuals
+    included.  Measured: every column within 5e-9 N / N·m; with central differences instead of the spline OpenSim's
+    pelvis residual force was 7.09 N RMS (peak 50.6 N) where gaitopt reported 3.19 N (peak 4.6 N)."""
+    from gaitopt.io import read_storage
+
+    out, _, _ = subject01_consistent
+    script = tmp_path / "osim_id.py"
+    script.write_text(OSIM_ID)
+    # run in the outputs' folder: the ExternalLoads file names its data file relative to itself
+    r = subprocess.run([opensim_python, str(script), str(out / "model_consistent.osim"), "ik_consistent.mot", "grf_consistent.xml", str(tmp_path)],
+                       capture_output=True, text=True, timeout=600, cwd=out)
+    assert r.returncode == 0, r.stderr[-2000:]
+    osim_id, ours = read_storage(tmp_path / "id_opensim.sto"), read_storage(out / "id_consistent.sto")
+    np.testing.assert_allclose(osim_id.times, ours.times, atol=1e-6)
+    inner = slice(1, -1)
+    F = {}
+    for name, s in (("opensim", osim_id), ("gaitopt", ours)):
+        F[name] = np.linalg.norm(np.column_stack([np.asarray(s.column(f"pelvis_t{a}_force"), float) for a in "xyz"]), axis=1)[inner]
+    rms = {k: float(np.sqrt(np.mean(v**2))) for k, v in F.items()}
+    print("pelvis residual force RMS", rms, "peaks", {k: float(v.max()) for k, v in F.items()})
+    assert rms["opensim"] == pytest.approx(rms["gaitopt"], rel=1e-3, abs=1e-3)
+    assert F["opensim"].max() == pytest.approx(F["gaitopt"].max(), rel=1e-3, abs=1e-3)
+    for c in ours.labels:  # every generalised force, residuals and joint moments alike
+        a, b = np.asarray(ours.column(c), float)[inner], np.asarray(osim_id.column(c), float)[inner]
+        np.testing.assert_allclose(b, a, atol=1e-3 + 1e-4 * np.max(np.abs(a)), err_msg=c)

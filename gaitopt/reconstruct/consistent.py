@@ -20,9 +20,15 @@ biased by the smoothing), subject to
   written as the whole-body Newton-Euler balance about the world origin (equivalent to the six
   floating rows of ``M(q)q̈ + C(q,q̇) − τ_g(q) = Σ J_cᵀ f`` by virtual work through the pelvis'
   6×6 Jacobian): ``W_req(q, q̇, q̈; θ) = Σ_c [p_c(q) × f_c ; f_c] + W_plates``, with
-  ``q̇ = D₁q`` and ``q̈ = D₂q`` the central first and second differences of the *same* ``q`` that
-  is written out (the output ``qd``/``qdd`` are those differences, so another tool differentiating
-  ``ik_consistent.mot`` finds the same accelerations up to its own differentiation error);
+  ``q̇``, ``q̈`` the derivatives of the natural interpolating quintic spline through the *same* ``q`` that is
+  written out -- the spline OpenSim's inverse dynamics fits to a coordinates file (``GCVSplineSet(5, ...)``, zero
+  error variance; :mod:`gaitopt.reconstruct.spline`), so OpenSim's ID tool without low-pass filter on
+  ``ik_consistent.mot`` computes exactly the accelerations the solve balanced.  (With central differences of ``q``
+  instead, OpenSim's ID on subject01_walk1 found 7.09 N RMS / 50.6 N peak pelvis residual force where gaitopt
+  reported 3.19 N / 4.6 N: the interpolating spline's second derivative weighs the highest frequencies up to
+  about 2.5 times more than a central difference; ``tests/test_reconstruct_osim.py``.)  The spline's values and
+  derivatives at the frames are banded in its B-spline coefficients ``c``; the QP's coordinate unknowns are the
+  steps of ``c`` (``q = B₀c`` with the natural end conditions), which keeps every block banded;
 - contact forces unilateral and inside a linearised friction cone (4-facet pyramid, ``μ``), and
   zero at points not in contact (they have no variable);
 - (as penalties, see below) a point in contact is on the floor (its height within ``floor_tolerance_m`` of its rest height,
@@ -50,7 +56,7 @@ Method, and why
 ---------------
 A **sparse sequential QP** around the current trajectory.  Each iteration linearises the
 equations of motion (the floating-base wrench by finite differences in ``q`` and ``q̇`` and exactly
-in ``q̈``, per frame, so the Jacobian is block-banded in time; the contact wrench ``p × f`` by its
+in ``q̈``, per frame, composed with the spline's banded maps from ``c``, so the Jacobian is block-banded in time; the contact wrench ``p × f`` by its
 exact bilinear linearisation; contact-point positions by their Jacobians) and solves one QP for the
 step over *all* frames at once: one sparse KKT factorisation (SuperLU, symmetric ordering) per
 active set, with the inequalities (friction pyramid facets, coordinate and parameter bounds) added
@@ -58,7 +64,8 @@ as equalities when violated (a primal active set) and points that would pull rel
 contact.  OSQP was tried first: on the 1.2 s synthetic trial it needed 7,000–14,000 ADMM iterations
 (about 20 s) per QP and stopped at its iteration limit with the contact constraints hard, while a
 KKT factorisation takes about 0.15 s; Drake's ``MathematicalProgram`` with SNOPT/IPOPT would treat
-the banded problem as a generic sparse NLP.  Every block couples at most three neighbouring frames.
+the banded problem as a generic sparse NLP.  Every block couples at most six neighbouring spline coefficients (a KKT factorisation about 3 times the cost of
+the three-frame stencil of central differences: 0.45 s against 0.135 s on the synthetic trial).
 
 Deviations from exact constraints, and why: the floating-base rows carry a residual penalised with
 sd ``eom_sd_bw`` (0.1 % BW; an end frame or a plate artefact would otherwise make the QP infeasible
@@ -235,31 +242,31 @@ class _Dynamics:
             out.append(J)
         return out
 
-    def parameter_jacobian(self, model, theta, q, W, D2, qd=None, qdd=None):
-        """``∂W/∂θ`` (T, 6, 4 + K): mass scale (exact, W is linear in it), trunk CoM offset (point-mass shift) and
-        the K segment scale factors (exact: the segment's own share of W, divided by its factor)."""
+    def parameter_jacobian(self, model, theta, q, W, qd, qdd, JT=None):
+        """``∂W/∂θ`` (T, 6, 4 + K) at the accelerations ``qd``, ``qdd``: mass scale (exact, W is linear in it), trunk
+        CoM offset (central differences, exact for W quadratic in it) and the K segment scale factors (exact: the
+        segment's own share of W, divided by its factor)."""
         T = len(q)
         out = np.zeros((T, 6, 4 + len(self.segments)))
         out[:, :, 0] = W / (1.0 + theta[0])
         if self.segments:
-            JT = self.floating_map(model, q)
+            JT = self.floating_map(model, q) if JT is None else JT
             for k, b in enumerate(self.segments):
                 m, c, I = model.body_inertia(b)
                 # W is linear in each body's mass and inertia: doubling them adds exactly the body's own share.
                 W_twice = self.wrench(model.with_body_inertias({b: (2.0 * m, c, 2.0 * I)}), None, q, qd, qdd, JT=JT)
                 out[:, :, 4 + k] = (W_twice - W) / (1.0 + theta[4 + k])
-        m_tr, com, _ = model.body_inertia(self.trunk)
-        pts = np.vstack([com, com + np.eye(3)])
-        P = model.points_positions(q, [self.trunk] * 4, pts)  # (T, 4, 3)
-        p_c = P[:, 0]
-        u = P[:, 1:] - p_c[:, None, :]  # (T, 3 axes, 3): R_WB e_j
-        a_c = D2 @ p_c
-        g = np.asarray(model.gravity_W, float)
+        # Trunk CoM offset: W is quadratic in it (the CoM's position and acceleration are affine in it, the central
+        # inertia is held), so a central difference is its exact derivative at the current offset.
+        m_tr, com, I_tr = model.body_inertia(self.trunk)
+        JT = self.floating_map(model, q) if JT is None else JT
+        h = 1e-3
         for j in range(3):
-            uj = u[:, j]
-            aj = D2 @ uj
-            out[:, :3, 1 + j] = m_tr * (np.cross(uj, a_c - g) + np.cross(p_c, aj))
-            out[:, 3:, 1 + j] = m_tr * aj
+            e = np.zeros(3)
+            e[j] = h
+            Wp = self.wrench(model.with_body_inertias({self.trunk: (m_tr, com + e, I_tr)}), None, q, qd, qdd, JT=JT)
+            Wm = self.wrench(model.with_body_inertias({self.trunk: (m_tr, com - e, I_tr)}), None, q, qd, qdd, JT=JT)
+            out[:, :, 1 + j] = (Wp - Wm) / (2 * h)
         return out
 
 
@@ -376,6 +383,7 @@ def reconstruct(
     from gaitopt.grf.wrench import floating_base_body
     from gaitopt.kinematics import DEFAULT_CUTOFF_HZ, IKProblem, Kinematics, acceleration_weights, marker_errors
     from gaitopt.model.model import MarkerSpec
+    from gaitopt.reconstruct.spline import SplineDerivatives
     from gaitopt.reconstruct.types import Reconstruction
 
     t_start = time.perf_counter()
@@ -403,6 +411,8 @@ def reconstruct(
         n += len(c.point_bodies)
     cprob = IKProblem(model.with_markers(specs), [m.name for m in specs])
     D1, D2 = difference_operators(T, dt)
+    spl = SplineDerivatives(T, dt)  # the derivatives OpenSim's ID takes of the written file
+    n_c = spl.n
     interior = np.arange(1, T - 1)
     BW = model.total_mass * STANDARD_GRAVITY
     free = prob.free.copy()
@@ -457,7 +467,7 @@ def reconstruct(
 
     # Contact state and floor.
     def contact_state(qk):
-        kin_k = Kinematics(times=times, coordinate_names=model.coordinate_names, q=qk, qd=np.asarray(D1 @ qk), qdd=np.asarray(D2 @ qk), derivative_method="consistent")
+        kin_k = Kinematics(times=times, coordinate_names=model.coordinate_names, q=qk, qd=spl.derivatives(qk)[0], qdd=spl.derivatives(qk)[1], derivative_method="consistent")
         return detect_contacts(model, kin_k, plates=trial.forceplates)
 
     cs = contact_state(q)
@@ -482,17 +492,19 @@ def reconstruct(
     eps_f, eps_r = 1e-3, 1e-1  # force magnitude and rate regularisation (per BW²)
     for it in range(max_iterations):
         mdl = dyn.model(theta)
-        qd, qdd = np.asarray(D1 @ q), np.asarray(D2 @ q)
-        W = dyn.wrench(mdl, times, q, qd, qdd)
+        qd, qdd = spl.derivatives(q)
+        JT_it = dyn.floating_map(mdl, q)
+        W = dyn.wrench(mdl, times, q, qd, qdd, JT=JT_it)
         # Fresh Jacobians while the steps are large; then they are kept (the residual is always
         # evaluated exactly, so the iteration still converges to a point satisfying the equations).
         if jac is None or (history and history[-1]["step"] > RELINEARISE_STEP):
             jac = dyn.jacobians(mdl, times, q, qd, qdd, W)
         A, B, C = jac
-        Wth = dyn.parameter_jacobian(mdl, theta, q, W, D2, qd, qdd)[:, :, :n_theta]
+        Wth = dyn.parameter_jacobian(mdl, theta, q, W, qd, qdd, JT=JT_it)[:, :, :n_theta]
         pm, Jm = prob.fk(q)
         pc, Jc = cprob.fk(q)
-        # --- variables: dq (T*nq), f (nf*3, in BW), dtheta (n_theta)
+        # --- variables x: dq (T*nq), dc (n_c*nq: the step of the spline coefficients, dq = B0 dc, E dc = 0),
+        #     f (nf*3, in BW), dtheta (n_theta), r (the EOM residual, in BW); the QP eliminates dq (x = Z y below)
         use = active & ~on_plate[:, side_of_point] & ~released
         if it == 0 or changed_prev:
             facet_set = set()  # (force variable, pyramid facet) held on the facet
@@ -500,8 +512,9 @@ def reconstruct(
         fidx[use] = np.arange(int(use.sum()))
         nf = int(use.sum())
         nx = T * nq
-        off_f = nx
-        off_th = nx + 3 * nf
+        off_c = nx
+        off_f = off_c + n_c * nq
+        off_th = off_f + 3 * nf
         off_r = off_th + n_theta
         n_r = 6 * len(interior)
         N = off_r + n_r
@@ -525,14 +538,21 @@ def reconstruct(
         Hth = sp.diags(1.0 / sd**2) if n_theta else sp.csc_matrix((0, 0))
         gth = theta[:n_theta] / sd**2 if n_theta else np.zeros(0)
         Hr = sp.identity(n_r) / eom_sd_bw**2
-        Hmat = sp.block_diag([Hq, Hf, Hth, Hr], format="csc")
-        gvec = np.r_[gq, np.zeros(3 * nf), gth, np.zeros(n_r)]
+        Hmat = sp.block_diag([Hq, sp.csc_matrix((n_c * nq, n_c * nq)), Hf, Hth, Hr], format="csc")  # dc: no own cost
+        gvec = np.r_[gq, np.zeros(n_c * nq), np.zeros(3 * nf), gth, np.zeros(n_r)]
         # EOM at interior frames, in units of BW (force) and BW·m (moment).
         r_, c_, v_ = [], [], []
         rhs = []
         row = 0
         for t in interior:
-            blocks = {t - 1: -B[t] / (2 * dt) + C[t] / dt**2, t: A[t] - 2 * C[t] / dt**2, t + 1: B[t] / (2 * dt) + C[t] / dt**2}
+            blocks = {t: A[t].copy()}
+            # q̇ and q̈ of frame t are the spline's, banded in the coefficients: ∂W/∂c_k = B[t]·B1[t,k] + C[t]·B2[t,k]
+            for kc in np.union1d(spl.B1.indices[spl.B1.indptr[t]:spl.B1.indptr[t + 1]], spl.B2.indices[spl.B2.indptr[t]:spl.B2.indptr[t + 1]]):
+                Bk = B[t] * spl.B1[t, kc] + C[t] * spl.B2[t, kc]
+                ii, jj = np.nonzero(Bk)
+                r_.append(row + ii)
+                c_.append(off_c + kc * nq + jj)
+                v_.append(Bk[ii, jj] / BW)
             for p in np.flatnonzero(active[t]):
                 fk_ = f_pts[t, p]
                 if np.any(fk_):
@@ -599,8 +619,17 @@ def reconstruct(
         x, status, n_as = None, "solved", 0
         bound_set = {}
         th_bound = np.r_[mass_bound, com_bound_m, com_bound_m, com_bound_m, np.full(len(dyn.segments), segment_bound)][:n_theta]
+        # The coordinates' step is the spline's: dq = (B0 ⊗ I) dc with the natural end conditions E dc = 0 (scaled
+        # to O(1)); dq is eliminated (x = Z y), so the QP's unknowns are y = [dc, f, θ, r] and every block stays banded.
+        Ilink = sp.identity(nq, format="csr")
+        A_link = sp.hstack([sp.csr_matrix((4 * nq, nx)), sp.kron(sp.diags([dt**3, dt**4, dt**3, dt**4]) @ spl.E, Ilink),
+                            sp.csr_matrix((4 * nq, N - off_f))], format="csr")
+        b_link = np.zeros(A_link.shape[0])
+        Z = sp.block_diag([sp.vstack([sp.kron(spl.B0, Ilink), sp.identity(n_c * nq)]), sp.identity(N - off_f)], format="csc")
+        Hz = (Z.T @ Hmat @ Z).tocsc()
+        gz = Z.T @ gvec
         while True:
-            Ar, br = [Aeom], [rhs]
+            Ar, br = [Aeom, A_link], [rhs, b_link]
             if len(fixed_q):
                 Ar.append(sp.csr_matrix((np.ones(len(fixed_q)), (np.arange(len(fixed_q)), fixed_q)), shape=(len(fixed_q), N)))
                 br.append(np.zeros(len(fixed_q)))
@@ -618,13 +647,14 @@ def reconstruct(
             Aeq = sp.vstack(Ar, format="csc")
             beq = np.concatenate(br)
             m_eq = Aeq.shape[0]
-            KKT = sp.bmat([[Hmat, Aeq.T], [Aeq, -1e-12 * sp.identity(m_eq)]], format="csc")
+            Az = (Aeq @ Z).tocsc()
+            KKT = sp.bmat([[Hz, Az.T], [Az, -1e-12 * sp.identity(m_eq)]], format="csc")
             try:
-                sol = spla.splu(KKT, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True}).solve(np.r_[-gvec, beq])
+                sol = spla.splu(KKT, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True}).solve(np.r_[-gz, beq])
             except RuntimeError:
                 raise SolveError(f"{src}: the consistent reconstruction's equations are singular at iteration {it + 1}: "
                                  + _infeasibility_hint(measured)) from None
-            x = sol[:N]
+            x = Z @ sol[:Z.shape[1]]
             if not np.all(np.isfinite(x)) or np.linalg.norm(Aeq @ x - beq, np.inf) > 1e-6 * max(1.0, np.linalg.norm(beq, np.inf)):
                 raise SolveError(f"{src}: the consistent reconstruction's QP has no solution at iteration {it + 1}: " + _infeasibility_hint(measured))
             n_as += 1
@@ -674,7 +704,7 @@ def reconstruct(
         step = float(np.max(np.abs(dq)))
         # nonlinear residual at the new point
         mdl = dyn.model(theta)
-        eom = _eom_residual(dyn, mdl, times, q, D1, D2, cprob, f_pts, W_pl)[interior]
+        eom = _eom_residual(dyn, mdl, times, q, spl, cprob, f_pts, W_pl)[interior]
         rf = float(np.sqrt(np.mean(np.sum(eom[:, 3:] ** 2, axis=1)))) / BW
         rm = float(np.sqrt(np.mean(np.sum(eom[:, :3] ** 2, axis=1)))) / BW
         # contact re-detection: kinematics plus load
@@ -704,7 +734,7 @@ def reconstruct(
                          + _infeasibility_hint(measured))
     # ---------------------------------------------------------------- results
     model_c = dyn.model(theta)
-    qd, qdd = np.asarray(D1 @ q), np.asarray(D2 @ q)
+    qd, qdd = spl.derivatives(q)
     # The outputs are on the uniform grid the differences assume (files often print rounded times,
     # e.g. 60 Hz as 0.017/0.033 s; a tool differentiating the written file must see the same grid).
     times_in = times
@@ -716,7 +746,7 @@ def reconstruct(
                          f"{1000 * marker_rms0:.1f} to {1000 * marker_rms1:.1f} mm; check that plates and markers are synchronised "
                          "(the same time origin and rate) and that the subject mass is right")
     kin_c = Kinematics(times=times, coordinate_names=model.coordinate_names, q=q, qd=qd, qdd=qdd,
-                       derivative_method="consistent reconstruction (central differences of the written q)",
+                       derivative_method="consistent reconstruction (natural quintic spline through the written q, as OpenSim ID)",
                        marker_names=prob.marker_names, marker_error=err, marker_rms=rms, marker_max=mx, model_name=model.name,
                        info={"cutoff_hz": float(fc), "solver": "consistent"})
     pc, _ = cprob.fk(q)
@@ -777,9 +807,9 @@ def reconstruct(
                           parameters=params, info=info)
 
 
-def _eom_residual(dyn, model, times, q, D1, D2, cprob, f_pts, W_pl):
-    """``W_req − W_contact − W_plates`` (T, 6), N·m and N, about the world origin."""
-    W = dyn.wrench(model, times, q, np.asarray(D1 @ q), np.asarray(D2 @ q))
+def _eom_residual(dyn, model, times, q, spl, cprob, f_pts, W_pl):
+    """``W_req − W_contact − W_plates`` (T, 6), N·m and N, about the world origin, with the spline's ``q̇``, ``q̈``."""
+    W = dyn.wrench(model, times, q, *spl.derivatives(q))
     pc, _ = cprob.fk(q)
     Wc = np.zeros_like(W)
     Wc[:, 3:] = f_pts.sum(axis=1)
