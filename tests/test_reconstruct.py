@@ -187,3 +187,33 @@ def test_segment_mass_scale_factors_move_the_wrong_segments(model, syn):
     assert r.info["marker_rms_m"]["after"] < 3e-3
     with pytest.raises(ValueError, match="segment_masses"):
         reconstruct(model, syn.trial, syn.kinematics, measured=plates, segment_masses=("no_such_body",))
+
+
+def _shifted(L, k):
+    """The loads ``k`` frames late (the first frames unloaded): plates and markers out of sync."""
+    f, p, tau = np.roll(L.f_W, k, axis=0), np.roll(L.p_WCp, k, axis=0), np.roll(L.tau_W, k, axis=0)
+    f[:k], tau[:k] = 0.0, 0.0
+    return dataclasses.replace(L, f_W=f, p_WCp=p, tau_W=tau)
+
+
+def test_plates_out_of_sync_by_300ms_raise_naming_the_cause(model, syn):
+    from gaitopt.errors import GaitoptError
+    from gaitopt.reconstruct import reconstruct
+
+    k = int(round(0.3 / float(syn.kinematics.times[1] - syn.kinematics.times[0])))
+    with pytest.raises(GaitoptError, match="synchronisation") as e:
+        reconstruct(model, syn.trial, syn.kinematics, measured=_shifted(syn.loads, k))
+    print(e.value)
+    assert isinstance(e.value, SolveError) and "\n" not in str(e.value)
+
+
+def test_a_loaded_plate_under_no_foot_raises(model, syn):
+    """The right foot's measured load moved 0.5 m sideways (a plate no foot stands on): refused before any solve."""
+    from gaitopt.reconstruct import reconstruct
+
+    L = syn.loads
+    p = L.p_WCp.copy()
+    p[:, 0, 1] += 0.5
+    with pytest.raises(SolveError, match="under no foot") as e:
+        reconstruct(model, syn.trial, syn.kinematics, measured=dataclasses.replace(L, p_WCp=p), max_iterations=1)
+    assert f"{L.sides[0]} foot" in str(e.value)

@@ -473,6 +473,8 @@ def reconstruct(
     cs = contact_state(q)
     floor = float(cs.floor_height)
     pc0, _ = cprob.fk(q)
+    if measured is not None:
+        _check_loads_under_feet(times, pc0, slices, sides, measured, on_plate, BW, plate_foot_distance_m, src)
     v_g = estimate_ground_velocity([pc0[:, sl] for sl in slices], [np.asarray(D1 @ pc0[:, sl].reshape(T, -1)).reshape(T, -1, 3) for sl in slices])
     active = np.concatenate([np.asarray(a, bool) for a in cs.point_active], axis=1)  # (T, P)
     rest = np.concatenate([np.asarray(r, float).reshape(-1) for r in cs.rest_offset])  # (P,)
@@ -827,6 +829,31 @@ def _check_plates_under_feet(model, q, measured, max_distance, src):
             raise SolveError(f"{src}: plate {a.get('plate')} is loaded from {a.get('t0', float('nan')):.3f} to {a.get('t1', float('nan')):.3f} s "
                              f"but no foot is near it (nearest sole point {d:.2f} m from its centre of pressure); check the plate "
                              "calibration and the plate/marker synchronisation, or run without --grf measured")
+
+
+def _check_loads_under_feet(times, pc, slices, sides, measured, on_plate, BW, max_distance, src):
+    """Refuse measured loads applied where the foot they are assigned to is not.
+
+    For each foot, over the frames its measured load carries more than 10 % BW (where a plate's centre of pressure is
+    reliable), the horizontal distance from the measured CoP to the nearest of the foot's sole points at the same
+    frame; more than a tenth of those frames beyond ``max_distance`` means a loaded plate under no foot (or loads and
+    markers out of sync), which no motion can balance.
+    """
+    for j, s in enumerate(sides):
+        if s not in measured.sides:
+            continue
+        k = measured.sides.index(s)
+        heavy = on_plate[:, j] & (measured.f_W[:, k, 2] > 0.1 * BW)
+        if heavy.sum() < 3:
+            continue
+        d = np.min(np.linalg.norm(pc[heavy][:, slices[j], :2] - measured.p_WCp[heavy, k, None, :2], axis=2), axis=1)
+        far = d > max_distance
+        if far.mean() > 0.1:
+            tf = times[heavy][far]
+            raise SolveError(f"{src}: the measured load of the {s} foot is {np.median(d[far]):.2f} m (median) from its sole in "
+                             f"{int(far.sum())} of {int(heavy.sum())} loaded frames ({tf[0]:.3f}-{tf[-1]:.3f} s): a loaded plate under no "
+                             "foot; check the plate/marker synchronisation (the same time origin and rate), the plate calibration "
+                             "and the plate assignment, or run without --grf measured")
 
 
 def _infeasibility_hint(measured) -> str:
