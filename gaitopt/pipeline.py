@@ -263,6 +263,7 @@ def run(
     progress: bool = True,
     on_stage: Callable[[str], None] | None = None,
     consistent: bool = False,
+    consistent_options: dict | None = None,
 ) -> Results:
     """Run the whole chain on one trial.
 
@@ -303,6 +304,8 @@ def run(
         Also run the dynamically consistent reconstruction (:func:`gaitopt.reconstruct.reconstruct`)
         from the IK and, with ``grf="measured"|"both"``, the measured plates; written as
         ``ik_consistent.mot``, ``grf_consistent.mot``/``.xml``, ``id_consistent.sto`` and summary key ``consistent``.
+    consistent_options : dict, optional
+        Keyword arguments of :func:`gaitopt.reconstruct.reconstruct` (e.g. ``{"segment_masses": ("femur_r",)}``).
 
     Returns
     -------
@@ -378,7 +381,7 @@ def run(
         from gaitopt.reconstruct import consistent_summary, reconstruct
 
         t0 = stage("consistent")
-        recon = reconstruct(mdl, trial, kin, measured=meas, marker_weights=marker_weights)
+        recon = reconstruct(mdl, trial, kin, measured=meas, marker_weights=marker_weights, **(consistent_options or {}))
         full = _fully_measured(est, meas) if meas is not None else None
         consistent_block = consistent_summary(recon, before=id_meas if meas is not None else id_est, frames=full)
         consistent_block["loads"] = "measured plates (free point forces off the plates)" if meas is not None else "estimated (free point forces)"

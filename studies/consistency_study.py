@@ -146,7 +146,11 @@ def run_trial(name, out, *, opensim=True):
                 r, check = None, {"error": f"OpenSim ID failed: {type(e).__name__}: {e}"}
         if r is not None:
             t_os, cols = r
-            inner = (t_os > rec.kinematics.times[0] + 1e-6) & (t_os < rec.kinematics.times[-1] - 1e-6)
+            # the frames gaitopt's reported residuals use: every foot in contact on a plate, end frames left out
+            sel = full.copy()
+            sel[[0, -1]] = False
+            inner = np.zeros(len(t_os), bool)
+            inner[np.searchsorted(t_os, rec.kinematics.times[sel] - 1e-6)] = True
             F = np.sqrt(sum(cols[c][inner] ** 2 for c in cols if c.endswith("_force")))
             M = np.sqrt(sum(cols[c][inner] ** 2 for c in cols if c.endswith("_moment")))
             check = {"opensim_force_rms_n": _stats(F)[0], "opensim_force_peak_n": _stats(F)[1],
@@ -154,6 +158,100 @@ def run_trial(name, out, *, opensim=True):
                      "gaitopt_reported": rows["fixed parameters"]["summary"]["residuals"]["after"]}
     return {"trial": name, "pipeline_s": t_pipe, "rows": {k: {"summary": v["summary"], "wall_s": v["wall_s"]} for k, v in rows.items()},
             "opensim_check": check}
+
+
+def _first_frames(x, n):
+    """A frozen time-first result (Kinematics, ContactLoads) cut to its first ``n`` frames."""
+    T = len(x.times)
+    ch = {f.name: getattr(x, f.name)[:n] for f in dataclasses.fields(x)
+          if isinstance(getattr(x, f.name), np.ndarray) and getattr(x, f.name).ndim and getattr(x, f.name).shape[0] == T}
+    return dataclasses.replace(x, **ch)
+
+
+def frames_scaling(name, fractions=(0.25, 0.5, 1.0)):
+    """Solve time of the consistent reconstruction (measured plates, parameters estimated) on the first 1/4, 1/2 and
+    all frames of a trial: linear cost means a constant time per frame (and per frame and iteration)."""
+    from gaitopt.pipeline import run
+    from gaitopt.reconstruct import reconstruct
+
+    trial, osim_path, w = _trial(name)
+    res = run(trial, model=str(osim_path), grf="measured", marker_weights=w, progress=False)
+    rows = []
+    T = len(res.kinematics.times)
+    for fr in fractions:
+        n = max(12, int(round(fr * T)))
+        kin, meas = _first_frames(res.kinematics, n), _first_frames(res.grf_measured, n)
+        t0 = time.perf_counter()
+        try:
+            rec = reconstruct(res.model, trial, kin, measured=meas, marker_weights=w)
+            it, err = rec.info["iterations"], None
+        except Exception as e:  # the row says why
+            it, err = None, f"{type(e).__name__}: {e}"
+        wall = time.perf_counter() - t0
+        rows.append({"trial": name, "fraction": fr, "frames": n, "wall_s": wall, "iterations": it, "s_per_frame": wall / n,
+                     "s_per_frame_iteration": wall / n / it if it else None, "error": err})
+    return rows
+
+
+def _windows(mask):
+    """Contiguous runs of True: list of index arrays."""
+    idx = np.flatnonzero(mask)
+    if not len(idx):
+        return []
+    return np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+
+
+def grf_vs_plates(est, meas, kin_pelvis_xy, bw):
+    """Per-foot errors of estimated loads against the plates, per plate window (a foot's contiguous frames above
+    20 N on its plate): vertical / AP / ML force RMSE in %BW and CoP error (mm, frames above 10 % BW), each the
+    median over windows (and the worst vertical window).  AP is the walking direction (the pelvis' net horizontal
+    displacement), ML is z x AP."""
+    d = kin_pelvis_xy[-1] - kin_pelvis_xy[0]
+    ap = np.r_[d / np.linalg.norm(d), 0.0]
+    ml = np.cross([0.0, 0.0, 1.0], ap)
+    out = {"vertical": [], "AP": [], "ML": [], "CoP_mm": []}
+    for k, side in enumerate(meas.sides):
+        if side not in est.sides:
+            continue
+        j = est.sides.index(side)
+        for win in _windows(meas.f_W[:, k, 2] > 20.0):
+            if len(win) < 5:
+                continue
+            e = est.f_W[win, j] - meas.f_W[win, k]
+            out["vertical"].append(100 * np.sqrt(np.mean(e[:, 2] ** 2)) / bw)
+            out["AP"].append(100 * np.sqrt(np.mean((e @ ap) ** 2)) / bw)
+            out["ML"].append(100 * np.sqrt(np.mean((e @ ml) ** 2)) / bw)
+            heavy = win[(meas.f_W[win, k, 2] > 0.1 * bw) & np.all(np.isfinite(est.p_WCp[win, j, :2]), axis=1)]
+            if len(heavy):
+                ec = np.linalg.norm(est.p_WCp[heavy, j, :2] - meas.p_WCp[heavy, k, :2], axis=1)
+                out["CoP_mm"].append(1000 * float(np.median(ec)))
+    summ = {f"{key}_median": (float(np.median(v)) if v else None) for key, v in out.items()}
+    summ["vertical_max"] = float(np.max(out["vertical"])) if out["vertical"] else None
+    summ["n_windows"] = len(out["vertical"])
+    return summ
+
+
+def without_plates(name):
+    """Per-foot GRF without plates: today's split (the pipeline's grf estimate) and the consistent reconstruction
+    with free point forces only (``measured=None``), both against the plates of the same trial."""
+    from gaitopt.frames import STANDARD_GRAVITY
+    from gaitopt.pipeline import run
+    from gaitopt.reconstruct import reconstruct
+
+    trial, osim_path, w = _trial(name)
+    res = run(trial, model=str(osim_path), grf="both", marker_weights=w, progress=False)
+    bw = res.model.total_mass * STANDARD_GRAVITY
+    iq = [res.model.coordinate_names.index(c) for c in res.model.floating_coordinates if c.endswith(("_tx", "_ty", "_x", "_y"))][:2]
+    xy = np.asarray(res.kinematics.q)[:, iq] if len(iq) == 2 else np.asarray(res.model.points_positions(res.kinematics.q, [res.model.body_names[0]], [np.zeros(3)]))[:, 0, :2]
+    rows = {"split (grf estimate)": grf_vs_plates(res.grf_estimated, res.grf_measured, xy, bw)}
+    t0 = time.perf_counter()
+    try:
+        rec = reconstruct(res.model, trial, res.kinematics, measured=None, marker_weights=w)
+        rows["consistent (no plates)"] = grf_vs_plates(rec.loads, res.grf_measured, xy, bw)
+        rows["consistent (no plates)"]["wall_s"] = time.perf_counter() - t0
+    except Exception as e:  # the row says why
+        rows["consistent (no plates)"] = {"error": f"{type(e).__name__}: {e}"}
+    return {"trial": name, "rows": rows}
 
 
 def run_rra(out):
@@ -180,10 +278,35 @@ def main(argv=None):
     ap.add_argument("--trials", nargs="+", default=list(TRIALS))
     ap.add_argument("--no-opensim", action="store_true")
     ap.add_argument("--no-rra", action="store_true")
+    ap.add_argument("--scaling", action="store_true", help="also time 1/4, 1/2 and all frames of each trial (linear cost)")
+    ap.add_argument("--no-plates", action="store_true", help="also compare per-foot GRF without plates (split vs consistent)")
+    ap.add_argument("--skip-main", action="store_true", help="only the --scaling / --no-plates parts")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     results = []
+    extra = {}
+    if a.scaling:
+        extra["scaling"] = [r for name in a.trials for r in frames_scaling(name)]
+        print("| trial | fraction | frames | solve (s) | iterations | ms/frame | ms/(frame·iteration) |")
+        for r in extra["scaling"]:
+            print(f"| {r['trial']} | {r['fraction']} | {r['frames']} | {r['wall_s']:.1f} | {r['iterations']} | {1000 * r['s_per_frame']:.1f} | "
+                  + (f"{1000 * r['s_per_frame_iteration']:.2f}" if r["s_per_frame_iteration"] else str(r["error"])) + " |")
+    if a.no_plates:
+        extra["without_plates"] = [without_plates(name) for name in a.trials]
+        print("| trial | loads | windows | vertical median (%BW) | vertical max | AP median | ML median | CoP median (mm) |")
+        for r in extra["without_plates"]:
+            for k, v in r["rows"].items():
+                if "error" in v:
+                    print(f"| {r['trial']} | {k} | failed: {v['error']} |")
+                    continue
+                f = lambda x: "n/a" if x is None else f"{x:.1f}"
+                print(f"| {r['trial']} | {k} | {v['n_windows']} | {f(v['vertical_median'])} | {f(v['vertical_max'])} | {f(v['AP_median'])} | "
+                      f"{f(v['ML_median'])} | {f(v['CoP_mm_median'])} |")
+    if extra:
+        (out / "consistency_extra.json").write_text(json.dumps(extra, indent=2, default=float))
+    if a.skip_main:
+        return 0
     for name in a.trials:
         try:
             results.append(run_trial(name, out, opensim=not a.no_opensim))

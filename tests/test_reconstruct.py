@@ -185,7 +185,9 @@ def test_segment_mass_scale_factors_move_the_wrong_segments(model, syn):
         assert r.model.body_inertia(b)[0] == pytest.approx(after)
     assert p["total_mass_kg"]["after"] == pytest.approx(model.total_mass, rel=0.01)  # measured 72.38 kg, true 72.0
     assert r.info["marker_rms_m"]["after"] < 3e-3
-    with pytest.raises(ValueError, match="segment_masses"):
+    from gaitopt.errors import ModelError
+
+    with pytest.raises(ModelError, match="segment_masses"):
         reconstruct(model, syn.trial, syn.kinematics, measured=plates, segment_masses=("no_such_body",))
 
 

@@ -145,3 +145,31 @@ def test_opensim_id_on_the_consistent_outputs_gives_gaitopt_residuals(subject01_
     for c in ours.labels:  # every generalised force, residuals and joint moments alike
         a, b = np.asarray(ours.column(c), float)[inner], np.asarray(osim_id.column(c), float)[inner]
         np.testing.assert_allclose(b, a, atol=1e-3 + 1e-4 * np.max(np.abs(a)), err_msg=c)
+
+
+def test_run_segment_masses_option_names_a_wrong_body(shared, tmp_path, capsys):
+    """``gaitopt run --segment-masses`` implies --consistent and passes the bodies to the reconstruction; a body the
+    model does not have ends with exit 2 and one line naming the option and the model's bodies."""
+    from gaitopt.cli import main
+
+    d = "opensim/gait2392_subject01"
+    rc = main(["run", str(shared(f"{d}/subject01_walk1.trc")), "--model", str(shared(f"{d}/subject01_simbody.osim")),
+               "--forces", str(shared(f"{d}/subject01_walk1_grf.mot")), "--out", str(tmp_path / "o"), "--quiet", "--no-replay",
+               "--segment-masses", "femur_r,thigh_x"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "--segment-masses" in err and "thigh_x" in err and "femur_r" in err.split("its bodies are")[1]
+    assert not (tmp_path / "o" / "summary.json").exists()
+
+
+def test_segment_masses_option_parsing():
+    import argparse
+
+    from gaitopt.cli._run import _consistent_options
+    from gaitopt.errors import InputFileError
+
+    assert _consistent_options(argparse.Namespace(segment_masses=None)) is None
+    assert _consistent_options(argparse.Namespace(segment_masses="all")) == {"segment_masses": "all"}
+    assert _consistent_options(argparse.Namespace(segment_masses=" femur_r, femur_l ")) == {"segment_masses": ("femur_r", "femur_l")}
+    with pytest.raises(InputFileError, match="--segment-masses"):
+        _consistent_options(argparse.Namespace(segment_masses=" , "))

@@ -39,6 +39,9 @@ def register(subparsers) -> None:
     p.add_argument("--consistent", action="store_true",
                    help="also solve kinematics, contact forces and body parameters together (dynamically consistent; "
                         "ik_consistent.mot, grf_consistent.mot/.xml, id_consistent.sto)")
+    p.add_argument("--segment-masses", default=None, metavar="BODY[,BODY...]|all",
+                   help="with --consistent (implied): also estimate a mass scale factor of these model bodies (comma-separated "
+                        "body names, or 'all'), reported per segment in summary.json")
     p.set_defaults(func=_run)
 
     d = subparsers.add_parser("demo", help="run the whole pipeline on the embedded synthetic walking trial and score it against the truth",
@@ -163,11 +166,23 @@ def _run(args) -> int:
         grf = "estimated"
     res = run(trial, model=args.model, static=static, grf=grf, markerset=args.markerset, cutoff_hz=None if args.cutoff == "none" else args.cutoff, marker_weights=weights, height_m=args.height, mass_kg=args.mass,
               calibrate=not args.no_calibrate, progress=not args.quiet, on_stage=_stage_printer(args.quiet),
-              consistent=args.consistent)
+              consistent=args.consistent or args.segment_masses is not None,
+              consistent_options=_consistent_options(args))
     res.write(out, replay=not args.no_replay)
     _print_summary(res.summary)
     print(f"wrote {out}/ (report.html, summary.json, ...)")
     return 0
+
+
+def _consistent_options(args) -> dict | None:
+    """Keyword arguments of :func:`gaitopt.reconstruct.reconstruct` from the run options (None: the defaults)."""
+    if args.segment_masses is None:
+        return None
+    v = args.segment_masses.strip()
+    names = "all" if v == "all" else tuple(n.strip() for n in v.split(",") if n.strip())
+    if not names:
+        raise InputFileError("--segment-masses: give comma-separated body names of the model, or 'all'")
+    return {"segment_masses": names}
 
 
 def demo_accuracy(truth, results) -> dict:

@@ -99,7 +99,7 @@ import warnings
 
 import numpy as np
 
-from gaitopt.errors import InputFileError, SolveError
+from gaitopt.errors import InputFileError, ModelError, SolveError
 from gaitopt.frames import STANDARD_GRAVITY
 
 __all__ = ["reconstruct", "difference_operators", "DEFAULT_MASS_PRIOR_SD", "DEFAULT_COM_PRIOR_SD_M", "DEFAULT_SEGMENT_PRIOR_SD"]
@@ -446,7 +446,8 @@ def reconstruct(
         segments = tuple(segment_masses)
         bad = [b for b in segments if b not in model.body_names]
         if bad:
-            raise ValueError(f"segment_masses: {bad} are not bodies with mass of the model; bodies are {', '.join(model.body_names)}")
+            raise ModelError(f"segment_masses (--segment-masses): {', '.join(bad)} are not bodies with mass of the model "
+                             f"{model.name}; its bodies are {', '.join(model.body_names)}")
     dyn = _Dynamics(model, trunk, segments if estimate_parameters else ())
     n_theta = 4 + len(dyn.segments) if estimate_parameters else 0
     theta = np.zeros(4 + len(dyn.segments))
