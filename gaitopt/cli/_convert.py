@@ -34,11 +34,12 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     """Run ``gaitopt convert``."""
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.cli import start_reading_c3d
 
     start_reading_c3d(args.file)
     from gaitopt.io._export import export_opensim
-    from gaitopt.io._files import check_output_folder, output_folder
+    from gaitopt.io.files import check_output_folder, output_folder
     from gaitopt.io.c3d import read_c3d
 
     src = Path(args.file)

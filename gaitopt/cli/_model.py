@@ -97,9 +97,10 @@ def _fmt_range(c):
 def _info(args) -> int:
     import numpy as np
 
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.model import load_model
 
-    model = load_model(args.model, height=args.height, mass=args.mass)
+    model = load_model(args.model, height_m=args.height, mass_kg=args.mass)
     s = model_summary(model)
     if args.json:
         json.dump(s, sys.stdout, indent=1)

@@ -45,10 +45,12 @@ from pathlib import Path
 
 import numpy as np
 
+from gaitopt import _c3d_spawn
 from gaitopt.errors import InputFileError, UnsupportedFileError
 from gaitopt.frames import apply_rotation, rotation_to_world
 from gaitopt.io._c3d_check import check_c3d_structure
-from gaitopt.io._files import check_readable
+from gaitopt.io._c3d_child import _extract
+from gaitopt.io.files import check_readable
 from gaitopt.io._markers import cloud_extent, detect_lab_axes, unique_names, warn_all_missing
 from gaitopt.io.trial import Event, ForcePlate, Provenance, Subject, Trial
 from gaitopt.signal import moving_mean, resample
@@ -90,13 +92,10 @@ def _raw_error(path: Path, kind: str, msg: str) -> InputFileError:
 def _read_raw(path: Path, *, isolate: bool, timeout_s: float | None) -> dict:
     size = path.stat().st_size
     if not isolate:
-        from gaitopt.io._c3d_child import _extract
-
         try:
             return _extract(str(path))
         except Exception as e:  # noqa: BLE001 - ezc3d raises bare RuntimeError/OSError/ValueError
             raise _raw_error(path, type(e).__name__, str(e)) from None
-    from gaitopt import _c3d_spawn
 
     timeout = timeout_s if timeout_s is not None else _c3d_spawn.limits(size)[0]
     # a child the command line started early (gaitopt.cli.start_reading_c3d), else a new one
@@ -354,8 +353,8 @@ def _plates(raw: dict, params: dict, *, scale_len: float, t0: float, analog_rate
         rot = lambda a: apply_rotation(R_WL, a)  # noqa: E731
         out.append(ForcePlate(
             index=idx, plate_type=ptype, rate_hz=float(analog_rate), times=ta, f_W=rot(F), p_WCp=rot(p),
-            tau_W=tau, corners_W=rot(corners), f_W_resampled=rot(Fr), p_WCp_resampled=rot(pr),
-            tau_W_resampled=taur, threshold_n=float(threshold_n),
+            free_moment=tau, corners_W=rot(corners), f_W_resampled=rot(Fr), p_WCp_resampled=rot(pr),
+            free_moment_resampled=taur, threshold_n=float(threshold_n),
             baseline_W=None if baseline is None else np.concatenate([rot(baseline[:3]), rot(baseline[3:])]),
             m_W=rot(M),
         ))
