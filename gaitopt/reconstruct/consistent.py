@@ -48,9 +48,10 @@ theirs; optionally (``segment_masses``) a **segment scale factor** ``1 + σ_k`` 
 of ``s`` (mass and central inertia ``s·(1 + σ_k)·m₀``; prior 0, sd ``segment_prior_sd``, bounded by
 ``±segment_bound``).  Their effect on the wrench is exact: ``W_req`` is linear in ``s`` and in each segment's
 mass and inertia (its column is the segment's own share of ``W_req``), and a CoM shift changes the
-trunk's wrench by that of a point mass ``m_tr`` moving with ``R_WB δc``.  On the 1.2 s synthetic trial with
-both thighs 20 % too heavy, the thigh factors bring their masses from 12.23 kg to 10.51 / 10.67 kg (true
-10.20 kg; the prior keeps the rest), ``tests/test_reconstruct.py::test_segment_mass_scale_factors_move_the_wrong_segments``.
+trunk's wrench by that of a point mass ``m_tr`` moving with ``R_WB δc`` (by default only its two components
+across the trunk's long axis are estimated, as RRA does: ``com_axes``).  On the 1.2 s synthetic trial with
+both thighs 20 % too heavy, the thigh factors bring their masses from 12.23 kg to 10.87 / 10.80 kg (true
+10.20 kg; the prior keeps the rest; 10.51 / 10.67 kg with central differences and all three CoM components), ``tests/test_reconstruct.py::test_segment_mass_scale_factors_move_the_wrong_segments``.
 
 Method, and why
 ---------------
@@ -300,6 +301,7 @@ def reconstruct(
     mass_bound: float = 0.15,
     com_prior_sd: float = DEFAULT_COM_PRIOR_SD_M,
     com_bound_m: float = 0.05,
+    com_axes: str = "horizontal",
     segment_masses=None,
     segment_prior_sd: float = DEFAULT_SEGMENT_PRIOR_SD,
     segment_bound: float = 0.3,
@@ -341,6 +343,13 @@ def reconstruct(
         Prior sd and bound of the mass scale's deviation from 1 (fractions).
     com_prior_sd, com_bound_m : float
         Prior sd and bound of each trunk CoM offset component, m.
+    com_axes : {"horizontal", "all"}
+        Which components of the trunk CoM offset are estimated.  ``"horizontal"`` (default), as OpenSim RRA's
+        ``adjust_com_to_reduce_residuals`` (which moves the torso CoM to cancel the mean MX and MZ residuals): the two
+        trunk-frame axes other than its long axis (the body axis closest to the world vertical over the trial),
+        which carry the mean horizontal residual moment; the long-axis component only acts through horizontal
+        accelerations and trunk lean, is poorly determined, and went to its bound on subject01_walk1 (-5 cm) when
+        estimated.  ``"all"``: the three.
     segment_masses : sequence of str or "all", optional
         Bodies that get their own mass scale factor ``1 + σ_k`` (mass and central inertia) on top of
         the whole-body scale (default None: none); ``"all"`` is every body with mass.  Reported per
@@ -447,6 +456,14 @@ def reconstruct(
             raise ModelError(f"segment_masses (--segment-masses): {', '.join(bad)} are not bodies with mass of the model "
                              f"{model.name}; its bodies are {', '.join(model.body_names)}")
     dyn = _Dynamics(model, trunk, segments if estimate_parameters else ())
+    if com_axes not in ("horizontal", "all"):
+        raise ValueError(f"com_axes must be 'horizontal' or 'all', got {com_axes!r}")
+    long_axis = None
+    if com_axes == "horizontal":
+        m_tr0, c_tr0, _ = model.body_inertia(trunk)
+        P_ax = model.points_positions(np.asarray(kinematics.q, float), [trunk] * 4, np.vstack([c_tr0, c_tr0 + np.eye(3)]))
+        up = -np.asarray(model.gravity_W, float) / np.linalg.norm(model.gravity_W)
+        long_axis = int(np.argmax(np.abs(np.mean((P_ax[:, 1:] - P_ax[:, :1]) @ up, axis=0))))
     n_theta = 4 + len(dyn.segments) if estimate_parameters else 0
     theta = np.zeros(4 + len(dyn.segments))
 
@@ -502,6 +519,8 @@ def reconstruct(
             jac = dyn.jacobians(mdl, times, q, qd, qdd, W)
         A, B, C = jac
         Wth = dyn.parameter_jacobian(mdl, theta, q, W, qd, qdd, JT=JT_it)[:, :, :n_theta]
+        if n_theta and long_axis is not None:
+            Wth[:, :, 1 + long_axis] = 0.0  # held at its prior (0): not estimated
         pm, Jm = prob.fk(q)
         pc, Jc = cprob.fk(q)
         # --- variables x: dq (T*nq), dc (n_c*nq: the step of the spline coefficients, dq = B0 dc, E dc = 0),
@@ -776,6 +795,7 @@ def reconstruct(
         "total_mass_kg": {"before": float(m_nom), "after": float(model_c.total_mass)},
         "trunk_body": trunk,
         "trunk_com_offset_m": [float(v) for v in theta[1:4]],
+        "trunk_com_axes_estimated": [j for j in range(3) if j != long_axis] if estimate_parameters else [],
         "trunk_com_before_m": [float(v) for v in dyn.trunk_com0],
         "estimated": bool(estimate_parameters),
         "priors": {"mass_scale_sd": mass_prior_sd, "mass_scale_bound": mass_bound, "trunk_com_sd_m": com_prior_sd, "trunk_com_bound_m": com_bound_m,
