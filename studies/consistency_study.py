@@ -2,7 +2,7 @@
 
 Usage::
 
-    python studies/consistency_study.py --out DIR [--trials subject01_walk1 run] [--no-opensim] [--no-rra]
+    python studies/consistency_study.py --out DIR [--trials subject01_walk1 run] [--no-opensim] [--no-rra] [--scaling] [--no-plates] [--skip-main]
 
 Method
 ------
@@ -26,6 +26,12 @@ Residuals are pelvis residual force / moment magnitudes over the interior frames
 on a plate.  Targets of issue #14: force RMS <= 1 %BW, peak <= 5 % of the peak external force, moment RMS <= 1 % of
 (1 m x peak external force); marker RMS <= plain IK + 5 mm; joint angles within 5 deg RMS of plain IK; >= 10x faster than RRA.
 The tables (markdown and CSV) are printed and written to ``--out``.
+
+``--scaling``: the solve (plates, parameters estimated) on the first 1/4, 1/2 and all frames of each trial, time per
+frame and per frame and iteration (cost linear in frames: constant).  ``--no-plates``: per-foot loads of today's split
+(the pipeline's grf estimate) and of the consistent reconstruction without plates (free point forces only), each
+against the plates per plate window (a foot's contiguous frames above 20 N): vertical, AP, ML force RMSE in %BW and
+the CoP error (frames above 10 % BW), median over windows (``consistency_extra.json``).
 """
 
 from __future__ import annotations
