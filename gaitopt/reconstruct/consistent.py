@@ -239,6 +239,8 @@ class _Dynamics:
         """``∂W/∂q``, ``∂W/∂q̇``, ``∂W/∂q̈``, each (T, 6, nq), by forward differences (exact in q̈)."""
         nq = q.shape[1]
         JT = self.floating_map(model, q)
+        # the map is the pelvis' Jacobian: it depends on the floating coordinates only
+        floating = {model.coordinate_index(c) for c in model.floating_coordinates}
         out = []
         for base, scale in ((0, 1e-6), (1, 1e-4), (2, 1.0)):
             J = np.empty((len(q), 6, nq))
@@ -246,7 +248,7 @@ class _Dynamics:
                 x = [q, qd, qdd]
                 x[base] = x[base].copy()
                 x[base][:, i] += scale
-                J[:, :, i] = (self.wrench(model, times, *x, JT=None if base == 0 else JT) - W0) / scale
+                J[:, :, i] = (self.wrench(model, times, *x, JT=None if (base == 0 and i in floating) else JT) - W0) / scale
             out.append(J)
         return out
 
