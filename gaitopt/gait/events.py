@@ -9,14 +9,18 @@ Sources
     samples.  Only contacts that start (or end) on a plate give an event: a foot standing beside the
     plates, or a contact cut by the trial's ends, gives none.
 ``estimated``
-    The estimated contact forces (:func:`gaitopt.grf.estimate_grf`) everywhere.  Their vertical force
-    is built from kinematics that are low-passed (6 Hz by default) and a contact detection with
-    hysteresis, so its onset is smeared early (a 20 N threshold on it is 29 ms early on PiG_Motion3_FF),
-    and the split hands the load to the leading foot before the trailing toe leaves, so its end is early
-    too.  The estimate says *which* contact it is (it brackets each stance); foot strike is its crossing
-    of 10 % of the stance's peak (cutting the smeared tail, :func:`estimated_events`), foot off the mean of
-    its 20 N crossing and the kinematic (Zeni) foot off, whose error has the opposite sign
-    (:func:`combine_foot_off`).
+    The estimated contact forces (:func:`gaitopt.grf.estimate_grf`) everywhere, with the plates' own
+    definition (:func:`estimated_events`): foot strike where the foot's estimated vertical force rises
+    through the same threshold (20 N), foot off where it falls through it, averaged with Zeni's foot off
+    when the other foot is loaded then (double support, i.e. walking; :func:`combine_foot_off`): there the
+    estimate's load ends early (the split hands it to the leading foot while the trailing toe still pushes)
+    and Zeni's late.  Zeni's method is for walking: in running it is 80-100 ms late, and the estimate alone
+    is used.  Known limits, measured in ``studies/gait_events_study.py``: the estimate loads a foot as soon
+    as the contact detection (:mod:`gaitopt.grf.contact`) opens its contact, so its timing is that of the
+    contact set (walking2: opened 67 ms before the plate, the heel still 15 mm above its stance level and
+    descending; PiG_Motion3_FF ~25 ms early; running, TYPE-3 20-50 ms late), and the double-support split
+    is not observable from kinematics: the synthetic trial's toe leaves the floor with zero velocity and
+    acceleration (minimum-jerk swing start), so the contact, and the estimate's load, last ~60 ms too long.
 ``kinematics``
     Zeni et al. (2008): foot strike at the most anterior position of the heel relative to the pelvis
     along the walking direction, foot off at the most posterior position of the toe.  Heel and toe are
@@ -39,7 +43,7 @@ import numpy as np
 
 __all__ = [
     "GaitEvent", "GaitEvents", "detect_events", "plate_events", "estimated_events", "kinematic_events", "file_events",
-    "threshold_crossings", "compare_events", "combine_foot_off", "SOURCES",
+    "threshold_crossings", "compare_events", "combine_foot_off", "in_double_support", "SOURCES",
 ]
 
 SOURCES = ("plates", "estimated", "kinematics", "c3d")
@@ -47,6 +51,28 @@ SOURCES = ("plates", "estimated", "kinematics", "c3d")
 
 FORCE_THRESHOLD_N = 20.0
 """Vertical force above which a foot is loaded, N (common force-plate practice, e.g. 10-20 N)."""
+
+MIN_CONTACT_S = 0.03
+"""Shortest loaded interval of a plate that counts as a contact, s (the contact detection's ``min_duration``:
+shorter than any physiological stance, running's included; longer than the noise of an unloaded plate
+hovering at the threshold, e.g. ``gait-pig-nz.c3d``'s plate 1)."""
+
+WHOLE_FOOT_FRACTION = 0.5
+"""Smallest peak vertical force of a plate contact that gives plate events, as a fraction of body weight.
+A foot wholly on a plate carries about body weight or more in single support (walking: two peaks of
+1.0-1.2 BW; slow walking about 1 BW; running 2-3 BW); a contact peaking below half of it is a foot's edge
+on the plate or an unloaded plate's noise (``gait-pig-nz.c3d``: plates 1 and 3 peak at 34 and 145 N, and
+their 20 N crossings are 46-86 ms from the file's own events)."""
+
+MIN_SWING_S = 0.2
+"""Shortest time a foot can be off the floor between two stances, s (swing lasts about 0.4 s in walking and
+0.3-0.5 s in running): a shorter gap in the estimate's load is a drop-out inside one stance."""
+
+SAME_EVENT_S = 0.3
+"""Largest time between a plate event and an event of the estimate of the same side and kind taken as the
+same event when choosing the ``used`` events, s: half the shortest stride (running, ~0.6 s), so that the
+next stride's event is always nearer to its own (Eb015pi.c3d, 0.3 m/s: the estimate's strike is 186 ms
+after the plate's, and both were kept as two strikes)."""
 
 MATCH_WINDOW_S = 0.15
 """Largest time between two events of different sources paired as the same event, s (about half a
@@ -186,6 +212,32 @@ def file_events(trial, *, time_range_s: tuple | None = None) -> tuple:
     return _sorted(GaitEvent(float(e.time_s), e.side, e.kind, "c3d") for e in trial.events if lo <= e.time_s <= hi)
 
 
+def _drop_short_contacts(up: np.ndarray, down: np.ndarray, loaded_at_start: bool, min_s: float, *,
+                         min_gap_s: float | None = None) -> tuple:
+    """Upward and downward crossings without the unloaded gaps shorter than ``min_gap_s`` (default
+    ``min_s``) inside a contact, then without the loaded intervals shorter than ``min_s``."""
+    edges = sorted([(float(x), 1) for x in up] + [(float(x), -1) for x in down])
+    # Loaded intervals [a, b] (a = -inf / b = +inf where the record starts / ends loaded).
+    ivals, a = [], (-np.inf if loaded_at_start else None)
+    for x, k in edges:
+        if k == 1 and a is None:
+            a = x
+        elif k == -1 and a is not None:
+            ivals.append([a, x])
+            a = None
+    if a is not None:
+        ivals.append([a, np.inf])
+    gap = min_s if min_gap_s is None else min_gap_s
+    merged = []
+    for iv in ivals:
+        if merged and iv[0] - merged[-1][1] < gap:
+            merged[-1][1] = iv[1]
+        else:
+            merged.append(iv)
+    keep = [iv for iv in merged if iv[1] - iv[0] >= min_s]
+    return (np.array([iv[0] for iv in keep if np.isfinite(iv[0])]), np.array([iv[1] for iv in keep if np.isfinite(iv[1])]))
+
+
 def _plate_polygon_contains(corners_W: np.ndarray, p_xy: np.ndarray, margin: float = 0.0) -> bool:
     """Whether a horizontal point lies on a plate (its corners' convex quadrilateral, grown by ``margin``)."""
     c = np.asarray(corners_W, float)[:, :2]
@@ -207,9 +259,11 @@ def plate_events(trial, measured, model, q: np.ndarray, times: np.ndarray, *, th
 
     Per foot, the vertical forces of the plates assigned to it (``measured.info["assignment"]``) are
     summed at the plates' native rate; the foot strikes at an upward crossing of ``threshold_n``, leaves
-    at a downward one (linear interpolation between samples).  An event is kept only when the foot's sole
-    centre lies on an assigned plate at that instant (a foot landing beside a plate and rolling onto it is
-    not a foot strike).
+    at a downward one (linear interpolation between samples); loaded intervals (and gaps) shorter than
+    :data:`MIN_CONTACT_S` are threshold noise and give no event, and neither does a contact whose peak is
+    below :data:`WHOLE_FOOT_FRACTION` of the model's body weight (only part of the foot on the plate).  An
+    event is kept only when the foot's sole centre lies on an assigned plate at that instant (a foot landing
+    beside a plate and rolling onto it is not a foot strike).
 
     Parameters
     ----------
@@ -231,6 +285,7 @@ def plate_events(trial, measured, model, q: np.ndarray, times: np.ndarray, *, th
     """
     plates = {p.index: p for p in trial.forceplates}
     assignment = measured.info.get("assignment", []) if measured is not None else []
+    body_weight = float(model.total_mass) * float(np.linalg.norm(model.gravity_W))
     if not plates or not assignment:
         return ()
     ref = next(iter(plates.values()))
@@ -253,10 +308,20 @@ def plate_events(trial, measured, model, q: np.ndarray, times: np.ndarray, *, th
             win = (tn >= a["t0"] - pad) & (tn <= a["t1"] + pad)
             fz = fz + np.where(win, f, 0.0)
             used.append(p)
-        up, down = threshold_crossings(tn, fz, threshold_n)
+        up, down = _drop_short_contacts(*threshold_crossings(tn, fz, threshold_n), fz[0] > threshold_n, MIN_CONTACT_S)
         c = feet[side]
         for kind, ts in (("foot_strike", up), ("foot_off", down)):
             for t in ts:
+                # The contact this event begins or ends must carry the weight of a whole foot.
+                if kind == "foot_strike":
+                    nxt = down[down > t]
+                    lo, hi = t, (nxt[0] if len(nxt) else tn[-1])
+                else:
+                    prv = up[up < t]
+                    lo, hi = (prv[-1] if len(prv) else tn[0]), t
+                seg = fz[(tn >= lo) & (tn <= hi)]
+                if not len(seg) or seg.max() < WHOLE_FOOT_FRACTION * body_weight:
+                    continue
                 k = int(np.clip(np.searchsorted(times, t), 0, len(times) - 1))
                 centre = c[k, :, :2].mean(axis=0)
                 if any(_plate_polygon_contains(p.corners_W, centre, margin=0.02) for p in used):
@@ -265,37 +330,39 @@ def plate_events(trial, measured, model, q: np.ndarray, times: np.ndarray, *, th
 
 
 ESTIMATE_PEAK_FRACTION = 0.10
-"""Fraction of each stance's peak estimated vertical force at which the estimate's stance begins and ends.
+"""Fraction of each stance's peak estimated vertical force of the previous foot-strike rule (a comparison
+row of ``studies/gait_events_study.py``, not used by :func:`detect_events`).
 
-The estimate is computed from low-passed kinematics and a contact detection with hysteresis, so its
-vertical force rises and falls over tens of milliseconds more than the plates' (a 20 N threshold on it is
-22-28 ms early at foot strike on the Plug-in Gait trials).  Its shape, not its absolute level, carries the
-timing: a threshold relative to the stance's own peak is independent of body weight and ignores the
-smeared tail.  0.10 is a round value, not fitted; ``studies/gait_events_study.py`` tabulates 0.05 / 0.10 / 0.20
-and the 20 N threshold on every shared trial and the synthetic one."""
+It was chosen on the shared trials, where a 20 N threshold on the estimate is early (PiG_Motion3_FF
+-32 ms mean: the contact detection opens the contact ~25 ms before the heel is down).  On held-out trials
+it is worse than the 20 N crossing: a relative threshold assumes a loading rate that scales with the
+stance peak, and a slow walk loads gradually (``c3d/edge/Eb015pi.c3d``, 0.3 m/s: +83 ms, and +280 ms on
+a second strike, against +26 ms for 20 N; TYPE-3 22 vs 16 ms; running 17 vs 12 ms)."""
 
 
-def estimated_events(estimated, *, peak_fraction: float = ESTIMATE_PEAK_FRACTION, off_peak_fraction: float | None = None,
-                     min_threshold_n: float = FORCE_THRESHOLD_N) -> tuple:
+def estimated_events(estimated, *, threshold_n: float = FORCE_THRESHOLD_N, peak_fraction: float | None = None,
+                     off_peak_fraction: float | None = None) -> tuple:
     """Foot strikes and foot offs from the estimated per-foot vertical force.
 
-    Each stance is first bracketed by the ``min_threshold_n`` crossings of the estimate; inside the
-    bracket (widened by 0.2 s on the side of the event) the foot strike is the crossing of ``peak_fraction``
-    times that stance's peak vertical force (never below ``min_threshold_n``), linearly interpolated.  The
-    foot off is the bracket's end (``off_peak_fraction`` None, the default: the estimate's load already ends
-    early, as the split hands it to the leading foot, so a higher threshold would only make it earlier) or
-    the crossing of ``off_peak_fraction`` times the peak.
+    By default the plates' own definition: each stance of the estimate begins at an upward crossing of
+    ``threshold_n`` and ends at the next downward one (linear interpolation between samples); a stance
+    cut by the trial's ends gives no event there.  An unloaded gap shorter than :data:`MIN_SWING_S` does not
+    end a stance (no foot swings that fast: TYPE-3.c3d's estimate unloads the trailing foot 100 ms before the
+    plate does, then loads its toe again for 29 ms, up to the plate's foot off), and, as for the plates, a
+    loaded interval shorter than :data:`MIN_CONTACT_S` is not a stance.  ``peak_fraction`` /
+    ``off_peak_fraction`` (the comparison rows of ``studies/gait_events_study.py``) instead place the foot strike / foot off at that
+    fraction of the stance's peak estimated force (never below ``threshold_n``), searched within 0.2 s
+    outside the stance's ``threshold_n`` bracket.
 
     Parameters
     ----------
     estimated : gaitopt.grf.types.ContactLoads
         Estimated loads, ``f_W`` (T, F, 3) N.
-    peak_fraction : float
-        Fraction of the stance peak for the foot strike, in (0, 1) (default :data:`ESTIMATE_PEAK_FRACTION`).
-    off_peak_fraction : float, optional
-        Fraction of the stance peak for the foot off, in (0, 1); default: ``min_threshold_n``.
-    min_threshold_n : float
-        N (default 20).
+    threshold_n : float
+        N (default :data:`FORCE_THRESHOLD_N`, as for the plates).
+    peak_fraction, off_peak_fraction : float, optional
+        Fraction of the stance peak, in (0, 1), for the foot strike / foot off (default: none, the
+        ``threshold_n`` crossing).
 
     Returns
     -------
@@ -309,12 +376,12 @@ def estimated_events(estimated, *, peak_fraction: float = ESTIMATE_PEAK_FRACTION
     out = []
     for j, side in enumerate(estimated.sides):
         fz = np.nan_to_num(np.asarray(estimated.f_W[:, j, 2], float))
-        up, down = threshold_crossings(t, fz, min_threshold_n)
-        loaded = fz > min_threshold_n
-        # Stance brackets: (start, end) with None where the stance runs past the trial's ends.
+        up, down = _drop_short_contacts(*threshold_crossings(t, fz, threshold_n), fz[0] > threshold_n, MIN_CONTACT_S,
+                                        min_gap_s=MIN_SWING_S)
+        # Stance brackets: (start, end), +-inf where the stance runs past the trial's ends.
         edges = sorted([(x, +1) for x in up] + [(x, -1) for x in down])
         brackets = []
-        start = None if not loaded[0] else -np.inf
+        start = -np.inf if fz[0] > threshold_n else None
         for x, kind in edges:
             if kind == +1:
                 start = x
@@ -328,20 +395,24 @@ def estimated_events(estimated, *, peak_fraction: float = ESTIMATE_PEAK_FRACTION
             if not m.any():
                 continue
             peak = float(fz[m].max())
-            thr = max(peak_fraction * peak, min_threshold_n)
-            thr_off = max(off_peak_fraction * peak, min_threshold_n) if off_peak_fraction is not None else min_threshold_n
             if np.isfinite(a):
-                w = (t >= a - 0.2) & (t <= min(b, a + 0.5))
-                u2, _ = threshold_crossings(t, np.where(w, fz, 0.0), thr)
-                u2 = [x for x in u2 if x >= a - 0.2 and x > t[0]]
-                if u2:
-                    out.append(GaitEvent(float(u2[0]), side.upper(), "foot_strike", "estimated"))
+                ts = a
+                if peak_fraction is not None:
+                    w = (t >= a - 0.2) & (t <= min(b, a + 0.5))
+                    u2, _ = threshold_crossings(t, np.where(w, fz, 0.0), max(peak_fraction * peak, threshold_n))
+                    u2 = [x for x in u2 if x >= a - 0.2 and x > t[0]]
+                    ts = u2[0] if u2 else None
+                if ts is not None:
+                    out.append(GaitEvent(float(ts), side.upper(), "foot_strike", "estimated"))
             if np.isfinite(b):
-                w = (t >= max(a, b - 0.5)) & (t <= b + 0.2)
-                _, d2 = threshold_crossings(t, np.where(w, fz, 0.0), thr_off)
-                d2 = [x for x in d2 if x <= b + 0.2 and x < t[-1]]
-                if d2:
-                    out.append(GaitEvent(float(d2[-1]), side.upper(), "foot_off", "estimated"))
+                to = b
+                if off_peak_fraction is not None:
+                    w = (t >= max(a, b - 0.5)) & (t <= b + 0.2)
+                    _, d2 = threshold_crossings(t, np.where(w, fz, 0.0), max(off_peak_fraction * peak, threshold_n))
+                    d2 = [x for x in d2 if x <= b + 0.2 and x < t[-1]]
+                    to = d2[-1] if d2 else None
+                if to is not None:
+                    out.append(GaitEvent(float(to), side.upper(), "foot_off", "estimated"))
     return _sorted(out)
 
 
@@ -477,10 +548,10 @@ def compare_events(events: Sequence, reference: Sequence, *, window_s: float = M
 def combine_foot_off(estimated: Sequence, kinematic: Sequence, *, window_s: float = 0.1) -> tuple:
     """Foot offs of the GRF estimate averaged with Zeni's kinematic foot offs of the same side within ``window_s``.
 
-    The two err in opposite directions on real walking: the estimate's load ends early (the split hands it to
-    the leading foot while the trailing toe still pushes), Zeni's most posterior toe comes slightly after
-    the toe leaves the floor (the pelvis keeps moving forward while the foot lifts).  On the shared trials the
-    mean is closer to the plates than either (``studies/gait_events_study.py``).
+    The two err in opposite directions in walking: the estimate's load ends early (the split hands it to the
+    leading foot while the trailing toe still pushes), Zeni's most posterior toe comes slightly after the toe
+    leaves the floor.  Zeni's method is for walking: in running (rajagopal_running) it is 80-100 ms late, so
+    :func:`detect_events` averages only foot offs in double support (:func:`in_double_support`).
 
     Parameters
     ----------
@@ -507,6 +578,26 @@ def combine_foot_off(estimated: Sequence, kinematic: Sequence, *, window_s: floa
     return _sorted(out), n
 
 
+def in_double_support(estimated, event, *, threshold_n: float = FORCE_THRESHOLD_N) -> bool:
+    """Whether the other foot's estimated vertical force exceeds ``threshold_n`` at ``event`` (walking's
+    double support; running has a flight phase instead).
+
+    Parameters
+    ----------
+    estimated : gaitopt.grf.types.ContactLoads
+    event : GaitEvent
+    threshold_n : float
+        N.
+
+    Returns
+    -------
+    bool
+    """
+    others = [j for j, s in enumerate(estimated.sides) if s.upper() != event.side]
+    t = np.asarray(estimated.times, float)
+    return any(np.interp(event.time_s, t, np.nan_to_num(np.asarray(estimated.f_W[:, j, 2], float))) > threshold_n for j in others)
+
+
 def _merge(primary: Sequence, secondary: Sequence, window_s: float) -> tuple:
     """``primary`` events, plus those of ``secondary`` with no primary event of the same side and kind
     within ``window_s``."""
@@ -517,8 +608,7 @@ def _merge(primary: Sequence, secondary: Sequence, window_s: float) -> tuple:
     return _sorted(out)
 
 
-def detect_events(trial, model, kinematics, *, estimated=None, measured=None, threshold_n: float = FORCE_THRESHOLD_N,
-                  peak_fraction: float = ESTIMATE_PEAK_FRACTION) -> GaitEvents:
+def detect_events(trial, model, kinematics, *, estimated=None, measured=None, threshold_n: float = FORCE_THRESHOLD_N) -> GaitEvents:
     """Gait events from every source available, and the ones gait cycles are cut at.
 
     Parameters
@@ -532,15 +622,13 @@ def detect_events(trial, model, kinematics, *, estimated=None, measured=None, th
     measured : gaitopt.grf.types.ContactLoads, optional
         The plates assigned to the feet (``plates`` source).
     threshold_n : float
-        Plate force threshold, N (default 20).
-    peak_fraction : float
-        See :func:`estimated_events`.
+        Force threshold of the plates and of the estimate, N (default 20).
 
     Returns
     -------
     GaitEvents
         ``used``: plate events, completed by estimated events (kinematic ones without an estimate) where no
-        plate event of that side and kind lies within :data:`MATCH_WINDOW_S`.
+        plate event of that side and kind lies within :data:`SAME_EVENT_S`.
     """
     t = np.asarray(kinematics.times, float)
     rng = (float(t[0]), float(t[-1]))
@@ -548,19 +636,23 @@ def detect_events(trial, model, kinematics, *, estimated=None, measured=None, th
     if measured is not None and trial.forceplates:
         by["plates"] = plate_events(trial, measured, model, kinematics.q, t, threshold_n=threshold_n)
         info["plates"] = {"threshold_n": threshold_n, "rate_hz": float(trial.forceplates[0].rate_hz),
+                          "min_contact_s": MIN_CONTACT_S, "whole_foot_fraction_of_body_weight": WHOLE_FOOT_FRACTION,
                           "method": "vertical force of the plates assigned to the foot crossing the threshold (native rate, interpolated)"}
     by["kinematics"] = kinematic_events(model, kinematics)
     if estimated is not None:
-        est = estimated_events(estimated, peak_fraction=peak_fraction)
-        by["estimated"], n_comb = combine_foot_off(est, by["kinematics"])
-        info["estimated"] = {"peak_fraction": peak_fraction, "min_threshold_n": FORCE_THRESHOLD_N, "n_foot_off_with_kinematics": n_comb,
-                             "method": "foot strike: estimated vertical force crossing a fraction of the stance's peak; foot off: mean of "
-                                       "the estimate's threshold crossing and Zeni's toe-off within 0.1 s (the estimate alone where Zeni has none)"}
+        est = estimated_events(estimated, threshold_n=threshold_n)
+        walking = [e for e in est if e.kind == "foot_off" and in_double_support(estimated, e, threshold_n=threshold_n)]
+        comb, n_comb = combine_foot_off(walking, by["kinematics"])
+        by["estimated"] = _sorted([e for e in est if e not in walking] + list(comb))
+        info["estimated"] = {"threshold_n": threshold_n, "min_contact_s": MIN_CONTACT_S, "min_swing_s": MIN_SWING_S, "n_foot_off_with_kinematics": n_comb,
+                             "method": "foot strike: estimated vertical force of the foot crossing the plates' threshold; foot off: its "
+                                       "threshold crossing, averaged with Zeni's toe-off within 0.1 s where the other foot is loaded "
+                                       "(double support: walking; Zeni's method is for walking, in running it is 80-100 ms late)"}
     info["kinematics"] = {"method": "Zeni et al. 2008: heel most anterior / toe most posterior relative to the pelvis"}
     if trial.events:
         by["c3d"] = file_events(trial, time_range_s=rng)
         info["c3d"] = {"method": "the file's EVENT section", "n_in_file": len(trial.events)}
     fill = by.get("estimated", by["kinematics"])
-    used = _merge(by.get("plates", ()), fill, MATCH_WINDOW_S)
+    used = _merge(by.get("plates", ()), fill, SAME_EVENT_S)
     info["used"] = "plates where the foot is on one, " + ("estimated GRF" if "estimated" in by else "kinematics (Zeni)") + " elsewhere"
     return GaitEvents(by_source=by, used=used, time_range_s=rng, info=info)
