@@ -74,6 +74,7 @@ factorisation).
 from __future__ import annotations
 
 import time as _time
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -275,14 +276,72 @@ def split_wrench(
         If OSQP does not report "solved" (iteration limit, "solved inaccurate", infeasible, non-convex) or
         returns non-finite values; never for an unmatched wrench, which is a result.
     """
-    import osqp
-
     t_start = _time.perf_counter()
     if matching not in ("least-squares", "exact"):
         raise ValueError(f"matching must be 'least-squares' or 'exact', got {matching!r}")
     exact = matching == "exact"
     if eps is None:
         eps = 1e-3 if exact else 1e-4
+    times, w, p_ref = _checked_target(times, w_W, p_Wref, contacts, yaw_weight)
+    g = _split_geometry(contacts, w, p_ref, moment_length, body_weight_n, n_facets, mu, exact)
+    T, P = g.pts.shape[:2]
+    nf = T * P * 3
+    ne = 6 * T
+    n_e = 2 * ne if exact else ne  # exact: e = e+ - e-, both >= 0 (L1); least squares: e free
+    n = nf + n_e
+    Pm, qv, smoothness_time = _objective(times, P, nf, ne, n, exact=exact, yaw_weight=yaw_weight, regularization=regularization,
+                                         smoothness_time=smoothness_time)
+    A, lo, up, Gm, w_s, base, nk = _constraints(g.pts, g.p_M, g.w_M, g.s_f, g.s_m, g.D, nf=nf, ne=ne, n=n, exact=exact)
+    x0 = _warm_start(Gm, g.active, w_s, A, g.D, nf=nf, ne=ne, n=n, exact=exact, regularization=regularization)
+    # --- drop the variables of inactive points (fixed at zero) and their constraint rows: same problem,
+    # fewer unknowns (in single stance half the points are inactive).
+    keep_var = np.concatenate([np.repeat(g.active.ravel(), 3), np.ones(n_e, bool)])
+    keep_row = np.concatenate([np.ones(ne, bool), np.tile(g.active.ravel(), n_facets), np.ones(base - ne - n_facets * nk, bool)])
+    Pr = sp.triu(Pm[keep_var][:, keep_var], format="csc")
+    Ar = A[keep_row][:, keep_var].tocsc()
+    lo_r, up_r = lo[keep_row], up[keep_row]
+    t_setup = _time.perf_counter()
+    res = _solve_osqp(Pr, qv[keep_var], Ar, lo_r, up_r, x0[keep_var], exact=exact, eps=eps, max_iter=max_iter, polish=polish, T=T)
+    x = np.zeros(n)
+    x[keep_var] = res.x
+    sol = _split_solution(x[:nf].reshape(T, P, 3) * g.s_f, res, Ar, g, w, p_ref, eps)
+    info = {
+        "solver": "osqp",
+        "matching": matching,
+        "status": str(res.info.status),
+        **_osqp_report(res, eps),
+        "build_s": float(t_setup - t_start),
+        "total_s": float(_time.perf_counter() - t_start),
+        "n_variables": int(keep_var.sum()),
+        "n_constraints": int(keep_row.sum()),
+        "mu": float(mu),
+        "n_facets": int(n_facets),
+        "regularization": float(regularization),
+        "smoothness_time": float(smoothness_time),
+        "moment_length": float(g.L),
+        "yaw_weight": float(yaw_weight) if exact else None,
+        **_residual_report(sol, g, contacts),
+        "moment_reference": (
+            "unmatched_W about the target's reference point (whole-body CoM for kinematics); "
+            + ("matched about p_WQ (floor point under the active contacts)" if exact else "matched about the same point")
+        ),
+    }
+    return ContactLoads(
+        times=times,
+        sides=tuple(contacts.sides),
+        bodies=tuple(contacts.bodies),
+        f_W=np.stack(sol.F_feet, axis=1),
+        p_WCp=np.stack(sol.p_feet, axis=1),
+        free_moment=np.stack(sol.tau_feet, axis=1),
+        in_contact=np.asarray(contacts.in_contact, bool).copy(),
+        unmatched_W=sol.unmatched,
+        source=source,
+        info=info,
+    )
+
+
+def _checked_target(times, w_W, p_Wref, contacts, yaw_weight):
+    """The target as arrays ``times`` (T,) s, ``w`` (T, 6), ``p_ref`` (T, 3) m, after checking shapes and values."""
     times = np.asarray(times, float)
     w = np.asarray(w_W, float)
     T = len(times)
@@ -296,9 +355,37 @@ def split_wrench(
         raise ValueError(f"contacts cover {len(contacts.times)} frames, the target wrench {T}")
     if not yaw_weight > 0:
         raise ValueError(f"yaw_weight must be > 0, got {yaw_weight}")
+    return times, w, p_ref
+
+
+class _SplitGeometry(NamedTuple):
+    """The split's fixed geometry and scales.
+
+    ``z0`` floor height, m; ``counts`` sole points per foot; ``pts`` (T, P, 3) the points on the floor, m; ``active``
+    (T, P); ``L`` moment length, m; ``s_f`` = body weight, N, ``s_m`` = ``s_f·L``, N·m; ``D`` (n_facets, 3) pyramid
+    facets; ``p_Q`` (T, 3) the floor point under the active contacts and ``w_Q`` (T, 6) the target about it; ``p_M``,
+    ``w_M`` the matching term's moment reference and target (``p_Q`` when exact, else ``p_Wref``).
+    """
+
+    z0: float
+    counts: list
+    pts: np.ndarray
+    active: np.ndarray
+    L: float
+    s_f: float
+    s_m: float
+    D: np.ndarray
+    p_Q: np.ndarray
+    w_Q: np.ndarray
+    p_M: np.ndarray
+    w_M: np.ndarray
+
+
+def _split_geometry(contacts, w, p_ref, moment_length, body_weight_n, n_facets, mu, exact) -> _SplitGeometry:
+    """The sole points on the floor, the scales, the friction pyramid and the matching term's reference point."""
+    T = len(w)
     z0 = float(contacts.floor_height)
     counts = [p.shape[1] for p in contacts.p_WC]
-    P = int(sum(counts))
     pts = np.concatenate(contacts.p_WC, axis=1).copy()  # (T, P, 3)
     pts[:, :, 2] = z0
     active = np.concatenate(contacts.point_active, axis=1)  # (T, P)
@@ -319,22 +406,13 @@ def split_wrench(
     w_Q[:, :3] += np.cross(p_ref - p_Q, w[:, 3:])
     # Moment reference of the matching term: the floor point (exact) or the target's point (least squares).
     p_M, w_M = (p_Q, w_Q) if exact else (p_ref, w)
-    nf = T * P * 3
-    ne = 6 * T
-    n_e = 2 * ne if exact else ne  # exact: e = e+ - e-, both >= 0 (L1); least squares: e free
-    n = nf + n_e
-    Pm, qv, smoothness_time = _objective(times, P, nf, ne, n, exact=exact, yaw_weight=yaw_weight, regularization=regularization,
-                                         smoothness_time=smoothness_time)
-    A, lo, up, Gm, w_s, base, nk = _constraints(pts, p_M, w_M, s_f, s_m, D, nf=nf, ne=ne, n=n, exact=exact)
-    x0 = _warm_start(Gm, active, w_s, A, D, nf=nf, ne=ne, n=n, exact=exact, regularization=regularization)
-    # --- drop the variables of inactive points (fixed at zero) and their constraint rows: same problem,
-    # fewer unknowns (in single stance half the points are inactive).
-    keep_var = np.concatenate([np.repeat(active.ravel(), 3), np.ones(n_e, bool)])
-    keep_row = np.concatenate([np.ones(ne, bool), np.tile(active.ravel(), n_facets), np.ones(base - ne - n_facets * nk, bool)])
-    Pr = sp.triu(Pm[keep_var][:, keep_var], format="csc")
-    Ar = A[keep_row][:, keep_var].tocsc()
-    lo_r, up_r = lo[keep_row], up[keep_row]
-    t_setup = _time.perf_counter()
+    return _SplitGeometry(z0, counts, pts, active, L, s_f, s_m, D, p_Q, w_Q, p_M, w_M)
+
+
+def _solve_osqp(Pr, qr, Ar, lo_r, up_r, x0r, *, exact, eps, max_iter, polish, T):
+    """OSQP on the reduced problem (upper-triangular ``Pr``), warm-started at ``x0r``; raises SolveError unless solved."""
+    import osqp
+
     solver = osqp.OSQP()
     # rho: OSQP's initial ADMM step (adapted during the solve); 0.01 (least squares) and 0.001 (exact)
     # instead of OSQP's 0.1 suit the scaled problem (unit body weight): 2-3x fewer iterations on the
@@ -343,8 +421,8 @@ def split_wrench(
     settings["polishing" if _OSQP_1 else "polish"] = bool(polish)  # renamed in OSQP 1.0
     if not _OSQP_1:
         settings["warm_start"] = settings.pop("warm_starting")
-    solver.setup(Pr, qv[keep_var], Ar, lo_r, up_r, **settings)
-    solver.warm_start(x=x0[keep_var])
+    solver.setup(Pr, qr, Ar, lo_r, up_r, **settings)
+    solver.warm_start(x=x0r)
     res = solver.solve(raise_error=False) if _OSQP_1 else solver.solve()
     status = str(res.info.status)
     if res.info.status_val != 1 or res.x is None or not np.all(np.isfinite(res.x)):
@@ -353,38 +431,54 @@ def split_wrench(
             f"(primal residual {float(res.info.prim_res):.2e}, dual {float(res.info.dual_res):.2e}, tolerance {eps:g}); "
             "check the target wrench for outliers (huge values, a gap filled badly), or raise max_iter"
         )
-    x = np.zeros(n)
-    x[keep_var] = res.x
-    f_raw = x[:nf].reshape(T, P, 3) * s_f
+    return res
+
+
+class _SplitSolution(NamedTuple):
+    """Point forces ``f`` (T, P, 3) N after projection onto the pyramids and the constraint violations before
+    (``raw_violation``, with OSQP's bound ``raw_tolerance``) and after, N; the unmatched wrench about ``p_Wref``
+    (``unmatched``) and about ``p_WQ`` (``u_Q``), (T, 6); per-foot force, CoP and free moment lists."""
+
+    f: np.ndarray
+    raw_violation: float
+    raw_tolerance: float
+    violation: float
+    unmatched: np.ndarray
+    u_Q: np.ndarray
+    F_feet: list
+    p_feet: list
+    tau_feet: list
+
+
+def _split_solution(f_raw, res, Ar, g: _SplitGeometry, w, p_ref, eps) -> _SplitSolution:
+    """From OSQP's point forces ``f_raw`` (T, P, 3) N: projected forces, violations, unmatched wrench, per-foot loads."""
     # The solver's own answer must satisfy the constraints to its tolerance: OSQP stops when
     # |A x - z|_inf <= eps_abs + eps_rel max(|A x|_inf, |z|_inf) with z in [l, u], and a row's violation
     # is at most |A x - z|; in newtons (rows are scaled by the body weight).
-    raw_violation = _violation(f_raw, active, D)
+    raw_violation = _violation(f_raw, g.active, g.D)
     ax_max = float(np.abs(Ar @ res.x).max(initial=0.0))
-    raw_tolerance = s_f * eps * (1.0 + ax_max + float(res.info.prim_res))
-    f = _project(f_raw, active, D)
-    violation = _violation(f, active, D)
+    raw_tolerance = g.s_f * eps * (1.0 + ax_max + float(res.info.prim_res))
+    f = _project(f_raw, g.active, g.D)
+    violation = _violation(f, g.active, g.D)
     f_sum = f.sum(axis=1)
+    pts = g.pts
     unmatched = w - np.concatenate([np.cross(pts - p_ref[:, None, :], f).sum(axis=1), f_sum], axis=1)
-    u_Q = w_Q - np.concatenate([np.cross(pts - p_Q[:, None, :], f).sum(axis=1), f_sum], axis=1)
+    u_Q = g.w_Q - np.concatenate([np.cross(pts - g.p_Q[:, None, :], f).sum(axis=1), f_sum], axis=1)
     F_feet, p_feet, tau_feet = [], [], []
     o = 0
-    for c in counts:
-        Ff, pf, tf = foot_loads_from_point_forces(f[:, o : o + c], pts[:, o : o + c], z0)
+    for c in g.counts:
+        Ff, pf, tf = foot_loads_from_point_forces(f[:, o : o + c], pts[:, o : o + c], g.z0)
         F_feet.append(Ff)
         p_feet.append(pf)
         tau_feet.append(tf)
         o += c
-    in_contact = np.asarray(contacts.in_contact, bool)
-    # A frame is "unmatched" when its residual exceeds 0.1 %BW in force or 0.1 %BW x foot length in moment
-    # about the floor point (about the CoM a force residual would also count as a ~1 m-lever moment).
-    tol_f = 1e-3 * s_f
-    unmatched_any = (np.linalg.norm(u_Q[:, 3:], axis=1) > tol_f) | (np.linalg.norm(u_Q[:, :3], axis=1) > tol_f * L)
+    return _SplitSolution(f, raw_violation, raw_tolerance, violation, unmatched, u_Q, F_feet, p_feet, tau_feet)
+
+
+def _osqp_report(res, eps) -> dict:
+    """The solver's part of ``info``: iterations, residuals, tolerance, polishing, its own times."""
     polish_val = int(getattr(res.info, "status_polish", 0))
-    info = {
-        "solver": "osqp",
-        "matching": matching,
-        "status": status,
+    return {
         "iterations": int(res.info.iter),
         "primal_residual": float(res.info.prim_res),
         "dual_residual": float(res.info.dual_res),
@@ -392,44 +486,30 @@ def split_wrench(
         "polish": {1: "succeeded", 0: "not run", -1: "unsuccessful", 2: "unnecessary"}.get(polish_val, str(polish_val)),
         "setup_s": float(getattr(res.info, "setup_time", float("nan"))),
         "solve_s": float(res.info.solve_time) + float(getattr(res.info, "polish_time", 0.0) or 0.0),
-        "build_s": float(t_setup - t_start),
-        "total_s": float(_time.perf_counter() - t_start),
-        "n_variables": int(keep_var.sum()),
-        "n_constraints": int(keep_row.sum()),
-        "mu": float(mu),
-        "n_facets": int(n_facets),
-        "regularization": float(regularization),
-        "smoothness_time": float(smoothness_time),
-        "moment_length": float(L),
-        "yaw_weight": float(yaw_weight) if exact else None,
-        "constraint_violation": float(violation),
-        "raw_constraint_violation": float(raw_violation),
-        "raw_constraint_tolerance": float(raw_tolerance),
+    }
+
+
+def _residual_report(sol: _SplitSolution, g: _SplitGeometry, contacts) -> dict:
+    """The result's part of ``info``: constraint violations, unmatched wrench, point forces."""
+    in_contact = np.asarray(contacts.in_contact, bool)
+    # A frame is "unmatched" when its residual exceeds 0.1 %BW in force or 0.1 %BW x foot length in moment
+    # about the floor point (about the CoM a force residual would also count as a ~1 m-lever moment).
+    tol_f = 1e-3 * g.s_f
+    u_Q, unmatched = sol.u_Q, sol.unmatched
+    unmatched_any = (np.linalg.norm(u_Q[:, 3:], axis=1) > tol_f) | (np.linalg.norm(u_Q[:, :3], axis=1) > tol_f * g.L)
+    return {
+        "constraint_violation": float(sol.violation),
+        "raw_constraint_violation": float(sol.raw_violation),
+        "raw_constraint_tolerance": float(sol.raw_tolerance),
         "unmatched_force_rms": float(np.sqrt(np.mean(np.sum(unmatched[:, 3:] ** 2, axis=1)))),
         "unmatched_moment_rms": float(np.sqrt(np.mean(np.sum(unmatched[:, :3] ** 2, axis=1)))),
         "unmatched_about_floor_W": u_Q,
-        "p_WQ": p_Q,
+        "p_WQ": g.p_Q,
         "unmatched_frames": int(np.sum(unmatched_any)),
         "no_contact_frames": int(np.sum(~in_contact.any(axis=1))),
-        "floor_height": z0,
-        "point_forces_W": f,
-        "moment_reference": (
-            "unmatched_W about the target's reference point (whole-body CoM for kinematics); "
-            + ("matched about p_WQ (floor point under the active contacts)" if exact else "matched about the same point")
-        ),
+        "floor_height": g.z0,
+        "point_forces_W": sol.f,
     }
-    return ContactLoads(
-        times=times,
-        sides=tuple(contacts.sides),
-        bodies=tuple(contacts.bodies),
-        f_W=np.stack(F_feet, axis=1),
-        p_WCp=np.stack(p_feet, axis=1),
-        free_moment=np.stack(tau_feet, axis=1),
-        in_contact=in_contact.copy(),
-        unmatched_W=unmatched,
-        source=source,
-        info=info,
-    )
 
 
 def _objective(times, P, nf, ne, n, *, exact, yaw_weight, regularization, smoothness_time):
