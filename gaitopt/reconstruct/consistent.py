@@ -97,8 +97,11 @@ from __future__ import annotations
 
 import time
 import warnings
+from dataclasses import dataclass
+from typing import Callable, NamedTuple
 
 import numpy as np
+import scipy.sparse as sp
 
 from gaitopt.dynamics import inverse_dynamics
 from gaitopt.errors import InputFileError, ModelError, SolveError
@@ -150,8 +153,6 @@ def difference_operators(T: int, dt: float):
     D1, D2 : scipy.sparse.csr_matrix, shape (T, T)
         In 1/s and 1/s².
     """
-    import scipy.sparse as sp
-
     if T < 3:
         raise ValueError(f"need at least 3 frames, got {T}")
     r, c, v = [], [], []
@@ -392,17 +393,95 @@ def reconstruct(
     gaitopt.errors.InputFileError
         Kinematics not on the trial's frames.
     """
-    import scipy.sparse as sp
-    import scipy.sparse.linalg as spla
-
     t_start = time.perf_counter()
     mu = DEFAULT_FRICTION if mu is None else float(mu)
+    S = _Settings(mu=mu, estimate_parameters=estimate_parameters, mass_prior_sd=mass_prior_sd, mass_bound=mass_bound,
+                  com_prior_sd=com_prior_sd, com_bound_m=com_bound_m, segment_prior_sd=segment_prior_sd, segment_bound=segment_bound,
+                  marker_sd_m=marker_sd_m, floor_tolerance_m=floor_tolerance_m, slide_speed_mps=slide_speed_mps,
+                  max_marker_increase_m=max_marker_increase_m, trust_region=trust_region, max_iterations=max_iterations,
+                  tolerance=tolerance, eom_sd_bw=eom_sd_bw)
+    pb = _setup(model, trial, kinematics, marker_weights)
+    pl = _known_plate_loads(model, kinematics, measured, pb, plate_foot_distance_m)
+    par = _body_parameters(model, kinematics, segment_masses, estimate_parameters, com_axes)
+    q = np.array(kinematics.q, float)
+    acc = _acceleration_weights(pb, q, cutoff_hz or kinematics.info.get("cutoff_hz") or DEFAULT_CUTOFF_HZ)
+    con = _contact_setup(model, trial, measured, pb, pl, q, plate_foot_distance_m)
+    marker_rms0 = float(np.nanmean(marker_errors(pb.prob, q, pb.targets, pb.w)[1]))
+    sol = _iterate(model, pb, pl, par, acc, con, S, q, measured)
+    if not sol.converged:
+        last = sol.history[-1]
+        warnings.warn("consistent reconstruction history: " + "; ".join(f"{h['iteration']}: step {h['step']:.3g} ({h['step_coordinate']} at "
+                      f"{h['step_time_s']:.3f} s), EOM {h['eom_force_rms_bw']:.2e} BW" for h in sol.history), stacklevel=2)
+        raise SolveError(f"{pb.src}: the consistent reconstruction did not converge in {max_iterations} iterations (last step "
+                         f"{last['step']:.2e}, equations of motion off by {last['eom_force_rms_bw']:.2e} BW); the result is not usable: "
+                         + _infeasibility_hint(measured))
+    return _results(model, kinematics, measured, pb, pl, par, acc, con, S, sol, marker_rms0, t_start)
+
+
+@dataclass(frozen=True)
+class _Settings:
+    """The scalar options of :func:`reconstruct` the steps share (units as documented there)."""
+
+    mu: float
+    estimate_parameters: bool
+    mass_prior_sd: float
+    mass_bound: float
+    com_prior_sd: float
+    com_bound_m: float
+    segment_prior_sd: float
+    segment_bound: float
+    marker_sd_m: float
+    floor_tolerance_m: float
+    slide_speed_mps: float
+    max_marker_increase_m: float
+    trust_region: float
+    max_iterations: int
+    tolerance: float
+    eom_sd_bw: float
+
+
+@dataclass(frozen=True)
+class _Problem:
+    """The fixed pieces of one reconstruction.
+
+    ``times`` (T,) s as given (uniform within 10 % of ``dt``, s); ``prob`` the markers' IK problem with ``targets``
+    (T, M, 3) m and weights ``w`` (T, M); ``cprob`` an IK problem whose "markers" are every foot's sole contact points
+    (P of them, foot ``sides[j]``'s at ``slices[j]``); ``D1`` (T, T) first differences, 1/s; ``spl`` the natural
+    quintic spline's maps; ``BW`` body weight, N.
+    """
+
+    src: str
+    times: np.ndarray
+    dt: float
+    nq: int
+    prob: object
+    targets: np.ndarray
+    w: np.ndarray
+    sides: tuple
+    slices: tuple
+    cprob: object
+    D1: object
+    spl: SplineDerivatives
+    BW: float
+
+    @property
+    def T(self) -> int:
+        return len(self.times)
+
+    @property
+    def interior(self) -> np.ndarray:
+        """Frames 1..T-2, where the equations of motion are enforced."""
+        return np.arange(1, self.T - 1)
+
+
+def _setup(model, trial, kinematics, marker_weights) -> _Problem:
+    """Check the inputs and build the marker and sole-point IK problems and the spline on the kinematics' frames."""
     src = trial.provenance.source if getattr(trial, "provenance", None) else "trial"
     floating_base_body(model)
     if tuple(kinematics.coordinate_names) != tuple(model.coordinate_names):
         raise InputFileError(f"{src}: the kinematics' coordinates are not the model's; solve them with this model")
     times = np.asarray(kinematics.times, float)
-    T, nq = len(times), model.nq
+    T = len(times)
     if T < 5:
         raise InputFileError(f"{src}: the consistent reconstruction needs at least 5 frames, got {T}")
     dt = float((times[-1] - times[0]) / (T - 1))
@@ -419,21 +498,30 @@ def reconstruct(
         slices.append(slice(n, n + len(c.point_bodies)))
         n += len(c.point_bodies)
     cprob = IKProblem(model.with_markers(specs), [m.name for m in specs])
-    D1, D2 = difference_operators(T, dt)
+    D1, _ = difference_operators(T, dt)
     spl = SplineDerivatives(T, dt)  # the derivatives OpenSim's ID takes of the written file
-    n_c = spl.n
-    interior = np.arange(1, T - 1)
     BW = model.total_mass * STANDARD_GRAVITY
-    free = prob.free.copy()
-    lo, hi = prob.lower, prob.upper
+    return _Problem(src=src, times=times, dt=dt, nq=model.nq, prob=prob, targets=targets, w=w, sides=sides, slices=tuple(slices),
+                    cprob=cprob, D1=D1, spl=spl, BW=BW)
 
-    # Known plate loads per foot and frame.
-    on_plate = np.zeros((T, len(sides)), bool)
+
+class _PlateLoads(NamedTuple):
+    """``on_plate`` (T, F) bool: foot ``j`` stands on a plate (its measured vertical force > 20 N) at frame ``t``;
+    ``W_pl`` (T, 6) the plates' wrench about the world origin, [N·m moment; N force]."""
+
+    on_plate: np.ndarray
+    W_pl: np.ndarray
+
+
+def _known_plate_loads(model, kinematics, measured, pb: _Problem, plate_foot_distance_m) -> _PlateLoads:
+    """Known plate loads per foot and frame."""
+    T, dt, times, src = pb.T, pb.dt, pb.times, pb.src
+    on_plate = np.zeros((T, len(pb.sides)), bool)
     W_pl = np.zeros((T, 6))
     if measured is not None:
         if len(measured.times) != T or np.max(np.abs(np.asarray(measured.times) - times)) > 0.01 * dt:
             raise InputFileError(f"{src}: the measured loads must be on the kinematics' frames (assign_plates_to_feet(..., times=kinematics.times))")
-        for j, s in enumerate(sides):
+        for j, s in enumerate(pb.sides):
             if s not in measured.sides:
                 continue
             k = measured.sides.index(s)
@@ -445,7 +533,22 @@ def reconstruct(
             W_pl[on, :3] += np.cross(p, f)
             W_pl[on, 2] += measured.free_moment[on, k]
         _check_plates_under_feet(model, kinematics.q, measured, plate_foot_distance_m, src)
+    return _PlateLoads(on_plate, W_pl)
 
+
+class _BodyParameters(NamedTuple):
+    """The estimated body parameters θ = [mass scale − 1, trunk CoM offset (3,) m, segment factors − 1 ...]:
+    ``dyn`` their wrench model, ``n_theta`` how many are estimated (0 or all), ``long_axis`` the trunk-frame
+    axis whose CoM component is held (None: all three estimated)."""
+
+    trunk: str
+    dyn: _Dynamics
+    long_axis: int | None
+    n_theta: int
+
+
+def _body_parameters(model, kinematics, segment_masses, estimate_parameters, com_axes) -> _BodyParameters:
+    """Which body parameters are estimated: the trunk, the segments with their own scale, the CoM axes."""
     trunk = trunk_body(model)
     if segment_masses is None:
         segments = ()
@@ -467,14 +570,25 @@ def reconstruct(
         up = -np.asarray(model.gravity_W, float) / np.linalg.norm(model.gravity_W)
         long_axis = int(np.argmax(np.abs(np.mean((P_ax[:, 1:] - P_ax[:, :1]) @ up, axis=0))))
     n_theta = 4 + len(dyn.segments) if estimate_parameters else 0
-    theta = np.zeros(4 + len(dyn.segments))
+    return _BodyParameters(trunk, dyn, long_axis, n_theta)
 
-    # Acceleration weights: as trajectory IK, from the marker information per coordinate.
-    fc = cutoff_hz or kinematics.info.get("cutoff_hz") or DEFAULT_CUTOFF_HZ
-    q = np.array(kinematics.q, float)
-    q_in = q.copy()
-    _, J0 = prob.fk(q)
-    info_q = np.einsum("tm,tmki,tmki->i", w, J0, J0) / T
+
+class _AccelerationWeights(NamedTuple):
+    """``fc`` the cut-off, Hz; ``held`` (nq,) coordinates the markers do not observe, held at the input; ``free`` (nq,)
+    coordinates the solve moves; ``P_acc`` (T·nq, T·nq) the acceleration penalty on the correction, per m² of marker error."""
+
+    fc: float
+    held: np.ndarray
+    free: np.ndarray
+    P_acc: object
+
+
+def _acceleration_weights(pb: _Problem, q, fc) -> _AccelerationWeights:
+    """Acceleration weights: as trajectory IK, from the marker information per coordinate."""
+    T, dt = pb.T, pb.dt
+    free = pb.prob.free.copy()
+    _, J0 = pb.prob.fk(q)
+    info_q = np.einsum("tm,tmki,tmki->i", pb.w, J0, J0) / T
     # A coordinate the markers do not observe (less information than one unit-weight marker 1 cm from
     # its axis) would be a free lever for the dynamics: hold it at the input trajectory.
     held = free & (info_q < UNOBSERVED_INFORMATION)
@@ -482,352 +596,499 @@ def reconstruct(
     lam = np.where(free, acceleration_weights(np.maximum(info_q, 1e-12), dt, min(float(fc), 0.45 / dt)), 0.0)
     Dd = sp.diags([1.0, -2.0, 1.0], [0, 1, 2], shape=(T - 2, T))
     P_acc = sp.kron((Dd.T @ Dd).tocsr(), sp.diags(lam)).tocsc()
+    return _AccelerationWeights(fc, held, free, P_acc)
 
-    # Contact state and floor.
+
+@dataclass(frozen=True)
+class _Contacts:
+    """Contact state and floor at the input kinematics.
+
+    ``contact_state(q)`` detects contacts for coordinates ``q`` (T, nq); ``floor`` m; ``v_g`` (3,) m/s the floor's
+    velocity (a treadmill belt; zero overground); ``active`` (T, P) the sole points in contact; ``rest`` (P,) m each
+    point's rest height above the floor; ``side_of_point`` (P,) the foot index of each point.
+    """
+
+    contact_state: Callable
+    floor: float
+    v_g: np.ndarray
+    active: np.ndarray
+    rest: np.ndarray
+    side_of_point: np.ndarray
+
+    @property
+    def P_n(self) -> int:
+        return len(self.side_of_point)
+
+
+def _contact_setup(model, trial, measured, pb: _Problem, pl: _PlateLoads, q, plate_foot_distance_m) -> _Contacts:
+    """Contact state and floor."""
+    times, spl, slices, T = pb.times, pb.spl, pb.slices, pb.T
+
     def contact_state(qk):
         kin_k = Kinematics(times=times, coordinate_names=model.coordinate_names, q=qk, qd=spl.derivatives(qk)[0], qdd=spl.derivatives(qk)[1], derivative_method="consistent")
         return detect_contacts(model, kin_k, plates=trial.forceplates)
 
     cs = contact_state(q)
     floor = float(cs.floor_height)
-    pc0, _ = cprob.fk(q)
+    pc0, _ = pb.cprob.fk(q)
     if measured is not None:
-        _check_loads_under_feet(times, pc0, slices, sides, measured, on_plate, BW, plate_foot_distance_m, src)
-    v_g = estimate_ground_velocity([pc0[:, sl] for sl in slices], [np.asarray(D1 @ pc0[:, sl].reshape(T, -1)).reshape(T, -1, 3) for sl in slices])
+        _check_loads_under_feet(times, pc0, slices, pb.sides, measured, pl.on_plate, pb.BW, plate_foot_distance_m, pb.src)
+    v_g = estimate_ground_velocity([pc0[:, sl] for sl in slices], [np.asarray(pb.D1 @ pc0[:, sl].reshape(T, -1)).reshape(T, -1, 3) for sl in slices])
     active = np.concatenate([np.asarray(a, bool) for a in cs.point_active], axis=1)  # (T, P)
     rest = np.concatenate([np.asarray(r, float).reshape(-1) for r in cs.rest_offset])  # (P,)
     side_of_point = np.concatenate([np.full(sl.stop - sl.start, j) for j, sl in enumerate(slices)])
-    P_n = len(side_of_point)
-    f_pts = np.zeros((T, P_n, 3))  # N
+    return _Contacts(contact_state, floor, v_g, active, rest, side_of_point)
 
-    marker_rms0 = float(np.nanmean(marker_errors(prob, q, targets, w)[1]))
+
+class _Solution(NamedTuple):
+    """The SQP's end point: ``q`` (T, nq), point forces ``f_pts`` (T, P, 3) N, ``theta`` the body parameters, the contact
+    state ``active`` (T, P), the per-iteration ``history``, ``nf`` the last QP's number of point-force variables."""
+
+    q: np.ndarray
+    f_pts: np.ndarray
+    theta: np.ndarray
+    active: np.ndarray
+    history: list
+    nf: int
+    converged: bool
+
+
+def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _AccelerationWeights, con: _Contacts,
+             S: _Settings, q, measured) -> _Solution:
+    """The SQP iteration: one QP per iteration for the step of all frames, then contact re-detection."""
+    T, BW, P_n, dyn, n_theta = pb.T, pb.BW, con.P_n, par.dyn, par.n_theta
+    theta = np.zeros(4 + len(dyn.segments))
+    q_in = q.copy()
+    f_pts = np.zeros((T, P_n, 3))  # N
+    active = con.active
     history = []
     converged = False
     jac = None
-    relin_every = 3
     released = np.zeros((T, P_n), bool)
     changed_prev = True
     n_redetect = 0
-    sm2 = 1.0 / marker_sd_m**2
-    eps_f, eps_r = 1e-3, 1e-1  # force magnitude and rate regularisation (per BW²)
-    for it in range(max_iterations):
-        mdl = dyn.model(theta)
-        qd, qdd = spl.derivatives(q)
-        JT_it = dyn.floating_map(mdl, q)
-        W = dyn.wrench(mdl, times, q, qd, qdd, JT=JT_it)
+    for it in range(S.max_iterations):
         # Fresh Jacobians while the steps are large; then they are kept (the residual is always
         # evaluated exactly, so the iteration still converges to a point satisfying the equations).
-        if jac is None or (history and history[-1]["step"] > RELINEARISE_STEP):
-            jac = dyn.jacobians(mdl, times, q, qd, qdd, W)
-        A, B, C = jac
-        Wth = dyn.parameter_jacobian(mdl, theta, q, W, qd, qdd, JT=JT_it)[:, :, :n_theta]
-        if n_theta and long_axis is not None:
-            Wth[:, :, 1 + long_axis] = 0.0  # held at its prior (0): not estimated
-        pm, Jm = prob.fk(q)
-        pc, Jc = cprob.fk(q)
-        # --- variables x: dq (T*nq), dc (n_c*nq: the step of the spline coefficients, dq = B0 dc, E dc = 0),
-        #     f (nf*3, in BW), dtheta (n_theta), r (the EOM residual, in BW); the QP eliminates dq (x = Z y below)
-        use = active & ~on_plate[:, side_of_point] & ~released
+        relinearise = jac is None or (history and history[-1]["step"] > RELINEARISE_STEP)
+        lin = _linearise(pb, par, theta, q, None if relinearise else jac)
+        jac = lin.jac
+        use = active & ~pl.on_plate[:, con.side_of_point] & ~released
         if it == 0 or changed_prev:
             facet_set = set()  # (force variable, pyramid facet) held on the facet
-        fidx = -np.ones((T, P_n), int)
-        fidx[use] = np.arange(int(use.sum()))
-        nf = int(use.sum())
-        nx = T * nq
-        off_c = nx
-        off_f = off_c + n_c * nq
-        off_th = off_f + 3 * nf
-        off_r = off_th + n_theta
-        n_r = 6 * len(interior)
-        N = off_r + n_r
-        # --- cost
-        H_m = np.einsum("tm,tmki,tmkj->tij", w, Jm, Jm) * sm2
-        g_m = np.einsum("tm,tmki,tmk->ti", w, Jm, pm - targets) * sm2
-        Hq = sp.block_diag(list(H_m), format="csc") + P_acc * sm2
-        gq = g_m.reshape(-1) + (P_acc @ (q - q_in).reshape(-1)) * sm2
-        # force regularisation: magnitude + rate between consecutive frames of the same point
-        Hf = eps_f * sp.identity(3 * nf, format="csc")
-        pairs = [(fidx[t - 1, p], fidx[t, p]) for t in range(1, T) for p in np.flatnonzero((fidx[t] >= 0) & (fidx[t - 1] >= 0))]
-        if pairs:
-            a_, b_ = np.array(pairs).T
-            npair = len(pairs)
-            Dr = sp.csr_matrix((np.r_[-np.ones(3 * npair), np.ones(3 * npair)],
-                                (np.r_[np.arange(3 * npair), np.arange(3 * npair)],
-                                 np.r_[(3 * a_[:, None] + np.arange(3)).ravel(), (3 * b_[:, None] + np.arange(3)).ravel()])),
-                               shape=(3 * npair, 3 * nf))
-            Hf = Hf + eps_r * (Dr.T @ Dr)
-        sd = np.r_[mass_prior_sd, com_prior_sd, com_prior_sd, com_prior_sd, np.full(len(dyn.segments), segment_prior_sd)][:n_theta]
-        Hth = sp.diags(1.0 / sd**2) if n_theta else sp.csc_matrix((0, 0))
-        gth = theta[:n_theta] / sd**2 if n_theta else np.zeros(0)
-        Hr = sp.identity(n_r) / eom_sd_bw**2
-        Hmat = sp.block_diag([Hq, sp.csc_matrix((n_c * nq, n_c * nq)), Hf, Hth, Hr], format="csc")  # dc: no own cost
-        gvec = np.r_[gq, np.zeros(n_c * nq), np.zeros(3 * nf), gth, np.zeros(n_r)]
-        # EOM at interior frames, in units of BW (force) and BW·m (moment).
-        r_, c_, v_ = [], [], []
-        rhs = []
-        row = 0
-        for t in interior:
-            blocks = {t: A[t].copy()}
-            # q̇ and q̈ of frame t are the spline's, banded in the coefficients: ∂W/∂c_k = B[t]·B1[t,k] + C[t]·B2[t,k]
-            for kc in np.union1d(spl.B1.indices[spl.B1.indptr[t]:spl.B1.indptr[t + 1]], spl.B2.indices[spl.B2.indptr[t]:spl.B2.indptr[t + 1]]):
-                Bk = B[t] * spl.B1[t, kc] + C[t] * spl.B2[t, kc]
-                ii, jj = np.nonzero(Bk)
-                r_.append(row + ii)
-                c_.append(off_c + kc * nq + jj)
-                v_.append(Bk[ii, jj] / BW)
-            for p in np.flatnonzero(active[t]):
-                fk_ = f_pts[t, p]
-                if np.any(fk_):
-                    blocks[t] = blocks[t] + np.vstack([_skew(fk_) @ Jc[t, p], np.zeros((3, nq))])
-            for tt, Bk in blocks.items():
-                ii, jj = np.nonzero(Bk)
-                r_.append(row + ii)
-                c_.append(tt * nq + jj)
-                v_.append(Bk[ii, jj] / BW)
-            for p in np.flatnonzero(fidx[t] >= 0):
-                k = off_f + 3 * fidx[t, p]
-                Mblk = np.vstack([-_skew(pc[t, p]), -np.eye(3)])  # −[p×; I] f, f in BW
-                ii, jj = np.nonzero(Mblk)
-                r_.append(row + ii)
-                c_.append(k + jj)
-                v_.append(Mblk[ii, jj])
-            if n_theta:
-                r_.append(row + np.repeat(np.arange(6), n_theta))
-                c_.append(off_th + np.tile(np.arange(n_theta), 6))
-                v_.append(Wth[t].reshape(-1) / BW)
-            # W + ... − p^k×f − f − W_pl = 0  (bilinear term: + [f^k]× J δq already in the q block)
-            rhs.append((W_pl[t] - W[t]) / BW)
-            row += 6
-        r_.append(np.arange(row))
-        c_.append(off_r + np.arange(row))
-        v_.append(np.ones(row))  # the residual the solve leaves, r (in BW), penalised with sd eom_sd_bw
-        Aeom = sp.csr_matrix((np.concatenate(v_), (np.concatenate(r_), np.concatenate(c_))), shape=(row, N))
-        rhs = np.concatenate(rhs)
-        # contact kinematics: on the floor at rest height and not sliding, as penalties with the
-        # stated tolerances as standard deviations (hard constraints would make a QP infeasible
-        # whenever the rest heights of a foot's points are not those of one rigid flat foot).
-        r_, c_, v_, d_, s_ = [], [], [], [], []
-        row = 0
-        for t in range(T):
-            for p in np.flatnonzero(active[t]):
-                r_.append(np.full(nq, row))
-                c_.append(t * nq + np.arange(nq))
-                v_.append(Jc[t, p, 2])
-                d_.append(floor + rest[p] - pc[t, p, 2])
-                s_.append(floor_tolerance_m)
-                row += 1
-                if t > 0 and active[t - 1, p]:
-                    for k in range(2):
-                        r_.append(np.full(2 * nq, row))
-                        c_.append(np.r_[t * nq + np.arange(nq), (t - 1) * nq + np.arange(nq)])
-                        v_.append(np.r_[Jc[t, p, k], -Jc[t - 1, p, k]])
-                        d_.append(v_g[k] * dt - (pc[t, p, k] - pc[t - 1, p, k]))
-                        s_.append(slide_speed_mps * dt)
-                        row += 1
-        if row:
-            K = sp.csr_matrix((np.concatenate(v_), (np.concatenate(r_), np.concatenate(c_))), shape=(row, N))
-            iw = 1.0 / np.asarray(s_) ** 2
-            Hmat = (Hmat + K.T @ sp.diags(iw) @ K).tocsc()
-            gvec = gvec - K.T @ (iw * np.asarray(d_))
-            contact_cost = float(np.sum(iw * np.asarray(d_) ** 2))
-        else:
-            contact_cost = 0.0
-        # Equality-constrained QP by one sparse KKT factorisation per active set; inequalities
-        # (friction pyramid, coordinate bounds) enter as equalities when violated (primal active set).
-        qf = q.reshape(-1)
-        fixed_q = np.flatnonzero(~np.tile(free, T))
-        lo_all, hi_all = np.tile(lo, T), np.tile(hi, T)
-        fr = np.array([[1, 0, -mu], [-1, 0, -mu], [0, 1, -mu], [0, -1, -mu]], float)
-        x, status, n_as = None, "solved", 0
-        bound_set = {}
-        th_bound = np.r_[mass_bound, com_bound_m, com_bound_m, com_bound_m, np.full(len(dyn.segments), segment_bound)][:n_theta]
-        # The coordinates' step is the spline's: dq = (B0 ⊗ I) dc with the natural end conditions E dc = 0 (scaled
-        # to O(1)); dq is eliminated (x = Z y), so the QP's unknowns are y = [dc, f, θ, r] and every block stays banded.
-        Ilink = sp.identity(nq, format="csr")
-        A_link = sp.hstack([sp.csr_matrix((4 * nq, nx)), sp.kron(sp.diags([dt**3, dt**4, dt**3, dt**4]) @ spl.E, Ilink),
-                            sp.csr_matrix((4 * nq, N - off_f))], format="csr")
-        b_link = np.zeros(A_link.shape[0])
-        Z = sp.block_diag([sp.vstack([sp.kron(spl.B0, Ilink), sp.identity(n_c * nq)]), sp.identity(N - off_f)], format="csc")
-        Hz = (Z.T @ Hmat @ Z).tocsc()
-        gz = Z.T @ gvec
-        while True:
-            Ar, br = [Aeom, A_link], [rhs, b_link]
-            if len(fixed_q):
-                Ar.append(sp.csr_matrix((np.ones(len(fixed_q)), (np.arange(len(fixed_q)), fixed_q)), shape=(len(fixed_q), N)))
-                br.append(np.zeros(len(fixed_q)))
-            if bound_set:
-                ks = np.array(sorted(bound_set))
-                Ar.append(sp.csr_matrix((np.ones(len(ks)), (np.arange(len(ks)), ks)), shape=(len(ks), N)))
-                br.append(np.array([bound_set[k] for k in ks]))
-            fkeys = [(v, k) for v, k in facet_set if v < nf]
-            if fkeys:
-                rr = np.repeat(np.arange(len(fkeys)), 3)
-                cc = np.concatenate([off_f + 3 * v + np.arange(3) for v, _ in fkeys])
-                vv = np.concatenate([fr[k] for _, k in fkeys])
-                Ar.append(sp.csr_matrix((vv, (rr, cc)), shape=(len(fkeys), N)))
-                br.append(np.zeros(len(fkeys)))
-            Aeq = sp.vstack(Ar, format="csc")
-            beq = np.concatenate(br)
-            m_eq = Aeq.shape[0]
-            Az = (Aeq @ Z).tocsc()
-            KKT = sp.bmat([[Hz, Az.T], [Az, -1e-12 * sp.identity(m_eq)]], format="csc")
-            try:
-                sol = spla.splu(KKT, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True}).solve(np.r_[-gz, beq])
-            except RuntimeError:
-                raise SolveError(f"{src}: the consistent reconstruction's equations are singular at iteration {it + 1}: "
-                                 + _infeasibility_hint(measured)) from None
-            x = Z @ sol[:Z.shape[1]]
-            if not np.all(np.isfinite(x)) or np.linalg.norm(Aeq @ x - beq, np.inf) > 1e-6 * max(1.0, np.linalg.norm(beq, np.inf)):
-                raise SolveError(f"{src}: the consistent reconstruction's QP has no solution at iteration {it + 1}: " + _infeasibility_hint(measured))
-            n_as += 1
-            added = False
-            if nf:
-                F3 = x[off_f:off_th].reshape(nf, 3)
-                viol = F3 @ fr.T  # (nf, 4): > 0 outside the pyramid
-                for v, k in zip(*np.nonzero(viol > 1e-9)):
-                    if (v, k) not in facet_set:
-                        facet_set.add((int(v), int(k)))
-                        added = True
-            qn = qf + x[:nx]
-            for k in np.flatnonzero((qn < lo_all - 1e-9) | (qn > hi_all + 1e-9)):
-                if k not in bound_set:
-                    bound_set[int(k)] = float(np.clip(qn[k], lo_all[k], hi_all[k]) - qf[k])
-                    added = True
-            if n_theta:  # parameter bounds, same treatment
-                tn = theta[:n_theta] + x[off_th:off_r]
-                for j in np.flatnonzero(np.abs(tn) > th_bound + 1e-12):
-                    if off_th + j not in bound_set:
-                        bound_set[int(off_th + j)] = float(np.clip(tn[j], -th_bound[j], th_bound[j]) - theta[j])
-                        added = True
-            if not added or n_as >= 30:
-                break
-        if n_as >= 30:
-            status = "active set not settled"
-            raise SolveError(f"{src}: the consistent reconstruction's contact/friction active set did not settle at iteration {it + 1}")
-        # pulling points leave contact (complementarity: no adhesion)
-        if nf:
-            F3 = x[off_f:off_th].reshape(nf, 3)
-            pull = np.zeros((T, P_n), bool)
-            pull[use] = F3[:, 2] < -1e-9
-            released |= pull
-        # Trust region: damp a step that would leave the linearisation's range.
-        smax = float(np.max(np.abs(x[:nx]))) if nx else 0.0
-        alpha = min(1.0, trust_region / smax) if smax > 0 else 1.0
-        x = x * alpha
-        dq = x[:nx].reshape(T, nq)
-        dq = x[:nx].reshape(T, nq)
-        f_new = np.zeros((T, P_n, 3))
-        f_new[use] = x[off_f:off_th].reshape(nf, 3) * BW / alpha  # forces are not damped (they enter linearly)
-        f_new[released] = 0.0
-        q = q + dq
-        f_pts = f_new
-        if n_theta:
-            theta[:n_theta] += x[off_th:off_r]
+        lay = _layout(pb, use, n_theta)
+        Hmat, gvec = _cost(pb, lin, lay, acc, par, S, theta, q, q_in)
+        Aeom, rhs = _eom_constraints(pb, lin, lay, active, f_pts, pl.W_pl, n_theta)
+        Hmat, gvec, contact_cost = _contact_penalties(pb, lin, lay, con, active, S, Hmat, gvec)
+        x, n_as = _solve_active_set(pb, lay, Hmat, gvec, Aeom, rhs, acc.free, facet_set, theta, q, par, S, measured, it)
+        nf = lay.nf
+        q, f_pts, dq, alpha = _take_step(pb, lay, x, use, released, q, theta, n_theta, S)
         step = float(np.max(np.abs(dq)))
         # nonlinear residual at the new point
-        mdl = dyn.model(theta)
-        eom = _eom_residual(dyn, mdl, times, q, spl, cprob, f_pts, W_pl)[interior]
+        eom = _eom_residual(dyn, dyn.model(theta), pb.times, q, pb.spl, pb.cprob, f_pts, pl.W_pl)[pb.interior]
         rf = float(np.sqrt(np.mean(np.sum(eom[:, 3:] ** 2, axis=1)))) / BW
         rm = float(np.sqrt(np.mean(np.sum(eom[:, :3] ** 2, axis=1)))) / BW
         # contact re-detection: kinematics plus load
         changed = False
         if n_redetect < 3:
-            cs_new = contact_state(q)
-            act_new = np.concatenate([np.asarray(a, bool) for a in cs_new.point_active], axis=1)
-            act_new |= np.linalg.norm(f_pts, axis=2) > 1e-3 * BW
-            act_new &= ~released
+            act_new = _redetect(con, q, f_pts, released, BW)
             changed = bool(np.any(act_new != active))
             if changed:
                 n_redetect += 1
                 active = act_new
         changed_prev = changed
         t_max, c_max = np.unravel_index(int(np.argmax(np.abs(dq))), dq.shape)
-        history.append({"iteration": it + 1, "step": step, "step_coordinate": model.coordinate_names[c_max], "step_time_s": float(times[t_max]), "eom_force_rms_bw": rf, "eom_moment_rms_bw_m": rm, "contact_changed": changed,
-                        "contact_misfit": contact_cost, "qp_status": status, "active_set_solves": n_as, "step_scale": alpha})
-        if step < tolerance and not changed:
+        history.append({"iteration": it + 1, "step": step, "step_coordinate": model.coordinate_names[c_max], "step_time_s": float(pb.times[t_max]), "eom_force_rms_bw": rf, "eom_moment_rms_bw_m": rm, "contact_changed": changed,
+                        "contact_misfit": contact_cost, "qp_status": "solved", "active_set_solves": n_as, "step_scale": alpha})
+        if step < S.tolerance and not changed:
             converged = True
             break
-    if not converged:
-        last = history[-1]
-        warnings.warn("consistent reconstruction history: " + "; ".join(f"{h['iteration']}: step {h['step']:.3g} ({h['step_coordinate']} at "
-                      f"{h['step_time_s']:.3f} s), EOM {h['eom_force_rms_bw']:.2e} BW" for h in history), stacklevel=2)
-        raise SolveError(f"{src}: the consistent reconstruction did not converge in {max_iterations} iterations (last step "
-                         f"{last['step']:.2e}, equations of motion off by {last['eom_force_rms_bw']:.2e} BW); the result is not usable: "
-                         + _infeasibility_hint(measured))
-    # ---------------------------------------------------------------- results
-    model_c = dyn.model(theta)
-    qd, qdd = spl.derivatives(q)
+    return _Solution(q, f_pts, theta, active, history, nf, converged)
+
+
+def _take_step(pb: _Problem, lay: _Layout, x, use, released, q, theta, n_theta, S: _Settings):
+    """Apply the QP's step ``x``: points that would pull are released (``released`` updated in place), the step is
+    scaled into the trust region (forces are not), ``theta`` updated in place.  Returns q, point forces (N), dq, scale."""
+    T, nq, BW, P_n = pb.T, pb.nq, pb.BW, use.shape[1]
+    nf, nx, off_f, off_th, off_r = lay.nf, lay.nx, lay.off_f, lay.off_th, lay.off_r
+    # pulling points leave contact (complementarity: no adhesion)
+    if nf:
+        F3 = x[off_f:off_th].reshape(nf, 3)
+        pull = np.zeros((T, P_n), bool)
+        pull[use] = F3[:, 2] < -1e-9
+        released |= pull
+    # Trust region: damp a step that would leave the linearisation's range.
+    smax = float(np.max(np.abs(x[:nx]))) if nx else 0.0
+    alpha = min(1.0, S.trust_region / smax) if smax > 0 else 1.0
+    x = x * alpha
+    dq = x[:nx].reshape(T, nq)
+    f_new = np.zeros((T, P_n, 3))
+    f_new[use] = x[off_f:off_th].reshape(nf, 3) * BW / alpha  # forces are not damped (they enter linearly)
+    f_new[released] = 0.0
+    if n_theta:
+        theta[:n_theta] += x[off_th:off_r]
+    return q + dq, f_new, dq, alpha
+
+
+def _redetect(con: _Contacts, q, f_pts, released, BW):
+    """The sole points in contact (T, P) at ``q``: detected from the kinematics, or carrying load, and not released."""
+    cs_new = con.contact_state(q)
+    act_new = np.concatenate([np.asarray(a, bool) for a in cs_new.point_active], axis=1)
+    act_new |= np.linalg.norm(f_pts, axis=2) > 1e-3 * BW
+    act_new &= ~released
+    return act_new
+
+
+class _Linearisation(NamedTuple):
+    """The equations of motion and the kinematics linearised at the current point: ``W`` (T, 6) the required wrench,
+    ``jac`` its per-frame Jacobians in (q, q̇, q̈), ``Wth`` (T, 6, n_theta) in θ; marker positions ``pm`` (T, M, 3) and
+    Jacobians ``Jm``; sole points ``pc`` (T, P, 3) and ``Jc``."""
+
+    W: np.ndarray
+    jac: tuple
+    Wth: np.ndarray
+    pm: np.ndarray
+    Jm: np.ndarray
+    pc: np.ndarray
+    Jc: np.ndarray
+
+
+def _linearise(pb: _Problem, par: _BodyParameters, theta, q, jac) -> _Linearisation:
+    """Linearise at ``q``, ``theta``; ``jac`` the wrench Jacobians to keep (None: evaluated afresh)."""
+    dyn, n_theta = par.dyn, par.n_theta
+    mdl = dyn.model(theta)
+    qd, qdd = pb.spl.derivatives(q)
+    JT_it = dyn.floating_map(mdl, q)
+    W = dyn.wrench(mdl, pb.times, q, qd, qdd, JT=JT_it)
+    if jac is None:
+        jac = dyn.jacobians(mdl, pb.times, q, qd, qdd, W)
+    Wth = dyn.parameter_jacobian(mdl, theta, q, W, qd, qdd, JT=JT_it)[:, :, :n_theta]
+    if n_theta and par.long_axis is not None:
+        Wth[:, :, 1 + par.long_axis] = 0.0  # held at its prior (0): not estimated
+    pm, Jm = pb.prob.fk(q)
+    pc, Jc = pb.cprob.fk(q)
+    return _Linearisation(W, jac, Wth, pm, Jm, pc, Jc)
+
+
+class _Layout(NamedTuple):
+    """The QP's variables x: dq (T*nq), dc (n_c*nq: the step of the spline coefficients, dq = B0 dc, E dc = 0),
+    f (nf*3, in BW), dtheta (n_theta), r (the EOM residual, in BW, n_r); the QP eliminates dq (x = Z y).
+    ``fidx`` (T, P) the force variable of each point, -1 for none."""
+
+    fidx: np.ndarray
+    nf: int
+    nx: int
+    off_c: int
+    off_f: int
+    off_th: int
+    off_r: int
+    n_r: int
+    N: int
+
+
+def _layout(pb: _Problem, use, n_theta) -> _Layout:
+    """The QP's variable offsets for the points ``use`` (T, P) that get a force variable."""
+    T, nq, P_n = pb.T, pb.nq, use.shape[1]
+    fidx = -np.ones((T, P_n), int)
+    fidx[use] = np.arange(int(use.sum()))
+    nf = int(use.sum())
+    nx = T * nq
+    off_c = nx
+    off_f = off_c + pb.spl.n * nq
+    off_th = off_f + 3 * nf
+    off_r = off_th + n_theta
+    n_r = 6 * len(pb.interior)
+    N = off_r + n_r
+    return _Layout(fidx, nf, nx, off_c, off_f, off_th, off_r, n_r, N)
+
+
+def _cost(pb: _Problem, lin: _Linearisation, lay: _Layout, acc: _AccelerationWeights, par: _BodyParameters, S: _Settings,
+          theta, q, q_in):
+    """The QP's cost (Hessian, gradient): markers, acceleration of the correction, forces, priors, EOM residual."""
+    T, n_c, nq, nf, n_theta, n_r, fidx = pb.T, pb.spl.n, pb.nq, lay.nf, par.n_theta, lay.n_r, lay.fidx
+    sm2 = 1.0 / S.marker_sd_m**2
+    eps_f, eps_r = 1e-3, 1e-1  # force magnitude and rate regularisation (per BW²)
+    H_m = np.einsum("tm,tmki,tmkj->tij", pb.w, lin.Jm, lin.Jm) * sm2
+    g_m = np.einsum("tm,tmki,tmk->ti", pb.w, lin.Jm, lin.pm - pb.targets) * sm2
+    Hq = sp.block_diag(list(H_m), format="csc") + acc.P_acc * sm2
+    gq = g_m.reshape(-1) + (acc.P_acc @ (q - q_in).reshape(-1)) * sm2
+    # force regularisation: magnitude + rate between consecutive frames of the same point
+    Hf = eps_f * sp.identity(3 * nf, format="csc")
+    pairs = [(fidx[t - 1, p], fidx[t, p]) for t in range(1, T) for p in np.flatnonzero((fidx[t] >= 0) & (fidx[t - 1] >= 0))]
+    if pairs:
+        a_, b_ = np.array(pairs).T
+        npair = len(pairs)
+        Dr = sp.csr_matrix((np.r_[-np.ones(3 * npair), np.ones(3 * npair)],
+                            (np.r_[np.arange(3 * npair), np.arange(3 * npair)],
+                             np.r_[(3 * a_[:, None] + np.arange(3)).ravel(), (3 * b_[:, None] + np.arange(3)).ravel()])),
+                           shape=(3 * npair, 3 * nf))
+        Hf = Hf + eps_r * (Dr.T @ Dr)
+    sd = np.r_[S.mass_prior_sd, S.com_prior_sd, S.com_prior_sd, S.com_prior_sd, np.full(len(par.dyn.segments), S.segment_prior_sd)][:n_theta]
+    Hth = sp.diags(1.0 / sd**2) if n_theta else sp.csc_matrix((0, 0))
+    gth = theta[:n_theta] / sd**2 if n_theta else np.zeros(0)
+    Hr = sp.identity(n_r) / S.eom_sd_bw**2
+    Hmat = sp.block_diag([Hq, sp.csc_matrix((n_c * nq, n_c * nq)), Hf, Hth, Hr], format="csc")  # dc: no own cost
+    gvec = np.r_[gq, np.zeros(n_c * nq), np.zeros(3 * nf), gth, np.zeros(n_r)]
+    return Hmat, gvec
+
+
+def _eom_constraints(pb: _Problem, lin: _Linearisation, lay: _Layout, active, f_pts, W_pl, n_theta):
+    """EOM at interior frames, in units of BW (force) and BW·m (moment): the sparse rows (6·(T−2), N) and their rhs."""
+    spl, nq, BW, fidx = pb.spl, pb.nq, pb.BW, lay.fidx
+    A, B, C = lin.jac
+    r_, c_, v_ = [], [], []
+    rhs = []
+    row = 0
+    for t in pb.interior:
+        blocks = {t: A[t].copy()}
+        # q̇ and q̈ of frame t are the spline's, banded in the coefficients: ∂W/∂c_k = B[t]·B1[t,k] + C[t]·B2[t,k]
+        for kc in np.union1d(spl.B1.indices[spl.B1.indptr[t]:spl.B1.indptr[t + 1]], spl.B2.indices[spl.B2.indptr[t]:spl.B2.indptr[t + 1]]):
+            Bk = B[t] * spl.B1[t, kc] + C[t] * spl.B2[t, kc]
+            ii, jj = np.nonzero(Bk)
+            r_.append(row + ii)
+            c_.append(lay.off_c + kc * nq + jj)
+            v_.append(Bk[ii, jj] / BW)
+        for p in np.flatnonzero(active[t]):
+            fk_ = f_pts[t, p]
+            if np.any(fk_):
+                blocks[t] = blocks[t] + np.vstack([_skew(fk_) @ lin.Jc[t, p], np.zeros((3, nq))])
+        for tt, Bk in blocks.items():
+            ii, jj = np.nonzero(Bk)
+            r_.append(row + ii)
+            c_.append(tt * nq + jj)
+            v_.append(Bk[ii, jj] / BW)
+        for p in np.flatnonzero(fidx[t] >= 0):
+            k = lay.off_f + 3 * fidx[t, p]
+            Mblk = np.vstack([-_skew(lin.pc[t, p]), -np.eye(3)])  # −[p×; I] f, f in BW
+            ii, jj = np.nonzero(Mblk)
+            r_.append(row + ii)
+            c_.append(k + jj)
+            v_.append(Mblk[ii, jj])
+        if n_theta:
+            r_.append(row + np.repeat(np.arange(6), n_theta))
+            c_.append(lay.off_th + np.tile(np.arange(n_theta), 6))
+            v_.append(lin.Wth[t].reshape(-1) / BW)
+        # W + ... − p^k×f − f − W_pl = 0  (bilinear term: + [f^k]× J δq already in the q block)
+        rhs.append((W_pl[t] - lin.W[t]) / BW)
+        row += 6
+    r_.append(np.arange(row))
+    c_.append(lay.off_r + np.arange(row))
+    v_.append(np.ones(row))  # the residual the solve leaves, r (in BW), penalised with sd eom_sd_bw
+    Aeom = sp.csr_matrix((np.concatenate(v_), (np.concatenate(r_), np.concatenate(c_))), shape=(row, lay.N))
+    return Aeom, np.concatenate(rhs)
+
+
+def _contact_penalties(pb: _Problem, lin: _Linearisation, lay: _Layout, con: _Contacts, active, S: _Settings, Hmat, gvec):
+    """Contact kinematics: on the floor at rest height and not sliding, as penalties with the stated tolerances as
+    standard deviations (hard constraints would make a QP infeasible whenever the rest heights of a foot's points are
+    not those of one rigid flat foot).  Returns the cost with them and their misfit at the current point."""
+    T, nq, dt, pc, Jc = pb.T, pb.nq, pb.dt, lin.pc, lin.Jc
+    r_, c_, v_, d_, s_ = [], [], [], [], []
+    row = 0
+    for t in range(T):
+        for p in np.flatnonzero(active[t]):
+            r_.append(np.full(nq, row))
+            c_.append(t * nq + np.arange(nq))
+            v_.append(Jc[t, p, 2])
+            d_.append(con.floor + con.rest[p] - pc[t, p, 2])
+            s_.append(S.floor_tolerance_m)
+            row += 1
+            if t > 0 and active[t - 1, p]:
+                for k in range(2):
+                    r_.append(np.full(2 * nq, row))
+                    c_.append(np.r_[t * nq + np.arange(nq), (t - 1) * nq + np.arange(nq)])
+                    v_.append(np.r_[Jc[t, p, k], -Jc[t - 1, p, k]])
+                    d_.append(con.v_g[k] * dt - (pc[t, p, k] - pc[t - 1, p, k]))
+                    s_.append(S.slide_speed_mps * dt)
+                    row += 1
+    if not row:
+        return Hmat, gvec, 0.0
+    K = sp.csr_matrix((np.concatenate(v_), (np.concatenate(r_), np.concatenate(c_))), shape=(row, lay.N))
+    iw = 1.0 / np.asarray(s_) ** 2
+    Hmat = (Hmat + K.T @ sp.diags(iw) @ K).tocsc()
+    gvec = gvec - K.T @ (iw * np.asarray(d_))
+    return Hmat, gvec, float(np.sum(iw * np.asarray(d_) ** 2))
+
+
+def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, facet_set, theta, q, par: _BodyParameters,
+                      S: _Settings, measured, it):
+    """Equality-constrained QP by one sparse KKT factorisation per active set; inequalities (friction pyramid,
+    coordinate bounds) enter as equalities when violated (primal active set).  ``facet_set`` (the pyramid facets held,
+    kept between iterations while the contacts do not change) is updated in place.  Returns the step x (N,) and the
+    number of KKT solves."""
+    import scipy.sparse.linalg as spla
+
+    T, nq, dt, spl, n_c, n_theta = pb.T, pb.nq, pb.dt, pb.spl, pb.spl.n, par.n_theta
+    nf, nx, off_f, off_th, off_r, N = lay.nf, lay.nx, lay.off_f, lay.off_th, lay.off_r, lay.N
+    qf = q.reshape(-1)
+    fixed_q = np.flatnonzero(~np.tile(free, T))
+    lo_all, hi_all = np.tile(pb.prob.lower, T), np.tile(pb.prob.upper, T)
+    fr = np.array([[1, 0, -S.mu], [-1, 0, -S.mu], [0, 1, -S.mu], [0, -1, -S.mu]], float)
+    n_as = 0
+    bound_set = {}
+    th_bound = np.r_[S.mass_bound, S.com_bound_m, S.com_bound_m, S.com_bound_m, np.full(len(par.dyn.segments), S.segment_bound)][:n_theta]
+    # The coordinates' step is the spline's: dq = (B0 ⊗ I) dc with the natural end conditions E dc = 0 (scaled
+    # to O(1)); dq is eliminated (x = Z y), so the QP's unknowns are y = [dc, f, θ, r] and every block stays banded.
+    Ilink = sp.identity(nq, format="csr")
+    A_link = sp.hstack([sp.csr_matrix((4 * nq, nx)), sp.kron(sp.diags([dt**3, dt**4, dt**3, dt**4]) @ spl.E, Ilink),
+                        sp.csr_matrix((4 * nq, N - off_f))], format="csr")
+    b_link = np.zeros(A_link.shape[0])
+    Z = sp.block_diag([sp.vstack([sp.kron(spl.B0, Ilink), sp.identity(n_c * nq)]), sp.identity(N - off_f)], format="csc")
+    Hz = (Z.T @ Hmat @ Z).tocsc()
+    gz = Z.T @ gvec
+    while True:
+        Aeq, beq = _equalities(Aeom, rhs, A_link, b_link, fixed_q, bound_set, facet_set, fr, nf, off_f, N)
+        m_eq = Aeq.shape[0]
+        Az = (Aeq @ Z).tocsc()
+        KKT = sp.bmat([[Hz, Az.T], [Az, -1e-12 * sp.identity(m_eq)]], format="csc")
+        try:
+            sol = spla.splu(KKT, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True}).solve(np.r_[-gz, beq])
+        except RuntimeError:
+            raise SolveError(f"{pb.src}: the consistent reconstruction's equations are singular at iteration {it + 1}: "
+                             + _infeasibility_hint(measured)) from None
+        x = Z @ sol[:Z.shape[1]]
+        if not np.all(np.isfinite(x)) or np.linalg.norm(Aeq @ x - beq, np.inf) > 1e-6 * max(1.0, np.linalg.norm(beq, np.inf)):
+            raise SolveError(f"{pb.src}: the consistent reconstruction's QP has no solution at iteration {it + 1}: " + _infeasibility_hint(measured))
+        n_as += 1
+        added = False
+        if nf:
+            F3 = x[off_f:off_th].reshape(nf, 3)
+            viol = F3 @ fr.T  # (nf, 4): > 0 outside the pyramid
+            for v, k in zip(*np.nonzero(viol > 1e-9)):
+                if (v, k) not in facet_set:
+                    facet_set.add((int(v), int(k)))
+                    added = True
+        qn = qf + x[:nx]
+        for k in np.flatnonzero((qn < lo_all - 1e-9) | (qn > hi_all + 1e-9)):
+            if k not in bound_set:
+                bound_set[int(k)] = float(np.clip(qn[k], lo_all[k], hi_all[k]) - qf[k])
+                added = True
+        if n_theta:  # parameter bounds, same treatment
+            tn = theta[:n_theta] + x[off_th:off_r]
+            for j in np.flatnonzero(np.abs(tn) > th_bound + 1e-12):
+                if off_th + j not in bound_set:
+                    bound_set[int(off_th + j)] = float(np.clip(tn[j], -th_bound[j], th_bound[j]) - theta[j])
+                    added = True
+        if not added or n_as >= 30:
+            break
+    if n_as >= 30:
+        raise SolveError(f"{pb.src}: the consistent reconstruction's contact/friction active set did not settle at iteration {it + 1}")
+    return x, n_as
+
+
+def _equalities(Aeom, rhs, A_link, b_link, fixed_q, bound_set, facet_set, fr, nf, off_f, N):
+    """The QP's equalities for one active set: EOM, the spline's end conditions, held coordinates, active bounds
+    (``bound_set``: variable -> value) and friction-pyramid facets (``facet_set``)."""
+    Ar, br = [Aeom, A_link], [rhs, b_link]
+    if len(fixed_q):
+        Ar.append(sp.csr_matrix((np.ones(len(fixed_q)), (np.arange(len(fixed_q)), fixed_q)), shape=(len(fixed_q), N)))
+        br.append(np.zeros(len(fixed_q)))
+    if bound_set:
+        ks = np.array(sorted(bound_set))
+        Ar.append(sp.csr_matrix((np.ones(len(ks)), (np.arange(len(ks)), ks)), shape=(len(ks), N)))
+        br.append(np.array([bound_set[k] for k in ks]))
+    fkeys = [(v, k) for v, k in facet_set if v < nf]
+    if fkeys:
+        rr = np.repeat(np.arange(len(fkeys)), 3)
+        cc = np.concatenate([off_f + 3 * v + np.arange(3) for v, _ in fkeys])
+        vv = np.concatenate([fr[k] for _, k in fkeys])
+        Ar.append(sp.csr_matrix((vv, (rr, cc)), shape=(len(fkeys), N)))
+        br.append(np.zeros(len(fkeys)))
+    return sp.vstack(Ar, format="csc"), np.concatenate(br)
+
+
+def _results(model, kinematics, measured, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _AccelerationWeights,
+             con: _Contacts, S: _Settings, sol: _Solution, marker_rms0, t_start):
+    """The Reconstruction: kinematics on the uniform grid, per-foot loads, inverse dynamics, parameters and info."""
+    T, dt, slices, theta, q = pb.T, pb.dt, pb.slices, sol.theta, sol.q
+    model_c = par.dyn.model(theta)
+    qd, qdd = pb.spl.derivatives(q)
     # The outputs are on the uniform grid the differences assume (files often print rounded times,
     # e.g. 60 Hz as 0.017/0.033 s; a tool differentiating the written file must see the same grid).
-    times_in = times
-    times = times[0] + dt * np.arange(T)
-    err, rms, mx, _ = marker_errors(prob, q, targets, w)
+    times = pb.times[0] + dt * np.arange(T)
+    err, rms, mx, _ = marker_errors(pb.prob, q, pb.targets, pb.w)
     marker_rms1 = float(np.nanmean(rms))
-    if marker_rms1 > marker_rms0 + max_marker_increase_m:
-        raise SolveError(f"{src}: the measured loads and the markers disagree: following the plates raises the marker RMS from "
+    if marker_rms1 > marker_rms0 + S.max_marker_increase_m:
+        raise SolveError(f"{pb.src}: the measured loads and the markers disagree: following the plates raises the marker RMS from "
                          f"{1000 * marker_rms0:.1f} to {1000 * marker_rms1:.1f} mm; check that plates and markers are synchronised "
                          "(the same time origin and rate) and that the subject mass is right")
     kin_c = Kinematics(times=times, coordinate_names=model.coordinate_names, q=q, qd=qd, qdd=qdd,
                        derivative_method="consistent reconstruction (natural quintic spline through the written q, as OpenSim ID)",
-                       marker_names=prob.marker_names, marker_error=err, marker_rms=rms, marker_max=mx, model_name=model.name,
-                       info={"cutoff_hz": float(fc), "solver": "consistent"})
-    pc, _ = cprob.fk(q)
+                       marker_names=pb.prob.marker_names, marker_error=err, marker_rms=rms, marker_max=mx, model_name=model.name,
+                       info={"cutoff_hz": float(acc.fc), "solver": "consistent"})
+    loads = _foot_loads(model, measured, pb, pl, con, sol, times)
+    jl = inverse_dynamics(model_c, kin_c, loads, loads_source="consistent")
+    wall = time.perf_counter() - t_start
+    params = _parameters_report(model, model_c, par, S, theta)
+    info = _info_report(model, kinematics, measured, pb, acc, con, S, sol, marker_rms0, marker_rms1, times, wall)
+    return Reconstruction(model=model_c, kinematics=kin_c, loads=loads, joint_loads=jl,
+                          point_forces=tuple(sol.f_pts[:, sl] for sl in slices), point_active=tuple(sol.active[:, sl] for sl in slices),
+                          parameters=params, info=info)
+
+
+def _foot_loads(model, measured, pb: _Problem, pl: _PlateLoads, con: _Contacts, sol: _Solution, times) -> ContactLoads:
+    """Per-foot loads: the solved point forces' resultant, the plates' loads where a foot stands on one."""
+    T, sides, on_plate = pb.T, pb.sides, pl.on_plate
+    pc, _ = pb.cprob.fk(sol.q)
     F = np.zeros((T, len(sides), 3))
     Pc = np.full((T, len(sides), 3), np.nan)
     tau = np.zeros((T, len(sides)))
-    for j, sl in enumerate(slices):
-        Fj, pj, tj = foot_loads_from_point_forces(f_pts[:, sl], pc[:, sl], floor)
+    for j, sl in enumerate(pb.slices):
+        Fj, pj, tj = foot_loads_from_point_forces(sol.f_pts[:, sl], pc[:, sl], con.floor)
         F[:, j], Pc[:, j], tau[:, j] = Fj, pj, tj
         if measured is not None and sides[j] in measured.sides:
             k = measured.sides.index(sides[j])
             on = on_plate[:, j]
             F[on, j], Pc[on, j], tau[on, j] = measured.f_W[on, k], measured.p_WCp[on, k], measured.free_moment[on, k]
     in_contact = F[:, :, 2] > 1.0
-    loads = ContactLoads(times=times, sides=sides, bodies=tuple(model.contacts[s].body for s in sides), f_W=F, p_WCp=Pc, free_moment=tau,
-                         in_contact=in_contact, source="consistent", info={"floor_height_m": floor, "on_plate": on_plate})
-    jl = inverse_dynamics(model_c, kin_c, loads, loads_source="consistent")
-    wall = time.perf_counter() - t_start
-    d = q - np.asarray(kinematics.q, float)
-    rot = np.array([u == "rad" for u in model.coordinate_units])
-    d_rms = np.sqrt(np.mean(d**2, axis=0))
-    coord_change = {n: float(np.rad2deg(v) if r else v) for n, v, r in zip(model.coordinate_names, d_rms, rot)}
-    m_nom = model.total_mass
-    params = {
+    return ContactLoads(times=times, sides=sides, bodies=tuple(model.contacts[s].body for s in sides), f_W=F, p_WCp=Pc, free_moment=tau,
+                        in_contact=in_contact, source="consistent", info={"floor_height_m": con.floor, "on_plate": on_plate})
+
+
+def _parameters_report(model, model_c, par: _BodyParameters, S: _Settings, theta) -> dict:
+    """``Reconstruction.parameters``."""
+    dyn = par.dyn
+    return {
         "mass_scale": float(1.0 + theta[0]),
-        "total_mass_kg": {"before": float(m_nom), "after": float(model_c.total_mass)},
-        "trunk_body": trunk,
+        "total_mass_kg": {"before": float(model.total_mass), "after": float(model_c.total_mass)},
+        "trunk_body": par.trunk,
         "trunk_com_offset_m": [float(v) for v in theta[1:4]],
-        "trunk_com_axes_estimated": [j for j in range(3) if j != long_axis] if estimate_parameters else [],
+        "trunk_com_axes_estimated": [j for j in range(3) if j != par.long_axis] if S.estimate_parameters else [],
         "trunk_com_before_m": [float(v) for v in dyn.trunk_com0],
-        "estimated": bool(estimate_parameters),
-        "priors": {"mass_scale_sd": mass_prior_sd, "mass_scale_bound": mass_bound, "trunk_com_sd_m": com_prior_sd, "trunk_com_bound_m": com_bound_m,
-                   "segment_scale_sd": segment_prior_sd, "segment_scale_bound": segment_bound},
+        "estimated": bool(S.estimate_parameters),
+        "priors": {"mass_scale_sd": S.mass_prior_sd, "mass_scale_bound": S.mass_bound, "trunk_com_sd_m": S.com_prior_sd,
+                   "trunk_com_bound_m": S.com_bound_m, "segment_scale_sd": S.segment_prior_sd, "segment_scale_bound": S.segment_bound},
         "segment_scale_factors": {b: float(1.0 + theta[4 + k]) for k, b in enumerate(dyn.segments)},
         "segment_mass_scale": {b: float(v) for b, v in dyn.scales(theta).items()},
         "segment_mass_kg": {b: {"before": float(dyn.m0[b][0]), "after": float(model_c.body_inertia(b)[0])} for b in dyn.m0},
     }
-    info = {
+
+
+def _info_report(model, kinematics, measured, pb: _Problem, acc: _AccelerationWeights, con: _Contacts, S: _Settings,
+                 sol: _Solution, marker_rms0, marker_rms1, times, wall) -> dict:
+    """``Reconstruction.info``."""
+    d = sol.q - np.asarray(kinematics.q, float)
+    rot = np.array([u == "rad" for u in model.coordinate_units])
+    d_rms = np.sqrt(np.mean(d**2, axis=0))
+    return {
         "converged": True,
-        "iterations": len(history),
-        "history": history,
+        "iterations": len(sol.history),
+        "history": sol.history,
         "solve_time_s": wall,
         "eom_frames": "interior frames (the first and last frame have one-sided accelerations and are not constrained)",
         "marker_rms_m": {"before": marker_rms0, "after": marker_rms1},
-        "coordinate_rms_change": coord_change,
+        "coordinate_rms_change": {n: float(np.rad2deg(v) if r else v) for n, v, r in zip(model.coordinate_names, d_rms, rot)},
         "coordinate_rms_change_units": {n: ("deg" if r else "m") for n, r in zip(model.coordinate_names, rot)},
         "max_rotation_rms_change_deg": float(np.rad2deg(np.max(d_rms[rot]))) if rot.any() else 0.0,
-        "ground_velocity_mps": [float(v) for v in v_g[:2]],
-        "floor_height_m": floor,
-        "options": {"mu": mu, "cutoff_hz": float(fc), "marker_sd_m": marker_sd_m, "floor_tolerance_m": floor_tolerance_m,
-                    "slide_speed_mps": slide_speed_mps, "measured_loads": measured is not None},
-        "n_frames": T,
-        "retimed_max_shift_s": float(np.max(np.abs(times - times_in))),
-        "held_coordinates": [n for n, h in zip(model.coordinate_names, held) if h],
-        "n_point_force_variables": int(nf),
+        "ground_velocity_mps": [float(v) for v in con.v_g[:2]],
+        "floor_height_m": con.floor,
+        "options": {"mu": S.mu, "cutoff_hz": float(acc.fc), "marker_sd_m": S.marker_sd_m, "floor_tolerance_m": S.floor_tolerance_m,
+                    "slide_speed_mps": S.slide_speed_mps, "measured_loads": measured is not None},
+        "n_frames": pb.T,
+        "retimed_max_shift_s": float(np.max(np.abs(times - pb.times))),
+        "held_coordinates": [n for n, h in zip(model.coordinate_names, acc.held) if h],
+        "n_point_force_variables": int(sol.nf),
     }
-    return Reconstruction(model=model_c, kinematics=kin_c, loads=loads, joint_loads=jl,
-                          point_forces=tuple(f_pts[:, sl] for sl in slices), point_active=tuple(active[:, sl] for sl in slices),
-                          parameters=params, info=info)
 
 
 def _eom_residual(dyn, model, times, q, spl, cprob, f_pts, W_pl):
