@@ -12,12 +12,18 @@ offset expressed in a segment scales with that segment.  The cost is
 
     \\sum_f \\sum_m \\frac{\\lVert p_{WM}(q_f; s, δ) - \\hat p_{WM,f} \\rVert^2}{σ_m^2}
     + \\sum_g \\frac{(s_g - \\bar s)^2}{σ_s^2} + \\sum_m \\frac{\\lVert δ_m \\rVert^2}{σ_δ^2}
-    \\; [+ \\sum_f \\sum_{j} \\frac{q_{f,j}^2}{σ_q^2} \\text{ on a static trial}]
+    + \\sum_f \\sum_{j} \\frac{q_{f,j}^2}{σ_q^2}
 
 with ``σ_m = 1 cm`` (marker noise plus soft tissue), ``σ_s = 0.1`` (segment lengths within ±10 %
 of the stature-based estimate: the scatter of segment-to-stature ratios in anthropometric
 tables), ``σ_δ = 2 cm`` (marker placement on palpated landmarks) and, on a static trial,
-``σ_q = 20°`` on the joint angles (standing upright).  It is solved by Levenberg-Marquardt with
+``σ_q = 20°`` on the joint angles (standing upright); on a dynamic trial a weak ``σ_q = 1 rad``
+(57°, the order of the largest joint excursions in walking: knee flexion about 60°, Perry and
+Burnfield 2010), which pulls a coordinate the frame's markers resolve to ±5° towards zero by under 1 % of
+its angle (σ²/(σ² + σ_q²)) but holds one they barely see (a subtalar angle with the foot's markers nearly in line) instead of
+letting it wander to its range limit: without it the fit on such a trial crawled along that
+near-null direction, stopped at its iteration limit unconverged, and its result changed by 1e-5
+with the BLAS thread count.  It is solved by Levenberg-Marquardt with
 the frame poses eliminated (Schur complement), in two stages: first one common scale
 ``s̄`` with no offsets (it gives the stature when the file does not), then the per-segment scales
 (prior mean ``s̄``) and the offsets.  Frames: a static trial's frames (up to ``max_frames``), or,
@@ -59,7 +65,7 @@ from gaitopt.model.model import ContactSpec, Coordinate, MarkerSpec, Model
 from gaitopt.numfmt import format_number, format_vector
 
 __all__ = ["Calibration", "calibrate", "calibrate_for_trial", "load_calibrated", "detect_marker_set", "match_marker_labels", "moved_markers",
-           "MARKER_NOISE_SD_M", "SCALE_PRIOR_SD", "OFFSET_PRIOR_SD_M", "STATIC_POSE_PRIOR_SD_RAD"]
+           "MARKER_NOISE_SD_M", "SCALE_PRIOR_SD", "OFFSET_PRIOR_SD_M", "STATIC_POSE_PRIOR_SD_RAD", "DYNAMIC_POSE_PRIOR_SD_RAD"]
 
 MARKER_NOISE_SD_M = 0.01
 """σ_m: marker noise plus soft-tissue motion, m."""
@@ -69,6 +75,9 @@ OFFSET_PRIOR_SD_M = 0.02
 """σ_δ: marker placement uncertainty on a palpated landmark, m."""
 STATIC_POSE_PRIOR_SD_RAD = np.deg2rad(20.0)
 """σ_q: joint angles of an upright standing (static) trial around zero, rad."""
+DYNAMIC_POSE_PRIOR_SD_RAD = 1.0
+"""σ_q of a dynamic trial, rad: weak; it holds a coordinate the frame's markers barely resolve near
+zero instead of at its range limit and pulls one they resolve to ±5° by under 1 % of its angle."""
 
 # Segment groups of the shipped humanoid (bodies scaled together).
 _HUMANOID_GROUPS = {
@@ -380,7 +389,7 @@ class _Fit:
             c += float((((s - s_bar) / self.pr["sigma_s"]) ** 2).sum())
         if use_offsets:
             c += float(((d / self.sigma_d[:, None]) ** 2).sum())
-        if self.static:
+        if self.pr["sigma_q"]:
             c += float(((q[:, self.joint_idx] / self.pr["sigma_q"]) ** 2).sum())
         return c
 
@@ -443,7 +452,7 @@ class _Fit:
                 for m in range(M):
                     Htt[n_s + 3 * m : n_s + 3 * m + 3, n_s + 3 * m : n_s + 3 * m + 3] = Doo[m]
                 gt[n_s:] = np.einsum("fmrc,fmr->mc", Dm, rf.reshape(F, M, 3)).reshape(-1)
-            if self.static and len(self.joint_idx):
+            if self.pr["sigma_q"] and len(self.joint_idx):
                 ji = self.joint_idx
                 Hqq[:, ji, ji] += 1.0 / self.pr["sigma_q"] ** 2
                 gq[:, ji] += q[:, ji] / self.pr["sigma_q"] ** 2
@@ -535,6 +544,7 @@ def calibrate(
     scale_prior_sd: float = SCALE_PRIOR_SD,
     offset_prior_sd: float = OFFSET_PRIOR_SD_M,
     static_pose_prior_sd: float = STATIC_POSE_PRIOR_SD_RAD,
+    dynamic_pose_prior_sd: float | None = DYNAMIC_POSE_PRIOR_SD_RAD,
     prior: "Calibration | None" = None,
     moved_markers: Sequence[str] = (),
     attach_unknown: bool = True,
@@ -560,6 +570,8 @@ def calibrate(
         Largest number of frames used (default 40), spread over the trial.
     marker_noise_sd, scale_prior_sd, offset_prior_sd, static_pose_prior_sd : float
         σ_m (m), σ_s, σ_δ (m), σ_q (rad); defaults in the module docstring.
+    dynamic_pose_prior_sd : float or None
+        σ_q (rad) on the joint angles of a dynamic trial (default 1 rad; None: no pose prior).
     prior : Calibration, optional
         Refine this calibration (e.g. from the static trial) on ``trial``: its scales and marker
         positions become the prior means, with a third of ``scale_prior_sd`` on the scales.
@@ -672,7 +684,7 @@ def calibrate(
     groups_b = _groups_for(model)
     kt = KinematicTree(model)
     fit_groups = [(g, [kt.body_slot(b) for b in bodies]) for g, bodies in groups_b.items()]
-    priors = {"sigma_m": marker_noise_sd, "sigma_s": scale_sd, "sigma_d": offset_prior_sd, "sigma_q": static_pose_prior_sd}
+    priors = {"sigma_m": marker_noise_sd, "sigma_s": scale_sd, "sigma_d": offset_prior_sd, "sigma_q": static_pose_prior_sd if static else dynamic_pose_prior_sd}
     loose = set(moved_markers) | {n for n, r in attached.items() if r.get("body")}
     if prior is None and placed is not None:
         loose |= set(present)
