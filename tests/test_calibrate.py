@@ -207,3 +207,36 @@ def test_unobserved_trunk_is_held_upright():
     # A marker on the trunk: the fit placed it, nothing is changed; nothing locked: nothing to do.
     assert _upright_trunk(model, q, lock, marker_bodies={"torso"}) == {}
     assert _upright_trunk(model, q, (), marker_bodies=set()) == {}
+
+
+_CALIBRATE_SCRIPT = """
+import json, sys, warnings
+warnings.simplefilter("ignore")
+from gaitopt.io import read_trial
+from gaitopt.kinematics import calibrate
+cal = calibrate("humanoid", read_trial(sys.argv[1]))
+print(json.dumps({"scales": cal.segment_scales, "iterations": list(cal.info["iterations"]),
+                  "offsets": {k: [float(x) for x in v] for k, v in cal.marker_offsets.items()}}))
+"""
+
+
+def test_dynamic_calibration_converges_and_does_not_depend_on_blas_threads(shared):
+    """Vicon_analysis.c3d has no heel markers: in some frames its subtalar angle is barely seen.  Without the
+    dynamic pose prior the fit stopped at its iteration limit unconverged and its scales moved by 2e-5 between
+    one and two OpenBLAS threads (outputs of gaitopt run by 7.6e-4); it must now converge and agree to 1e-8."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    path = str(shared("c3d/walking/Vicon_analysis.c3d"))
+    procs = [subprocess.Popen([sys.executable, "-c", _CALIBRATE_SCRIPT, path], stdout=subprocess.PIPE, text=True,
+                              env={**os.environ, "OPENBLAS_NUM_THREADS": str(n), "OMP_NUM_THREADS": str(n)}) for n in (1, 2)]
+    outs = [json.loads(p.communicate(timeout=600)[0].strip().splitlines()[-1]) for p in procs]
+    assert all(p.returncode == 0 for p in procs)
+    one, two = outs
+    assert one["iterations"][1] < 40, one["iterations"]  # the full stage converged before its limit (40)
+    for k, v in one["scales"].items():
+        assert abs(v - two["scales"][k]) <= 1e-8 * abs(v), (k, v, two["scales"][k])
+    for k, v in one["offsets"].items():
+        assert np.max(np.abs(np.subtract(v, two["offsets"][k]))) <= 1e-9, k  # m
