@@ -698,15 +698,11 @@ def _pipeline_for(spec: TrialSpec, opts: RunOptions, deadline: _Deadline, cal_pa
 
     if cal is None:
         return run(trial, model=mdl_spec, static=static, **kw), note
-    if opts.is_shipped():
-        known = opts.mass_kg or trial.subject.mass_kg or static.subject.mass_kg
-        if not known and not trial.forceplates:
-            src = trial.provenance.source if trial.provenance else "trial"
-            warnings.warn(f"{src}: the file gives no subject mass; the shipped model's default mass is used and every force "
-                          "and moment scales with it: pass the subject's mass (gaitopt run --mass KG)")
-    res = run(trial, model=cal.model, static=static, **kw)
-    summary = dict(res.summary, model=model_summary(mdl_spec, trial, static, cal, mass_kg=opts.mass_kg))
-    return replace(res, calibration=cal, summary=summary), note
+    if not opts.is_shipped():  # a model file loaded once per worker: summary['model'] names the file as gaitopt run does
+        res = run(trial, model=cal.model, static=static, **kw)
+        summary = dict(res.summary, model=model_summary(mdl_spec, trial, static, cal, mass_kg=opts.mass_kg))
+        return replace(res, calibration=cal, summary=summary), note
+    return run(trial, model=cal, static=static, **kw), note  # the subject's calibration, as gaitopt run would have made it
 
 
 # ----------------------------------------------------------------------------- hashing, state

@@ -83,18 +83,20 @@ class Results:
 
 
 def _resolve_model(trial, model, static, *, markerset, calibrate: bool, height=None, mass=None, warn: bool = True):
-    """The model to fit: a Model as given, a model file as is, or a shipped model calibrated to the subject
+    """The model to fit: a Model as given, a Calibration as given (reused, e.g. a subject's for each of its trials),
+    a model file as is, or a shipped model calibrated to the subject
     (on the static trial when given, else on the dynamic trial itself); specs are resolved by
     :func:`gaitopt.kinematics.calibrate_for_trial` (:func:`gaitopt.kinematics.load_model_spec`)."""
     if isinstance(model, Model):
         return model, None, {"model": model.name, "calibrated": False,
                              "locked_coordinates": [c for c, lk in zip(model.coordinate_names, model.locked) if lk]}
-    spec = str(model or "humanoid")
+    given = isinstance(model, Calibration)
+    spec = model.base_model if given else str(model or "humanoid")
     unknown = _mass_unknown(spec, trial, static, mass)
     if unknown and warn and not trial.forceplates:
         warnings.warn(f"{source_name(trial)}: the file gives no subject mass; the shipped model's default mass is used and every force "
                       "and moment scales with it: pass the subject's mass (gaitopt run --mass KG)", stacklevel=3)
-    cal = calibrate_for_trial(spec, trial, static=static, markerset=markerset, height=height, mass=mass, fit=calibrate)
+    cal = model if given else calibrate_for_trial(spec, trial, static=static, markerset=markerset, height=height, mass=mass, fit=calibrate)
     info = model_summary(spec, trial, static, cal, mass_kg=mass)
     return cal.model, cal, info
 
@@ -270,8 +272,10 @@ def run(
     ----------
     trial : gaitopt.io.trial.Trial
         Markers in world, m; plates when measured GRF are wanted.
-    model : Model, str or path, optional
-        A :class:`gaitopt.model.model.Model`, an ``.osim``/``.sdf`` path (used as is), or a shipped
+    model : Model, Calibration, str or path, optional
+        A :class:`gaitopt.model.model.Model`, a :class:`gaitopt.kinematics.Calibration` (its model is
+        used and it is saved with the outputs as if :func:`run` had calibrated: a subject's calibration
+        reused for its trials), an ``.osim``/``.sdf`` path (used as is), or a shipped
         name (default ``"humanoid"``, scaled to the trial's subject and calibrated when calibration
         is available).
     static : Trial, optional
