@@ -572,6 +572,11 @@ def _row_from_summary(s: dict) -> dict:
     return row
 
 
+def _run_job(job: dict) -> dict:
+    """Worker task: a subject calibration or a trial (``job['kind']``)."""
+    return _calibrate_subject(job) if job.get("kind") == "calibration" else _run_trial(job)
+
+
 def _run_trial(job: dict) -> dict:
     """Worker task: run one trial and write its folder; never raises for a trial's own failure."""
     t_start = time.perf_counter()
@@ -819,11 +824,19 @@ def _drive(jobs: list, fn: Callable, get_executor: Callable, recreate: Callable 
            on_result: Callable, env_ctx) -> None:
     """Submit ``fn(job)`` for every job with at most ``capacity`` in flight; survive worker deaths.
 
-    ``on_result(job, result_or_None, error_or_None)`` is called once per job.
+    ``on_result(job, result_or_None, error_or_None)`` is called once per job; the jobs it returns (a list,
+    or None) are queued next, ahead of the rest (a subject's trials once its calibration is back), so no
+    stage waits for another that it does not need.
     """
     from collections import deque
 
     pending = deque(jobs)
+    user_on_result = on_result
+
+    def on_result(job, r, err):
+        follow = user_on_result(job, r, err)
+        for j in reversed(follow or ()):
+            pending.appendleft(j)
     suspects: deque = deque()
     in_flight: dict = {}
     while pending or suspects or in_flight:
@@ -964,6 +977,7 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
     try:
         # 1. one calibration per subject that has a static trial (shipped model)
         payloads: dict[str, dict] = {}
+        cal_jobs: list = []
         if opts.is_shipped() and opts.calibrate:
             by_subject: dict[str, TrialSpec] = {}
             for s in todo:
@@ -972,20 +986,21 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
             cal_jobs = [{"subject": subj, "first_trial": s.path, "static": s.static, "options": asdict(opts), "blas_threads": blas_threads}
                         for subj, s in by_subject.items()]
 
-            def on_cal(job, r, err):
-                payloads[job["subject"]] = r if r is not None else {"ok": False, "error": err}
-
-            if cal_jobs:
-                if bar is not None:
-                    bar.set_postfix_str(f"calibrating {len(cal_jobs)} subject(s)")
-                _drive(cal_jobs, _calibrate_subject, lambda: holder["ex"], recreate if own else None, capacity, blas_threads, on_cal, env_ctx)
-                n_cal = sum(1 for p in payloads.values() if p.get("ok"))
-
-        # 2. the trials
+        def on_cal(job, r, err):
+            payloads[job["subject"]] = r if r is not None else {"ok": False, "error": err}
+        # 2. the trials: a subject's trials are queued when its calibration is back; the others start at once,
+        # beside the calibrations (one queue: no worker waits for a calibration its trial does not need)
         running_dir = out / ".batch" / "running"
-        jobs = [{"spec": asdict(s), "options": asdict(opts), "out_dir": str(out / s.subject / s.name), "timeout_s": timeout_s,
-                 "calibration": payloads.get(s.subject), "running_dir": str(running_dir), "blas_threads": blas_threads, "_key": s.key}
-                for s in todo]
+
+        def trial_job(s):
+            return {"kind": "trial", "spec": asdict(s), "options": asdict(opts), "out_dir": str(out / s.subject / s.name),
+                    "timeout_s": timeout_s, "calibration": payloads.get(s.subject), "running_dir": str(running_dir),
+                    "blas_threads": blas_threads, "_key": s.key}
+
+        waiting = {j["subject"]: [s for s in todo if s.subject == j["subject"]] for j in cal_jobs}
+        jobs = [dict(j, kind="calibration") for j in cal_jobs] + [trial_job(s) for s in todo if s.subject not in waiting]
+        if cal_jobs and bar is not None:
+            bar.set_postfix_str(f"calibrating {len(cal_jobs)} subject(s)")
         by_key = {s.key: s for s in specs}
         counts = {"ok": sum(o.status == "ok" for o in outcomes.values()), "failed": 0}
 
@@ -1006,8 +1021,16 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
                 bar.set_postfix(ok=counts["ok"], failed=counts["failed"], refresh=False)
                 bar.update(1)
 
+        def on_job(job, r, err):
+            if job.get("kind") == "calibration":
+                on_cal(job, r, err)
+                return [trial_job(s) for s in waiting.pop(job["subject"], ())]
+            on_trial(job, r, err)
+            return None
+
         if jobs:
-            _drive(jobs, _run_trial, lambda: holder["ex"], recreate if own else None, capacity, blas_threads, on_trial, env_ctx)
+            _drive(jobs, _run_job, lambda: holder["ex"], recreate if own else None, capacity, blas_threads, on_job, env_ctx)
+        n_cal = sum(1 for p in payloads.values() if p.get("ok"))
     finally:
         if bar is not None:
             bar.close()
