@@ -123,6 +123,12 @@ class RunOptions:
         Write ``replay.html`` (default True).
     plots : bool
         Write the PNG figures (default True; about half the write time of a short trial).
+    ik : {"trajectory", "frame"}
+        Whole-trial smooth IK (default) or per-frame IK low-passed as OpenSim's ID tool does
+        (``gaitopt.pipeline.run(ik=...)``).
+    outputs : {"all", "ik-id"}
+        Every output of ``gaitopt run`` (default), or only the IK, GRF and ID files and ``summary.json``
+        (no gait analysis, figures, report or replay: what OpenSim's IK and ID tools write).
     """
 
     model: str | None = None
@@ -135,6 +141,8 @@ class RunOptions:
     calibrate: bool = True
     replay: bool = True
     plots: bool = True
+    ik: str = "trajectory"
+    outputs: str = "all"
 
     def model_spec(self) -> str:
         """The model argument as ``gaitopt run`` passes it on (``"humanoid"`` by default)."""
@@ -603,7 +611,8 @@ def _run_trial(job: dict) -> dict:
             t_w = time.perf_counter()
             from gaitopt.pipeline import write_results
 
-            write_results(res, out_dir, plots=opts.plots, replay=opts.replay)
+            full = opts.outputs == "all"
+            write_results(res, out_dir, plots=opts.plots and full, replay=opts.replay and full, report=full, gait=full)
             t_write = time.perf_counter() - t_w
         files = sorted(str(p.relative_to(out_dir)) for p in out_dir.rglob("*") if p.is_file())
         row = {**base, "status": "ok", "error": "", **_row_from_summary(res.summary), "calibration": calibration_note,
@@ -673,7 +682,7 @@ def _pipeline_for(spec: TrialSpec, opts: RunOptions, deadline: _Deadline, cal_pa
     if grf == "both" and not trial.forceplates:
         grf = "estimated"
     mdl_spec = opts.model_spec()
-    kw = dict(grf=grf, markerset=opts.markerset, cutoff_hz=opts.cutoff, marker_weights=weights, height_m=opts.height_m,
+    kw = dict(grf=grf, markerset=opts.markerset, ik=opts.ik, cutoff_hz=opts.cutoff, marker_weights=weights, height_m=opts.height_m,
               mass_kg=opts.mass_kg, calibrate=opts.calibrate, progress=False, on_stage=deadline.check)
 
     cal, note = None, ""

@@ -27,6 +27,7 @@ from gaitopt.frames import STANDARD_GRAVITY
 from gaitopt.grf import ContactLoads, assign_plates_to_feet, detect_contacts, estimate_grf, write_grf
 from gaitopt.io.trial import Trial, source_name
 from gaitopt.kinematics import Calibration, Kinematics, calibrate_for_trial, run_info, solve_ik, solve_trajectory
+from gaitopt.kinematics.filtering import derivatives_like_opensim
 from gaitopt.kinematics.io import write_ik_outputs
 from gaitopt.kinematics.trunk import unobserved_trunk_coordinates, upright_trunk
 from gaitopt.model.model import Model
@@ -77,9 +78,10 @@ class Results:
     summary: dict = field(default_factory=dict)
     consistent: object = None  # gaitopt.reconstruct.Reconstruction (run(..., consistent=True))
 
-    def write(self, out_dir, *, plots: bool = True, report: bool = True, replay: bool = True, extra: dict | None = None) -> Path:
+    def write(self, out_dir, *, plots: bool = True, report: bool = True, replay: bool = True, gait: bool = True,
+              extra: dict | None = None) -> Path:
         """Write every output file into ``out_dir`` (see :func:`write_results`)."""
-        return write_results(self, out_dir, plots=plots, report=report, replay=replay, extra=extra)
+        return write_results(self, out_dir, plots=plots, report=report, replay=replay, gait=gait, extra=extra)
 
 
 def _resolve_model(trial, model, static, *, markerset, calibrate: bool, height=None, mass=None, warn: bool = True):
@@ -285,7 +287,9 @@ def run(
     markerset : str, optional
         Marker set of the shipped model (default: all sets, matched by name).
     ik : {"trajectory", "frame"}
-        Whole-trial smooth IK (default) or per-frame IK with filtered derivatives.
+        Whole-trial smooth IK (default), or per-frame IK low-passed at ``cutoff_hz`` and differentiated as
+        OpenSim's ID tool does (:func:`gaitopt.kinematics.filtering.derivatives_like_opensim`, at the IK's frames):
+        OpenSim's IK tool then its ID tool.
     cutoff_hz : float, "auto" or None
         Low-pass cut-off of the kinematics, Hz: 6 Hz default as in OpenSim practice; ``"auto"``
         chooses it from the markers by Winter's residual analysis
@@ -405,7 +409,11 @@ def _solve_kinematics(mdl, trial, fc, *, ik, marker_weights, progress):
             return _unfiltered_kinematics(solve_ik(mdl, trial, marker_weights=marker_weights, trim_unsupported=True, progress=bar))
         if ik == "trajectory":
             return solve_trajectory(mdl, trial, cutoff_hz=fc, marker_weights=marker_weights, progress=bar)
-        return solve_ik(mdl, trial, marker_weights=marker_weights, trim_unsupported=True, progress=bar)
+        # per frame, then low-passed and differentiated as OpenSim's ID tool does (its IK tool + ID tool), at the IK's frames
+        kin = solve_ik(mdl, trial, marker_weights=marker_weights, trim_unsupported=True, progress=bar)
+        q, qd, qdd = derivatives_like_opensim(kin.times, kin.q, fc, at=kin.times)
+        return replace(kin, q=q, qd=qd, qdd=qdd, derivative_method=f"per-frame IK; OpenSim ID-tool filter: pad, IIR low-pass {fc:g} Hz, "
+                                                                     "quintic spline derivatives")
     finally:
         bar.close()
 
@@ -527,7 +535,8 @@ def _json_default(o):
     return str(o)
 
 
-def write_results(results: Results, out_dir, *, plots: bool = True, report: bool = True, replay: bool = True, extra: dict | None = None) -> Path:
+def write_results(results: Results, out_dir, *, plots: bool = True, report: bool = True, replay: bool = True, gait: bool = True,
+                  extra: dict | None = None) -> Path:
     """Write a run's files into ``out_dir`` atomically: everything goes to a temporary sibling
     folder first, which replaces ``out_dir`` only when every file is written.
 
@@ -542,6 +551,8 @@ def write_results(results: Results, out_dir, *, plots: bool = True, report: bool
     out_dir : path-like
     plots, report, replay : bool
         Write the figures / ``report.html`` / ``replay.html`` (default all).
+    gait : bool
+        Run the gait analysis and write ``events.csv``, ``cycles.csv``, ``spatiotemporal.csv`` (default True).
     extra : dict, optional
         Extra entries merged into ``summary.json`` (e.g. the demo's accuracy against the truth).
 
@@ -577,22 +588,24 @@ def write_results(results: Results, out_dir, *, plots: bool = True, report: bool
         if extra:
             summary.update(extra)
         # Gait analysis (gaitopt.gait): events, cycles, spatio-temporal parameters -> CSV files and summary blocks.
-        from gaitopt.gait import write_gait_outputs
+        analysis = None
+        if gait:
+            from gaitopt.gait import write_gait_outputs
 
-        gait, gait_summary = write_gait_outputs(tmp, r)
-        summary.update(gait_summary)
+            analysis, gait_summary = write_gait_outputs(tmp, r)
+            summary.update(gait_summary)
         figures = []
         if plots:
             from gaitopt import plots as P
 
-            figures = P.write_figures(tmp, r, gait=gait, reference=(extra or {}).get("_reference_kinematics"))
+            figures = P.write_figures(tmp, r, gait=analysis, reference=(extra or {}).get("_reference_kinematics"))
         summary = {k: v for k, v in summary.items() if not k.startswith("_")}
         from gaitopt.report import atomic_write_text, write_report
 
         atomic_write_text(tmp / "summary.json", json.dumps(summary, indent=2, default=_json_default))
         if report:
             write_report(tmp / "report.html", title=f"gaitopt: {Path(str(summary.get('source', 'trial'))).name}", summary=json.loads(json.dumps(summary, default=_json_default)), figures=figures,
-                         results=r, gait=gait)
+                         results=r, gait=analysis)
         if replay:
             from gaitopt.replay import write_replay
 

@@ -27,7 +27,7 @@ after another in one OpenSim process (``$GAITOPT_OPENSIM_PYTHON``), timed from p
 Targets (issue 17): (2) ≤ 0.6 × (1); (3) ≤ 0.55 × (2); (4) ≤ 0.05 × (2); OpenSim ≥ 10 × gaitopt;
 ≤ 1.5 GB per worker. The machine is shared: the ratios hold only within one run.
 
-Usage: ``python studies/batch_benchmark.py --out DIR [--trials 8]``
+Usage: ``python studies/batch_benchmark.py --out DIR [--trials 8] [--opensim-only]``
 """
 
 from __future__ import annotations
@@ -48,6 +48,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import OPENSIM_PYTHON, atomic_text, md_table, opensim_python  # noqa: E402
 
 GAITOPT = [sys.executable, "-m", "gaitopt"]
+LIKE_OPENSIM = ["--ik", "frame", "--outputs", "ik-id"]
+"""gaitopt doing what OpenSim's two tools do: per-frame IK, coordinates low-passed at 6 Hz and differentiated as the ID
+tool does, measured-GRF ID; writing the IK, marker-error, GRF and ID files and summary.json (no gait analysis, figures,
+report or replay, which OpenSim's tools do not make)."""
 S01 = "opensim/gait2392_subject01"
 
 SUBJECTS = {
@@ -135,6 +139,7 @@ def build_study(root: Path, data: Path, n_trials: int) -> list:
 
 
 CPU = {"last": 0.0}
+LOAD0 = (0.0, 0.0, 0.0)
 
 
 def timed(cmd, **kw) -> tuple:
@@ -183,7 +188,10 @@ def main(argv=None) -> int:
     ap.add_argument("--out", required=True)
     ap.add_argument("--trials", type=int, default=8)
     ap.add_argument("--skip-opensim", action="store_true")
+    ap.add_argument("--opensim-only", action="store_true", help="only the OpenSim comparison (skip the run/batch/resume timings)")
     args = ap.parse_args(argv)
+    global LOAD0
+    LOAD0 = os.getloadavg()
     out = Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     data = shared_root()
@@ -195,56 +203,57 @@ def main(argv=None) -> int:
     env = {**os.environ}
     results = {"n_trials": n, "n_distinct": distinct, "cpu_count": os.cpu_count()}
 
-    # (1) separate gaitopt run calls
-    sep = out / "separate"
-    shutil.rmtree(sep, ignore_errors=True)
-    t_sep, cpu_sep, fails = 0.0, 0.0, []
-    for t in trials:
-        cmd = [*GAITOPT, "run", str(t["path"]), "--out", str(sep / t["subject"] / t["name"]), "--quiet"]
-        if t["static"]:
-            cmd += ["--static", str(t["static"])]
-        if t["forces"]:
-            cmd += ["--forces", str(t["forces"])]
-        w, p = timed(cmd, env=env)
-        t_sep += w
-        cpu_sep += CPU["last"]
-        if p.returncode != 0:
-            fails.append(f"{t['subject']}/{t['name']}: {(p.stderr or '').strip().splitlines()[-1:] }")
-        print(f"  gaitopt run {t['subject']}/{t['name']}: {w:.1f} s, CPU {CPU['last']:.1f} s (exit {p.returncode})", flush=True)
-    results["separate_s"] = t_sep
-    results["separate_cpu_s"] = cpu_sep
-    results["separate_failures"] = fails
+    fails, diffs = [], []
+    if not args.opensim_only:
+        # (1) separate gaitopt run calls
+        sep = out / "separate"
+        shutil.rmtree(sep, ignore_errors=True)
+        t_sep, cpu_sep = 0.0, 0.0
+        for t in trials:
+            cmd = [*GAITOPT, "run", str(t["path"]), "--out", str(sep / t["subject"] / t["name"]), "--quiet"]
+            if t["static"]:
+                cmd += ["--static", str(t["static"])]
+            if t["forces"]:
+                cmd += ["--forces", str(t["forces"])]
+            w, p = timed(cmd, env=env)
+            t_sep += w
+            cpu_sep += CPU["last"]
+            if p.returncode != 0:
+                fails.append(f"{t['subject']}/{t['name']}: {(p.stderr or '').strip().splitlines()[-1:] }")
+            print(f"  gaitopt run {t['subject']}/{t['name']}: {w:.1f} s, CPU {CPU['last']:.1f} s (exit {p.returncode})", flush=True)
+        results["separate_s"] = t_sep
+        results["separate_cpu_s"] = cpu_sep
+        results["separate_failures"] = fails
 
-    # (2)-(4) batch
-    def batch(dest, *extra):
-        w, p = timed([*GAITOPT, "batch", str(study), "--out", str(dest), "--quiet", *extra], env=env)
-        print(f"  gaitopt batch {' '.join(extra)}: {w:.1f} s, CPU {CPU['last']:.1f} s (exit {p.returncode})", flush=True)
-        if p.returncode not in (0, 1):
-            print(p.stderr[-2000:])
-        results[f"cpu_{'_'.join(extra)}"] = CPU["last"]
-        return w, p.returncode
+        # (2)-(4) batch
+        def batch(dest, *extra):
+            w, p = timed([*GAITOPT, "batch", str(study), "--out", str(dest), "--quiet", *extra], env=env)
+            print(f"  gaitopt batch {' '.join(extra)}: {w:.1f} s, CPU {CPU['last']:.1f} s (exit {p.returncode})", flush=True)
+            if p.returncode not in (0, 1):
+                print(p.stderr[-2000:])
+            results[f"cpu_{'_'.join(extra)}"] = CPU["last"]
+            return w, p.returncode
 
-    b1, b2 = out / "batch_w1", out / "batch_w2"
-    for d in (b1, b2):
-        shutil.rmtree(d, ignore_errors=True)
-    results["workers1_s"], results["workers1_exit"] = batch(b1, "--workers", "1")
-    results["workers2_s"], results["workers2_exit"] = batch(b2, "--workers", "2")
-    results["resume_s"], results["resume_exit"] = batch(b1, "--workers", "1", "--resume")
-    rows1 = read_rows(b1 / "batch.csv")
-    rows2 = read_rows(b2 / "batch.csv")
-    results["status_workers1"] = {f"{r['subject']}/{r['trial']}": r["status"] + (f" ({r['error']})" if r["error"] else "") for r in rows1}
-    results["resumed_rows"] = sum(r["resumed"] == "1" for r in rows1)
-    rss = [float(r["worker_max_rss_mb"]) for r in rows1 + rows2 if r.get("worker_max_rss_mb")]
-    results["worker_max_rss_mb"] = max(rss) if rss else None
-    diffs = []
-    for t in trials:
-        key = (t["subject"], t["name"])
-        a, b, c = b1.joinpath(*key), b2.joinpath(*key), sep.joinpath(*key)
-        if a.exists() and b.exists():
-            d12, nf = max_rel_diff(a, b)
-            d1s, _ = max_rel_diff(a, c) if c.exists() else (float("nan"), 0)
-            diffs.append({"trial": "/".join(key), "files": nf, "w1_vs_w2": d12, "w1_vs_run": d1s})
-    results["output_differences"] = diffs
+        b1, b2 = out / "batch_w1", out / "batch_w2"
+        for d in (b1, b2):
+            shutil.rmtree(d, ignore_errors=True)
+        results["workers1_s"], results["workers1_exit"] = batch(b1, "--workers", "1")
+        results["workers2_s"], results["workers2_exit"] = batch(b2, "--workers", "2")
+        results["resume_s"], results["resume_exit"] = batch(b1, "--workers", "1", "--resume")
+        rows1 = read_rows(b1 / "batch.csv")
+        rows2 = read_rows(b2 / "batch.csv")
+        results["status_workers1"] = {f"{r['subject']}/{r['trial']}": r["status"] + (f" ({r['error']})" if r["error"] else "") for r in rows1}
+        results["resumed_rows"] = sum(r["resumed"] == "1" for r in rows1)
+        rss = [float(r["worker_max_rss_mb"]) for r in rows1 + rows2 if r.get("worker_max_rss_mb")]
+        results["worker_max_rss_mb"] = max(rss) if rss else None
+        for t in trials:
+            key = (t["subject"], t["name"])
+            a, b, c = b1.joinpath(*key), b2.joinpath(*key), sep.joinpath(*key)
+            if a.exists() and b.exists():
+                d12, nf = max_rel_diff(a, b)
+                d1s, _ = max_rel_diff(a, c) if c.exists() else (float("nan"), 0)
+                diffs.append({"trial": "/".join(key), "files": nf, "w1_vs_w2": d12, "w1_vs_run": d1s})
+        results["output_differences"] = diffs
 
     # OpenSim comparison
     osim = {}
@@ -263,7 +272,8 @@ def main(argv=None) -> int:
         common = [str(os_study), "--model", str(d / "subject01_simbody.osim"), "--ik-setup", str(d / "subject01_Setup_IK.xml"),
                   "--grf", "measured", "--quiet"]
         for tag, extra in (("w2", ["--workers", "2"]), ("w2_noplots", ["--workers", "2", "--no-plots", "--no-replay"]),
-                           ("w1_noplots", ["--workers", "1", "--no-plots", "--no-replay"])):
+                           ("w1_noplots", ["--workers", "1", "--no-plots", "--no-replay"]),
+                           ("w2_ik-id", ["--workers", "2", *LIKE_OPENSIM]), ("w1_ik-id", ["--workers", "1", *LIKE_OPENSIM])):
             dest = out / f"osim_batch_{tag}"
             shutil.rmtree(dest, ignore_errors=True)
             w, p = timed([*GAITOPT, "batch", *common[:1], "--out", str(dest), *common[1:], *extra], env=env)
@@ -293,33 +303,40 @@ def main(argv=None) -> int:
 
     # report
     r = results
-    c1, c2, cr = r["cpu_--workers_1"], r["cpu_--workers_2"], r["cpu_--workers_1_--resume"]
-    rows = [
+    rows = []
+    if not args.opensim_only:
+        c1, c2, cr = r["cpu_--workers_1"], r["cpu_--workers_2"], r["cpu_--workers_1_--resume"]
+        rows = [
         [f"{n} separate `gaitopt run`", f"{r['separate_s']:.1f}", f"{r['separate_cpu_s']:.1f}", "1", ""],
         ["`gaitopt batch --workers 1`", f"{r['workers1_s']:.1f}", f"{c1:.1f}",
          f"{r['workers1_s'] / r['separate_s']:.2f} of separate (CPU {c1 / r['separate_cpu_s']:.2f})", "≤ 0.6"],
         ["`gaitopt batch --workers 2`", f"{r['workers2_s']:.1f}", f"{c2:.1f}", f"{r['workers2_s'] / r['workers1_s']:.2f} of --workers 1", "≤ 0.55"],
         ["`--resume` of the finished batch", f"{r['resume_s']:.1f}", f"{cr:.1f}", f"{r['resume_s'] / r['workers1_s']:.3f} of --workers 1", "≤ 0.05"],
-    ]
+        ]
     if "opensim_s" in osim:
-        for tag in ("w2", "w2_noplots", "w1_noplots"):
+        for tag in ("w2", "w2_noplots", "w1_noplots", "w2_ik-id", "w1_ik-id"):
             g = osim.get(f"gaitopt_{tag}_s")
             if g:
                 rows.append([f"OpenSim model: `gaitopt batch` {tag.replace('_', ' ')}", f"{g:.1f}", f"{osim[f'gaitopt_{tag}_cpu_s']:.1f}",
                              f"OpenSim IK+ID ({osim['opensim_s']:.1f} s, CPU {osim['opensim_cpu_s']:.1f} s) = {osim['opensim_s'] / g:.2f} × gaitopt", "≥ 10"])
     table = md_table(["what", "wall s", "CPU s", "ratio", "target"], rows)
     load = os.getloadavg()
-    lines = [f"# Batch benchmark ({n} trials, {distinct} distinct, {os.cpu_count()} cores; load average at the end {load[0]:.1f}/{load[1]:.1f}/{load[2]:.1f})",
-             "", table, "",
-             f"peak memory per worker: {r['worker_max_rss_mb']:.0f} MB (target ≤ 1536)" if r["worker_max_rss_mb"] else "peak memory: n/a",
-             f"resume kept {r['resumed_rows']} of {n} rows",
-             "largest difference of any number in any .mot/.sto, relative to its column's largest magnitude: "
-             + ", ".join(f"{d['trial']}: w1 vs w2 {d['w1_vs_w2']:.1e}, w1 vs gaitopt run {d['w1_vs_run']:.1e}" for d in diffs),
-             "trial status (--workers 1): " + "; ".join(f"{k} {v}" for k, v in r["status_workers1"].items())]
+    lines = [f"# Batch benchmark ({n} trials, {distinct} distinct, {os.cpu_count()} cores; load average at the start "
+             f"{LOAD0[0]:.1f}/{LOAD0[1]:.1f}/{LOAD0[2]:.1f}, at the end {load[0]:.1f}/{load[1]:.1f}/{load[2]:.1f})", "", table, ""]
+    if not args.opensim_only:
+        lines += [f"peak memory per worker: {r['worker_max_rss_mb']:.0f} MB (target ≤ 1536)" if r["worker_max_rss_mb"] else "peak memory: n/a",
+                  f"resume kept {r['resumed_rows']} of {n} rows",
+                  "largest difference of any number in any .mot/.sto, relative to its column's largest magnitude: "
+                  + ", ".join(f"{d['trial']}: w1 vs w2 {d['w1_vs_w2']:.1e}, w1 vs gaitopt run {d['w1_vs_run']:.1e}" for d in diffs),
+                  "trial status (--workers 1): " + "; ".join(f"{k} {v}" for k, v in r["status_workers1"].items())]
     if fails:
         lines.append("gaitopt run failures: " + "; ".join(fails))
     if "error" in osim:
         lines.append(f"OpenSim: {osim['error']}")
+    elif "opensim_s" in osim:
+        lines.append("like with like: `ik-id` rows run `gaitopt batch " + " ".join(LIKE_OPENSIM) + "` = per-frame IK (OpenSim's IK tool), "
+                     "6 Hz low-pass and spline derivatives as OpenSim's ID tool, measured-GRF ID; files: ik.mot, marker_errors.sto, "
+                     "id_measured_grf.sto, summary.json. The other OpenSim-model rows add trajectory IK, gait analysis, report (and figures/replay).")
     text = "\n".join(lines) + "\n"
     print(text)
     atomic_text(out / "batch_benchmark.md", text)

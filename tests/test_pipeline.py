@@ -166,6 +166,24 @@ def test_run_subject01_opensim_model(shared, tmp_path):
     assert s["marker_rms_m"] < 0.03
 
 
+def test_run_per_frame_ik_id_outputs_like_opensims_tools(shared, tmp_path):
+    """--ik frame --outputs ik-id: OpenSim's IK tool then its ID tool (per-frame IK, 6 Hz low-pass, spline derivatives),
+    writing only the IK, marker-error, ID files and summary.json; the IK agrees with OpenSim 4.6's own."""
+    d = "opensim/gait2392_subject01"
+    out = tmp_path / "s01f"
+    rc = main(["run", str(shared(f"{d}/subject01_walk1.trc")), "--model", str(shared(f"{d}/subject01_simbody.osim")),
+               "--ik-setup", str(shared(f"{d}/subject01_Setup_IK.xml")), "--forces", str(shared(f"{d}/subject01_walk1_grf.mot")),
+               "--grf", "measured", "--ik", "frame", "--outputs", "ik-id", "--out", str(out), "--quiet"])
+    assert rc == 0
+    assert sorted(p.name for p in out.iterdir()) == ["id_measured_grf.sto", "ik.mot", "marker_errors.sto", "summary.json"]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["derivatives"].startswith("per-frame IK") and "6 Hz" in s["derivatives"]
+    ref, ik = read_storage(shared(f"{d}/reference_opensim46/subject01_walk1_ik.mot")), read_storage(out / "ik.mot")
+    for c in ("hip_flexion_r", "knee_angle_r", "ankle_angle_r"):  # degrees; measured 0.6, 1.3, 1.9
+        mine = np.interp(ref.times, ik.times, ik.data[:, ik.labels.index(c)])
+        assert np.sqrt(np.mean((mine - ref.data[:, ref.labels.index(c)]) ** 2)) < 3.0, c
+
+
 def test_run_c3d_with_static_calibration(shared, tmp_path):
     w = "c3d/walking"
     out = tmp_path / "pig"

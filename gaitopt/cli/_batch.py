@@ -66,6 +66,10 @@ def _add_run_options(g) -> None:
     g.add_argument("--cutoff", type=cutoff_argument, default=6.0, help="kinematics low-pass cut-off: Hz (default 6), 'auto' or 'none'")
     g.add_argument("--no-calibrate", action="store_true", help="use the shipped model scaled to height only")
     g.add_argument("--no-replay", action="store_true", help="skip replay.html")
+    g.add_argument("--ik", choices=("trajectory", "frame"), default="trajectory",
+                   help="whole-trial smooth IK (default) or per-frame IK low-passed at --cutoff as OpenSim's ID tool does")
+    g.add_argument("--outputs", choices=("all", "ik-id"), default="all",
+                   help="all outputs (default) or only the IK, GRF, ID files and summary.json (no gait analysis, figures, report, replay)")
 
 
 def options_from_args(args):
@@ -82,7 +86,7 @@ def options_from_args(args):
     return RunOptions(model=model, markerset=args.markerset, grf=args.grf, mass_kg=args.mass, height_m=args.height,
                       ik_setup=str(Path(args.ik_setup).resolve()) if args.ik_setup else None,
                       cutoff=None if args.cutoff == "none" else args.cutoff, calibrate=not args.no_calibrate,
-                      replay=not args.no_replay, plots=not args.no_plots)
+                      replay=not args.no_replay, plots=not args.no_plots, ik=args.ik, outputs=args.outputs)
 
 
 def _batch(args) -> int:

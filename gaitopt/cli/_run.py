@@ -35,6 +35,10 @@ def register(subparsers) -> None:
     p.add_argument("--no-calibrate", action="store_true", help="use the shipped model scaled to height only (no calibration fit)")
     p.add_argument("--out", default=None, help="output folder (default: ./<trial stem>_gaitopt in the current folder; data folders are often read-only)")
     p.add_argument("--no-replay", action="store_true", help="skip replay.html")
+    p.add_argument("--ik", choices=("trajectory", "frame"), default="trajectory",
+                   help="whole-trial smooth IK (default) or per-frame IK low-passed at --cutoff as OpenSim's ID tool does")
+    p.add_argument("--outputs", choices=("all", "ik-id"), default="all",
+                   help="all outputs (default) or only the IK, GRF, ID files and summary.json (no gait analysis, figures, report, replay)")
     p.add_argument("--quiet", action="store_true", help="no progress bars or stage messages")
     p.add_argument("--consistent", action="store_true",
                    help="also solve kinematics, contact forces and body parameters together (dynamically consistent; "
@@ -161,12 +165,13 @@ def _run(args) -> int:
     grf = args.grf
     if grf == "both" and not trial.forceplates:
         grf = "estimated"
-    res = run(trial, model=args.model, static=static, grf=grf, markerset=args.markerset, cutoff_hz=None if args.cutoff == "none" else args.cutoff, marker_weights=weights, height_m=args.height, mass_kg=args.mass,
+    res = run(trial, model=args.model, static=static, grf=grf, markerset=args.markerset, ik=args.ik, cutoff_hz=None if args.cutoff == "none" else args.cutoff, marker_weights=weights, height_m=args.height, mass_kg=args.mass,
               calibrate=not args.no_calibrate, progress=not args.quiet, on_stage=_stage_printer(args.quiet),
               consistent=args.consistent)
-    res.write(out, replay=not args.no_replay)
+    full = args.outputs == "all"
+    res.write(out, replay=not args.no_replay and full, plots=full, report=full, gait=full)
     _print_summary(res.summary)
-    print(f"wrote {out}/ (report.html, summary.json, ...)")
+    print(f"wrote {out}/ ({'report.html, ' if full else ''}summary.json, ...)")
     return 0
 
 

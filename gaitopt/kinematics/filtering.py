@@ -101,24 +101,20 @@ def butterworth3_filtfilt(y: np.ndarray, dt: float, cutoff_hz: float) -> np.ndar
     b1 = (3 * wa3 + 2 * wa2 - 2 * wa - 3) / den
     b2 = (3 * wa3 - 2 * wa2 - 2 * wa + 3) / den
     b3 = (wa - 1.0) * (wa2 - wa + 1.0) / den
-    from scipy.signal import lfilter, lfiltic
+    a0, a1, a2, a3 = (float(v) for v in a)
 
     def one_pass(x):
-        # y[0..2] = x[0..2]; recursion from index 3 on (OpenSim's start-up).
+        # OpenSim's recursion: y[0..2] = x[0..2], then y[n] = Σ a_k x[n-k] − Σ b_k y[n-k] from n = 3 on, every
+        # column at once (numpy; scipy.signal.lfilter would cost a second of import in every process)
         out = np.empty_like(x)
         out[:3] = x[:3]
-        if len(x) > 3:
-            bcoef, acoef = a, np.array([1.0, b1, b2, b3])
-            zi = lfiltic(bcoef, acoef, y=out[2::-1], x=x[2::-1])
-            out[3:], _ = lfilter(bcoef, acoef, x[3:], axis=0, zi=zi)
+        for n in range(3, len(x)):
+            out[n] = a0 * x[n] + a1 * x[n - 1] + a2 * x[n - 2] + a3 * x[n - 3] - b1 * out[n - 1] - b2 * out[n - 2] - b3 * out[n - 3]
         return out
 
     flat = y.reshape(len(y), -1)
-    res = np.empty_like(flat)
-    for j in range(flat.shape[1]):
-        f1 = one_pass(flat[:, j])
-        res[:, j] = one_pass(f1[::-1])[::-1]
-    return res.reshape(y.shape)
+    res = one_pass(one_pass(flat)[::-1])[::-1]
+    return np.ascontiguousarray(res).reshape(y.shape)
 
 
 def interpolating_spline(times: np.ndarray, y: np.ndarray, degree: int = 5):
