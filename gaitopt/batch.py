@@ -834,8 +834,9 @@ def _drive(jobs: list, fn: Callable, get_executor: Callable, recreate: Callable 
     """Submit ``fn(job)`` for every job with at most ``capacity`` in flight; survive worker deaths.
 
     ``on_result(job, result_or_None, error_or_None)`` is called once per job; the jobs it returns (a list,
-    or None) are queued next, ahead of the rest (a subject's trials once its calibration is back), so no
-    stage waits for another that it does not need.
+    or None) join the queue (a subject's trials once its calibration is back), so no stage waits for
+    another that it does not need.  The queue is kept in decreasing ``job["_cost"]`` (longest first, so
+    that no long trial starts last while the other workers idle); jobs without one keep their order.
     """
     from collections import deque
 
@@ -843,9 +844,9 @@ def _drive(jobs: list, fn: Callable, get_executor: Callable, recreate: Callable 
     user_on_result = on_result
 
     def on_result(job, r, err):
-        follow = user_on_result(job, r, err)
-        for j in reversed(follow or ()):
-            pending.appendleft(j)
+        for j in user_on_result(job, r, err) or ():
+            at = next((i for i, p in enumerate(pending) if p.get("_cost", 0) < j.get("_cost", 0)), len(pending))
+            pending.insert(at, j)
     suspects: deque = deque()
     in_flight: dict = {}
     while pending or suspects or in_flight:
@@ -1004,10 +1005,12 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
         def trial_job(s):
             return {"kind": "trial", "spec": asdict(s), "options": asdict(opts), "out_dir": str(out / s.subject / s.name),
                     "timeout_s": timeout_s, "calibration": payloads.get(s.subject), "running_dir": str(running_dir),
-                    "blas_threads": blas_threads, "_key": s.key}
+                    "blas_threads": blas_threads, "_key": s.key,
+                    "_cost": _trial_cost(s, own_calibration=opts.is_shipped() and opts.calibrate and not s.static)}
 
         waiting = {j["subject"]: [s for s in todo if s.subject == j["subject"]] for j in cal_jobs}
-        jobs = [dict(j, kind="calibration") for j in cal_jobs] + [trial_job(s) for s in todo if s.subject not in waiting]
+        jobs = [dict(j, kind="calibration", _cost=float("inf")) for j in cal_jobs]
+        jobs += sorted((trial_job(s) for s in todo if s.subject not in waiting), key=lambda j: -j["_cost"])
         if cal_jobs and bar is not None:
             bar.set_postfix_str(f"calibrating {len(cal_jobs)} subject(s)")
         by_key = {s.key: s for s in specs}
@@ -1053,6 +1056,16 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
     write_index(result, out / "index.html")
     combine_cycles(result, out / "cycles.csv")
     return result
+
+
+def _trial_cost(spec: TrialSpec, *, own_calibration: bool) -> float:
+    """A trial's expected run time, in arbitrary units, for longest-first scheduling: its file size (frames ×
+    markers), doubled when it calibrates the shipped model on itself (no static trial)."""
+    try:
+        size = float(os.path.getsize(spec.path))
+    except OSError:
+        return 0.0
+    return size * (2.0 if own_calibration else 1.0)
 
 
 def _remove_partial_folders(out: Path, subjects) -> None:
