@@ -20,17 +20,22 @@ from typing import Callable, Literal
 
 import numpy as np
 
+from gaitopt import plots as P
 from gaitopt._progress import FrameProgress
 from gaitopt.dynamics import JointLoads, inverse_dynamics, write_id_storage
 from gaitopt.errors import MissingDataError
 from gaitopt.frames import STANDARD_GRAVITY
+from gaitopt.gait import write_gait_outputs
 from gaitopt.grf import ContactLoads, assign_plates_to_feet, detect_contacts, estimate_grf, write_grf
+from gaitopt.io._files import atomic_write_text
 from gaitopt.io.trial import Trial, source_name
 from gaitopt.kinematics import Calibration, Kinematics, calibrate_for_trial, run_info, solve_ik, solve_trajectory
 from gaitopt.kinematics.filtering import derivatives_like_opensim
 from gaitopt.kinematics.io import write_ik_outputs
 from gaitopt.kinematics.trunk import unobserved_trunk_coordinates, upright_trunk
 from gaitopt.model.model import Model
+from gaitopt.replay import write_replay
+from gaitopt.report import write_report
 from gaitopt.signal import residual_analysis_cutoff, spline_derivatives
 
 __all__ = ["Results", "run", "build_summary", "grf_scores", "mass_from_plates", "write_results"]
@@ -84,7 +89,7 @@ class Results:
         return write_results(self, out_dir, plots=plots, report=report, replay=replay, gait=gait, extra=extra)
 
 
-def _resolve_model(trial, model, static, *, markerset, calibrate: bool, height=None, mass=None, warn: bool = True):
+def _resolve_model(trial, model, static, *, markerset, calibrate: bool, height_m=None, mass_kg=None, warn: bool = True):
     """The model to fit: a Model as given, a Calibration as given (reused, e.g. a subject's for each of its trials),
     a model file as is, or a shipped model calibrated to the subject
     (on the static trial when given, else on the dynamic trial itself); specs are resolved by
@@ -94,12 +99,13 @@ def _resolve_model(trial, model, static, *, markerset, calibrate: bool, height=N
                              "locked_coordinates": [c for c, lk in zip(model.coordinate_names, model.locked) if lk]}
     given = isinstance(model, Calibration)
     spec = model.base_model if given else str(model or "humanoid")
-    unknown = _mass_unknown(spec, trial, static, mass)
+    unknown = _mass_unknown(spec, trial, static, mass_kg)
     if unknown and warn and not trial.forceplates:
         warnings.warn(f"{source_name(trial)}: the file gives no subject mass; the shipped model's default mass is used and every force "
                       "and moment scales with it: pass the subject's mass (gaitopt run --mass KG)", stacklevel=3)
-    cal = model if given else calibrate_for_trial(spec, trial, static=static, markerset=markerset, height=height, mass=mass, fit=calibrate)
-    info = model_summary(spec, trial, static, cal, mass_kg=mass)
+    cal = model if given else calibrate_for_trial(spec, trial, static=static, markerset=markerset, height_m=height_m, mass_kg=mass_kg,
+                                                  fit=calibrate)
+    info = model_summary(spec, trial, static, cal, mass_kg=mass_kg)
     return cal.model, cal, info
 
 
@@ -339,7 +345,7 @@ def run(
     # 1. The model: as given, or a shipped model calibrated to the subject.
     t0 = stage("model")
     mdl, calibration, model_info = _resolve_model(trial, model, static, markerset=markerset, calibrate=calibrate,
-                                                  height=height_m, mass=mass_kg)
+                                                  height_m=height_m, mass_kg=mass_kg)
     timings["model"] = time.perf_counter() - t0
 
     # 2. Kinematics: IK at the chosen cut-off, then a trunk no marker sees held upright.
@@ -383,6 +389,7 @@ def run(
     # ---- dynamically consistent reconstruction (gaitopt.reconstruct), optional
     recon = consistent_block = None
     if consistent:
+        # deferred: the optional --consistent stage (a large module) costs nothing to runs without it
         from gaitopt.reconstruct import consistent_summary, reconstruct
 
         t0 = stage("consistent")
@@ -577,12 +584,11 @@ def write_results(results: Results, out_dir, *, plots: bool = True, report: bool
         if r.id_measured is not None:
             write_id_storage(tmp / "id_measured_grf.sto", r.id_measured, units)
         if r.consistent is not None:
-            from gaitopt.reconstruct import write_consistent
+            # deferred: the optional --consistent stage (a large module) costs nothing to runs without it
+            from gaitopt.reconstruct import write_consistent, write_consistent_osim
 
             write_consistent(r.consistent, tmp)
             if (r.model.metadata or {}).get("format") == "osim" and r.model.source:
-                from gaitopt.reconstruct import write_consistent_osim
-
                 write_consistent_osim(r.model.source, r.consistent.model, tmp / "model_consistent.osim")
         summary = dict(r.summary)
         if extra:
@@ -590,25 +596,17 @@ def write_results(results: Results, out_dir, *, plots: bool = True, report: bool
         # Gait analysis (gaitopt.gait): events, cycles, spatio-temporal parameters -> CSV files and summary blocks.
         analysis = None
         if gait:
-            from gaitopt.gait import write_gait_outputs
-
             analysis, gait_summary = write_gait_outputs(tmp, r)
             summary.update(gait_summary)
         figures = []
         if plots:
-            from gaitopt import plots as P
-
             figures = P.write_figures(tmp, r, gait=analysis, reference=(extra or {}).get("_reference_kinematics"))
         summary = {k: v for k, v in summary.items() if not k.startswith("_")}
-        from gaitopt.report import atomic_write_text, write_report
-
         atomic_write_text(tmp / "summary.json", json.dumps(summary, indent=2, default=_json_default))
         if report:
             write_report(tmp / "report.html", title=f"gaitopt: {Path(str(summary.get('source', 'trial'))).name}", summary=json.loads(json.dumps(summary, default=_json_default)), figures=figures,
                          results=r, gait=analysis)
         if replay:
-            from gaitopt.replay import write_replay
-
             loads = {k: v for k, v in (("estimated", r.grf_estimated), ("measured", r.grf_measured)) if v is not None}
             idx = _trial_rows(r.trial.times, r.kinematics.times)
             write_replay(tmp / "replay.html", r.model, r.kinematics.times, r.kinematics.q, markers_W=r.trial.p_WM[idx], loads=loads)

@@ -274,7 +274,7 @@ def split_wrench_like(kin, w, com, contacts, bw):
     """The QP with the study's settings on another target wrench."""
     from gaitopt.grf import smoothness_time_for, split_wrench
 
-    return split_wrench(kin.times, w, com, contacts, body_weight=bw, smoothness_time=smoothness_time_for(kin), source="measured-split")
+    return split_wrench(kin.times, w, com, contacts, body_weight_n=bw, smoothness_time=smoothness_time_for(kin), source="measured-split")
 
 
 def zmp_baseline(model, kin, contacts):
@@ -304,7 +304,7 @@ def run_estimates(model, kin, plates, *, floor_from_plates=True, trunk="auto"):
     w = required_wrench(model, kin, about=com)
     w_id = required_wrench(model, kin, method="inverse-dynamics", about=com)
     bw = model.total_mass * float(np.linalg.norm(model.gravity_W))
-    qp = split_wrench(kin.times, w, com, contacts, body_weight=bw, smoothness_time=smoothness_time_for(kin), matching=matching_for(kin))
+    qp = split_wrench(kin.times, w, com, contacts, body_weight_n=bw, smoothness_time=smoothness_time_for(kin), matching=matching_for(kin))
     st = smooth_transition_split(kin.times, w, com, contacts)
     est = {"qp": qp, "smooth-transition": st}
     try:
@@ -320,7 +320,7 @@ def trial_synthetic():
     from gaitopt.synthetic import make_walking_trial
 
     syn = make_walking_trial()
-    model = load_model(syn.model_name, height=syn.height_m, mass=syn.mass_kg)
+    model = load_model(syn.model_name, height_m=syn.height_m, mass_kg=syn.mass_kg)
     kin = syn.kinematics
     return {"name": "synthetic", "model": model, "kin": kin, "plates": syn.trial.forceplates, "events": syn.trial.events,
             "truth": syn.loads, "note": "shipped humanoid, exact kinematics; truth = the model's own dynamics with a prescribed split"}
@@ -332,7 +332,7 @@ def trial_synthetic_ik(noise_m: float = 0.002):
     from gaitopt.synthetic import make_walking_trial
 
     syn = make_walking_trial(noise_m=noise_m, seed=1)
-    model = load_model(syn.model_name, height=syn.height_m, mass=syn.mass_kg)
+    model = load_model(syn.model_name, height_m=syn.height_m, mass_kg=syn.mass_kg)
     kin = solve_trajectory(model, syn.trial)
     return {"name": "synthetic-ik", "model": model, "kin": kin, "plates": syn.trial.forceplates, "events": syn.trial.events,
             "truth": syn.loads, "note": f"synthetic markers with {noise_m * 1000:.0f} mm Gaussian noise -> gaitopt trajectory IK (6 Hz) -> GRF"}
@@ -430,7 +430,7 @@ def total_wrench_diagnosis(model, kin, w, ref, loaded, bw, e_ap, *, com=None, sp
     if com is not None and loaded.sum() > 3:
         from gaitopt.grf import plate_wrench
 
-        wp = plate_wrench(ref.f_W, ref.p_WCp, ref.tau_W, com)
+        wp = plate_wrench(ref.f_W, ref.p_WCp, ref.free_moment, com)
         eM, Fz = (w[:, :3] - wp[:, :3])[loaded], wp[loaded, 5]
         d = np.array([np.sum(eM[:, 1] * Fz), -np.sum(eM[:, 0] * Fz)]) / np.sum(Fz**2)  # δ_x = e_y/F_z, δ_y = −e_x/F_z
         e_ml = np.array([-e_ap[1], e_ap[0]])
@@ -543,7 +543,7 @@ def qp_timing(model, kin, contacts, w, com, *, n_frames=150, repeats=5):
         best_total, best_solve = np.inf, np.inf
         for _ in range(repeats):
             t0 = time.perf_counter()
-            L = split_wrench(kin.times[sl], w[sl], com[sl], cs, body_weight=bw, smoothness_time=tau, matching=mode)
+            L = split_wrench(kin.times[sl], w[sl], com[sl], cs, body_weight_n=bw, smoothness_time=tau, matching=mode)
             best_total = min(best_total, time.perf_counter() - t0)
             best_solve = min(best_solve, L.info["solve_s"])
         res[label] = {"matching": mode, "smoothness_time_s": tau, "total_s": best_total, "solve_s": best_solve, "iterations": L.info["iterations"],
@@ -670,7 +670,7 @@ def sensitivity_rows(name, kin, w, com, contacts, bw, ref, e_ap, rows) -> None:
     from gaitopt.grf import matching_for, split_wrench
 
     for tau in SENSITIVITY_TAUS:
-        Ls = split_wrench(kin.times, w, com, contacts, body_weight=bw, smoothness_time=tau, matching=matching_for(kin))
+        Ls = split_wrench(kin.times, w, com, contacts, body_weight_n=bw, smoothness_time=tau, matching=matching_for(kin))
         ss = score(Ls, ref, bw=bw, e_ap=e_ap)
         vals = [np.mean([ss[s][c]["rmse_pct_bw"] for s in ss if c in ss[s]]) for c in COMPONENTS]
         rs = [np.mean([ss[s][c]["r"] for s in ss if c in ss[s]]) for c in COMPONENTS]
@@ -684,7 +684,7 @@ def mode_rows(name, kin, w, com, contacts, bw, ref, e_ap, est, rows) -> None:
     from gaitopt.grf import matching_for, smoothness_time_for, split_wrench
 
     for mode in ("exact", "least-squares"):
-        Lm = est["qp"] if mode == matching_for(kin) else split_wrench(kin.times, w, com, contacts, body_weight=bw,
+        Lm = est["qp"] if mode == matching_for(kin) else split_wrench(kin.times, w, com, contacts, body_weight_n=bw,
                                                                      smoothness_time=smoothness_time_for(kin), matching=mode)
         sm = score(Lm, ref, bw=bw, e_ap=e_ap)
         uq = np.sqrt(np.mean(Lm.info["unmatched_about_floor_W"] ** 2, axis=0))
@@ -728,7 +728,7 @@ def study_trial(name, tr, out, rows, report, timing):
     trunk_upright = bool(unobserved_trunk_coordinates(model, kin))
     # The same QP splitting the *measured* combined wrench (as if both feet were on one plate or a
     # single-belt treadmill): target from the plates' sum instead of the kinematics.
-    w_meas = plate_wrench(ref.f_W, ref.p_WCp, ref.tau_W, com)
+    w_meas = plate_wrench(ref.f_W, ref.p_WCp, ref.free_moment, com)
     est["measured-split"] = split_wrench_like(kin, w_meas, com, contacts, bw)
     scores = {m: score(L, ref, bw=bw, e_ap=e_ap) for m, L in est.items()}
     total_diag, loaded, mass_plates = total_force_rows(name, model, w, ref, contacts, bw, e_ap, rows)
@@ -750,7 +750,7 @@ def study_trial(name, tr, out, rows, report, timing):
         entry["total_force_diagnosis"] = dg
     if "truth" in tr:
         single = ref.in_contact.sum(axis=1) == 1
-        entry["truth_free_moment_peak_single_stance_nm"] = float(np.abs(ref.tau_W[single]).max()) if single.any() else None
+        entry["truth_free_moment_peak_single_stance_nm"] = float(np.abs(ref.free_moment[single]).max()) if single.any() else None
     print(f"   {len(kin.times)} frames, wrench routes agree to {wcheck:.1e}; QP ({qp.info['matching']}) {qp.info['status']} {qp.info['iterations']} it "
           f"{qp.info['solve_s'] * 1e3:.0f} ms; unmatched {100 * qp.info['unmatched_force_rms'] / bw:.1f} %BW RMS")
     if timing is None and len(kin.times) >= 150:

@@ -40,7 +40,7 @@ def lifted():
     from gaitopt.synthetic import make_walking_trial
 
     syn = make_walking_trial(duration_s=1.2, n_balance_iterations=2)
-    m = load_model(syn.model_name, height=syn.height_m, mass=syn.mass_kg)
+    m = load_model(syn.model_name, height_m=syn.height_m, mass_kg=syn.mass_kg)
     kin = syn.kinematics
     t = kin.times
     t0, t1 = 0.45, 0.80
@@ -65,7 +65,7 @@ def test_flight_frames_carry_exactly_zero_force_and_leave_the_required_wrench_un
     assert not cs.in_contact[flight].any()
     loads = estimate_grf(m, kin, contacts=cs, eps=1e-6, smoothness_time=0.0)
     assert np.all(loads.f_W[flight] == 0.0)
-    assert np.all(loads.tau_W[flight] == 0.0)
+    assert np.all(loads.free_moment[flight] == 0.0)
     assert np.all(np.isnan(loads.p_WCp[flight]))
     # Nothing of the required wrench is spread onto the feet: all of it is reported as unmatched.
     w = loads.info["required_wrench_W"]
