@@ -1179,30 +1179,34 @@ def combine_cycles(result: BatchResult, path) -> Path | None:
     # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
     from gaitopt.io._files import atomic_write_text
 
-    header: list = []
-    rows = []
-    found = False
-    for o in result.outcomes:
-        f = o.out_dir / "cycles.csv"
-        if o.status != "ok" or not f.is_file():
-            continue
-        found = True
-        with open(f, newline="", encoding="utf-8") as fh:
-            reader = csv.DictReader(fh)
-            for k in reader.fieldnames or ():
-                if k not in header and k not in ("trial", "subject"):
-                    header.append(k)
-            for r in reader:
-                rows.append({**r, "trial": o.spec.name, "subject": o.spec.subject})
+    files = [(o, o.out_dir / "cycles.csv") for o in result.outcomes if o.status == "ok" and (o.out_dir / "cycles.csv").is_file()]
     p = Path(path)
-    if not found:
+    if not files:
         if p.exists():
             p.unlink()
         return None
+    texts, heads, header = [], [], []
+    for _, f in files:
+        text = f.read_text(encoding="utf-8")
+        head = next(csv.reader([text.split("\n", 1)[0]]), [])
+        texts.append(text)
+        heads.append(head)
+        header += [k for k in head if k not in header and k not in ("trial", "subject")]
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=["trial", "subject", *header], restval="", extrasaction="ignore", lineterminator="\n")
-    w.writeheader()
-    w.writerows(rows)
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["trial", "subject", *header])
+    for (o, _), text, head in zip(files, texts, heads):
+        prefix = io.StringIO()
+        csv.writer(prefix, lineterminator="").writerow([o.spec.name, o.spec.subject])
+        body = text.split("\n", 1)[1] if "\n" in text else ""
+        if head == header and '"' not in text and "\r" not in text:
+            # the common case (every trial has the same columns, plain numbers and names): prefix each line as is
+            lines = [ln for ln in body.split("\n") if ln]
+            if lines:
+                buf.write("\n".join(f"{prefix.getvalue()},{ln}" for ln in lines) + "\n")
+            continue
+        for r in csv.DictReader(io.StringIO(text)):
+            w.writerow([o.spec.name, o.spec.subject, *(r.get(k) if r.get(k) is not None else "" for k in header)])
     return atomic_write_text(p, buf.getvalue())
 
 
