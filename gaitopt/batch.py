@@ -21,11 +21,15 @@ What it does, per study:
   trial ``X.trc`` with an ``X_grf.mot`` beside it gets those measured loads (as
   ``gaitopt run X.trc --forces X_grf.mot``).
 - **Calibration once per subject**: with a shipped model and a static trial, the static trial is
-  calibrated once (``gaitopt.kinematics.calibrate``) and the calibrated model reused for each trial
-  through ``gaitopt.pipeline.run(trial, model=calibrated_model)``. A trial whose calibration inputs
-  differ (another marker set detected, another stature or mass, markers re-placed relative to the
-  static trial, no subject mass while plates exist) is calibrated on its own exactly as ``gaitopt
-  run --static`` does. Model files (``.osim``...) are loaded once per worker.
+  calibrated once (``gaitopt.kinematics.calibrate``, as ``gaitopt run --static`` does first) and each
+  trial of the subject goes through ``gaitopt.kinematics.calibrate_for_trial(...,
+  static_calibration=...)``: the subject's calibration as is, or refined on the trial when markers
+  moved relative to the static trial or are unknown to it, exactly as ``gaitopt run --static``; then
+  ``gaitopt.pipeline.run(trial, model=calibration)`` (the plate mass taken as ``gaitopt run`` does when
+  no file gives one). A trial whose calibration inputs differ from the subject's (another marker set
+  detected, another stature or mass) is calibrated on its own. Model files (``.osim``...) are loaded
+  once per worker. Subject calibrations are queued first and a subject's trials as soon as its
+  calibration is back; trials that need none start at once, longest first.
 - **Outputs**: ``OUT/<subject>/<trial>/`` written by ``gaitopt.pipeline.write_results`` (the same
   files as ``gaitopt run``, written atomically), ``OUT/batch.csv`` (one row per trial, see
   :data:`CSV_COLUMNS`), ``OUT/index.html`` (every report with its status), ``OUT/cycles.csv`` (the
@@ -697,38 +701,28 @@ def _pipeline_for(spec: TrialSpec, opts: RunOptions, deadline: _Deadline, cal_pa
     kw = dict(grf=grf, markerset=opts.markerset, ik=opts.ik, cutoff_hz=opts.cutoff, marker_weights=weights, height_m=opts.height_m,
               mass_kg=opts.mass_kg, calibrate=opts.calibrate, progress=False, on_stage=deadline.check)
 
-    cal, note = None, ""
-    if opts.is_shipped():
-        if cal_payload and cal_payload.get("ok") and static is not None and opts.calibrate:
-            known = opts.mass_kg or _subject_value(trial, "mass_kg") or _subject_value(static, "mass_kg")
-            if not known and trial.forceplates:
-                note = "own (no subject mass: recalibrated at the plates' mass)"
-            elif _calibration_key(trial, static, opts) != cal_payload["key"]:
-                note = "own (marker set, stature or mass differ from the subject's)"
-            else:
-                from gaitopt.kinematics import moved_markers
-
-                cal = _calibration_from_payload(cal_payload)
-                moved = moved_markers(cal.model, static, trial)
-                if moved:
-                    cal, note = None, f"own (markers {', '.join(moved)} moved since the static trial)"
-                else:
-                    note = f"subject ({Path(spec.static).name})"
-        else:
-            note = "own (static trial)" if static is not None else "own (dynamic trial)"
-            if not opts.calibrate:
-                note = "none (height scaling only)"
-    else:
-        cal = _file_model(mdl_spec)
-        note = "none (model file)"
-
-    if cal is None:
-        return run(trial, model=mdl_spec, static=static, **kw), note
     if not opts.is_shipped():  # a model file loaded once per worker: summary['model'] names the file as gaitopt run does
+        cal = _file_model(mdl_spec)
         res = run(trial, model=cal.model, static=static, **kw)
         summary = dict(res.summary, model=model_summary(mdl_spec, trial, static, cal, mass_kg=opts.mass_kg))
-        return replace(res, calibration=cal, summary=summary), note
-    return run(trial, model=cal, static=static, **kw), note  # the subject's calibration, as gaitopt run would have made it
+        return replace(res, calibration=cal, summary=summary), "none (model file)"
+    if not (cal_payload and cal_payload.get("ok") and static is not None and opts.calibrate):
+        note = "own (static trial)" if static is not None else "own (dynamic trial)"
+        return run(trial, model=mdl_spec, static=static, **kw), (note if opts.calibrate else "none (height scaling only)")
+    if _calibration_key(trial, static, opts) != cal_payload["key"]:
+        return run(trial, model=mdl_spec, static=static, **kw), "own (marker set, stature or mass differ from the subject's)"
+    # gaitopt run's calibration (kinematics.calibrate_for_trial) with the subject's static calibration computed once:
+    # used as is, or refined on this trial when markers moved or are unknown to it, exactly as gaitopt run does
+    from gaitopt.kinematics import calibrate_for_trial
+
+    subject = _calibration_from_payload(cal_payload)
+    cal = calibrate_for_trial(mdl_spec, trial, static=static, markerset=opts.markerset, height_m=opts.height_m, mass_kg=opts.mass_kg,
+                              static_calibration=subject)
+    note = f"subject ({Path(spec.static).name})"
+    if cal is not subject:
+        moved = cal.info.get("moved_markers") or ()
+        note += ", refined on the trial" + (f" (markers {', '.join(moved)} moved)" if moved else "")
+    return run(trial, model=cal, static=static, **kw), note
 
 
 # ----------------------------------------------------------------------------- hashing, state

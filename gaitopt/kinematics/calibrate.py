@@ -1164,7 +1164,8 @@ def load_model_spec(spec):
 
 
 # ----------------------------------------------------------------------------- CLI helper
-def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height_m=None, mass_kg=None, fit: bool = True) -> Calibration:
+def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height_m=None, mass_kg=None, fit: bool = True,
+                        static_calibration: Calibration | None = None) -> Calibration:
     """Model for ``gaitopt ik TRIAL``: calibrated on the static trial, or on the trial itself.
 
     Parameters
@@ -1181,6 +1182,11 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height_m=No
         dynamic trial's metadata.
     fit : bool
         False: only scale the shipped model to the height (no calibration fit).
+    static_calibration : Calibration, optional
+        The calibration on ``static`` this function would compute first (``calibrate(spec, static,
+        static=True, markerset=..., height_m=..., mass_kg=..., attach_unknown=False)`` with the same
+        stature and mass), computed once for a subject's trials (:mod:`gaitopt.batch`): used instead of
+        fitting it again; the refinement on ``trial`` (moved or unknown markers) is done as without it.
 
     Returns
     -------
@@ -1229,7 +1235,9 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height_m=No
             warnings.warn(f"{source_name(static, 'the static trial')}: no protocol names its markers and a standing "
                           f"trial has no motion to place clusters from: calibrating on {src_name} instead", stacklevel=2)
             return calibrate(str(spec), trial, static=False, markerset=markerset, height_m=h, mass_kg=mk)
-    cal = calibrate(str(spec), static, static=True, markerset=markerset, height_m=h, mass_kg=mk, attach_unknown=False)
+    cal = static_calibration
+    if cal is None:
+        cal = calibrate(str(spec), static, static=True, markerset=markerset, height_m=h, mass_kg=mk, attach_unknown=False)
     unknown = [n for n in trial.marker_names if n not in cal.model.marker_names and not n.startswith("*") and not _MODEL_OUTPUT.match(n)]
     if unknown:
         named = [n for n in cal.model.marker_names if n in trial.marker_names]
