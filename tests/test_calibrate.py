@@ -149,6 +149,14 @@ def test_pig_motion_with_static_calibration(shared):
     s = summarize(kin)
     assert s["mean_rms_m"] <= 0.015
     assert np.percentile(kin.marker_max, 95) <= 0.04
+    # the static fit done once for the subject (gaitopt batch) gives the same calibration, refined on the trial alike
+    assert cal.info["moved_markers"]  # this trial takes the refinement path
+    h, m = (getattr(sta.subject, a, None) or getattr(dyn.subject, a, None) for a in ("height_m", "mass_kg"))  # as calibrate_for_trial
+    subject = calibrate("humanoid", sta, static=True, height_m=h, mass_kg=m, attach_unknown=False)
+    with warnings.catch_warnings(record=True):
+        warnings.simplefilter("always")
+        again = calibrate_for_trial("humanoid", dyn, static=sta, static_calibration=subject)
+    assert again.sdf_text == cal.sdf_text and again.info["moved_markers"] == cal.info["moved_markers"]
 
 
 def test_unknown_cluster_markers_are_attached(truth, tmp_path):
