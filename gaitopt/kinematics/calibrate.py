@@ -662,6 +662,14 @@ class _Solved:
     iterations: tuple
 
 
+def _pose_prior_sd(static: bool, start, static_sd: float, dynamic_sd: float | None) -> float | None:
+    """σ_q of the fit: the static one, the dynamic one, or none for markers placed from the data (clusters): their
+    placement defines the segment frames, so a joint angle's offset is free and a prior at zero would bias it."""
+    if static:
+        return static_sd
+    return None if start.placed is not None else dynamic_sd
+
+
 def _solve_fit(start: _Start, q, targets, w, *, static, loose, marker_noise_sd, offset_prior_sd, pose_prior_sd,
                what: str) -> _Solved:
     """Joint LM over poses, segment scales and marker offsets: first the common scale alone when no
@@ -792,7 +800,8 @@ def calibrate(
     marker_noise_sd, scale_prior_sd, offset_prior_sd, static_pose_prior_sd : float
         σ_m (m), σ_s, σ_δ (m), σ_q (rad); defaults in the module docstring.
     dynamic_pose_prior_sd : float or None
-        σ_q (rad) on the joint angles of a dynamic trial (default 1 rad; None: no pose prior).
+        σ_q (rad) on the joint angles of a dynamic trial (default 1 rad; None: no pose prior); not used for
+        markers placed from the data (clusters, whose placement defines the joint angles' offsets).
     prior : Calibration, optional
         Refine this calibration (e.g. from the static trial) on ``trial``: its scales and marker
         positions become the prior means, with a third of ``scale_prior_sd`` on the scales.
@@ -835,7 +844,7 @@ def calibrate(
     if start.placed is not None:  # markers placed from the data: their placement is loose
         loose |= set(start.present)
     sol = _solve_fit(start, q, targets, w, static=static, loose=loose, marker_noise_sd=marker_noise_sd, offset_prior_sd=offset_prior_sd,
-                     pose_prior_sd=static_pose_prior_sd if static else dynamic_pose_prior_sd, what=f"{model_name!r} on {src}")
+                     pose_prior_sd=_pose_prior_sd(static, start, static_pose_prior_sd, dynamic_pose_prior_sd), what=f"{model_name!r} on {src}")
     q, present = sol.q, start.present
     p, _, Jq = sol.fit.residual_parts(q, sol.s, sol.d)
     err = np.where(w > 0, np.linalg.norm(p - targets, axis=2), np.nan)
