@@ -16,7 +16,7 @@ import time
 import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Callable, Literal
+from typing import TYPE_CHECKING, Callable, Literal
 
 import numpy as np
 
@@ -27,7 +27,7 @@ from gaitopt.errors import MissingDataError
 from gaitopt.frames import STANDARD_GRAVITY
 from gaitopt.gait import write_gait_outputs
 from gaitopt.grf import ContactLoads, assign_plates_to_feet, detect_contacts, estimate_grf, write_grf
-from gaitopt.io._files import atomic_write_text
+from gaitopt.io.files import atomic_write_text
 from gaitopt.io.trial import Trial, source_name
 from gaitopt.kinematics import Calibration, Kinematics, calibrate_for_trial, run_info, solve_ik, solve_trajectory
 from gaitopt.kinematics.filtering import derivatives_like_opensim
@@ -37,6 +37,9 @@ from gaitopt.model.model import Model
 from gaitopt.replay import write_replay
 from gaitopt.report import write_report
 from gaitopt.signal import residual_analysis_cutoff, spline_derivatives
+
+if TYPE_CHECKING:  # the reconstruct stage is imported only when a run asks for it (start-up time)
+    from gaitopt.reconstruct import Reconstruction
 
 __all__ = ["Results", "run", "build_summary", "grf_scores", "mass_from_plates", "write_results"]
 
@@ -81,7 +84,7 @@ class Results:
     timings_s: dict = field(default_factory=dict)
     stages_run: tuple = ()
     summary: dict = field(default_factory=dict)
-    consistent: object = None  # gaitopt.reconstruct.Reconstruction (run(..., consistent=True))
+    consistent: Reconstruction | None = None  # set by run(..., consistent=True)
 
     def write(self, out_dir, *, plots: bool = True, report: bool = True, replay: bool = True, gait: bool = True,
               extra: dict | None = None) -> Path:
@@ -374,7 +377,7 @@ def run(
         timings["grf_estimated"] = time.perf_counter() - t0
     if has_plates and grf in ("measured", "both"):
         t0 = stage("grf_measured")
-        meas = assign_plates_to_feet(trial, mdl, kin.q, times=kin.times)
+        meas = assign_plates_to_feet(trial, mdl, kin.q, times=kin.times, estimate=est)
         timings["grf_measured"] = time.perf_counter() - t0
 
     # 5. Inverse dynamics with each set of loads.
