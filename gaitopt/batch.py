@@ -21,11 +21,15 @@ What it does, per study:
   trial ``X.trc`` with an ``X_grf.mot`` beside it gets those measured loads (as
   ``gaitopt run X.trc --forces X_grf.mot``).
 - **Calibration once per subject**: with a shipped model and a static trial, the static trial is
-  calibrated once (``gaitopt.kinematics.calibrate``) and the calibrated model reused for each trial
-  through ``gaitopt.pipeline.run(trial, model=calibrated_model)``. A trial whose calibration inputs
-  differ (another marker set detected, another stature or mass, markers re-placed relative to the
-  static trial, no subject mass while plates exist) is calibrated on its own exactly as ``gaitopt
-  run --static`` does. Model files (``.osim``...) are loaded once per worker.
+  calibrated once (``gaitopt.kinematics.calibrate``, as ``gaitopt run --static`` does first) and each
+  trial of the subject goes through ``gaitopt.kinematics.calibrate_for_trial(...,
+  static_calibration=...)``: the subject's calibration as is, or refined on the trial when markers
+  moved relative to the static trial or are unknown to it, exactly as ``gaitopt run --static``; then
+  ``gaitopt.pipeline.run(trial, model=calibration)`` (the plate mass taken as ``gaitopt run`` does when
+  no file gives one). A trial whose calibration inputs differ from the subject's (another marker set
+  detected, another stature or mass) is calibrated on its own. Model files (``.osim``...) are loaded
+  once per worker. Subject calibrations are queued first and a subject's trials as soon as its
+  calibration is back; trials that need none start at once, longest first.
 - **Outputs**: ``OUT/<subject>/<trial>/`` written by ``gaitopt.pipeline.write_results`` (the same
   files as ``gaitopt run``, written atomically), ``OUT/batch.csv`` (one row per trial, see
   :data:`CSV_COLUMNS`), ``OUT/index.html`` (every report with its status), ``OUT/cycles.csv`` (the
@@ -124,6 +128,12 @@ class RunOptions:
         Write ``replay.html`` (default True).
     plots : bool
         Write the PNG figures (default True; about half the write time of a short trial).
+    ik : {"trajectory", "frame"}
+        Whole-trial smooth IK (default) or per-frame IK low-passed as OpenSim's ID tool does
+        (``gaitopt.pipeline.run(ik=...)``).
+    outputs : {"all", "ik-id"}
+        Every output of ``gaitopt run`` (default), or only the IK, GRF and ID files and ``summary.json``
+        (no gait analysis, figures, report or replay: what OpenSim's IK and ID tools write).
     """
 
     model: str | None = None
@@ -136,6 +146,8 @@ class RunOptions:
     calibrate: bool = True
     replay: bool = True
     plots: bool = True
+    ik: str = "trajectory"
+    outputs: str = "all"
 
     def model_spec(self) -> str:
         """The model argument as ``gaitopt run`` passes it on (``"humanoid"`` by default)."""
@@ -582,6 +594,11 @@ def _row_from_summary(s: dict) -> dict:
     return row
 
 
+def _run_job(job: dict) -> dict:
+    """Worker task: a subject calibration or a trial (``job['kind']``)."""
+    return _calibrate_subject(job) if job.get("kind") == "calibration" else _run_trial(job)
+
+
 def _run_trial(job: dict) -> dict:
     """Worker task: run one trial and write its folder; never raises for a trial's own failure."""
     t_start = time.perf_counter()
@@ -609,7 +626,8 @@ def _run_trial(job: dict) -> dict:
             # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
             from gaitopt.pipeline import write_results
 
-            write_results(res, out_dir, plots=opts.plots, replay=opts.replay)
+            full = opts.outputs == "all"
+            write_results(res, out_dir, plots=opts.plots and full, replay=opts.replay and full, report=full, gait=full)
             t_write = time.perf_counter() - t_w
         files = sorted(str(p.relative_to(out_dir)) for p in out_dir.rglob("*") if p.is_file())
         row = {**base, "status": "ok", "error": "", **_row_from_summary(res.summary), "calibration": calibration_note,
@@ -680,45 +698,31 @@ def _pipeline_for(spec: TrialSpec, opts: RunOptions, deadline: _Deadline, cal_pa
     if grf == "both" and not trial.forceplates:
         grf = "estimated"
     mdl_spec = opts.model_spec()
-    kw = dict(grf=grf, markerset=opts.markerset, cutoff_hz=opts.cutoff, marker_weights=weights, height_m=opts.height_m,
+    kw = dict(grf=grf, markerset=opts.markerset, ik=opts.ik, cutoff_hz=opts.cutoff, marker_weights=weights, height_m=opts.height_m,
               mass_kg=opts.mass_kg, calibrate=opts.calibrate, progress=False, on_stage=deadline.check)
 
-    cal, note = None, ""
-    if opts.is_shipped():
-        if cal_payload and cal_payload.get("ok") and static is not None and opts.calibrate:
-            known = opts.mass_kg or _subject_value(trial, "mass_kg") or _subject_value(static, "mass_kg")
-            if not known and trial.forceplates:
-                note = "own (no subject mass: recalibrated at the plates' mass)"
-            elif _calibration_key(trial, static, opts) != cal_payload["key"]:
-                note = "own (marker set, stature or mass differ from the subject's)"
-            else:
-                from gaitopt.kinematics import moved_markers
-
-                cal = _calibration_from_payload(cal_payload)
-                moved = moved_markers(cal.model, static, trial)
-                if moved:
-                    cal, note = None, f"own (markers {', '.join(moved)} moved since the static trial)"
-                else:
-                    note = f"subject ({Path(spec.static).name})"
-        else:
-            note = "own (static trial)" if static is not None else "own (dynamic trial)"
-            if not opts.calibrate:
-                note = "none (height scaling only)"
-    else:
+    if not opts.is_shipped():  # a model file loaded once per worker: summary['model'] names the file as gaitopt run does
         cal = _file_model(mdl_spec)
-        note = "none (model file)"
+        res = run(trial, model=cal.model, static=static, **kw)
+        summary = dict(res.summary, model=model_summary(mdl_spec, trial, static, cal, mass_kg=opts.mass_kg))
+        return replace(res, calibration=cal, summary=summary), "none (model file)"
+    if not (cal_payload and cal_payload.get("ok") and static is not None and opts.calibrate):
+        note = "own (static trial)" if static is not None else "own (dynamic trial)"
+        return run(trial, model=mdl_spec, static=static, **kw), (note if opts.calibrate else "none (height scaling only)")
+    if _calibration_key(trial, static, opts) != cal_payload["key"]:
+        return run(trial, model=mdl_spec, static=static, **kw), "own (marker set, stature or mass differ from the subject's)"
+    # gaitopt run's calibration (kinematics.calibrate_for_trial) with the subject's static calibration computed once:
+    # used as is, or refined on this trial when markers moved or are unknown to it, exactly as gaitopt run does
+    from gaitopt.kinematics import calibrate_for_trial
 
-    if cal is None:
-        return run(trial, model=mdl_spec, static=static, **kw), note
-    if opts.is_shipped():
-        known = opts.mass_kg or trial.subject.mass_kg or static.subject.mass_kg
-        if not known and not trial.forceplates:
-            src = trial.provenance.source if trial.provenance else "trial"
-            warnings.warn(f"{src}: the file gives no subject mass; the shipped model's default mass is used and every force "
-                          "and moment scales with it: pass the subject's mass (gaitopt run --mass KG)")
-    res = run(trial, model=cal.model, static=static, **kw)
-    summary = dict(res.summary, model=model_summary(mdl_spec, trial, static, cal, mass_kg=opts.mass_kg))
-    return replace(res, calibration=cal, summary=summary), note
+    subject = _calibration_from_payload(cal_payload)
+    cal = calibrate_for_trial(mdl_spec, trial, static=static, markerset=opts.markerset, height_m=opts.height_m, mass_kg=opts.mass_kg,
+                              static_calibration=subject)
+    note = f"subject ({Path(spec.static).name})"
+    if cal is not subject:
+        moved = cal.info.get("moved_markers") or ()
+        note += ", refined on the trial" + (f" (markers {', '.join(moved)} moved)" if moved else "")
+    return run(trial, model=cal, static=static, **kw), note
 
 
 # ----------------------------------------------------------------------------- hashing, state
@@ -834,11 +838,20 @@ def _drive(jobs: list, fn: Callable, get_executor: Callable, recreate: Callable 
            on_result: Callable, env_ctx) -> None:
     """Submit ``fn(job)`` for every job with at most ``capacity`` in flight; survive worker deaths.
 
-    ``on_result(job, result_or_None, error_or_None)`` is called once per job.
+    ``on_result(job, result_or_None, error_or_None)`` is called once per job; the jobs it returns (a list,
+    or None) join the queue (a subject's trials once its calibration is back), so no stage waits for
+    another that it does not need.  The queue is kept in decreasing ``job["_cost"]`` (longest first, so
+    that no long trial starts last while the other workers idle); jobs without one keep their order.
     """
     from collections import deque
 
     pending = deque(jobs)
+    user_on_result = on_result
+
+    def on_result(job, r, err):
+        for j in user_on_result(job, r, err) or ():
+            at = next((i for i, p in enumerate(pending) if p.get("_cost", 0) < j.get("_cost", 0)), len(pending))
+            pending.insert(at, j)
     suspects: deque = deque()
     in_flight: dict = {}
     while pending or suspects or in_flight:
@@ -979,6 +992,7 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
     try:
         # 1. one calibration per subject that has a static trial (shipped model)
         payloads: dict[str, dict] = {}
+        cal_jobs: list = []
         if opts.is_shipped() and opts.calibrate:
             by_subject: dict[str, TrialSpec] = {}
             for s in todo:
@@ -987,20 +1001,23 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
             cal_jobs = [{"subject": subj, "first_trial": s.path, "static": s.static, "options": asdict(opts), "blas_threads": blas_threads}
                         for subj, s in by_subject.items()]
 
-            def on_cal(job, r, err):
-                payloads[job["subject"]] = r if r is not None else {"ok": False, "error": err}
-
-            if cal_jobs:
-                if bar is not None:
-                    bar.set_postfix_str(f"calibrating {len(cal_jobs)} subject(s)")
-                _drive(cal_jobs, _calibrate_subject, lambda: holder["ex"], recreate if own else None, capacity, blas_threads, on_cal, env_ctx)
-                n_cal = sum(1 for p in payloads.values() if p.get("ok"))
-
-        # 2. the trials
+        def on_cal(job, r, err):
+            payloads[job["subject"]] = r if r is not None else {"ok": False, "error": err}
+        # 2. the trials: a subject's trials are queued when its calibration is back; the others start at once,
+        # beside the calibrations (one queue: no worker waits for a calibration its trial does not need)
         running_dir = out / ".batch" / "running"
-        jobs = [{"spec": asdict(s), "options": asdict(opts), "out_dir": str(out / s.subject / s.name), "timeout_s": timeout_s,
-                 "calibration": payloads.get(s.subject), "running_dir": str(running_dir), "blas_threads": blas_threads, "_key": s.key}
-                for s in todo]
+
+        def trial_job(s):
+            return {"kind": "trial", "spec": asdict(s), "options": asdict(opts), "out_dir": str(out / s.subject / s.name),
+                    "timeout_s": timeout_s, "calibration": payloads.get(s.subject), "running_dir": str(running_dir),
+                    "blas_threads": blas_threads, "_key": s.key,
+                    "_cost": _trial_cost(s, own_calibration=opts.is_shipped() and opts.calibrate and not s.static)}
+
+        waiting = {j["subject"]: [s for s in todo if s.subject == j["subject"]] for j in cal_jobs}
+        jobs = [dict(j, kind="calibration", _cost=float("inf")) for j in cal_jobs]
+        jobs += sorted((trial_job(s) for s in todo if s.subject not in waiting), key=lambda j: -j["_cost"])
+        if cal_jobs and bar is not None:
+            bar.set_postfix_str(f"calibrating {len(cal_jobs)} subject(s)")
         by_key = {s.key: s for s in specs}
         counts = {"ok": sum(o.status == "ok" for o in outcomes.values()), "failed": 0}
 
@@ -1021,8 +1038,16 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
                 bar.set_postfix(ok=counts["ok"], failed=counts["failed"], refresh=False)
                 bar.update(1)
 
+        def on_job(job, r, err):
+            if job.get("kind") == "calibration":
+                on_cal(job, r, err)
+                return [trial_job(s) for s in waiting.pop(job["subject"], ())]
+            on_trial(job, r, err)
+            return None
+
         if jobs:
-            _drive(jobs, _run_trial, lambda: holder["ex"], recreate if own else None, capacity, blas_threads, on_trial, env_ctx)
+            _drive(jobs, _run_job, lambda: holder["ex"], recreate if own else None, capacity, blas_threads, on_job, env_ctx)
+        n_cal = sum(1 for p in payloads.values() if p.get("ok"))
     finally:
         if bar is not None:
             bar.close()
@@ -1036,6 +1061,16 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
     write_index(result, out / "index.html")
     combine_cycles(result, out / "cycles.csv")
     return result
+
+
+def _trial_cost(spec: TrialSpec, *, own_calibration: bool) -> float:
+    """A trial's expected run time, in arbitrary units, for longest-first scheduling: its file size (frames ×
+    markers), doubled when it calibrates the shipped model on itself (no static trial)."""
+    try:
+        size = float(os.path.getsize(spec.path))
+    except OSError:
+        return 0.0
+    return size * (2.0 if own_calibration else 1.0)
 
 
 def _remove_partial_folders(out: Path, subjects) -> None:
@@ -1138,30 +1173,34 @@ def combine_cycles(result: BatchResult, path) -> Path | None:
     # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
     from gaitopt.io.files import atomic_write_text
 
-    header: list = []
-    rows = []
-    found = False
-    for o in result.outcomes:
-        f = o.out_dir / "cycles.csv"
-        if o.status != "ok" or not f.is_file():
-            continue
-        found = True
-        with open(f, newline="", encoding="utf-8") as fh:
-            reader = csv.DictReader(fh)
-            for k in reader.fieldnames or ():
-                if k not in header and k not in ("trial", "subject"):
-                    header.append(k)
-            for r in reader:
-                rows.append({**r, "trial": o.spec.name, "subject": o.spec.subject})
+    files = [(o, o.out_dir / "cycles.csv") for o in result.outcomes if o.status == "ok" and (o.out_dir / "cycles.csv").is_file()]
     p = Path(path)
-    if not found:
+    if not files:
         if p.exists():
             p.unlink()
         return None
+    texts, heads, header = [], [], []
+    for _, f in files:
+        text = f.read_text(encoding="utf-8")
+        head = next(csv.reader([text.split("\n", 1)[0]]), [])
+        texts.append(text)
+        heads.append(head)
+        header += [k for k in head if k not in header and k not in ("trial", "subject")]
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=["trial", "subject", *header], restval="", extrasaction="ignore", lineterminator="\n")
-    w.writeheader()
-    w.writerows(rows)
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["trial", "subject", *header])
+    for (o, _), text, head in zip(files, texts, heads):
+        prefix = io.StringIO()
+        csv.writer(prefix, lineterminator="").writerow([o.spec.name, o.spec.subject])
+        body = text.split("\n", 1)[1] if "\n" in text else ""
+        if head == header and '"' not in text and "\r" not in text:
+            # the common case (every trial has the same columns, plain numbers and names): prefix each line as is
+            lines = [ln for ln in body.split("\n") if ln]
+            if lines:
+                buf.write("\n".join(f"{prefix.getvalue()},{ln}" for ln in lines) + "\n")
+            continue
+        for r in csv.DictReader(io.StringIO(text)):
+            w.writerow([o.spec.name, o.spec.subject, *(r.get(k) if r.get(k) is not None else "" for k in header)])
     return atomic_write_text(p, buf.getvalue())
 
 

@@ -30,6 +30,7 @@ from gaitopt.grf import ContactLoads, assign_plates_to_feet, detect_contacts, es
 from gaitopt.io.files import atomic_write_text
 from gaitopt.io.trial import Trial, source_name
 from gaitopt.kinematics import Calibration, Kinematics, calibrate_for_trial, run_info, solve_ik, solve_trajectory
+from gaitopt.kinematics.filtering import derivatives_like_opensim
 from gaitopt.kinematics.io import write_ik_outputs
 from gaitopt.kinematics.trunk import unobserved_trunk_coordinates, upright_trunk
 from gaitopt.model.model import Model
@@ -85,24 +86,28 @@ class Results:
     summary: dict = field(default_factory=dict)
     consistent: Reconstruction | None = None  # set by run(..., consistent=True)
 
-    def write(self, out_dir, *, plots: bool = True, report: bool = True, replay: bool = True, extra: dict | None = None) -> Path:
+    def write(self, out_dir, *, plots: bool = True, report: bool = True, replay: bool = True, gait: bool = True,
+              extra: dict | None = None) -> Path:
         """Write every output file into ``out_dir`` (see :func:`write_results`)."""
-        return write_results(self, out_dir, plots=plots, report=report, replay=replay, extra=extra)
+        return write_results(self, out_dir, plots=plots, report=report, replay=replay, gait=gait, extra=extra)
 
 
 def _resolve_model(trial, model, static, *, markerset, calibrate: bool, height_m=None, mass_kg=None, warn: bool = True):
-    """The model to fit: a Model as given, a model file as is, or a shipped model calibrated to the subject
+    """The model to fit: a Model as given, a Calibration as given (reused, e.g. a subject's for each of its trials),
+    a model file as is, or a shipped model calibrated to the subject
     (on the static trial when given, else on the dynamic trial itself); specs are resolved by
     :func:`gaitopt.kinematics.calibrate_for_trial` (:func:`gaitopt.kinematics.load_model_spec`)."""
     if isinstance(model, Model):
         return model, None, {"model": model.name, "calibrated": False,
                              "locked_coordinates": [c for c, lk in zip(model.coordinate_names, model.locked) if lk]}
-    spec = str(model or "humanoid")
+    given = isinstance(model, Calibration)
+    spec = model.base_model if given else str(model or "humanoid")
     unknown = _mass_unknown(spec, trial, static, mass_kg)
     if unknown and warn and not trial.forceplates:
         warnings.warn(f"{source_name(trial)}: the file gives no subject mass; the shipped model's default mass is used and every force "
                       "and moment scales with it: pass the subject's mass (gaitopt run --mass KG)", stacklevel=3)
-    cal = calibrate_for_trial(spec, trial, static=static, markerset=markerset, height_m=height_m, mass_kg=mass_kg, fit=calibrate)
+    cal = model if given else calibrate_for_trial(spec, trial, static=static, markerset=markerset, height_m=height_m, mass_kg=mass_kg,
+                                                  fit=calibrate)
     info = model_summary(spec, trial, static, cal, mass_kg=mass_kg)
     return cal.model, cal, info
 
@@ -279,8 +284,10 @@ def run(
     ----------
     trial : gaitopt.io.trial.Trial
         Markers in world, m; plates when measured GRF are wanted.
-    model : Model, str or path, optional
-        A :class:`gaitopt.model.model.Model`, an ``.osim``/``.sdf`` path (used as is), or a shipped
+    model : Model, Calibration, str or path, optional
+        A :class:`gaitopt.model.model.Model`, a :class:`gaitopt.kinematics.Calibration` (its model is
+        used and it is saved with the outputs as if :func:`run` had calibrated: a subject's calibration
+        reused for its trials), an ``.osim``/``.sdf`` path (used as is), or a shipped
         name (default ``"humanoid"``, scaled to the trial's subject and calibrated when calibration
         is available).
     static : Trial, optional
@@ -290,7 +297,9 @@ def run(
     markerset : str, optional
         Marker set of the shipped model (default: all sets, matched by name).
     ik : {"trajectory", "frame"}
-        Whole-trial smooth IK (default) or per-frame IK with filtered derivatives.
+        Whole-trial smooth IK (default), or per-frame IK low-passed at ``cutoff_hz`` and differentiated as
+        OpenSim's ID tool does (:func:`gaitopt.kinematics.filtering.derivatives_like_opensim`, at the IK's frames):
+        OpenSim's IK tool then its ID tool.
     cutoff_hz : float, "auto" or None
         Low-pass cut-off of the kinematics, Hz: 6 Hz default as in OpenSim practice; ``"auto"``
         chooses it from the markers by Winter's residual analysis
@@ -413,7 +422,11 @@ def _solve_kinematics(mdl, trial, fc, *, ik, marker_weights, progress):
             return _unfiltered_kinematics(solve_ik(mdl, trial, marker_weights=marker_weights, trim_unsupported=True, progress=bar))
         if ik == "trajectory":
             return solve_trajectory(mdl, trial, cutoff_hz=fc, marker_weights=marker_weights, progress=bar)
-        return solve_ik(mdl, trial, marker_weights=marker_weights, trim_unsupported=True, progress=bar)
+        # per frame, then low-passed and differentiated as OpenSim's ID tool does (its IK tool + ID tool), at the IK's frames
+        kin = solve_ik(mdl, trial, marker_weights=marker_weights, trim_unsupported=True, progress=bar)
+        q, qd, qdd = derivatives_like_opensim(kin.times, kin.q, fc, at=kin.times)
+        return replace(kin, q=q, qd=qd, qdd=qdd, derivative_method=f"per-frame IK; OpenSim ID-tool filter: pad, IIR low-pass {fc:g} Hz, "
+                                                                     "quintic spline derivatives")
     finally:
         bar.close()
 
@@ -535,7 +548,8 @@ def _json_default(o):
     return str(o)
 
 
-def write_results(results: Results, out_dir, *, plots: bool = True, report: bool = True, replay: bool = True, extra: dict | None = None) -> Path:
+def write_results(results: Results, out_dir, *, plots: bool = True, report: bool = True, replay: bool = True, gait: bool = True,
+                  extra: dict | None = None) -> Path:
     """Write a run's files into ``out_dir`` atomically: everything goes to a temporary sibling
     folder first, which replaces ``out_dir`` only when every file is written.
 
@@ -550,6 +564,8 @@ def write_results(results: Results, out_dir, *, plots: bool = True, report: bool
     out_dir : path-like
     plots, report, replay : bool
         Write the figures / ``report.html`` / ``replay.html`` (default all).
+    gait : bool
+        Run the gait analysis and write ``events.csv``, ``cycles.csv``, ``spatiotemporal.csv`` (default True).
     extra : dict, optional
         Extra entries merged into ``summary.json`` (e.g. the demo's accuracy against the truth).
 
@@ -584,16 +600,18 @@ def write_results(results: Results, out_dir, *, plots: bool = True, report: bool
         if extra:
             summary.update(extra)
         # Gait analysis (gaitopt.gait): events, cycles, spatio-temporal parameters -> CSV files and summary blocks.
-        gait, gait_summary = write_gait_outputs(tmp, r)
-        summary.update(gait_summary)
+        analysis = None
+        if gait:
+            analysis, gait_summary = write_gait_outputs(tmp, r)
+            summary.update(gait_summary)
         figures = []
         if plots:
-            figures = P.write_figures(tmp, r, gait=gait, reference=(extra or {}).get("_reference_kinematics"))
+            figures = P.write_figures(tmp, r, gait=analysis, reference=(extra or {}).get("_reference_kinematics"))
         summary = {k: v for k, v in summary.items() if not k.startswith("_")}
         atomic_write_text(tmp / "summary.json", json.dumps(summary, indent=2, default=_json_default))
         if report:
             write_report(tmp / "report.html", title=f"gaitopt: {Path(str(summary.get('source', 'trial'))).name}", summary=json.loads(json.dumps(summary, default=_json_default)), figures=figures,
-                         results=r, gait=gait)
+                         results=r, gait=analysis)
         if replay:
             loads = {k: v for k, v in (("estimated", r.grf_estimated), ("measured", r.grf_measured)) if v is not None}
             idx = _trial_rows(r.trial.times, r.kinematics.times)

@@ -12,12 +12,18 @@ offset expressed in a segment scales with that segment.  The cost is
 
     \\sum_f \\sum_m \\frac{\\lVert p_{WM}(q_f; s, δ) - \\hat p_{WM,f} \\rVert^2}{σ_m^2}
     + \\sum_g \\frac{(s_g - \\bar s)^2}{σ_s^2} + \\sum_m \\frac{\\lVert δ_m \\rVert^2}{σ_δ^2}
-    \\; [+ \\sum_f \\sum_{j} \\frac{q_{f,j}^2}{σ_q^2} \\text{ on a static trial}]
+    + \\sum_f \\sum_{j} \\frac{q_{f,j}^2}{σ_q^2}
 
 with ``σ_m = 1 cm`` (marker noise plus soft tissue), ``σ_s = 0.1`` (segment lengths within ±10 %
 of the stature-based estimate: the scatter of segment-to-stature ratios in anthropometric
 tables), ``σ_δ = 2 cm`` (marker placement on palpated landmarks) and, on a static trial,
-``σ_q = 20°`` on the joint angles (standing upright).  It is solved by Levenberg-Marquardt with
+``σ_q = 20°`` on the joint angles (standing upright); on a dynamic trial a weak ``σ_q = 1 rad``
+(57°, the order of the largest joint excursions in walking: knee flexion about 60°, Perry and
+Burnfield 2010), which pulls a coordinate the frame's markers resolve to ±5° towards zero by under 1 % of
+its angle (σ²/(σ² + σ_q²)) but holds one they barely see (a subtalar angle with the foot's markers nearly in line) instead of
+letting it wander to its range limit: without it the fit on such a trial crawled along that
+near-null direction, stopped at its iteration limit unconverged, and its result changed by 1e-5
+with the BLAS thread count.  It is solved by Levenberg-Marquardt with
 the frame poses eliminated (Schur complement), in two stages: first one common scale
 ``s̄`` with no offsets (it gives the stature when the file does not), then the per-segment scales
 (prior mean ``s̄``) and the offsets.  Frames: a static trial's frames (up to ``max_frames``), or,
@@ -61,7 +67,8 @@ from gaitopt.model.model import ContactSpec, Coordinate, MarkerSpec, Model
 from gaitopt.numfmt import format_number, format_vector
 
 __all__ = ["Calibration", "calibrate", "calibrate_for_trial", "load_calibrated", "detect_marker_set", "match_marker_labels", "moved_markers",
-           "MARKER_NOISE_SD_M", "SCALE_PRIOR_SD", "OFFSET_PRIOR_SD_M", "STATIC_POSE_PRIOR_SD_RAD"]
+           "MARKER_NOISE_SD_M", "SCALE_PRIOR_SD", "OFFSET_PRIOR_SD_M", "STATIC_POSE_PRIOR_SD_RAD",
+           "DYNAMIC_POSE_PRIOR_SD_RAD"]
 
 MARKER_NOISE_SD_M = 0.01
 """σ_m: marker noise plus soft-tissue motion, m."""
@@ -71,6 +78,9 @@ OFFSET_PRIOR_SD_M = 0.02
 """σ_δ: marker placement uncertainty on a palpated landmark, m."""
 STATIC_POSE_PRIOR_SD_RAD = np.deg2rad(20.0)
 """σ_q: joint angles of an upright standing (static) trial around zero, rad."""
+DYNAMIC_POSE_PRIOR_SD_RAD = 1.0
+"""σ_q of a dynamic trial, rad: weak; it holds a coordinate the frame's markers barely resolve near
+zero instead of at its range limit and pulls one they resolve to ±5° by under 1 % of its angle."""
 
 # Segment groups of the shipped humanoid (bodies scaled together).
 _HUMANOID_GROUPS = {
@@ -373,7 +383,7 @@ class _Fit:
             c += float((((s - s_bar) / self.pr["sigma_s"]) ** 2).sum())
         if use_offsets:
             c += float(((d / self.sigma_d[:, None]) ** 2).sum())
-        if self.static:
+        if self.pr["sigma_q"]:
             c += float(((q[:, self.joint_idx] / self.pr["sigma_q"]) ** 2).sum())
         return c
 
@@ -436,7 +446,7 @@ class _Fit:
                 for m in range(M):
                     Htt[n_s + 3 * m : n_s + 3 * m + 3, n_s + 3 * m : n_s + 3 * m + 3] = Doo[m]
                 gt[n_s:] = np.einsum("fmrc,fmr->mc", Dm, rf.reshape(F, M, 3)).reshape(-1)
-            if self.static and len(self.joint_idx):
+            if self.pr["sigma_q"] and len(self.joint_idx):
                 ji = self.joint_idx
                 Hqq[:, ji, ji] += 1.0 / self.pr["sigma_q"] ** 2
                 gq[:, ji] += q[:, ji] / self.pr["sigma_q"] ** 2
@@ -652,7 +662,15 @@ class _Solved:
     iterations: tuple
 
 
-def _solve_fit(start: _Start, q, targets, w, *, static, loose, marker_noise_sd, offset_prior_sd, static_pose_prior_sd,
+def _pose_prior_sd(static: bool, start, static_sd: float, dynamic_sd: float | None) -> float | None:
+    """σ_q of the fit: the static one, the dynamic one, or none for markers placed from the data (clusters): their
+    placement defines the segment frames, so a joint angle's offset is free and a prior at zero would bias it."""
+    if static:
+        return static_sd
+    return None if start.placed is not None else dynamic_sd
+
+
+def _solve_fit(start: _Start, q, targets, w, *, static, loose, marker_noise_sd, offset_prior_sd, pose_prior_sd,
                what: str) -> _Solved:
     """Joint LM over poses, segment scales and marker offsets: first the common scale alone when no
     stature is given, then everything with the group scales' prior at that scale."""
@@ -660,7 +678,7 @@ def _solve_fit(start: _Start, q, targets, w, *, static, loose, marker_noise_sd, 
     groups_b = _groups_for(model)
     kt = KinematicTree(model)
     fit_groups = [(g, [kt.body_slot(b) for b in bodies]) for g, bodies in groups_b.items()]
-    priors = {"sigma_m": marker_noise_sd, "sigma_s": start.scale_sd, "sigma_d": offset_prior_sd, "sigma_q": static_pose_prior_sd}
+    priors = {"sigma_m": marker_noise_sd, "sigma_s": start.scale_sd, "sigma_d": offset_prior_sd, "sigma_q": pose_prior_sd}
     sigma_d = np.array([(2.5 * offset_prior_sd if n in loose else offset_prior_sd) for n in present])
     fit = _Fit(model, targets, w, groups=fit_groups, static=static, priors=priors, sigma_d=sigma_d)
     G, Mk = len(fit_groups), len(present)
@@ -755,6 +773,7 @@ def calibrate(
     scale_prior_sd: float = SCALE_PRIOR_SD,
     offset_prior_sd: float = OFFSET_PRIOR_SD_M,
     static_pose_prior_sd: float = STATIC_POSE_PRIOR_SD_RAD,
+    dynamic_pose_prior_sd: float | None = DYNAMIC_POSE_PRIOR_SD_RAD,
     prior: "Calibration | None" = None,
     moved_markers: Sequence[str] = (),
     attach_unknown: bool = True,
@@ -780,6 +799,9 @@ def calibrate(
         Largest number of frames used (default 40), spread over the trial.
     marker_noise_sd, scale_prior_sd, offset_prior_sd, static_pose_prior_sd : float
         σ_m (m), σ_s, σ_δ (m), σ_q (rad); defaults in the module docstring.
+    dynamic_pose_prior_sd : float or None
+        σ_q (rad) on the joint angles of a dynamic trial (default 1 rad; None: no pose prior); not used for
+        markers placed from the data (clusters, whose placement defines the joint angles' offsets).
     prior : Calibration, optional
         Refine this calibration (e.g. from the static trial) on ``trial``: its scales and marker
         positions become the prior means, with a third of ``scale_prior_sd`` on the scales.
@@ -822,7 +844,7 @@ def calibrate(
     if start.placed is not None:  # markers placed from the data: their placement is loose
         loose |= set(start.present)
     sol = _solve_fit(start, q, targets, w, static=static, loose=loose, marker_noise_sd=marker_noise_sd, offset_prior_sd=offset_prior_sd,
-                     static_pose_prior_sd=static_pose_prior_sd, what=f"{model_name!r} on {src}")
+                     pose_prior_sd=_pose_prior_sd(static, start, static_pose_prior_sd, dynamic_pose_prior_sd), what=f"{model_name!r} on {src}")
     q, present = sol.q, start.present
     p, _, Jq = sol.fit.residual_parts(q, sol.s, sol.d)
     err = np.where(w > 0, np.linalg.norm(p - targets, axis=2), np.nan)
@@ -1151,7 +1173,8 @@ def load_model_spec(spec):
 
 
 # ----------------------------------------------------------------------------- CLI helper
-def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height_m=None, mass_kg=None, fit: bool = True) -> Calibration:
+def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height_m=None, mass_kg=None, fit: bool = True,
+                        static_calibration: Calibration | None = None) -> Calibration:
     """Model for ``gaitopt ik TRIAL``: calibrated on the static trial, or on the trial itself.
 
     Parameters
@@ -1168,6 +1191,11 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height_m=No
         dynamic trial's metadata.
     fit : bool
         False: only scale the shipped model to the height (no calibration fit).
+    static_calibration : Calibration, optional
+        The calibration on ``static`` this function would compute first (``calibrate(spec, static,
+        static=True, markerset=..., height_m=..., mass_kg=..., attach_unknown=False)`` with the same
+        stature and mass), computed once for a subject's trials (:mod:`gaitopt.batch`): used instead of
+        fitting it again; the refinement on ``trial`` (moved or unknown markers) is done as without it.
 
     Returns
     -------
@@ -1216,7 +1244,9 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height_m=No
             warnings.warn(f"{source_name(static, 'the static trial')}: no protocol names its markers and a standing "
                           f"trial has no motion to place clusters from: calibrating on {src_name} instead", stacklevel=2)
             return calibrate(str(spec), trial, static=False, markerset=markerset, height_m=h, mass_kg=mk)
-    cal = calibrate(str(spec), static, static=True, markerset=markerset, height_m=h, mass_kg=mk, attach_unknown=False)
+    cal = static_calibration
+    if cal is None:
+        cal = calibrate(str(spec), static, static=True, markerset=markerset, height_m=h, mass_kg=mk, attach_unknown=False)
     unknown = [n for n in trial.marker_names if n not in cal.model.marker_names and not n.startswith("*") and not _MODEL_OUTPUT.match(n)]
     if unknown:
         named = [n for n in cal.model.marker_names if n in trial.marker_names]
