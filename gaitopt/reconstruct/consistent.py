@@ -127,12 +127,10 @@ DEFAULT_COM_PRIOR_SD_M = 0.02
 DEFAULT_SEGMENT_PRIOR_SD = 0.1
 #: Marker noise scale, m: soft-tissue artefact of skin markers (about 1 cm; Leardini et al. 2005).
 DEFAULT_MARKER_SD_M = 0.01
-OSQP_EPS = 1e-6
 #: Marker information (m²/rad² or m²/m²) below which a coordinate is unobserved: one unit-weight marker 1 cm from the axis.
 UNOBSERVED_INFORMATION = 1e-4
 #: Coordinate step (rad or m) above which the dynamics are linearised again.
 RELINEARISE_STEP = 0.02
-OSQP_MAX_ITER = 40000
 
 
 def difference_operators(T: int, dt: float):
