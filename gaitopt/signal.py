@@ -32,6 +32,23 @@ def _as2d(x: np.ndarray):
     return x.reshape(shape[0], -1), shape
 
 
+def _lowpass_sos(rate_hz: float, cutoff_hz: float, order: int):
+    """Second-order sections of the single-pass Butterworth whose forward-backward use is -3 dB at ``cutoff_hz``."""
+    import scipy.signal
+
+    if not (rate_hz > 0 and 0 < cutoff_hz < rate_hz / 2):
+        raise ValueError(f"butter_filtfilt: need 0 < cutoff_hz ({cutoff_hz}) < rate_hz/2 ({rate_hz / 2})")
+    if order < 1:
+        raise ValueError("butter_filtfilt: order must be >= 1")
+    # Correction for the double pass: |H|^2 of an order-n Butterworth at fc' gives -3 dB at fc.
+    c = (2.0 ** 0.5 - 1.0) ** (1.0 / (2.0 * order))
+    wc = np.tan(np.pi * cutoff_hz / rate_hz) / c  # pre-warped analog frequency
+    wn = 2.0 * np.arctan(wc) / np.pi  # back to a digital frequency, 1 = Nyquist
+    if not 0 < wn < 1:
+        raise ValueError(f"butter_filtfilt: cut-off {cutoff_hz} Hz too close to Nyquist for rate {rate_hz} Hz")
+    return scipy.signal.butter(order, wn, btype="low", output="sos")
+
+
 def butter_filtfilt(x: np.ndarray, rate_hz: float, cutoff_hz: float, order: int = 4) -> np.ndarray:
     """Zero-lag low-pass Butterworth filter (forward-backward, second-order sections).
 
@@ -57,17 +74,7 @@ def butter_filtfilt(x: np.ndarray, rate_hz: float, cutoff_hz: float, order: int 
     """
     import scipy.signal
 
-    if not (rate_hz > 0 and 0 < cutoff_hz < rate_hz / 2):
-        raise ValueError(f"butter_filtfilt: need 0 < cutoff_hz ({cutoff_hz}) < rate_hz/2 ({rate_hz / 2})")
-    if order < 1:
-        raise ValueError("butter_filtfilt: order must be >= 1")
-    # Correction for the double pass: |H|^2 of an order-n Butterworth at fc' gives -3 dB at fc.
-    c = (2.0 ** 0.5 - 1.0) ** (1.0 / (2.0 * order))
-    wc = np.tan(np.pi * cutoff_hz / rate_hz) / c  # pre-warped analog frequency
-    wn = 2.0 * np.arctan(wc) / np.pi  # back to a digital frequency, 1 = Nyquist
-    if not 0 < wn < 1:
-        raise ValueError(f"butter_filtfilt: cut-off {cutoff_hz} Hz too close to Nyquist for rate {rate_hz} Hz")
-    sos = scipy.signal.butter(order, wn, btype="low", output="sos")
+    sos = _lowpass_sos(rate_hz, cutoff_hz, order)
     X, shape = _as2d(x)
     out = X.copy()
     padmin = 3 * (2 * len(sos) + 1)
@@ -423,8 +430,10 @@ def residual_analysis_cutoff(
         raise ValueError(f"residual_analysis_cutoff: grid {f_min_hz}-{f_max} Hz too small")
     n_min = int(round(min_run_s * rate_hz))
     fit = grid >= grid[0] + 0.6 * (grid[-1] - grid[0])  # the noise-dominated end of the grid
-    chosen, noise = [], []
     times = np.arange(X.shape[0]) / rate_hz
+    # Each usable channel's longest finite run; channels sharing a run are filtered together (one
+    # filter design per cut-off, one filtfilt call per run and cut-off).
+    groups: dict = {}
     for j in range(X.shape[1]):
         col = X[:, j]
         if not np.isfinite(col).all():
@@ -437,13 +446,25 @@ def residual_analysis_cutoff(
         seg = col[a:b]
         if len(seg) < max(n_min, 30) or np.ptp(seg) == 0:
             continue
-        R = np.array([np.sqrt(np.mean((seg - butter_filtfilt(seg, rate_hz, fc)) ** 2)) for fc in grid])
-        slope, intercept = np.polyfit(grid[fit], R[fit], 1)
+        groups.setdefault((int(a), int(b)), []).append((j, seg))
+    if not groups:
+        raise ValueError(f"residual_analysis_cutoff: no channel has {min_run_s} s of finite samples")
+    import scipy.signal
+
+    cols, R = [], []
+    blocks = [(np.array([j for j, _ in g]), np.column_stack([s for _, s in g])) for g in groups.values()]
+    sos = [_lowpass_sos(rate_hz, fc, 4) for fc in grid]
+    for idx, S in blocks:
+        cols.append(idx)
+        R.append(np.array([np.sqrt(np.mean((S - scipy.signal.sosfiltfilt(f, S, axis=0)) ** 2, axis=0)) for f in sos]))  # (G, n)
+    order = np.argsort(np.concatenate(cols))
+    R = np.concatenate(R, axis=1)[:, order]  # (G, channels), channels in input order
+    chosen, noise = [], []
+    for Rj in R.T:
+        slope, intercept = np.polyfit(grid[fit], Rj[fit], 1)
         a0 = max(float(intercept), 0.0)
-        below = np.flatnonzero(R <= a0)
+        below = np.flatnonzero(Rj <= a0)
         chosen.append(float(grid[below[0]]) if len(below) else float(grid[-1]))
         noise.append(a0)
-    if not chosen:
-        raise ValueError(f"residual_analysis_cutoff: no channel has {min_run_s} s of finite samples")
     per = np.array(chosen)
     return float(np.median(per)), {"per_channel_hz": per, "noise_rms": np.array(noise), "grid_hz": grid, "n_channels": len(per)}
