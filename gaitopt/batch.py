@@ -116,7 +116,7 @@ class RunOptions:
     ik_setup : str or None
         OpenSim IK setup whose task-set weights are used.
     cutoff : float, "auto" or None
-        Kinematics cut-off, Hz (default 6); None for no low-pass.
+        Kinematics cut-off, Hz; default ``"auto"`` (residual analysis per trial, as ``gaitopt run``); None for no low-pass.
     calibrate : bool
         Calibrate the shipped model (default True).
     replay : bool
@@ -131,7 +131,7 @@ class RunOptions:
     mass_kg: float | None = None
     height_m: float | None = None
     ik_setup: str | None = None
-    cutoff: float | str | None = 6.0
+    cutoff: float | str | None = "auto"
     calibrate: bool = True
     replay: bool = True
     plots: bool = True

@@ -26,7 +26,7 @@ from gaitopt.errors import MissingDataError
 from gaitopt.frames import STANDARD_GRAVITY
 from gaitopt.grf import ContactLoads, assign_plates_to_feet, detect_contacts, estimate_grf, write_grf
 from gaitopt.io.trial import Trial, source_name
-from gaitopt.kinematics import Calibration, Kinematics, calibrate_for_trial, run_info, solve_ik, solve_trajectory
+from gaitopt.kinematics import DEFAULT_CUTOFF_HZ, Calibration, Kinematics, calibrate_for_trial, run_info, solve_ik, solve_trajectory
 from gaitopt.kinematics.io import write_ik_outputs
 from gaitopt.kinematics.trunk import unobserved_trunk_coordinates, upright_trunk
 from gaitopt.model.model import Model
@@ -255,7 +255,7 @@ def run(
     grf: GrfMode = "both",
     markerset: str | None = None,
     ik: Literal["trajectory", "frame"] = "trajectory",
-    cutoff_hz: float | str | None = 6.0,
+    cutoff_hz: float | str | None = "auto",
     marker_weights: dict | None = None,
     height_m: float | None = None,
     mass_kg: float | None = None,
@@ -283,10 +283,13 @@ def run(
     ik : {"trajectory", "frame"}
         Whole-trial smooth IK (default) or per-frame IK with filtered derivatives.
     cutoff_hz : float, "auto" or None
-        Low-pass cut-off of the kinematics, Hz: 6 Hz default as in OpenSim practice; ``"auto"``
-        chooses it from the markers by Winter's residual analysis
-        (:func:`gaitopt.signal.residual_analysis_cutoff`); None applies no low-pass at all
-        (per-frame IK, interpolating quintic-spline derivatives: for noise-free data only).
+        Low-pass cut-off of the kinematics, Hz.  Default ``"auto"``: chosen from the markers by
+        Winter's residual analysis (:func:`gaitopt.signal.residual_analysis_cutoff`), so that a
+        running trial keeps its faster motion (12.5 Hz on the shared 100 Hz running trial) and a
+        walking trial gets its own (6.5 Hz on subject01's 60 Hz walk); a trial without 1 s of
+        continuous markers falls back to 6 Hz (OpenSim's walking practice) with a warning.  A number
+        is used as given; None applies no low-pass at all (per-frame IK, interpolating
+        quintic-spline derivatives: for noise-free data only).
     marker_weights : dict, optional
         IK weight per marker name (e.g. an OpenSim IK task set's, ``read_ik_setup(xml).marker_weights``);
         default 1 for every marker the model and the trial share.
@@ -489,7 +492,15 @@ def choose_cutoff(trial, cutoff_hz) -> tuple:
     cutoff : float or None
         Hz.
     info : dict
-        ``{"cutoff_hz", "method"}`` and, for ``"auto"``, the median marker noise estimate (m).
+        ``{"cutoff_hz", "method"}`` and, for ``"auto"``, the median marker noise estimate
+        ``marker_noise_rms_m`` (m), the number of marker channels analysed and the spread of their
+        cut-offs ``channel_cutoff_hz_p10_p90`` (Hz).
+
+    Notes
+    -----
+    ``"auto"`` on a trial where no marker channel has 1 s of continuous samples (too short for the
+    residual analysis) warns and uses :data:`gaitopt.kinematics.DEFAULT_CUTOFF_HZ` (6 Hz, walking
+    practice); ``info["method"]`` says so.
     """
     if cutoff_hz is None:
         return None, {"cutoff_hz": None, "method": "none (interpolating spline)"}
@@ -499,10 +510,13 @@ def choose_cutoff(trial, cutoff_hz) -> tuple:
         try:
             fc, d = residual_analysis_cutoff(trial.p_WM, trial.rate_hz)
         except ValueError as e:
-            src = source_name(trial)
-            raise MissingDataError(f"{src}: cannot choose the cut-off from the markers ({e}); give one (--cutoff HZ, e.g. 6)") from None
+            fc = min(DEFAULT_CUTOFF_HZ, 0.25 * trial.rate_hz)
+            warnings.warn(f"{source_name(trial)}: the kinematics cut-off cannot be chosen from the markers ({e}); "
+                          f"using {fc:g} Hz (give --cutoff HZ to choose)", stacklevel=3)
+            return fc, {"cutoff_hz": fc, "method": f"{fc:g} Hz default: residual analysis not possible ({e})"}
+        p10, p90 = np.percentile(d["per_channel_hz"], [10, 90])
         return fc, {"cutoff_hz": fc, "method": "residual analysis (Winter)", "marker_noise_rms_m": float(np.median(d["noise_rms"])),
-                    "channels": int(d["n_channels"])}
+                    "channels": int(d["n_channels"]), "channel_cutoff_hz_p10_p90": [float(p10), float(p90)]}
     fc = float(cutoff_hz)
     if not 0 < fc < trial.rate_hz / 2:
         raise ValueError(f"cutoff_hz {fc} must lie between 0 and half the marker rate ({trial.rate_hz / 2} Hz)")

@@ -15,8 +15,9 @@ Trials (every shared trial with plates that gaitopt can reconstruct in this chec
   Plates from ``subject01_walk1_grf.mot`` (600 Hz).
 - **C3D walking trials** (``c3d/walking``) with the shipped humanoid calibrated as ``gaitopt run`` does
   (:func:`gaitopt.kinematics.calibrate_for_trial`: on the session's static trial when the shared data has
-  one, else on the trial itself) and trajectory IK (:func:`gaitopt.kinematics.solve_trajectory`, 6 Hz
-  equivalent cut-off).
+  one, else on the trial itself) and trajectory IK (:func:`gaitopt.kinematics.solve_trajectory`) at the
+  cut-off ``gaitopt run`` chooses by default (Winter's residual analysis of the markers,
+  :func:`gaitopt.pipeline.choose_cutoff`).
 
 For each trial the kinematics (coordinates low-pass filtered at 6 Hz and differentiated as OpenSim's ID
 tool does, or trajectory-IK derivatives) give
@@ -39,8 +40,8 @@ Scores per foot over the plates' stance frames (vertical > 20 N): RMSE (N and %B
 vertical, anteroposterior (AP, along the walking direction relative to the floor) and mediolateral (ML)
 force; median CoP distance (mm, frames where both CoPs exist); detected foot strike / foot off minus the
 plates' onsets/offsets (native rate) and the C3D events, in ms.  The reference is the raw plate signal
-resampled to the kinematics' times; a second table uses plates low-passed at the kinematics' 6 Hz (same
-bandwidth, as OpenSim practice recommends when forces and kinematics are used together).
+resampled to the kinematics' times; a second table uses plates low-passed at the kinematics' cut-off (6 Hz,
+or the trajectory IK's; same bandwidth, as OpenSim practice recommends when forces and kinematics are used together).
 
 The QP for a 150-frame window is timed (best of 5) and printed as a ratio to the 0.1 s target.  When
 OpenSim 4.6 is installed in ``/work/venv-osim`` (or ``$GAITOPT_OPENSIM_PYTHON``), OpenSim's own ID tool is
@@ -373,13 +374,17 @@ def trial_c3d(fname):
     static = None
     if fname in STATIC_TRIALS and shared_file(f"c3d/walking/{STATIC_TRIALS[fname]}") is not None:
         static = read_c3d(shared_file(f"c3d/walking/{STATIC_TRIALS[fname]}"))
-    # As `gaitopt run` does: the shipped humanoid calibrated on the static trial, else on the trial itself.
+    # As `gaitopt run` does: the shipped humanoid calibrated on the static trial, else on the trial itself,
+    # trajectory IK at the cut-off chosen from the markers (the default, residual analysis).
+    from gaitopt.pipeline import choose_cutoff
+
     cal = calibrate_for_trial("humanoid", trial, static=static)
     model = cal.model
-    kin = solve_trajectory(model, trial)
+    fc, _ = choose_cutoff(trial, "auto")
+    kin = solve_trajectory(model, trial, cutoff_hz=fc)
     src = f"calibrated on {'the static trial' if static is not None else 'the trial itself'}" if cal.calibrated else "not calibrated"
     return {"name": Path(fname).stem, "model": model, "kin": kin, "plates": trial.forceplates, "events": trial.events,
-            "note": f"shipped humanoid ({src}), gaitopt trajectory IK, {trial.rate_hz:.0f} Hz"}
+            "note": f"shipped humanoid ({src}), gaitopt trajectory IK at {fc:g} Hz (residual analysis), {trial.rate_hz:.0f} Hz"}
 
 
 def total_wrench_diagnosis(model, kin, w, ref, loaded, bw, e_ap, *, com=None, split_hz: float = 1.5) -> dict:
@@ -607,7 +612,7 @@ def references(model, kin, plates, tr):
             ref = tr["truth"]
         else:
             ref = assign_q(model, kin.q, kin.times, plates)
-        ref_lp = assign_q(model, kin.q, kin.times, lowpass_plates(plates, 6.0)) if "truth" not in tr else None
+        ref_lp = assign_q(model, kin.q, kin.times, lowpass_plates(plates, kin.info.get("cutoff_hz") or 6.0)) if "truth" not in tr else None
     return ref, ref_lp
 
 

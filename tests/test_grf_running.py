@@ -108,14 +108,24 @@ def _running_trial(shared):
 
 
 def test_running_trial_flight_phases_are_zero_and_stance_follows_the_plates(shared):
-    """The shared treadmill running trial (Rajagopal model, its IK weights), kinematics cut-off chosen from
-    the markers (residual analysis): no foot is in contact and the estimate is exactly zero wherever the
-    plates read < 20 N under both feet; per foot the vertical force follows the plates.  Measured: 146
-    flight frames, all zero; vertical RMSE 6.1 / 5.8 %BW, r 0.998 / 0.998 (r / l)."""
+    """The shared treadmill running trial (Rajagopal model, its IK weights), the default kinematics cut-off
+    (chosen from the markers by residual analysis: 12.5 Hz): no foot is in contact and the estimate is
+    exactly zero wherever the plates read < 20 N under both feet, and no foot keeps force after its
+    plate unloads (at 6 Hz, 18 frames kept up to 101 N); per foot the vertical force follows the plates;
+    the markers are fitted within 0.5 mm of OpenSim 4.6's IK on the same setup (at 6 Hz: +3.1 mm).
+    Measured: 146 flight frames, all zero; vertical RMSE 6.1 / 5.8 %BW, r 0.998 / 0.998 (r / l);
+    marker RMS 14.33 vs OpenSim 14.53 mm."""
+    from gaitopt.io.opensim import read_storage
     from gaitopt.pipeline import run
 
     trial, osim, w = _running_trial(shared)
-    res = run(trial, model=str(osim), grf="both", marker_weights=w, cutoff_hz="auto", progress=False)
+    res = run(trial, model=str(osim), grf="both", marker_weights=w, progress=False)
+    assert res.summary["cutoff"]["method"] == "residual analysis (Winter)"
+    kin = res.kinematics
+    ref = read_storage(shared("opensim/rajagopal_running/reference_opensim46/run_ik_marker_errors.sto"))
+    sel = (kin.times >= ref.times[0] - 1e-6) & (kin.times <= ref.times[-1] + 1e-6)
+    assert sel.sum() == len(ref.times)
+    assert np.mean(kin.marker_rms[sel]) <= np.mean(ref.column("marker_error_RMS")) + 0.5e-3
     est, meas = res.grf_estimated, res.grf_measured
     assert est.sides == meas.sides
     bw = res.model.total_mass * G
@@ -125,5 +135,6 @@ def test_running_trial_flight_phases_are_zero_and_stance_follows_the_plates(shar
     assert not est.in_contact[flight].any()
     assert np.all(est.f_W[flight] == 0.0)
     for j in range(len(est.sides)):
+        assert not np.any((Fm[:, j] < 20.0) & (Fe[:, j] > 20.0))  # no force held on a foot after toe-off
         assert np.sqrt(np.mean((Fe[:, j] - Fm[:, j]) ** 2)) < 0.10 * bw
         assert np.corrcoef(Fe[:, j], Fm[:, j])[0, 1] > 0.99

@@ -63,7 +63,8 @@ def _add_run_options(g) -> None:
     g.add_argument("--mass", type=mass_kg, default=None, help="subject mass, kg, for every trial (default: from the files)")
     g.add_argument("--height", type=height_m, default=None, help="subject stature, m, for every trial (default: from the files)")
     g.add_argument("--ik-setup", default=None, help="take the IK marker weights from an OpenSim IK setup .xml (its task set)")
-    g.add_argument("--cutoff", type=cutoff_argument, default=6.0, help="kinematics low-pass cut-off: Hz (default 6), 'auto' or 'none'")
+    g.add_argument("--cutoff", type=cutoff_argument, default="auto",
+                   help="kinematics low-pass cut-off: Hz, 'auto' (default: Winter's residual analysis per trial) or 'none'")
     g.add_argument("--no-calibrate", action="store_true", help="use the shipped model scaled to height only")
     g.add_argument("--no-replay", action="store_true", help="skip replay.html")
 

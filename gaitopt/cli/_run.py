@@ -30,8 +30,9 @@ def register(subparsers) -> None:
     p.add_argument("--height", type=height_m, default=None, help="subject stature, m (default: from the file, else estimated by calibration)")
     p.add_argument("--ik-setup", default=None, help="take the IK marker weights from an OpenSim IK setup .xml (its task set)")
     p.add_argument("--forces", default=None, help="measured GRF for a TRC trial: an OpenSim GRF .mot (plates found by column names)")
-    p.add_argument("--cutoff", type=cutoff_argument, default=6.0,
-                   help="kinematics low-pass cut-off: Hz (default 6, OpenSim practice), 'auto' (Winter's residual analysis) or 'none'")
+    p.add_argument("--cutoff", type=cutoff_argument, default="auto",
+                   help="kinematics low-pass cut-off: Hz, 'auto' (default: chosen from the markers by Winter's residual analysis, "
+                        "e.g. about 12 Hz for running at 100 Hz; 6 Hz when the trial is under 1 s) or 'none'")
     p.add_argument("--no-calibrate", action="store_true", help="use the shipped model scaled to height only (no calibration fit)")
     p.add_argument("--out", default=None, help="output folder (default: ./<trial stem>_gaitopt in the current folder; data folders are often read-only)")
     p.add_argument("--no-replay", action="store_true", help="skip replay.html")

@@ -1,0 +1,219 @@
+"""Study: the kinematics cut-off chosen from the data, walking and running alike.
+
+Question
+--------
+``gaitopt run`` smooths the kinematics (trajectory IK with an acceleration penalty equivalent to a
+zero-lag low-pass at ``f_c``).  The 6 Hz of OpenSim's walking examples cuts a running trial's motion:
+the markers are fitted worse than OpenSim's per-frame IK and the smoothed feet stay on the floor
+after toe-off.  Does the cut-off chosen per trial by Winter's residual analysis of the markers
+(``--cutoff auto``, the default) keep running's dynamics without making walking worse?
+
+Method
+------
+1. The two OpenSim trials with their models and IK task sets: gait2392 ``subject01_walk1`` (60 Hz
+   walking, ``subject01_simbody.osim``, ``subject01_Setup_IK.xml``) and the Rajagopal running trial
+   (100 Hz treadmill running, ``Scale/subject_scaled_run.osim``, ``IK/ik_setup_run.xml``), each with
+   its force plates.  :func:`gaitopt.pipeline.run` (what ``gaitopt run --model X.osim --ik-setup S.xml
+   --forces GRF.mot`` does) at 6 Hz and at the default.  Marker RMS: mean over frames of the per-frame
+   RMS marker error over the frames of OpenSim 4.6's IK (``reference_opensim46/*marker_errors.sto``,
+   the same definition), against OpenSim's own mean; the target is gaitopt <= OpenSim + 0.5 mm.
+   GRF: per-foot vertical force estimated from the kinematics against the plates, RMSE in % body weight
+   and Pearson r over all frames; flight frames (both plates < 20 N) with any estimated force, and
+   frames where a foot's plate reads < 20 N but its estimate > 20 N (a foot held on the floor by the
+   smoothing after toe-off).
+2. The C3D walking trials (shipped humanoid calibrated as ``gaitopt run`` does, their plates): the same
+   two cut-offs; marker RMS, per-foot vertical RMSE %BW and r (``summary.json``'s ``grf`` scores),
+   pelvis residual force RMS with the estimated and the measured loads.
+
+Run: ``python studies/running_study.py --out DIR`` (about 5-10 min on 2 cores).  Writes
+``running_study.md``, ``running_study.csv`` and ``running_study.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import atomic_csv, atomic_text, md_table, pearson, rms  # noqa: E402
+
+G = 9.81
+
+OPENSIM_TRIALS = {
+    "subject01_walk1 (walking)": ("opensim/gait2392_subject01", "subject01_walk1.trc", "subject01_walk1_grf.mot", "subject01_simbody.osim",
+                                  "subject01_Setup_IK.xml", "reference_opensim46/subject01_ik_marker_errors.sto"),
+    "rajagopal running": ("opensim/rajagopal_running", "ExpData/motion_capture_run.trc", "ExpData/grf_run.mot", "Scale/subject_scaled_run.osim",
+                          "IK/ik_setup_run.xml", "reference_opensim46/run_ik_marker_errors.sto"),
+}
+C3D_TRIALS = {"PiG_Motion3_FF": "PiG_Calibration-FlatFoot-One", "Vicon_analysis": None, "walking2": None, "gait-pig": None}
+CUTOFFS = (6.0, "auto")
+
+
+def _label(cutoff) -> str:
+    return "6 Hz" if cutoff == 6.0 else "default (auto)"
+
+
+def opensim_trial(d, trc, grf, osim, setup, err):
+    """The trial with its plates, the model path, the IK task-set weights and OpenSim's marker-error table."""
+    from gaitopt.datasets import shared_file
+    from gaitopt.io import plates_from_storage, read_ik_setup, read_trial
+    from gaitopt.io.opensim import read_storage
+
+    paths = [shared_file(f"{d}/{f}") for f in (trc, grf, osim, setup, err)]
+    if None in paths:
+        raise FileNotFoundError(f"{d}: shared files missing")
+    trial = read_trial(paths[0])
+    trial = dataclasses.replace(trial, forceplates=tuple(plates_from_storage(paths[1], times=trial.times)))
+    return trial, str(paths[2]), read_ik_setup(paths[3]).marker_weights, read_storage(paths[4])
+
+
+def grf_scores(res) -> dict:
+    """Per-foot vertical RMSE (%BW) and r against the plates, flight-phase and after-toe-off counts."""
+    est, meas = res.grf_estimated, res.grf_measured
+    bw = res.model.total_mass * G
+    Fe, Fm = est.f_W[:, :, 2], meas.f_W[:, :, 2]
+    out = {}
+    for j, side in enumerate(est.sides):
+        k = meas.sides.index(side)
+        held = (Fm[:, k] < 20.0) & (Fe[:, j] > 20.0)
+        out[side] = {"z_rmse_bw_pct": 100 * rms(Fe[:, j] - Fm[:, k]) / bw, "z_r": pearson(Fe[:, j], Fm[:, k]),
+                     "frames_plate_unloaded_estimate_over_20n": int(held.sum()), "max_such_n": float(Fe[held, j].max()) if held.any() else 0.0}
+    flight = np.all(Fm < 20.0, axis=1)
+    tot = Fe.sum(axis=1)
+    out["flight_frames"] = int(flight.sum())
+    out["flight_frames_with_force"] = int((tot[flight] > 0).sum())
+    out["flight_max_force_n"] = float(tot[flight].max()) if flight.any() else 0.0
+    return out
+
+
+def study_opensim(name, spec) -> list:
+    from gaitopt.pipeline import run
+
+    trial, osim, weights, ref = opensim_trial(*spec)
+    o_rms = float(np.mean(ref.column("marker_error_RMS")))
+    rows = []
+    for c in CUTOFFS:
+        t0 = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = run(trial, model=osim, grf="both", marker_weights=weights, cutoff_hz=c, progress=False)
+        wall = time.perf_counter() - t0
+        kin = res.kinematics
+        sel = (kin.times >= ref.times[0] - 1e-6) & (kin.times <= ref.times[-1] + 1e-6)
+        g_rms = float(np.nanmean(kin.marker_rms[sel]))
+        row = {"trial": name, "cutoff": _label(c), "cutoff_hz": res.summary["cutoff"]["cutoff_hz"], "method": res.summary["cutoff"]["method"],
+               "frames": int(sel.sum()), "opensim_frames": len(ref.times), "marker_rms_mm": 1000 * g_rms, "opensim_marker_rms_mm": 1000 * o_rms,
+               "rms_minus_opensim_mm": 1000 * (g_rms - o_rms), "smoothing_cost_mm": 1000 * float(kin.info["smoothing_rms_increase_m"]),
+               "grf": grf_scores(res), "wall_s": wall}
+        rows.append(row)
+        g = row["grf"]
+        print(f"  {name}, {row['cutoff']} ({row['cutoff_hz']:g} Hz): marker RMS {row['marker_rms_mm']:.2f} mm vs OpenSim {row['opensim_marker_rms_mm']:.2f} mm "
+              f"({row['rms_minus_opensim_mm']:+.2f} mm); vertical GRF r {g['r']['z_rmse_bw_pct']:.1f} %BW r={g['r']['z_r']:.3f}, "
+              f"l {g['l']['z_rmse_bw_pct']:.1f} %BW r={g['l']['z_r']:.3f}; flight frames {g['flight_frames']}, with force {g['flight_frames_with_force']}; "
+              f"unloaded-plate frames with estimate > 20 N: r {g['r']['frames_plate_unloaded_estimate_over_20n']}, l {g['l']['frames_plate_unloaded_estimate_over_20n']}",
+              flush=True)
+    return rows
+
+
+def study_c3d(name, static) -> list:
+    from gaitopt.datasets import shared_file
+    from gaitopt.io import read_trial
+    from gaitopt.pipeline import run
+
+    f = shared_file(f"c3d/walking/{name}.c3d")
+    if f is None:
+        raise FileNotFoundError(name)
+    trial = read_trial(f)
+    st = read_trial(shared_file(f"c3d/walking/{static}.c3d")) if static else None
+    rows = []
+    for c in CUTOFFS:
+        t0 = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = run(trial, static=st, grf="both", cutoff_hz=c, progress=False)
+        s = res.summary
+        grf = s["grf"] or {}
+        row = {"trial": name, "cutoff": _label(c), "cutoff_hz": s["cutoff"]["cutoff_hz"], "marker_rms_mm": 1000 * s["marker_rms_m"],
+               "residual_force_rms_n_estimated": s["residuals"]["estimated"]["force_rms_n"],
+               "residual_force_rms_n_measured": (s["residuals"].get("measured") or {}).get("force_rms_n"), "wall_s": time.perf_counter() - t0}
+        for side in ("r", "l"):
+            z = (grf.get(side) or {}).get("z") or {}
+            row[f"{side}_z_rmse_bw_pct"] = 100 * z["rmse_bw"] if "rmse_bw" in z else None
+            row[f"{side}_z_r"] = z.get("r")
+        rows.append(row)
+        print(f"  {name}, {row['cutoff']} ({row['cutoff_hz']:g} Hz): marker RMS {row['marker_rms_mm']:.2f} mm; vertical GRF "
+              f"r {row['r_z_rmse_bw_pct']:.1f} %BW r={row['r_z_r']:.3f}, l {row['l_z_rmse_bw_pct']:.1f} %BW r={row['l_z_r']:.3f}; "
+              f"residual force {row['residual_force_rms_n_estimated']:.0f} N (estimated), {row['residual_force_rms_n_measured'] or float('nan'):.0f} N (measured)",
+              flush=True)
+    return rows
+
+
+def _f(x, fmt=".2f"):
+    return "" if x is None else format(x, fmt)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", type=Path, required=True, help="output folder")
+    ap.add_argument("--no-c3d", action="store_true", help="only the two OpenSim trials")
+    args = ap.parse_args(argv)
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    report = {"opensim": [], "c3d": [], "skipped": {}}
+    print("OpenSim trials (model and IK task set as OpenSim's IK), gaitopt run at 6 Hz and at the default cut-off:")
+    for name, spec in OPENSIM_TRIALS.items():
+        try:
+            report["opensim"] += study_opensim(name, spec)
+        except FileNotFoundError as e:
+            report["skipped"][name] = str(e)
+            print(f"  {name}: skipped ({e})")
+    if not args.no_c3d:
+        print("C3D walking trials (shipped humanoid, calibrated as gaitopt run does):")
+        for name, static in C3D_TRIALS.items():
+            try:
+                report["c3d"] += study_c3d(name, static)
+            except FileNotFoundError as e:
+                report["skipped"][name] = str(e)
+                print(f"  {name}: skipped ({e})")
+
+    md = ["# Kinematics cut-off chosen from the data: walking and running", "",
+          "## OpenSim trials: marker RMS against OpenSim 4.6's IK (same model, same task set), GRF against the plates", ""]
+    md.append(md_table(["trial", "cut-off", "Hz", "marker RMS mm", "OpenSim mm", "diff mm", "R z %BW", "R z r", "L z %BW", "L z r",
+                        "flight frames (with force)", "unloaded plate, estimate > 20 N (R/L)"],
+                       [[r["trial"], r["cutoff"], _f(r["cutoff_hz"], "g"), _f(r["marker_rms_mm"]), _f(r["opensim_marker_rms_mm"]),
+                         _f(r["rms_minus_opensim_mm"], "+.2f"), _f(r["grf"]["r"]["z_rmse_bw_pct"], ".1f"), _f(r["grf"]["r"]["z_r"], ".3f"),
+                         _f(r["grf"]["l"]["z_rmse_bw_pct"], ".1f"), _f(r["grf"]["l"]["z_r"], ".3f"),
+                         f"{r['grf']['flight_frames']} ({r['grf']['flight_frames_with_force']})",
+                         f"{r['grf']['r']['frames_plate_unloaded_estimate_over_20n']}/{r['grf']['l']['frames_plate_unloaded_estimate_over_20n']}"]
+                        for r in report["opensim"]]))
+    if report["c3d"]:
+        md += ["", "## C3D walking trials", ""]
+        md.append(md_table(["trial", "cut-off", "Hz", "marker RMS mm", "R z %BW", "R z r", "L z %BW", "L z r", "residual F est N", "residual F meas N"],
+                           [[r["trial"], r["cutoff"], _f(r["cutoff_hz"], "g"), _f(r["marker_rms_mm"]), _f(r["r_z_rmse_bw_pct"], ".1f"), _f(r["r_z_r"], ".3f"),
+                             _f(r["l_z_rmse_bw_pct"], ".1f"), _f(r["l_z_r"], ".3f"), _f(r["residual_force_rms_n_estimated"], ".0f"),
+                             _f(r["residual_force_rms_n_measured"], ".0f")] for r in report["c3d"]]))
+    auto = [r for r in report["opensim"] if r["cutoff"] != "6 Hz"]
+    if auto:
+        ok = all(r["rms_minus_opensim_mm"] <= 0.5 for r in auto)
+        md += ["", f"Target (marker RMS <= OpenSim + 0.5 mm with the default): {'met' if ok else 'NOT met'} on "
+               + ", ".join(f"{r['trial']} ({r['rms_minus_opensim_mm']:+.2f} mm)" for r in auto) + "."]
+    text = "\n".join(md) + "\n"
+    print("\n" + text)
+    atomic_text(out / "running_study.md", text)
+    flat = [dict(r, **{f"grf_{k}": v for k, v in r.pop("grf").items()}) if "grf" in r else r for r in (dict(x) for x in report["opensim"] + report["c3d"])]
+    keys = sorted({k for r in flat for k in r})
+    atomic_csv(out / "running_study.csv", keys, [[json.dumps(r[k]) if isinstance(r.get(k), dict) else r.get(k) for k in keys] for r in flat])
+    atomic_text(out / "running_study.json", json.dumps(report, indent=1, default=float) + "\n")
+    print(f"wrote {out / 'running_study.md'}, .csv, .json")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

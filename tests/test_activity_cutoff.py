@@ -1,0 +1,95 @@
+"""The kinematics cut-off is chosen from the data by default (Winter's residual analysis), so a faster
+motion keeps its bandwidth; the walking OpenSim trial stays within 0.5 mm of OpenSim's IK."""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+
+import numpy as np
+import pytest
+
+
+def test_grouped_residual_analysis_equals_the_channel_by_channel_analysis():
+    """Channels sharing a finite run are filtered together: the same cut-off and noise per channel as alone."""
+    from gaitopt.signal import residual_analysis_cutoff
+
+    rate = 100.0
+    t = np.arange(300) / rate
+    rng = np.random.default_rng(3)
+    X = np.column_stack([np.sin(2 * np.pi * f * t) + rng.normal(0, s, t.size) for f, s in ((1.0, 0.01), (2.5, 0.03), (0.7, 0.0), (4.0, 0.02))])
+    X[40:80, 1] = np.nan  # a gap longer than 0.1 s: channel 1 is analysed on its longest run
+    X[:25, 3] = np.nan  # channel 3 starts late
+    fc, d = residual_analysis_cutoff(X, rate)
+    alone = [residual_analysis_cutoff(X[:, [j]], rate)[1] for j in range(X.shape[1])]
+    assert np.array_equal(d["per_channel_hz"], [a["per_channel_hz"][0] for a in alone])
+    assert np.allclose(d["noise_rms"], [a["noise_rms"][0] for a in alone], rtol=1e-12, atol=1e-15)
+    assert fc == np.median(d["per_channel_hz"])
+    assert d["noise_rms"][1] == pytest.approx(0.03, rel=0.25)
+
+
+def test_faster_gait_gets_a_higher_cutoff_from_the_same_marker_noise():
+    """The synthetic walk at twice the cadence (running-like bandwidth), same 0.5 mm marker noise (the shared
+    trials' estimate is 0.3 mm): the residual analysis raises the cut-off instead of keeping walking's
+    (measured 5.5 -> 8.25 Hz)."""
+    from gaitopt.pipeline import choose_cutoff
+    from gaitopt.synthetic import make_walking_trial
+
+    slow = make_walking_trial(n_balance_iterations=0, duration_s=1.5, noise_m=0.0005, seed=4)
+    fast = make_walking_trial(n_balance_iterations=0, duration_s=1.5, period_s=0.55, speed_mps=1.9, noise_m=0.0005, seed=4)
+    fc_slow, info_slow = choose_cutoff(slow.trial, "auto")
+    fc_fast, info_fast = choose_cutoff(fast.trial, "auto")
+    assert fc_fast > 1.3 * fc_slow
+    # Both see the noise they were given.
+    assert info_slow["marker_noise_rms_m"] == pytest.approx(0.0005, rel=0.25)
+    assert info_fast["marker_noise_rms_m"] == pytest.approx(0.0005, rel=0.25)
+
+
+def test_the_default_cutoff_is_chosen_from_the_data_everywhere():
+    from gaitopt.batch import RunOptions
+    from gaitopt.cli import build_parser
+    from gaitopt.pipeline import run
+
+    assert inspect.signature(run).parameters["cutoff_hz"].default == "auto"
+    assert RunOptions().cutoff == "auto"
+    parser = build_parser()
+    assert parser.parse_args(["run", "x.c3d"]).cutoff == "auto"
+    assert parser.parse_args(["batch", "d", "--out", "o"]).cutoff == "auto"
+
+
+def test_a_trial_too_short_for_residual_analysis_warns_and_uses_6_hz():
+    from gaitopt.pipeline import choose_cutoff
+    from gaitopt.synthetic import make_walking_trial
+
+    short = make_walking_trial(n_balance_iterations=0, duration_s=0.6, noise_m=0.002, seed=5).trial
+    with pytest.warns(UserWarning, match="cut-off cannot be chosen from the markers"):
+        fc, info = choose_cutoff(short, "auto")
+    assert fc == 6.0
+    assert info["cutoff_hz"] == 6.0 and "residual analysis not possible" in info["method"]
+
+
+def test_walking_opensim_trial_default_cutoff_within_half_a_millimetre_of_opensim_ik(shared):
+    """subject01_walk1 with its model and IK task-set weights, the default cut-off: the mean marker RMS over
+    OpenSim's IK frames is at most OpenSim 4.6's + 0.5 mm (measured: 6.5 Hz, 22.23 vs 22.13 mm)."""
+    from gaitopt.io import plates_from_storage, read_ik_setup, read_trial
+    from gaitopt.io.opensim import read_storage
+    from gaitopt.pipeline import run
+
+    d = "opensim/gait2392_subject01"
+    trial = read_trial(shared(f"{d}/subject01_walk1.trc"))
+    trial = dataclasses.replace(trial, forceplates=tuple(plates_from_storage(shared(f"{d}/subject01_walk1_grf.mot"), times=trial.times)))
+    w = read_ik_setup(shared(f"{d}/subject01_Setup_IK.xml")).marker_weights
+    ref = read_storage(shared(f"{d}/reference_opensim46/subject01_ik_marker_errors.sto"))
+    res = run(trial, model=str(shared(f"{d}/subject01_simbody.osim")), grf="both", marker_weights=w, progress=False)
+    assert res.summary["cutoff"]["method"] == "residual analysis (Winter)"
+    assert 4.0 <= res.summary["cutoff"]["cutoff_hz"] <= 10.0  # a walking bandwidth, not running's
+    kin = res.kinematics
+    sel = (kin.times >= ref.times[0] - 1e-6) & (kin.times <= ref.times[-1] + 1e-6)
+    assert sel.sum() == len(ref.times)
+    assert np.mean(kin.marker_rms[sel]) <= np.mean(ref.column("marker_error_RMS")) + 0.5e-3
+    # Per-foot vertical GRF still follows the plates (measured 5.9 / 4.2 %BW, r 0.992 / 0.996).
+    bw = res.model.total_mass * 9.81
+    Fe, Fm = res.grf_estimated.f_W[:, :, 2], res.grf_measured.f_W[:, :, 2]
+    for j in range(2):
+        assert np.sqrt(np.mean((Fe[:, j] - Fm[:, j]) ** 2)) < 0.08 * bw
+        assert np.corrcoef(Fe[:, j], Fm[:, j])[0, 1] > 0.98
