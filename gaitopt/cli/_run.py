@@ -70,6 +70,7 @@ def check_run_folder(path) -> Path:
     -------
     pathlib.Path
     """
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.io._files import check_output_folder
 
     out = check_output_folder(path)
@@ -80,6 +81,7 @@ def check_run_folder(path) -> Path:
 
 
 def _read_trial(path: str, what: str = "trial file"):
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.io._files import check_readable
 
     p = check_readable(path, what=what)
@@ -126,6 +128,7 @@ def _print_summary(s: dict) -> None:
 
 
 def _run(args) -> int:
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.cli import check_below_nyquist, start_reading_c3d
 
     start_reading_c3d(args.trial)
@@ -187,6 +190,7 @@ def demo_accuracy(truth, results) -> dict:
     """
     import numpy as np
 
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.dynamics import inverse_dynamics
 
     k, tk = results.kinematics, truth.kinematics
@@ -214,6 +218,7 @@ def demo_accuracy(truth, results) -> dict:
 def _demo(args) -> int:
     from dataclasses import replace
 
+    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.kinematics.types import Kinematics
     from gaitopt.model import load_model
     from gaitopt.pipeline import run
@@ -224,7 +229,7 @@ def _demo(args) -> int:
     on_stage = _stage_printer(args.quiet)
     on_stage("synthetic trial")
     truth = make_walking_trial(noise_m=args.noise_mm / 1000.0, gap_fraction=args.gaps, seed=args.seed)
-    model = load_model(truth.model_name, height=truth.height_m, mass=truth.mass_kg, markerset=truth.markerset)
+    model = load_model(truth.model_name, height_m=truth.height_m, mass_kg=truth.mass_kg, markerset=truth.markerset)
     cutoff = args.cutoff if args.cutoff is not None else ("auto" if (args.noise_mm > 0 or args.gaps > 0) else "none")
     cutoff = None if cutoff == "none" else cutoff
     res = run(truth.trial, model=model, grf="both", cutoff_hz=cutoff, progress=not args.quiet, on_stage=on_stage)
