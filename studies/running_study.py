@@ -21,7 +21,9 @@ Method
    and Pearson r over all frames; flight frames (both plates < 20 N) with any estimated force, and
    frames where a foot's plate reads < 20 N but its estimate > 20 N (a foot held on the floor by the
    smoothing after toe-off).
-2. The C3D walking trials (shipped humanoid calibrated as ``gaitopt run`` does, their plates): the same
+2. The running trial with the shipped humanoid (no ``.osim``: calibrated on ``ExpData/static_run.trc``, the mass
+   from the plates), end to end as ``gaitopt run TRIAL --static STATIC --forces GRF.mot``: the same scores.
+3. The C3D walking trials (shipped humanoid calibrated as ``gaitopt run`` does, their plates): the same
    two cut-offs; marker RMS, per-foot vertical RMSE %BW and r (``summary.json``'s ``grf`` scores),
    pelvis residual force RMS with the estimated and the measured loads.
 
@@ -122,6 +124,37 @@ def study_opensim(name, spec) -> list:
     return rows
 
 
+def study_running_shipped() -> list:
+    """The running trial with the shipped humanoid calibrated on its static trial, at 6 Hz and the default."""
+    from gaitopt.datasets import shared_file
+    from gaitopt.io import read_trial
+    from gaitopt.pipeline import run
+
+    d = "opensim/rajagopal_running/ExpData"
+    trial, _, _, _ = opensim_trial(*OPENSIM_TRIALS["rajagopal running"])
+    st = shared_file(f"{d}/static_run.trc")
+    if st is None:
+        raise FileNotFoundError(f"{d}/static_run.trc")
+    static = read_trial(st)
+    rows = []
+    for c in CUTOFFS:
+        t0 = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = run(trial, static=static, grf="both", cutoff_hz=c, progress=False)
+        row = {"trial": "rajagopal running, shipped humanoid", "cutoff": _label(c), "cutoff_hz": res.summary["cutoff"]["cutoff_hz"],
+               "marker_rms_mm": 1000 * res.summary["marker_rms_m"], "mass_kg": float(res.model.total_mass), "grf": grf_scores(res),
+               "wall_s": time.perf_counter() - t0}
+        rows.append(row)
+        g = row["grf"]
+        print(f"  shipped humanoid, {row['cutoff']} ({row['cutoff_hz']:g} Hz): marker RMS {row['marker_rms_mm']:.2f} mm; vertical GRF "
+              f"r {g['r']['z_rmse_bw_pct']:.1f} %BW r={g['r']['z_r']:.3f}, l {g['l']['z_rmse_bw_pct']:.1f} %BW r={g['l']['z_r']:.3f}; "
+              f"flight frames {g['flight_frames']}, with force {g['flight_frames_with_force']} (max {g['flight_max_force_n']:.0f} N); "
+              f"unloaded-plate frames with estimate > 20 N: r {g['r']['frames_plate_unloaded_estimate_over_20n']}, "
+              f"l {g['l']['frames_plate_unloaded_estimate_over_20n']}", flush=True)
+    return rows
+
+
 def study_c3d(name, static) -> list:
     from gaitopt.datasets import shared_file
     from gaitopt.io import read_trial
@@ -166,7 +199,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
-    report = {"opensim": [], "c3d": [], "skipped": {}}
+    report = {"opensim": [], "shipped": [], "c3d": [], "skipped": {}}
     print("OpenSim trials (model and IK task set as OpenSim's IK), gaitopt run at 6 Hz and at the default cut-off:")
     for name, spec in OPENSIM_TRIALS.items():
         try:
@@ -174,6 +207,12 @@ def main(argv=None) -> int:
         except FileNotFoundError as e:
             report["skipped"][name] = str(e)
             print(f"  {name}: skipped ({e})")
+    print("Running trial with the shipped humanoid (no .osim), calibrated on its static trial:")
+    try:
+        report["shipped"] += study_running_shipped()
+    except FileNotFoundError as e:
+        report["skipped"]["shipped"] = str(e)
+        print(f"  skipped ({e})")
     if not args.no_c3d:
         print("C3D walking trials (shipped humanoid, calibrated as gaitopt run does):")
         for name, static in C3D_TRIALS.items():
@@ -193,6 +232,16 @@ def main(argv=None) -> int:
                          f"{r['grf']['flight_frames']} ({r['grf']['flight_frames_with_force']})",
                          f"{r['grf']['r']['frames_plate_unloaded_estimate_over_20n']}/{r['grf']['l']['frames_plate_unloaded_estimate_over_20n']}"]
                         for r in report["opensim"]]))
+    if report["shipped"]:
+        md += ["", "## Running trial, shipped humanoid (no .osim), end to end", ""]
+        md.append(md_table(["cut-off", "Hz", "marker RMS mm", "mass kg", "R z %BW", "R z r", "L z %BW", "L z r", "flight frames (with force, max N)",
+                            "unloaded plate, estimate > 20 N (R/L)"],
+                           [[r["cutoff"], _f(r["cutoff_hz"], "g"), _f(r["marker_rms_mm"]), _f(r["mass_kg"], ".1f"),
+                             _f(r["grf"]["r"]["z_rmse_bw_pct"], ".1f"), _f(r["grf"]["r"]["z_r"], ".3f"), _f(r["grf"]["l"]["z_rmse_bw_pct"], ".1f"),
+                             _f(r["grf"]["l"]["z_r"], ".3f"),
+                             f"{r['grf']['flight_frames']} ({r['grf']['flight_frames_with_force']}, {r['grf']['flight_max_force_n']:.0f})",
+                             f"{r['grf']['r']['frames_plate_unloaded_estimate_over_20n']}/{r['grf']['l']['frames_plate_unloaded_estimate_over_20n']}"]
+                            for r in report["shipped"]]))
     if report["c3d"]:
         md += ["", "## C3D walking trials", ""]
         md.append(md_table(["trial", "cut-off", "Hz", "marker RMS mm", "R z %BW", "R z r", "L z %BW", "L z r", "residual F est N", "residual F meas N"],
@@ -207,7 +256,7 @@ def main(argv=None) -> int:
     text = "\n".join(md) + "\n"
     print("\n" + text)
     atomic_text(out / "running_study.md", text)
-    flat = [dict(r, **{f"grf_{k}": v for k, v in r.pop("grf").items()}) if "grf" in r else r for r in (dict(x) for x in report["opensim"] + report["c3d"])]
+    flat = [dict(r, **{f"grf_{k}": v for k, v in r.pop("grf").items()}) if "grf" in r else r for r in (dict(x) for x in report["opensim"] + report["shipped"] + report["c3d"])]
     keys = sorted({k for r in flat for k in r})
     atomic_csv(out / "running_study.csv", keys, [[json.dumps(r[k]) if isinstance(r.get(k), dict) else r.get(k) for k in keys] for r in flat])
     atomic_text(out / "running_study.json", json.dumps(report, indent=1, default=float) + "\n")
