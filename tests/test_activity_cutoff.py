@@ -93,3 +93,23 @@ def test_walking_opensim_trial_default_cutoff_within_half_a_millimetre_of_opensi
     for j in range(2):
         assert np.sqrt(np.mean((Fe[:, j] - Fm[:, j]) ** 2)) < 0.08 * bw
         assert np.corrcoef(Fe[:, j], Fm[:, j])[0, 1] > 0.98
+
+
+def test_ik_trajectory_default_cutoff_is_chosen_from_the_markers(shared, tmp_path, capsys):
+    """``gaitopt ik --trajectory`` smooths at the cut-off ``gaitopt run`` chooses (6.5 Hz on subject01_walk1):
+    the same coordinates as ``--cutoff 6.5``, different from ``--cutoff 6``; ``--cutoff none`` is refused."""
+    from gaitopt.cli import main
+    from gaitopt.io.opensim import read_storage
+
+    s01 = "opensim/gait2392_subject01/"
+    trc, osim = str(shared(s01 + "subject01_walk1.trc")), str(shared(s01 + "subject01_simbody.osim"))
+    outs = {}
+    for name, extra in (("default", []), ("given", ["--cutoff", "6.5"]), ("six", ["--cutoff", "6"])):
+        assert main(["ik", trc, "--model", osim, "--trajectory", "--time-range", "0.5", "1.5", "--out", str(tmp_path / name)] + extra) == 0
+        outs[name] = read_storage(tmp_path / name / "subject01_walk1_ik_trajectory.mot")
+    col = "knee_angle_r"
+    assert np.array_equal(outs["default"].column(col), outs["given"].column(col))
+    assert not np.allclose(outs["default"].column(col), outs["six"].column(col), rtol=0, atol=1e-6)
+    capsys.readouterr()
+    assert main(["ik", trc, "--model", osim, "--trajectory", "--cutoff", "none", "--out", str(tmp_path / "n")]) == 2
+    assert "--cutoff none" in capsys.readouterr().err

@@ -17,7 +17,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from gaitopt.cli import TimeRange, finite_float, height_m, mass_kg, positive_float
+from gaitopt.cli import TimeRange, cutoff_argument, finite_float, height_m, mass_kg
 from gaitopt.errors import InputFileError
 
 
@@ -39,7 +39,9 @@ def register(subparsers) -> None:
     p.add_argument("--time-range", type=finite_float, nargs=2, action=TimeRange, metavar=("T0", "T1"), default=None,
                    help="solve only this time range, s (TRIAL form; with --setup the setup's <time_range> is used)")
     p.add_argument("--trajectory", action="store_true", help="also solve all frames jointly with an acceleration penalty (smooth q, q̇, q̈)")
-    p.add_argument("--cutoff", type=positive_float, default=None, help="trajectory mode: equivalent low-pass cut-off, Hz (default 6)")
+    p.add_argument("--cutoff", type=cutoff_argument, default=None,
+                   help="trajectory mode: equivalent low-pass cut-off, Hz, or 'auto' (default: chosen from the markers by "
+                        "Winter's residual analysis, as gaitopt run)")
     p.add_argument("--out", default=None, help="output folder (default: the setup's results_directory, or the trial's folder)")
     p.set_defaults(func=run)
 
@@ -77,12 +79,21 @@ def _print_summary(kin, solve_s: float, files) -> None:
         print(f"  wrote {f}")
 
 
+def _trajectory_cutoff(cutoff, trial) -> float:
+    """``--cutoff`` in Hz: as given, or (``auto``, the default) by residual analysis of the trial's markers."""
+    from gaitopt.pipeline import choose_cutoff
+
+    return choose_cutoff(trial, "auto" if cutoff is None else cutoff)[0]
+
+
 def run(args) -> int:
     """Run ``gaitopt ik``."""
     if args.setup and args.trial:
         raise InputFileError("give either --setup SETUP.xml or a TRIAL file, not both")
     if args.cutoff is not None and not args.trajectory:
         raise InputFileError("--cutoff sets the smoothing of --trajectory; add --trajectory, or leave out --cutoff")
+    if args.cutoff == "none":
+        raise InputFileError("--cutoff none: trajectory IK always smooths; give a cut-off in Hz or 'auto', or leave out --trajectory")
     if args.setup:
         return _run_setup(args)
     if not args.trial:
@@ -121,7 +132,7 @@ def _run_setup(args) -> int:
     if args.trajectory:
         from gaitopt.io.opensim import read_trc
         from gaitopt.kinematics.ik import coordinate_tasks_from_setup
-        from gaitopt.kinematics.trajectory import DEFAULT_CUTOFF_HZ, solve_trajectory
+        from gaitopt.kinematics.trajectory import solve_trajectory
 
         tasks, from_file = coordinate_tasks_from_setup(setup, model)
         if from_file:
@@ -129,9 +140,10 @@ def _run_setup(args) -> int:
                                  "run without --trajectory, or give the tasks as manual_value")
         bar = FrameProgress("trajectory IK")
         try:
-            tk = solve_trajectory(model, read_trc(setup.marker_file), marker_weights=setup.marker_weights if setup.marker_tasks else None,
+            markers = read_trc(setup.marker_file)
+            tk = solve_trajectory(model, markers, marker_weights=setup.marker_weights if setup.marker_tasks else None,
                                   coordinate_tasks=tasks, time_range=setup.time_range, initial=kin,
-                                  cutoff_hz=args.cutoff or DEFAULT_CUTOFF_HZ, progress=bar)
+                                  cutoff_hz=_trajectory_cutoff(args.cutoff, markers), progress=bar)
         finally:
             bar.close()
         tmot, tsto = out / f"{mot.stem}_trajectory.mot", out / f"{setup.name}_ik_trajectory_marker_errors.sto"
@@ -183,12 +195,12 @@ def _run_trial(args) -> int:
     mot, sto = out / f"{stem}_ik.mot", out / f"{stem}_ik_marker_errors.sto"
     tk = None
     if args.trajectory:
-        from gaitopt.kinematics.trajectory import DEFAULT_CUTOFF_HZ, solve_trajectory
+        from gaitopt.kinematics.trajectory import solve_trajectory
 
         bar = FrameProgress("trajectory IK")
         try:
             tk = solve_trajectory(model, trial, time_range=time_range, initial=kin,
-                                  cutoff_hz=args.cutoff or DEFAULT_CUTOFF_HZ, progress=bar)
+                                  cutoff_hz=_trajectory_cutoff(args.cutoff, trial), progress=bar)
         finally:
             bar.close()
         tmot, tsto = out / f"{stem}_ik_trajectory.mot", out / f"{stem}_ik_trajectory_marker_errors.sto"
