@@ -173,7 +173,8 @@ def test_run_per_frame_ik_id_outputs_like_opensims_tools(shared, tmp_path):
     out = tmp_path / "s01f"
     rc = main(["run", str(shared(f"{d}/subject01_walk1.trc")), "--model", str(shared(f"{d}/subject01_simbody.osim")),
                "--ik-setup", str(shared(f"{d}/subject01_Setup_IK.xml")), "--forces", str(shared(f"{d}/subject01_walk1_grf.mot")),
-               "--grf", "measured", "--ik", "frame", "--outputs", "ik-id", "--out", str(out), "--quiet"])
+               "--grf", "measured", "--ik", "frame", "--outputs", "ik-id", "--cutoff", "6",  # OpenSim's ID setup: 6 Hz
+               "--out", str(out), "--quiet"])
     assert rc == 0
     assert sorted(p.name for p in out.iterdir()) == ["id_measured_grf.sto", "ik.mot", "marker_errors.sto", "summary.json"]
     s = json.loads((out / "summary.json").read_text())
