@@ -184,6 +184,8 @@ RUN = [
     (["run", "{trc}", "--out", "{new}", "--ik-setup", "{missing}"], "no_such_file.c3d"),
     (["run", "{trc}", "--out", "{new}", "--ik-setup", "{setup_ref}"], "missing_tasks.xml"),
     (["run", "{trc}", "--out", "{new}", "--grf", "plates"], "--grf"),
+    (["run", "{trc}", "--out", "{new}", "--outputs", "ik-id", "--consistent"], "--consistent"),
+    (["run", "{trc}", "--out", "{new}", "--outputs", "ik-id", "--segment-masses", "all"], "--segment-masses"),
 ]
 
 DEMO = [

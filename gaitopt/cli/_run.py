@@ -138,6 +138,10 @@ def _run(args) -> int:
     # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.cli import check_below_nyquist, start_reading_c3d
 
+    if args.outputs == "ik-id" and (args.consistent or args.segment_masses is not None):
+        opt = "--consistent" if args.consistent else "--segment-masses"
+        raise InputFileError(f"{opt} with --outputs ik-id: ik-id writes the IK and ID files only, not the consistent "
+                             "reconstruction; use --outputs all, or leave out " + opt)
     start_reading_c3d(args.trial)
     from gaitopt.io.files import check_readable
 
