@@ -95,15 +95,8 @@ def load_trials(names=None):
                                                                               period_s=1.25).trial, {})))
     if not names or "subject01" in names:
         d = root / "opensim/gait2392_subject01"
-
-        def s01():
-            from gaitopt.io import plates_from_storage
-
-            tr = read_trial(d / "subject01_walk1.trc")
-            tr = replace(tr, forceplates=tuple(plates_from_storage(d / "subject01_walk1_grf.mot", times=tr.times)))
-            return tr, {"model": str(d / "subject01_simbody.osim")}
-
-        out.append(("subject01", s01))
+        out.append(("subject01", lambda: _opensim_trial(d / "subject01_walk1.trc", d / "subject01_walk1_grf.mot",
+                                                        d / "subject01_simbody.osim")))
     for f in C3D_TRIALS:
         if names and Path(f).stem not in names:
             continue
@@ -119,17 +112,19 @@ def load_trials(names=None):
             out.append((Path(f).stem, lambda p=p: (read_trial(p), {})))
     if not names or "running" in names:
         r = root / "opensim/rajagopal_running"
-
-        def running():
-            from gaitopt.io import plates_from_storage
-
-            tr = read_trial(r / "ExpData/motion_capture_run.trc")
-            tr = replace(tr, forceplates=tuple(plates_from_storage(r / "ExpData/grf_run.mot", times=tr.times)))
-            return tr, {"model": str(r / "Scale/subject_scaled_run.osim")}
-
         if (r / "ExpData/grf_run.mot").exists():
-            out.append(("running", running))
+            out.append(("running", lambda: _opensim_trial(r / "ExpData/motion_capture_run.trc", r / "ExpData/grf_run.mot",
+                                                          r / "Scale/subject_scaled_run.osim")))
     return out
+
+
+def _opensim_trial(trc: Path, grf_mot: Path, osim: Path):
+    """An OpenSim example trial: its markers with its plates from the GRF .mot, and its model (run options)."""
+    from gaitopt.io import plates_from_storage, read_trial
+
+    tr = read_trial(trc)
+    tr = replace(tr, forceplates=tuple(plates_from_storage(grf_mot, times=tr.times)))
+    return tr, {"model": str(osim)}
 
 
 def independent_spatiotemporal(trial, by_source: dict, t_range) -> dict:
