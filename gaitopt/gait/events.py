@@ -291,10 +291,19 @@ def plate_events(trial, measured, model, q: np.ndarray, times: np.ndarray, *, th
     ref = next(iter(plates.values()))
     tn = np.asarray(ref.times, float)
     feet = model.contact_positions(np.atleast_2d(q))
+    # An assigned interval, widened by two kinematics frames so its native-rate edges are inside.
+    pad = 2.0 * float(np.median(np.diff(times))) if len(times) > 1 else 0.0
+
+    def window(a):
+        return (tn >= a["t0"] - pad) & (tn <= a["t1"] + pad)
+
+    # Where both feet stand on one plate (a treadmill belt) the plate's force is the sum of both feet's:
+    # there each foot's own share, as the measured loads split it, at the kinematics times.
+    shared = [a for a in assignment if a["side"] == "both" and a["plate"] in plates]
     out = []
     for side in measured.sides:
         recs = [a for a in assignment if a["side"] == side and a["plate"] in plates]
-        if not recs and not any(a["side"] == "both" for a in assignment):
+        if not recs and not shared:
             continue
         fz = np.zeros(len(tn))
         used = []
@@ -303,19 +312,11 @@ def plate_events(trial, measured, model, q: np.ndarray, times: np.ndarray, *, th
             f = np.nan_to_num(np.asarray(p.f_W[:, 2], float))
             if len(p.times) != len(tn) or not np.allclose(p.times, tn):
                 f = np.interp(tn, p.times, f)
-            # The assigned interval, widened by two kinematics frames so its native-rate edges are inside.
-            pad = 2.0 * float(np.median(np.diff(times))) if len(times) > 1 else 0.0
-            win = (tn >= a["t0"] - pad) & (tn <= a["t1"] + pad)
-            fz = fz + np.where(win, f, 0.0)
+            fz = fz + np.where(window(a), f, 0.0)
             used.append(p)
-        # Where both feet stand on one plate (a treadmill belt) the plate's force is the sum of both feet's:
-        # there the foot's own share, as the measured loads split it, at the kinematics times.
         k_side = measured.sides.index(side)
-        for a in assignment:
-            if a["side"] != "both" or a["plate"] not in plates:
-                continue
-            pad = 2.0 * float(np.median(np.diff(times))) if len(times) > 1 else 0.0
-            win = (tn >= a["t0"] - pad) & (tn <= a["t1"] + pad)
+        for a in shared:
+            win = window(a)
             fz[win] = np.interp(tn[win], measured.times, measured.f_W[:, k_side, 2])
             used.append(plates[a["plate"]])
         up, down = _drop_short_contacts(*threshold_crossings(tn, fz, threshold_n), fz[0] > threshold_n, MIN_CONTACT_S)
