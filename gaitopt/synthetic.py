@@ -37,6 +37,7 @@ import numpy as np
 
 from gaitopt.errors import SolveError
 from gaitopt.grf.types import ContactLoads
+from gaitopt.grf.wrench import cop_from_wrench
 from gaitopt.io.trial import Event, ForcePlate, Provenance, Subject, Trial
 from gaitopt.kinematics.types import Kinematics
 from gaitopt.model import load_model
@@ -731,14 +732,7 @@ def _to_treadmill(syn: SyntheticTrial, model, v: float, *, belt_length_m: float,
         for j in range(2):
             pj = np.nan_to_num(p_cop[:, j])
             m += np.where(on[:, j, None], np.cross(pj, loads.f_W[:, j]) + loads.free_moment[:, j, None] * np.array([0.0, 0.0, 1.0]), 0.0)
-        ok = f[:, 2] > 1e-9
-        cop = np.full((T, 3), np.nan)
-        tau = np.zeros(T)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            x = -m[:, 1] / f[:, 2]
-            y = m[:, 0] / f[:, 2]
-        cop[ok] = np.column_stack([x[ok], y[ok], np.zeros(ok.sum())])
-        tau[ok] = m[ok, 2] - (x[ok] * f[ok, 1] - y[ok] * f[ok, 0])
+        cop, tau = cop_from_wrench(f, m, 0.0, min_force=1e-9)
         corners = np.array([[x_mid + hl, y1, 0.0], [x_mid + hl, y0, 0.0], [x_mid - hl, y0, 0.0], [x_mid - hl, y1, 0.0]])
         plates.append(ForcePlate(index=k + 1, plate_type=0, rate_hz=trial.rate_hz, times=t, f_W=f, p_WCp=cop, free_moment=tau,
                                  corners_W=corners, f_W_resampled=f.copy(), p_WCp_resampled=cop.copy(), free_moment_resampled=tau.copy(),
