@@ -41,6 +41,8 @@ from typing import Literal, Sequence
 
 import numpy as np
 
+from gaitopt.grf.measured import over_plate
+
 __all__ = [
     "GaitEvent", "GaitEvents", "detect_events", "plate_events", "estimated_events", "kinematic_events", "file_events",
     "threshold_crossings", "compare_events", "combine_foot_off", "in_double_support", "SOURCES",
@@ -238,22 +240,6 @@ def _drop_short_contacts(up: np.ndarray, down: np.ndarray, loaded_at_start: bool
     return (np.array([iv[0] for iv in keep if np.isfinite(iv[0])]), np.array([iv[1] for iv in keep if np.isfinite(iv[1])]))
 
 
-def _plate_polygon_contains(corners_W: np.ndarray, p_xy: np.ndarray, margin: float = 0.0) -> bool:
-    """Whether a horizontal point lies on a plate (its corners' convex quadrilateral, grown by ``margin``)."""
-    c = np.asarray(corners_W, float)[:, :2]
-    if not np.isfinite(c).all():
-        return True  # corners unknown (OpenSim files, virtual plates): trust the assignment
-    centre = c.mean(axis=0)
-    c = centre + (c - centre) * (1.0 + margin / max(np.linalg.norm(c - centre, axis=1).min(), 1e-9))
-    order = np.argsort(np.arctan2(c[:, 1] - centre[1], c[:, 0] - centre[0]))
-    c = c[order]
-    def cross(a, b):
-        return a[0] * b[1] - a[1] * b[0]
-
-    cross = [cross(c[(k + 1) % 4] - c[k], p_xy - c[k]) for k in range(4)]
-    return bool(all(v >= 0 for v in cross) or all(v <= 0 for v in cross))
-
-
 def plate_events(trial, measured, model, q: np.ndarray, times: np.ndarray, *, threshold_n: float = FORCE_THRESHOLD_N) -> tuple:
     """Foot strikes and foot offs from the force plates, where a foot is on one.
 
@@ -335,7 +321,9 @@ def plate_events(trial, measured, model, q: np.ndarray, times: np.ndarray, *, th
                     continue
                 k = int(np.clip(np.searchsorted(times, t), 0, len(times) - 1))
                 centre = c[k, :, :2].mean(axis=0)
-                if any(_plate_polygon_contains(p.corners_W, centre, margin=0.02) for p in used):
+                # corners unknown (None: OpenSim files, virtual plates): trust the assignment
+                inside = [over_plate(p.corners_W, centre, margin=0.02) for p in used]
+                if any(v is None or v[0] for v in inside):
                     out.append(GaitEvent(float(t), side.upper(), kind, "plates"))
     return _sorted(out)
 

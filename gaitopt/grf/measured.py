@@ -25,7 +25,7 @@ from gaitopt.model.model import Model
 from gaitopt.signal import true_runs
 from gaitopt.io.trial import source_name
 
-__all__ = ["assign_plates_to_feet", "loads_from_plates", "measured_contact_loads"]
+__all__ = ["assign_plates_to_feet", "loads_from_plates", "measured_contact_loads", "over_plate"]
 
 
 def assign_plates_to_feet(trial, model, q: np.ndarray, *, times: np.ndarray | None = None, threshold_n: float | None = None,
@@ -114,23 +114,34 @@ def _cross2(a, b):
     return a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
 
 
-def _over_plate(pts_xy: np.ndarray, corners: np.ndarray) -> np.ndarray | None:
-    """True per frame where the centroid of a foot's sole points (T, C, 2) lies over the plate outline
-    (corners (4, 3), world); None when the corners are unknown."""
-    c = np.asarray(corners, float)
+def over_plate(corners_W: np.ndarray, p_xy: np.ndarray, *, margin: float = 0.0) -> np.ndarray | None:
+    """Whether horizontal points lie over a plate: the convex quadrilateral of its corners, grown by ``margin``.
+
+    Parameters
+    ----------
+    corners_W : ndarray, shape (4, 3)
+        Plate corners, m, world frame, in any order.
+    p_xy : ndarray, shape (N, 2) or (2,)
+        Horizontal points, m, world frame.
+    margin : float
+        Outward growth of the outline, m (scaled about the plate centre).
+
+    Returns
+    -------
+    ndarray of bool, shape (N,), or None
+        Inside or on the outline; None when the corners are unknown (OpenSim files, virtual plates).
+    """
+    c = np.asarray(corners_W, float)
     if c.shape != (4, 3) or not np.isfinite(c).all():
         return None
-    m = pts_xy.mean(axis=1)
-    poly = c[:, :2]
-    sign = None
-    ok = np.ones(len(m), dtype=bool)
-    for k in range(4):
-        A, B = poly[k], poly[(k + 1) % 4]
-        s = (B[0] - A[0]) * (m[:, 1] - A[1]) - (B[1] - A[1]) * (m[:, 0] - A[0])
-        if sign is None:
-            sign = np.sign(np.sum(np.sign(s))) or 1.0
-        ok &= s * sign >= 0
-    return ok
+    c = c[:, :2]
+    centre = c.mean(axis=0)
+    if margin:
+        c = centre + (c - centre) * (1.0 + margin / max(np.linalg.norm(c - centre, axis=1).min(), 1e-9))
+    c = c[np.argsort(np.arctan2(c[:, 1] - centre[1], c[:, 0] - centre[0]))]
+    p = np.atleast_2d(np.asarray(p_xy, float))
+    side = np.column_stack([_cross2(np.broadcast_to(c[(k + 1) % 4] - c[k], p.shape), p - c[k]) for k in range(4)])
+    return (side >= 0).all(axis=1) | (side <= 0).all(axis=1)
 
 
 def _split_two(f, p, tz, w0, ref0, ref1):
@@ -298,7 +309,7 @@ def loads_from_plates(
             off_line = np.abs(_cross2(ab, p[:, :2] - a)) / np.sqrt(L2)
             between = (lam > 0) & (lam < 1) & (off_line < max(margin.values()))
             far = (dist[:, 0] > margin[sides[0]]) & (dist[:, 1] > margin[sides[1]])
-            over = [_over_plate(feet[s][:, :, :2], plate.corners_W) for s in sides]
+            over = [over_plate(plate.corners_W, feet[s][:, :, :2].mean(axis=1)) for s in sides]
             over_both = np.ones(T, dtype=bool) if over[0] is None else (over[0] & over[1])
             # both feet must be down: their lowest sole points within the margin of their rest levels
             down = (lift[:, 0] < margin[sides[0]]) & (lift[:, 1] < margin[sides[1]])
