@@ -211,11 +211,14 @@ def test_without_plates_forces_are_physical_and_residuals_vanish(model, syn):
         assert np.all(np.linalg.norm(f[..., :2], axis=-1) <= 0.5 * np.sqrt(2) * f[..., 2] + 1e-6 * bw)  # friction pyramid
         assert np.all(f[~a] == 0.0)  # no force off contact
     # The total ground force is the one the (nearly unchanged) motion needs: close to the truth.
-    # measured: RMS 24.5 N (3.5 % BW) with the spline accelerations OpenSim's ID takes, the split's force-rate prior and
-    # the friction facets' multiplier check (26.9 N without that check, 39.8 N with the earlier 100x weaker rate prior)
+    # measured: RMS 1.34 % BW with the force-rate penalty at contact ends (rate_ends; 2.00 % BW without) and the contact
+    # penalties softened to what the input kinematics show at each point (3.47 % BW with the strict 5 mm / 0.05 m/s for
+    # every point the detection puts in contact), the spline
+    # accelerations OpenSim's ID takes, the split's force-rate prior and the friction facets' multiplier check
     err = np.abs(r.loads.f_W.sum(axis=1) - syn.loads.f_W.sum(axis=1))[inner, 2]
-    assert np.sqrt(np.mean(err**2)) < 0.05 * bw
-    assert r.info["max_rotation_rms_change_deg"] < 5.0
+    assert np.sqrt(np.mean(err**2)) < 0.03 * bw
+    # exact kinematics stay nearly unchanged: measured 0.87 deg RMS largest coordinate change (2.55 with strict penalties)
+    assert r.info["max_rotation_rms_change_deg"] < 1.5
 
 
 def test_segment_masses_without_measured_loads_is_refused(model, syn):

@@ -6,7 +6,7 @@ Over all frames ``t = 0..T-1`` of a trial at once, find the coordinates ``q_t`` 
 ``f_tc`` (N, world) at every sole contact point ``c`` of every foot (``Model.contacts``) and a few
 body parameters ``θ`` that minimise
 
-.. math::  \\frac{1}{σ_m^2}\\Big[\\sum_t\\sum_m w_m |p_m(q_t) - y_{tm}|^2
+.. math::  \\frac{1}{σ_m^2}\\Big[\\sum_t\\sum_m w_m |p_m(q_t) - y_{tm}|^2 - g_{in}^T (q - q^{in})
            + \\sum_i λ_i \\sum_t (Δ^2 (q - q^{in})_{t,i})^2\\Big]
            + \\sum ε |f|^2/BW^2 + ε_r |Δf|^2/BW^2 + \\sum_k θ_k^2/σ_k^2
 
@@ -14,7 +14,13 @@ body parameters ``θ`` that minimise
 :func:`gaitopt.kinematics.solve_trajectory`, for the same cut-off; the acceleration penalty acts on
 the *correction* to the input kinematics ``q^in``, which already carry IK's smoothing: the output is
 the input plus a correction as smooth as IK's own solution, and exact input kinematics are not
-biased by the smoothing), subject to
+biased by the smoothing).  ``g_in`` is the marker term's gradient at the input (``kinematic_prior="input"``, the
+default): the input is then a stationary point of the kinematic part, whose Hessian is trajectory IK's (markers plus
+smoothing), so the kinematic part is IK's own posterior about its estimate (its Laplace approximation) and only the
+dynamics move the coordinates.  Without it (``kinematic_prior="markers"``, the earlier cost) the markers counted twice,
+once through ``q^in`` and again as data, and pulled the input towards a less smoothed fit (running, no plates: marker RMS
+14.6 -> 14.4 mm, largest coordinate change 1.22 deg RMS, against 14.6 -> 14.6 mm and 0.33 deg), whose
+accelerations the forces then followed: per-foot vertical GRF error 13.8 against 11.0 %BW (below).  Subject to
 
 - **the six floating-base (unactuated) rows of the equations of motion at every interior frame**,
   written as the whole-body Newton-Euler balance about the world origin (equivalent to the six
@@ -93,7 +99,29 @@ Deviations from exact constraints, and why: the floating-base rows carry a resid
 sd ``eom_sd_bw`` (0.1 % BW; an end frame or a plate artefact would otherwise make the QP infeasible
 or force huge steps), and "on the floor, not sliding" are penalties with sd ``floor_tolerance_m``
 and ``slide_speed_mps·Δt`` (hard, they made the QP infeasible on the synthetic trial, whose
-detected rest heights are not those of one rigid flat foot).  Both are reported, not hidden.
+detected rest heights are not those of one rigid flat foot).  Both are reported, not hidden.  Those sds are for a
+point really at rest; the detection's hysteresis also admits points that move (up to its ``height_off`` above rest and
+``speed_off``: a heel rising as the foot rolls over the toe, a toe still coming down), and holding them to 5 mm and
+0.05 m/s dragged the kinematics: on the 1.2 s synthetic walk (exact kinematics) the largest coordinate change was
+2.55 deg RMS and the total vertical force 3.47 %BW RMS off the truth.  So each point-frame's sd is at least what the
+input kinematics show there (``soften_contact_penalties``): its height offset from rest, its displacement per frame
+relative to the floor.  A point at rest keeps the stated tolerances; a moving one is not pulled much further than the
+data put it (its penalty is about one sd at the input).  Measured (no plates; per-foot vertical / AP / ML %BW and CoP
+mm, median over plate windows): synthetic walk vs truth, total vertical 3.47 -> 2.00 %BW, per-foot vertical
+5.73/5.72 -> 5.21/5.37, largest coordinate change 2.55 -> 0.87 deg RMS; running 15.4/9.6/7.7/45.7 -> 14.0/8.5/5.7/46.0
+(the split: 8.9/8.3/3.9/44.6); subject01_walk1 6.9/3.8/2.4/29.8 -> 6.1/3.0/2.1/28.9 (split 5.8/3.9/1.6/30.7).
+
+Without plates, with the three defaults of this version (softened contact penalties, ``kinematic_prior="input"``,
+``rate_ends``; ``studies/consistency_study.py --no-plates`` scoring, median per-foot vertical / AP / ML %BW, CoP mm,
+worst vertical window): running 11.0/8.1/4.7/43.3, worst 12.8 (the split 8.9/8.3/3.9/44.6, worst 10.3; before these
+changes 15.4/9.6/7.7/45.7); subject01_walk1 3.9/4.6/1.6/32.1, worst 20.0 (split 5.8/3.9/1.6/30.7, worst 18.7; before
+6.9/3.8/2.4/29.8); the 1.2 s synthetic walk against its truth, per-foot vertical 4.41/4.62 %BW RMS, total vertical
+1.34 %BW (the split, exact matching: 2.09/2.09 and 0.01; before 5.73/5.72 and 3.47).  The running trial's remaining
+gap is late stance (last 3-5 frames before toe-off, 100-200 N below the plates, the split within 65 N): its three
+active toe points reach the friction pyramid's lateral facets with opposite signs (a couple the yaw moment of the
+kinematics asks for).  An added sd of 0.3-1 %BW·m on the yaw moment did not close it (11.1-11.4 %BW); neither did
+``mu=1`` (14.2 vs 14.0 %BW before the last two changes) nor an sd of 2 cm on the sole's CoP propagated to the
+moment (14.8 vs 14.0).
 Without measured loads the body parameters are not estimated (the free forces would absorb them), so the generic
 model's segment masses and trunk CoM keep their prior uncertainty, which nothing in the data corrects: there the
 residual's covariance per frame is ``eom_sd² I + Σ_k σ_k² w_k w_kᵀ`` (``w_k`` the wrench's derivative with respect
@@ -416,6 +444,9 @@ def reconstruct(
     max_iterations: int = 20,
     tolerance: float = 1e-3,
     eom_sd_bw: float = 1e-3,
+    soften_contact_penalties: bool = True,
+    kinematic_prior: str = "input",
+    rate_ends: bool = True,
 ):
     """Solve coordinates, sole contact forces and body parameters together (see the module docstring).
 
@@ -471,6 +502,13 @@ def reconstruct(
         compression under load are 5–10 mm).
     slide_speed_mps : float
         Largest horizontal speed of a point in contact relative to the floor, m/s.
+    soften_contact_penalties : bool
+        Default True: a point the detection puts in contact while the input kinematics have it above its rest height
+        or moving (the detection's hysteresis admits points up to ``height_off`` above rest and ``speed_off``: a
+        rolling heel, a landing toe; 49 mm and 2.9 m/s on the running trial) has the sd of its floor penalty raised
+        to its input height offset and of its no-slip penalty to its input displacement per frame, so the penalties
+        keep a point at rest at rest and do not drag a moving one onto the floor (see the module docstring).  False:
+        ``floor_tolerance_m`` and ``slide_speed_mps·Δt`` for every point in contact.
     max_marker_increase_m : float
         Largest increase of the mean marker RMS over the input kinematics before the data are
         declared inconsistent (plates and markers out of sync), m.
@@ -479,6 +517,15 @@ def reconstruct(
     trust_region : float
         Largest change of any coordinate per iteration (rad or m).
     max_iterations : int
+    kinematic_prior : {"input", "markers"}
+        ``"input"`` (default): the kinematic part of the cost is trajectory IK's posterior about the input (the
+        markers' gradient at the input is subtracted, module docstring); ``"markers"``: markers and the correction's
+        smoothness only (the input is pulled towards a less smoothed marker fit).
+    rate_ends : bool
+        Default True: a point's first and last frame in contact pay the force-rate penalty for the step from (to) the
+        zero force it has off contact, as in the split (:func:`gaitopt.grf.split_wrench`, whose rate term runs over
+        every point and frame); False: only consecutive frames in contact are coupled, so a point could take its
+        whole load at its first frame (subject01_walk1, no plates: landing frames 110-180 N above the plates).
     eom_sd_bw : float
         Standard deviation, in body weights (and body weight × 1 m for moments), of the residual the
         equations of motion may keep (default 0.1 % BW, below force-plate accuracy): the floating-base
@@ -509,7 +556,7 @@ def reconstruct(
                   com_prior_sd=com_prior_sd, com_bound_m=com_bound_m, segment_prior_sd=segment_prior_sd, segment_bound=segment_bound,
                   marker_sd_m=marker_sd_m, floor_tolerance_m=floor_tolerance_m, slide_speed_mps=slide_speed_mps,
                   max_marker_increase_m=max_marker_increase_m, trust_region=trust_region, max_iterations=max_iterations,
-                  tolerance=tolerance, eom_sd_bw=eom_sd_bw)
+                  tolerance=tolerance, eom_sd_bw=eom_sd_bw, soften=soften_contact_penalties, center=kinematic_prior == "input", rate_ends=rate_ends)
     pb = _setup(model, trial, kinematics, marker_weights)
     pl = _known_plate_loads(model, kinematics, measured, pb, plate_foot_distance_m)
     par = _body_parameters(model, kinematics, segment_masses, estimate_parameters, com_axes)
@@ -554,6 +601,9 @@ class _Settings:
     max_iterations: int
     tolerance: float
     eom_sd_bw: float
+    soften: bool = True
+    center: bool = True
+    rate_ends: bool = True
     eom_weight: object = None  # (n_r, n_r) block-diagonal inverse covariance of the EOM residual, 1/BW²; None: eom_sd_bw
 
 
@@ -750,6 +800,7 @@ class _Contacts:
     active: np.ndarray
     rest: np.ndarray
     side_of_point: np.ndarray
+    pc_in: np.ndarray = None
 
     @property
     def P_n(self) -> int:
@@ -778,7 +829,7 @@ def _contact_setup(model, trial, measured, pb: _Problem, pl: _PlateLoads, q, pla
     active = np.concatenate([np.asarray(a, bool) for a in cs.point_active], axis=1)  # (T, P)
     rest = np.concatenate([np.asarray(r, float).reshape(-1) for r in cs.rest_offset])  # (P,)
     side_of_point = np.concatenate([np.full(sl.stop - sl.start, j) for j, sl in enumerate(slices)])
-    return _Contacts(contact_state, floor, v_g, active, rest, side_of_point)
+    return _Contacts(contact_state, floor, v_g, active, rest, side_of_point, pc0)
 
 
 class _Solution(NamedTuple):
@@ -801,6 +852,10 @@ def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _A
     T, BW, P_n, dyn, n_theta = pb.T, pb.BW, con.P_n, par.dyn, par.n_theta
     theta = np.zeros(4 + len(dyn.segments))
     q_in = q.copy()
+    g_in = None
+    if S.center:  # the marker gradient at the input: the input is the kinematic prior's mean (see _cost)
+        pm_in, Jm_in = pb.prob.fk(q_in)
+        g_in = np.einsum("tm,tmki,tmk->ti", pb.w, Jm_in, pm_in - pb.targets).reshape(-1) / S.marker_sd_m**2
     f_pts = np.zeros((T, P_n, 3))  # N
     active = con.active
     history = []
@@ -819,7 +874,7 @@ def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _A
         if it == 0 or changed_prev:
             facet_set = set()  # (force variable, pyramid facet) held on the facet
         lay = _layout(pb, use, n_theta)
-        Hmat, gvec = _cost(pb, lin, lay, acc, par, S, theta, q, q_in)
+        Hmat, gvec = _cost(pb, lin, lay, acc, par, S, theta, q, q_in, g_in)
         Aeom, rhs = _eom_constraints(pb, lin, lay, active, f_pts, pl.W_pl, n_theta)
         Hmat, gvec, contact_cost = _contact_penalties(pb, lin, lay, con, active, S, Hmat, gvec)
         x, n_as, theta_cov = _solve_active_set(pb, lay, Hmat, gvec, Aeom, rhs, acc.free, facet_set, theta, q, par, S, measured, it)
@@ -945,7 +1000,7 @@ def _layout(pb: _Problem, use, n_theta) -> _Layout:
 
 
 def _cost(pb: _Problem, lin: _Linearisation, lay: _Layout, acc: _AccelerationWeights, par: _BodyParameters, S: _Settings,
-          theta, q, q_in):
+          theta, q, q_in, g_in=None):
     """The QP's cost (Hessian, gradient): markers, acceleration of the correction, forces, priors, EOM residual."""
     T, n_c, nq, nf, n_theta, n_r, fidx = pb.T, pb.spl.n, pb.nq, lay.nf, par.n_theta, lay.n_r, lay.fidx
     sm2 = 1.0 / S.marker_sd_m**2
@@ -959,7 +1014,10 @@ def _cost(pb: _Problem, lin: _Linearisation, lay: _Layout, acc: _AccelerationWei
     g_m = np.einsum("tm,tmki,tmk->ti", pb.w, lin.Jm, lin.pm - pb.targets) * sm2
     Hq = sp.block_diag(list(H_m), format="csc") + acc.P_acc * sm2
     gq = g_m.reshape(-1) + (acc.P_acc @ (q - q_in).reshape(-1)) * sm2
-    # force regularisation: magnitude + rate between consecutive frames of the same point
+    if g_in is not None:
+        gq = gq - g_in
+    # force regularisation: magnitude + rate between consecutive frames of the same point (and, rate_ends, the step
+    # from and to zero at a point's first and last frame in contact)
     Hf = eps_f * sp.identity(3 * nf, format="csc")
     tp, pp = np.nonzero((fidx[1:] >= 0) & (fidx[:-1] >= 0))  # the same point in contact at frames t and t + 1
     if len(tp):
@@ -970,6 +1028,14 @@ def _cost(pb: _Problem, lin: _Linearisation, lay: _Layout, acc: _AccelerationWei
                              np.r_[(3 * a_[:, None] + np.arange(3)).ravel(), (3 * b_[:, None] + np.arange(3)).ravel()])),
                            shape=(3 * npair, 3 * nf))
         Hf = Hf + eps_r * (Dr.T @ Dr)
+    if S.rate_ends:
+        # A point's first and last frame in contact: its force's step from (to) the zero it has off contact, as the
+        # split penalises it (its rate term runs over every point and frame, zero where a point is not in contact).
+        on = fidx >= 0
+        ends = np.r_[fidx[1:][on[1:] & ~on[:-1]], fidx[:-1][on[:-1] & ~on[1:]]]  # (the trial's own ends: no step)
+        if len(ends):
+            cnt = np.bincount(ends, minlength=nf).astype(float)
+            Hf = Hf + eps_r * sp.diags(np.repeat(cnt, 3))
     sd = np.r_[S.mass_prior_sd, S.com_prior_sd, S.com_prior_sd, S.com_prior_sd, np.full(len(par.dyn.segments), S.segment_prior_sd)][:n_theta]
     Hth = sp.diags(1.0 / sd**2) if n_theta else sp.csc_matrix((0, 0))
     gth = theta[:n_theta] / sd**2 if n_theta else np.zeros(0)
@@ -1048,6 +1114,8 @@ def _contact_penalties(pb: _Problem, lin: _Linearisation, lay: _Layout, con: _Co
     vals = [Jc[t_h, p_h, 2].ravel()]
     d = [con.floor + con.rest[p_h] - pc[t_h, p_h, 2]]
     s = [np.full(n_h, S.floor_tolerance_m)]
+    if S.soften:
+        s[0] = np.maximum(s[0], np.abs(con.pc_in[t_h, p_h, 2] - con.floor - con.rest[p_h]))
     if n_s:
         rs = n_h + np.arange(n_s).reshape(-1, 2)  # (n, 2): x and y rows of each pair
         for k in range(2):
@@ -1057,7 +1125,11 @@ def _contact_penalties(pb: _Problem, lin: _Linearisation, lay: _Layout, con: _Co
         dd = con.v_g[:2] * dt - (pc[t_s, p_s, :2] - pc[t_s - 1, p_s, :2])  # (n, 2)
         order = np.argsort(rs.ravel())
         d.append(dd.ravel()[order])
-        s.append(np.full(n_s, S.slide_speed_mps * dt))
+        ss = np.full(len(t_s), S.slide_speed_mps * dt)
+        if S.soften:
+            din = np.linalg.norm(con.pc_in[t_s, p_s, :2] - con.pc_in[t_s - 1, p_s, :2] - con.v_g[:2] * dt, axis=1)
+            ss = np.maximum(ss, din)
+        s.append(np.repeat(ss, 2))
     K = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_h + n_s, lay.N))
     d, s = np.concatenate(d), np.concatenate(s)
     iw = 1.0 / s**2
