@@ -36,7 +36,8 @@ accelerations the forces then followed: per-foot vertical GRF error 13.8 against
   derivatives at the frames are banded in its B-spline coefficients ``c``; the QP's coordinate unknowns are the
   steps of ``c`` (``q = B₀c`` with the natural end conditions), which keeps every block banded;
 - contact forces unilateral and inside a linearised friction cone (4-facet pyramid, ``μ``), and
-  zero at points not in contact (they have no variable);
+  zero at points not in contact (they have no variable); each acts at the floor under its sole point
+  (``p_c`` above with its height set to the floor's, ``forces_at_floor``), as in the split;
 - (as penalties, see below) a point in contact is on the floor (its height within ``floor_tolerance_m`` of its rest height,
   :func:`gaitopt.grf.detect_contacts`) and does not slide (its horizontal displacement between
   consecutive contact frames within ``slide_speed_mps·Δt`` of the floor's own motion, zero
@@ -111,12 +112,14 @@ mm, median over plate windows): synthetic walk vs truth, total vertical 3.47 -> 
 5.73/5.72 -> 5.21/5.37, largest coordinate change 2.55 -> 0.87 deg RMS; running 15.4/9.6/7.7/45.7 -> 14.0/8.5/5.7/46.0
 (the split: 8.9/8.3/3.9/44.6); subject01_walk1 6.9/3.8/2.4/29.8 -> 6.1/3.0/2.1/28.9 (split 5.8/3.9/1.6/30.7).
 
-Without plates, with the three defaults of this version (softened contact penalties, ``kinematic_prior="input"``,
-``rate_ends``; ``studies/consistency_study.py --no-plates`` scoring, median per-foot vertical / AP / ML %BW, CoP mm,
-worst vertical window): running 11.0/8.1/4.7/43.3, worst 12.8 (the split 8.9/8.3/3.9/44.6, worst 10.3; before these
-changes 15.4/9.6/7.7/45.7); subject01_walk1 3.9/4.6/1.6/32.1, worst 20.0 (split 5.8/3.9/1.6/30.7, worst 18.7; before
-6.9/3.8/2.4/29.8); the 1.2 s synthetic walk against its truth, per-foot vertical 4.41/4.62 %BW RMS, total vertical
-1.34 %BW (the split, exact matching: 2.09/2.09 and 0.01; before 5.73/5.72 and 3.47).  The running trial's remaining
+Without plates, with the four defaults of this version (softened contact penalties, ``kinematic_prior="input"``,
+``rate_ends``, ``forces_at_floor``; ``studies/consistency_study.py --no-plates`` scoring, median per-foot vertical / AP /
+ML %BW, CoP mm, worst vertical window): running 11.0/7.9/4.6/42.5, worst 12.8 (the split 8.9/8.3/3.9/44.6, worst 10.3;
+before these changes 15.4/9.6/7.7/45.7); subject01_walk1 3.9/4.3/1.6/32.8, worst 19.9 (split 5.8/3.9/1.6/30.7, worst
+18.7; before 6.9/3.8/2.4/29.8); the 1.2 s synthetic walk against its truth, per-foot vertical 4.42/4.63 %BW RMS, total
+vertical 1.34 %BW (the split, exact matching: 2.09/2.09 and 0.01; before 5.73/5.72 and 3.47).  Forces at the floor
+rather than at the sole points (``forces_at_floor``) moved running from 11.0/8.1/4.7/43.3 and subject01 from
+3.9/4.6/1.6/32.1.  The running trial's remaining
 gap is late stance (last 3-5 frames before toe-off, 100-200 N below the plates, the split within 65 N): its three
 active toe points reach the friction pyramid's lateral facets with opposite signs (a couple the yaw moment of the
 kinematics asks for).  An added sd of 0.3-1 %BW·m on the yaw moment did not close it (11.1-11.4 %BW); neither did
@@ -447,6 +450,7 @@ def reconstruct(
     soften_contact_penalties: bool = True,
     kinematic_prior: str = "input",
     rate_ends: bool = True,
+    forces_at_floor: bool = True,
 ):
     """Solve coordinates, sole contact forces and body parameters together (see the module docstring).
 
@@ -526,6 +530,10 @@ def reconstruct(
         zero force it has off contact, as in the split (:func:`gaitopt.grf.split_wrench`, whose rate term runs over
         every point and frame); False: only consecutive frames in contact are coupled, so a point could take its
         whole load at its first frame (subject01_walk1, no plates: landing frames 110-180 N above the plates).
+    forces_at_floor : bool
+        Default True: a sole point's force acts at the floor under it (``z = z_floor``), as in the split
+        (:func:`gaitopt.grf.split_wrench`): the ground pushes at the floor, and a model sole point resting 4-5 cm above it
+        (subject01's feet) is marker placement, not a lever for its shear.  False: at the sole point itself.
     eom_sd_bw : float
         Standard deviation, in body weights (and body weight × 1 m for moments), of the residual the
         equations of motion may keep (default 0.1 % BW, below force-plate accuracy): the floating-base
@@ -556,7 +564,8 @@ def reconstruct(
                   com_prior_sd=com_prior_sd, com_bound_m=com_bound_m, segment_prior_sd=segment_prior_sd, segment_bound=segment_bound,
                   marker_sd_m=marker_sd_m, floor_tolerance_m=floor_tolerance_m, slide_speed_mps=slide_speed_mps,
                   max_marker_increase_m=max_marker_increase_m, trust_region=trust_region, max_iterations=max_iterations,
-                  tolerance=tolerance, eom_sd_bw=eom_sd_bw, soften=soften_contact_penalties, center=kinematic_prior == "input", rate_ends=rate_ends)
+                  tolerance=tolerance, eom_sd_bw=eom_sd_bw, soften=soften_contact_penalties, center=kinematic_prior == "input", rate_ends=rate_ends,
+                  floor_z=None if not forces_at_floor else 0.0)
     pb = _setup(model, trial, kinematics, marker_weights)
     pl = _known_plate_loads(model, kinematics, measured, pb, plate_foot_distance_m)
     par = _body_parameters(model, kinematics, segment_masses, estimate_parameters, com_axes)
@@ -568,6 +577,8 @@ def reconstruct(
     if measured is None and not estimate_parameters:
         S = dataclasses.replace(S, eom_weight=_unestimated_parameter_weight(model, pb, par, q, S))
     con = _contact_setup(model, trial, measured, pb, pl, q, plate_foot_distance_m)
+    if S.floor_z is not None:
+        S = dataclasses.replace(S, floor_z=con.floor)
     marker_rms0 = float(np.nanmean(marker_errors(pb.prob, q, pb.targets, pb.w)[1]))
     with single_blas_thread():  # small dense blocks: BLAS threads only spin (gaitopt._blas)
         sol = _iterate(model, pb, pl, par, acc, con, S, q, measured)
@@ -604,6 +615,7 @@ class _Settings:
     soften: bool = True
     center: bool = True
     rate_ends: bool = True
+    floor_z: float | None = None  # None: point forces act at the sole points; else at the floor under them (set in reconstruct)
     eom_weight: object = None  # (n_r, n_r) block-diagonal inverse covariance of the EOM residual, 1/BW²; None: eom_sd_bw
 
 
@@ -875,14 +887,14 @@ def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _A
             facet_set = set()  # (force variable, pyramid facet) held on the facet
         lay = _layout(pb, use, n_theta)
         Hmat, gvec = _cost(pb, lin, lay, acc, par, S, theta, q, q_in, g_in)
-        Aeom, rhs = _eom_constraints(pb, lin, lay, active, f_pts, pl.W_pl, n_theta)
+        Aeom, rhs = _eom_constraints(pb, lin, lay, active, f_pts, pl.W_pl, n_theta, S.floor_z)
         Hmat, gvec, contact_cost = _contact_penalties(pb, lin, lay, con, active, S, Hmat, gvec)
         x, n_as, theta_cov = _solve_active_set(pb, lay, Hmat, gvec, Aeom, rhs, acc.free, facet_set, theta, q, par, S, measured, it)
         nf = lay.nf
         q, f_pts, dq, alpha = _take_step(pb, lay, x, use, released, q, theta, n_theta, S)
         step = float(np.max(np.abs(dq)))
         # nonlinear residual at the new point
-        eom = _eom_residual(dyn, dyn.model(theta), pb.times, q, pb.spl, pb.cprob, f_pts, pl.W_pl)[pb.interior]
+        eom = _eom_residual(dyn, dyn.model(theta), pb.times, q, pb.spl, pb.cprob, f_pts, pl.W_pl, S.floor_z)[pb.interior]
         rf = float(np.sqrt(np.mean(np.sum(eom[:, 3:] ** 2, axis=1)))) / BW
         rm = float(np.sqrt(np.mean(np.sum(eom[:, :3] ** 2, axis=1)))) / BW
         # contact re-detection: kinematics plus load
@@ -1045,7 +1057,7 @@ def _cost(pb: _Problem, lin: _Linearisation, lay: _Layout, acc: _AccelerationWei
     return Hmat, gvec
 
 
-def _eom_constraints(pb: _Problem, lin: _Linearisation, lay: _Layout, active, f_pts, W_pl, n_theta):
+def _eom_constraints(pb: _Problem, lin: _Linearisation, lay: _Layout, active, f_pts, W_pl, n_theta, floor_z=None):
     """EOM at interior frames, in units of BW (force) and BW·m (moment): the sparse rows (6·(T−2), N) and their rhs.
 
     Row block ``t``: ``∂W/∂q`` (plus the bilinear contact term ``[f^k]× J δq`` of the points in contact) on ``dq_t``;
@@ -1067,7 +1079,13 @@ def _eom_constraints(pb: _Problem, lin: _Linearisation, lay: _Layout, active, f_
     # coordinates of frame t: ∂W/∂q and the bilinear contact term (points in contact with a force)
     fa = np.where(active[ti][..., None], f_pts[ti], 0.0)
     Aq = A[ti].copy()
-    Aq[:, :3] += np.einsum("tpij,tpjk->tik", _skew(fa), lin.Jc[ti])
+    Jc, pc = lin.Jc[ti], lin.pc
+    if floor_z is not None:  # forces at the floor under the sole points: the application point moves horizontally only
+        Jc = Jc.copy()
+        Jc[:, :, 2] = 0.0
+        pc = pc.copy()
+        pc[..., 2] = floor_z
+    Aq[:, :3] += np.einsum("tpij,tpjk->tik", _skew(fa), Jc)
     add((row0[:, None, None] + ii6).repeat(nq, 2).ravel(), np.broadcast_to(ti[:, None, None] * nq + jq, Aq.shape).ravel(), Aq.ravel() / BW)
     # spline coefficients of frame t
     B1, B2 = spl.B1.tocsr(), spl.B2.tocsr()
@@ -1081,7 +1099,7 @@ def _eom_constraints(pb: _Problem, lin: _Linearisation, lay: _Layout, active, f_
     # point forces of frame t: −[p×; I] f (f in BW)
     tp, pp = np.nonzero(fidx[ti] >= 0)
     if len(tp):
-        Mblk = np.concatenate([-_skew(lin.pc[ti[tp], pp]), -np.broadcast_to(np.eye(3), (len(tp), 3, 3))], axis=1)  # (n, 6, 3)
+        Mblk = np.concatenate([-_skew(pc[ti[tp], pp]), -np.broadcast_to(np.eye(3), (len(tp), 3, 3))], axis=1)  # (n, 6, 3)
         add((row0[tp][:, None, None] + ii6).repeat(3, 2).ravel(),
             np.broadcast_to(lay.off_f + 3 * fidx[ti[tp], pp][:, None, None] + np.arange(3)[None, None, :], Mblk.shape).ravel(), Mblk.ravel())
     if n_theta:
@@ -1405,7 +1423,7 @@ def _results(model, kinematics, measured, pb: _Problem, pl: _PlateLoads, par: _B
                        derivative_method="consistent reconstruction (natural quintic spline through the written q, as OpenSim ID)",
                        marker_names=pb.prob.marker_names, marker_error=err, marker_rms=rms, marker_max=mx, model_name=model.name,
                        info={"cutoff_hz": float(acc.fc), "solver": "consistent"})
-    loads = _foot_loads(model, measured, pb, pl, con, sol, times)
+    loads = _foot_loads(model, measured, pb, pl, con, sol, times, S.floor_z)
     jl = inverse_dynamics(model_c, kin_c, loads, loads_source="consistent")
     wall = time.perf_counter() - t_start
     params = _parameters_report(model, model_c, par, S, theta, sol.theta_cov)
@@ -1415,10 +1433,12 @@ def _results(model, kinematics, measured, pb: _Problem, pl: _PlateLoads, par: _B
                           parameters=params, info=info)
 
 
-def _foot_loads(model, measured, pb: _Problem, pl: _PlateLoads, con: _Contacts, sol: _Solution, times) -> ContactLoads:
+def _foot_loads(model, measured, pb: _Problem, pl: _PlateLoads, con: _Contacts, sol: _Solution, times, floor_z=None) -> ContactLoads:
     """Per-foot loads: the solved point forces' resultant, the plates' loads where a foot stands on one."""
     T, sides, on_plate = pb.T, pb.sides, pl.on_plate
     pc, _ = pb.cprob.fk(sol.q)
+    if floor_z is not None:
+        pc[..., 2] = floor_z
     F = np.zeros((T, len(sides), 3))
     Pc = np.full((T, len(sides), 3), np.nan)
     tau = np.zeros((T, len(sides)))
@@ -1496,10 +1516,12 @@ def _info_report(model, kinematics, measured, pb: _Problem, acc: _AccelerationWe
     }
 
 
-def _eom_residual(dyn, model, times, q, spl, cprob, f_pts, W_pl):
+def _eom_residual(dyn, model, times, q, spl, cprob, f_pts, W_pl, floor_z=None):
     """``W_req − W_contact − W_plates`` (T, 6), N·m and N, about the world origin, with the spline's ``q̇``, ``q̈``."""
     W = dyn.wrench(model, times, q, *spl.derivatives(q))
     pc, _ = cprob.fk(q)
+    if floor_z is not None:
+        pc[..., 2] = floor_z
     Wc = np.zeros_like(W)
     Wc[:, 3:] = f_pts.sum(axis=1)
     Wc[:, :3] = np.cross(pc, f_pts).sum(axis=1)
