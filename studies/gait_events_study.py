@@ -18,10 +18,11 @@ trajectory IK at 6 Hz, GRF estimate), then :func:`gaitopt.gait.detect_events` fi
 offs from
 
 - **plates**: the plates assigned to each foot, 20 N, native rate, contacts of at least 30 ms (the reference);
-- **estimated**: the GRF estimate's 20 N crossings (the plates' definition), the foot off averaged with Zeni's
+- **estimated**: the GRF estimate's 20 N crossings (the plates' definition), the foot strike delayed to the
+  foot's landing (:func:`gaitopt.gait.events.landed_strikes`), the foot off averaged with Zeni's
   where the other foot is loaded (double support: walking), alone in running; comparison rows:
-  ``estimated@20N raw`` (every 20 N crossing, no 30 ms minimum), ``previous rule (10 % peak, off with Zeni)``
-  (foot strike at 10 % of the stance's peak, every foot off averaged with Zeni's), ``estimated, off always
+  ``estimated, strike without landing`` (the same without the delay), ``estimated@20N raw`` (every 20 N
+  crossing, no 30 ms minimum), ``previous rule (10 % peak, off with Zeni)`` (foot strike at 10 % of the stance's peak, every foot off averaged with Zeni's), ``estimated, off always
   with Zeni``, ``estimated@5% / 10% peak`` (strike at that fraction, foot off from the estimate alone);
 - **kinematics**: Zeni et al. (2008) heel/toe relative to the pelvis, from the fitted model;
 - **c3d**: the file's own EVENT section (the generator's instants for the synthetic trials).
@@ -194,7 +195,7 @@ def variants(res):
     """Extra 'estimated' variants for the comparison rows: the 20 N crossings without stance bracketing, the
     previous rule (strike at 10 % of the stance peak, foot off averaged with Zeni's), Zeni averaging alone,
     strike at a fraction of the peak."""
-    from gaitopt.gait import GaitEvent, combine_foot_off, estimated_events, kinematic_events, threshold_crossings
+    from gaitopt.gait import GaitEvent, combine_foot_off, detect_events, estimated_events, kinematic_events, threshold_crossings
 
     est = res.grf_estimated
     plain = []
@@ -203,7 +204,8 @@ def variants(res):
         plain += [GaitEvent(float(x), side.upper(), "foot_strike", "estimated") for x in up]
         plain += [GaitEvent(float(x), side.upper(), "foot_off", "estimated") for x in down]
     kz = kinematic_events(res.model, res.kinematics)
-    return {"estimated@20N raw": plain,
+    no_landing = detect_events(res.trial, res.model, res.kinematics, estimated=est, measured=res.grf_measured, landing=False)
+    return {"estimated@20N raw": plain, "estimated, strike without landing": no_landing.by_source["estimated"],
             "previous rule (10 % peak, off with Zeni)": combine_foot_off(estimated_events(est, peak_fraction=0.10), kz)[0],
             "estimated, off always with Zeni": combine_foot_off(estimated_events(est), kz)[0],
             "estimated@5% peak": estimated_events(est, peak_fraction=0.05), "estimated@10% peak": estimated_events(est, peak_fraction=0.10)}
@@ -287,7 +289,7 @@ def main(argv=None) -> int:
         for ref in ("plates", "c3d"):
             if not by.get(ref):
                 continue
-            for src in ("estimated", "estimated@20N raw", "previous rule (10 % peak, off with Zeni)", "estimated, off always with Zeni", "estimated@5% peak",
+            for src in ("estimated", "estimated, strike without landing", "estimated@20N raw", "previous rule (10 % peak, off with Zeni)", "estimated, off always with Zeni", "estimated@5% peak",
                         "estimated@10% peak", "kinematics", "c3d", "plates"):
                 if src == ref or src not in by:
                     continue

@@ -235,11 +235,10 @@ def test_shared_trials_events_against_plates_and_the_file(shared_run):
     ev = ga.events.by_source
     assert ev["plates"] and ev["c3d"], name
     ep = compare_events(ev["estimated"], ev["plates"])
-    # Target 20 ms at foot strike.  PiG_Motion3_FF misses it (29 ms, early): the contact detection opens the
-    # foot's contact ~25 ms before the heel is down and the estimate loads it at once; the 20 N crossing is
-    # kept over a threshold fitted to this trial (see gaitopt.gait.events.ESTIMATE_PEAK_FRACTION).
-    strike_bound = 0.035 if "PiG" in name else 0.020
-    assert ep["foot_strike"]["n_matched"] >= 2 and ep["foot_strike"]["median_abs_dt_s"] <= strike_bound, (name, ep)
+    # Target 20 ms at foot strike.  PiG_Motion3_FF met it only with the strikes delayed to the heel's landing
+    # (gaitopt.gait.events.landed_strikes: 18.0 ms, 28.7 ms without, the contact opening while the heel is
+    # still descending 7 mm above its level); gait-pig 9.5 ms either way.
+    assert ep["foot_strike"]["n_matched"] >= 2 and ep["foot_strike"]["median_abs_dt_s"] <= 0.020, (name, ep)
     assert ep["foot_off"]["n_matched"] >= 2 and ep["foot_off"]["median_abs_dt_s"] <= 0.030, (name, ep)
     ec = compare_events(ev["estimated"], ev["c3d"])
     for kind in ("foot_strike", "foot_off"):
@@ -345,3 +344,65 @@ def test_plate_contacts_of_part_of_a_foot_give_no_events():
     ev = plate_events(trial, measured, model, np.zeros((len(t), 1)), t)
     assert [(e.kind, round(e.time_s, 3)) for e in ev] == [("foot_strike", pytest.approx(0.2 + 0.05 * 20 / 700, abs=1e-3)),
                                                           ("foot_off", pytest.approx(0.85 - 0.05 * 20 / 700, abs=1e-3))]
+
+
+def test_landed_strikes_delay_only_strikes_whose_contact_opens_later_when_landed():
+    """A strike before the foot's landing moves to the landed opening (keeping its place before its own
+    opening frame); one whose landed contact is already open, opens beyond the window, or whose load rises
+    after the landing, stays."""
+    from types import SimpleNamespace
+
+    from gaitopt.gait import landed_strikes
+
+    t = np.arange(0, 2.0, 0.01)
+    mask = np.zeros((len(t), 2), dtype=bool)
+    land = np.zeros_like(mask)
+    mask[(t >= 0.20) & (t < 0.80), 0] = True  # right: contact at 0.20 s, landed at 0.23 s
+    land[(t >= 0.23) & (t < 0.80), 0] = True
+    mask[(t >= 0.70) & (t < 1.30), 1] = True  # left: landed contact opens with it
+    land[(t >= 0.70) & (t < 1.30), 1] = True
+    mask[(t >= 1.40) & (t < 1.90), 0] = True  # right again: landed 0.3 s later (beyond the window)
+    land[(t >= 1.70) & (t < 1.90), 0] = True
+    mask[(t >= 1.20) & (t < 1.90), 1] = True  # left again: the load rises 40 ms after the opening, landed at 20 ms
+    land[(t >= 1.22) & (t < 1.90), 1] = True
+    landed = SimpleNamespace(times=t, sides=("r", "l"), in_contact=land)
+    ev = [GaitEvent(0.195, "R", "foot_strike", "estimated"), GaitEvent(0.695, "L", "foot_strike", "estimated"),
+          GaitEvent(0.80, "R", "foot_off", "estimated"), GaitEvent(1.24, "L", "foot_strike", "estimated"),
+          GaitEvent(1.395, "R", "foot_strike", "estimated")]
+    out, n = landed_strikes(ev, mask, landed)
+    assert n == 1
+    assert [(e.side, e.kind, round(e.time_s, 6)) for e in out] == [("R", "foot_strike", 0.225), ("L", "foot_strike", 0.695),
+                                                                   ("R", "foot_off", 0.8), ("L", "foot_strike", 1.24),
+                                                                   ("R", "foot_strike", 1.395)]
+    assert all(e.source == "estimated" for e in out)
+
+
+def test_landing_contacts_open_only_once_the_point_has_landed(synth_run):
+    """detect_contacts(landing=True): every point that opens a contact is at or below its rest height or
+    descends slower than the vertical-velocity noise (3 sigma); the contacts open no earlier than without
+    the rule and close at the same frames."""
+    from gaitopt.grf import detect_contacts
+
+    s, m, res, ga = synth_run
+    kin = res.kinematics
+    c0 = detect_contacts(m, kin)
+    c1 = detect_contacts(m, kin, landing=True)
+    vz_land = c1.info["landing_speed"]
+    assert vz_land == pytest.approx(3.0 * c1.info["vertical_speed_noise"]) and c0.info["landing_speed"] is None
+    t = c1.times
+    n_later = 0
+    for f in range(len(c1.sides)):
+        on0 = np.flatnonzero(np.diff(c0.in_contact[:, f].astype(int)) == 1) + 1
+        on1 = np.flatnonzero(np.diff(c1.in_contact[:, f].astype(int)) == 1) + 1
+        off0 = np.flatnonzero(np.diff(c0.in_contact[:, f].astype(int)) == -1) + 1
+        off1 = np.flatnonzero(np.diff(c1.in_contact[:, f].astype(int)) == -1) + 1
+        assert len(on0) == len(on1) and np.all(on1 >= on0) and np.all(on1 - on0 <= 0.1 / np.median(np.diff(t)))
+        assert np.array_equal(off0, off1)
+        n_later += int(np.sum(on1 > on0))
+        vz = np.gradient(c1.p_WC[f][:, :, 2], t, axis=0)
+        h = c1.p_WC[f][:, :, 2] - c1.floor_height - c1.rest_offset[f][None]
+        for k in on1:
+            new = c1.point_active[f][k]
+            assert np.all((h[k, new] <= 0.0) | (vz[k, new] >= -vz_land)), (f, k)
+    # The generator's heels land descending: the rule delays some openings.
+    assert n_later >= 2

@@ -27,6 +27,16 @@ Sources
     still.  The double-support split is not observable from kinematics, and the synthetic trial's toe leaves
     the floor with zero velocity and acceleration while its whole foot is momentarily at rest (its swing
     starts by minimum jerk), so the contact, and the estimate's load, last ~50 ms too long there.
+    Landing (:func:`landed_strikes`, ``detect_events(landing=True)``, the default): each foot strike of the
+    estimate is delayed by as much as the contact opens later when a point still descending above its rest
+    height faster than the vertical-velocity noise at rest may not open it (``detect_contacts(landing=True)``,
+    item 7 of :mod:`gaitopt.grf.contact`); the estimate itself keeps the earlier opening, which fits the
+    plates better.  This moves the early trials' strikes to the heel's arrival at its level and leaves the
+    others (where speed decides) as they were; numbers in ``studies/gait_events_study.py`` (row
+    ``estimated, strike without landing`` is the estimate without it).  Not reached with it: walking2's left
+    heel is at its level and still for 40 ms while its plate reads 1-3 N (a light touch no kinematic rule
+    sees), and the late ones (TYPE-3: heel down but sliding faster than the speed threshold; Eb015pi at
+    0.3 m/s: the estimate loads the landing foot slowly after its contact opens).
 ``kinematics``
     Zeni et al. (2008): foot strike at the most anterior position of the heel relative to the pelvis
     along the walking direction, foot off at the most posterior position of the toe.  Heel and toe are
@@ -47,11 +57,12 @@ from typing import Literal, Sequence
 
 import numpy as np
 
+from gaitopt.grf.contact import detect_contacts
 from gaitopt.grf.measured import over_plate
 
 __all__ = [
     "GaitEvent", "GaitEvents", "detect_events", "plate_events", "estimated_events", "kinematic_events", "file_events",
-    "threshold_crossings", "compare_events", "combine_foot_off", "in_double_support", "SOURCES",
+    "threshold_crossings", "compare_events", "combine_foot_off", "in_double_support", "landed_strikes", "SOURCES",
 ]
 
 SOURCES = ("plates", "estimated", "kinematics", "c3d")
@@ -603,6 +614,57 @@ def in_double_support(estimated, event, *, threshold_n: float = FORCE_THRESHOLD_
     return any(np.interp(event.time_s, t, np.nan_to_num(np.asarray(estimated.f_W[:, j, 2], float))) > threshold_n for j in others)
 
 
+def landed_strikes(events: Sequence, contact_mask: np.ndarray, landed, *, window_s: float = MATCH_WINDOW_S) -> tuple:
+    """Foot strikes of ``events`` no earlier than the foot's landing.
+
+    Parameters
+    ----------
+    events : sequence of GaitEvent
+    contact_mask : ndarray of bool, shape (T, F)
+        The contacts the events' source was computed with (the estimate's ``in_contact``), at
+        ``landed.times``, feet in the order of ``landed.sides``.
+    landed : gaitopt.grf.contact.ContactState
+        Contacts detected with ``landing=True``: a point still descending above its rest height does not
+        open a contact.
+    window_s : float
+        Largest delay, s (default :data:`MATCH_WINDOW_S`).
+
+    Returns
+    -------
+    events : tuple of GaitEvent
+        ``events`` with each foot strike that comes before the foot's landing moved to it: where the landed
+        contact opens later than the strike's contact in ``contact_mask`` (the nearest opening within
+        ``window_s``), by at most ``window_s``, the strike is moved to the landed opening frame, less the
+        part of a frame the strike preceded its own opening frame by (a load jumping from zero at the
+        opening crosses the threshold between the two frames), and never earlier than it was (a load that
+        rises after the foot has landed is kept).  Sources are kept.
+    n_moved : int
+    """
+    t = np.asarray(landed.times, float)
+    sides = [s.upper() for s in landed.sides]
+    mask = np.asarray(contact_mask, dtype=bool)
+    out, n = [], 0
+    for e in events:
+        if e.kind == "foot_strike" and e.side in sides:
+            f = sides.index(e.side)
+            k0 = np.flatnonzero(np.diff(mask[:, f].astype(int)) == 1) + 1
+            k0 = k0[np.abs(t[k0] - e.time_s) <= window_s] if len(k0) else k0
+            if len(k0):
+                k0 = int(k0[np.argmin(np.abs(t[k0] - e.time_s))])
+                land = landed.in_contact[:, f]
+                if not land[k0]:
+                    k1 = np.flatnonzero(land[k0:])
+                    if len(k1) and 0.0 < t[k0 + k1[0]] - t[k0] <= window_s:
+                        # The crossing's place between the opening frame and the one before it is kept (a load
+                        # jumping from zero at the opening crosses the threshold just after the frame before).
+                        ts = max(e.time_s, float(t[k0 + k1[0]]) + min(e.time_s - float(t[k0]), 0.0))
+                        if ts > e.time_s:
+                            e = GaitEvent(ts, e.side, e.kind, e.source)
+                            n += 1
+        out.append(e)
+    return _sorted(out), n
+
+
 def _merge(primary: Sequence, secondary: Sequence, window_s: float) -> tuple:
     """``primary`` events, plus those of ``secondary`` with no primary event of the same side and kind
     within ``window_s``."""
@@ -613,7 +675,8 @@ def _merge(primary: Sequence, secondary: Sequence, window_s: float) -> tuple:
     return _sorted(out)
 
 
-def detect_events(trial, model, kinematics, *, estimated=None, measured=None, threshold_n: float = FORCE_THRESHOLD_N) -> GaitEvents:
+def detect_events(trial, model, kinematics, *, estimated=None, measured=None, threshold_n: float = FORCE_THRESHOLD_N,
+                  landing: bool = True) -> GaitEvents:
     """Gait events from every source available, and the ones gait cycles are cut at.
 
     Parameters
@@ -628,6 +691,8 @@ def detect_events(trial, model, kinematics, *, estimated=None, measured=None, th
         The plates assigned to the feet (``plates`` source).
     threshold_n : float
         Force threshold of the plates and of the estimate, N (default 20).
+    landing : bool
+        Delay the estimate's foot strikes to the foot's landing (:func:`landed_strikes`; default True).
 
     Returns
     -------
@@ -648,9 +713,19 @@ def detect_events(trial, model, kinematics, *, estimated=None, measured=None, th
         est = estimated_events(estimated, threshold_n=threshold_n)
         walking = [e for e in est if e.kind == "foot_off" and in_double_support(estimated, e, threshold_n=threshold_n)]
         comb, n_comb = combine_foot_off(walking, by["kinematics"])
-        by["estimated"] = _sorted([e for e in est if e not in walking] + list(comb))
+        est = _sorted([e for e in est if e not in walking] + list(comb))
+        n_land = 0
+        te = np.asarray(estimated.times, float)
+        if landing and len(te) == len(t) and np.allclose(te, t) and set(estimated.sides) >= set(model.contacts):
+            landed = detect_contacts(model, kinematics, plates=trial.forceplates, landing=True)
+            mask = np.stack([np.asarray(estimated.in_contact)[:, list(estimated.sides).index(s)] for s in landed.sides], axis=1)
+            est, n_land = landed_strikes(est, mask, landed)
+        by["estimated"] = est
         info["estimated"] = {"threshold_n": threshold_n, "min_contact_s": MIN_CONTACT_S, "min_swing_s": MIN_SWING_S, "n_foot_off_with_kinematics": n_comb,
-                             "method": "foot strike: estimated vertical force of the foot crossing the plates' threshold; foot off: its "
+                             "n_foot_strike_delayed_to_landing": n_land,
+                             "method": "foot strike: estimated vertical force of the foot crossing the plates' threshold"
+                                       + (", delayed to the foot's landing (a sole point still descending above its rest height opens no "
+                                          "contact)" if landing else "") + "; foot off: its "
                                        "threshold crossing, averaged with Zeni's toe-off within 0.1 s where the other foot is loaded "
                                        "(double support: walking; Zeni's method is for walking, in running it is 80-100 ms late)"}
     info["kinematics"] = {"method": "Zeni et al. 2008: heel most anterior / toe most posterior relative to the pelvis"}

@@ -52,6 +52,25 @@ Method
    median error from 32.1 to 35.4 mm (``gaitopt run`` with its static trial); use it where the floor
    level changes between steps (a step down: ``tests/test_grf.py``).
 
+7. Landing (``landing``, off by default; :func:`gaitopt.gait.detect_events` uses it for the foot strikes
+   of the ``estimated`` source only): the mirror of item 5's release.  A point above its rest height and
+   still descending faster than ``3 σ_vz`` has not landed, and does not open a contact (it may once it
+   is at or below its rest height, or slower than that).  At a walking heel strike the low-passed heel
+   reaches the ``h_on`` band while still descending at its fastest (PiG_Motion3_FF: 7 mm above its level,
+   0.31 m/s down, 33 ms before the plate reads 20 N), and reaches its level about when the plate loads.
+   Measured on ``studies/gait_events_study.py``'s trials, median |Δt| of the estimate's foot strikes
+   against the plates' with the landed contacts' onsets (``gaitopt.gait.events.landed_strikes``):
+   PiG_Motion3_FF 38 -> 18 ms, Vicon_analysis 27 -> 5 ms, pc_real 21 -> 13 ms, the other trials
+   unchanged but Eb015pi 75 -> 85 ms and gait-pig-nz against its file's events 10 -> 27 ms.  Not used
+   for the GRF estimate: there the total wrench from low-passed kinematics starts its heel-strike rise
+   about a kernel half-width early, and a later opening puts that early rise on the trailing foot
+   (Vicon_analysis per-foot vertical RMSE 5.2 -> 7.7 %BW, CoP median error 2-4 mm larger on
+   PiG_Motion3_FF, gait-pig and the running trial).  The threshold "half the approach speed" (the
+   half-way crossing of a low-passed velocity step is at the step) instead of ``3 σ_vz`` gave
+   Vicon_analysis 24 ms and Eb015pi 75 ms; dropping the speed condition instead (vertical motion alone)
+   opens the contacts of subject01 and gait-pig 50-70 ms early, where the heel skims its level at
+   1.4-2.4 m/s before it stops.
+
 Nothing in the rule is specific to which part of the foot lands first: each sole point has its own rest
 height, and the first point to come to rest starts the contact.  Checked (``tests/test_treadmill.py``) on
 the synthetic walk with heel strikes and with forefoot strikes (the first active points are the heel
@@ -254,14 +273,18 @@ MIN_REST_FRAMES = 3
 taken (a median needs a few samples); with fewer, the point keeps its whole-trial rest height."""
 
 
-def _activity(P, speed, rest_t, z_floor, h_on, h_off, v_on, v_off, times, min_duration, vz=None, vz_release=np.inf):
+def _activity(P, speed, rest_t, z_floor, h_on, h_off, v_on, v_off, times, min_duration, vz=None, vz_release=np.inf, vz_land=None):
     """Active points (per foot, (T, C_f)) and feet in contact (T, F) for per-frame rest heights (T, C_f);
     with ``vz`` (per foot, (T, C_f), m/s) a contact ends where all its active points are above their rest
-    heights and rise faster than ``vz_release``."""
+    heights and rise faster than ``vz_release``; with ``vz_land`` (m/s) too, a point above its rest height
+    and descending faster than ``vz_land`` does not become active (it is still landing)."""
     active = []
     for f, (p, s, r) in enumerate(zip(P, speed, rest_t)):
         h = p[:, :, 2] - z_floor - r
-        act = _hysteresis((h < h_on) & (s < v_on), (h < h_off) & (s < v_off))
+        on = (h < h_on) & (s < v_on)
+        if vz is not None and vz_land is not None:
+            on &= (h <= 0.0) | (vz[f] >= -vz_land)
+        act = _hysteresis(on, (h < h_off) & (s < v_off))
         if vz is not None:
             # The foot leaves at the first frame where every active point is above its rest height and
             # rising; it stays off for the rest of that contact interval.
@@ -319,6 +342,7 @@ def detect_contacts(
     rest_tolerance: float = 0.08,
     rest_per_stance: bool = False,
     release_rising: bool = True,
+    landing: bool = False,
 ) -> ContactState:
     """Detect foot–floor contact from the sole points' heights and speeds.
 
@@ -355,6 +379,9 @@ def detect_contacts(
     release_rising : bool
         End a foot's contact once all its active points are above their rest heights and rise faster
         than the vertical-velocity noise of points at rest allows (default True; module docstring, item 5).
+    landing : bool
+        A point above its rest height still descending faster than that noise does not open a contact
+        (default False; module docstring, item 7).
 
     Returns
     -------
@@ -423,7 +450,9 @@ def detect_contacts(
     vz_spread = [1.4826 * np.median(np.abs(v[sl, c, 2] - np.median(v[sl, c, 2]))) for v, s in zip(vel, speed) for c in range(v.shape[1])
                  if (sl := s[:, c] < v_on).sum() > 2]
     vz_noise = float(np.median(vz_spread)) if vz_spread else 0.0
-    gate = ((tuple(v[:, :, 2] for v in vel), RISE_RELEASE_SIGMAS * vz_noise) if release_rising else ())
+    vz_land = RISE_RELEASE_SIGMAS * vz_noise if landing else None
+    gate = ((tuple(v[:, :, 2] for v in vel), RISE_RELEASE_SIGMAS * vz_noise if release_rising else np.inf, vz_land)
+            if (release_rising or landing) else ())
     # First pass: one rest height per sole point for the whole trial.
     rest_t = tuple(np.broadcast_to(r[None, :], p.shape[:2]) for p, r in zip(P, rest))
     active, in_contact = _activity(P, speed, rest_t, z_floor, h_on, h_off, v_on, v_off, times, min_duration, *gate)
@@ -456,7 +485,8 @@ def detect_contacts(
         speed_off=v_off,
         info={"walking_speed": v_walk, "rest_spread_median": float(np.median(spread)) if spread else float("nan"), "ground_velocity": v_g,
               "rest": "per stance" if rest_per_stance else "per trial", "passes": n_passes, "vertical_speed_noise": vz_noise,
-              "rise_release_speed": RISE_RELEASE_SIGMAS * vz_noise if release_rising else None},
+              "rise_release_speed": RISE_RELEASE_SIGMAS * vz_noise if release_rising else None,
+              "landing_speed": vz_land},
         rest_offset_t=tuple(np.ascontiguousarray(r) for r in rest_t),
     )
 
