@@ -22,8 +22,9 @@ offs from
   foot's landing (:func:`gaitopt.gait.events.landed_strikes`), the foot off averaged with Zeni's
   where the other foot is loaded (double support: walking), alone in running; comparison rows:
   ``estimated, strike without landing`` (the same without the delay), ``estimated@20N raw`` (every 20 N
-  crossing, no 30 ms minimum), ``previous rule (10 % peak, off with Zeni)`` (foot strike at 10 % of the stance's peak, every foot off averaged with Zeni's), ``estimated, off always
-  with Zeni``, ``estimated@5% / 10% peak`` (strike at that fraction, foot off from the estimate alone);
+  crossing, no 30 ms minimum), ``previous rule (10 % peak, off with Zeni)`` (foot strike at 10 % of the
+  stance's peak, every foot off averaged with Zeni's), ``estimated, off always with Zeni``,
+  ``estimated@5% / 10% peak`` (strike at that fraction, foot off from the estimate alone);
 - **kinematics**: Zeni et al. (2008) heel/toe relative to the pelvis, from the fitted model;
 - **c3d**: the file's own EVENT section (the generator's instants for the synthetic trials).
 
@@ -44,6 +45,10 @@ gravity's and the estimate must be zero), how many of them carry estimated force
 Output writing: on ``PiG_Motion3_FF.c3d`` (293 frames, ~3 s) the study times one whole ``gaitopt run``
 in-process (imports and reading, pipeline, :func:`gaitopt.pipeline.write_results` with every output) and
 prints the share of the wall time spent writing outputs (target of issue #16: <= 20 %).
+
+With ``--landing-grf``, the GRF is also estimated on the landed contacts (``detect_contacts(landing=True)``,
+the contacts the foot strikes are delayed to) and both estimates are scored against the plates
+(``DIR/landing_grf.csv``): the reason the landing is used for the events only.
 
 Run: ``python studies/gait_events_study.py --out DIR`` (writes ``DIR/event_errors.csv``,
 ``DIR/spatiotemporal.csv``, ``DIR/flight.csv``, ``DIR/report.md``, ``DIR/timing.json``).
@@ -211,6 +216,36 @@ def variants(res):
             "estimated@5% peak": estimated_events(est, peak_fraction=0.05), "estimated@10% peak": estimated_events(est, peak_fraction=0.10)}
 
 
+def landing_grf_rows(name, res) -> list:
+    """The GRF estimate of the run and one estimated on the landed contacts (``detect_contacts(landing=True)``):
+    per-foot vertical/AP/ML RMSE (%BW) and CoP median error (mm) against the plates, mean over the feet
+    (:func:`gaitopt.pipeline.grf_scores`), and the estimate's foot-strike median |dt| against the plates (ms)."""
+    from gaitopt.gait import compare_events, detect_events
+    from gaitopt.grf import detect_contacts, estimate_grf
+    from gaitopt.pipeline import grf_scores
+
+    bw = float(res.model.total_mass) * float(np.linalg.norm(res.model.gravity_W))
+    landed = detect_contacts(res.model, res.kinematics, plates=res.trial.forceplates, landing=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        est_l = estimate_grf(res.model, res.kinematics, contacts=landed, trunk="as-is")
+    out = []
+    for label, est, landing in (("default", res.grf_estimated, True), ("landed", est_l, False)):
+        sc = grf_scores(est, res.grf_measured, body_weight_n=bw)
+        feet = [s for s in sc if s != "cop_median_error_m"]
+
+        def mean(axis):
+            v = [sc[s][axis]["rmse_bw"] for s in feet if sc[s][axis]["rmse_bw"] is not None]
+            return 100.0 * float(np.mean(v)) if v else None
+
+        cop = [v for v in sc["cop_median_error_m"].values() if v is not None]
+        ev = detect_events(res.trial, res.model, res.kinematics, estimated=est, measured=res.grf_measured, landing=landing).by_source
+        d = compare_events(ev["estimated"], ev["plates"])["foot_strike"]["median_abs_dt_s"] if ev.get("plates") else None
+        out.append([name, SETS.get(name, "shared"), label, mean("z"), mean("x"), mean("y"), 1000.0 * float(np.mean(cop)) if cop else None,
+                    None if d is None else 1000.0 * d])
+    return out
+
+
 def flight_check(res) -> list:
     """``[flight frames, frames of them with estimated force, largest estimated force (N)]``: frames where every
     foot's measured (assigned) vertical force is below the plates' 20 N threshold, i.e. where a foot is not
@@ -259,6 +294,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--trials", nargs="*", default=None, help="subset: synthetic subject01 PiG_Motion3_FF ...")
     ap.add_argument("--no-timing", action="store_true", help="skip the output-writing timing")
+    ap.add_argument("--landing-grf", action="store_true",
+                    help="also estimate the GRF on the landed contacts (detect_contacts(landing=True)) and score both estimates")
     args = ap.parse_args(argv)
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -272,7 +309,7 @@ def main(argv=None) -> int:
             timing = time_gaitopt_run(pig, out / "PiG_Motion3_FF_gaitopt")
             C.atomic_text(out / "timing.json", json.dumps(timing, indent=2))
 
-    rows, st_rows, pooled, flight_rows = [], [], {}, []
+    rows, st_rows, pooled, flight_rows, grf_rows = [], [], {}, [], []
     for name, make in load_trials(args.trials):
         trial, kw = make()
         with warnings.catch_warnings():
@@ -300,6 +337,8 @@ def main(argv=None) -> int:
                                  None if d["max_abs_dt_s"] is None else 1000 * d["max_abs_dt_s"],
                                  None if d["mean_dt_s"] is None else 1000 * d["mean_dt_s"]])
                     pooled.setdefault((SETS.get(name, "shared"), src, ref, kind), []).extend(d["dt_s"])
+        if args.landing_grf and res.grf_measured is not None:
+            grf_rows += landing_grf_rows(name, res)
         if name.startswith("running"):  # the treadmill's plates see every stance: elsewhere "unloaded" is not flight
             flight_rows.append([name, SETS.get(name, "shared")] + flight_check(res))
         o = ga.spatiotemporal["overall"]
@@ -339,6 +378,11 @@ def main(argv=None) -> int:
     md += ["", "## Flight phases (every foot's measured vertical force < 20 N): the estimate must be zero there", "",
            C.md_table(fl_head, [r[:4] + [f"{r[4]:.1f}"] for r in flight_rows if r[2]])]
     C.atomic_csv(out / "flight.csv", fl_head, flight_rows)
+    if args.landing_grf:
+        g_head = ["trial", "set", "contacts", "vertical_%BW", "AP_%BW", "ML_%BW", "CoP_mm", "strike_median_abs_dt_ms"]
+        md += ["", "## GRF estimated on the landed contacts (--landing-grf): per-foot RMSE against the plates, mean of the feet", "",
+               C.md_table(g_head, [r[:3] + ["-" if v is None else f"{v:.1f}" for v in r[3:]] for r in grf_rows])]
+        C.atomic_csv(out / "landing_grf.csv", g_head, grf_rows)
     text = "\n".join(md) + "\n"
     C.atomic_text(out / "report.md", text)
     print(text)

@@ -223,7 +223,8 @@ def shared_run(request, shared):
         warnings.simplefilter("ignore")
         # The event bounds below were measured on 6 Hz walking kinematics (the default before the cut-off was
         # chosen from the data); with the default (12.5 Hz on PiG_Motion3_FF) the estimated foot strikes are
-        # 38 ms early against the plates instead of 29 ms (studies/running_study.py discusses the cut-off).
+        # 18.2 ms from the plates' (38.2 ms without the landing delay) against 18.0 ms (28.7 ms) at 6 Hz
+        # (studies/gait_events_study.py; studies/running_study.py discusses the cut-off).
         r = run(trial, progress=False, cutoff_hz=6.0)
     ga = analyse_gait(r.trial, r.model, r.kinematics, grf_estimated=r.grf_estimated, grf_measured=r.grf_measured,
                       id_estimated=r.id_estimated)

@@ -27,16 +27,19 @@ Sources
     still.  The double-support split is not observable from kinematics, and the synthetic trial's toe leaves
     the floor with zero velocity and acceleration while its whole foot is momentarily at rest (its swing
     starts by minimum jerk), so the contact, and the estimate's load, last ~50 ms too long there.
-    Landing (:func:`landed_strikes`, ``detect_events(landing=True)``, the default): each foot strike of the
-    estimate is delayed by as much as the contact opens later when a point still descending above its rest
-    height faster than the vertical-velocity noise at rest may not open it (``detect_contacts(landing=True)``,
-    item 7 of :mod:`gaitopt.grf.contact`); the estimate itself keeps the earlier opening, which fits the
-    plates better.  This moves the early trials' strikes to the heel's arrival at its level and leaves the
-    others (where speed decides) as they were; numbers in ``studies/gait_events_study.py`` (row
-    ``estimated, strike without landing`` is the estimate without it).  Not reached with it: walking2's left
-    heel is at its level and still for 40 ms while its plate reads 1-3 N (a light touch no kinematic rule
-    sees), and the late ones (TYPE-3: heel down but sliding faster than the speed threshold; Eb015pi at
-    0.3 m/s: the estimate loads the landing foot slowly after its contact opens).
+    Landing (:func:`landed_strikes`, ``detect_events(landing=True)``, the default): a foot strike of the
+    estimate before the foot has landed is moved to the landing, the opening of the foot's contact when a
+    point still descending above its rest height faster than the vertical-velocity noise at rest may not
+    open it (``detect_contacts(landing=True)``, item 7 of :mod:`gaitopt.grf.contact`); the estimate itself
+    keeps the earlier opening (GRF on the landed contacts: ``--landing-grf``).  Against the plates this
+    moves PiG_Motion3_FF 38.2 -> 18.2 ms, Vicon_analysis 27.1 -> 5.1, pc_real 21.1 -> 12.8 and the slow
+    synthetic trial 14.7 -> 12.0, and the other trials by at most 0.2 ms; against the files' events
+    gait-pig-nz 9.6 -> 26.6 ms (its left heel is 10 mm above its level at the file's strikes);
+    ``studies/gait_events_study.py``, whose row ``estimated, strike without landing`` is the estimate
+    without it.  Not reached with it: walking2's left heel is at its level and still for 40 ms while its
+    plate reads 1-3 N (a light touch no kinematic rule sees), and the late ones (TYPE-3: heel down but
+    sliding faster than the speed threshold; Eb015pi at 0.3 m/s: the estimate loads the landing foot
+    slowly after its contact opens).
 ``kinematics``
     Zeni et al. (2008): foot strike at the most anterior position of the heel relative to the pelvis
     along the walking direction, foot off at the most posterior position of the toe.  Heel and toe are

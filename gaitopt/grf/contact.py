@@ -56,20 +56,23 @@ Method
    of the ``estimated`` source only): the mirror of item 5's release.  A point above its rest height and
    still descending faster than ``3 σ_vz`` has not landed, and does not open a contact (it may once it
    is at or below its rest height, or slower than that).  At a walking heel strike the low-passed heel
-   reaches the ``h_on`` band while still descending at its fastest (PiG_Motion3_FF: 7 mm above its level,
-   0.31 m/s down, 33 ms before the plate reads 20 N), and reaches its level about when the plate loads.
-   Measured on ``studies/gait_events_study.py``'s trials, median |Δt| of the estimate's foot strikes
-   against the plates' with the landed contacts' onsets (``gaitopt.gait.events.landed_strikes``):
-   PiG_Motion3_FF 38 -> 18 ms, Vicon_analysis 27 -> 5 ms, pc_real 21 -> 13 ms, the other trials
-   unchanged but Eb015pi 75 -> 85 ms and gait-pig-nz against its file's events 10 -> 27 ms.  Not used
-   for the GRF estimate: there the total wrench from low-passed kinematics starts its heel-strike rise
-   about a kernel half-width early, and a later opening puts that early rise on the trailing foot
-   (Vicon_analysis per-foot vertical RMSE 5.2 -> 7.7 %BW, CoP median error 2-4 mm larger on
-   PiG_Motion3_FF, gait-pig and the running trial).  The threshold "half the approach speed" (the
-   half-way crossing of a low-passed velocity step is at the step) instead of ``3 σ_vz`` gave
-   Vicon_analysis 24 ms and Eb015pi 75 ms; dropping the speed condition instead (vertical motion alone)
-   opens the contacts of subject01 and gait-pig 50-70 ms early, where the heel skims its level at
-   1.4-2.4 m/s before it stops.
+   enters the ``h_on`` band while still descending at its fastest (PiG_Motion3_FF: 7 mm above its level,
+   0.31 m/s down, 33 ms before the plate reads 20 N) and reaches its level about when the plate loads.
+   Measured with ``studies/gait_events_study.py --landing-grf`` (median |Δt| of the estimate's foot
+   strikes against the plates', without -> with :func:`gaitopt.gait.events.landed_strikes`):
+   PiG_Motion3_FF 38.2 -> 18.2 ms, Vicon_analysis 27.1 -> 5.1, pc_real 21.1 -> 12.8, synthetic at
+   0.8 m/s 14.7 -> 12.0, the other trials within 0.2 ms; against the files' events gait-pig-nz 9.6 ->
+   26.6 ms (its left heel is 10 mm above its level at the file's strikes).  Not used for the GRF
+   estimate: there the total wrench of low-passed kinematics starts its heel-strike rise early, and a
+   later opening puts that early rise on the trailing foot (GRF estimated on these contacts, per-foot
+   RMSE against the plates: Vicon_analysis vertical 5.2 -> 7.7 %BW; CoP median error 2-4 mm larger on
+   PiG_Motion3_FF, TYPE-3 and both running rows; better vertical on gait-pig, Eb015pi, gait-pig-nz).
+   Two alternatives, measured on the study's kinematics outside the study: half the landing approach
+   speed as the threshold (the half-way crossing of a low-passed velocity step lies at the step; the
+   approach speed the fastest descent since the point last moved up, never below ``3 σ_vz``) gave
+   Vicon_analysis 24 ms; the vertical motion alone cannot replace the speed condition, since on
+   subject01 and gait-pig the heel is at its level and not descending 50-70 ms before the plate loads,
+   skimming the floor at 1.4-2.4 m/s.
 
 Nothing in the rule is specific to which part of the foot lands first: each sole point has its own rest
 height, and the first point to come to rest starts the contact.  Checked (``tests/test_treadmill.py``) on
