@@ -1281,23 +1281,24 @@ def _facets_to_drop(facet_set, dropped, fr, grad_f):
     ``dropped`` (facets dropped before in this QP) is kept for the record."""
     from scipy.optimize import nnls
 
-    by_point = {}
-    for v, k in facet_set:
-        if v < len(grad_f):
-            by_point.setdefault(v, []).append(k)
-    tol = 1e-6 * max(1e-6, float(np.max(np.abs(grad_f))))
+    nf = len(grad_f)
+    mask = _held_masks(facet_set, nf, len(fr))
+    tol = 1e-6 * max(1e-6, float(np.max(np.abs(grad_f)))) if nf else 0.0
     drop = set()
-    for v, ks in by_point.items():
-        ks = sorted(ks)
+    for m in np.unique(mask[mask > 0]):
+        ks = [k for k in range(len(fr)) if m >> k & 1]
         A = fr[ks].T  # (3, n_k): columns the facet normals
-        b = -grad_f[v]
-        if np.linalg.matrix_rank(A) == len(ks):
-            lam = np.linalg.lstsq(A, b, rcond=None)[0]
-            cand = [k for k, l in zip(ks, lam) if l < -tol]
+        v = np.flatnonzero(mask == m)
+        B = -grad_f[v]  # (n_v, 3)
+        if np.linalg.matrix_rank(A) == len(ks):  # independent facets: the least-squares multipliers, all points at once
+            lam = B @ np.linalg.pinv(A).T  # (n_v, n_k)
+            for i, j in zip(*np.nonzero(lam < -tol)):
+                drop.add((int(v[i]), ks[j]))
         else:
-            lam, res = nnls(A, b)
-            cand = [k for k, l in zip(ks, lam) if l <= tol] if res > tol else []
-        drop |= {(v, k) for k in cand}
+            for i, b in zip(v, B):
+                lam, res = nnls(A, b)
+                if res > tol:
+                    drop |= {(int(i), k) for k, l in zip(ks, lam) if l <= tol}
     return drop
 
 
@@ -1308,37 +1309,54 @@ MAX_ACTIVE_SET_SOLVES = 100
 MAX_DROP_ROUNDS = 10
 
 
+def _facet_null_spaces(fr):
+    """For every subset of the pyramid's facets (bit ``k`` of the index: facet ``k`` held), an orthonormal basis
+    (3, 3 − rank) of the held facets' null space (the identity for none held)."""
+    out = []
+    for mask in range(1 << len(fr)):
+        ks = [k for k in range(len(fr)) if mask >> k & 1]
+        if not ks:
+            out.append(np.eye(3))
+            continue
+        _, sv, Vt = np.linalg.svd(fr[ks])
+        rank = int(np.sum(sv > 1e-12 * sv[0]))
+        out.append(Vt[rank:].T)
+    return out
+
+
+def _held_masks(held, nf, n_facets=4):
+    """(nf,) int: per force variable, the bit mask of its held pyramid facets."""
+    mask = np.zeros(nf, np.int64)
+    if held:
+        vk = np.array([(v, k) for v, k in held if v < nf], int).reshape(-1, 2)
+        np.bitwise_or.at(mask, vk[:, 0], 1 << vk[:, 1])
+    return mask
+
+
 def _facet_basis(held, fr, nf, slot_point):
     """Force variables with their held pyramid facets met by construction: ``f = R w``, R (3·nf, n_w) block diagonal
     (identity for a point without held facets, an orthonormal basis of the held facets' null space otherwise), and
-    each column's band slot (its point's)."""
-    by_point = {}
-    for v, k in held:
-        if v < nf:
-            by_point.setdefault(v, []).append(k)
-    rows, cols, vals, slots = [], [], [], []
-    col = 0
-    for v in range(nf):
-        ks = by_point.get(v)
-        if ks is None:
-            B = np.eye(3)
-        else:
-            A = fr[sorted(ks)]
-            _, sv, Vt = np.linalg.svd(A)
-            rank = int(np.sum(sv > 1e-12 * sv[0]))
-            B = Vt[rank:].T  # (3, 3 − rank)
-        nb = B.shape[1]
-        if nb:
-            r, c = np.nonzero(np.ones_like(B, bool))
-            rows.append(3 * v + r)
-            cols.append(col + c)
-            vals.append(B[r, c])
-            slots.append(np.full(nb, slot_point[v]))
-            col += nb
-    if not rows:
+    each column's band slot (its point's).  Points are grouped by their set of held facets (at most 16), whose null
+    space is computed once."""
+    mask = _held_masks(held, nf, len(fr))
+    bases = _facet_null_spaces(fr)
+    nb = np.array([b.shape[1] for b in bases])[mask]  # columns per point
+    col0 = np.r_[0, np.cumsum(nb)[:-1]]
+    ncol = int(nb.sum())
+    if not ncol:
         return sp.csr_matrix((3 * nf, 0)), np.zeros(0)
-    Rf = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(3 * nf, col))
-    return Rf, np.concatenate(slots)
+    rows, cols, vals = [], [], []
+    for m in np.unique(mask):
+        B = bases[m]
+        if not B.shape[1]:
+            continue
+        v = np.flatnonzero(mask == m)
+        r, c = np.nonzero(np.ones_like(B, bool))
+        rows.append((3 * v[:, None] + r).ravel())
+        cols.append((col0[v][:, None] + c).ravel())
+        vals.append(np.broadcast_to(B[r, c], (len(v), len(r))).ravel())
+    Rf = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(3 * nf, ncol))
+    return Rf, np.repeat(slot_point, nb)
 
 
 def _active_rows(bound_set, facet_set, fr, nf, off_f, N):
@@ -1371,18 +1389,31 @@ class _BandedFactor:
 
         order, border = np.asarray(order, int), np.asarray(border, int)
         H = sp.csr_matrix(H)
+        H.sum_duplicates()  # one entry per position: the band is filled by assignment
+        H = H.tocoo()
         self.order, self.border = order, border
-        Hbb = H[order][:, order].tocoo()
-        low = Hbb.row >= Hbb.col
-        kd = int(np.max(Hbb.row[low] - Hbb.col[low])) if low.any() else 0
+        # positions in the band order (-1: a border variable) and in the border, from the sparse entries directly
+        pos = np.full(H.shape[0], -1)
+        pos[order] = np.arange(len(order))
+        bpos = np.full(H.shape[0], -1)
+        bpos[border] = np.arange(len(border))
+        pr, pc = pos[H.row], pos[H.col]
+        low = (pr >= 0) & (pc >= 0) & (pr >= pc)
+        kd = int(np.max(pr[low] - pc[low])) if low.any() else 0
         ab = np.zeros((kd + 1, len(order)))
-        ab[Hbb.row[low] - Hbb.col[low], Hbb.col[low]] = Hbb.data[low]
+        ab[pr[low] - pc[low], pc[low]] = H.data[low]
         self.cb = cholesky_banded(ab, lower=True, check_finite=False)
         self.kd = kd
         if len(border):
-            self.Hbt = H[order][:, border].toarray()
+            bc, br = bpos[H.col], bpos[H.row]
+            ob = (pr >= 0) & (bc >= 0)
+            self.Hbt = np.zeros((len(order), len(border)))
+            self.Hbt[pr[ob], bc[ob]] = H.data[ob]
+            bb = (br >= 0) & (bc >= 0)
+            Hbb = np.zeros((len(border), len(border)))
+            Hbb[br[bb], bc[bb]] = H.data[bb]
             self.Y = self._band_solve(self.Hbt)
-            St = H[border][:, border].toarray() - self.Hbt.T @ self.Y
+            St = Hbb - self.Hbt.T @ self.Y
             self.Lt = np.linalg.cholesky(St)
 
     def _band_solve(self, b):
