@@ -3,6 +3,7 @@
 Usage::
 
     python studies/consistency_study.py --out DIR [--trials subject01_walk1 run] [--no-opensim] [--no-rra] [--scaling] [--no-plates] [--skip-main]
+    python studies/consistency_study.py --out DIR --c3d [PiG_Motion3_FF gait-pig Vicon_analysis] --skip-main
 
 Method
 ------
@@ -33,6 +34,18 @@ frame and per frame and iteration (cost linear in frames: constant).  ``--no-pla
 against the plates per plate window (a foot's contiguous frames above 20 N): vertical, AP, ML force RMSE in %BW and
 the CoP error (frames above 10 % BW), median over windows, and the error of both feet's total force over the frames a plate
 is loaded (what the motion decides, apart from the share between the feet) (``consistency_extra.json``).
+
+``--c3d [NAME ...]``: trials this project has not tuned on, the shared C3D walking trials with plates (:data:`C3D_TRIALS`:
+``PiG_Motion3_FF`` with its static ``PiG_Calibration-FlatFoot-One``, ``gait-pig``, ``Vicon_analysis``; default all), as
+``gaitopt run TRIAL [--static STATIC] --consistent`` runs them: the shipped humanoid calibrated to the subject, trajectory
+IK, the plates assigned to the feet (``grf="both"``), then :func:`gaitopt.reconstruct.reconstruct` with the measured
+loads (parameters estimated, free point forces for feet off the plates).  Per trial, over the frames where every foot
+in contact stands on a plate (the pipeline's ``summary.json`` frames): residual force RMS in %BW, its peak in % of the
+peak external force, the moment RMS in % of (1 m x peak external force), before (IK + measured loads) and after;
+marker RMS before/after, the largest coordinate RMS change from IK, mass and trunk CoM offset, iterations, active-set
+solves, solve time (s, and ms per frame and iteration), and whether each of the issue's with-plates targets is met
+(<= 1 %BW, <= 5 %, <= 1 %, marker <= IK + 5 mm, angles within 5 deg).  A trial that fails says why in its row
+(``consistency_c3d.md`` / ``.json``).
 """
 
 from __future__ import annotations
@@ -60,6 +73,16 @@ TRIALS = {
     "run": {"dir": "opensim/rajagopal_running", "trc": "ExpData/motion_capture_run.trc", "grf": "ExpData/grf_run.mot",
             "osim": "Scale/subject_scaled_run.osim", "ik_setup": "IK/ik_setup_run.xml", "window": (0.833, 1.546)},
 }
+
+#: Shared C3D walking trials with plates (``c3d/walking/``) for ``--c3d``: file and static calibration trial.
+C3D_TRIALS = {
+    "PiG_Motion3_FF": {"c3d": "c3d/walking/PiG_Motion3_FF.c3d", "static": "c3d/walking/PiG_Calibration-FlatFoot-One.c3d"},
+    "gait-pig": {"c3d": "c3d/walking/gait-pig.c3d", "static": None},
+    "Vicon_analysis": {"c3d": "c3d/walking/Vicon_analysis.c3d", "static": None},
+}
+#: Issue #14's with-plates targets.
+TARGETS = {"force_rms_percent_bw": 1.0, "force_peak_percent_peak_external": 5.0, "moment_rms_percent_peak_external_x_1m": 1.0,
+           "marker_increase_mm": 5.0, "max_rotation_change_deg": 5.0}
 
 OSIM_ID = r'''
 import sys, opensim as osim
@@ -267,6 +290,71 @@ def without_plates(name):
     return {"trial": name, "rows": rows}
 
 
+def c3d_trial(name):
+    """The consistent reconstruction on one shared C3D trial with plates, as ``gaitopt run --consistent`` runs it
+    (shipped humanoid, its static trial when there is one): the row of the ``--c3d`` table."""
+    import warnings
+
+    from gaitopt.io import read_trial
+    from gaitopt.pipeline import _fully_measured, run
+    from gaitopt.reconstruct import consistent_summary, reconstruct
+
+    spec = C3D_TRIALS[name]
+    trial = read_trial(ROOT / spec["c3d"])
+    static = read_trial(ROOT / spec["static"]) if spec["static"] else None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the pipeline's notes on these files (trimmed ends, mass from plates) are not results
+        t0 = time.perf_counter()
+        res = run(trial, static=static, grf="both", progress=False)
+        t_pipe = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        try:
+            rec = reconstruct(res.model, trial, res.kinematics, measured=res.grf_measured)
+        except Exception as e:  # the row says why
+            return {"trial": name, "error": f"{type(e).__name__}: {e}", "pipeline_s": t_pipe, "wall_s": time.perf_counter() - t0}
+        wall = time.perf_counter() - t0
+    full = _fully_measured(res.grf_estimated, res.grf_measured)
+    s = consistent_summary(rec, before=res.id_measured, frames=full)
+    b, a = s["residuals"]["before"], s["residuals"]["after"]
+    mk = s["marker_rms_m"]
+    T, it = rec.kinematics.n_frames, s["iterations"]
+    row = {"trial": name, "frames": T, "residual_frames": a.get("n_frames"), "pipeline_s": t_pipe, "wall_s": wall,
+           "solve_time_s": s["solve_time_s"], "iterations": it, "ms_per_frame_iteration": 1000 * wall / T / it,
+           "active_set_solves": [h["active_set_solves"] for h in rec.info["history"]],
+           "before": b, "after": a, "marker_rms_mm": {k: 1000 * v for k, v in mk.items()},
+           "max_rotation_rms_change_deg": s["max_rotation_rms_change_deg"],
+           "mass_kg": s["parameters"]["total_mass_kg"], "trunk_com_offset_m": s["parameters"]["trunk_com_offset_m"],
+           "held_coordinates": s["held_coordinates"], "n_point_force_variables": rec.info["n_point_force_variables"]}
+    met = {k: (a.get(k) is not None and a[k] <= TARGETS[k]) for k in ("force_rms_percent_bw", "force_peak_percent_peak_external",
+                                                                      "moment_rms_percent_peak_external_x_1m")}
+    met["marker_increase_mm"] = 1000 * (mk["after"] - mk["before"]) <= TARGETS["marker_increase_mm"]
+    met["max_rotation_change_deg"] = s["max_rotation_rms_change_deg"] <= TARGETS["max_rotation_change_deg"]
+    row["targets_met"] = met
+    return row
+
+
+def c3d_table(rows):
+    """Markdown table of the ``--c3d`` rows."""
+    f = lambda x, d=2: "n/a" if x is None else f"{x:.{d}f}"
+    head = ("| trial | frames (residual frames) | force RMS %BW before→after | peak % peak ext. after | moment RMS % (1 m·peak ext.) "
+            "before→after | marker RMS mm before→after | max coord RMS change (deg) | mass kg before→after | trunk CoM offset (mm) | "
+            "iterations (active-set solves) | solve (s) | ms/(frame·iteration) | targets met |")
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for r in rows:
+        if "error" in r:
+            lines.append(f"| {r['trial']} | failed after {r['wall_s']:.0f} s: {r['error']} |")
+            continue
+        b, a, m = r["before"], r["after"], r["marker_rms_mm"]
+        ok = [k for k, v in r["targets_met"].items() if not v]
+        lines.append(f"| {r['trial']} | {r['frames']} ({r['residual_frames']}) | {f(b['force_rms_percent_bw'])}→{f(a['force_rms_percent_bw'])} | "
+                     f"{f(a['force_peak_percent_peak_external'])} | {f(b['moment_rms_percent_peak_external_x_1m'])}→"
+                     f"{f(a['moment_rms_percent_peak_external_x_1m'])} | {f(m['before'], 1)}→{f(m['after'], 1)} | "
+                     f"{f(r['max_rotation_rms_change_deg'])} | {f(r['mass_kg']['before'], 1)}→{f(r['mass_kg']['after'], 1)} | "
+                     + "/".join(f"{1000 * v:.0f}" for v in r["trunk_com_offset_m"]) + f" | {r['iterations']} ({'+'.join(map(str, r['active_set_solves']))}) | "
+                     f"{r['wall_s']:.1f} | {r['ms_per_frame_iteration']:.0f} | " + ("all" if not ok else "not: " + ", ".join(ok)) + " |")
+    return "\n".join(lines)
+
+
 def run_rra(out):
     """OpenSim RRA pass 1 of the running trial, timed; None without OpenSim."""
     if not Path(OSIM_PY).exists():
@@ -293,7 +381,9 @@ def main(argv=None):
     ap.add_argument("--no-rra", action="store_true")
     ap.add_argument("--scaling", action="store_true", help="also time 1/4, 1/2 and all frames of each trial (linear cost)")
     ap.add_argument("--no-plates", action="store_true", help="also compare per-foot GRF without plates (split vs consistent)")
-    ap.add_argument("--skip-main", action="store_true", help="only the --scaling / --no-plates parts")
+    ap.add_argument("--c3d", nargs="*", choices=list(C3D_TRIALS), default=None,
+                    help="also the shared C3D walking trials with plates (shipped humanoid; default all of them)")
+    ap.add_argument("--skip-main", action="store_true", help="only the --scaling / --no-plates / --c3d parts")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -317,6 +407,15 @@ def main(argv=None):
                 tot = v["total_rmse_percent_bw"]
                 print(f"| {r['trial']} | {k} | {v['n_windows']} | {f(v['vertical_median'])} | {f(v['vertical_max'])} | {f(v['AP_median'])} | "
                       f"{f(v['ML_median'])} | {f(v['CoP_mm_median'])} | {f(tot['vertical'])} / {f(tot['AP'])} / {f(tot['ML'])} |")
+    if a.c3d is not None:
+        rows = []
+        for name in a.c3d or list(C3D_TRIALS):
+            rows.append(c3d_trial(name))
+            print(c3d_table(rows[-1:]).splitlines()[-1], flush=True)  # each row as it is done (a trial takes minutes)
+        md = c3d_table(rows)
+        print(md)
+        (out / "consistency_c3d.md").write_text(md + "\n")
+        (out / "consistency_c3d.json").write_text(json.dumps(rows, indent=2, default=float))
     if extra:
         (out / "consistency_extra.json").write_text(json.dumps(extra, indent=2, default=float))
     if a.skip_main:

@@ -96,6 +96,15 @@ takes about 0.03 s there (half-bandwidth ~240; ``studies/consistency_study.py``)
 Jacobians are taken frame by frame on one Drake context (positions set once for all velocity
 perturbations, exact in ``q̈`` through the mass matrix).
 
+On hybrid trials (a foot off the plates gets free point forces) the cost is the friction pyramid's active set, not the
+model: every change of the held facets is a new banded factorisation, and on the shared C3D walking trials with the
+shipped humanoid a QP took 25-56 of them (one per QP on subject01_walk1, whose feet are always on plates: about 10 ms
+per frame and iteration against about 45 ms on gait-pig and PiG_Motion3_FF, both models 23 coordinates and 5 sole
+points per foot).  So each QP's active set starts from the facets held at the previous QP's solution (by point and
+frame, also across a change of the contact set), and the facets' null spaces and multiplier checks are computed once
+per facet subset: gait-pig 86 -> 44 factorisations, consistent stage 28.0 / 49.1 s -> 20.3 / 21.3 s (old and new
+alternated in one process at load 2.7-4.7), the solution within 1e-9 rad and 3e-6 N of the earlier one.
+
 Deviations from exact constraints, and why: the floating-base rows carry a residual penalised with
 sd ``eom_sd_bw`` (0.1 % BW; an end frame or a plate artefact would otherwise make the QP infeasible
 or force huge steps), and "on the floor, not sliding" are penalties with sd ``floor_tolerance_m``
