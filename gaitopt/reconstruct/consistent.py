@@ -883,7 +883,7 @@ def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _A
     converged = False
     jac = None
     released = np.zeros((T, P_n), bool)
-    held_pts = set()  # (frame, point, pyramid facet) held at the last QP's solution
+    changed_prev = True
     n_redetect = 0
     for it in range(S.max_iterations):
         # Fresh Jacobians while the steps are large; then they are kept (the residual is always
@@ -892,17 +892,14 @@ def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _A
         lin = _linearise(pb, par, theta, q, None if relinearise else jac)
         jac = lin.jac
         use = active & ~pl.on_plate[:, con.side_of_point] & ~released
+        if it == 0 or changed_prev:
+            facet_set = set()  # (force variable, pyramid facet) held on the facet
         lay = _layout(pb, use, n_theta)
-        # The pyramid facets held at the previous QP's solution, for the points that still have a force variable (kept by
-        # point and frame, so also across a change of the contact set): the next QP's active set starts from them.
-        facet_set = {(int(lay.fidx[t, p]), k) for t, p, k in held_pts if lay.fidx[t, p] >= 0}
         Hmat, gvec = _cost(pb, lin, lay, acc, par, S, theta, q, q_in, g_in)
         Aeom, rhs = _eom_constraints(pb, lin, lay, active, f_pts, pl.W_pl, n_theta, S.floor_z)
         Hmat, gvec, contact_cost = _contact_penalties(pb, lin, lay, con, active, S, Hmat, gvec)
         x, n_as, theta_cov = _solve_active_set(pb, lay, Hmat, gvec, Aeom, rhs, acc.free, facet_set, theta, q, par, S, measured, it)
         nf = lay.nf
-        tv, pv = np.nonzero(lay.fidx >= 0)  # the point and frame of each force variable
-        held_pts = {(int(tv[v]), int(pv[v]), k) for v, k in facet_set}
         q, f_pts, dq, alpha = _take_step(pb, lay, x, use, released, q, theta, n_theta, S)
         step = float(np.max(np.abs(dq)))
         # nonlinear residual at the new point
@@ -917,6 +914,7 @@ def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _A
             if changed:
                 n_redetect += 1
                 active = act_new
+        changed_prev = changed
         t_max, c_max = np.unravel_index(int(np.argmax(np.abs(dq))), dq.shape)
         history.append({"iteration": it + 1, "step": step, "step_coordinate": model.coordinate_names[c_max], "step_time_s": float(pb.times[t_max]), "eom_force_rms_bw": rf, "eom_moment_rms_bw_m": rm, "contact_changed": changed,
                         "contact_misfit": contact_cost, "qp_status": "solved", "active_set_solves": n_as, "step_scale": alpha})
