@@ -98,12 +98,12 @@ perturbations, exact in ``q̈`` through the mass matrix).
 
 On hybrid trials (a foot off the plates gets free point forces) the cost is the friction pyramid's active set, not the
 model: every change of the held facets is a new banded factorisation, and on the shared C3D walking trials with the
-shipped humanoid a QP took 25-56 of them (one per QP on subject01_walk1, whose feet are always on plates: about 10 ms
+shipped humanoid a QP took 25-63 of them (one per QP on subject01_walk1, whose feet are always on plates: about 10 ms
 per frame and iteration against about 45 ms on gait-pig and PiG_Motion3_FF, both models 23 coordinates and 5 sole
-points per foot).  So each QP's active set starts from the facets held at the previous QP's solution (by point and
-frame, also across a change of the contact set), and the facets' null spaces and multiplier checks are computed once
-per facet subset: gait-pig 86 -> 44 factorisations, consistent stage 28.0 / 49.1 s -> 20.3 / 21.3 s (old and new
-alternated in one process at load 2.7-4.7), the solution within 1e-9 rad and 3e-6 N of the earlier one.
+points per foot).  The facets' null spaces and multiplier checks are computed once per facet subset and the banded
+factor is filled from the sparse entries directly (gait-pig 21.3 -> 13.9 s, bit-identical).  Starting each QP's active
+set from the previous QP's facets (kept by point and frame across contact changes) halved gait-pig's factorisations
+(86 -> 44) but took Vicon_analysis from 7 to 18 SQP iterations (91 -> 827 s): not done.
 
 Deviations from exact constraints, and why: the floating-base rows carry a residual penalised with
 sd ``eom_sd_bw`` (0.1 % BW; an end frame or a plate artefact would otherwise make the QP infeasible
