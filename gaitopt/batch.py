@@ -70,7 +70,9 @@ from pathlib import Path
 from typing import Callable, Literal, Sequence
 
 import gaitopt
+from gaitopt import _c3d_spawn
 from gaitopt._blas import BLAS_ENV_VARS, pin_blas_threads
+from gaitopt._shipped import SHIPPED_NAMES
 from gaitopt.errors import GaitoptError, InputFileError
 
 __all__ = [
@@ -156,10 +158,7 @@ class RunOptions:
 
     def is_shipped(self) -> bool:
         """True for a shipped model name (calibrated per subject)."""
-        # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
-        from gaitopt.model import humanoid
-
-        return self.model_spec() in humanoid.SHIPPED_NAMES
+        return self.model_spec() in SHIPPED_NAMES
 
 
 @dataclass(frozen=True)
@@ -365,8 +364,12 @@ def discover_trials(paths: Sequence[str | os.PathLike], *, static_pattern: str |
 _WORKER: dict = {"models": {}, "calibrations": {}, "pinned": False}
 
 
-def _init_worker(blas_threads: int = 1) -> None:
-    """Process-pool initializer: pin BLAS, import Drake and the pipeline once, warm the shipped model."""
+def _init_worker(blas_threads: int = 1, model: str | None = "humanoid") -> None:
+    """Process-pool initializer: pin BLAS, import Drake and the pipeline once, load the batch's model.
+
+    ``model``: a shipped name (its generic model is loaded, as every calibration starts from it), a
+    model file (loaded as the trials use it, :func:`_file_model`), or None for none.
+    """
     pin_blas_threads(blas_threads)
     _WORKER["pinned"] = True
     warnings.simplefilter("ignore")
@@ -377,8 +380,11 @@ def _init_worker(blas_threads: int = 1) -> None:
     from gaitopt.model import load_model
 
     try:
-        load_model("humanoid")
-    except Exception:
+        if model in SHIPPED_NAMES:
+            load_model(model)
+        elif model:
+            _file_model(model)
+    except Exception:  # a model that does not load fails each trial with its own one-line error
         pass
 
 
@@ -521,9 +527,16 @@ def _file_model(spec: str):
     p = Path(spec)
     key = (str(p.resolve()), _file_hash(p))
     if key not in _WORKER["models"]:
-        # exactly what gaitopt run does with a model file (a saved calibration .json included)
-        _WORKER["models"][key] = calibrate_for_trial(spec, None)
-    return _WORKER["models"][key]
+        # exactly what gaitopt run does with a model file (a saved calibration .json included); its warnings
+        # are kept and repeated for every trial, as each gaitopt run of the file warns
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            cal = calibrate_for_trial(spec, None)
+        _WORKER["models"][key] = (cal, [(w.message, w.category) for w in caught])
+    cal, said = _WORKER["models"][key]
+    for message, category in said:
+        warnings.warn(message, category, stacklevel=2)
+    return cal
 
 
 def _num(x):
@@ -551,6 +564,8 @@ def _row_from_summary(s: dict) -> dict:
 
 def _run_job(job: dict) -> dict:
     """Worker task: a subject calibration or a trial (``job['kind']``)."""
+    # one C3D reader child per worker for all its trials, not one per file (gaitopt._c3d_spawn.keep_reader)
+    _c3d_spawn.keep_reader(True)
     return _calibrate_subject(job) if job.get("kind") == "calibration" else _run_trial(job)
 
 
@@ -729,7 +744,7 @@ def _write_state(out: Path, spec: TrialSpec, digest: str, result: dict) -> None:
 
 
 # ----------------------------------------------------------------------------- executors
-def local_executor(workers: int | None = None, *, blas_threads: int = 1):
+def local_executor(workers: int | None = None, *, blas_threads: int = 1, model: str | None = "humanoid"):
     """A process pool of ``workers`` (default: the CPU count) spawned workers with Drake loaded and BLAS pinned.
 
     Parameters
@@ -737,6 +752,9 @@ def local_executor(workers: int | None = None, *, blas_threads: int = 1):
     workers : int, optional
     blas_threads : int
         BLAS threads per worker (default 1).
+    model : str or None
+        The model each worker loads when it starts: a shipped name (default ``"humanoid"``), a model
+        file (``.osim``...: a batch with ``RunOptions(model=...)`` then loads no shipped model), or None.
 
     Returns
     -------
@@ -751,7 +769,7 @@ def local_executor(workers: int | None = None, *, blas_threads: int = 1):
     for v in BLAS_ENV_VARS:
         os.environ[v] = str(blas_threads)
     try:
-        ex = ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"), initializer=_init_worker, initargs=(blas_threads,))
+        ex = ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"), initializer=_init_worker, initargs=(blas_threads, model))
     finally:
         for v, old in saved.items():
             if old is None:
@@ -913,7 +931,7 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
     holder = {"ex": executor}
     if own:
         n = int(workers or os.cpu_count() or 1)
-        holder["ex"] = local_executor(n, blas_threads=blas_threads)
+        holder["ex"] = local_executor(n, blas_threads=blas_threads, model=opts.model_spec())
         capacity = n
         env_ctx = _SpawnEnv(blas_threads)
     else:
@@ -925,7 +943,7 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
             holder["ex"].shutdown(wait=False, cancel_futures=True)
         except Exception:
             pass
-        holder["ex"] = local_executor(capacity, blas_threads=blas_threads)
+        holder["ex"] = local_executor(capacity, blas_threads=blas_threads, model=opts.model_spec())
 
     digests = {s.key: _input_hash(s, opts) for s in specs}
     outcomes: dict[str, TrialOutcome] = {}

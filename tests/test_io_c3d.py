@@ -426,3 +426,39 @@ def test_points_only_c3d_written_by_ezc3d_y_up_walking_minus_z(tmp_path):
     assert tr.provenance.lab_vertical_axis == "+y"
     assert tr.forceplates == ()
     np.testing.assert_allclose(tr.p_WM, P_S, atol=1e-5)  # float32 storage
+
+
+def test_kept_reader_child_reads_the_same_and_survives_crash_and_hang(shared, tmp_path, monkeypatch):
+    """A batch worker's one reader child (gaitopt._c3d_spawn.keep_reader): the same data as a child per file,
+    one process for several files, and a crash or hang of it gives the errors a child per file gives."""
+    import gaitopt.io.c3d as c3d_mod
+    from gaitopt import _c3d_spawn
+
+    src = shared(W + "pc_real.c3d")
+    ref = read_c3d(src)
+    _c3d_spawn.keep_reader(True)
+    try:
+        a = read_c3d(src)
+        pid = _c3d_spawn._SERVER["proc"].pid
+        b = read_c3d(shared(W + "walking2.c3d"))
+        assert _c3d_spawn._SERVER["proc"].pid == pid  # one child for both files
+        np.testing.assert_array_equal(a.p_WM, ref.p_WM)
+        np.testing.assert_array_equal(a.forceplates[0].f_W, ref.forceplates[0].f_W)
+        assert a.marker_names == ref.marker_names and b.n_frames > 0
+        crash = tmp_path / "crash.py"  # the serving child and a child per file alike die with SIGSEGV
+        crash.write_text("import os, signal\nos.kill(os.getpid(), signal.SIGSEGV)\n")
+        for mod in (c3d_mod, _c3d_spawn):
+            monkeypatch.setattr(mod, "_CHILD" if mod is c3d_mod else "CHILD", str(crash))
+        _c3d_spawn.keep_reader(False)  # a new serving child runs the crashing script
+        _c3d_spawn.keep_reader(True)
+        with pytest.raises(InputFileError, match=r"pc_real\.c3d: the C3D reader \(ezc3d\) crashed .*signal 11"):
+            read_c3d(src)
+        hang = tmp_path / "hang.py"
+        hang.write_text("import time\ntime.sleep(60)\n")
+        for mod in (c3d_mod, _c3d_spawn):
+            monkeypatch.setattr(mod, "_CHILD" if mod is c3d_mod else "CHILD", str(hang))
+        with pytest.raises(InputFileError, match=r"took more than 1 s"):
+            read_c3d(src, timeout_s=1.0)
+        assert _c3d_spawn._SERVER["proc"] is None  # stopped; the next read starts a new one
+    finally:
+        _c3d_spawn.keep_reader(False)

@@ -3,7 +3,7 @@
 Imports are read with ``ast`` from the source (top-level and function-level alike, so a deferred import
 cannot hide a tie), without importing anything.  The order is the README's architecture section:
 
-    base (errors, frames, numfmt, signal, _progress, _blas) -> io -> model -> kinematics -> grf -> dynamics
+    base (errors, frames, numfmt, signal, _progress, _blas, _shipped) -> io -> model -> kinematics -> grf -> dynamics
         -> reconstruct (the dynamically consistent solve) -> gait (events, cycles, spatio-temporal) -> pipeline -> batch
 
 and none of these imports the layers built on them (baseline, synthetic, cli).
@@ -17,7 +17,7 @@ from pathlib import Path
 import gaitopt
 
 ROOT = Path(gaitopt.__file__).parent
-BASE = ("errors", "frames", "numfmt", "signal", "_progress", "_blas")
+BASE = ("errors", "frames", "numfmt", "signal", "_progress", "_blas", "_shipped")
 STAGES = ("io", "model", "kinematics", "grf", "dynamics", "reconstruct", "gait", "pipeline", "batch")
 ABOVE = ("baseline", "synthetic", "cli", "__main__")
 

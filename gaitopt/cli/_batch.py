@@ -98,9 +98,9 @@ def _batch(args) -> int:
 
     opts = options_from_args(args)
     if opts.model and not opts.is_shipped() and not Path(opts.model).is_file():
-        from gaitopt.model import humanoid
+        from gaitopt._shipped import SHIPPED_NAMES
 
-        raise BatchUsageError(f"--model {opts.model}: not a shipped model ({', '.join(humanoid.SHIPPED_NAMES)}) nor a model file")
+        raise BatchUsageError(f"--model {opts.model}: not a shipped model ({', '.join(SHIPPED_NAMES)}) nor a model file")
     specs = discover_trials(args.paths, static_pattern=args.static, group_by=args.group_by)
     executor = client = None
     if args.dask:

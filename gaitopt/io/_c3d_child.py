@@ -3,6 +3,8 @@
 Run as a script (``python _c3d_child.py FILE OUT.pickle MEM_LIMIT_BYTES``) by
 :func:`gaitopt.io.c3d.read_c3d`, so that an ezc3d crash, hang or memory blow-up on a corrupt
 file kills this process, never the user's interpreter. It imports only numpy and ezc3d.
+``python _c3d_child.py --serve`` reads one file per request from stdin instead (a batch worker's
+long-lived reader, :func:`gaitopt._c3d_spawn.read_served`).
 """
 
 from __future__ import annotations
@@ -12,12 +14,17 @@ import pickle
 import sys
 
 
-def _limit_memory(limit: int) -> None:
+def _limit_memory(limit: int, *, soft_only: bool = False) -> None:
+    """Limit the address space to ``limit`` bytes (the hard limit too, unless ``soft_only``: a serving child
+    sets a new limit for each file)."""
     try:
         import resource
 
         if limit > 0:
-            resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+            hard = resource.getrlimit(resource.RLIMIT_AS)[1] if soft_only else limit
+            if hard != resource.RLIM_INFINITY:
+                limit = min(limit, hard)
+            resource.setrlimit(resource.RLIMIT_AS, (limit, hard))
     except (ImportError, ValueError, OSError):  # pragma: no cover - platform without RLIMIT_AS
         pass
 
@@ -71,9 +78,8 @@ def _extract(path: str) -> dict:
     return res
 
 
-def main(argv: list[str]) -> int:
-    path, out = argv[1], argv[2]
-    _limit_memory(int(argv[3]) if len(argv) > 3 else 0)
+def _read_to(path: str, out: str) -> None:
+    """Read ``path`` and pickle ``{"ok": raw}`` or ``{"error": kind, "message": text}`` to ``out`` (atomically)."""
     try:
         result = {"ok": _extract(path)}
     except MemoryError:
@@ -84,6 +90,33 @@ def main(argv: list[str]) -> int:
     with open(tmp, "wb") as f:
         pickle.dump(result, f, protocol=pickle.HIGHEST_PROTOCOL)
     os.replace(tmp, out)
+
+
+def serve(stdin, stdout) -> int:
+    """Read one file per request until ``stdin`` closes: each line is ``[FILE, OUT.pickle, MEM_LIMIT_BYTES]`` (JSON),
+    answered by ``done`` on ``stdout`` once OUT is written (:func:`gaitopt._c3d_spawn.read_served`)."""
+    import json
+
+    import ezc3d  # noqa: F401  (imported once: what a child per file pays every time)
+    import numpy  # noqa: F401
+
+    for line in stdin:
+        if not line.strip():
+            continue
+        path, out, limit = json.loads(line)
+        _limit_memory(int(limit), soft_only=True)
+        _read_to(path, out)
+        stdout.write("done\n")
+        stdout.flush()
+    return 0
+
+
+def main(argv: list[str]) -> int:
+    if len(argv) > 1 and argv[1] == "--serve":
+        return serve(sys.stdin, sys.stdout)
+    path, out = argv[1], argv[2]
+    _limit_memory(int(argv[3]) if len(argv) > 3 else 0)
+    _read_to(path, out)
     return 0
 
 

@@ -99,8 +99,19 @@ def _read_raw(path: Path, *, isolate: bool, timeout_s: float | None) -> dict:
             raise _raw_error(path, type(e).__name__, str(e)) from None
 
     timeout = timeout_s if timeout_s is not None else _c3d_spawn.limits(size)[0]
-    # a child the command line started early (gaitopt.cli.start_reading_c3d), else a new one
     default = Path(_CHILD).resolve() == Path(_c3d_spawn.CHILD).resolve()
+    if default and _c3d_spawn.serving():
+        # a batch worker's long-lived reader child; a file it did not read cleanly is read again by a
+        # child of its own below (same errors as without it), except a timeout, which is final
+        result = _c3d_spawn.read_served(path, timeout)
+        if isinstance(result, dict) and "ok" in result:
+            return result["ok"]
+        if result == ("timeout", None):
+            raise InputFileError(
+                f"{path}: reading this C3D file took more than {timeout:.0f} s and was stopped; the file is "
+                "probably corrupt (pass timeout_s= to allow longer)"
+            )
+    # a child the command line started early (gaitopt.cli.start_reading_c3d), else a new one
     started = (_c3d_spawn.take(path) if default else None) or _c3d_spawn.spawn(path, script=_CHILD)
     proc, _, out = started
     try:

@@ -65,6 +65,7 @@ from typing import Sequence
 
 import numpy as np
 
+from gaitopt._shipped import SHIPPED_NAMES, VARIANTS
 from gaitopt.errors import ModelError
 from gaitopt.frames import GRAVITY_W, R_WO
 from gaitopt.io.files import atomic_write_text
@@ -155,14 +156,9 @@ FLOATING_COORDINATES = COORDINATE_NAMES[:6]
 CONTACT_POINTS = tuple(n for n, _, _ in _CONTACTS_R)
 """Sole contact points per foot; frame names are ``contact__<r|l>__<point>``."""
 
-VARIANTS = {
-    "humanoid": {"sex": "male", "height_m": 1.75, "mass_kg": 75.0},
-    "humanoid_female": {"sex": "female", "height_m": 1.65, "mass_kg": 60.0},
-}
-"""Shipped variants and their default subject (height m, mass kg, de Leva table)."""
-
-SHIPPED_NAMES = tuple(VARIANTS)
-"""Names :func:`load_shipped` accepts."""
+# VARIANTS: shipped variants and their default subject (height m, mass kg, de Leva table); SHIPPED_NAMES: the names
+# load_shipped accepts. Defined in the standard-library-only gaitopt._shipped (gaitopt batch's parent reads them
+# without loading numpy and Drake).
 
 _MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 
