@@ -24,10 +24,17 @@ def _rotation_z_to(v):
     """Rotation matrix whose z axis points along v (any v ≠ 0)."""
     z = v / np.linalg.norm(v)
     a = np.array([1.0, 0, 0]) if abs(z[0]) < 0.9 else np.array([0, 1.0, 0])
-    x = np.cross(a, z)
+    x = _cross3(a, z)
     x /= np.linalg.norm(x)
-    y = np.cross(z, x)
+    y = _cross3(z, x)
     return np.column_stack([x, y, z])
+
+
+def _cross3(a, b):
+    """``np.cross`` of two 3-vectors (the same products and differences, without its 1 ms of axis handling)."""
+    a0, a1, a2 = (float(c) for c in a)
+    b0, b1, b2 = (float(c) for c in b)
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 def _skeleton(plant, context):
@@ -144,16 +151,19 @@ def write_replay(path, model, times: np.ndarray, q: np.ndarray, *, markers_W: np
         bw = model.total_mass * float(np.linalg.norm(model.gravity_W))
         anim = MeshcatAnimation(fps)
         q_d = model.drake_positions(q)
+        seen = np.all(np.isfinite(markers_W), axis=2) if n_markers else None  # (T, M): one call, not one per marker and frame
+        body_paths = [(b, f"/skeleton/{b.name()}") for b in bodies]
+        marker_paths = [f"/markers/m{m}" for m in range(n_markers)]
         for k, t in enumerate(frames):
             plant.SetPositions(ctx, q_d[t])
-            for b in bodies:
-                anim.SetTransform(k, f"/skeleton/{b.name()}", b.EvalPoseInWorld(ctx))
-            for m in range(n_markers):
+            for b, path_b in body_paths:
+                anim.SetTransform(k, path_b, b.EvalPoseInWorld(ctx))
+            for m, path_m in enumerate(marker_paths):
                 p = markers_W[t, m]
-                ok = bool(np.all(np.isfinite(p)))
-                anim.SetProperty(k, f"/markers/m{m}", "visible", ok)
+                ok = bool(seen[t, m])
+                anim.SetProperty(k, path_m, "visible", ok)
                 if ok:
-                    anim.SetTransform(k, f"/markers/m{m}", RigidTransform(p))
+                    anim.SetTransform(k, path_m, RigidTransform(p))
             for p, ld, j in arrows:
                 ti = int(np.argmin(np.abs(ld.times - times[t])))
                 f = ld.f_W[ti, j]

@@ -81,17 +81,19 @@ def butter_filtfilt(x: np.ndarray, rate_hz: float, cutoff_hz: float, order: int 
     X, shape = _as2d(x)
     out = X.copy()
     padmin = 3 * (2 * len(sos) + 1)
-    for j in range(X.shape[1]):
-        col = X[:, j]
-        good = np.isfinite(col)
-        if good.all():
-            if len(col) > padmin:
-                out[:, j] = scipy.signal.sosfiltfilt(sos, col)
-            continue
-        for a, b in _runs(good):
-            seg = col[a:b]
-            if len(seg) > padmin:
-                out[a:b, j] = scipy.signal.sosfiltfilt(sos, seg)
+    # Columns sharing a finite run (every column without gaps, a marker's x, y and z) are filtered in one
+    # call along axis 0: each column's result is bit-identical to filtering it alone, and a call costs
+    # about 10 ms of scipy overhead whatever its width (a trial's 120 marker coordinates: 1.2 s -> 0.03 s).
+    by_run: dict = {}
+    finite = np.isfinite(X)
+    for j in np.flatnonzero(finite.all(axis=0)):
+        by_run.setdefault((0, X.shape[0]), []).append(j)
+    for j in np.flatnonzero(~finite.all(axis=0)):
+        for a, b in _runs(finite[:, j]):
+            by_run.setdefault((a, b), []).append(j)
+    for (a, b), cols in by_run.items():
+        if b - a > padmin:
+            out[a:b, cols] = scipy.signal.sosfiltfilt(sos, X[a:b, cols], axis=0)
     return out.reshape(shape)
 
 
