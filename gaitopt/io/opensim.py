@@ -62,6 +62,15 @@ def _to_float(tok: str, path: Path, lineno: int) -> float:
         raise InputFileError(f"{path}: line {lineno}: {tok!r} is not a number; fix or remove that row") from None
 
 
+def _to_floats(toks, path: Path, lineno: int) -> list:
+    """:func:`_to_float` of every token: one ``map(float)`` for a row of plain numbers (most rows), token by
+    token (NaN spellings, errors) otherwise."""
+    try:
+        return list(map(float, toks))
+    except ValueError:
+        return [_to_float(t, path, lineno) for t in toks]
+
+
 def _split(line: str) -> list[str]:
     """Split a data line on tabs when it has any, else on runs of white space; drop trailing empties."""
     line = line.rstrip("\r\n")
@@ -205,7 +214,7 @@ def read_storage(path: str | os.PathLike) -> Storage:
             raise InputFileError(
                 f"{path}: line {k + 1} has {len(toks)} values but there are {len(labels)} columns; fix the file"
             )
-        rows.append([_to_float(t, path, k + 1) for t in toks])
+        rows.append(_to_floats(toks, path, k + 1))
     arr = np.array(rows, dtype=float).reshape(len(rows), len(labels))
     times = arr[:, 0].copy()
     if np.isnan(times).any():
@@ -364,7 +373,7 @@ def read_trc(
         vals_ += [""] * (3 * M - len(vals_))
         if any(t for t in toks[2 + 3 * M:]):
             raise InputFileError(f"{path}: line {k + 1} has more values than {M} markers x 3")
-        rows.append([_to_float(toks[1], path, k + 1)] + [_to_float(t, path, k + 1) for t in vals_])
+        rows.append(_to_floats([toks[1], *vals_], path, k + 1))
     if not rows:
         raise InputFileError(f"{path}: TRC file has no data rows")
     try:
