@@ -68,7 +68,7 @@ def _to_floats(toks, path: Path, lineno: int) -> list:
     try:
         return list(map(float, toks))
     except ValueError:
-        return [_to_float(t, path, lineno) for t in toks]
+        return [_to_float(t.strip(), path, lineno) for t in toks]
 
 
 def _split(line: str) -> list[str]:
@@ -207,7 +207,9 @@ def read_storage(path: str | os.PathLike) -> Storage:
     for k in range(j + 1, len(lines)):
         if not lines[k].strip():
             continue
-        toks = _split(lines[k])
+        toks = lines[k].rstrip("\r\n").split("\t")
+        if len(toks) == 1 or not toks[-1].strip():
+            toks = _split(lines[k])  # space separated, or trailing empty fields; float() strips the others' white space
         if len(toks) != len(labels) and len(lines[k].split()) == len(labels):
             toks = lines[k].split()  # values separated by repeated tabs or spaces
         if len(toks) != len(labels):
