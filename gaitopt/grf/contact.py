@@ -52,6 +52,28 @@ Method
    median error from 32.1 to 35.4 mm (``gaitopt run`` with its static trial); use it where the floor
    level changes between steps (a step down: ``tests/test_grf.py``).
 
+7. Landing (``landing``, off by default; :func:`gaitopt.gait.detect_events` uses it for the foot strikes
+   of the ``estimated`` source only): the mirror of item 5's release.  A point above its rest height and
+   still descending faster than ``3 σ_vz`` has not landed, and does not open a contact (it may once it
+   is at or below its rest height, or slower than that).  At a walking heel strike the low-passed heel
+   enters the ``h_on`` band while still descending at its fastest (PiG_Motion3_FF: 7 mm above its level,
+   0.31 m/s down, 33 ms before the plate reads 20 N) and reaches its level about when the plate loads.
+   Measured with ``studies/gait_events_study.py --landing-grf`` (median |Δt| of the estimate's foot
+   strikes against the plates', without -> with :func:`gaitopt.gait.events.landed_strikes`):
+   PiG_Motion3_FF 38.2 -> 18.2 ms, Vicon_analysis 27.1 -> 5.1, pc_real 21.1 -> 12.8, synthetic at
+   0.8 m/s 14.7 -> 12.0, the other trials within 0.2 ms; against the files' events gait-pig-nz 9.6 ->
+   26.6 ms (its left heel is 10 mm above its level at the file's strikes).  Not used for the GRF
+   estimate: there the total wrench of low-passed kinematics starts its heel-strike rise early, and a
+   later opening puts that early rise on the trailing foot (GRF estimated on these contacts, per-foot
+   RMSE against the plates: Vicon_analysis vertical 5.2 -> 7.7 %BW; CoP median error 2-4 mm larger on
+   PiG_Motion3_FF, TYPE-3 and both running rows; better vertical on gait-pig, Eb015pi, gait-pig-nz).
+   Two alternatives, measured on the study's kinematics outside the study: half the landing approach
+   speed as the threshold (the half-way crossing of a low-passed velocity step lies at the step; the
+   approach speed the fastest descent since the point last moved up, never below ``3 σ_vz``) gave
+   Vicon_analysis 24 ms; the vertical motion alone cannot replace the speed condition, since on
+   subject01 and gait-pig the heel is at its level and not descending 50-70 ms before the plate loads,
+   skimming the floor at 1.4-2.4 m/s.
+
 Nothing in the rule is specific to which part of the foot lands first: each sole point has its own rest
 height, and the first point to come to rest starts the contact.  Checked (``tests/test_treadmill.py``) on
 the synthetic walk with heel strikes and with forefoot strikes (the first active points are the heel
@@ -254,14 +276,18 @@ MIN_REST_FRAMES = 3
 taken (a median needs a few samples); with fewer, the point keeps its whole-trial rest height."""
 
 
-def _activity(P, speed, rest_t, z_floor, h_on, h_off, v_on, v_off, times, min_duration, vz=None, vz_release=np.inf):
+def _activity(P, speed, rest_t, z_floor, h_on, h_off, v_on, v_off, times, min_duration, vz=None, vz_release=np.inf, vz_land=None):
     """Active points (per foot, (T, C_f)) and feet in contact (T, F) for per-frame rest heights (T, C_f);
     with ``vz`` (per foot, (T, C_f), m/s) a contact ends where all its active points are above their rest
-    heights and rise faster than ``vz_release``."""
+    heights and rise faster than ``vz_release``; with ``vz_land`` (m/s) too, a point above its rest height
+    and descending faster than ``vz_land`` does not become active (it is still landing)."""
     active = []
     for f, (p, s, r) in enumerate(zip(P, speed, rest_t)):
         h = p[:, :, 2] - z_floor - r
-        act = _hysteresis((h < h_on) & (s < v_on), (h < h_off) & (s < v_off))
+        on = (h < h_on) & (s < v_on)
+        if vz is not None and vz_land is not None:
+            on &= (h <= 0.0) | (vz[f] >= -vz_land)
+        act = _hysteresis(on, (h < h_off) & (s < v_off))
         if vz is not None:
             # The foot leaves at the first frame where every active point is above its rest height and
             # rising; it stays off for the rest of that contact interval.
@@ -319,6 +345,7 @@ def detect_contacts(
     rest_tolerance: float = 0.08,
     rest_per_stance: bool = False,
     release_rising: bool = True,
+    landing: bool = False,
 ) -> ContactState:
     """Detect foot–floor contact from the sole points' heights and speeds.
 
@@ -355,6 +382,9 @@ def detect_contacts(
     release_rising : bool
         End a foot's contact once all its active points are above their rest heights and rise faster
         than the vertical-velocity noise of points at rest allows (default True; module docstring, item 5).
+    landing : bool
+        A point above its rest height still descending faster than that noise does not open a contact
+        (default False; module docstring, item 7).
 
     Returns
     -------
@@ -423,7 +453,9 @@ def detect_contacts(
     vz_spread = [1.4826 * np.median(np.abs(v[sl, c, 2] - np.median(v[sl, c, 2]))) for v, s in zip(vel, speed) for c in range(v.shape[1])
                  if (sl := s[:, c] < v_on).sum() > 2]
     vz_noise = float(np.median(vz_spread)) if vz_spread else 0.0
-    gate = ((tuple(v[:, :, 2] for v in vel), RISE_RELEASE_SIGMAS * vz_noise) if release_rising else ())
+    vz_land = RISE_RELEASE_SIGMAS * vz_noise if landing else None
+    gate = ((tuple(v[:, :, 2] for v in vel), RISE_RELEASE_SIGMAS * vz_noise if release_rising else np.inf, vz_land)
+            if (release_rising or landing) else ())
     # First pass: one rest height per sole point for the whole trial.
     rest_t = tuple(np.broadcast_to(r[None, :], p.shape[:2]) for p, r in zip(P, rest))
     active, in_contact = _activity(P, speed, rest_t, z_floor, h_on, h_off, v_on, v_off, times, min_duration, *gate)
@@ -456,7 +488,8 @@ def detect_contacts(
         speed_off=v_off,
         info={"walking_speed": v_walk, "rest_spread_median": float(np.median(spread)) if spread else float("nan"), "ground_velocity": v_g,
               "rest": "per stance" if rest_per_stance else "per trial", "passes": n_passes, "vertical_speed_noise": vz_noise,
-              "rise_release_speed": RISE_RELEASE_SIGMAS * vz_noise if release_rising else None},
+              "rise_release_speed": RISE_RELEASE_SIGMAS * vz_noise if release_rising else None,
+              "landing_speed": vz_land},
         rest_offset_t=tuple(np.ascontiguousarray(r) for r in rest_t),
     )
 
