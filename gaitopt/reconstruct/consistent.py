@@ -892,8 +892,11 @@ def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _A
         lin = _linearise(pb, par, theta, q, None if relinearise else jac)
         jac = lin.jac
         use = active & ~pl.on_plate[:, con.side_of_point] & ~released
-        if it == 0 or changed_prev:
+        # The held facets are keyed by force-variable index, which any change of the free points renumbers (a new
+        # contact set, or a point released by the last step without one): start those QPs with none held.
+        if it == 0 or changed_prev or not np.array_equal(use, use_prev):
             facet_set = set()  # (force variable, pyramid facet) held on the facet
+        use_prev = use
         lay = _layout(pb, use, n_theta)
         Hmat, gvec = _cost(pb, lin, lay, acc, par, S, theta, q, q_in, g_in)
         Aeom, rhs = _eom_constraints(pb, lin, lay, active, f_pts, pl.W_pl, n_theta, S.floor_z)
