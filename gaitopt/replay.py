@@ -13,6 +13,7 @@ from typing import Mapping
 
 import numpy as np
 
+from gaitopt.frames import cross3
 from gaitopt.io.files import atomic_write_text
 
 __all__ = ["write_replay"]
@@ -24,17 +25,10 @@ def _rotation_z_to(v):
     """Rotation matrix whose z axis points along v (any v ≠ 0)."""
     z = v / np.linalg.norm(v)
     a = np.array([1.0, 0, 0]) if abs(z[0]) < 0.9 else np.array([0, 1.0, 0])
-    x = _cross3(a, z)
+    x = cross3(a, z)
     x /= np.linalg.norm(x)
-    y = _cross3(z, x)
+    y = cross3(z, x)
     return np.column_stack([x, y, z])
-
-
-def _cross3(a, b):
-    """``np.cross`` of two 3-vectors (the same products and differences, without its 1 ms of axis handling)."""
-    a0, a1, a2 = (float(c) for c in a)
-    b0, b1, b2 = (float(c) for c in b)
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 def _skeleton(plant, context):

@@ -27,6 +27,7 @@ from typing import Literal
 import numpy as np
 
 from gaitopt.errors import ModelError
+from gaitopt.frames import cross3
 
 __all__ = ["required_wrench", "shift_wrench", "floating_base_body", "cop_from_wrench"]
 
@@ -90,13 +91,6 @@ def _about_points(about, T: int, com: np.ndarray | None) -> np.ndarray:
     return np.broadcast_to(p, (T, 3)).copy()
 
 
-def _cross3(a, b) -> np.ndarray:
-    """``numpy.cross`` of two 3-vectors, same formula (bitwise equal) without its per-call axis handling (~10x faster)."""
-    a0, a1, a2 = a.tolist()
-    b0, b1, b2 = b.tolist()
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
-
-
 def _momentum_rate_about_origin(model, q, qd, qdd) -> np.ndarray:
     """d/dt of the spatial momentum about the world origin, shape (T, 6), [N·m, N]."""
     plant = model.plant
@@ -134,8 +128,8 @@ def _momentum_rate_about_origin(model, q, qd, qdd) -> np.ndarray:
             alpha = A_WB.rotational()
             I_cm_W = R @ I_cm_B @ R.T
             p_cm = X.translation() + p_BoBcm_W
-            hdot_cm = I_cm_W @ alpha + _cross3(w, I_cm_W @ w)
-            Ldot[:3] += hdot_cm + _cross3(p_cm, m * a_cm)
+            hdot_cm = I_cm_W @ alpha + cross3(w, I_cm_W @ w)
+            Ldot[:3] += hdot_cm + cross3(p_cm, m * a_cm)
             Ldot[3:] += m * a_cm
         out[t] = Ldot
     return out
