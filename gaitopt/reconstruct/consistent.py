@@ -1186,6 +1186,7 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
     qf = q.reshape(-1)
     lo_all, hi_all = np.tile(pb.prob.lower, T), np.tile(pb.prob.upper, T)
     fr = np.array([[1, 0, -S.mu], [-1, 0, -S.mu], [0, 1, -S.mu], [0, -1, -S.mu]], float)
+    bases = _facet_null_spaces(fr)  # per subset of held facets: the same for every factorisation of this QP
     th_bound = np.r_[S.mass_bound, S.com_bound_m, S.com_bound_m, S.com_bound_m, np.full(len(par.dyn.segments), S.segment_bound)][:n_theta]
     fidx = np.flatnonzero(free)
     nfree = len(fidx)
@@ -1214,7 +1215,7 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
             # Held pyramid facets are met by construction: each point's force on the null space of its held facets
             # (f = R_v w_v; all four facets held: f = 0), which keeps the system banded; a new factorisation.
             held = set(facet_set)
-            Rf, slot_w = _facet_basis(held, fr, nf, slot_point)
+            Rf, slot_w = _facet_basis(held, bases, nf, slot_point)
             R = sp.block_diag([sp.identity(n_z), Rf, sp.identity(n_theta)], format="csr")
             Hr = (R.T @ Hu @ R).tocsr()
             order = np.argsort(np.r_[slot_z, slot_w], kind="stable")
@@ -1294,7 +1295,7 @@ def _facets_to_drop(facet_set, dropped, fr, grad_f):
     from scipy.optimize import nnls
 
     nf = len(grad_f)
-    mask = _held_masks(facet_set, nf, len(fr))
+    mask = _held_masks(facet_set, nf)
     tol = 1e-6 * max(1e-6, float(np.max(np.abs(grad_f)))) if nf else 0.0
     drop = set()
     for m in np.unique(mask[mask > 0]):
@@ -1336,7 +1337,7 @@ def _facet_null_spaces(fr):
     return out
 
 
-def _held_masks(held, nf, n_facets=4):
+def _held_masks(held, nf):
     """(nf,) int: per force variable, the bit mask of its held pyramid facets."""
     mask = np.zeros(nf, np.int64)
     if held:
@@ -1345,13 +1346,12 @@ def _held_masks(held, nf, n_facets=4):
     return mask
 
 
-def _facet_basis(held, fr, nf, slot_point):
+def _facet_basis(held, bases, nf, slot_point):
     """Force variables with their held pyramid facets met by construction: ``f = R w``, R (3·nf, n_w) block diagonal
     (identity for a point without held facets, an orthonormal basis of the held facets' null space otherwise), and
-    each column's band slot (its point's).  Points are grouped by their set of held facets (at most 16), whose null
-    space is computed once."""
-    mask = _held_masks(held, nf, len(fr))
-    bases = _facet_null_spaces(fr)
+    each column's band slot (its point's).  Points are grouped by their set of held facets (at most 16); ``bases`` is
+    :func:`_facet_null_spaces` of the pyramid, computed once per QP."""
+    mask = _held_masks(held, nf)
     nb = np.array([b.shape[1] for b in bases])[mask]  # columns per point
     col0 = np.r_[0, np.cumsum(nb)[:-1]]
     ncol = int(nb.sum())
