@@ -104,7 +104,17 @@ def apply_rotation(R_AB: np.ndarray, v_B: np.ndarray) -> np.ndarray:
 
 def cross3(a, b) -> np.ndarray:
     """``numpy.cross`` of two 3-vectors: the same products and differences (bitwise equal), without its per-call
-    axis handling (about 10x faster; for loops over frames and bodies)."""
+    axis handling (about 10x faster; for loops over frames and bodies).
+
+    Parameters
+    ----------
+    a, b : array_like, shape (3,)
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        ``a × b``.
+    """
     a0, a1, a2 = (float(c) for c in a)
     b0, b1, b2 = (float(c) for c in b)
     return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
