@@ -10,8 +10,10 @@ from fractions import Fraction
 
 import numpy as np
 
-# scipy.signal and scipy.interpolate take about a second to import: they are imported inside the
-# functions that use them, so that reading a file (``gaitopt inspect``) does not pay for them.
+# scipy.signal takes about half a second to import (it imports scipy.stats), scipy.interpolate a fifth: neither is
+# imported by the low-pass filter (its Butterworth design and forward-backward pass are below, in numpy and LAPACK's
+# banded triangular solve), and scipy.interpolate only where a gap is really bridged by a spline, so that reading a
+# file (``gaitopt inspect``) and a trial's pipeline in every batch worker do not pay for them.
 
 __all__ = [
     "butter_filtfilt",
@@ -38,8 +40,6 @@ def _as2d(x: np.ndarray):
 
 def _lowpass_sos(rate_hz: float, cutoff_hz: float, order: int):
     """Second-order sections of the single-pass Butterworth whose forward-backward use is -3 dB at ``cutoff_hz``."""
-    import scipy.signal
-
     if not (rate_hz > 0 and 0 < cutoff_hz < rate_hz / 2):
         raise ValueError(f"butter_filtfilt: need 0 < cutoff_hz ({cutoff_hz}) < rate_hz/2 ({rate_hz / 2})")
     if order < 1:
@@ -50,7 +50,72 @@ def _lowpass_sos(rate_hz: float, cutoff_hz: float, order: int):
     wn = 2.0 * np.arctan(wc) / np.pi  # back to a digital frequency, 1 = Nyquist
     if not 0 < wn < 1:
         raise ValueError(f"butter_filtfilt: cut-off {cutoff_hz} Hz too close to Nyquist for rate {rate_hz} Hz")
-    return scipy.signal.butter(order, wn, btype="low", output="sos")
+    return _butter_lowpass_sos(order, wn)
+
+
+def _butter_lowpass_sos(order: int, wn: float) -> np.ndarray:
+    """``scipy.signal.butter(order, wn, "low", output="sos")`` in numpy: the analog prototype's poles on the unit
+    circle scaled to the pre-warped cut-off, the bilinear transform (every zero at z = -1), conjugate pairs as
+    sections ordered from the unit circle's farthest pole to its nearest with the gain in the first, as scipy
+    orders them; for an odd order the real pole's section comes first with a single zero (scipy moves that zero
+    between sections with ``wn``: the same transfer function).  ``tests/test_signal.py`` compares them."""
+    warped = 4.0 * np.tan(np.pi * wn / 2.0)  # bilinear transform at fs = 2 (wn: 1 = Nyquist)
+    m = np.arange(-order + 1, order, 2)
+    p = -np.exp(1j * np.pi * m / (2 * order)) * warped
+    pd = (4.0 + p) / (4.0 - p)
+    gain = warped ** order * float(np.real(1.0 / np.prod(4.0 - p)))
+    real = np.abs(pd.imag) <= 1e-14 * np.abs(pd)
+    pairs = sorted(pd[~real & (pd.imag > 0)], key=abs)
+    sos = [[1.0, 1.0, 0.0, 1.0, -float(q.real), 0.0] for q in pd[real]]
+    sos += [[1.0, 2.0, 1.0, 1.0, -2.0 * q.real, abs(q) ** 2] for q in pairs]
+    sos = np.array(sos)
+    sos[0, :3] *= gain
+    return sos
+
+
+def _sos_section(row: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """One second-order section over the columns of ``u`` (T, n), started in its steady state for ``u[0]``.
+
+    With ``A`` and ``B`` the section's denominator and numerator as banded lower-triangular Toeplitz matrices, the
+    output is ``g u₀ + A⁻¹ B (u - u₀)`` (``g`` its DC gain): the response of a linear filter that starts at rest
+    for the constant ``u₀`` is ``g u₀`` plus its zero-state response to the rest, which is exactly
+    ``scipy.signal.sosfilt`` with ``zi = sosfilt_zi(sos) · x₀`` in a cascade (each section's first output is
+    ``g u₀``).  ``A⁻¹`` by LAPACK's banded triangular solve (forward substitution, every column at once).
+    """
+    from scipy.linalg import lapack
+
+    b0, b1, b2, _, a1, a2 = (float(v) for v in row)
+    u0 = u[0]
+    d = u - u0
+    r = b0 * d
+    r[1:] += b1 * d[:-1]
+    r[2:] += b2 * d[:-2]
+    ab = np.empty((3, u.shape[0]))
+    ab[0], ab[1], ab[2] = 1.0, a1, a2
+    y, info = lapack.dtbtrs(ab, r, uplo="L")
+    if info != 0:  # pragma: no cover - a unit diagonal is never singular
+        raise FloatingPointError(f"banded triangular solve failed (LAPACK info {info})")
+    return y + ((b0 + b1 + b2) / (1.0 + a1 + a2)) * u0
+
+
+def _sosfiltfilt(sos: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``scipy.signal.sosfiltfilt(sos, x, axis=0)`` (odd extension, its default pad length) in numpy and LAPACK.
+
+    Agrees with scipy to about 1e-11 of the signal's magnitude (``tests/test_signal.py``).
+    """
+    x = np.asarray(x, dtype=float)
+    flat = x.reshape(x.shape[0], -1)
+    zeros = min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum()))
+    pad = 3 * (2 * len(sos) + 1 - zeros)
+    if flat.shape[0] <= pad:
+        raise ValueError(f"sosfiltfilt: need more than {pad} samples, got {flat.shape[0]}")
+    y = np.concatenate([2 * flat[0] - flat[pad:0:-1], flat, 2 * flat[-1] - flat[-2:-pad - 2:-1]])
+    for row in sos:
+        y = _sos_section(row, y)
+    y = y[::-1]
+    for row in sos:
+        y = _sos_section(row, y)
+    return np.ascontiguousarray(y[::-1][pad:-pad]).reshape(x.shape)
 
 
 def butter_filtfilt(x: np.ndarray, rate_hz: float, cutoff_hz: float, order: int = 4) -> np.ndarray:
@@ -76,15 +141,13 @@ def butter_filtfilt(x: np.ndarray, rate_hz: float, cutoff_hz: float, order: int 
     -------
     ndarray, same shape as ``x``
     """
-    import scipy.signal
-
     sos = _lowpass_sos(rate_hz, cutoff_hz, order)
     X, shape = _as2d(x)
     out = X.copy()
     padmin = 3 * (2 * len(sos) + 1)
     # Columns sharing a finite run (every column without gaps, a marker's x, y and z) are filtered in one
-    # call along axis 0: each column's result is bit-identical to filtering it alone, and a call costs
-    # about 10 ms of scipy overhead whatever its width (a trial's 120 marker coordinates: 1.2 s -> 0.03 s).
+    # call along axis 0: each column's result is bit-identical to filtering it alone, and a call has a fixed
+    # overhead whatever its width (with scipy's sosfiltfilt: a trial's 120 marker coordinates 1.2 s -> 0.03 s).
     by_run: dict = {}
     finite = np.isfinite(X)
     for j in np.flatnonzero(finite.all(axis=0)):
@@ -94,7 +157,7 @@ def butter_filtfilt(x: np.ndarray, rate_hz: float, cutoff_hz: float, order: int 
             by_run.setdefault((a, b), []).append(j)
     for (a, b), cols in by_run.items():
         if b - a > padmin:
-            out[a:b, cols] = scipy.signal.sosfiltfilt(sos, X[a:b, cols], axis=0)
+            out[a:b, cols] = _sosfiltfilt(sos, X[a:b, cols])
     return out.reshape(shape)
 
 
@@ -206,8 +269,6 @@ def fill_gaps(x: np.ndarray, times: np.ndarray, *, max_gap_s: float = 0.1, metho
     -------
     ndarray, same shape as ``x``
     """
-    import scipy.interpolate
-
     t = np.asarray(times, dtype=float)
     X, shape = _as2d(x)
     if len(t) != X.shape[0]:
@@ -222,6 +283,8 @@ def fill_gaps(x: np.ndarray, times: np.ndarray, *, max_gap_s: float = 0.1, metho
         if not gaps:
             continue
         if method == "cubic" and good.sum() >= 4:
+            import scipy.interpolate  # deferred: only where a gap is bridged (about 0.2 s of import)
+
             f = scipy.interpolate.CubicSpline(t[good], col[good])
         else:
             f = lambda tt, tg=t[good], cg=col[good]: np.interp(tt, tg, cg)  # noqa: E731
@@ -480,14 +543,12 @@ def residual_analysis_cutoff(
         groups.setdefault((int(a), int(b)), []).append((j, seg))
     if not groups:
         raise ValueError(f"residual_analysis_cutoff: no channel has {min_run_s} s of finite samples")
-    import scipy.signal
-
     cols, R = [], []
     blocks = [(np.array([j for j, _ in g]), np.column_stack([s for _, s in g])) for g in groups.values()]
     sos = [_lowpass_sos(rate_hz, fc, 4) for fc in grid]
     for idx, S in blocks:
         cols.append(idx)
-        R.append(np.array([np.sqrt(np.mean((S - scipy.signal.sosfiltfilt(f, S, axis=0)) ** 2, axis=0)) for f in sos]))  # (G, n)
+        R.append(np.array([np.sqrt(np.mean((S - _sosfiltfilt(f, S)) ** 2, axis=0)) for f in sos]))  # (G, n)
     order = np.argsort(np.concatenate(cols))
     R = np.concatenate(R, axis=1)[:, order]  # (G, channels), channels in input order
     chosen, noise = [], []

@@ -30,6 +30,39 @@ def test_butter_filtfilt_response(fc):
     np.testing.assert_allclose(y[500:3500], x[500:3500], atol=2e-3)
 
 
+@pytest.mark.parametrize("order", [1, 2, 3, 4, 5, 8])
+def test_butterworth_design_and_forward_backward_pass_equal_scipys(order):
+    # gaitopt designs the Butterworth and runs the forward-backward pass without scipy.signal (half a second of import
+    # in every process); scipy is the reference: the same sections for even orders, the same output to rounding
+    import scipy.signal
+
+    from gaitopt.signal import _butter_lowpass_sos, _sosfiltfilt
+
+    rng = np.random.default_rng(order)
+    for wn in (0.004, 0.05, 0.3, 0.9):
+        ref = scipy.signal.butter(order, wn, output="sos")
+        sos = _butter_lowpass_sos(order, wn)
+        if order % 2 == 0:
+            np.testing.assert_allclose(sos, ref, rtol=1e-9, atol=1e-15)
+        for n in (3 * (2 * len(ref) + 1) + 1, 700):
+            x = np.cumsum(rng.normal(size=(n, 5)), axis=0) + 50.0  # a random walk with an offset: steady-state start
+            want = scipy.signal.sosfiltfilt(ref, x, axis=0)
+            np.testing.assert_allclose(_sosfiltfilt(sos, x), want, rtol=0, atol=1e-10 * np.abs(want).max())
+
+
+def test_lowpass_does_not_import_scipy_signal():
+    # the point of the numpy filter: a trial's cut-off choice and filtering do not pay scipy.signal's import
+    import subprocess
+    import sys
+
+    code = ("import sys, numpy as np; from gaitopt.signal import butter_filtfilt, stride_frequency; "
+            "t = np.arange(600) / 100.0; x = np.sin(2 * np.pi * 1.0 * t)[:, None] * [1.0, 2.0]; x[200:203, 0] = np.nan; "
+            "butter_filtfilt(x, 100.0, 6.0); stride_frequency(x, 100.0); "
+            "print(sorted(m for m in ('scipy.signal', 'scipy.stats') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+
+
 def test_butter_filtfilt_shapes_and_nan_runs():
     x = np.stack([np.sin(2 * np.pi * 3 * T), np.cos(2 * np.pi * 3 * T)], axis=1)[:, None, :]  # (T, 1, 2)
     x[1500:1510, 0, 0] = np.nan

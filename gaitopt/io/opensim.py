@@ -686,7 +686,7 @@ def write_external_loads(
     -------
     pathlib.Path
     """
-    from xml.sax.saxutils import escape
+    from html import escape  # & < > and quotes (names sit in attributes); xml.sax.saxutils imports urllib and ssl
 
     parts = ['<?xml version="1.0" encoding="UTF-8" ?>', '<OpenSimDocument Version="40000">',
              f'\t<ExternalLoads name="{escape(name)}">', "\t\t<objects>"]
