@@ -942,18 +942,6 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
     """
     t_all = time.perf_counter()
     opts = options or RunOptions()
-    specs = list(trials)
-    if specs and not isinstance(specs[0], TrialSpec):
-        specs = discover_trials(specs, static_pattern=static_pattern, group_by=group_by)
-    keys = [s.key for s in specs]
-    if len(set(keys)) != len(keys):
-        raise InputFileError(f"two trials would write the same folder: {sorted({k for k in keys if keys.count(k) > 1})}")
-    if timeout_s is not None and not timeout_s > 0:
-        raise ValueError(f"timeout_s must be positive, got {timeout_s!r}")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / ".batch").mkdir(exist_ok=True)
-
     own = executor is None
     holder = {"ex": executor}
     if own:
@@ -964,6 +952,28 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
     else:
         capacity = int(workers or _executor_size(executor) or os.cpu_count() or 1)
         env_ctx = _NullCtx()
+    specs = list(trials)
+    try:
+        if specs and not isinstance(specs[0], TrialSpec):
+            if own and not resume and all(Path(p).exists() for p in specs):
+                # the workers start (interpreter, Drake, the model: about half a second each) while the trials are
+                # found; not for a resumed batch (it may need none) or a mistyped path (its error comes at once)
+                with env_ctx:
+                    for _ in range(capacity):
+                        holder["ex"].submit(int)
+            specs = discover_trials(specs, static_pattern=static_pattern, group_by=group_by)
+        keys = [s.key for s in specs]
+        if len(set(keys)) != len(keys):
+            raise InputFileError(f"two trials would write the same folder: {sorted({k for k in keys if keys.count(k) > 1})}")
+        if timeout_s is not None and not timeout_s > 0:
+            raise ValueError(f"timeout_s must be positive, got {timeout_s!r}")
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / ".batch").mkdir(exist_ok=True)
+    except BaseException:
+        if own:
+            holder["ex"].shutdown(wait=False, cancel_futures=True)
+        raise
 
     def recreate():
         try:

@@ -94,14 +94,13 @@ def options_from_args(args):
 
 def _batch(args) -> int:
     # deferred: building the parser (gaitopt --help) must not load numpy or Drake
-    from gaitopt.batch import discover_trials, run_batch
+    from gaitopt.batch import run_batch
 
     opts = options_from_args(args)
     if opts.model and not opts.is_shipped() and not Path(opts.model).is_file():
         from gaitopt._shipped import SHIPPED_NAMES
 
         raise BatchUsageError(f"--model {opts.model}: not a shipped model ({', '.join(SHIPPED_NAMES)}) nor a model file")
-    specs = discover_trials(args.paths, static_pattern=args.static, group_by=args.group_by)
     executor = client = None
     if args.dask:
         try:
@@ -115,8 +114,10 @@ def _batch(args) -> int:
                                   "and give its tcp://HOST:PORT") from None
         executor = client.get_executor()
     try:
-        res = run_batch(specs, args.out, options=opts, executor=executor, workers=args.workers, resume=args.resume,
-                        timeout_s=args.timeout_s, progress=not args.quiet, blas_threads=args.blas_threads)
+        # run_batch finds the trials (discover_trials) while its workers start
+        res = run_batch(args.paths, args.out, options=opts, executor=executor, workers=args.workers, resume=args.resume,
+                        timeout_s=args.timeout_s, static_pattern=args.static, group_by=args.group_by,
+                        progress=not args.quiet, blas_threads=args.blas_threads)
     finally:
         if client is not None:
             client.close()
