@@ -332,3 +332,61 @@ def test_friction_facets_with_negative_multiplier_are_dropped():
     assert _facets_to_drop(held, set(), fr, grad) == {(0, k) for k in range(4)}
     # on facet 0 with the cost wanting less f_x, the facet does not push back: dropped
     assert _facets_to_drop({(2, 0)}, set(), fr, np.array([[0, 0, 0], [0, 0, 0], [1.0, 0.0, 0.0]])) == {(2, 0)}
+
+
+class _QuadraticMerit:
+    """A stand-in for the SQP's true objective over one coordinate x (no forces): the QP's model
+    m(x) = ½(x − c)²; its true value ``true(x)`` (default: the model itself)."""
+
+    def __init__(self, center, true=None):
+        self.center, self.true = float(center), true
+
+    def model(self, x):
+        return 0.5 * float(x[0] - self.center) ** 2
+
+    def x_of(self, f_pts):
+        return np.zeros(1)
+
+    def value(self, q, f_pts, theta):
+        x = float(q[0, 0])
+        return (self.true(x) if self.true else self.model(np.r_[x])), np.zeros((1, 6))
+
+
+def _step(merit, x_qp):
+    """_take_step on a one-coordinate problem from x = 0 with the QP's answer ``x_qp`` (trust region not binding)."""
+    from types import SimpleNamespace
+
+    from gaitopt.reconstruct.consistent import _take_step
+
+    pb = SimpleNamespace(T=1, nq=1, BW=1.0)
+    lay = SimpleNamespace(nf=0, nx=1, off_f=1, off_th=1, off_r=1)
+    S = SimpleNamespace(trust_region=10.0)
+    none = np.zeros((1, 0), bool)
+    phi0 = merit.value(np.zeros((1, 1)), None, None)[0]
+    qn, fn, thn, dq, scale, rec = _take_step(pb, lay, np.array([x_qp]), none, none.copy(), np.zeros((1, 1)), np.zeros((1, 0, 3)),
+                                             np.zeros(4), 0, S, merit, phi0)
+    return float(qn[0, 0]), scale, rec, phi0
+
+
+def test_step_is_shortened_until_the_true_cost_decreases():
+    """The SQP's step is a Gauss-Newton step: where the true cost curves up faster than the model (here it rises beyond
+    x = 0.3 while the model's minimum is at x = 1), the full step increases it.  The line search halves it until the
+    true cost decreases (Armijo); without it the full step was taken (the wandering of issue 14)."""
+    true = lambda x: 0.5 * (x - 1.0) ** 2 + 20.0 * max(0.0, x - 0.3) ** 2
+    x, scale, rec, phi0 = _step(_QuadraticMerit(1.0, true), 1.0)
+    assert true(1.0) > phi0  # the full step would increase the true cost
+    assert rec["accepted"] and true(x) < phi0 and scale < 1.0 and rec["trials"] > 1
+    assert rec["t_model"] == 1.0  # the QP's answer is the model's minimum: a full SQP step, only shortened
+
+
+def test_an_inexact_qp_answer_is_not_taken_in_full_nor_called_stationary():
+    """When the QP's active set stops short of its minimum its answer can be worse in the model than the current point
+    (Eb015pi from its 7th iteration): the step goes to the model's minimum on the segment towards it, and the point is
+    not counted as stationary."""
+    from gaitopt.reconstruct.consistent import _segment_minimum_is_full
+
+    merit = _QuadraticMerit(0.25)  # the model's minimum at x = 0.25; the "QP" answers x = 1
+    x, scale, rec, phi0 = _step(merit, 1.0)
+    assert merit.model(np.ones(1)) > phi0  # the answer is worse than the current point
+    assert rec["accepted"] and x == pytest.approx(0.25)
+    assert rec["t_model"] == pytest.approx(0.25) and not _segment_minimum_is_full(rec)

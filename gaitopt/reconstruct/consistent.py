@@ -247,17 +247,54 @@ non-convex and would break the convexity of every QP (OSQP could no longer certi
 infeasibility).  After each QP the sole points are classified again from the new kinematics
 (height and speed, :func:`gaitopt.grf.detect_contacts`) together with the forces: a point that
 carries load stays on the floor; a point the kinematics lift off loses its force variable.  The
-iteration has converged when the contact set no longer changes and the step is below ``tolerance``;
-the nonlinear equations of motion are re-evaluated exactly (not linearised) after every step and
+iteration has converged when the contact set no longer changes at a stationary point (below); the nonlinear equations of motion are re-evaluated exactly (not linearised) after every step and
 their residual is reported per iteration (``info["history"]``) and in ``joint_loads``.
 
 Convergence and failure
 -----------------------
-No unconverged result is returned: after ``max_iterations`` QPs without convergence, or when a QP
-is infeasible, :class:`gaitopt.errors.SolveError` says why.  Inputs the data make infeasible are
-named: a loaded plate whose centre of pressure is far from every foot (a plate under no foot), and
-measured loads that the markers cannot follow (plates and markers out of sync: the marker RMS
-would grow by more than ``max_marker_increase_m``).
+Globalisation.  Each QP is the Gauss-Newton model, around the current point, of one true objective: the QP's own cost
+terms evaluated without linearisation (markers, the correction's smoothness and the input's marker gradient, force and
+parameter priors, the nonlinear EOM residual under its weight, the contact penalties at the new sole-point positions;
+``_Merit``; all ½·χ², the negative log posterior up to a constant), for the iteration's contact set.  The step is
+shortened until that objective decreases by at least ``ARMIJO`` (1e-4) of the decrease the QP predicts for it
+(backtracking, halving; Nocedal & Wright 2006, ch. 3 and 18): first the trust-region-scaled step as before (coordinates
+and parameters scaled, forces at the QP's), then points on the segment from the current point to the QP's answer
+(feasible: both ends are, the constraints are convex), starting from the model's own minimiser on that segment.  That
+minimiser is the QP's answer when the QP is solved exactly; the primal active set of the friction facets does not
+always get there (its multiplier check is cut at ``MAX_DROP_ROUNDS``): on ``c3d/edge/Eb015pi.c3d`` every QP stopped at
+the cut (3,600-4,100 held facets, 2,000-4,800 dropped and re-added, 45-73 coordinate bounds held), and from its 7th
+iteration the answer was *worse* in the model than the current point (model 1,139 at the current point, 1,639 at the
+answer).  Taken in full, as before, such answers moved the poorly observed ankle and subtalar angles by 0.05-0.07 rad in
+different frames every iteration with the EOM residual at its penalty level: the wandering of issue 14.  Now the
+objective decreases monotonically (Eb015pi: 3.5e8 -> 7.6e3 in 12 iterations, the actual decrease within 1-4 % of the
+predicted one from the 4th on).  The trust region (``trust_region``, 0.1 rad) is the least
+radius: a step it cut whose true decrease is at least 3/4 of the model's doubles it, up to ``TRUST_REGION_GROWTH``
+(8) times, and a poor (below 1/4) or backtracked one halves it (Nocedal & Wright, Alg. 4.1).  ``c3d/edge/TYPE-3.c3d``
+needs 0.5-1.2 rad of ankle correction at 4.52 s: with the fixed 0.1 rad region its first 12 steps were cut to 8-46 %,
+the objective at 8.2e6 after 12 iterations; with the update 1.0e5 after 6.
+
+Stopping.  A result is declared converged when, at the last iteration, (1) the contact set did not change, (2) the
+point is stationary -- the QP was solved to its minimum (the multiplier check settled, and its answer is the model's
+minimum towards it) and predicts a decrease of the objective of at most ``STATIONARITY`` (0.01, in units of ½χ²: the
+remaining Gauss-Newton step is at most 0.14 of a posterior standard deviation in the metric of the QP's Hessian, since
+the predicted decrease bounds ½·pᵀHp), or the QP's whole step, taken in full, changes no coordinate by more than
+``tolerance`` (the earlier test, now only for full steps: a step shortened by the line search is not small because the
+point is stationary) -- and (3) the equations of motion are met to their stated tolerance: the RMS of their residual,
+in its own standard deviations (``eom_sd_bw``, or the propagated parameter prior without plates), at most
+``EOM_RESIDUAL_SD_LIMIT`` (10: 1 %BW with the default 0.1 %BW sd, the residual-force limit of the issue's targets;
+the running trial's stationary point keeps 3.0 sds, 0.6 %BW).  The largest coordinate step over all frames is not, alone, a convergence measure: in a
+flat valley (coordinates the markers barely resolve) a large step may change the objective by nothing, and after a
+shortened step a small one says nothing.  ``info["history"]`` records per iteration the objective (``cost``), the
+predicted and actual decreases, the line search's trials, whether the QP settled (``qp_settled``) and the model's best
+point on the segment (``qp_segment_minimum``, 1 = the QP's answer), and the EOM residual in its sds
+(``eom_residual_sd``).
+
+No unconverged result is returned: after ``max_iterations`` QPs without convergence, at a stationary point whose
+equations of motion stay off, when no step decreases the objective even with fresh Jacobians, or when a QP is
+infeasible, :class:`gaitopt.errors.SolveError` says which (and, for a run out of iterations, at which iterations the QP
+did not reach its minimum).  Inputs the data make infeasible are named: a loaded plate whose centre of pressure is far
+from every foot (a plate under no foot), and measured loads that the markers cannot follow (plates and markers out of
+sync: the marker RMS would grow by more than ``max_marker_increase_m``).
 """
 
 from __future__ import annotations
@@ -627,7 +664,9 @@ def reconstruct(
     plate_foot_distance_m : float
         Largest horizontal distance from a loaded plate's CoP to the nearest sole point, m.
     trust_region : float
-        Largest change of any coordinate per iteration (rad or m).
+        Largest change of any coordinate per iteration (rad or m) to start with, and the least: a step cut by it whose
+        true decrease of the objective is at least 3/4 of the QP's prediction doubles it, up to
+        :data:`TRUST_REGION_GROWTH` times this value; a poor or shortened step halves it again (module docstring).
     max_iterations : int
     kinematic_prior : {"input", "markers"}
         ``"input"`` (default): the kinematic part of the cost is trajectory IK's posterior about the input (the
@@ -661,7 +700,9 @@ def reconstruct(
         loads (parameters not estimated) the residual's covariance adds the segment-mass and trunk-CoM priors
         propagated to the wrench (see the module docstring).
     tolerance : float
-        Largest coordinate step (rad or m) at convergence.
+        Largest coordinate change (rad or m) of the QP's whole step, taken in full, at which the point counts as
+        stationary (the other test: the QP's predicted decrease of the objective at most :data:`STATIONARITY`; module
+        docstring, "Convergence and failure").
 
     Returns
     -------
@@ -706,10 +747,23 @@ def reconstruct(
     if not sol.converged:
         last = sol.history[-1]
         warnings.warn("consistent reconstruction history: " + "; ".join(f"{h['iteration']}: step {h['step']:.3g} ({h['step_coordinate']} at "
-                      f"{h['step_time_s']:.3f} s), EOM {h['eom_force_rms_bw']:.2e} BW" for h in sol.history), stacklevel=2)
-        raise SolveError(f"{pb.src}: the consistent reconstruction did not converge in {max_iterations} iterations (last step "
-                         f"{last['step']:.2e}, equations of motion off by {last['eom_force_rms_bw']:.2e} BW); the result is not usable: "
-                         + _infeasibility_hint(measured))
+                      f"{h['step_time_s']:.3f} s), EOM {h['eom_force_rms_bw']:.2e} BW, cost {h['cost']:.6g}, predicted decrease "
+                      f"{h['predicted_decrease']:.3g}" for h in sol.history), stacklevel=2)
+        n_it = len(sol.history)
+        state = (f"last step {last['step']:.2e}, equations of motion off by {last['eom_force_rms_bw']:.2e} BW "
+                 f"({last['eom_residual_sd']:.2g} of their sd RMS), cost {last['cost']:.6g}, predicted decrease {last['predicted_decrease']:.3g}")
+        if n_it < max_iterations and last["eom_residual_sd"] > EOM_RESIDUAL_SD_LIMIT:
+            why = (f"the iteration is stationary with the equations of motion {last['eom_residual_sd']:.2g} standard deviations off "
+                   f"(more than {EOM_RESIDUAL_SD_LIMIT:g}): ")
+        elif n_it < max_iterations:
+            why = "the QP's step does not decrease the cost even with fresh Jacobians (no descent direction): "
+        else:
+            unsettled = [h["iteration"] for h in sol.history if not h["qp_settled"] or h["qp_segment_minimum"] < 1.0]
+            why = (f"the cost was still decreasing; the QP's friction-facet active set did not reach its minimum at iterations "
+                   f"{unsettled} (then the step is the model's best point towards the QP's answer, short of a full SQP step): "
+                   if unsettled else "the cost was still decreasing: ")
+        raise SolveError(f"{pb.src}: the consistent reconstruction did not converge in {n_it} iterations ({state}); {why}"
+                         "the result is not usable: " + _infeasibility_hint(measured))
     return _results(model, kinematics, measured, pb, pl, par, acc, con, S, sol, marker_rms0, t_start)
 
 
@@ -988,7 +1042,8 @@ class _Solution(NamedTuple):
 
 def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _AccelerationWeights, con: _Contacts,
              S: _Settings, q, measured) -> _Solution:
-    """The SQP iteration: one QP per iteration for the step of all frames, then contact re-detection."""
+    """The SQP iteration: one QP per iteration for the step of all frames, a backtracking line search on the true
+    (nonlinear) cost, then contact re-detection; stops at a stationary point (module docstring, "Convergence")."""
     T, BW, P_n, dyn, n_theta = pb.T, pb.BW, con.P_n, par.dyn, par.n_theta
     theta = np.zeros(4 + len(dyn.segments))
     q_in = q.copy()
@@ -1004,10 +1059,13 @@ def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _A
     released = np.zeros((T, P_n), bool)
     changed_prev = True
     n_redetect = 0
+    stale_failed = False  # the last line search found no decrease with kept wrench Jacobians
+    radius = S.trust_region  # the trust region, grown while the model predicts the true decrease well
+    n_no_descent = 0
     for it in range(S.max_iterations):
         # Fresh Jacobians while the steps are large; then they are kept (the residual is always
         # evaluated exactly, so the iteration still converges to a point satisfying the equations).
-        relinearise = jac is None or (history and history[-1]["step"] > RELINEARISE_STEP)
+        relinearise = jac is None or stale_failed or (history and history[-1]["step"] > RELINEARISE_STEP)
         lin = _linearise(pb, par, theta, q, None if relinearise else jac)
         jac = lin.jac
         use = active & ~pl.on_plate[:, con.side_of_point] & ~released
@@ -1016,21 +1074,38 @@ def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _A
         if it == 0 or changed_prev or not np.array_equal(use, use_prev):
             facet_set = set()  # (force variable, pyramid facet) held on the facet
         use_prev = use
+        f_pts = np.where(use[..., None], f_pts, 0.0)  # the current point of this QP: forces only where it has variables
         lay = _layout(pb, use, n_theta)
         Hmat, gvec = _cost(pb, lin, lay, acc, par, S, theta, q, q_in, g_in)
         Aeom, rhs = _eom_constraints(pb, lin, lay, active, f_pts, pl.W_pl, n_theta, S.floor_z)
         Hmat, gvec, contact_cost = _contact_penalties(pb, lin, lay, con, active, S, Hmat, gvec)
-        x, n_as, theta_cov = _solve_active_set(pb, lay, Hmat, gvec, Aeom, rhs, acc.free, facet_set, theta, q, par, S, measured, it)
+        x, n_as, theta_cov, settled = _solve_active_set(pb, lay, Hmat, gvec, Aeom, rhs, acc.free, facet_set, theta, q, par, S, measured, it)
         nf = lay.nf
-        q, f_pts, dq, alpha = _take_step(pb, lay, x, use, released, q, theta, n_theta, S)
+        merit = _Merit(pb, lay, acc, par, con, S, active, use, pl.W_pl, q_in, g_in, Hmat, gvec, Aeom, rhs)
+        phi0, _ = merit.value(q, f_pts, theta)
+        q_new, f_new, theta_new, dq, alpha, ls = _take_step(pb, lay, x, use, released, q, f_pts, theta, n_theta, S, merit, phi0, radius)
+        predicted = ls["predicted_decrease"]
         step = float(np.max(np.abs(dq)))
-        # nonlinear residual at the new point
-        eom = _eom_residual(dyn, dyn.model(theta), pb.times, q, pb.spl, pb.cprob, f_pts, pl.W_pl, S.floor_z)[pb.interior]
+        if ls["accepted"]:
+            q, f_pts, theta = q_new, f_new, theta_new
+            stale_failed, n_no_descent = False, 0
+            # Trust-region update (Nocedal & Wright 2006, Alg. 4.1): a step cut by the region whose true decrease is at
+            # least 3/4 of the model's doubles it (at most TRUST_REGION_GROWTH times the given one); a poor or shortened
+            # step halves it, never below the given ``trust_region``.
+            if ls["ratio"] >= 0.75 and ls["trust_limited"]:
+                radius = min(2.0 * radius, TRUST_REGION_GROWTH * S.trust_region)
+            elif ls["ratio"] < 0.25 or ls["trials"] > 1:
+                radius = max(0.5 * radius, S.trust_region)
+        else:  # no decrease along the QP's direction: stay; with kept Jacobians, linearise afresh and try again
+            stale_failed = not relinearise
+            n_no_descent += 1
+        eom = ls["eom"] if ls["accepted"] else merit.value(q, f_pts, theta)[1]
         rf = float(np.sqrt(np.mean(np.sum(eom[:, 3:] ** 2, axis=1)))) / BW
         rm = float(np.sqrt(np.mean(np.sum(eom[:, :3] ** 2, axis=1)))) / BW
+        eom_sd_rms = merit.eom_whitened_rms(eom)
         # contact re-detection: kinematics plus load
         changed = False
-        if n_redetect < 3:
+        if n_redetect < 3 and ls["accepted"]:
             act_new = _redetect(con, q, f_pts, released, BW)
             changed = bool(np.any(act_new != active))
             if changed:
@@ -1039,35 +1114,200 @@ def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _A
         changed_prev = changed
         t_max, c_max = np.unravel_index(int(np.argmax(np.abs(dq))), dq.shape)
         history.append({"iteration": it + 1, "step": step, "step_coordinate": model.coordinate_names[c_max], "step_time_s": float(pb.times[t_max]), "eom_force_rms_bw": rf, "eom_moment_rms_bw_m": rm, "contact_changed": changed,
-                        "contact_misfit": contact_cost, "qp_status": "solved", "active_set_solves": n_as, "step_scale": alpha})
-        if step < S.tolerance and not changed:
-            converged = True
-            break
+                        "contact_misfit": contact_cost, "qp_status": "solved", "active_set_solves": n_as, "step_scale": alpha,
+                        "cost": float(phi0), "predicted_decrease": float(predicted), "actual_decrease": float(ls["actual_decrease"]),
+                        "line_search_steps": ls["trials"], "trust_region": radius, "qp_settled": bool(settled), "qp_segment_minimum": float(ls["t_model"]), "eom_residual_sd": eom_sd_rms, "jacobians_fresh": bool(relinearise)})
+        # Converged (module docstring, "Convergence and failure"): the contact set settled, the equations of motion met
+        # to their stated tolerance, and the current point stationary -- the exactly solved QP around it predicts a
+        # decrease of the cost (½χ²) below STATIONARITY, or its whole step, taken in full, is below ``tolerance``.
+        stationary = _segment_minimum_is_full(ls) and (
+            (settled and predicted <= STATIONARITY) or (ls["accepted"] and ls["full_step"] < S.tolerance and alpha >= 1.0))
+        if not changed and stationary:
+            if eom_sd_rms <= EOM_RESIDUAL_SD_LIMIT:
+                converged = True
+            break  # stationary with the equations of motion off: the data cannot be balanced (reported by the caller)
+        if n_no_descent >= 2:
+            break  # no descent even with fresh Jacobians: reported by the caller
     return _Solution(q, f_pts, theta, active, history, nf, converged, theta_cov)
 
 
-def _take_step(pb: _Problem, lay: _Layout, x, use, released, q, theta, n_theta, S: _Settings):
+def _segment_minimum_is_full(ls) -> bool:
+    """The QP's own solution is the model's minimum along its direction (a necessary condition for an exact QP)."""
+    return ls["t_model"] >= 1.0
+
+
+class _Merit:
+    """The SQP's true objective at any point of the current QP's problem (contact set, free points and weights fixed):
+    the QP's own cost terms evaluated without linearisation -- markers and the correction's smoothness (with the
+    input's marker gradient, ``kinematic_prior="input"``), force and parameter priors, the nonlinear EOM residual under
+    its weight, the contact penalties at the new sole-point positions.  The QP is its Gauss-Newton model at the
+    current point (same gradient, Hessian without second derivatives of the residuals), so the QP's step is a descent
+    direction for it and its predicted decrease ``m(x₀) − m(x)`` bounds the step's length in the Hessian's metric.
+    All terms are ½·χ² (negative log posterior up to a constant)."""
+
+    def __init__(self, pb, lay, acc, par, con, S, active, use, W_pl, q_in, g_in, Hmat, gvec, Aeom, rhs):
+        self.pb, self.lay, self.acc, self.par, self.con, self.S = pb, lay, acc, par, con, S
+        self.active, self.use, self.W_pl, self.q_in, self.g_in = active, use, W_pl, q_in, g_in
+        Nx = lay.off_r
+        self.Hx = Hmat[:Nx, :Nx].tocsr()
+        self.gx = gvec[:Nx]
+        self.Ae = Aeom[:, :Nx].tocsr()
+        self.rhs = rhs
+        self.W_r = Hmat[lay.off_r:, lay.off_r:].tocsr()
+        self.Hff = Hmat[lay.off_f:lay.off_th, lay.off_f:lay.off_th].tocsr() if lay.nf else None
+        # contact penalty rows: which point-frames, their targets and weights (as _contact_penalties)
+        self.t_h, self.p_h = np.nonzero(active)
+        t_s, self.p_s = np.nonzero(active[1:] & active[:-1])
+        self.t_s = t_s + 1
+        s_h = np.full(len(self.t_h), S.floor_tolerance_m)
+        ss = np.full(len(self.t_s), S.slide_speed_mps * pb.dt)
+        if S.soften:
+            s_h = np.maximum(s_h, np.abs(con.pc_in[self.t_h, self.p_h, 2] - con.floor - con.rest[self.p_h]))
+            din = np.linalg.norm(con.pc_in[self.t_s, self.p_s, :2] - con.pc_in[self.t_s - 1, self.p_s, :2] - con.v_g[:2] * pb.dt, axis=1)
+            ss = np.maximum(ss, din)
+        self.iw_h, self.iw_s = 1.0 / s_h**2, 1.0 / ss**2
+
+    def model(self, x):
+        """The QP's cost at ``x`` (without its residual block; the residual is ``rhs − A x``)."""
+        r = self.rhs - self.Ae @ x
+        return 0.5 * x @ (self.Hx @ x) + self.gx @ x + 0.5 * r @ (self.W_r @ r)
+
+    def x_of(self, f_pts):
+        """The QP's variables at the current coordinates with point forces ``f_pts`` (T, P, 3) N."""
+        x0 = np.zeros(self.lay.off_r)
+        if self.lay.nf:
+            x0[self.lay.off_f:self.lay.off_th] = (f_pts[self.use] / self.pb.BW).reshape(-1)
+        return x0
+
+    def value(self, q, f_pts, theta):
+        """The true cost at ``q`` (T, nq), ``f_pts`` (T, P, 3) N, ``theta``; and the EOM residual (T−2, 6) N, N·m."""
+        pb, S, con, par = self.pb, self.S, self.con, self.par
+        sm2 = 1.0 / S.marker_sd_m**2
+        pm = pb.prob.fk(q, jacobian=False)
+        e_m = np.where(pb.w[..., None] > 0, pm - pb.targets, 0.0)
+        c = 0.5 * sm2 * float(np.einsum("tm,tmk,tmk->", pb.w, e_m, e_m))
+        e = (q - self.q_in).reshape(-1)
+        c += 0.5 * sm2 * float(e @ (self.acc.P_acc @ e))
+        if self.g_in is not None:
+            c -= float(self.g_in @ e)
+        if self.Hff is not None:
+            fv = (f_pts[self.use] / pb.BW).reshape(-1)
+            c += 0.5 * float(fv @ (self.Hff @ fv))
+        n_theta = par.n_theta
+        if n_theta:
+            sd = np.r_[S.mass_prior_sd, S.com_prior_sd, S.com_prior_sd, S.com_prior_sd, np.full(len(par.dyn.segments), S.segment_prior_sd)][:n_theta]
+            c += 0.5 * float(np.sum((theta[:n_theta] / sd) ** 2))
+        eom = _eom_residual(par.dyn, par.dyn.model(theta), pb.times, q, pb.spl, pb.cprob, f_pts, self.W_pl, S.floor_z)[pb.interior]
+        r = (eom / pb.BW).reshape(-1)
+        c += 0.5 * float(r @ (self.W_r @ r))
+        pc = pb.cprob.fk(q, jacobian=False)
+        d_h = con.floor + con.rest[self.p_h] - pc[self.t_h, self.p_h, 2]
+        c += 0.5 * float(np.sum(self.iw_h * d_h**2))
+        if len(self.t_s):
+            d_s = con.v_g[:2] * pb.dt - (pc[self.t_s, self.p_s, :2] - pc[self.t_s - 1, self.p_s, :2])
+            c += 0.5 * float(np.sum(self.iw_s[:, None] * d_s**2))
+        return c, eom
+
+    def eom_whitened_rms(self, eom):
+        """RMS of the EOM residual (T−2, 6) N in its own standard deviations (the penalty's weight)."""
+        r = (eom / self.pb.BW).reshape(-1)
+        return float(np.sqrt(max(0.0, r @ (self.W_r @ r)) / max(1, len(r))))
+
+
+#: Sufficient decrease (Armijo) fraction of the line search: the accepted step decreases the true cost by at least
+#: this fraction of the decrease the QP predicts for it (Nocedal & Wright 2006, ch. 3: 1e-4 is customary).
+ARMIJO = 1e-4
+#: Predicted decrease of the true cost (½χ²) below which the current point is stationary (module docstring).
+STATIONARITY = 1e-2
+#: Largest trust region, as a multiple of the given ``trust_region``, the update grows it to.
+TRUST_REGION_GROWTH = 8.0
+#: Halvings of the step before the line search gives up.
+MAX_BACKTRACKS = 12
+#: Largest RMS of the EOM residual, in its own standard deviations (``eom_sd_bw`` or, without plates, the propagated
+#: parameter prior), at a converged point: 10, i.e. 1 %BW with the default ``eom_sd_bw`` of 0.1 %BW -- the residual-force
+#: RMS limit of issue 14's targets (after Hicks et al. 2015); a stationary point with more is data the motion cannot
+#: balance.  (Three sds was tried: the running trial's stationary point keeps 3.0, 0.6 %BW.)
+EOM_RESIDUAL_SD_LIMIT = 10.0
+
+
+def _take_step(pb: _Problem, lay: _Layout, x, use, released, q, f_pts, theta, n_theta, S: _Settings, merit=None, phi0=None, radius=None):
     """Apply the QP's step ``x``: points that would pull are released (``released`` updated in place), the step is
-    scaled into the trust region (forces are not), ``theta`` updated in place.  Returns q, point forces (N), dq, scale."""
+    scaled into the trust region (forces are not), then shortened until the true cost decreases (Armijo, on
+    ``merit``).  Returns the new q, point forces (N), theta, the step dq, its scale and the line search's record."""
     T, nq, BW, P_n = pb.T, pb.nq, pb.BW, use.shape[1]
     nf, nx, off_f, off_th, off_r = lay.nf, lay.nx, lay.off_f, lay.off_th, lay.off_r
     # pulling points leave contact (complementarity: no adhesion)
+    x = x.copy()
     if nf:
         F3 = x[off_f:off_th].reshape(nf, 3)
         pull = np.zeros((T, P_n), bool)
         pull[use] = F3[:, 2] < -1e-9
         released |= pull
+        F3[pull[use]] = 0.0  # (x's view) their force is zero
+    xs = x[:off_r]
+    x0 = merit.x_of(f_pts) if merit is not None else np.zeros(off_r)
+    m0 = merit.model(x0) if merit is not None else 0.0
     # Trust region: damp a step that would leave the linearisation's range.
-    smax = float(np.max(np.abs(x[:nx]))) if nx else 0.0
-    alpha = min(1.0, S.trust_region / smax) if smax > 0 else 1.0
-    x = x * alpha
-    dq = x[:nx].reshape(T, nq)
-    f_new = np.zeros((T, P_n, 3))
-    f_new[use] = x[off_f:off_th].reshape(nf, 3) * BW / alpha  # forces are not damped (they enter linearly)
-    f_new[released] = 0.0
-    if n_theta:
-        theta[:n_theta] += x[off_th:off_r]
-    return q + dq, f_new, dq, alpha
+    smax = float(np.max(np.abs(xs[:nx]))) if nx else 0.0
+    radius = S.trust_region if radius is None else radius
+    alpha = min(1.0, radius / smax) if smax > 0 else 1.0
+
+    def point(xt):
+        dq = xt[:nx].reshape(T, nq)
+        f_t = np.zeros((T, P_n, 3))
+        f_t[use] = xt[off_f:off_th].reshape(nf, 3) * BW
+        f_t[released] = 0.0
+        th = theta.copy()
+        if n_theta:
+            th[:n_theta] += xt[off_th:off_r]
+        return q + dq, f_t, th, dq
+
+    # The model along the segment from the current point to the QP's solution (both feasible: the segment is): exact,
+    # m(x0 + t p) = m0 + a t + b t²/2.  Its minimiser t_m on [0, 1] is 1 when the QP is solved exactly (its solution is
+    # the model's minimiser over the feasible set); smaller when the active set stopped short of the optimum.
+    p = xs - x0
+    m1 = merit.model(xs) if merit is not None else 0.0
+    mh = merit.model(x0 + 0.5 * p) if merit is not None else 0.0
+    b = 8.0 * (m1 - 2.0 * mh + m0) / 2.0  # m1 = m0 + a + b/2, mh = m0 + a/2 + b/8
+    a = m1 - m0 - b / 2.0
+    t_m = 1.0 if a < 0 and b <= 0 else (min(1.0, max(0.0, -a / b)) if a < 0 else 0.0)
+    shortfall = max(0.0, (m1 - m0) - (a * t_m + 0.5 * b * t_m**2))  # the QP's answer above the segment's best point
+    if shortfall <= 0.1 * STATIONARITY:
+        t_m = 1.0  # (rounding: the QP's own solution is the segment's minimum)
+    predicted_full = max(0.0, -(a * t_m + 0.5 * b * t_m**2)) if merit is not None else np.inf
+    # First candidate: coordinates and parameters scaled into the trust region, forces at the QP's (they enter the
+    # model linearly), when the QP was solved to its minimum; then points on the segment, from the model's minimiser
+    # (within the trust region) halving.
+    cand = []
+    if alpha < 1.0 and t_m >= 1.0:
+        x_tr = xs.copy()
+        x_tr[:off_f] *= alpha
+        x_tr[off_th:] *= alpha
+        cand.append((alpha, x_tr))
+    t = min(alpha, t_m)
+    for _ in range(MAX_BACKTRACKS if t > 0 else 0):
+        cand.append((t, x0 + t * p))
+        t *= 0.5
+    record = {"t_model": t_m, "full_step": float(np.max(np.abs(p[:nx]))) if nx else 0.0, "accepted": False, "predicted_decrease": predicted_full, "actual_decrease": 0.0, "trials": 0, "eom": None}
+    last = None
+    for k, (sc, xt) in enumerate(cand):
+        qn, fn, thn, dq = point(xt)
+        if merit is None:
+            record.update(accepted=True, trials=1)
+            return qn, fn, thn, dq, sc, record
+        pred = m0 - merit.model(xt)
+        if k == 0 and alpha < 1.0 and t_m >= 1.0 and pred <= 0.0:
+            continue  # the mixed step is not a model decrease: the segment only
+        phi, eom = merit.value(qn, fn, thn)
+        record["trials"] = k + 1
+        last = (qn, fn, thn, dq, sc)
+        if phi0 - phi >= ARMIJO * max(pred, 0.0) and phi < phi0 + 1e-12 * abs(phi0) and pred > 0.0:
+            record.update(accepted=True, actual_decrease=phi0 - phi, eom=eom, ratio=(phi0 - phi) / pred, trust_limited=bool(alpha < 1.0 and sc >= alpha and alpha <= t_m))
+            return qn, fn, thn, dq, sc, record
+        if pred <= 1e-12 * max(1.0, abs(phi0)):
+            break  # the model predicts nothing more along the segment
+    qn, fn, thn, dq, sc = last if last is not None else (*point(x0), 0.0)
+    return q, f_pts, theta, dq, sc, record
 
 
 def _redetect(con: _Contacts, q, f_pts, released, BW):
@@ -1402,7 +1642,10 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
     # The parameters' marginal covariance under the last QP's Gauss-Newton Hessian (its cost is half the negative log
     # posterior: marker sd, EOM residual sd and priors as stated): the inverse of the Schur complement.
     theta_cov = np.linalg.inv(F.Lt @ F.Lt.T) if n_theta else None
-    return x, n_as, theta_cov
+    # Settled: the last multiplier check ran and found every held facet pushing back (KKT for the facets; bounds are
+    # held as found).  Otherwise the QP's answer is a feasible point, not necessarily its minimum.
+    settled = not (nf and facet_set) or n_drop <= MAX_DROP_ROUNDS
+    return x, n_as, theta_cov, settled
 
 
 def _facets_to_drop(facet_set, dropped, fr, grad_f):
