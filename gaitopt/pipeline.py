@@ -403,11 +403,20 @@ def run(
         from gaitopt.reconstruct import consistent_summary, reconstruct
 
         t0 = stage("consistent")
-        recon = reconstruct(mdl, trial, kin, measured=meas, marker_weights=marker_weights, **(consistent_options or {}))
+        # without plates, no_plate_loads="split" takes this run's split (grf_estimated.mot) as the feet's known loads
+        recon = reconstruct(mdl, trial, kin, measured=meas, marker_weights=marker_weights, estimated=est if meas is None else None,
+                            **(consistent_options or {}))
         full = _fully_measured(est, meas) if meas is not None else None
         consistent_block = consistent_summary(recon, before=id_meas if meas is not None else id_est, frames=full)
-        consistent_block["loads"] = "measured plates (free point forces off the plates)" if meas is not None else "estimated (free point forces)"
-        if meas is None:
+        split_loads = recon.info["options"].get("known_loads") == "split"
+        consistent_block["loads"] = ("measured plates (free point forces off the plates)" if meas is not None else
+                                     "estimated: the split's per-foot loads (grf_estimated.mot) as known loads" if split_loads else
+                                     "estimated (free point forces)")
+        if split_loads:
+            consistent_block["note"] = ("without measured loads the split's per-foot loads (grf_estimated.mot) are the feet's known loads: "
+                                        "grf_consistent.mot equals them and ik_consistent.mot obeys the equations of motion with them")
+            consistent_block["split_contacts"] = recon.info.get("split_contacts")
+        elif meas is None:
             # Measured, not assumed: studies/consistency_study.py --c3d --no-plates (README, "Without plates ...").
             consistent_block["note"] = ("without measured loads the consistent contact forces obey the equations of motion with "
                                         "ik_consistent.mot, but on walks this project was not tuned on they were further from force "

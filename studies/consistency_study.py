@@ -32,11 +32,14 @@ The tables (markdown and CSV) are printed and written to ``--out``.
 
 ``--scaling``: the solve (plates, parameters estimated) on the first 1/4, 1/2 and all frames of each trial, time per
 frame and per frame and iteration (cost linear in frames: constant).  ``--no-plates``: per-foot loads of today's split
-(the pipeline's grf estimate) and of the consistent reconstruction without plates (free point forces only), each
+(the pipeline's grf estimate) and of the consistent reconstruction without plates in each ``no_plate_loads`` mode
+(``free``: free point forces only; ``split``: the split's per-foot loads as the feet's known loads), each
 against the plates per plate window (a foot's contiguous frames above 20 N): vertical, AP, ML force RMSE in %BW and
 the CoP error (frames above 10 % BW), median over windows, and the error of both feet's total force over the frames where
 every foot the split puts in contact stands on a loaded plate (what the motion decides, apart from the share between the
-feet) (``consistency_extra.json``).
+feet) (``consistency_extra.json``); for each consistent row also its pelvis residuals before (IK + the split) and after
+over the interior frames, marker RMS, largest coordinate change and iterations, and on the OpenSim trials OpenSim's ID
+(no filter) on the split mode's ``ik_consistent.mot`` + ``grf_consistent.xml`` (written to ``--out``/NAME_no_plates_split).
 
 ``--c3d [NAME ...]``: trials this project has not tuned on, the shared C3D walking trials with plates (:data:`C3D_TRIALS`:
 ``PiG_Motion3_FF`` with its static ``PiG_Calibration-FlatFoot-One``, ``gait-pig``, ``Vicon_analysis``; default all), as
@@ -281,28 +284,62 @@ def grf_vs_plates(est, meas, ap_xy, bw, total_frames=None):
     return summ
 
 
-#: Row label of the consistent solve without plates (:func:`_no_plate_rows`, :func:`held_out_medians`).
-NO_PLATE_ROW = "consistent (no plates)"
+#: Row label prefix of the consistent solve without plates (:func:`_no_plate_rows`, :func:`held_out_medians`); the
+#: row names its ``no_plate_loads`` mode: "free" point forces or the "split"'s per-foot loads as known loads.
+NO_PLATE_ROW = "consistent (no plates"
+#: The no-plate modes of :func:`gaitopt.reconstruct.reconstruct` compared (``no_plate_loads``).
+NO_PLATE_MODES = ("free", "split")
 
 
-def without_plates(name, options=None):
+def without_plates(name, options=None, out=None, opensim=True):
     """Per-foot GRF without plates: today's split (the pipeline's grf estimate) and the consistent reconstruction
-    with free point forces only (``measured=None``; extra ``options`` for :func:`gaitopt.reconstruct.reconstruct`),
-    both against the plates of the same trial."""
+    without plates in each ``no_plate_loads`` mode (``measured=None``; extra ``options`` for
+    :func:`gaitopt.reconstruct.reconstruct`), all against the plates of the same trial; with ``out`` and OpenSim, its
+    ID tool (no low-pass filter) on the split-loads solve's ``ik_consistent.mot`` + ``grf_consistent.xml`` with the
+    trial's ``.osim`` (the parameters are not estimated without plates: the model is unchanged)."""
     from gaitopt.pipeline import run
 
     trial, osim_path, w = _trial(name)
     res = run(trial, model=str(osim_path), grf="both", marker_weights=w, progress=False)
-    return {"trial": name, "rows": _no_plate_rows(res, trial, marker_weights=w, options=options)}
+    recs = {}
+    rows = _no_plate_rows(res, trial, marker_weights=w, options=options, recons=recs)
+    out_row = {"trial": name, "rows": rows}
+    if out is not None and opensim and "split" in recs:
+        from gaitopt.reconstruct import write_consistent
+
+        d = Path(out) / f"{name}_no_plates_split"
+        d.mkdir(parents=True, exist_ok=True)
+        rec = recs["split"]
+        write_consistent(rec, d)
+        with tempfile.TemporaryDirectory() as tmp:
+            try:
+                r = _opensim_residuals(osim_path, d / "ik_consistent.mot", d / "grf_consistent.xml", tmp)
+            except (subprocess.SubprocessError, OSError) as e:
+                r = None
+                out_row["opensim_check_split"] = {"error": f"OpenSim ID failed: {type(e).__name__}: {e}"}
+        if r is not None:
+            t_os, cols = r
+            inner = np.zeros(len(t_os), bool)
+            inner[np.searchsorted(t_os, rec.kinematics.times[1:-1] - 1e-6)] = True  # interior frames, as gaitopt reports
+            F = np.sqrt(sum(cols[c][inner] ** 2 for c in cols if c.endswith("_force")))
+            M = np.sqrt(sum(cols[c][inner] ** 2 for c in cols if c.endswith("_moment")))
+            label = [k for k in rows if k.startswith(NO_PLATE_ROW) and "split" in k][0]
+            out_row["opensim_check_split"] = {"opensim_force_rms_n": _stats(F)[0], "opensim_force_peak_n": _stats(F)[1],
+                                              "opensim_moment_rms_nm": _stats(M)[0], "opensim_moment_peak_nm": _stats(M)[1],
+                                              "gaitopt_reported": rows[label]["consistent"]["residuals"]["after"]}
+    return out_row
 
 
-def _no_plate_rows(res, trial, marker_weights=None, options=None):
-    """The split (``res.grf_estimated``) and the consistent reconstruction without plates (free point forces only,
-    the plates hidden; ``options``: extra keyword arguments of the solve, named in the row's label), each scored
-    against the plates (``res.grf_measured``) by :func:`grf_vs_plates`."""
+def _no_plate_rows(res, trial, marker_weights=None, options=None, recons=None):
+    """The split (``res.grf_estimated``) and the consistent reconstruction without plates in each ``no_plate_loads``
+    mode (:data:`NO_PLATE_MODES`: free point forces, the split's loads as known loads; the plates hidden; ``options``:
+    extra keyword arguments of the solve, named in the row's label), each scored against the plates
+    (``res.grf_measured``) by :func:`grf_vs_plates`; each consistent row adds ``consistent``: its pelvis residuals
+    before (IK + the split) and after over the interior frames, marker RMS, largest coordinate change, iterations and
+    the split's contacts against the solve's.  ``recons`` (dict, optional) receives the reconstructions by mode."""
     from gaitopt.frames import STANDARD_GRAVITY
     from gaitopt.pipeline import _fully_measured
-    from gaitopt.reconstruct import reconstruct
+    from gaitopt.reconstruct import consistent_summary, reconstruct
 
     bw = res.model.total_mass * STANDARD_GRAVITY
     # both feet's total over the frames where every foot the split puts in contact is loaded on a plate (the same
@@ -315,14 +352,23 @@ def _no_plate_rows(res, trial, marker_weights=None, options=None):
     xy = walking_direction(res.model, np.asarray(res.kinematics.q))
     rows = {"split (grf estimate)": grf_vs_plates(res.grf_estimated, res.grf_measured, xy, bw, total_frames=full)}
     options = dict(options or {})
-    label = NO_PLATE_ROW + "".join(f", {k}={v}" for k, v in options.items())
-    t0 = time.perf_counter()
-    try:
-        rec = reconstruct(res.model, trial, res.kinematics, measured=None, marker_weights=marker_weights, **options)
-        rows[label] = grf_vs_plates(rec.loads, res.grf_measured, xy, bw, total_frames=full)
-        rows[label]["wall_s"] = time.perf_counter() - t0
-    except Exception as e:  # the row says why
-        rows[label] = {"error": f"{type(e).__name__}: {e}", "wall_s": time.perf_counter() - t0}
+    modes = (options.pop("no_plate_loads"),) if "no_plate_loads" in options else NO_PLATE_MODES
+    for mode in modes:
+        label = f"{NO_PLATE_ROW}, {mode})" + "".join(f", {k}={v}" for k, v in options.items())
+        t0 = time.perf_counter()
+        try:
+            rec = reconstruct(res.model, trial, res.kinematics, measured=None, marker_weights=marker_weights, no_plate_loads=mode,
+                              estimated=res.grf_estimated, **options)
+            rows[label] = grf_vs_plates(rec.loads, res.grf_measured, xy, bw, total_frames=full)
+            rows[label]["wall_s"] = time.perf_counter() - t0
+            s = consistent_summary(rec, before=res.id_estimated)
+            rows[label]["consistent"] = {"residuals": s["residuals"], "marker_rms_mm": {k: 1000 * v for k, v in s["marker_rms_m"].items()},
+                                         "max_rotation_rms_change_deg": s["max_rotation_rms_change_deg"], "iterations": s["iterations"],
+                                         "solve_time_s": s["solve_time_s"], "split_contacts": rec.info.get("split_contacts")}
+            if recons is not None:
+                recons[mode] = rec
+        except Exception as e:  # the row says why
+            rows[label] = {"error": f"{type(e).__name__}: {e}", "wall_s": time.perf_counter() - t0}
     return rows
 
 
@@ -400,17 +446,38 @@ def c3d_table(rows):
 def no_plate_table(results):
     """Markdown table of :func:`without_plates`-style results (``{"trial", "rows": {loads: grf_vs_plates(...)}}``)."""
     f = lambda x: "n/a" if x is None else f"{x:.1f}"
+    g = lambda x: "n/a" if x is None else f"{x:.2f}"
     lines = ["| trial | loads | windows | vertical median (%BW) | vertical max | AP median | ML median | CoP median (mm) | "
-             "both feet vertical / AP / ML RMSE (%BW) | solve (s) |", "|" + "---|" * 10]
+             "both feet vertical / AP / ML RMSE (%BW) | residual force RMS %BW before→after (peak % peak ext.) | "
+             "moment RMS % (1 m·peak ext.) before→after | marker RMS mm before→after | max coord RMS change (deg) | iterations | solve (s) |",
+             "|" + "---|" * 15]
     for r in results:
         for k, v in r["rows"].items():
             if "error" in v:
                 lines.append(f"| {r['trial']} | {k} | failed: {v['error']} |")
                 continue
             tot = v["total_rmse_percent_bw"]
+            c = v.get("consistent")
+            if c:
+                b, a, m = c["residuals"]["before"], c["residuals"]["after"], c["marker_rms_mm"]
+                cons = (f"{g(b['force_rms_percent_bw'])}→{g(a['force_rms_percent_bw'])} ({g(a['force_peak_percent_peak_external'])}) | "
+                        f"{g(b['moment_rms_percent_peak_external_x_1m'])}→{g(a['moment_rms_percent_peak_external_x_1m'])} | "
+                        f"{f(m['before'])}→{f(m['after'])} | {g(c['max_rotation_rms_change_deg'])} | {c['iterations']}")
+            else:
+                cons = " | | | | "
             lines.append(f"| {r['trial']} | {k} | {v['n_windows']} | {f(v['vertical_median'])} | {f(v['vertical_max'])} | {f(v['AP_median'])} | "
-                         f"{f(v['ML_median'])} | {f(v['CoP_mm_median'])} | {f(tot['vertical'])} / {f(tot['AP'])} / {f(tot['ML'])} | "
+                         f"{f(v['ML_median'])} | {f(v['CoP_mm_median'])} | {f(tot['vertical'])} / {f(tot['AP'])} / {f(tot['ML'])} | {cons} | "
                          f"{f(v.get('wall_s'))} |")
+    for r in results:
+        c = r.get("opensim_check_split")
+        if c and "error" not in c:
+            gr = c["gaitopt_reported"]
+            lines.append(f"\n{r['trial']}, split loads: OpenSim ID (no filter) on ik_consistent.mot + grf_consistent.xml: force RMS "
+                         f"{c['opensim_force_rms_n']:.2f} N (peak {c['opensim_force_peak_n']:.2f}), moment RMS {c['opensim_moment_rms_nm']:.2f} N·m "
+                         f"(peak {c['opensim_moment_peak_nm']:.2f}); gaitopt reports {gr['force_rms_n']:.2f} N (peak {gr['force_peak_n']:.2f}) / "
+                         f"{gr['moment_rms_nm']:.2f} N·m (peak {gr['moment_peak_nm']:.2f})")
+        elif c:
+            lines.append(f"\n{r['trial']}: {c['error']}")
     return "\n".join(lines)
 
 
@@ -477,7 +544,7 @@ def main(argv=None):
             print(f"| {r['trial']} | {r['fraction']} | {r['frames']} | {r['wall_s']:.1f} | {r['iterations']} | {1000 * r['s_per_frame']:.1f} | "
                   + (f"{1000 * r['s_per_frame_iteration']:.2f}" if r["s_per_frame_iteration"] else str(r["error"])) + " |")
     if a.no_plates and a.trials:
-        extra["without_plates"] = [without_plates(name, a.no_plate_options) for name in a.trials]
+        extra["without_plates"] = [without_plates(name, a.no_plate_options, out=out, opensim=not a.no_opensim) for name in a.trials]
         print(no_plate_table(extra["without_plates"]))
     if a.c3d is not None:
         rows = []

@@ -231,6 +231,37 @@ def test_without_plates_forces_are_physical_and_residuals_vanish(model, syn):
     assert all(e < 0.05 * bw for e in foot_err(r))
 
 
+def test_without_plates_split_loads_are_the_known_loads(model, syn):
+    """no_plate_loads="split": the split's per-foot loads are the feet's known loads (as plates are with plates), so the
+    consistent loads equal the split's and the new kinematics obey the floating-base equations with them."""
+    from gaitopt.grf import estimate_grf
+    from gaitopt.reconstruct import reconstruct
+
+    est = estimate_grf(model, syn.kinematics, trunk="as-is")
+    r = reconstruct(model, syn.trial, syn.kinematics, no_plate_loads="split", estimated=est)
+    assert r.info["options"]["known_loads"] == "split" and r.info["n_point_force_variables"] == 0
+    # the body parameters stay at the model's (the split's total force comes from the same model's mass)
+    assert r.parameters["estimated"] is False and r.parameters["total_mass_kg"]["after"] == pytest.approx(model.total_mass, rel=1e-12)
+    np.testing.assert_allclose(r.loads.f_W, est.f_W, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(r.loads.free_moment, est.free_moment, rtol=0, atol=1e-9)
+    loaded = est.f_W[:, :, 2] > 1.0
+    np.testing.assert_allclose(r.loads.p_WCp[loaded], est.p_WCp[loaded], rtol=0, atol=1e-9)
+    bw = model.total_mass * 9.80665
+    inner = slice(1, -1)
+    # residuals of the written kinematics with the split's loads (inverse dynamics on the spline's q-dot, q-ddot);
+    # measured 0.07 % BW RMS, 0.15 % BW peak force, 1.31 N·m RMS moment, against 5.92 N·m with the input kinematics
+    F = np.linalg.norm(r.joint_loads.residual_force_W[inner], axis=1)
+    M = np.linalg.norm(r.joint_loads.residual_moment_W[inner], axis=1)
+    assert np.sqrt(np.mean(F**2)) < 5e-3 * bw and F.max() < 1e-2 * bw
+    from gaitopt.dynamics import inverse_dynamics
+
+    M0 = np.linalg.norm(inverse_dynamics(model, syn.kinematics, est).residual_moment_W[inner], axis=1)
+    assert np.sqrt(np.mean(M**2)) < 0.5 * np.sqrt(np.mean(M0**2))
+    # kinematic changes within the issue's limits (measured +2.7 mm marker RMS, 1.06 deg largest coordinate change)
+    assert r.info["marker_rms_m"]["after"] - r.info["marker_rms_m"]["before"] < 0.005
+    assert r.info["max_rotation_rms_change_deg"] < 5.0
+
+
 def test_segment_masses_without_measured_loads_is_refused(model, syn):
     from gaitopt.errors import MissingDataError
     from gaitopt.reconstruct import reconstruct

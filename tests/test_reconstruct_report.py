@@ -134,3 +134,24 @@ def test_consistent_without_plates_says_which_forces_to_use():
         res = run(replace(syn.trial, forceplates=()), model=model, grf="estimated", consistent=True, progress=False)
     block = res.summary["consistent"]
     assert block["loads"].startswith("estimated") and "grf_estimated.mot" in block["note"]
+
+
+def test_consistent_without_plates_with_split_loads_uses_the_runs_split():
+    """``consistent_options={"no_plate_loads": "split"}``: the run's own split (grf_estimated) is the feet's known load,
+    so the consistent loads are the estimated ones, and summary.json says so (no warning to prefer the split)."""
+    import warnings
+    from dataclasses import replace
+
+    from gaitopt.model import load_model
+    from gaitopt.pipeline import run
+    from gaitopt.synthetic import make_walking_trial
+
+    syn = make_walking_trial(duration_s=1.2, n_balance_iterations=2)
+    model = load_model(syn.model_name, height_m=syn.height_m, mass_kg=syn.mass_kg, markerset=syn.markerset)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        res = run(replace(syn.trial, forceplates=()), model=model, grf="estimated", consistent=True,
+                  consistent_options={"no_plate_loads": "split"}, progress=False)
+    block = res.summary["consistent"]
+    assert "known loads" in block["loads"] and "grf_consistent.mot equals them" in block["note"]
+    np.testing.assert_allclose(res.consistent.loads.f_W, res.grf_estimated.f_W, rtol=0, atol=1e-9)

@@ -241,6 +241,36 @@ support only) the loosened moment takes away kinematic corrections that help the
 functions (``_trial``, ``C3D_TRIALS``, the same ``run`` calls, ``grf_vs_plates``) and module-level switches in the
 weight, not committed; its default and split rows reproduce the study's.
 
+The split's per-foot loads as the solve's loads (round four; an option, ``no_plate_loads="split"``, not the default).
+Without plates the forces carry no information the markers lack, and the split is the best per-foot estimate from the
+kinematics, so its loads (force, CoP, free moment; the pipeline's ``grf_estimated``) take the role the plates have with
+plates: every foot's known load at every frame, no point-force variables.  A foot the solve's detection puts in contact
+while the split leaves it unloaded carries no load (the split decided it; free forces there would bring back the free
+mode), and a foot the split loads while the solve's re-detection lifts it keeps its load at the split's CoP (both are
+counted in ``info["split_contacts"]``: 0-6 frames per trial).  The body parameters stay at the model's: the split's
+total force comes from the same model's mass, so estimating the mass from it would be circular.  The EOM sd is the
+with-plates one (0.1 % BW).  With every load known the QP is the Gauss-Newton model of one nonlinear least-squares cost
+(:func:`_merit`), and its step is backtracked until that cost decreases (``_Settings.line_search``; converged trials
+unchanged by it).  Per-foot loads equal the split's by construction.  Measured (``studies/consistency_study.py --c3d
+--no-plates --skip-main``; residual force RMS %BW before (IK + split) -> after (peak % of the peak external force),
+moment RMS % of 1 m x peak external force, marker RMS mm, largest coordinate RMS change, solve s): subject01_walk1
+1.90 -> 0.25 (0.41), 0.18 -> 0.24, 22.0 -> 22.5, 1.66 deg, 2.1 s (OpenSim's ID without filter on the written files
+1.81 N / 2.13 N·m RMS, gaitopt 1.81 / 2.13); running 19.29 -> 1.21 (0.67), 1.88 -> 0.31, 14.6 -> 15.4, 2.02 deg, 1.0 s
+(OpenSim 8.74 N / 6.50 N·m, gaitopt 8.62 / 6.46): above the 1 %BW target; PiG_Motion3_FF 6.25 -> 0.25 (0.33), 0.62 ->
+0.19, 6.6 -> 9.6, 2.13 deg, 2.6 s; gait-pig not converged in 20 iterations (in 26 with 60 allowed: residual 0.04 %BW,
+but subtalar_angle_r 8.2 deg RMS off the IK, -48 deg at mid-swing: the swing foot, which the markers barely see, turned
+into a lever for the wrench the split does not match); Vicon_analysis not converged in 20 or 60 iterations (the
+residual settles at 0.23 %BW; the first frame's hip and lumbar rotations keep moving 0.03-0.05 rad per iteration, a
+direction the markers barely constrain).  Without the line search the same three converge to the same numbers, and
+gait-pig and Vicon_analysis do not converge either (Vicon_analysis with fresh Jacobians at every iteration: a growing
+±0.1 rad 2-cycle at the first frame).  The 1.2 s synthetic walk: per-foot vertical
+1.44/1.44 %BW RMS against the truth (the split's; free mode 3.41/3.69), residual force 0.07 %BW RMS (0.15 peak), moment
+1.31 N·m RMS against 5.92 with the input kinematics, marker RMS 0 -> 2.7 mm, 1.06 deg.  With the EOM sd at 0.3 % BW (a
+sensitivity run chosen after seeing these trials, so not adopted): every walk converges within the limits
+(subject01_walk1 0.35 %BW, 1.05 deg; PiG_Motion3_FF 0.43, 1.08; gait-pig 0.58, +3.0 mm, 2.29; Vicon_analysis 0.64,
++2.0 mm, 1.89) but running goes to 2.71 %BW.  The mode fails a limit on the shared trials either way (running's force
+residual; at 0.1 % BW also gait-pig's coordinate change and Vicon_analysis' convergence), so ``"free"`` stays the default.
+
 Contact timing is decided with the solve by **iterating detection and solve** (an active-set outer
 loop) rather than relaxing complementarity: a complementarity constraint ``f·gap = 0`` is
 non-convex and would break the convexity of every QP (OSQP could no longer certify a step or an
@@ -559,6 +589,8 @@ def reconstruct(
     rate_ends: bool = True,
     forces_at_floor: bool = True,
     jerk_rolloff: bool | None = None,
+    no_plate_loads: str = "free",
+    estimated=None,
 ):
     """Solve coordinates, sole contact forces and body parameters together (see the module docstring).
 
@@ -647,12 +679,22 @@ def reconstruct(
         term ``λ/(ω_c Δt)²·|Δ³(q − q_in)|²``, ``ω_c = 2π f_c``: the correction's prior then rolls off above the same
         cut-off instead of leaving every frequency above it equally cheap per newton of force (a correction ``δq`` at
         ``ω`` changes the force as ``ω² δq`` and costs ``λ ω⁴ δq²``), which let the solve buy the force prior's share and
-        smoothness with sub-degree corrections there.  Default (None): without ``measured`` loads only (with plates the
-        measured loads decide the forces, and the with-plates results are kept).  Measured without plates
+        smoothness with sub-degree corrections there.  Default (None): without known loads only (with plates, or the split's
+        loads with ``no_plate_loads="split"``, the known loads decide the forces, and the with-plates results are kept).  Measured without plates
         (``studies/consistency_study.py --c3d --no-plates``, median per-foot vertical %BW / worst window, before ->
         after): running 11.0/12.8 -> 9.6/11.4, subject01_walk1 3.9/19.9 -> 4.1/19.7, PiG_Motion3_FF 11.8/13.3 ->
         10.6/12.1, gait-pig 15.6/18.6 -> 15.6/18.7, Vicon_analysis 13.3/13.3 -> 12.6/12.9; the 1.2 s synthetic walk
         against its truth, per-foot vertical 5.07/5.54 -> 4.27/4.58 %BW RMS, total 1.34 -> 0.87.
+    no_plate_loads : {"free", "split"}
+        Without ``measured`` loads: ``"free"``, every foot in contact gets free point forces;
+        ``"split"``, the split's per-foot loads (``estimated``, the pipeline's ``grf_estimated``) are the known load of
+        every foot at every frame, in the role the plates have with plates (force, CoP and free moment; a foot the split
+        leaves unloaded has zero load, not free forces), and the solve makes the coordinates obey the floating-base
+        equations with them; the body parameters stay at the model's (the split's total force comes from the same model's
+        mass: estimating the mass from it would be circular).  Ignored with ``measured`` loads.
+    estimated : gaitopt.grf.types.ContactLoads, optional
+        The split's loads for ``no_plate_loads="split"``, on the kinematics' frames; default
+        :func:`gaitopt.grf.estimate_grf` ``(model, kinematics, trunk="as-is")`` (as the pipeline computes them).
     eom_sd_bw : float
         Standard deviation, in body weights (and body weight × 1 m for moments), of the residual the
         equations of motion may keep (default 0.1 % BW, below force-plate accuracy): the floating-base
@@ -676,6 +718,14 @@ def reconstruct(
     """
     t_start = time.perf_counter()
     mu = DEFAULT_FRICTION if mu is None else float(mu)
+    if no_plate_loads not in ("free", "split"):
+        raise ValueError(f"no_plate_loads must be 'free' or 'split', got {no_plate_loads!r}")
+    split = measured is None and no_plate_loads == "split"
+    if split and estimated is None:
+        from gaitopt.grf import estimate_grf
+
+        estimated = estimate_grf(model, kinematics, trunk="as-is")
+    known = measured if measured is not None else (estimated if split else None)  # the loads the solve takes as given
     refuse_segments = estimate_parameters is None and measured is None  # segment masses asked for but not estimable
     if estimate_parameters is None:
         estimate_parameters = measured is not None
@@ -684,33 +734,34 @@ def reconstruct(
                   marker_sd_m=marker_sd_m, floor_tolerance_m=floor_tolerance_m, slide_speed_mps=slide_speed_mps,
                   max_marker_increase_m=max_marker_increase_m, trust_region=trust_region, max_iterations=max_iterations,
                   tolerance=tolerance, eom_sd_bw=eom_sd_bw, soften=soften_contact_penalties, center=kinematic_prior == "input", rate_ends=rate_ends,
-                  floor_z=None if not forces_at_floor else 0.0)
+                  floor_z=None if not forces_at_floor else 0.0, known_loads="measured" if measured is not None else no_plate_loads,
+                  line_search=split)
     pb = _setup(model, trial, kinematics, marker_weights)
-    pl = _known_plate_loads(model, kinematics, measured, pb, plate_foot_distance_m)
+    pl = _known_plate_loads(model, kinematics, known, pb, plate_foot_distance_m, every_frame=split)
     par = _body_parameters(model, kinematics, segment_masses, estimate_parameters, com_axes)
     if refuse_segments and segment_masses:
         raise MissingDataError("segment_masses (--segment-masses) needs measured loads (--grf measured|both): without plates the "
                                "contact forces absorb any segment mass and the dynamics cannot estimate it")
     q = np.array(kinematics.q, float)
     if jerk_rolloff is None:
-        jerk_rolloff = measured is None
+        jerk_rolloff = known is None
     acc = _acceleration_weights(pb, q, cutoff_hz or kinematics.info.get("cutoff_hz") or DEFAULT_CUTOFF_HZ, jerk=bool(jerk_rolloff))
-    if measured is None and not estimate_parameters:
+    if known is None and not estimate_parameters:
         S = dataclasses.replace(S, eom_weight=_unestimated_parameter_weight(model, pb, par, q, S))
-    con = _contact_setup(model, trial, measured, pb, pl, q, plate_foot_distance_m)
+    con = _contact_setup(model, trial, known, pb, pl, q, plate_foot_distance_m)
     if S.floor_z is not None:
         S = dataclasses.replace(S, floor_z=con.floor)
     marker_rms0 = float(np.nanmean(marker_errors(pb.prob, q, pb.targets, pb.w)[1]))
     with single_blas_thread():  # small dense blocks: BLAS threads only spin (gaitopt._blas)
-        sol = _iterate(model, pb, pl, par, acc, con, S, q, measured)
+        sol = _iterate(model, pb, pl, par, acc, con, S, q, known)
     if not sol.converged:
         last = sol.history[-1]
         warnings.warn("consistent reconstruction history: " + "; ".join(f"{h['iteration']}: step {h['step']:.3g} ({h['step_coordinate']} at "
                       f"{h['step_time_s']:.3f} s), EOM {h['eom_force_rms_bw']:.2e} BW" for h in sol.history), stacklevel=2)
         raise SolveError(f"{pb.src}: the consistent reconstruction did not converge in {max_iterations} iterations (last step "
                          f"{last['step']:.2e}, equations of motion off by {last['eom_force_rms_bw']:.2e} BW); the result is not usable: "
-                         + _infeasibility_hint(measured))
-    return _results(model, kinematics, measured, pb, pl, par, acc, con, S, sol, marker_rms0, t_start)
+                         + _infeasibility_hint(known, S.known_loads))
+    return _results(model, kinematics, known, pb, pl, par, acc, con, S, sol, marker_rms0, t_start)
 
 
 @dataclass(frozen=True)
@@ -738,6 +789,8 @@ class _Settings:
     rate_ends: bool = True
     floor_z: float | None = None  # None: point forces act at the sole points; else at the floor under them (set in reconstruct)
     eom_weight: object = None  # (n_r, n_r) block-diagonal inverse covariance of the EOM residual, 1/BW²; None: eom_sd_bw
+    line_search: bool = False  # backtrack the SQP step on the nonlinear cost (every load known: no force or parameter unknowns)
+    known_loads: str = "free"  # what the feet's loads are: "measured" plates, the "split"'s per-foot loads, or "free" point forces
 
 
 @dataclass(frozen=True)
@@ -813,8 +866,9 @@ class _PlateLoads(NamedTuple):
     W_pl: np.ndarray
 
 
-def _known_plate_loads(model, kinematics, measured, pb: _Problem, plate_foot_distance_m) -> _PlateLoads:
-    """Known plate loads per foot and frame."""
+def _known_plate_loads(model, kinematics, measured, pb: _Problem, plate_foot_distance_m, every_frame=False) -> _PlateLoads:
+    """Known plate loads per foot and frame.  ``every_frame`` (the split's loads, ``no_plate_loads="split"``): every
+    foot's load is known at every frame, zero where it has none (no free point forces anywhere)."""
     T, dt, times, src = pb.T, pb.dt, pb.times, pb.src
     on_plate = np.zeros((T, len(pb.sides)), bool)
     W_pl = np.zeros((T, 6))
@@ -826,13 +880,16 @@ def _known_plate_loads(model, kinematics, measured, pb: _Problem, plate_foot_dis
                 continue
             k = measured.sides.index(s)
             on = measured.f_W[:, k, 2] > 20.0
-            on_plate[:, j] = on
+            on_plate[:, j] = True if every_frame else on
+            if every_frame:  # every frame's load counts (the CoP is undefined where the foot carries none)
+                on = np.all(np.isfinite(measured.p_WCp[:, k]), axis=1) & np.any(measured.f_W[:, k] != 0.0, axis=1)
             f = measured.f_W[on, k]
             p = measured.p_WCp[on, k]
             W_pl[on, 3:] += f
             W_pl[on, :3] += np.cross(p, f)
-            W_pl[on, 2] += measured.free_moment[on, k]
-        _check_plates_under_feet(model, kinematics.q, measured, plate_foot_distance_m, src)
+            W_pl[on, 2] += np.nan_to_num(measured.free_moment[on, k])
+        if not every_frame:
+            _check_plates_under_feet(model, kinematics.q, measured, plate_foot_distance_m, src)
     return _PlateLoads(on_plate, W_pl)
 
 
@@ -1022,8 +1079,20 @@ def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _A
         Hmat, gvec, contact_cost = _contact_penalties(pb, lin, lay, con, active, S, Hmat, gvec)
         x, n_as, theta_cov = _solve_active_set(pb, lay, Hmat, gvec, Aeom, rhs, acc.free, facet_set, theta, q, par, S, measured, it)
         nf = lay.nf
+        q_old = q
         q, f_pts, dq, alpha = _take_step(pb, lay, x, use, released, q, theta, n_theta, S)
         step = float(np.max(np.abs(dq)))
+        ls = 1.0
+        if S.line_search and nf == 0 and not n_theta and step >= S.tolerance:
+            # Every load known (no force or parameter unknowns): the QP is the Gauss-Newton model of one nonlinear
+            # least-squares cost, so its step is a descent direction of that cost; backtrack until it decreases.
+            phi0 = _merit(pb, par, pl, acc, con, S, q_old, q_in, g_in, active, theta, f_pts)
+            while ls > 1.0 / 64 and _merit(pb, par, pl, acc, con, S, q_old + ls * dq, q_in, g_in, active, theta, f_pts) > phi0:
+                ls *= 0.5
+            if ls < 1.0:
+                q = q_old + ls * dq
+                jac = None  # the linearisation did not predict the cost: evaluate it afresh at the new point
+            # converged only when the full Gauss-Newton step is small, not a backtracked one
         # nonlinear residual at the new point
         eom = _eom_residual(dyn, dyn.model(theta), pb.times, q, pb.spl, pb.cprob, f_pts, pl.W_pl, S.floor_z)[pb.interior]
         rf = float(np.sqrt(np.mean(np.sum(eom[:, 3:] ** 2, axis=1)))) / BW
@@ -1039,11 +1108,39 @@ def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _A
         changed_prev = changed
         t_max, c_max = np.unravel_index(int(np.argmax(np.abs(dq))), dq.shape)
         history.append({"iteration": it + 1, "step": step, "step_coordinate": model.coordinate_names[c_max], "step_time_s": float(pb.times[t_max]), "eom_force_rms_bw": rf, "eom_moment_rms_bw_m": rm, "contact_changed": changed,
-                        "contact_misfit": contact_cost, "qp_status": "solved", "active_set_solves": n_as, "step_scale": alpha})
+                        "contact_misfit": contact_cost, "qp_status": "solved", "active_set_solves": n_as, "step_scale": alpha * ls})
         if step < S.tolerance and not changed:
             converged = True
             break
     return _Solution(q, f_pts, theta, active, history, nf, converged, theta_cov)
+
+
+def _merit(pb: _Problem, par: _BodyParameters, pl: _PlateLoads, acc: _AccelerationWeights, con: _Contacts, S: _Settings, q, q_in, g_in,
+           active, theta, f_pts) -> float:
+    """The nonlinear cost whose Gauss-Newton model the QP is, at coordinates ``q``, for the known-loads line search
+    (no force or parameter unknowns, so no force or prior terms): markers, the correction's smoothness, the kinematic
+    prior's centring (``g_in``), the EOM residual's penalty and the contact penalties of the points ``active``, in the
+    QP's units (:func:`_cost`, :func:`_eom_constraints`, :func:`_contact_penalties`)."""
+    sm2 = 1.0 / S.marker_sd_m**2
+    rm = pb.prob.fk(q, jacobian=False) - pb.targets
+    dq = (q - q_in).reshape(-1)
+    phi = 0.5 * sm2 * float(np.einsum("tm,tmk,tmk->", pb.w, rm, rm)) + 0.5 * sm2 * float(dq @ (acc.P_acc @ dq))
+    if g_in is not None:
+        phi -= float(g_in @ dq)
+    r = (_eom_residual(par.dyn, par.dyn.model(theta), pb.times, q, pb.spl, pb.cprob, f_pts, pl.W_pl, S.floor_z)[pb.interior] / pb.BW).reshape(-1)
+    phi += 0.5 * float(r @ (r / S.eom_sd_bw**2 if S.eom_weight is None else S.eom_weight @ r))
+    pc = pb.cprob.fk(q, jacobian=False)
+    t_h, p_h = np.nonzero(active)
+    d_h = con.floor + con.rest[p_h] - pc[t_h, p_h, 2]
+    s_h = np.full(len(t_h), S.floor_tolerance_m)
+    t_s, p_s = np.nonzero(active[1:] & active[:-1])
+    t_s = t_s + 1
+    d_s = con.v_g[:2] * pb.dt - (pc[t_s, p_s, :2] - pc[t_s - 1, p_s, :2])
+    s_s = np.full(len(t_s), S.slide_speed_mps * pb.dt)
+    if S.soften:
+        s_h = np.maximum(s_h, np.abs(con.pc_in[t_h, p_h, 2] - con.floor - con.rest[p_h]))
+        s_s = np.maximum(s_s, np.linalg.norm(con.pc_in[t_s, p_s, :2] - con.pc_in[t_s - 1, p_s, :2] - con.v_g[:2] * pb.dt, axis=1))
+    return phi + 0.5 * float(np.sum((d_h / s_h) ** 2) + np.sum((d_s / s_s[:, None]) ** 2))
 
 
 def _take_step(pb: _Problem, lay: _Layout, x, use, released, q, theta, n_theta, S: _Settings):
@@ -1342,7 +1439,7 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
                 F = _BandedFactor(Hr, order, np.arange(n_z + len(slot_w), Hr.shape[0]))
             except np.linalg.LinAlgError:
                 raise SolveError(f"{pb.src}: the consistent reconstruction's equations are singular at iteration {it + 1}: "
-                                 + _infeasibility_hint(measured)) from None
+                                 + _infeasibility_hint(measured, S.known_loads)) from None
             ZR = (Zu @ R).tocsr()
             w0 = -F.solve(R.T @ gu)
         C, d = _active_rows(bound_set, set(), fr, nf, off_f, Nx)
@@ -1355,13 +1452,13 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
                 lam = np.linalg.solve(Cu @ W + 1e-12 * np.eye(len(d)), Cu @ w0 - d)
             except np.linalg.LinAlgError:
                 raise SolveError(f"{pb.src}: the consistent reconstruction's active constraints are dependent at iteration {it + 1}: "
-                                 + _infeasibility_hint(measured)) from None
+                                 + _infeasibility_hint(measured, S.known_loads)) from None
             w = w0 - W @ lam
         u = R @ w
         xr = Zu @ u
         x = np.r_[xr, rhs - Ae @ xr]
         if not np.all(np.isfinite(x)) or (C is not None and np.linalg.norm(C @ xr - d, np.inf) > 1e-6 * max(1.0, np.linalg.norm(d, np.inf))):
-            raise SolveError(f"{pb.src}: the consistent reconstruction's QP has no solution at iteration {it + 1}: " + _infeasibility_hint(measured))
+            raise SolveError(f"{pb.src}: the consistent reconstruction's QP has no solution at iteration {it + 1}: " + _infeasibility_hint(measured, S.known_loads))
         n_as += 1
         added = False
         if nf:
@@ -1578,6 +1675,10 @@ def _results(model, kinematics, measured, pb: _Problem, pl: _PlateLoads, par: _B
     err, rms, mx, _ = marker_errors(pb.prob, q, pb.targets, pb.w)
     marker_rms1 = float(np.nanmean(rms))
     if marker_rms1 > marker_rms0 + S.max_marker_increase_m:
+        if S.known_loads == "split":
+            raise SolveError(f"{pb.src}: the split's loads and the markers disagree: following them raises the marker RMS from "
+                             f"{1000 * marker_rms0:.1f} to {1000 * marker_rms1:.1f} mm; check the contact detection and the subject "
+                             "mass, or reconstruct with no_plate_loads='free'")
         raise SolveError(f"{pb.src}: the measured loads and the markers disagree: following the plates raises the marker RMS from "
                          f"{1000 * marker_rms0:.1f} to {1000 * marker_rms1:.1f} mm; check that plates and markers are synchronised "
                          "(the same time origin and rate) and that the subject mass is right")
@@ -1657,7 +1758,16 @@ def _info_report(model, kinematics, measured, pb: _Problem, acc: _AccelerationWe
     d = sol.q - np.asarray(kinematics.q, float)
     rot = np.array([u == "rad" for u in model.coordinate_units])
     d_rms = np.sqrt(np.mean(d**2, axis=0))
+    out = {}
+    if S.known_loads == "split":
+        # Where the split's contacts and the solve's differ (the split decided its own from the input kinematics; the
+        # solve re-detects them from its own): the split's load is applied either way, the foot gets no free force.
+        loaded = measured.f_W[:, :, 2] > 1.0
+        touching = np.stack([sol.active[:, sl].any(axis=1) for sl in pb.slices], axis=1)
+        out["split_contacts"] = {"loaded_not_in_contact_frames": {s: int(np.sum(loaded[:, j] & ~touching[:, j])) for j, s in enumerate(pb.sides)},
+                                 "in_contact_unloaded_frames": {s: int(np.sum(~loaded[:, j] & touching[:, j])) for j, s in enumerate(pb.sides)}}
     return {
+        **out,
         "converged": True,
         "iterations": len(sol.history),
         "history": sol.history,
@@ -1670,7 +1780,7 @@ def _info_report(model, kinematics, measured, pb: _Problem, acc: _AccelerationWe
         "ground_velocity_mps": [float(v) for v in con.v_g[:2]],
         "floor_height_m": con.floor,
         "options": {"mu": S.mu, "cutoff_hz": float(acc.fc), "jerk_rolloff": acc.jerk, "marker_sd_m": S.marker_sd_m, "floor_tolerance_m": S.floor_tolerance_m,
-                    "slide_speed_mps": S.slide_speed_mps, "measured_loads": measured is not None},
+                    "slide_speed_mps": S.slide_speed_mps, "measured_loads": S.known_loads == "measured", "known_loads": S.known_loads},
         "n_frames": pb.T,
         "retimed_max_shift_s": float(np.max(np.abs(times - pb.times))),
         "held_coordinates": [n for n, h in zip(model.coordinate_names, acc.held) if h],
@@ -1727,7 +1837,10 @@ def _check_loads_under_feet(times, pc, slices, sides, measured, on_plate, BW, ma
                              "and the plate assignment, or run without --grf measured")
 
 
-def _infeasibility_hint(measured) -> str:
+def _infeasibility_hint(measured, known_loads="measured") -> str:
+    if known_loads == "split":
+        return ("the split's loads (no_plate_loads='split') cannot be balanced by a motion near the input kinematics; use "
+                "no_plate_loads='free' or the split's loads with the input kinematics (grf_estimated.mot)")
     if measured is not None:
         return ("the measured loads cannot be balanced by the motion with the contacts the kinematics allow; check the plate/marker "
                 "synchronisation and that every loaded plate is under a foot")
