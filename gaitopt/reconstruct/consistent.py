@@ -256,7 +256,10 @@ unchanged by it).  Per-foot loads equal the split's by construction.  Measured (
 moment RMS % of 1 m x peak external force, marker RMS mm, largest coordinate RMS change, solve s): subject01_walk1
 1.90 -> 0.25 (0.41), 0.18 -> 0.24, 22.0 -> 22.5, 1.66 deg, 2.1 s (OpenSim's ID without filter on the written files
 1.81 N / 2.13 N·m RMS, gaitopt 1.81 / 2.13); running 19.29 -> 1.21 (0.67), 1.88 -> 0.31, 14.6 -> 15.4, 2.02 deg, 1.0 s
-(OpenSim 8.74 N / 6.50 N·m, gaitopt 8.62 / 6.46): above the 1 %BW target; PiG_Motion3_FF 6.25 -> 0.25 (0.33), 0.62 ->
+(OpenSim 8.74 N / 6.50 N·m, gaitopt 8.62 / 6.46): above the 1 %BW target -- a smooth residual, near zero at the
+window's ends and largest in the flight phase (1.9 %BW, about (-9.6, 4.2, -9.0) N), not at the contact changes: with the
+split's zero load in flight the CoM must fall at g, which the IK's smoothed CoM does not, and the missing impulse would
+need a correction of the CoM over the whole window that the markers resist; PiG_Motion3_FF 6.25 -> 0.25 (0.33), 0.62 ->
 0.19, 6.6 -> 9.6, 2.13 deg, 2.6 s; gait-pig not converged in 20 iterations (in 26 with 60 allowed: residual 0.04 %BW,
 but subtalar_angle_r 8.2 deg RMS off the IK, -48 deg at mid-swing: the swing foot, which the markers barely see, turned
 into a lever for the wrench the split does not match); Vicon_analysis not converged in 20 or 60 iterations (the
