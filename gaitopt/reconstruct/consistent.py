@@ -250,29 +250,31 @@ mode), and a foot the split loads while the solve's re-detection lifts it keeps 
 counted in ``info["split_contacts"]``: 0-6 frames per trial).  The body parameters stay at the model's: the split's
 total force comes from the same model's mass, so estimating the mass from it would be circular.  The EOM sd is the
 with-plates one (0.1 % BW).  With every load known the QP is the Gauss-Newton model of one nonlinear least-squares cost
-(:func:`_merit`), and its step is backtracked until that cost decreases (``_Settings.line_search``; converged trials
-unchanged by it).  Per-foot loads equal the split's by construction.  Measured (``studies/consistency_study.py --c3d
---no-plates --skip-main``; residual force RMS %BW before (IK + split) -> after (peak % of the peak external force),
-moment RMS % of 1 m x peak external force, marker RMS mm, largest coordinate RMS change, solve s): subject01_walk1
-1.90 -> 0.25 (0.41), 0.18 -> 0.24, 22.0 -> 22.5, 1.66 deg, 2.1 s (OpenSim's ID without filter on the written files
-1.81 N / 2.13 N·m RMS, gaitopt 1.81 / 2.13); running 19.29 -> 1.21 (0.67), 1.88 -> 0.31, 14.6 -> 15.4, 2.02 deg, 1.0 s
-(OpenSim 8.74 N / 6.50 N·m, gaitopt 8.62 / 6.46): above the 1 %BW target -- a smooth residual, near zero at the
-window's ends and largest in the flight phase (1.9 %BW, about (-9.6, 4.2, -9.0) N), not at the contact changes: with the
-split's zero load in flight the CoM must fall at g, which the IK's smoothed CoM does not, and the missing impulse would
-need a correction of the CoM over the whole window that the markers resist; PiG_Motion3_FF 6.25 -> 0.25 (0.33), 0.62 ->
-0.19, 6.6 -> 9.6, 2.13 deg, 2.6 s; gait-pig not converged in 20 iterations (in 26 with 60 allowed: residual 0.04 %BW,
-but subtalar_angle_r 8.2 deg RMS off the IK, -48 deg at mid-swing: the swing foot, which the markers barely see, turned
-into a lever for the wrench the split does not match); Vicon_analysis not converged in 20 or 60 iterations (the
-residual settles at 0.23 %BW; the first frame's hip and lumbar rotations keep moving 0.03-0.05 rad per iteration, a
-direction the markers barely constrain).  Without the line search the same three converge to the same numbers, and
-gait-pig and Vicon_analysis do not converge either (Vicon_analysis with fresh Jacobians at every iteration: a growing
-±0.1 rad 2-cycle at the first frame).  The 1.2 s synthetic walk: per-foot vertical
-1.44/1.44 %BW RMS against the truth (the split's; free mode 3.41/3.69), residual force 0.07 %BW RMS (0.15 peak), moment
-1.31 N·m RMS against 5.92 with the input kinematics, marker RMS 0 -> 2.7 mm, 1.06 deg.  With the EOM sd at 0.3 % BW (a
-sensitivity run chosen after seeing these trials, so not adopted): every walk converges within the limits
-(subject01_walk1 0.35 %BW, 1.05 deg; PiG_Motion3_FF 0.43, 1.08; gait-pig 0.58, +3.0 mm, 2.29; Vicon_analysis 0.64,
-+2.0 mm, 1.89) but running goes to 2.71 %BW.  The mode fails a limit on the shared trials either way (running's force
-residual; at 0.1 % BW also gait-pig's coordinate change and Vicon_analysis' convergence), so ``"free"`` stays the default.
+(:func:`_merit`): its step is backtracked until that cost decreases and the wrench is linearised afresh at every
+iteration (``_Settings.line_search``), and up to 60 iterations are allowed.  Per-foot loads equal the split's by
+construction.  Measured (``studies/consistency_study.py --c3d --no-plates --skip-main``, machine loaded by a test run;
+residual force RMS %BW before (IK + split) -> after (peak % of the peak external force), moment RMS % of 1 m x peak
+external force, marker RMS mm, largest coordinate RMS change, iterations, solve s): subject01_walk1 1.90 -> 0.25 (0.41),
+0.18 -> 0.24, 22.0 -> 22.5, 1.66 deg, 4, 4.3 s (OpenSim's ID without filter on the written files 1.81 N / 2.13 N·m RMS,
+gaitopt 1.81 / 2.13); running 19.29 -> 1.21 (0.67), 1.88 -> 0.31, 14.6 -> 15.4, 2.02 deg, 4, 6.5 s (OpenSim 8.74 N /
+6.50 N·m, gaitopt 8.62 / 6.46): above the 1 %BW target -- a smooth residual, near zero at the window's ends and largest
+in the flight phase (1.9 %BW, about (-9.6, 4.2, -9.0) N), not at the contact changes: with the split's zero load in
+flight the CoM must fall at g, which the IK's smoothed CoM does not, and the missing impulse would need a correction of
+the CoM over the whole window that the markers resist; PiG_Motion3_FF 6.25 -> 0.25 (0.33), 0.62 -> 0.19, 6.6 -> 9.6,
+2.14 deg, 5, 5.3 s; gait-pig 6.84 -> 0.04 (0.05), 0.67 -> 0.07, 4.5 -> 7.2, 8.20 deg, 37, 21.9 s: the right
+subtalar angle turns by up to 46-49 deg at mid-swing (0.84 s, 1.8 s), the RTOE marker 48 mm off its IK fit of 1.5 mm
+(the swing foot, which one toe marker sees, made a lever for the wrench the split does not match; the mean marker RMS
+hides it); Vicon_analysis 3.24 -> 0.23 (0.26), 0.25 -> 0.17, 4.4 -> 6.5, 2.35 deg, 44, 36.4 s.  With the with-plates
+iteration (no line search, Jacobians kept below ``RELINEARISE_STEP``, 20 iterations) the first three give the same
+numbers, and gait-pig and Vicon_analysis do not converge (Vicon_analysis: a growing ±0.1 rad 2-cycle of the first
+frame's hip and lumbar rotations; with the line search alone the iteration is monotone but still unconverged after 60).
+The 1.2 s synthetic walk: per-foot vertical 1.44/1.44 %BW RMS against the truth (the split's; free mode 3.41/3.69),
+residual force 0.07 %BW RMS (0.15 peak), moment 1.31 N·m RMS against 5.92 with the input kinematics, marker RMS 0 -> 2.7
+mm, 1.06 deg.  With the EOM sd at 0.3 % BW (a sensitivity run chosen after seeing these trials, so not adopted; before
+the fresh Jacobians and 60 iterations) every walk converges within the limits (subject01_walk1 0.35 %BW, 1.05 deg;
+PiG_Motion3_FF 0.43, 1.08; gait-pig 0.58, +3.0 mm, 2.29; Vicon_analysis 0.64, +2.0 mm, 1.89) but running goes to
+2.71 %BW.  The mode fails a limit on the shared trials either way (at 0.1 % BW running's force residual and gait-pig's
+coordinate change), so ``"free"`` stays the default.
 
 Contact timing is decided with the solve by **iterating detection and solve** (an active-set outer
 loop) rather than relaxing complementarity: a complementarity constraint ``f·gap = 0`` is
@@ -584,7 +586,7 @@ def reconstruct(
     max_marker_increase_m: float = 0.02,
     plate_foot_distance_m: float = 0.15,
     trust_region: float = 0.1,
-    max_iterations: int = 20,
+    max_iterations: int | None = None,
     tolerance: float = 1e-3,
     eom_sd_bw: float = 1e-3,
     soften_contact_penalties: bool = True,
@@ -663,7 +665,11 @@ def reconstruct(
         Largest horizontal distance from a loaded plate's CoP to the nearest sole point, m.
     trust_region : float
         Largest change of any coordinate per iteration (rad or m).
-    max_iterations : int
+    max_iterations : int, optional
+        QPs before the solve is declared unconverged: default 20, and 60 with ``no_plate_loads="split"`` without
+        measured loads (every load known: one banded factorisation per QP, no friction active set, and the step is
+        backtracked on the nonlinear cost, so more iterations are cheap and safe; the Gauss-Newton iteration converges
+        only linearly there, its residual being far from zero in units of its sd: Vicon_analysis took 44).
     kinematic_prior : {"input", "markers"}
         ``"input"`` (default): the kinematic part of the cost is trajectory IK's posterior about the input (the
         markers' gradient at the input is subtracted, module docstring); ``"markers"``: markers and the correction's
@@ -729,6 +735,8 @@ def reconstruct(
 
         estimated = estimate_grf(model, kinematics, trunk="as-is")
     known = measured if measured is not None else (estimated if split else None)  # the loads the solve takes as given
+    if max_iterations is None:
+        max_iterations = 60 if split else 20
     refuse_segments = estimate_parameters is None and measured is None  # segment masses asked for but not estimable
     if estimate_parameters is None:
         estimate_parameters = measured is not None
@@ -1067,7 +1075,7 @@ def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _A
     for it in range(S.max_iterations):
         # Fresh Jacobians while the steps are large; then they are kept (the residual is always
         # evaluated exactly, so the iteration still converges to a point satisfying the equations).
-        relinearise = jac is None or (history and history[-1]["step"] > RELINEARISE_STEP)
+        relinearise = jac is None or S.line_search or (history and history[-1]["step"] > RELINEARISE_STEP)
         lin = _linearise(pb, par, theta, q, None if relinearise else jac)
         jac = lin.jac
         use = active & ~pl.on_plate[:, con.side_of_point] & ~released
@@ -1094,7 +1102,6 @@ def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _A
                 ls *= 0.5
             if ls < 1.0:
                 q = q_old + ls * dq
-                jac = None  # the linearisation did not predict the cost: evaluate it afresh at the new point
             # converged only when the full Gauss-Newton step is small, not a backtracked one
         # nonlinear residual at the new point
         eom = _eom_residual(dyn, dyn.model(theta), pb.times, q, pb.spl, pb.cprob, f_pts, pl.W_pl, S.floor_z)[pb.interior]
