@@ -301,8 +301,9 @@ the cut (3,600-4,100 held facets, 2,000-4,800 dropped and re-added, 45-73 coordi
 iteration the answer was *worse* in the model than the current point (model 1,139 at the current point, 1,639 at the
 answer).  Taken in full, as before, such answers moved the poorly observed ankle and subtalar angles by 0.05-0.07 rad in
 different frames every iteration with the EOM residual at its penalty level: the wandering of issue 14.  Now the
-objective decreases monotonically (Eb015pi: 3.5e8 -> 7.6e3 in 12 iterations, the actual decrease within 1-4 % of the
-predicted one from the 4th on).  The trust region (``trust_region``, 0.1 rad) is the least
+objective decreases monotonically (Eb015pi: 3.5e8 -> 7.6e3 in 12 iterations with the fixed trust region, the actual
+decrease within 1-4 % of the predicted one from the 4th on; with the update below 7,843 at 8 and 7,797 at 20, still
+not converged: no QP of the 20 reached its minimum, ``gaitopt run c3d/edge/Eb015pi.c3d --consistent --no-replay``).  The trust region (``trust_region``, 0.1 rad) is the least
 radius: a step it cut whose true decrease is at least 3/4 of the model's doubles it, up to ``TRUST_REGION_GROWTH``
 (8) times, and a poor (below 1/4) or backtracked one halves it (Nocedal & Wright, Alg. 4.1).  ``c3d/edge/TYPE-3.c3d``
 needs 0.5-1.2 rad of ankle correction at 4.52 s: with the fixed 0.1 rad region its first 12 steps were cut to 8-46 %,
