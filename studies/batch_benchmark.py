@@ -14,8 +14,8 @@ costs the same as a new one), so 8 trials:
 
 Every command runs as a subprocess of this script, one after another in the same run, and is timed
 from process start to exit (wall clock): (1) ``gaitopt run`` once per trial with the subject's
-``--static`` and ``--forces``; (2) ``gaitopt batch --workers 1``; (3) ``gaitopt batch --workers 2``, (2) and (3)
-alternated ``--rounds`` times (default 3; medians and the median of the paired ratios reported: the machine's speed moves
+``--static`` and ``--forces``; (2) ``gaitopt batch --workers 1``; (3) ``gaitopt batch --workers 2``, (1), (2) and (3)
+in turn ``--rounds`` times (default 3; medians and the median of each round's ratios reported: the machine's speed moves
 by tens of percent between half-minutes);
 (4) ``gaitopt batch --workers 1 --resume`` on (2)'s finished output. The outputs of (1), (2) and (3)
 are compared file by file (largest relative difference over every number of every ``.mot``/``.sto``).
@@ -392,25 +392,26 @@ def main(argv=None) -> int:
 
     fails, diffs = [], []
     if not args.opensim_only:
-        # (1) separate gaitopt run calls
+        # (1) separate gaitopt run calls (once per round, below)
         sep = out / "separate"
-        shutil.rmtree(sep, ignore_errors=True)
-        t_sep, cpu_sep = 0.0, 0.0
-        for t in trials:
-            cmd = [*GAITOPT, "run", str(t["path"]), "--out", str(sep / t["subject"] / t["name"]), "--quiet"]
-            if t["static"]:
-                cmd += ["--static", str(t["static"])]
-            if t["forces"]:
-                cmd += ["--forces", str(t["forces"])]
-            w, p = timed(cmd, env=env)
-            t_sep += w
-            cpu_sep += CPU["last"]
-            if p.returncode != 0:
-                fails.append(f"{t['subject']}/{t['name']}: {(p.stderr or '').strip().splitlines()[-1:] }")
-            print(f"  gaitopt run {t['subject']}/{t['name']}: {w:.1f} s, CPU {CPU['last']:.1f} s (exit {p.returncode})", flush=True)
-        results["separate_s"] = t_sep
-        results["separate_cpu_s"] = cpu_sep
-        results["separate_failures"] = fails
+
+        def separate():
+            shutil.rmtree(sep, ignore_errors=True)
+            t_sep, cpu_sep, failed = 0.0, 0.0, []
+            for t in trials:
+                cmd = [*GAITOPT, "run", str(t["path"]), "--out", str(sep / t["subject"] / t["name"]), "--quiet"]
+                if t["static"]:
+                    cmd += ["--static", str(t["static"])]
+                if t["forces"]:
+                    cmd += ["--forces", str(t["forces"])]
+                w, p = timed(cmd, env=env)
+                t_sep += w
+                cpu_sep += CPU["last"]
+                if p.returncode != 0:
+                    failed.append(f"{t['subject']}/{t['name']}: {(p.stderr or '').strip().splitlines()[-1:] }")
+                print(f"  gaitopt run {t['subject']}/{t['name']}: {w:.1f} s, CPU {CPU['last']:.1f} s (exit {p.returncode})", flush=True)
+            print(f"  {len(trials)} separate gaitopt run: {t_sep:.1f} s, CPU {cpu_sep:.1f} s", flush=True)
+            return t_sep, cpu_sep, failed
 
         # (2)-(4) batch
         def batch(dest, *extra):
@@ -422,20 +423,30 @@ def main(argv=None) -> int:
             return w, p.returncode
 
         b1, b2 = out / "batch_w1", out / "batch_w2"
-        # --workers 1 and 2 alternated --rounds times (a fresh output each time): this machine's speed moves by tens of
-        # percent from one half-minute to the next, so one pair of runs cannot tell 0.55 from 0.6; the medians are used
-        w1s, w2s, ratios = [], [], []
+        # the separate runs, --workers 1 and 2 alternated --rounds times (a fresh output each time): this machine's speed
+        # moves by tens of percent from one half-minute to the next (--workers 1 took 12.9, 14.7 and 15.2 s in three
+        # consecutive rounds), so one set of runs cannot tell 0.55 from 0.6; each ratio is taken within a round and the
+        # medians are used
+        seps, sep_cpus, w1s, w2s, ratios, ratios1 = [], [], [], [], [], []
         for _ in range(max(1, args.rounds)):
+            t_sep, cpu_sep, fails = separate()
             for d in (b1, b2):
                 shutil.rmtree(d, ignore_errors=True)
             w1, results["workers1_exit"] = batch(b1, "--workers", "1")
             w2, results["workers2_exit"] = batch(b2, "--workers", "2")
+            seps.append(t_sep)
+            sep_cpus.append(cpu_sep)
             w1s.append(w1)
             w2s.append(w2)
             ratios.append(w2 / w1)
+            ratios1.append(w1 / t_sep)
+        results["separate_rounds_s"], results["workers1_over_separate_rounds"] = seps, ratios1
+        results["separate_s"], results["separate_cpu_s"] = float(np.median(seps)), float(np.median(sep_cpus))
+        results["separate_failures"] = fails
         results["workers1_rounds_s"], results["workers2_rounds_s"], results["workers2_over_1_rounds"] = w1s, w2s, ratios
         results["workers1_s"], results["workers2_s"] = float(np.median(w1s)), float(np.median(w2s))
         results["workers2_over_1"] = float(np.median(ratios))
+        results["workers1_over_separate"] = float(np.median(ratios1))
         results["resume_s"], results["resume_exit"] = batch(b1, "--workers", "1", "--resume")
         rows1 = read_rows(b1 / "batch.csv")
         rows2 = read_rows(b2 / "batch.csv")
@@ -486,9 +497,10 @@ def main(argv=None) -> int:
     if not args.opensim_only:
         c1, c2, cr = r["cpu_--workers_1"], r["cpu_--workers_2"], r["cpu_--workers_1_--resume"]
         rows = [
-        [f"{n} separate `gaitopt run`", f"{r['separate_s']:.1f}", f"{r['separate_cpu_s']:.1f}", "1", ""],
+        [f"{n} separate `gaitopt run` (median of the rounds)", f"{r['separate_s']:.1f}", f"{r['separate_cpu_s']:.1f}", "1", ""],
         ["`gaitopt batch --workers 1` (median of the rounds)", f"{r['workers1_s']:.1f}", f"{c1:.1f}",
-         f"{r['workers1_s'] / r['separate_s']:.2f} of separate (CPU {c1 / r['separate_cpu_s']:.2f})", "≤ 0.6"],
+         f"{r['workers1_over_separate']:.2f} of separate (median of {len(r['workers1_over_separate_rounds'])} rounds: "
+         + ", ".join(f"{x:.2f}" for x in r["workers1_over_separate_rounds"]) + f"; CPU {c1 / r['separate_cpu_s']:.2f})", "≤ 0.6"],
         ["`gaitopt batch --workers 2`", f"{r['workers2_s']:.1f}", f"{c2:.1f}", f"{r['workers2_over_1']:.2f} of --workers 1 (median of "
          f"{len(r['workers2_over_1_rounds'])} alternated pairs: " + ", ".join(f"{x:.2f}" for x in r["workers2_over_1_rounds"]) + ")", "≤ 0.55"],
         ["`--resume` of the finished batch", f"{r['resume_s']:.1f}", f"{cr:.1f}", f"{r['resume_s'] / r['workers1_s']:.3f} of --workers 1", "≤ 0.05"],
