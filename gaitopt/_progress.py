@@ -16,10 +16,13 @@ class FrameProgress:
         Label of the bar (e.g. ``"IK"``).
     enabled : bool
         False: the callback does nothing (``--quiet``).
+    unit : str
+        What is counted (default ``"frame"``; ``"iteration"`` for the consistent solve).
     """
 
-    def __init__(self, desc: str, *, enabled: bool = True):
+    def __init__(self, desc: str, *, enabled: bool = True, unit: str = "frame"):
         self.desc = desc
+        self.unit = unit
         # tqdm would hide itself off a terminal anyway; deciding here spares its import (0.1 s)
         stream = sys.stderr
         self.enabled = enabled and stream is not None and hasattr(stream, "isatty") and stream.isatty()
@@ -31,7 +34,7 @@ class FrameProgress:
         if self.bar is None:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=total, desc=self.desc, unit="frame", leave=False, disable=None)
+            self.bar = tqdm(total=total, desc=self.desc, unit=self.unit, leave=False, disable=None)
         self.bar.n = done
         self.bar.refresh()
 

@@ -404,8 +404,12 @@ def run(
 
         t0 = stage("consistent")
         # without plates, no_plate_loads="split" takes this run's split (grf_estimated.mot) as the feet's known loads
-        recon = reconstruct(mdl, trial, kin, measured=meas, marker_weights=marker_weights, estimated=est if meas is None else None,
-                            **(consistent_options or {}))
+        bar = FrameProgress("consistent", enabled=progress, unit="iteration")  # a hybrid trial's QP takes seconds each
+        try:
+            recon = reconstruct(mdl, trial, kin, measured=meas, marker_weights=marker_weights, estimated=est if meas is None else None,
+                                progress=bar, **(consistent_options or {}))
+        finally:
+            bar.close()
         full = _fully_measured(est, meas) if meas is not None else None
         consistent_block = consistent_summary(recon, before=id_meas if meas is not None else id_est, frames=full)
         split_loads = recon.info["options"].get("known_loads") == "split"

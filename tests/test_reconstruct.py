@@ -173,7 +173,10 @@ def test_recovers_perturbed_mass_and_trunk_com_with_plates(model, syn):
     shift = np.array([0.02, 0.0, 0.0])
     ch = {b: (mb * 1.05, cb + (shift if b == "torso" else 0.0), Ib * 1.05) for b in model.body_names for mb, cb, Ib in [model.body_inertia(b)]}
     wrong = model.with_body_inertias(ch)
-    r = reconstruct(wrong, syn.trial, syn.kinematics, measured=plates)
+    calls = []
+    r = reconstruct(wrong, syn.trial, syn.kinematics, measured=plates, progress=lambda done, total: calls.append((done, total)))
+    # one progress call per SQP iteration, counting up to the iteration cap
+    assert calls == [(k + 1, 20) for k in range(r.info["iterations"])]
     print("recovered", r.parameters["total_mass_kg"], r.parameters["trunk_com_offset_m"], r.info["marker_rms_m"], r.info["solve_time_s"])
     assert r.info["converged"]
     assert r.info["options"]["jerk_rolloff"] is False  # with measured loads the correction's prior is trajectory IK's

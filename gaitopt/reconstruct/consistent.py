@@ -634,6 +634,7 @@ def reconstruct(
     jerk_rolloff: bool | None = None,
     no_plate_loads: str = "free",
     estimated=None,
+    progress: Callable[[int, int], None] | None = None,
 ):
     """Solve coordinates, sole contact forces and body parameters together (see the module docstring).
 
@@ -756,6 +757,9 @@ def reconstruct(
         stationary (the other test: the QP's predicted decrease of the objective at most :data:`STATIONARITY`; module
         docstring, "Convergence and failure").
 
+    progress : callable, optional
+        ``progress(iterations_done, max_iterations)`` after each SQP iteration (e.g. a progress bar: a QP of a long
+        hybrid trial takes seconds to tens of seconds).
     Returns
     -------
     gaitopt.reconstruct.types.Reconstruction
@@ -806,7 +810,7 @@ def reconstruct(
         S = dataclasses.replace(S, floor_z=con.floor)
     marker_rms0 = float(np.nanmean(marker_errors(pb.prob, q, pb.targets, pb.w)[1]))
     with single_blas_thread():  # small dense blocks: BLAS threads only spin (gaitopt._blas)
-        sol = _iterate(model, pb, pl, par, acc, con, S, q, known)
+        sol = _iterate(model, pb, pl, par, acc, con, S, q, known, progress)
     if not sol.converged:
         last = sol.history[-1]
         warnings.warn("consistent reconstruction history: " + "; ".join(f"{h['iteration']}: step {h['step']:.3g} ({h['step_coordinate']} at "
@@ -1110,7 +1114,7 @@ class _Solution(NamedTuple):
 
 
 def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _AccelerationWeights, con: _Contacts,
-             S: _Settings, q, measured) -> _Solution:
+             S: _Settings, q, measured, progress=None) -> _Solution:
     """The SQP iteration: one QP per iteration for the step of all frames, a backtracking line search on the true
     (nonlinear) cost, then contact re-detection; stops at a stationary point (module docstring, "Convergence")."""
     T, BW, P_n, dyn, n_theta = pb.T, pb.BW, con.P_n, par.dyn, par.n_theta
@@ -1186,6 +1190,8 @@ def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _A
                         "contact_misfit": contact_cost, "qp_status": "solved", "active_set_solves": n_as, "step_scale": alpha,
                         "cost": float(phi0), "predicted_decrease": float(predicted), "actual_decrease": float(ls["actual_decrease"]),
                         "line_search_steps": ls["trials"], "trust_region": radius, "qp_settled": bool(settled), "qp_segment_minimum": float(ls["t_model"]), "eom_residual_sd": eom_sd_rms, "jacobians_fresh": bool(relinearise)})
+        if progress is not None:
+            progress(it + 1, S.max_iterations)
         # Converged (module docstring, "Convergence and failure"): the contact set settled, the equations of motion met
         # to their stated tolerance, and the current point stationary -- the exactly solved QP around it predicts a
         # decrease of the cost (½χ²) below STATIONARITY, or its whole step, taken in full, is below ``tolerance``.
