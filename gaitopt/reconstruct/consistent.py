@@ -78,15 +78,31 @@ coordinates are met by construction (``dc = N z``, :attr:`SplineDerivatives.N`, 
 EOM residual is substituted into its penalty.  What is left (spline coefficients of the free
 coordinates, point forces, parameters) has a positive definite Hessian that is banded along the
 knots but for the few parameters: a banded Cholesky factorisation (LAPACK) with a dense Schur
-complement for the parameters.  The inequalities are added as equalities when violated (a primal
-active set): a held friction-pyramid facet by construction (the point's force on the facet's null
-space, which keeps the band; a new factorisation per facet set), coordinate and parameter bounds
-through a Schur complement on the same factorisation; points that would pull are released from
-contact.  A held facet whose KKT multiplier is negative at the solution is dropped and the QP solved again (at most
-:data:`MAX_DROP_ROUNDS` rounds): without this check a point held at zero force by a first solve (all four facets,
-e.g. at the end of a stance where the unconstrained step pulled) stayed unloaded though the optimum loads it, and
-the stance ended early (running trial without plates: median per-foot vertical / AP / ML GRF error 26.6 / 18.5 /
-10.3 %BW without the check, 20.8 / 10.9 / 7.2 with it).  OSQP was tried first: on the 1.2 s synthetic trial it needed 7,000–14,000 ADMM
+complement for the parameters.  The inequalities (friction-pyramid facets, coordinate and parameter bounds) are met by
+an active set: a held facet by construction (the point's force on the facet's null space, which keeps the band; a new
+factorisation per facet set), held bounds through a Schur complement on the same factorisation; points that would pull
+are released from contact.  The held set changes as in a primal-dual active-set method (Hintermüller, Ito & Kunisch
+2003): every constraint violated at the held set's minimiser is added; when none is, every held facet or bound whose KKT
+multiplier has the wrong sign is dropped; when neither happens the minimiser is feasible and its multipliers certify it
+(the convex QP's minimum: the QP *settled*).  Without the multiplier check a point held at zero force by a first solve
+(all four facets, e.g. at the end of a stance where the unconstrained step pulled) stayed unloaded though the optimum
+loads it, and the stance ended early (running trial without plates: median per-foot vertical / AP / ML GRF error 26.6 /
+18.5 / 10.3 %BW without the check, 20.8 / 10.9 / 7.2 with it).  That scheme takes thousands of facets in a few rounds
+where a textbook primal active set (one change per factorisation) would need thousands of factorisations, but it can
+cycle: on ``c3d/edge/Eb015pi.c3d`` with a cap of 10 drop rounds every QP stopped at the cap with 2,000-4,800 facets
+dropped and re-added, and its answer was from the 7th iteration *worse* in the QP's own model than the current point.
+So it is safeguarded: (1) a held set that repeats halves the number of changes per round, down to one (the largest
+violation or the most wrong-signed multiplier, the textbook step's choice); (2) after :data:`MAX_PDAS_ROUNDS` rounds
+only violated constraints are added, so the set only grows and the rounds end at a feasible minimiser; (3) the QP's
+answer is the best feasible point seen (the *incumbent*): from the current point, each round moves it to the exact
+minimum of the QP's cost on the segment towards that round's minimiser with its forces projected into their pyramids
+(when that minimiser meets the bounds; both ends feasible, so is the segment).  The answer is therefore never worse in
+the model than the current point, and the SQP's line search starts from a descent step; a QP that did not settle is
+reported (``qp_settled``) and does not count as stationary.  Tried and not adopted: a primal active set with feasible
+iterates, stepping to the first blocking facet or along the Euclidean projection of the step onto the pyramids (with
+or without a projected-gradient Cauchy point per round, Moré & Toraldo 1991): on the 1.2 s synthetic walk without
+plates no QP settled in 100 rounds (the blocking steps were 1e-9-1e-3 of the way, the projected ones 0.05-25 %: the EOM
+couple the points' forces, which a per-point projection ignores) where the safeguarded scheme settles in 15-21.  OSQP was tried first: on the 1.2 s synthetic trial it needed 7,000–14,000 ADMM
 iterations (about 20 s) per QP and stopped at its iteration limit with the contact constraints
 hard; Drake's ``MathematicalProgram`` with SNOPT/IPOPT would treat the banded problem as a generic
 sparse NLP.  A saddle-point KKT factorisation of the unreduced QP (SuperLU, symmetric ordering, one
@@ -295,15 +311,21 @@ shortened until that objective decreases by at least ``ARMIJO`` (1e-4) of the de
 (backtracking, halving; Nocedal & Wright 2006, ch. 3 and 18): first the trust-region-scaled step as before (coordinates
 and parameters scaled, forces at the QP's), then points on the segment from the current point to the QP's answer
 (feasible: both ends are, the constraints are convex), starting from the model's own minimiser on that segment.  That
-minimiser is the QP's answer when the QP is solved exactly; the primal active set of the friction facets does not
-always get there (its multiplier check is cut at ``MAX_DROP_ROUNDS``): on ``c3d/edge/Eb015pi.c3d`` every QP stopped at
-the cut (3,600-4,100 held facets, 2,000-4,800 dropped and re-added, 45-73 coordinate bounds held), and from its 7th
-iteration the answer was *worse* in the model than the current point (model 1,139 at the current point, 1,639 at the
-answer).  Taken in full, as before, such answers moved the poorly observed ankle and subtalar angles by 0.05-0.07 rad in
-different frames every iteration with the EOM residual at its penalty level: the wandering of issue 14.  Now the
-objective decreases monotonically (Eb015pi: 3.5e8 -> 7.6e3 in 12 iterations with the fixed trust region, the actual
-decrease within 1-4 % of the predicted one from the 4th on; with the update below 7,843 at 8 and 7,797 at 20, still
-not converged: no QP of the 20 reached its minimum, ``gaitopt run c3d/edge/Eb015pi.c3d --consistent --no-replay``).  The trust region (``trust_region``, 0.1 rad) is the least
+minimiser is the QP's answer when the QP is solved exactly.  The earlier active set of the friction facets did not
+always get there (its multiplier check was cut at 10 rounds): on ``c3d/edge/Eb015pi.c3d`` every QP stopped at the cut
+(3,600-4,100 held facets, 2,000-4,800 dropped and re-added, 45-73 coordinate bounds held), and from its 7th iteration
+the answer was *worse* in the model than the current point (model 1,139 at the current point, 1,639 at the answer).
+Taken in full, as before, such answers moved the poorly observed ankle and subtalar angles by 0.05-0.07 rad in
+different frames every iteration with the EOM residual at its penalty level: the wandering of issue 14.  With the line
+search the objective decreased monotonically (Eb015pi: 3.5e8 -> 7.6e3 in 12 iterations with the fixed trust region;
+with the update below 7,843 at 8 and 7,797 at 20, still not converged, 297 s).  With the safeguarded active set
+("Method, and why") Eb015pi converges in 10 iterations, 107 s (cost 7,817; force residual 0.35 %BW RMS, peak 0.42 % of
+the peak external force, moment 0.42 %, marker RMS 6.6 -> 8.8 mm, largest coordinate change 4.3 deg RMS: every target),
+by the full-step test: none of its QPs settled within :data:`MAX_PDAS_ROUNDS` (each ended by adding only, 41-45
+rounds), so its stationarity rests on the step, not on a certified QP minimum; ``c3d/edge/TYPE-3.c3d`` runs 20
+iterations in 67 s (before 147 s), its QPs settled from the 7th on, cost 14,905 (before 16,290) with a predicted decrease
+of 2-7 per iteration and every other step halved by the line search: still not converged, now for the SQP's (Gauss-Newton)
+progress, not the QP's (``gaitopt run c3d/edge/Eb015pi.c3d --consistent --no-replay``).  The trust region (``trust_region``, 0.1 rad) is the least
 radius: a step it cut whose true decrease is at least 3/4 of the model's doubles it, up to ``TRUST_REGION_GROWTH``
 (8) times, and a poor (below 1/4) or backtracked one halves it (Nocedal & Wright, Alg. 4.1).  ``c3d/edge/TYPE-3.c3d``
 needs 0.5-1.2 rad of ankle correction at 4.52 s: with the fixed 0.1 rad region its first 12 steps were cut to 8-46 %,
@@ -1148,7 +1170,8 @@ def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _A
         Hmat, gvec = _cost(pb, lin, lay, acc, par, S, theta, q, q_in, g_in)
         Aeom, rhs = _eom_constraints(pb, lin, lay, active, f_pts, pl.W_pl, n_theta, S.floor_z)
         Hmat, gvec, contact_cost = _contact_penalties(pb, lin, lay, con, active, S, Hmat, gvec)
-        x, n_as, theta_cov, settled = _solve_active_set(pb, lay, Hmat, gvec, Aeom, rhs, acc.free, facet_set, theta, q, par, S, measured, it)
+        x, n_as, theta_cov, settled = _solve_active_set(pb, lay, Hmat, gvec, Aeom, rhs, acc.free, facet_set, theta, q, par, S, measured, it,
+                                                        f_pts[use] / BW)
         nf = lay.nf
         merit = _Merit(pb, lay, acc, par, con, S, active, use, pl.W_pl, q_in, g_in, Hmat, gvec, Aeom, rhs)
         phi0, _ = merit.value(q, f_pts, theta)
@@ -1597,12 +1620,14 @@ def _contact_penalties(pb: _Problem, lin: _Linearisation, lay: _Layout, con: _Co
 
 
 def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, facet_set, theta, q, par: _BodyParameters,
-                      S: _Settings, measured, it):
+                      S: _Settings, measured, it, f0=None):
     """Equality-constrained QP, reduced to the free spline coefficients, forces and parameters, by one banded Cholesky
     factorisation per iteration; inequalities (friction pyramid, coordinate and parameter bounds) enter as equalities
     when violated (primal active set), through a Schur complement on the same factorisation.  ``facet_set`` (the
-    pyramid facets held, kept between iterations while the contacts do not change) is updated in place.  Returns the
-    step x (N,) and the number of active-set solves.
+    pyramid facets held, kept between iterations while the contacts do not change) is updated in place; ``f0`` (nf, 3)
+    the current point forces in BW, the incumbent's start (module docstring, "Method, and why": a safeguarded
+    primal-dual active set).  Returns the step x (N,), the number of active-set solves, the parameters' covariance and
+    whether the QP settled (its answer certified the minimum by feasibility and the multipliers' signs).
 
     The reduction is exact: the coordinates' step is the spline's, ``dq = B0 dc``; the natural end conditions and the
     held coordinates are met by construction (``dc = N z`` for the free coordinates, :attr:`SplineDerivatives.N`;
@@ -1633,12 +1658,41 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
     slot_z = np.repeat(np.arange(T), nfree).astype(float)
     slot_point = np.nonzero(lay.fidx >= 0)[0] + 2.5 if nf else np.zeros(0)
     n_z = T * nfree
+    nu = Hu.shape[0]
     n_as = 0
-    dropped = set()  # facets released by their multiplier once (not released again)
-    n_drop = 0
+    Zq = Zu[:nx].tocsr()  # the coordinates' step from u
+    sl_f = slice(n_z, n_z + 3 * nf)
+
+    def qval(uu):
+        return 0.5 * uu @ (Hu @ uu) + gu @ uu
+
+    def project(uu):  # the forces into their pyramids
+        if nf:
+            uu[sl_f] = _project_pyramid(uu[sl_f].reshape(nf, 3), S.mu).reshape(-1)
+        return uu
+
+    # bounded variables (coordinates' and parameters' steps, x index bidx): lo_x <= step <= hi_x
+    lo_x = np.r_[lo_all - qf, -th_bound - theta[:n_theta]]
+    hi_x = np.r_[hi_all - qf, th_bound - theta[:n_theta]]
+    bidx = np.r_[np.arange(nx), off_th + np.arange(n_theta)].astype(int)
+    bpos = {int(k): i for i, k in enumerate(bidx)}
+
+    def xb_of(uu):
+        return np.r_[Zq @ uu, uu[n_z + 3 * nf:]] if n_theta else Zq @ uu
+
+    # The incumbent: the best feasible point found so far, from the current point (zero step, current forces).
+    u_best = np.zeros(nu)
+    if nf and f0 is not None:
+        u_best[sl_f] = np.asarray(f0, float).reshape(-1)
+        project(u_best)
+    q_best = qval(u_best)
     bound_set = {}
     held = None
-    while True:
+    settled = False
+    seen = set()
+    adding_only = False
+    limit = None  # the most changes of the held set per round (None: all), halved whenever a held set repeats
+    while n_as < MAX_ACTIVE_SET_SOLVES:
         if held != facet_set:
             # Held pyramid facets are met by construction: each point's force on the null space of its held facets
             # (f = R_v w_v; all four facets held: f = 0), which keeps the system banded; a new factorisation.
@@ -1655,9 +1709,10 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
             ZR = (Zu @ R).tocsr()
             w0 = -F.solve(R.T @ gu)
         C, d = _active_rows(bound_set, set(), fr, nf, off_f, Nx)
+        lam = None
         if C is None:
             w = w0
-        else:  # active bounds: a Schur complement on the same factorisation
+        else:  # held bounds: a Schur complement on the same factorisation
             Cu = (C @ ZR).tocsr()
             W = F.solve(Cu.T.toarray())
             try:
@@ -1667,53 +1722,98 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
                                  + _infeasibility_hint(measured, S.known_loads)) from None
             w = w0 - W @ lam
         u = R @ w
-        xr = Zu @ u
-        x = np.r_[xr, rhs - Ae @ xr]
-        if not np.all(np.isfinite(x)) or (C is not None and np.linalg.norm(C @ xr - d, np.inf) > 1e-6 * max(1.0, np.linalg.norm(d, np.inf))):
+        if not np.all(np.isfinite(u)) or (C is not None and np.linalg.norm(Cu @ w - d, np.inf) > 1e-6 * max(1.0, np.linalg.norm(d, np.inf))):
             raise SolveError(f"{pb.src}: the consistent reconstruction's QP has no solution at iteration {it + 1}: " + _infeasibility_hint(measured, S.known_loads))
         n_as += 1
-        added = False
+        seen.add((frozenset(facet_set), frozenset(bound_set)))
+        # violated constraints at the held set's minimiser u, with their violation
+        adds = []
         if nf:
-            F3 = x[off_f:off_th].reshape(nf, 3)
-            viol = F3 @ fr.T  # (nf, 4): > 0 outside the pyramid
+            viol = u[sl_f].reshape(nf, 3) @ fr.T
             for v, k in zip(*np.nonzero(viol > 1e-9)):
                 if (v, k) not in facet_set:
-                    facet_set.add((int(v), int(k)))
-                    added = True
-        qn = qf + x[:nx]
-        for k in np.flatnonzero((qn < lo_all - 1e-9) | (qn > hi_all + 1e-9)):
-            if k not in bound_set:
-                bound_set[int(k)] = float(np.clip(qn[k], lo_all[k], hi_all[k]) - qf[k])
-                added = True
-        if n_theta:  # parameter bounds, same treatment
-            tn = theta[:n_theta] + x[off_th:off_r]
-            for j in np.flatnonzero(np.abs(tn) > th_bound + 1e-12):
-                if off_th + j not in bound_set:
-                    bound_set[int(off_th + j)] = float(np.clip(tn[j], -th_bound[j], th_bound[j]) - theta[j])
-                    added = True
-        if not added and nf and facet_set:
-            # A held facet stays held only while its multiplier says it pushes back (KKT: the cost's gradient on the
-            # point's force is minus a non-negative combination of the held facets' normals); otherwise it is dropped
-            # and the QP solved again.  Without this check a point held at f = 0 on a first solve (all four facets,
-            # e.g. at the end of a stance where the unconstrained step pulled) stays unloaded though the optimum loads
-            # it.  At most MAX_DROP_ROUNDS such rounds per QP (then the held set is kept: no cycling).
-            grad_f = (Hu @ u + gu)[n_z:n_z + 3 * nf].reshape(nf, 3)
-            drop = _facets_to_drop(facet_set, dropped, fr, grad_f) if n_drop < MAX_DROP_ROUNDS else set()
-            n_drop += 1
-            if drop:
-                facet_set -= drop
-                dropped |= drop
-                added = True
-        if not added or n_as >= MAX_ACTIVE_SET_SOLVES:
-            break
-    if n_as >= MAX_ACTIVE_SET_SOLVES:
-        raise SolveError(f"{pb.src}: the consistent reconstruction's contact/friction active set did not settle at iteration {it + 1}")
+                    adds.append((float(viol[v, k]), ("f", (int(v), int(k)))))
+        xb = xb_of(u)
+        over = np.maximum(lo_x - xb, xb - hi_x)
+        for i in np.flatnonzero(over > 1e-9):
+            if int(bidx[i]) not in bound_set:
+                adds.append((float(over[i]), ("b", int(bidx[i]), float(np.clip(xb[i], lo_x[i], hi_x[i])))))
+        # The incumbent improves along the segment to u with its forces projected into their pyramids, when u meets
+        # every bound (both ends feasible, so is the segment; the cost on it is an exact parabola, minimised).
+        if not any(c[1][0] == "b" for c in adds):
+            dlt = project(u.copy()) - u_best
+            Hd = Hu @ dlt
+            curv, slope = float(dlt @ Hd), float((Hu @ u_best + gu) @ dlt)
+            if slope < 0.0:
+                t = min(1.0, -slope / curv) if curv > 0 else 1.0
+                qc = q_best + t * slope + 0.5 * t * t * curv
+                if qc < q_best:
+                    u_best, q_best = u_best + t * dlt, qc
+        if adding_only and not adds:
+            break  # the fallback's held set is feasible (the earlier scheme's answer); the incumbent is returned
+        changes = adds
+        if n_as >= MAX_PDAS_ROUNDS and not adding_only:
+            adding_only = True  # no more drops: the held set only grows, so the rounds end (with a feasible u)
+        if not adds and not adding_only:  # u is feasible: the multipliers of the held facets and bounds
+            drop = set()
+            grad = Hu @ u + gu
+            if nf and facet_set:
+                drop = _facets_to_drop(facet_set, set(), fr, grad[sl_f].reshape(nf, 3))
+            changes = []
+            if drop:  # ordered by the point's gradient on the facet's normal (how far the multiplier is off)
+                g3 = grad[sl_f].reshape(nf, 3)
+                changes = [(float(g3[v] @ fr[k]), ("-f", (v, k))) for v, k in drop]
+            if lam is not None:  # ∇q + Cᵀλ = 0 for the held bounds: λ ≥ 0 at an upper bound, ≤ 0 at a lower one
+                tol = 1e-9 * max(1.0, float(np.max(np.abs(lam))))
+                for k, l in zip(sorted(bound_set), lam):
+                    i = bpos[k]
+                    upper = abs(bound_set[k] - hi_x[i]) <= abs(bound_set[k] - lo_x[i])
+                    if (upper and l < -tol) or (not upper and l > tol):
+                        changes.append((abs(float(l)), ("-b", k)))
+            if not changes:
+                settled = True  # KKT: u is feasible, the minimiser on its held set, and every multiplier has its sign
+                u_best = u
+                break
+        # Change the held set: every violated constraint (or every wrong-signed multiplier), as in a primal-dual
+        # active set; when a held set repeats (cycling), the changes per round are halved, down to one (the largest
+        # violation / multiplier), which is the textbook primal active-set step.
+        changes.sort(key=lambda c: -c[0])
+        if limit is not None:
+            changes = changes[:limit]
+        fs, bs = set(facet_set), dict(bound_set)
+        for _, c in changes:
+            if c[0] == "f":
+                fs.add(c[1])
+            elif c[0] == "b":
+                bs[c[1]] = c[2]
+            elif c[0] == "-f":
+                fs.discard(c[1])
+            else:
+                bs.pop(c[1], None)
+        if (frozenset(fs), frozenset(bs)) in seen:
+            limit = max(1, (len(changes) if limit is None else limit) // 2)
+            changes = changes[:limit]
+            fs, bs = set(facet_set), dict(bound_set)
+            for _, c in changes:
+                if c[0] == "f":
+                    fs.add(c[1])
+                elif c[0] == "b":
+                    bs[c[1]] = c[2]
+                elif c[0] == "-f":
+                    fs.discard(c[1])
+                else:
+                    bs.pop(c[1], None)
+        facet_set.clear()
+        facet_set |= fs
+        bound_set = bs
+    u = u_best
+    xr = Zu @ u
+    x = np.r_[xr, rhs - Ae @ xr]
     # The parameters' marginal covariance under the last QP's Gauss-Newton Hessian (its cost is half the negative log
     # posterior: marker sd, EOM residual sd and priors as stated): the inverse of the Schur complement.
     theta_cov = np.linalg.inv(F.Lt @ F.Lt.T) if n_theta else None
     # Settled: the last multiplier check ran and found every held facet pushing back (KKT for the facets; bounds are
     # held as found).  Otherwise the QP's answer is a feasible point, not necessarily its minimum.
-    settled = not (nf and facet_set) or n_drop <= MAX_DROP_ROUNDS
     return x, n_as, theta_cov, settled
 
 
@@ -1746,11 +1846,35 @@ def _facets_to_drop(facet_set, dropped, fr, grad_f):
     return drop
 
 
-#: Largest number of equality-constrained solves of one QP's active set (friction facets, bounds) before it is
-#: declared unsettled.
+#: Largest number of equality-constrained solves of one QP's active set (friction facets, bounds); then the QP's
+#: incumbent (its best feasible point) is its answer, reported unsettled.
 MAX_ACTIVE_SET_SOLVES = 100
-#: Rounds of multiplier checks per QP (facets dropped, the QP solved again) before the held set is kept.
-MAX_DROP_ROUNDS = 10
+#: Rounds of the primal-dual active-set changes (adds and drops) before only violated constraints are added.
+MAX_PDAS_ROUNDS = 40
+
+
+def _project_pyramid(F, mu):
+    """Euclidean projection of forces ``F`` (n, 3) onto the friction pyramid ``|f_x|, |f_y| ≤ μ f_z``: the nearest
+    feasible point among the projections onto each face's affine hull (the point itself, the four facets, the four
+    edge rays, the apex), which is the projection (the true one lies in the relative interior of one face)."""
+    F = np.asarray(F, float)
+    if not len(F):
+        return F.copy()
+    fr = np.array([[1, 0, -mu], [-1, 0, -mu], [0, 1, -mu], [0, -1, -mu]], float)
+    cands = [F]
+    for a in fr:
+        cands.append(F - np.outer(F @ a / (a @ a), a))
+    for sx in (1.0, -1.0):
+        for sy in (1.0, -1.0):
+            e = np.array([sx * mu, sy * mu, 1.0])
+            e /= np.linalg.norm(e)
+            cands.append(np.outer(np.maximum(F @ e, 0.0), e))
+    cands.append(np.zeros_like(F))
+    Cd = np.stack(cands, axis=1)  # (n, 10, 3)
+    scale = 1e-12 * max(1.0, float(np.max(np.abs(F))))
+    feas = np.all(Cd @ fr.T <= scale, axis=2)
+    dist = np.where(feas, np.sum((Cd - F[:, None]) ** 2, axis=2), np.inf)
+    return Cd[np.arange(len(F)), np.argmin(dist, axis=1)]
 
 
 def _facet_null_spaces(fr):
