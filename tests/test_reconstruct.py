@@ -198,6 +198,8 @@ def test_without_plates_forces_are_physical_and_residuals_vanish(model, syn):
     from gaitopt.reconstruct import reconstruct
 
     r = reconstruct(model, syn.trial, syn.kinematics)
+    # every QP reaches its certified minimum (feasible, multipliers of the right sign): measured 15-21 rounds per QP
+    assert all(h["qp_settled"] for h in r.info["history"])
     # without measured loads the body parameters are not estimated by default (the free forces would absorb them)
     assert r.parameters["estimated"] is False and r.parameters["total_mass_kg"]["after"] == pytest.approx(model.total_mass, rel=1e-12)
     bw = model.total_mass * 9.80665
@@ -363,6 +365,23 @@ def test_friction_facets_with_negative_multiplier_are_dropped():
     assert _facets_to_drop(held, set(), fr, grad) == {(0, k) for k in range(4)}
     # on facet 0 with the cost wanting less f_x, the facet does not push back: dropped
     assert _facets_to_drop({(2, 0)}, set(), fr, np.array([[0, 0, 0], [0, 0, 0], [1.0, 0.0, 0.0]])) == {(2, 0)}
+
+
+def test_pyramid_projection_is_the_nearest_feasible_force():
+    from gaitopt.reconstruct.consistent import _project_pyramid
+
+    mu = 0.6
+    fr = np.array([[1, 0, -mu], [-1, 0, -mu], [0, 1, -mu], [0, -1, -mu]], float)
+    rng = np.random.default_rng(3)
+    F = rng.normal(size=(500, 3))
+    P = _project_pyramid(F, mu)
+    assert np.max(P @ fr.T) <= 1e-12  # feasible
+    inside = np.all(F @ fr.T <= 0, axis=1)
+    np.testing.assert_array_equal(P[inside], F[inside])  # a feasible force is kept
+    # no feasible force is nearer (first-order optimality of a projection onto a convex set: (F - P)·(G - P) <= 0)
+    G = _project_pyramid(rng.normal(size=(500, 3)) * 2.0, mu)
+    assert np.max(np.einsum("ij,ij->i", F - P, G - P)) <= 1e-12
+    np.testing.assert_allclose(_project_pyramid(np.array([[0.0, 0.0, -1.0]]), mu), 0.0)  # pulling: the apex
 
 
 class _QuadraticMerit:
