@@ -177,6 +177,7 @@ def test_recovers_perturbed_mass_and_trunk_com_with_plates(model, syn):
     r = reconstruct(wrong, syn.trial, syn.kinematics, measured=plates, progress=lambda done, total: calls.append((done, total)))
     # one progress call per SQP iteration, counting up to the iteration cap
     assert calls == [(k + 1, 20) for k in range(r.info["iterations"])]
+    assert r.info["stationarity_certified"]  # ended at the step of an exactly solved QP
     print("recovered", r.parameters["total_mass_kg"], r.parameters["trunk_com_offset_m"], r.info["marker_rms_m"], r.info["solve_time_s"])
     assert r.info["converged"]
     assert r.info["options"]["jerk_rolloff"] is False  # with measured loads the correction's prior is trajectory IK's

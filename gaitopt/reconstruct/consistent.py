@@ -345,7 +345,10 @@ flat valley (coordinates the markers barely resolve) a large step may change the
 shortened step a small one says nothing.  ``info["history"]`` records per iteration the objective (``cost``), the
 predicted and actual decreases, the line search's trials, whether the QP settled (``qp_settled``) and the model's best
 point on the segment (``qp_segment_minimum``, 1 = the QP's answer), and the EOM residual in its sds
-(``eom_residual_sd``).
+(``eom_residual_sd``).  The full-step test can end the iteration on a QP whose active set did not settle (its answer
+the best feasible point of its rounds, "Method"): the result then obeys the equations of motion and the contact
+constraints to their tolerances but its optimality is not certified -- ``info["stationarity_certified"]`` (and the
+summary's ``stationarity_certified``) is False and a warning says a lower cost may exist; True when the last QP settled.
 
 No unconverged result is returned: after ``max_iterations`` QPs without convergence, at a stationary point whose
 equations of motion stay off, when no step decreases the objective even with fresh Jacobians, or when a QP is
@@ -2111,9 +2114,18 @@ def _info_report(model, kinematics, measured, pb: _Problem, acc: _AccelerationWe
         touching = np.stack([sol.active[:, sl].any(axis=1) for sl in pb.slices], axis=1)
         out["split_contacts"] = {"loaded_not_in_contact_frames": {s: int(np.sum(loaded[:, j] & ~touching[:, j])) for j, s in enumerate(pb.sides)},
                                  "in_contact_unloaded_frames": {s: int(np.sum(~loaded[:, j] & touching[:, j])) for j, s in enumerate(pb.sides)}}
+    last = sol.history[-1]
+    # whether the last QP was solved to its minimum (its active set settled): then either stationarity test certifies the
+    # point; otherwise the iteration ended on the whole step, below ``tolerance``, of a QP that did not settle
+    certified = bool(last["qp_settled"])
+    if not certified:
+        warnings.warn(f"{pb.src}: the consistent reconstruction ended where its last QP's step is below the tolerance, but that QP's "
+                      "friction-facet active set did not settle: the result obeys the equations of motion and the contact "
+                      "constraints to their tolerances, yet a lower cost (closer markers, smoother motion) may exist", stacklevel=3)
     return {
         **out,
         "converged": True,
+        "stationarity_certified": certified,
         "iterations": len(sol.history),
         "history": sol.history,
         "solve_time_s": wall,

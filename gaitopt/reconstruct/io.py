@@ -67,7 +67,9 @@ def consistent_summary(recon, *, before=None, frames=None) -> dict:
     dict
         ``residuals`` (``before``/``after``, see :func:`residual_stats`), ``marker_rms_m``
         (``before``/``after``), ``coordinate_rms_change`` (deg or m per coordinate), ``parameters``,
-        ``solve_time_s``, ``converged``, ``iterations``, ``held_coordinates``.
+        ``solve_time_s``, ``converged``, ``stationarity_certified`` (the last QP solved to its minimum, its active set
+        settled; False: the iteration ended on the small full step of a QP whose active set did not settle),
+        ``iterations``, ``held_coordinates``.
     """
     T = recon.kinematics.n_frames
     sel = np.ones(T, bool) if frames is None else np.asarray(frames, bool).copy()
@@ -79,7 +81,8 @@ def consistent_summary(recon, *, before=None, frames=None) -> dict:
     return {"residuals": res, "residual_frames": "interior frames" + ("" if frames is None else " selected by the caller"),
             "marker_rms_m": i["marker_rms_m"], "coordinate_rms_change": i["coordinate_rms_change"],
             "coordinate_rms_change_units": i["coordinate_rms_change_units"], "max_rotation_rms_change_deg": i["max_rotation_rms_change_deg"],
-            "parameters": recon.parameters, "solve_time_s": i["solve_time_s"], "converged": i["converged"], "iterations": i["iterations"],
+            "parameters": recon.parameters, "solve_time_s": i["solve_time_s"], "converged": i["converged"],
+            "stationarity_certified": i.get("stationarity_certified"), "iterations": i["iterations"],
             "held_coordinates": i.get("held_coordinates", []), "options": i.get("options", {})}
 
 
