@@ -1789,29 +1789,11 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
         changes.sort(key=lambda c: -c[0])
         if limit is not None:
             changes = changes[:limit]
-        fs, bs = set(facet_set), dict(bound_set)
-        for _, c in changes:
-            if c[0] == "f":
-                fs.add(c[1])
-            elif c[0] == "b":
-                bs[c[1]] = c[2]
-            elif c[0] == "-f":
-                fs.discard(c[1])
-            else:
-                bs.pop(c[1], None)
+        fs, bs = _changed_sets(facet_set, bound_set, changes)
         if (frozenset(fs), frozenset(bs)) in seen:
             limit = max(1, (len(changes) if limit is None else limit) // 2)
             changes = changes[:limit]
-            fs, bs = set(facet_set), dict(bound_set)
-            for _, c in changes:
-                if c[0] == "f":
-                    fs.add(c[1])
-                elif c[0] == "b":
-                    bs[c[1]] = c[2]
-                elif c[0] == "-f":
-                    fs.discard(c[1])
-                else:
-                    bs.pop(c[1], None)
+            fs, bs = _changed_sets(facet_set, bound_set, changes)
         facet_set.clear()
         facet_set |= fs
         bound_set = bs
@@ -1824,6 +1806,22 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
     # Settled: the last multiplier check ran and found every held facet pushing back (KKT for the facets; bounds are
     # held as found).  Otherwise the QP's answer is a feasible point, not necessarily its minimum.
     return x, n_as, theta_cov, settled
+
+
+def _changed_sets(facet_set, bound_set, changes):
+    """The held facets and bounds after ``changes`` (``(size, (kind, key[, value]))``: ``"f"``/``"-f"`` adds/drops a
+    facet, ``"b"``/``"-b"`` holds a bound at a value / releases it), as new objects."""
+    fs, bs = set(facet_set), dict(bound_set)
+    for _, c in changes:
+        if c[0] == "f":
+            fs.add(c[1])
+        elif c[0] == "b":
+            bs[c[1]] = c[2]
+        elif c[0] == "-f":
+            fs.discard(c[1])
+        else:
+            bs.pop(c[1], None)
+    return fs, bs
 
 
 def _facets_to_drop(facet_set, dropped, fr, grad_f):
