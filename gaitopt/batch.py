@@ -861,7 +861,15 @@ def _drive(jobs: list, fn: Callable, get_executor: Callable, recreate: Callable 
         while len(in_flight) < limit and (suspects or pending):
             job = suspects.popleft() if suspects else pending.popleft()
             with env_ctx:
-                fut = get_executor().submit(fn, job)
+                try:
+                    fut = get_executor().submit(fn, job)
+                except BaseException as e:  # noqa: BLE001
+                    # a pool that broke before this submit (a worker killed while starting, before any trial of ours
+                    # ran on it) refuses new work at once: recreate it once and submit again
+                    if recreate is None or not _is_broken_pool(e) or in_flight:
+                        raise
+                    recreate()
+                    fut = get_executor().submit(fn, job)
             in_flight[fut] = job
         done, _ = wait(list(in_flight), return_when=FIRST_COMPLETED)
         broken = []

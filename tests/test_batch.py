@@ -332,3 +332,29 @@ def test_cluster_only_trial_beside_a_protocol_static_runs_as_gaitopt_run_does(sh
     (o,) = res.outcomes
     assert o.status == "ok", o.error
     assert float(o.row["marker_rms_m"]) < 0.02  # its clusters placed from its motion (run --static: 4.8 mm)
+
+
+def test_a_pool_broken_before_the_first_trial_is_recreated():
+    # the local pool's workers start before the trials are found (run_batch): one killed while starting leaves a pool
+    # that refuses every submit; the driver recreates it once and the trials run (before: BrokenProcessPool, no batch.csv)
+    from gaitopt import batch
+
+    holder = {"ex": batch.local_executor(1, model=None)}
+    try:
+        holder["ex"].submit(int).result(timeout=120)
+        for p in list(holder["ex"]._processes.values()):  # noqa: SLF001 - the test kills the pool's worker
+            os.kill(p.pid, signal.SIGKILL)
+        deadline = time.time() + 30
+        while time.time() < deadline and not holder["ex"]._broken:  # noqa: SLF001
+            time.sleep(0.05)
+
+        def recreate():
+            holder["ex"].shutdown(wait=False, cancel_futures=True)
+            holder["ex"] = batch.local_executor(1, model=None)
+
+        got = []
+        batch._drive([{"a": 1}, {"b": 2, "c": 3}], len, lambda: holder["ex"], recreate, 1, 1,
+                     lambda job, r, err: got.append((r, err)), batch._NullCtx())
+        assert sorted(got) == [(1, None), (2, None)]
+    finally:
+        holder["ex"].shutdown(wait=True)
