@@ -722,30 +722,43 @@ def landed_strikes(events: Sequence, contact_mask: np.ndarray, landed, *, window
     n_moved : int
     """
     t = np.asarray(landed.times, float)
-    sides = [s.upper() for s in landed.sides]
+
+    def moved(e, k0, land):
+        if earlier and land[k0]:
+            k1 = np.flatnonzero(~land[:k0 + 1])
+            kl = int(k1[-1]) + 1 if len(k1) else 0
+            if kl > 0 and 0.0 < t[k0] - t[kl] <= window_s:
+                return e.time_s - float(t[k0] - t[kl])
+        elif not land[k0]:
+            k1 = np.flatnonzero(land[k0:])
+            if len(k1) and 0.0 < t[k0 + k1[0]] - t[k0] <= window_s:
+                # The crossing's place between the opening frame and the one before it is kept (a load
+                # jumping from zero at the opening crosses the threshold just after the frame before).
+                ts = max(e.time_s, float(t[k0 + k1[0]]) + min(e.time_s - float(t[k0]), 0.0))
+                if ts > e.time_s:
+                    return ts
+        return None
+
+    return _move_at_changes(events, "foot_strike", contact_mask, landed, window_s, moved)
+
+
+def _move_at_changes(events: Sequence, kind: str, contact_mask, other, window_s: float, moved) -> tuple:
+    """The shared walk of :func:`landed_strikes` and :func:`pressed_foot_offs`: each event of ``kind`` on a foot of
+    ``other.sides`` whose contact in ``contact_mask`` opens (a foot strike) or closes (a foot off) within ``window_s``
+    gets the time ``moved(event, change_frame, other_contact_column)`` returns (None: kept).  Returns the events
+    sorted and the number moved."""
+    t = np.asarray(other.times, float)
+    sides = [s.upper() for s in other.sides]
     mask = np.asarray(contact_mask, dtype=bool)
     out, n = [], 0
     for e in events:
-        if e.kind == "foot_strike" and e.side in sides:
+        if e.kind == kind and e.side in sides:
             f = sides.index(e.side)
-            k0 = _nearest_change(mask[:, f], t, e.time_s, window_s, opening=True)
-            if k0 is not None:
-                land = landed.in_contact[:, f]
-                if earlier and land[k0]:
-                    k1 = np.flatnonzero(~land[:k0 + 1])
-                    kl = int(k1[-1]) + 1 if len(k1) else 0
-                    if kl > 0 and 0.0 < t[k0] - t[kl] <= window_s:
-                        e = GaitEvent(e.time_s - float(t[k0] - t[kl]), e.side, e.kind, e.source)
-                        n += 1
-                elif not land[k0]:
-                    k1 = np.flatnonzero(land[k0:])
-                    if len(k1) and 0.0 < t[k0 + k1[0]] - t[k0] <= window_s:
-                        # The crossing's place between the opening frame and the one before it is kept (a load
-                        # jumping from zero at the opening crosses the threshold just after the frame before).
-                        ts = max(e.time_s, float(t[k0 + k1[0]]) + min(e.time_s - float(t[k0]), 0.0))
-                        if ts > e.time_s:
-                            e = GaitEvent(ts, e.side, e.kind, e.source)
-                            n += 1
+            k0 = _nearest_change(mask[:, f], t, e.time_s, window_s, opening=kind == "foot_strike")
+            ts = None if k0 is None else moved(e, k0, np.asarray(other.in_contact, bool)[:, f])
+            if ts is not None:
+                e = GaitEvent(ts, e.side, e.kind, e.source)
+                n += 1
         out.append(e)
     return _sorted(out), n
 
@@ -793,22 +806,15 @@ def pressed_foot_offs(events: Sequence, contact_mask: np.ndarray, pressed, *, wi
     n_moved : int
     """
     t = np.asarray(pressed.times, float)
-    sides = [s.upper() for s in pressed.sides]
-    mask = np.asarray(contact_mask, dtype=bool)
-    out, n = [], 0
-    for e in events:
-        if e.kind == "foot_off" and e.side in sides:
-            f = sides.index(e.side)
-            k0 = _nearest_change(mask[:, f], t, e.time_s, window_s, opening=False)
-            if k0 is not None:
-                held = np.asarray(pressed.in_contact, bool)[:, f]
-                if held[k0] and held[k0 - 1]:
-                    k1 = np.flatnonzero(~held[k0:])
-                    if len(k1) and 0.0 < t[k0 + k1[0]] - t[k0] <= window_s:
-                        e = GaitEvent(e.time_s + float(t[k0 + k1[0]] - t[k0]), e.side, e.kind, e.source)
-                        n += 1
-        out.append(e)
-    return _sorted(out), n
+
+    def moved(e, k0, held):
+        if held[k0] and held[k0 - 1]:
+            k1 = np.flatnonzero(~held[k0:])
+            if len(k1) and 0.0 < t[k0 + k1[0]] - t[k0] <= window_s:
+                return e.time_s + float(t[k0 + k1[0]] - t[k0])
+        return None
+
+    return _move_at_changes(events, "foot_off", contact_mask, pressed, window_s, moved)
 
 
 def double_support_strikes(events: Sequence, landed, estimated, *, threshold_n: float = FORCE_THRESHOLD_N) -> tuple:
