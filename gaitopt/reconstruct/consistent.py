@@ -267,7 +267,7 @@ counted in ``info["split_contacts"]``: 0-6 frames per trial).  The body paramete
 total force comes from the same model's mass, so estimating the mass from it would be circular.  The EOM sd is the
 with-plates one (0.1 % BW).  With every load known the QP is the Gauss-Newton model of one nonlinear least-squares cost
 (``_Merit``): its step is backtracked until that cost decreases and the wrench is linearised afresh at every
-iteration (``_Settings.line_search``), and up to 60 iterations are allowed.  Per-foot loads equal the split's by
+iteration (``_Settings.fresh_jacobians``), and up to 60 iterations are allowed.  Per-foot loads equal the split's by
 construction.  Measured (``studies/consistency_study.py --c3d --no-plates --skip-main``, machine loaded by a test run;
 residual force RMS %BW before (IK + split) -> after (peak % of the peak external force), moment RMS % of 1 m x peak
 external force, marker RMS mm, largest coordinate RMS change, iterations, solve s): subject01_walk1 1.90 -> 0.25 (0.41),
@@ -817,7 +817,7 @@ def reconstruct(
                   max_marker_increase_m=max_marker_increase_m, trust_region=trust_region, max_iterations=max_iterations,
                   tolerance=tolerance, eom_sd_bw=eom_sd_bw, soften=soften_contact_penalties, center=kinematic_prior == "input", rate_ends=rate_ends,
                   floor_z=None if not forces_at_floor else 0.0, known_loads="measured" if measured is not None else no_plate_loads,
-                  line_search=split)
+                  fresh_jacobians=split)
     pb = _setup(model, trial, kinematics, marker_weights)
     pl = _known_plate_loads(model, kinematics, known, pb, plate_foot_distance_m, every_frame=split)
     par = _body_parameters(model, kinematics, segment_masses, estimate_parameters, com_axes)
@@ -884,7 +884,7 @@ class _Settings:
     rate_ends: bool = True
     floor_z: float | None = None  # None: point forces act at the sole points; else at the floor under them (set in reconstruct)
     eom_weight: object = None  # (n_r, n_r) block-diagonal inverse covariance of the EOM residual, 1/BW²; None: eom_sd_bw
-    line_search: bool = False  # backtrack the SQP step on the nonlinear cost (every load known: no force or parameter unknowns)
+    fresh_jacobians: bool = False  # linearise the wrench afresh at every iteration (the split's loads: every load known)
     known_loads: str = "free"  # what the feet's loads are: "measured" plates, the "split"'s per-foot loads, or "free" point forces
 
 
@@ -1163,7 +1163,7 @@ def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _A
     for it in range(S.max_iterations):
         # Fresh Jacobians while the steps are large; then they are kept (the residual is always
         # evaluated exactly, so the iteration still converges to a point satisfying the equations).
-        relinearise = jac is None or stale_failed or S.line_search or (history and history[-1]["step"] > RELINEARISE_STEP)
+        relinearise = jac is None or stale_failed or S.fresh_jacobians or (history and history[-1]["step"] > RELINEARISE_STEP)
         lin = _linearise(pb, par, theta, q, None if relinearise else jac)
         jac = lin.jac
         use = active & ~pl.on_plate[:, con.side_of_point] & ~released
