@@ -1256,16 +1256,8 @@ class _Merit:
         self.rhs = rhs
         self.W_r = Hmat[lay.off_r:, lay.off_r:].tocsr()
         self.Hff = Hmat[lay.off_f:lay.off_th, lay.off_f:lay.off_th].tocsr() if lay.nf else None
-        # contact penalty rows: which point-frames, their targets and weights (as _contact_penalties)
-        self.t_h, self.p_h = np.nonzero(active)
-        t_s, self.p_s = np.nonzero(active[1:] & active[:-1])
-        self.t_s = t_s + 1
-        s_h = np.full(len(self.t_h), S.floor_tolerance_m)
-        ss = np.full(len(self.t_s), S.slide_speed_mps * pb.dt)
-        if S.soften:
-            s_h = np.maximum(s_h, np.abs(con.pc_in[self.t_h, self.p_h, 2] - con.floor - con.rest[self.p_h]))
-            din = np.linalg.norm(con.pc_in[self.t_s, self.p_s, :2] - con.pc_in[self.t_s - 1, self.p_s, :2] - con.v_g[:2] * pb.dt, axis=1)
-            ss = np.maximum(ss, din)
+        # contact penalty rows: which point-frames and their weights (those of _contact_penalties)
+        self.t_h, self.p_h, self.t_s, self.p_s, s_h, ss = _contact_rows(con, active, S, pb.dt)
         self.iw_h, self.iw_s = 1.0 / s_h**2, 1.0 / ss**2
 
     def model(self, x):
@@ -1587,15 +1579,29 @@ def _eom_constraints(pb: _Problem, lin: _Linearisation, lay: _Layout, active, f_
     return Aeom, rhs
 
 
+def _contact_rows(con: _Contacts, active, S: _Settings, dt: float):
+    """The contact penalties' point-frames and standard deviations, for the QP (:func:`_contact_penalties`) and the
+    true objective (:class:`_Merit`) alike: ``t_h, p_h`` the point-frames on the floor at rest height, ``t_s, p_s``
+    those not sliding since the frame before (both frames in contact), ``s_h`` (m) and ``s_s`` (m per frame) their
+    sds -- the stated tolerances, at least what the input kinematics show there when ``S.soften``."""
+    t_h, p_h = np.nonzero(active)  # on the floor at rest height
+    t_s, p_s = np.nonzero(active[1:] & active[:-1])  # not sliding between consecutive contact frames
+    t_s = t_s + 1
+    s_h = np.full(len(t_h), S.floor_tolerance_m)
+    s_s = np.full(len(t_s), S.slide_speed_mps * dt)
+    if S.soften:
+        s_h = np.maximum(s_h, np.abs(con.pc_in[t_h, p_h, 2] - con.floor - con.rest[p_h]))
+        s_s = np.maximum(s_s, np.linalg.norm(con.pc_in[t_s, p_s, :2] - con.pc_in[t_s - 1, p_s, :2] - con.v_g[:2] * dt, axis=1))
+    return t_h, p_h, t_s, p_s, s_h, s_s
+
+
 def _contact_penalties(pb: _Problem, lin: _Linearisation, lay: _Layout, con: _Contacts, active, S: _Settings, Hmat, gvec):
     """Contact kinematics: on the floor at rest height and not sliding, as penalties with the stated tolerances as
     standard deviations (hard constraints would make a QP infeasible whenever the rest heights of a foot's points are
     not those of one rigid flat foot).  Returns the cost with them and their misfit at the current point."""
     T, nq, dt, pc, Jc = pb.T, pb.nq, pb.dt, lin.pc, lin.Jc
     jq = np.arange(nq)
-    t_h, p_h = np.nonzero(active)  # on the floor at rest height
-    t_s, p_s = np.nonzero(active[1:] & active[:-1])  # not sliding between consecutive contact frames
-    t_s = t_s + 1
+    t_h, p_h, t_s, p_s, s_h, ss = _contact_rows(con, active, S, dt)
     n_h, n_s = len(t_h), 2 * len(t_s)
     if not n_h + n_s:
         return Hmat, gvec, 0.0
@@ -1603,9 +1609,7 @@ def _contact_penalties(pb: _Problem, lin: _Linearisation, lay: _Layout, con: _Co
     cols = [(t_h[:, None] * nq + jq).ravel()]
     vals = [Jc[t_h, p_h, 2].ravel()]
     d = [con.floor + con.rest[p_h] - pc[t_h, p_h, 2]]
-    s = [np.full(n_h, S.floor_tolerance_m)]
-    if S.soften:
-        s[0] = np.maximum(s[0], np.abs(con.pc_in[t_h, p_h, 2] - con.floor - con.rest[p_h]))
+    s = [s_h]
     if n_s:
         rs = n_h + np.arange(n_s).reshape(-1, 2)  # (n, 2): x and y rows of each pair
         for k in range(2):
@@ -1615,10 +1619,6 @@ def _contact_penalties(pb: _Problem, lin: _Linearisation, lay: _Layout, con: _Co
         dd = con.v_g[:2] * dt - (pc[t_s, p_s, :2] - pc[t_s - 1, p_s, :2])  # (n, 2)
         order = np.argsort(rs.ravel())
         d.append(dd.ravel()[order])
-        ss = np.full(len(t_s), S.slide_speed_mps * dt)
-        if S.soften:
-            din = np.linalg.norm(con.pc_in[t_s, p_s, :2] - con.pc_in[t_s - 1, p_s, :2] - con.v_g[:2] * dt, axis=1)
-            ss = np.maximum(ss, din)
         s.append(np.repeat(ss, 2))
     K = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_h + n_s, lay.N))
     d, s = np.concatenate(d), np.concatenate(s)
