@@ -258,8 +258,9 @@ class BatchResult:
 def _c3d_flags(path: Path) -> dict:
     """``SUBJECTS:IS_STATIC`` from the C3D parameter section (pure Python, no ezc3d); {} when unreadable."""
     try:
-        # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
-        from gaitopt.io._c3d_check import check_c3d_structure
+        # standard library only (not gaitopt.io, which loads numpy): the parent of a batch finds the trials while
+        # its workers start, and leaves the cores to them
+        from gaitopt._c3d_check import check_c3d_structure
 
         return dict(check_c3d_structure(path).parameters)
     except Exception:  # a broken file is reported by its own trial
@@ -771,8 +772,36 @@ def _write_state(out: Path, spec: TrialSpec, digest: str, result: dict) -> None:
 
 
 # ----------------------------------------------------------------------------- executors
+def _os_thread_count() -> int | None:
+    """Threads of this process as the OS counts them (Linux ``/proc``; None elsewhere): Python's and native ones."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Threads:"):
+                    return int(line.split()[1])
+    except (OSError, ValueError):
+        pass
+    return None
+
+
+def _start_method() -> str:
+    """``"fork"`` on Linux while this process has a single thread, else ``"spawn"``.
+
+    A forked worker starts as a copy of the batch's parent (the interpreter and the modules it has loaded, which
+    ``gaitopt batch`` keeps to the standard library) instead of a new interpreter importing them again: 0.2–0.3 s less
+    per worker before its first trial, and it ends without the interpreter's teardown.  Forking is safe only from a
+    single-threaded process (a lock held by another thread stays locked in the child), so any other thread, Python's
+    or native (an OpenBLAS pool, a notebook kernel's), means spawn; so does every other platform (macOS's system
+    libraries are not fork-safe).
+    """
+    return "fork" if sys.platform.startswith("linux") and _os_thread_count() == 1 else "spawn"
+
+
 def local_executor(workers: int | None = None, *, blas_threads: int = 1, model: str | None = "humanoid"):
-    """A process pool of ``workers`` (default: the CPU count) spawned workers with Drake loaded and BLAS pinned.
+    """A process pool of ``workers`` (default: the CPU count) workers with Drake loaded and BLAS pinned.
+
+    The workers are forked where that is safe (:func:`_start_method`), else spawned; a forked pool starts its
+    workers at once (they are forked before the pool's own thread exists), a spawned one at its first task.
 
     Parameters
     ----------
@@ -796,7 +825,12 @@ def local_executor(workers: int | None = None, *, blas_threads: int = 1, model: 
     for v in BLAS_ENV_VARS:
         os.environ[v] = str(blas_threads)
     try:
-        ex = ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"), initializer=_init_worker, initargs=(blas_threads, model))
+        method = _start_method()
+        ex = ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context(method), initializer=_init_worker, initargs=(blas_threads, model))
+        if method == "fork":
+            # a fork pool forks all its workers at its first submit, just before it starts its manager thread: submit
+            # now, while this process is still single-threaded (later, another thread of the caller's may exist)
+            ex.submit(int)
     finally:
         for v, old in saved.items():
             if old is None:
@@ -953,22 +987,27 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
     own = executor is None
     holder = {"ex": executor}
     if own:
-        n = int(workers or os.cpu_count() or 1)
-        holder["ex"] = local_executor(n, blas_threads=blas_threads, model=opts.model_spec())
-        capacity = n
+        capacity = int(workers or os.cpu_count() or 1)
         env_ctx = _SpawnEnv(blas_threads)
     else:
         capacity = int(workers or _executor_size(executor) or os.cpu_count() or 1)
         env_ctx = _NullCtx()
+
+    def executor_now():
+        # our pool is made when the first work is sent (a resumed batch may send none); this process has no other
+        # thread then (the progress bar runs without its monitor thread), so its workers can be forked
+        if holder["ex"] is None:
+            holder["ex"] = local_executor(capacity, blas_threads=blas_threads, model=opts.model_spec())
+        return holder["ex"]
     specs = list(trials)
     try:
         if specs and not isinstance(specs[0], TrialSpec):
             if own and not resume and all(Path(p).exists() for p in specs):
-                # the workers start (interpreter, Drake, the model: about half a second each) while the trials are
-                # found; not for a resumed batch (it may need none) or a mistyped path (its error comes at once)
+                # the workers start (Drake, the model: about 0.7 s each) while the trials are found; not for a
+                # resumed batch (it may need none) or a mistyped path (its error comes at once)
                 with env_ctx:
                     for _ in range(capacity):
-                        holder["ex"].submit(int)
+                        executor_now().submit(int)
             specs = discover_trials(specs, static_pattern=static_pattern, group_by=group_by)
         keys = [s.key for s in specs]
         if len(set(keys)) != len(keys):
@@ -979,7 +1018,7 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
         out.mkdir(parents=True, exist_ok=True)
         (out / ".batch").mkdir(exist_ok=True)
     except BaseException:
-        if own:
+        if own and holder["ex"] is not None:
             holder["ex"].shutdown(wait=False, cancel_futures=True)
         raise
 
@@ -988,7 +1027,8 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
             holder["ex"].shutdown(wait=False, cancel_futures=True)
         except Exception:
             pass
-        holder["ex"] = local_executor(capacity, blas_threads=blas_threads, model=opts.model_spec())
+        holder["ex"] = None
+        executor_now()
 
     digests = {s.key: _input_hash(s, opts) for s in specs}
     outcomes: dict[str, TrialOutcome] = {}
@@ -1003,9 +1043,7 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
 
     bar = None
     if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(specs), desc="gaitopt batch", unit="trial", disable=None, initial=len(specs) - len(todo))
+        bar = _quiet_tqdm()(total=len(specs), desc="gaitopt batch", unit="trial", disable=None, initial=len(specs) - len(todo))
     n_cal = 0
     try:
         # 1. one calibration per subject that has a static trial (shipped model)
@@ -1064,7 +1102,7 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
             return None
 
         if jobs:
-            _drive(jobs, _run_job, lambda: holder["ex"], recreate if own else None, capacity, blas_threads, on_job, env_ctx)
+            _drive(jobs, _run_job, executor_now, recreate if own else None, capacity, blas_threads, on_job, env_ctx)
         n_cal = sum(1 for p in payloads.values() if p.get("ok"))
     finally:
         if bar is not None:
@@ -1079,6 +1117,17 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
     write_index(result, out / "index.html")
     combine_cycles(result, out / "cycles.csv")
     return result
+
+
+def _quiet_tqdm():
+    """tqdm without its monitor thread (which only retunes ``miniters`` for slow loops): the batch's parent stays
+    single-threaded, so that its pool can fork (:func:`_start_method`)."""
+    from tqdm import tqdm
+
+    class _Bar(tqdm):
+        monitor_interval = 0
+
+    return _Bar
 
 
 def _trial_cost(spec: TrialSpec, *, own_calibration: bool) -> float:

@@ -358,3 +358,34 @@ def test_a_pool_broken_before_the_first_trial_is_recreated():
         assert sorted(got) == [(1, None), (2, None)]
     finally:
         holder["ex"].shutdown(wait=True)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork is used on Linux only")
+def test_the_pool_forks_only_from_a_single_threaded_process():
+    # gaitopt batch's parent keeps to the standard library until its pool exists, so its workers are forked (no new
+    # interpreter, no re-import); with any other thread alive (here a Python one; numpy's OpenBLAS pool counts too)
+    # forking could copy a held lock into the child, so the pool spawns
+    code = ("import threading, sys; from gaitopt.batch import _start_method, _quiet_tqdm; "
+            "m1 = _start_method(); bar = _quiet_tqdm()(total=3, disable=None); m2 = _start_method(); "
+            "e = threading.Event(); t = threading.Thread(target=e.wait); t.start(); m3 = _start_method(); e.set(); t.join(); "
+            "print(m1, m2, m3, 'numpy' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                         env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+    assert out.returncode == 0, out.stderr
+    # single-threaded: fork; the batch's progress bar starts no thread; another thread: spawn; numpy not loaded
+    assert out.stdout.split() == ["fork", "fork", "spawn", "False"]
+    with_monitor = subprocess.run([sys.executable, "-c", "import tqdm; from gaitopt.batch import _start_method; "
+                                   "b = tqdm.tqdm(total=3, disable=None); print(_start_method())"],
+                                  capture_output=True, text=True, timeout=60)
+    assert with_monitor.stdout.split() == ["spawn"]  # the plain bar's monitor thread would have made it spawn
+
+
+def test_discovery_loads_no_numpy_in_the_parent(study, shared):
+    # the parent finds the trials (a C3D's SUBJECTS:IS_STATIC flag, file names) while its workers start: it leaves
+    # the cores to them
+    paths = [str(study), str(shared("c3d/walking/PiG_Calibration-FlatFoot-One.c3d")), str(shared("c3d/walking/gait-pig.c3d"))]
+    code = f"import sys; from gaitopt.batch import discover_trials; s = discover_trials({paths!r}); print(len(s), 'numpy' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    n, numpy_loaded = out.stdout.split()
+    assert int(n) == 3 and numpy_loaded == "False"  # walk_a, walk_b and gait-pig; the PiG calibration is static

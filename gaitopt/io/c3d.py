@@ -2,7 +2,7 @@
 
 What :func:`read_c3d` does, in order:
 
-1. **Structure check** in pure Python (:mod:`gaitopt.io._c3d_check`): empty, truncated, MIPS and
+1. **Structure check** in pure Python (:mod:`gaitopt._c3d_check`): empty, truncated, MIPS and
    structurally corrupt files get a clean error before ezc3d sees them.
 2. **ezc3d in a child process** (``isolate=True``, the default), with a memory limit and a timeout.
    Measured on 400 deterministic mutations of ``pc_real.c3d``: ezc3d 1.7 without
@@ -49,7 +49,7 @@ import numpy as np
 from gaitopt import _c3d_spawn
 from gaitopt.errors import InputFileError, UnsupportedFileError
 from gaitopt.frames import apply_rotation, rotation_to_world
-from gaitopt.io._c3d_check import check_c3d_structure
+from gaitopt._c3d_check import check_c3d_structure
 from gaitopt.io._c3d_child import _extract
 from gaitopt.io.files import check_readable
 from gaitopt.io._markers import cloud_extent, detect_lab_axes, unique_names, warn_all_missing

@@ -7,6 +7,11 @@ parameters that size the data section, and compares that size with the file's. A
 fails here gets a clean :class:`gaitopt.errors.InputFileError`; one that passes is then read by
 ezc3d in a child process (see :mod:`gaitopt.io.c3d`).
 
+Standard library only and outside :mod:`gaitopt.io` (whose package import pulls in numpy and the
+readers/writers: 0.23 s), so that ``gaitopt batch`` reads the C3D flags of a whole study
+(:func:`gaitopt.batch.discover_trials`) without loading them in the parent process, which then
+leaves the cores to the workers starting beside it.
+
 C3D layout (c3d.org, "The C3D File Format User Guide"): 512-byte blocks; block 1 the header
 (byte 0 the parameter block number, byte 1 the key 0x50); the parameter section starts with
 4 bytes (number of blocks in byte 2, processor type 84 Intel / 85 DEC / 86 MIPS in byte 3),
