@@ -763,8 +763,7 @@ def _resumable(out: Path, spec: TrialSpec, digest: str) -> dict | None:
 
 
 def _write_state(out: Path, spec: TrialSpec, digest: str, result: dict) -> None:
-    # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
-    from gaitopt.io.files import atomic_write_text
+    from gaitopt._files import atomic_write_text  # standard library only: the parent of a batch loads no numpy
 
     atomic_write_text(_state_path(out, spec), json.dumps({"hash": digest, "status": result["status"], "row": result["row"],
                                                           "files": result.get("files", []), "warnings": result.get("warnings", [])},
@@ -1185,8 +1184,7 @@ def _fmt_cell(v) -> str:
 
 def write_batch_csv(result: BatchResult, path) -> Path:
     """Write ``batch.csv`` (columns :data:`CSV_COLUMNS`, one row per trial) atomically."""
-    # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
-    from gaitopt.io.files import atomic_write_text
+    from gaitopt._files import atomic_write_text  # standard library only: the parent of a batch loads no numpy
 
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -1200,8 +1198,7 @@ def write_index(result: BatchResult, path) -> Path:
     """Write ``index.html``: one line per trial with its status, a link to its report, frames, marker RMS, the
     estimated GRF's vertical error against the plates (where the trial has them), the residual force, its run
     time, its warnings (folded) and its error."""
-    # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
-    from gaitopt.io.files import atomic_write_text
+    from gaitopt._files import atomic_write_text  # standard library only: the parent of a batch loads no numpy
 
     out = Path(path).parent
     rows = []
@@ -1252,8 +1249,7 @@ def combine_cycles(result: BatchResult, path) -> Path | None:
     -------
     pathlib.Path or None
     """
-    # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
-    from gaitopt.io.files import atomic_write_text
+    from gaitopt._files import atomic_write_text  # standard library only: the parent of a batch loads no numpy
 
     files = [(o, o.out_dir / "cycles.csv") for o in result.outcomes if o.status == "ok" and (o.out_dir / "cycles.csv").is_file()]
     p = Path(path)

@@ -380,12 +380,32 @@ def test_the_pool_forks_only_from_a_single_threaded_process():
     assert with_monitor.stdout.split() == ["spawn"]  # the plain bar's monitor thread would have made it spawn
 
 
-def test_discovery_loads_no_numpy_in_the_parent(study, shared):
-    # the parent finds the trials (a C3D's SUBJECTS:IS_STATIC flag, file names) while its workers start: it leaves
-    # the cores to them
+def test_the_parent_loads_no_numpy(study, shared, tmp_path):
+    # the parent finds the trials (a C3D's SUBJECTS:IS_STATIC flag, file names) while its workers start, and records
+    # each finished trial while they wait for their next one: it leaves the cores to them (numpy and gaitopt.io:
+    # 0.25 s, which stalled both workers after their first trial)
     paths = [str(study), str(shared("c3d/walking/PiG_Calibration-FlatFoot-One.c3d")), str(shared("c3d/walking/gait-pig.c3d"))]
-    code = f"import sys; from gaitopt.batch import discover_trials; s = discover_trials({paths!r}); print(len(s), 'numpy' in sys.modules)"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    assert out.returncode == 0, out.stderr
-    n, numpy_loaded = out.stdout.split()
+    code = f"""
+import sys
+from pathlib import Path
+from gaitopt.batch import discover_trials, BatchResult, TrialOutcome, _write_state, write_batch_csv, write_index, combine_cycles
+specs = discover_trials({paths!r})
+out = Path({str(tmp_path)!r})
+outs = []
+for s in specs:
+    d = out / s.subject / s.name
+    d.mkdir(parents=True)
+    (d / "cycles.csv").write_text("side,cycle\\nR,1\\n")
+    _write_state(out, s, "h", {{"status": "ok", "row": {{"trial": s.name, "marker_rms_m": 0.01}}, "files": ["cycles.csv"]}})
+    outs.append(TrialOutcome(s, "ok", "", {{"trial": s.name, "subject": s.subject, "status": "ok", "marker_rms_m": 0.01}}, d))
+res = BatchResult(out, tuple(outs), 1.0)
+write_batch_csv(res, out / "batch.csv"); write_index(res, out / "index.html"); combine_cycles(res, out / "cycles.csv")
+print(len(specs), "numpy" in sys.modules)
+"""
+    got = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert got.returncode == 0, got.stderr
+    n, numpy_loaded = got.stdout.split()
     assert int(n) == 3 and numpy_loaded == "False"  # walk_a, walk_b and gait-pig; the PiG calibration is static
+    assert len(read_batch_csv(tmp_path / "batch.csv")) == 3 and (tmp_path / "index.html").is_file()
+    with open(tmp_path / "cycles.csv", newline="") as f:
+        assert len(list(csv.DictReader(f))) == 3
