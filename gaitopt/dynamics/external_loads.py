@@ -46,7 +46,7 @@ def sample_like_opensim(t_src: np.ndarray, y_src: np.ndarray, t: np.ndarray) -> 
     ndarray, shape (T, k)
         Natural cubic spline interpolation (N >= 4), piecewise linear (N = 2, 3), constant (N = 1).
     """
-    from scipy.interpolate import CubicSpline
+    from gaitopt.kinematics._bspline import InterpolatingSpline  # scipy's natural CubicSpline, without its 0.2 s import
 
     t_src = np.asarray(t_src, float)
     y_src = np.asarray(y_src, float).reshape(len(t_src), -1)
@@ -56,7 +56,7 @@ def sample_like_opensim(t_src: np.ndarray, y_src: np.ndarray, t: np.ndarray) -> 
         y = y_src[:, k]
         ok = np.isfinite(y)
         if ok.all() and len(y) >= 4:
-            out[:, k] = CubicSpline(t_src, y, bc_type="natural", extrapolate=True)(t)
+            out[:, k] = InterpolatingSpline(t_src, y, 3)(t)
         elif ok.sum() == 0:
             out[:, k] = np.nan
         elif ok.sum() == 1:

@@ -120,6 +120,10 @@ def butterworth3_filtfilt(y: np.ndarray, dt: float, cutoff_hz: float) -> np.ndar
 def interpolating_spline(times: np.ndarray, y: np.ndarray, degree: int = 5):
     """Interpolating natural spline of odd degree through samples (OpenSim ``GCVSpline``, zero variance).
 
+    ``scipy.interpolate.make_interp_spline(times, y, k=degree, bc_type=...)`` with the derivatives of orders
+    ``(degree+1)/2 … degree−1`` zero at both ends, computed without importing ``scipy.interpolate``
+    (:mod:`gaitopt.kinematics._bspline`; equal to scipy's to 1e-13, ``tests/test_bspline.py``).
+
     Parameters
     ----------
     times : ndarray, shape (T,), increasing
@@ -128,20 +132,12 @@ def interpolating_spline(times: np.ndarray, y: np.ndarray, degree: int = 5):
 
     Returns
     -------
-    scipy.interpolate.BSpline
+    gaitopt.kinematics._bspline.InterpolatingSpline
         Call it with ``nu=0, 1, 2`` for value and derivatives.
     """
-    from scipy.interpolate import make_interp_spline
+    from gaitopt.kinematics._bspline import InterpolatingSpline
 
-    y = np.asarray(y, float)
-    if degree == 1:
-        bc = None
-    else:
-        m = (degree + 1) // 2
-        z = np.zeros(y.shape[1:])
-        side = [(k, z) for k in range(m, 2 * m - 1)]
-        bc = (side, side)
-    return make_interp_spline(np.asarray(times, float), y, k=degree, bc_type=bc, axis=0)
+    return InterpolatingSpline(np.asarray(times, float), np.asarray(y, float), degree)
 
 
 def opensim_lowpass(times: np.ndarray, q: np.ndarray, cutoff_hz: float):
