@@ -119,28 +119,15 @@ class SplineDerivatives:
 
 
 def _design_matrix(x, t, k):
-    """B-spline basis values ``B_j(x_i)`` (len(x), len(t) − k − 1) as a sparse matrix: Cox-de Boor's recurrence
-    (Piegl & Tiller, *The NURBS Book*, A2.2), vectorised over the points; ``x`` inside ``[t[k], t[-k-1]]``, the last
-    knot in the last span (as ``scipy.interpolate.BSpline.design_matrix``, without importing scipy.interpolate,
-    which took 0.7-1.4 s of the reconstruction)."""
+    """B-spline basis values ``B_j(x_i)`` (len(x), len(t) − k − 1) as a sparse matrix (:func:`gaitopt.kinematics._bspline.basis`:
+    Cox-de Boor's recurrence, without importing scipy.interpolate, which took 0.7-1.4 s of the reconstruction);
+    ``x`` inside ``[t[k], t[-k-1]]``, the last knot in the last span (as ``scipy.interpolate.BSpline.design_matrix``)."""
     import scipy.sparse as sp
 
-    x, t = np.asarray(x, float), np.asarray(t, float)
+    from gaitopt.kinematics._bspline import basis
+
+    N, first = basis(x, t, k)
     n = len(t) - k - 1
-    i = np.clip(np.searchsorted(t, x, side="right") - 1, k, n - 1)
-    N = np.zeros((len(x), k + 1))
-    N[:, 0] = 1.0
-    left = np.zeros((len(x), k + 1))
-    right = np.zeros((len(x), k + 1))
-    for j in range(1, k + 1):
-        left[:, j] = x - t[i + 1 - j]
-        right[:, j] = t[i + j] - x
-        saved = np.zeros(len(x))
-        for r in range(j):
-            temp = N[:, r] / (right[:, r + 1] + left[:, j - r])
-            N[:, r] = saved + right[:, r + 1] * temp
-            saved = left[:, j - r] * temp
-        N[:, j] = saved
-    rows = np.repeat(np.arange(len(x)), k + 1)
-    cols = (i[:, None] - k + np.arange(k + 1)).ravel()
-    return sp.csr_matrix((N.ravel(), (rows, cols)), shape=(len(x), n))
+    rows = np.repeat(np.arange(len(N)), k + 1)
+    cols = (first[:, None] + np.arange(k + 1)).ravel()
+    return sp.csr_matrix((N.ravel(), (rows, cols)), shape=(len(N), n))
