@@ -405,6 +405,7 @@ def c3d_trial(name, no_plates=False, no_plate_options=None):
     row = {"trial": name, "frames": T, "residual_frames": a.get("n_frames"), "pipeline_s": t_pipe, "wall_s": wall,
            "solve_time_s": s["solve_time_s"], "iterations": it, "ms_per_frame_iteration": 1000 * wall / T / it,
            "active_set_solves": [h["active_set_solves"] for h in rec.info["history"]],
+           "interior_point_iterations": [h.get("interior_point_iterations", 0) for h in rec.info["history"]],
            "before": b, "after": a, "marker_rms_mm": {k: 1000 * v for k, v in mk.items()},
            "max_rotation_rms_change_deg": s["max_rotation_rms_change_deg"],
            "mass_kg": s["parameters"]["total_mass_kg"], "trunk_com_offset_m": s["parameters"]["trunk_com_offset_m"],
@@ -426,7 +427,7 @@ def c3d_table(rows):
     f = lambda x, d=2: "n/a" if x is None else f"{x:.{d}f}"
     head = ("| trial | frames (residual frames) | force RMS %BW before→after | peak % peak ext. after | moment RMS % (1 m·peak ext.) "
             "before→after | marker RMS mm before→after | max coord RMS change (deg) | mass kg before→after | trunk CoM offset (mm) | "
-            "iterations (active-set solves) | solve (s) | ms/(frame·iteration) | targets met |")
+            "iterations (per QP: held-set solves/interior-point iterations) | solve (s) | ms/(frame·iteration) | targets met |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
         if "error" in r:
@@ -438,10 +439,16 @@ def c3d_table(rows):
                      f"{f(a['force_peak_percent_peak_external'])} | {f(b['moment_rms_percent_peak_external_x_1m'])}→"
                      f"{f(a['moment_rms_percent_peak_external_x_1m'])} | {f(m['before'], 1)}→{f(m['after'], 1)} | "
                      f"{f(r['max_rotation_rms_change_deg'])} | {f(r['mass_kg']['before'], 1)}→{f(r['mass_kg']['after'], 1)} | "
-                     + "/".join(f"{1000 * v:.0f}" for v in r["trunk_com_offset_m"]) + f" | {r['iterations']} ({'+'.join(map(str, r['active_set_solves']))}) | "
+                     + "/".join(f"{1000 * v:.0f}" for v in r["trunk_com_offset_m"]) + f" | {r['iterations']} ({'+'.join(_solves(r))}) | "
                      f"{r['wall_s']:.1f} | {r['ms_per_frame_iteration']:.0f} | " + ("all" if not ok else "not: " + ", ".join(ok)) + " |")
     return "\n".join(lines)
 
+
+
+def _solves(r):
+    """Per QP its factorisations: the held-set solves, and after a slash the interior point's iterations when it ran."""
+    ip = r.get("interior_point_iterations") or [0] * len(r["active_set_solves"])
+    return [f"{a}/{k}" if k else f"{a}" for a, k in zip(r["active_set_solves"], ip)]
 
 def no_plate_table(results):
     """Markdown table of :func:`without_plates`-style results (``{"trial", "rows": {loads: grf_vs_plates(...)}}``)."""

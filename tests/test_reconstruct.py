@@ -444,3 +444,122 @@ def test_an_inexact_qp_answer_is_not_taken_in_full_nor_called_stationary():
     assert merit.model(np.ones(1)) > phi0  # the answer is worse than the current point
     assert rec["accepted"] and x == pytest.approx(0.25)
     assert rec["t_model"] == pytest.approx(0.25) and not _segment_minimum_is_full(rec)
+
+
+def _pyramid_qp(seed, T=12, P=5):
+    """A small QP of the consistent solve's form (:func:`_solve_active_set`): one coordinate, ``P`` sole points in
+    contact at every frame whose forces must meet a required wrench per interior frame (the EOM residual weighted 1e6,
+    as the 0.1 %BW sd does) that asks for more friction than the pyramids give, force magnitude and rate priors."""
+    import scipy.sparse as sp
+    from types import SimpleNamespace
+
+    from gaitopt.reconstruct.consistent import _layout, _skew
+    from gaitopt.reconstruct.spline import SplineDerivatives
+
+    rng = np.random.default_rng(seed)
+    nq, dt = 1, 0.01
+    pb = SimpleNamespace(T=T, nq=nq, dt=dt, spl=SplineDerivatives(T, dt), src="small", interior=np.arange(1, T - 1),
+                         prob=SimpleNamespace(lower=np.full(nq, -np.inf), upper=np.full(nq, np.inf)))
+    lay = _layout(pb, np.ones((T, P), bool), 0)
+    a_, b_ = lay.fidx[:-1].ravel(), lay.fidx[1:].ravel()
+    i3 = np.arange(3 * len(a_))
+    Dr = sp.csr_matrix((np.r_[-np.ones(len(i3)), np.ones(len(i3))],
+                        (np.r_[i3, i3], np.r_[(3 * a_[:, None] + np.arange(3)).ravel(), (3 * b_[:, None] + np.arange(3)).ravel()])),
+                       shape=(len(i3), 3 * lay.nf))
+    Hf = 1e-3 * sp.identity(3 * lay.nf) + 10.0 * (Dr.T @ Dr)
+    Hmat = sp.block_diag([1e2 * sp.identity(T * nq), sp.csc_matrix((pb.spl.n * nq,) * 2), Hf, 1e6 * sp.identity(lay.n_r)], format="csc")
+    rows, cols, vals = [], [], []
+    p = rng.normal(size=(P, 3)) * [0.1, 0.05, 0.0]
+    for j, t in enumerate(pb.interior):
+        for pt in range(P):
+            M = np.concatenate([-_skew(p[pt]), -np.eye(3)])
+            a, b = np.nonzero(M)
+            rows += list(6 * j + a)
+            cols += list(lay.off_f + 3 * lay.fidx[t, pt] + b)
+            vals += list(M[a, b])
+        rows += list(6 * j + np.arange(6))
+        cols += [t * nq] * 6
+        vals += list(rng.normal(size=6))
+    rows += list(range(lay.n_r))
+    cols += list(lay.off_r + np.arange(lay.n_r))
+    vals += [1.0] * lay.n_r
+    Aeom = sp.csr_matrix((vals, (rows, cols)), shape=(lay.n_r, lay.N))
+    rhs = (rng.normal(size=(len(pb.interior), 6)) * [0.05, 0.05, 0.02, 0.6, 0.6, 0.3] - [0, 0, 0, 0, 0, 1]).ravel()
+    S = SimpleNamespace(mu=0.5, mass_bound=0.1, com_bound_m=0.05, segment_bound=0.3, known_loads="free")
+    par = SimpleNamespace(n_theta=0, dyn=SimpleNamespace(segments=()))
+    return pb, lay, Hmat, np.zeros(lay.N), Aeom, rhs, S, par
+
+
+def _osqp_minimum(pb, lay, Hmat, gvec, Aeom, rhs, mu):
+    """The same QP solved by OSQP to 1e-10 (with polish) in the unreduced variables: the EOM rows, ``dq = B0 dc`` and
+    the natural end conditions (``dc`` in the range of ``N``) as equalities, the pyramids' facets as inequalities."""
+    import osqp
+    import scipy.sparse as sp
+    from scipy.linalg import null_space
+
+    T, n_c = pb.T, pb.spl.n
+    E = null_space(pb.spl.N.toarray().T).T
+    Z = lambda r, c: sp.csr_matrix((r, c))  # noqa: E731
+    nrest = lay.N - lay.off_f
+    spline = sp.hstack([sp.identity(T), -pb.spl.B0, Z(T, nrest)])
+    ends = sp.hstack([Z(len(E), T), sp.csr_matrix(E), Z(len(E), nrest)])
+    fr = np.array([[1, 0, -mu], [-1, 0, -mu], [0, 1, -mu], [0, -1, -mu]], float)
+    facets = sp.hstack([Z(4 * lay.nf, lay.off_f), sp.kron(sp.identity(lay.nf), fr), Z(4 * lay.nf, lay.N - lay.off_th)])
+    A = sp.vstack([Aeom, spline, ends, facets], format="csc")
+    neq = A.shape[0] - 4 * lay.nf
+    lo = np.r_[rhs, np.zeros(neq - len(rhs)), np.full(4 * lay.nf, -np.inf)]
+    hi = np.r_[rhs, np.zeros(neq - len(rhs)), np.zeros(4 * lay.nf)]
+    solver = osqp.OSQP()
+    solver.setup(sp.csc_matrix(Hmat), gvec, A, lo, hi, eps_abs=1e-10, eps_rel=1e-10, max_iter=200000, polishing=True, verbose=False)
+    res = solver.solve(raise_error=True)
+    assert res.info.status == "solved"
+    x = res.x
+    return 0.5 * x @ (Hmat @ x) + gvec @ x
+
+
+@pytest.mark.parametrize("seed", [0, 2])
+def test_qp_reaches_its_minimum_where_the_primal_dual_active_set_cycles(seed):
+    """On a small QP of the solve's form with the EOM coupling the points' forces, the add-all/drop-all active set
+    cycled (the earlier scheme: unsettled after 41-42 rounds, its answer 4.5 % / 0.02 % above the minimum for seeds
+    0 / 2); the interior point and its crossover settle in two solves on OSQP's minimum."""
+    from gaitopt.reconstruct.consistent import _solve_active_set
+
+    pb, lay, Hmat, gvec, Aeom, rhs, S, par = _pyramid_qp(seed)
+    x, n_as, _, settled, n_ip = _solve_active_set(pb, lay, Hmat, gvec, Aeom, rhs, np.ones(1, bool), set(), np.zeros(4),
+                                            np.zeros((pb.T, 1)), par, S, None, 0, np.zeros((lay.nf, 3)))
+    cost = 0.5 * x @ (Hmat @ x) + gvec @ x
+    F = x[lay.off_f:lay.off_th].reshape(-1, 3)
+    assert settled
+    assert np.max(np.abs(F[:, :2]) - S.mu * F[:, 2:]) <= 1e-12  # inside the pyramids
+    np.testing.assert_allclose(x[lay.off_r:], rhs - Aeom[:, :lay.off_r] @ x[:lay.off_r], atol=1e-12)  # r as defined
+    ref = _osqp_minimum(pb, lay, Hmat, gvec, Aeom, rhs, S.mu)
+    assert cost <= ref * (1 + 1e-7)
+    assert cost >= ref * (1 - 1e-6)  # (OSQP's own answer is feasible only to its tolerance)
+
+
+def test_interior_point_matches_the_exact_minimum_of_a_bounded_qp():
+    """The interior point on a random strictly convex QP with box and coupled inequalities: converged, its cost within
+    its duality gap of the exact minimum (the equality-constrained minimiser on the active set it identifies, which
+    meets every inequality and whose multipliers are all non-negative)."""
+    import scipy.sparse as sp
+
+    from gaitopt.reconstruct.consistent import _interior_point
+
+    rng = np.random.default_rng(1)
+    n = 40
+    Ab = sp.diags([rng.normal(size=n - k) for k in range(3)], [0, 1, 2], format="csr")
+    H = (Ab.T @ Ab + 0.1 * sp.identity(n)).tocsr()  # banded, half-bandwidth 2
+    g = rng.normal(size=n) * 5
+    C = sp.vstack([sp.identity(n), -sp.identity(n), sp.diags([np.ones(n - 1), -np.ones(n - 1)], [0, 1], shape=(n - 1, n))], format="csr")
+    d = np.r_[np.full(n, 1.0), np.full(n, 1.0), np.full(n - 1, 0.5)]
+    u, lam, s, conv, k = _interior_point(H, g, C, d, np.arange(n), np.zeros(0, int), np.zeros(n), 1e-9)
+    assert conv and k < 40
+    act = np.flatnonzero(lam > s)
+    Ca = C[act].toarray()
+    K = np.block([[H.toarray(), Ca.T], [Ca, np.zeros((len(act), len(act)))]])
+    sol = np.linalg.solve(K, np.r_[-g, d[act]])
+    u_ex, lam_ex = sol[:n], sol[n:]
+    assert np.max(C @ u_ex - d) <= 1e-10 and np.min(lam_ex) >= -1e-10  # KKT: the exact minimum
+    q = lambda v: 0.5 * v @ (H @ v) + g @ v  # noqa: E731
+    assert q(u_ex) - 1e-12 <= q(u) <= q(u_ex) + float(s @ lam) + 1e-9
+    np.testing.assert_allclose(u, u_ex, atol=1e-5)

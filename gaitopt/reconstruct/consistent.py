@@ -81,30 +81,53 @@ knots but for the few parameters: a banded Cholesky factorisation (LAPACK) with 
 complement for the parameters.  The inequalities (friction-pyramid facets, coordinate and parameter bounds) are met by
 an active set: a held facet by construction (the point's force on the facet's null space, which keeps the band; a new
 factorisation per facet set), held bounds through a Schur complement on the same factorisation; points that would pull
-are released from contact.  The held set changes as in a primal-dual active-set method (Hintermüller, Ito & Kunisch
-2003): every constraint violated at the held set's minimiser is added; when none is, every held facet or bound whose KKT
-multiplier has the wrong sign is dropped; when neither happens the minimiser is feasible and its multipliers certify it
-(the convex QP's minimum: the QP *settled*).  Without the multiplier check a point held at zero force by a first solve
-(all four facets, e.g. at the end of a stance where the unconstrained step pulled) stayed unloaded though the optimum
-loads it, and the stance ended early (running trial without plates: median per-foot vertical / AP / ML GRF error 26.6 /
-18.5 / 10.3 %BW without the check, 20.8 / 10.9 / 7.2 with it).  That scheme takes thousands of facets in a few rounds
-where a textbook primal active set (one change per factorisation) would need thousands of factorisations, but it can
-cycle: on ``c3d/edge/Eb015pi.c3d`` with a cap of 10 drop rounds every QP stopped at the cap with 2,000-4,800 facets
-dropped and re-added, and its answer was from the 7th iteration *worse* in the QP's own model than the current point.
-So it is safeguarded: (1) a held set that repeats halves the number of changes per round, down to one (the largest
-violation or the most wrong-signed multiplier, the textbook step's choice); (2) after :data:`MAX_PDAS_ROUNDS` rounds
-only violated constraints are added, so the set only grows and the rounds end at a feasible minimiser; (3) the QP's
-answer is the best feasible point seen (the *incumbent*): from the current point, each round moves it to the exact
-minimum of the QP's cost on the segment towards that round's minimiser with its forces projected into their pyramids
-(when that minimiser meets the bounds; both ends feasible, so is the segment).  The answer is therefore never worse in
-the model than the current point, and the SQP's line search starts from a descent step; a QP that did not settle is
-reported (``qp_settled``) and does not count as stationary.  Tried and not adopted: a primal active set with feasible
-iterates, stepping to the first blocking facet or along the Euclidean projection of the step onto the pyramids (with
-or without a projected-gradient Cauchy point per round, Moré & Toraldo 1991): on the 1.2 s synthetic walk without
-plates no QP settled in 100 rounds (the blocking steps were 1e-9-1e-3 of the way, the projected ones 0.05-25 %: the EOM
-couple the points' forces, which a per-point projection ignores) where the safeguarded scheme settles in 15-21.  OSQP was tried first: on the 1.2 s synthetic trial it needed 7,000–14,000 ADMM
+are released from contact.  Which constraints are held -- the QP's exact minimum -- is found by a **primal-dual
+interior-point method** (Mehrotra's predictor-corrector, Nocedal & Wright 2006, sec. 16.6; :func:`_interior_point`)
+followed by a **crossover** to the held set it identifies.  The interior point treats every facet and bound at once
+through its barrier, so a QP takes a few tens of iterations however many thousand facets change; each iteration is one
+banded Cholesky factorisation of ``H + Cᵀ diag(λ/s) C`` in the same band order (a facet's row touches its own point's
+force only, a bound's row the spline coefficients of its frame: the band does not widen); it cannot cycle, starts from
+any point, and its duality gap bounds its cost's excess over the minimum.  It stops at a gap of ``IPM_GAP ·
+STATIONARITY`` (1e-5 in ½χ²).  Its held set (the constraints whose multiplier exceeds their slack) is then solved as
+equalities -- held facets by construction (the point's force on the facet's null space, which keeps the band), held
+bounds through a Schur complement on the same factorisation -- and checked: every constraint met and every multiplier of
+its sign is the KKT certificate of the convex QP's minimum (the QP *settled*, exactly).  Where that check fails (a
+degenerate facet the gap leaves undecided) up to ``IPM_CROSSOVER_ROUNDS`` rounds of the primal-dual active-set rule
+(Hintermüller, Ito & Kunisch 2003: add every violated constraint, else drop every wrong-signed multiplier) go on from
+there, and failing those the interior point's own answer (forces projected into their pyramids) stands, settled within
+its gap.  Each QP first solves the previous QP's held facets (kept while the contact set does not change): if they
+satisfy the check the interior point is skipped (one factorisation near convergence).  The QP's answer is the best
+feasible point seen (the *incumbent*, from the current point: each round moves it to the exact minimum of the QP's
+cost on the segment towards that round's minimiser with its forces projected; both ends feasible, so is the segment),
+so never worse in the model than the current point.  Without the multiplier check a point held at zero force by a
+first solve (all four facets, e.g. at the end of a stance where the unconstrained step pulled) stayed unloaded though
+the optimum loads it, and the stance ended early (running trial without plates: median per-foot vertical / AP / ML GRF
+error 26.6 / 18.5 / 10.3 %BW without the check, 20.8 / 10.9 / 7.2 with it).
+
+Measured, with plates (``gaitopt run FILE --consistent --no-replay``; QP = one SQP iteration's): on
+``c3d/edge/TYPE-3.c3d`` (340 frames, 831-846 point forces, 11,500 inequalities, half-bandwidth 264) the interior point
+takes 13-28 iterations, about 0.13 s each on an idle core, and its held set (2,120-2,210 constraints) settles at the
+first check on every QP; on ``c3d/edge/Eb015pi.c3d`` 20-29 iterations, settled after 1-2 checks.  The scheme before it,
+the primal-dual active-set rule from the previous held set with safeguards (a held set that repeats halved the changes
+per round, down to one; after 40 rounds only adds; the incumbent as the answer), cycled on both: on TYPE-3 the first six
+QPs did not settle (840-1,950 held friction facets wrong-signed at every feasible round), and on the path the exact
+QPs take it needed 18-24 factorisations where it settled; Eb015pi's QPs never settled (each ended by adding only, 41-45 rounds).  TYPE-3 ran 20 SQP iterations in
+43 s against 72 s (every QP settled now; the iteration ends at 15,946 instead of 14,905 by another path, still not
+stationary at 20: predicted decrease 0.07, 22 iterations reach the stationarity test); Eb015pi converged in 8 instead
+of 10 iterations, 27 instead of 100 s, its stationarity now certified.  On the small QP of
+``tests/test_reconstruct.py::test_qp_reaches_its_minimum_where_the_primal_dual_active_set_cycles`` the earlier scheme
+stopped unsettled after 41-42 rounds 0.02-4.5 % above OSQP's minimum; the interior point settles on it in two solves.
+Tried and not adopted: always the primal-dual rule (above: it cycles on a coupled Hessian, the EOM's); a primal active
+set with feasible iterates, stepping to the first blocking facet or along the Euclidean projection of the step onto the
+pyramids (with or without a projected-gradient Cauchy point per round, Moré & Toraldo 1991): on the 1.2 s synthetic walk
+without plates no QP settled in 100 rounds (the blocking steps were 1e-9-1e-3 of the way, the projected ones 0.05-25 %:
+the EOM couple the points' forces, which a per-point projection ignores).  OSQP was tried first: on the 1.2 s synthetic trial it needed 7,000–14,000 ADMM
 iterations (about 20 s) per QP and stopped at its iteration limit with the contact constraints
-hard; Drake's ``MathematicalProgram`` with SNOPT/IPOPT would treat the banded problem as a generic
+hard.  Warm-started from the current point on the reduced QP as the interior point gets it (TYPE-3's 11th QP; the
+interior point: 15 iterations, 1.6 s, within 1e-5 of the minimum) OSQP 1.1 stood 25.6 / 22.9 / 16.9 above the minimum
+(½χ²) after 1,000 / 5,000 / 20,000 iterations (2.8 / 14.9 / 38 s, ``eps_abs`` 1e-12), and with its default tolerances,
+relative to a cost of 8.5e8, it declared the current point's neighbourhood solved at 25 iterations, 26.6 above; its
+polish failed from there and from the minimum itself.  Drake's ``MathematicalProgram`` with SNOPT/IPOPT would treat the banded problem as a generic
 sparse NLP.  A saddle-point KKT factorisation of the unreduced QP (SuperLU, symmetric ordering, one
 per active set) took 0.45 s against 0.135 s for the three-frame stencil of central differences on
 the synthetic trial, and about 0.25 s per active set on the running trial; the banded Cholesky
@@ -119,7 +142,15 @@ per frame and iteration against about 45 ms on gait-pig and PiG_Motion3_FF, both
 points per foot).  The facets' null spaces and multiplier checks are computed once per facet subset and the banded
 factor is filled from the sparse entries directly (gait-pig 21.3 -> 13.9 s, bit-identical).  Starting each QP's active
 set from the previous QP's facets (kept by point and frame across contact changes) halved gait-pig's factorisations
-(86 -> 44) but took Vicon_analysis from 7 to 18 SQP iterations (91 -> 827 s): not done.
+(86 -> 44) but took Vicon_analysis from 7 to 18 SQP iterations (91 -> 827 s): not done.  With the interior point
+(``studies/consistency_study.py --c3d --skip-main``, per trial the SQP iterations and the solve's wall time; the with-plates
+rows' residuals, marker RMS, coordinate change and targets unchanged, mass and trunk CoM within 0.1 kg / 1 mm):
+PiG_Motion3_FF 4 iterations, 41-44 factorisations per QP -> 1-3 held-set solves plus 13-24 interior-point iterations,
+13.3-15.9 -> 5.4-5.8 s; gait-pig 5, 2-32 -> 2-3 plus 9-20, 4.1-5.8 -> 2.6-2.7 s; Vicon_analysis 6, 1-41 -> 1-3 plus
+0-27, 26.5-35.4 -> 19.9-20.5 s (two runs each).  Without plates (``--no-plates``) every per-foot GRF and residual row is
+unchanged, the free mode's solves as fast or faster (Vicon_analysis 25.0 -> 16.1 s).  The interior point's factorisation has
+every point's three force components (no facet eliminated), so one of its iterations costs more than a held-set solve;
+it is run only when the previous held set does not settle.
 
 Deviations from exact constraints, and why: the floating-base rows carry a residual penalised with
 sd ``eom_sd_bw`` (0.1 % BW; an end frame or a plate artefact would otherwise make the QP infeasible
@@ -319,21 +350,25 @@ Taken in full, as before, such answers moved the poorly observed ankle and subta
 different frames every iteration with the EOM residual at its penalty level: the wandering of issue 14.  With the line
 search the objective decreased monotonically (Eb015pi: 3.5e8 -> 7.6e3 in 12 iterations with the fixed trust region;
 with the update below 7,843 at 8 and 7,797 at 20, still not converged, 297 s).  With the safeguarded active set
-("Method, and why") Eb015pi converges in 10 iterations, 107 s (cost 7,817; force residual 0.35 %BW RMS, peak 0.42 % of
-the peak external force, moment 0.42 %, marker RMS 6.6 -> 8.8 mm, largest coordinate change 4.3 deg RMS: every target),
-by the full-step test: none of its QPs settled within :data:`MAX_PDAS_ROUNDS` (each ended by adding only, 41-45
-rounds), so its stationarity rests on the step, not on a certified QP minimum; ``c3d/edge/TYPE-3.c3d`` runs 20
-iterations in 67 s (before 147 s), its QPs settled from the 7th on, cost 14,905 (before 16,290) with a predicted decrease
-of 2-7 per iteration and every other step halved by the line search: still not converged, now for the SQP's (Gauss-Newton)
-progress, not the QP's (``gaitopt run c3d/edge/Eb015pi.c3d --consistent --no-replay``).  The trust region (``trust_region``, 0.1 rad) is the least
+of the time (the primal-dual rule only, "Method, and why") Eb015pi converged in 10 iterations, 107 s, by the full-step
+test, none of its QPs settled; with the interior point and its crossover every QP settles and Eb015pi converges in 8
+iterations, solve 27 s against 100 s (force residual 0.33 %BW RMS, peak 0.41 % of the peak external force, moment
+0.42 %, marker RMS 6.6 -> 8.7 mm, largest coordinate change 4.1 deg RMS: every target, each as good as before or
+better), its stationarity certified; ``c3d/edge/TYPE-3.c3d`` runs 20 iterations in 43 s wall time (before 72 s, its
+first six QPs unsettled), every QP settled, and
+ends at cost 15,946 with a predicted decrease of 0.07 -- not yet the 0.01 of the stationarity test, which it passes at
+the 22nd iteration (the QPs' exact answers take another path than the earlier incumbents, which stood at 14,905 and
+still fell by 2-7 per iteration at 20).  At that stationary point TYPE-3 meets the residual targets but not the
+kinematic ones: marker RMS 7.7 -> 18.6 mm, largest coordinate change 11.8 deg RMS, the mass 65.0 -> 70.7 kg (4.4
+prior sds): the plates' loads and the markers do not agree there, which no QP method changes.  The trust region (``trust_region``, 0.1 rad) is the least
 radius: a step it cut whose true decrease is at least 3/4 of the model's doubles it, up to ``TRUST_REGION_GROWTH``
 (8) times, and a poor (below 1/4) or backtracked one halves it (Nocedal & Wright, Alg. 4.1).  ``c3d/edge/TYPE-3.c3d``
 needs 0.5-1.2 rad of ankle correction at 4.52 s: with the fixed 0.1 rad region its first 12 steps were cut to 8-46 %,
 the objective at 8.2e6 after 12 iterations; with the update 1.0e5 after 6.
 
 Stopping.  A result is declared converged when, at the last iteration, (1) the contact set did not change, (2) the
-point is stationary -- the QP was solved to its minimum (the multiplier check settled, and its answer is the model's
-minimum towards it) and predicts a decrease of the objective of at most ``STATIONARITY`` (0.01, in units of ½χ²: the
+point is stationary -- the QP was solved to its minimum (settled: its held set's KKT check passed, or the interior
+point's duality gap is below ``IPM_GAP · STATIONARITY``; and its answer is the model's minimum towards it) and predicts a decrease of the objective of at most ``STATIONARITY`` (0.01, in units of ½χ²: the
 remaining Gauss-Newton step is at most 0.14 of a posterior standard deviation in the metric of the QP's Hessian, since
 the predicted decrease bounds ½·pᵀHp), or the QP's whole step, taken in full, changes no coordinate by more than
 ``tolerance`` (the earlier test, now only for full steps: a step shortened by the line search is not small because the
@@ -343,10 +378,12 @@ in its own standard deviations (``eom_sd_bw``, or the propagated parameter prior
 the running trial's stationary point keeps 3.0 sds, 0.6 %BW).  The largest coordinate step over all frames is not, alone, a convergence measure: in a
 flat valley (coordinates the markers barely resolve) a large step may change the objective by nothing, and after a
 shortened step a small one says nothing.  ``info["history"]`` records per iteration the objective (``cost``), the
-predicted and actual decreases, the line search's trials, whether the QP settled (``qp_settled``) and the model's best
+predicted and actual decreases, the line search's trials, whether the QP settled (``qp_settled``; its held-set solves
+``active_set_solves`` and ``interior_point_iterations``, 0 when the previous held set settled) and the model's best
 point on the segment (``qp_segment_minimum``, 1 = the QP's answer), and the EOM residual in its sds
-(``eom_residual_sd``).  The full-step test can end the iteration on a QP whose active set did not settle (its answer
-the best feasible point of its rounds, "Method"): the result then obeys the equations of motion and the contact
+(``eom_residual_sd``).  The full-step test can end the iteration on a QP that did not settle (the interior point
+stopped at its iteration limit or on a factorisation it could not make, and the crossover did not settle: its answer
+the best feasible point of its rounds, "Method"; not seen on the shared trials): the result then obeys the equations of motion and the contact
 constraints to their tolerances but its optimality is not certified -- ``info["stationarity_certified"]`` (and the
 summary's ``stationarity_certified``) is False and a warning says a lower cost may exist; True when the last QP settled.
 
@@ -1177,7 +1214,7 @@ def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _A
         Hmat, gvec = _cost(pb, lin, lay, acc, par, S, theta, q, q_in, g_in)
         Aeom, rhs = _eom_constraints(pb, lin, lay, active, f_pts, pl.W_pl, n_theta, S.floor_z)
         Hmat, gvec, contact_cost = _contact_penalties(pb, lin, lay, con, active, S, Hmat, gvec)
-        x, n_as, theta_cov, settled = _solve_active_set(pb, lay, Hmat, gvec, Aeom, rhs, acc.free, facet_set, theta, q, par, S, measured, it,
+        x, n_as, theta_cov, settled, n_ip = _solve_active_set(pb, lay, Hmat, gvec, Aeom, rhs, acc.free, facet_set, theta, q, par, S, measured, it,
                                                         f_pts[use] / BW)
         nf = lay.nf
         merit = _Merit(pb, lay, acc, par, con, S, active, use, pl.W_pl, q_in, g_in, Hmat, gvec, Aeom, rhs)
@@ -1213,7 +1250,7 @@ def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _A
         changed_prev = changed
         t_max, c_max = np.unravel_index(int(np.argmax(np.abs(dq))), dq.shape)
         history.append({"iteration": it + 1, "step": step, "step_coordinate": model.coordinate_names[c_max], "step_time_s": float(pb.times[t_max]), "eom_force_rms_bw": rf, "eom_moment_rms_bw_m": rm, "contact_changed": changed,
-                        "contact_misfit": contact_cost, "qp_status": "solved", "active_set_solves": n_as, "step_scale": alpha,
+                        "contact_misfit": contact_cost, "qp_status": "solved", "active_set_solves": n_as, "interior_point_iterations": n_ip, "step_scale": alpha,
                         "cost": float(phi0), "predicted_decrease": float(predicted), "actual_decrease": float(ls["actual_decrease"]),
                         "line_search_steps": ls["trials"], "trust_region": radius, "qp_settled": bool(settled), "qp_segment_minimum": float(ls["t_model"]), "eom_residual_sd": eom_sd_rms, "jacobians_fresh": bool(relinearise)})
         if progress is not None:
@@ -1630,13 +1667,15 @@ def _contact_penalties(pb: _Problem, lin: _Linearisation, lay: _Layout, con: _Co
 
 def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, facet_set, theta, q, par: _BodyParameters,
                       S: _Settings, measured, it, f0=None):
-    """Equality-constrained QP, reduced to the free spline coefficients, forces and parameters, by one banded Cholesky
-    factorisation per iteration; inequalities (friction pyramid, coordinate and parameter bounds) enter as equalities
-    when violated (primal active set), through a Schur complement on the same factorisation.  ``facet_set`` (the
-    pyramid facets held, kept between iterations while the contacts do not change) is updated in place; ``f0`` (nf, 3)
-    the current point forces in BW, the incumbent's start (module docstring, "Method, and why": a safeguarded
-    primal-dual active set).  Returns the step x (N,), the number of active-set solves, the parameters' covariance and
-    whether the QP settled (its answer certified the minimum by feasibility and the multipliers' signs).
+    """The QP, reduced to the free spline coefficients, forces and parameters, solved to its minimum (module docstring,
+    "Method, and why"): the previous QP's held set first, then (unless that settled) the interior point
+    (:func:`_interior_point`) and the crossover to the held set it identifies.  A held set is solved as equalities by one
+    banded Cholesky factorisation (held pyramid facets met by construction) and a Schur complement on it for the held
+    bounds.  ``facet_set`` (the pyramid facets held, kept between iterations while the contacts do not change) is
+    updated in place; ``f0`` (nf, 3) the current point forces in BW, the incumbent's start.  Returns the step x (N,),
+    the number of held-set solves, the parameters' covariance, whether the QP settled (its answer certified the minimum:
+    exactly by feasibility and the multipliers' signs, or within the interior point's duality gap) and the interior
+    point's iterations (0 when it was not needed).
 
     The reduction is exact: the coordinates' step is the spline's, ``dq = B0 dc``; the natural end conditions and the
     held coordinates are met by construction (``dc = N z`` for the free coordinates, :attr:`SplineDerivatives.N`;
@@ -1699,8 +1738,8 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
     held = None
     settled = False
     seen = set()
-    adding_only = False
-    limit = None  # the most changes of the held set per round (None: all), halved whenever a held set repeats
+    ipm = None  # once the interior point ran: (converged, iterations)
+    n_cross = 0  # active-set rounds from the interior point's held set
     while n_as < MAX_ACTIVE_SET_SOLVES:
         if held != facet_set:
             # Held pyramid facets are met by construction: each point's force on the null space of its held facets
@@ -1758,12 +1797,10 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
                 qc = q_best + t * slope + 0.5 * t * t * curv
                 if qc < q_best:
                     u_best, q_best = u_best + t * dlt, qc
-        if adding_only and not adds:
-            break  # the fallback's held set is feasible (the earlier scheme's answer); the incumbent is returned
+        if ipm is not None:
+            n_cross += 1
         changes = adds
-        if n_as >= MAX_PDAS_ROUNDS and not adding_only:
-            adding_only = True  # no more drops: the held set only grows, so the rounds end (with a feasible u)
-        if not adds and not adding_only:  # u is feasible: the multipliers of the held facets and bounds
+        if not adds:  # u is feasible: the multipliers of the held facets and bounds
             drop = set()
             grad = Hu @ u + gu
             if nf and facet_set:
@@ -1783,29 +1820,42 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
                 settled = True  # KKT: u is feasible, the minimiser on its held set, and every multiplier has its sign
                 u_best = u
                 break
-        # Change the held set: every violated constraint (or every wrong-signed multiplier), as in a primal-dual
-        # active set; when a held set repeats (cycling), the changes per round are halved, down to one (the largest
-        # violation / multiplier), which is the textbook primal active-set step.
-        changes.sort(key=lambda c: -c[0])
-        if limit is not None:
-            changes = changes[:limit]
+        if ipm is not None and n_cross >= IPM_CROSSOVER_ROUNDS:
+            break  # the interior point's answer (the incumbent) stands
+        # The held set is not the minimum's.  After the first round (the warm start) the QP is solved by the interior
+        # point from the incumbent, and the rounds go on from the held set it identifies (its crossover to the exact
+        # minimiser), each changing the held set by every violated constraint or else every wrong-signed multiplier
+        # (primal-dual active set); a repeated held set ends them with the interior point's answer.
         fs, bs = _changed_sets(facet_set, bound_set, changes)
-        if (frozenset(fs), frozenset(bs)) in seen:
-            limit = max(1, (len(changes) if limit is None else limit) // 2)
-            changes = changes[:limit]
-            fs, bs = _changed_sets(facet_set, bound_set, changes)
+        if ipm is not None and (frozenset(fs), frozenset(bs)) in seen:
+            break
+        if ipm is None:
+            Cin, din, ib, up = _qp_inequalities(nu, n_z, nf, n_theta, Zq, lo_x, hi_x, S.mu)
+            order_u = np.argsort(np.r_[slot_z, np.repeat(slot_point, 3)], kind="stable")
+            u_ip, lam_ip, s_ip, conv, k_ip = _interior_point(Hu, gu, Cin, din, order_u, np.arange(n_z + 3 * nf, nu), u_best,
+                                                             IPM_GAP * STATIONARITY)
+            ipm = (conv, k_ip)
+            u_ip = project(u_ip)
+            q_ip = qval(u_ip)
+            if q_ip <= q_best:
+                u_best, q_best = u_ip, q_ip
+            act = lam_ip > s_ip  # its held set: the constraints whose multiplier exceeds their slack
+            fs = {(int(v), int(k)) for v, k in zip(*np.divmod(np.flatnonzero(act[:4 * nf]), 4))}
+            bs = {int(bidx[i]): float(hi_x[i] if u_ else lo_x[i]) for i, u_ in zip(ib[act[4 * nf:]], up[act[4 * nf:]])}
         facet_set.clear()
         facet_set |= fs
         bound_set = bs
+    if not settled and ipm is not None and ipm[0]:
+        settled = True  # the interior point's duality gap certifies its answer within IPM_GAP·STATIONARITY of the minimum
     u = u_best
     xr = Zu @ u
     x = np.r_[xr, rhs - Ae @ xr]
     # The parameters' marginal covariance under the last QP's Gauss-Newton Hessian (its cost is half the negative log
     # posterior: marker sd, EOM residual sd and priors as stated): the inverse of the Schur complement.
     theta_cov = np.linalg.inv(F.Lt @ F.Lt.T) if n_theta else None
-    # Settled: the last multiplier check ran and found every held facet pushing back (KKT for the facets; bounds are
-    # held as found).  Otherwise the QP's answer is a feasible point, not necessarily its minimum.
-    return x, n_as, theta_cov, settled
+    # Settled: a held set's KKT check passed (its minimiser feasible, every multiplier of its sign), or the interior
+    # point converged.  Otherwise the QP's answer is a feasible point, not necessarily its minimum.
+    return x, n_as, theta_cov, settled, (ipm[1] if ipm is not None else 0)
 
 
 def _changed_sets(facet_set, bound_set, changes):
@@ -1853,11 +1903,13 @@ def _facets_to_drop(facet_set, dropped, fr, grad_f):
     return drop
 
 
-#: Largest number of equality-constrained solves of one QP's active set (friction facets, bounds); then the QP's
-#: incumbent (its best feasible point) is its answer, reported unsettled.
+#: Largest number of equality-constrained solves of one QP's active set (friction facets, bounds): the warm start
+#: and the crossover's rounds stay below it; then the QP's incumbent (its best feasible point) is its answer.
 MAX_ACTIVE_SET_SOLVES = 100
-#: Rounds of the primal-dual active-set changes (adds and drops) before only violated constraints are added.
-MAX_PDAS_ROUNDS = 40
+#: Active-set rounds from the interior point's held set (its crossover to an exactly solved held set).
+IPM_CROSSOVER_ROUNDS = 3
+#: The interior point's duality gap at convergence, as a fraction of :data:`STATIONARITY`.
+IPM_GAP = 1e-3
 
 
 def _project_pyramid(F, mu):
@@ -1953,39 +2005,169 @@ def _active_rows(bound_set, facet_set, fr, nf, off_f, N):
     return sp.vstack(Ar, format="csr"), np.concatenate(br)
 
 
+def _qp_inequalities(nu, n_z, nf, n_theta, Zq, lo_x, hi_x, mu):
+    """The QP's inequalities on ``u = [z, f, θ]`` as rows ``C u ≤ d``: the four friction-pyramid facets of every point
+    force (``a_kᵀ f ≤ 0``, rows ``4v + k``), then the finite bounds of the bounded vector ``[Zq u, θ]`` (the
+    coordinates' and parameters' steps; rows of held coordinates, which do not move, are left out).  Returns ``C``
+    (sparse), ``d``, each bound row's index ``i`` in the bounded vector and whether it is an upper bound."""
+    fr = np.array([[1, 0, -mu], [-1, 0, -mu], [0, 1, -mu], [0, -1, -mu]], float)
+    blocks, d, idx, upper = [], [], [], []
+    if nf:
+        v, k = np.divmod(np.arange(4 * nf), 4)
+        rows = np.repeat(np.arange(4 * nf), 3)
+        cols = n_z + 3 * np.repeat(v, 3) + np.tile(np.arange(3), 4 * nf)
+        vals = fr[k].ravel()
+        keep = vals != 0
+        blocks.append(sp.csr_matrix((vals[keep], (rows[keep], cols[keep])), shape=(4 * nf, nu)))
+        d.append(np.zeros(4 * nf))
+    Xb = sp.vstack([Zq, sp.csr_matrix((np.ones(n_theta), (np.arange(n_theta), n_z + 3 * nf + np.arange(n_theta))),
+                                      shape=(n_theta, nu))], format="csr")
+    moves = np.diff(Xb.indptr) > 0
+    for sign, bnd, up in ((1.0, hi_x, True), (-1.0, lo_x, False)):
+        i = np.flatnonzero(moves & np.isfinite(bnd))
+        if len(i):
+            blocks.append(sign * Xb[i])
+            d.append(sign * bnd[i])
+            idx.append(i)
+            upper.append(np.full(len(i), up))
+    C = sp.vstack(blocks, format="csr") if blocks else sp.csr_matrix((0, nu))
+    cat = lambda a, dt: np.concatenate(a) if a else np.zeros(0, dt)  # noqa: E731
+    return C, cat(d, float), cat(idx, int), cat(upper, bool)
+
+
+def _interior_point(H, g, C, d, order, border, u0, gap_tol, max_iter=None):
+    """``min ½uᵀHu + gᵀu`` subject to ``Cu ≤ d`` by Mehrotra's predictor-corrector primal-dual interior-point method
+    (Nocedal & Wright 2006, sec. 16.6, one step length for the primal and dual variables, as a QP needs).  Every
+    iteration factorises the normal equations' matrix ``H + Cᵀ diag(λ/s) C`` once (:class:`_BandedFactor`: ``order``
+    and ``border`` as there; the band is that of ``H`` and the rows' outer products, which here keep ``H``'s: a facet
+    touches one point's force, a bound the spline coefficients of one frame) and solves it twice, for the affine predictor and the centred corrector.  The start is ``u0`` with every
+    slack at least :data:`IPM_SLACK0` past its constraint and every multiplier :data:`IPM_MULTIPLIER0` times the
+    largest gradient at ``u0``; it need not be feasible.
+
+    Returns ``(u, λ, s, converged, iterations)``.  Converged: the duality gap ``sᵀλ`` is at most ``gap_tol`` and the
+    primal and dual residuals are at rounding level (:data:`IPM_FEASIBILITY`, relative to ``d`` and ``g``); for a
+    convex QP the gap then bounds the cost of ``u`` above the minimum."""
+    max_iter = IPM_MAX_ITERATIONS if max_iter is None else max_iter
+    C = sp.csr_matrix(C)
+    m, n = C.shape
+    if not m:  # no inequality: the unconstrained minimiser
+        return _BandedFactor(H, order, border).solve(-g), np.zeros(0), np.zeros(0), True, 0
+    Ct = C.T.tocsr()
+    Hc = sp.coo_matrix(H)
+    # The normal matrix's entries: H's, then each row r of C's outer product c_r c_rᵀ (weighted by λ_r/s_r).
+    Cc = C.tocoo()
+    rr = np.argsort(Cc.row, kind="stable")
+    r_of, c_of, v_of = Cc.row[rr], Cc.col[rr], Cc.data[rr]
+    starts = np.r_[0, np.cumsum(np.bincount(r_of, minlength=m))]
+    pr_row, pr_i, pr_j, pr_v = [], [], [], []
+    for nnz in np.unique(np.diff(starts)):  # rows grouped by their number of entries: all pairs at once
+        if not nnz:
+            continue
+        rows = np.flatnonzero(np.diff(starts) == nnz)
+        ent = starts[rows][:, None] + np.arange(nnz)  # (n_rows, nnz)
+        a, b = np.meshgrid(np.arange(nnz), np.arange(nnz), indexing="ij")
+        pr_row.append(np.repeat(rows, nnz * nnz))
+        pr_i.append(c_of[ent[:, a.ravel()]].ravel())
+        pr_j.append(c_of[ent[:, b.ravel()]].ravel())
+        pr_v.append((v_of[ent[:, a.ravel()]] * v_of[ent[:, b.ravel()]]).ravel())
+    cat = lambda a, dt: np.concatenate(a) if a else np.zeros(0, dt)  # noqa: E731
+    pr_row, pr_i, pr_j, pr_v = cat(pr_row, int), cat(pr_i, int), cat(pr_j, int), cat(pr_v, float)
+    lay = _BandLayout(order, border, np.r_[Hc.row, pr_i], np.r_[Hc.col, pr_j], n)
+    nH = Hc.nnz
+    u = np.asarray(u0, float).copy()
+    s = np.maximum(d - C @ u, 0.0) + IPM_SLACK0
+    lam = np.full(m, max(IPM_MULTIPLIER0 * float(np.linalg.norm(H @ u + g, np.inf)), 1e-12))
+    scale_p = 1.0 + (float(np.linalg.norm(d, np.inf)) if m else 0.0)
+    scale_d = 1.0 + float(np.linalg.norm(g, np.inf))
+    vals = np.r_[Hc.data, np.zeros(len(pr_v))]
+
+    def max_step(v, dv):
+        neg = dv < 0
+        return min(1.0, float(np.min(-v[neg] / dv[neg]))) if neg.any() else 1.0
+
+    conv, k = False, 0
+    while True:
+        rd = H @ u + g + Ct @ lam
+        rp = C @ u + s - d
+        gap = float(s @ lam)
+        if (gap <= gap_tol and np.linalg.norm(rp, np.inf) <= IPM_FEASIBILITY * scale_p
+                and np.linalg.norm(rd, np.inf) <= IPM_FEASIBILITY * scale_d):
+            conv = True
+            break
+        if k >= max_iter:
+            break
+        k += 1
+        vals[nH:] = pr_v * (lam / s)[pr_row]
+        ab, Hbt, Hbb = lay.assemble(vals)
+        Fk = None
+        for reg in (0.0, 1e-14, 1e-12, 1e-10):  # near the end λ/s spans many decades: rounding may cost the pivots
+            try:
+                if reg:
+                    ab[0] += reg * float(np.max(ab[0]))
+                    Hbb[np.diag_indices_from(Hbb)] += reg * float(np.max(ab[0]))
+                Fk = _BandedFactor.from_parts(ab, Hbt, Hbb, lay)
+                break
+            except np.linalg.LinAlgError:
+                continue
+        if Fk is None:
+            break  # the iterate stands (not converged): its active set still starts the crossover
+
+        def direction(rc):  # rc: the complementarity residual s∘λ − target
+            du = Fk.solve(-rd + Ct @ ((rc - lam * rp) / s))
+            ds = -rp - C @ du
+            return du, ds, (-rc - lam * ds) / s
+
+        mu = gap / max(m, 1)
+        du, ds, dl = direction(s * lam)  # affine-scaling predictor
+        a = min(max_step(s, ds), max_step(lam, dl))
+        sigma = (float((s + a * ds) @ (lam + a * dl)) / max(m, 1) / mu) ** 3 if mu > 0 else 0.0
+        du, ds, dl = direction(s * lam + ds * dl - sigma * mu)  # corrector, centred
+        a = min(1.0, IPM_STEP_FRACTION * min(max_step(s, ds), max_step(lam, dl)))
+        u += a * du
+        s = np.maximum(s + a * ds, 1e-300)
+        lam = np.maximum(lam + a * dl, 1e-300)
+    return u, lam, s, conv, k
+
+
+#: Interior-point iterations per QP (each one banded factorisation); Mehrotra's method needs 10-40 on a convex QP.
+IPM_MAX_ITERATIONS = 80
+#: Least initial slack of the interior point's inequalities (units of the constraint: BW, rad, m).  The start only
+#: changes how many iterations the interior point takes, not the minimum it converges to (on TYPE-3's 11th QP, 15
+#: iterations with multipliers starting at 1e-2 of the largest gradient, 22 at 1).
+IPM_SLACK0 = 1e-2
+#: Initial multipliers of the interior point, as a fraction of the largest gradient of the cost at its start.
+IPM_MULTIPLIER0 = 1e-2
+#: Relative primal / dual residual of a converged interior point (rounding level of the banded factorisation).
+IPM_FEASIBILITY = 1e-9
+#: Step fraction to the boundary the interior point takes (keeps the iterates strictly interior).
+IPM_STEP_FRACTION = 0.99
+
 class _BandedFactor:
     """Cholesky factor of a sparse symmetric positive definite matrix that is banded in the variable order ``order``
     but for a few ``border`` variables coupled to all (the body parameters): LAPACK's banded Cholesky of the banded
     block and a dense Schur complement for the border.  Raises ``numpy.linalg.LinAlgError`` if not positive definite."""
 
     def __init__(self, H, order, border):
-        from scipy.linalg import cholesky_banded
-
-        order, border = np.asarray(order, int), np.asarray(border, int)
         H = sp.csr_matrix(H)
         H.sum_duplicates()  # one entry per position: the band is filled by assignment
         H = H.tocoo()
-        self.order, self.border = order, border
-        # positions in the band order (-1: a border variable) and in the border, from the sparse entries directly
-        pos = np.full(H.shape[0], -1)
-        pos[order] = np.arange(len(order))
-        bpos = np.full(H.shape[0], -1)
-        bpos[border] = np.arange(len(border))
-        pr, pc = pos[H.row], pos[H.col]
-        low = (pr >= 0) & (pc >= 0) & (pr >= pc)
-        kd = int(np.max(pr[low] - pc[low])) if low.any() else 0
-        ab = np.zeros((kd + 1, len(order)))
-        ab[pr[low] - pc[low], pc[low]] = H.data[low]
+        lay = _BandLayout(order, border, H.row, H.col, H.shape[0])
+        self._factor(*lay.assemble(H.data), lay)
+
+    @classmethod
+    def from_parts(cls, ab, Hbt, Hbb, lay: "_BandLayout"):
+        """The factor of a matrix given in its band layout (:meth:`_BandLayout.assemble`)."""
+        self = cls.__new__(cls)
+        self._factor(ab, Hbt, Hbb, lay)
+        return self
+
+    def _factor(self, ab, Hbt, Hbb, lay):
+        from scipy.linalg import cholesky_banded
+
+        self.order, self.border, self.kd = lay.order, lay.border, lay.kd
         self.cb = cholesky_banded(ab, lower=True, check_finite=False)
-        self.kd = kd
-        if len(border):
-            bc, br = bpos[H.col], bpos[H.row]
-            ob = (pr >= 0) & (bc >= 0)
-            self.Hbt = np.zeros((len(order), len(border)))
-            self.Hbt[pr[ob], bc[ob]] = H.data[ob]
-            bb = (br >= 0) & (bc >= 0)
-            Hbb = np.zeros((len(border), len(border)))
-            Hbb[br[bb], bc[bb]] = H.data[bb]
+        if len(self.border):
+            self.Hbt = Hbt
             self.Y = self._band_solve(self.Hbt)
             St = Hbb - self.Hbt.T @ self.Y
             self.Lt = np.linalg.cholesky(St)
@@ -2008,6 +2190,39 @@ class _BandedFactor:
         x[self.order] = w
         return x
 
+
+
+class _BandLayout:
+    """Where the entries ``(rows, cols)`` of a symmetric matrix go in :class:`_BandedFactor`'s storage: the lower band
+    (LAPACK's banded layout, in the variable order ``order``), the band-border block and the border block.
+    :meth:`assemble` sums values given per entry (duplicates add) into them."""
+
+    def __init__(self, order, border, rows, cols, n, kd=None):
+        self.order, self.border = np.asarray(order, int), np.asarray(border, int)
+        pos = np.full(n, -1)
+        pos[self.order] = np.arange(len(self.order))
+        bpos = np.full(n, -1)
+        bpos[self.border] = np.arange(len(self.border))
+        pr, pc, br, bc = pos[rows], pos[cols], bpos[rows], bpos[cols]
+        low = (pr >= 0) & (pc >= 0) & (pr >= pc)
+        self.kd = (int(np.max(pr[low] - pc[low])) if low.any() else 0) if kd is None else kd
+        if low.any() and int(np.max(pr[low] - pc[low])) > self.kd:
+            raise ValueError("an entry lies outside the band")
+        nb, nbd = len(self.order), len(self.border)
+        self.shape = (self.kd + 1, nb)
+        self.i_low, self.k_low = np.flatnonzero(low), ((pr - pc) * nb + pc)[low]
+        ob = (pr >= 0) & (bc >= 0)
+        self.i_ob, self.k_ob = np.flatnonzero(ob), (pr * nbd + bc)[ob]
+        bb = (br >= 0) & (bc >= 0)
+        self.i_bb, self.k_bb = np.flatnonzero(bb), (br * nbd + bc)[bb]
+
+    def assemble(self, vals):
+        """``(ab, Hbt, Hbb)``: the entries' values ``vals`` summed into the band, band-border and border blocks."""
+        nb, nbd = len(self.order), len(self.border)
+        ab = np.bincount(self.k_low, vals[self.i_low], minlength=(self.kd + 1) * nb).astype(float).reshape(self.kd + 1, nb)
+        Hbt = np.bincount(self.k_ob, vals[self.i_ob], minlength=nb * nbd).astype(float).reshape(nb, nbd)
+        Hbb = np.bincount(self.k_bb, vals[self.i_bb], minlength=nbd * nbd).astype(float).reshape(nbd, nbd)
+        return ab, Hbt, Hbb
 
 def _results(model, kinematics, measured, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _AccelerationWeights,
              con: _Contacts, S: _Settings, sol: _Solution, marker_rms0, t_start):
