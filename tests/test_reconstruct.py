@@ -2,6 +2,8 @@
 
 import dataclasses
 
+import re
+
 import numpy as np
 import pytest
 
@@ -284,6 +286,23 @@ def test_plates_out_of_sync_raise(model, syn):
     late = dataclasses.replace(L, f_W=np.roll(L.f_W, k, axis=0), p_WCp=np.roll(L.p_WCp, k, axis=0), free_moment=np.roll(L.free_moment, k, axis=0))
     with pytest.raises(SolveError, match="synchronisation"):
         reconstruct(model, syn.trial, syn.kinematics, measured=late, max_iterations=3)
+
+
+def test_an_unconverged_solve_says_where_its_last_iterate_stands(model, syn):
+    # how far the iterate had to leave the markers, the largest coordinate change and the mass: a solve that must move
+    # far from them to balance the loads points at loads and markers that disagree
+    from gaitopt.reconstruct import reconstruct
+
+    joints = np.array([u == "rad" and not n.startswith("pelvis") for n, u in zip(model.coordinate_names, model.coordinate_units)])
+    wobble = 0.03 * np.sin(np.linspace(0, 6 * np.pi, len(syn.kinematics.times)))[:, None] * joints  # joints 0.03 rad off
+    kin = dataclasses.replace(syn.kinematics, q=syn.kinematics.q + wobble)
+    with pytest.raises(SolveError, match="did not converge in 1 iterations") as e:
+        reconstruct(model, syn.trial, kin, measured=syn.loads, max_iterations=1)
+    m = re.search(r"at the last iterate the marker RMS is ([\d.]+) mm \(the input kinematics' ([\d.]+)\), the largest coordinate "
+                  r"change ([\d.]+) deg RMS \((\w+)\), the mass ([\d.]+) kg \(([\d.]+) given, ([+-][\d.]+) prior sd\)", str(e.value))
+    assert m, str(e.value)
+    assert float(m.group(2)) > 5 and float(m.group(3)) > 0 and m.group(4) in model.coordinate_names
+    assert abs(float(m.group(6)) - model.total_mass) < 0.05
 
 
 def test_public_names_documented():

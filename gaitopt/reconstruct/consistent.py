@@ -892,8 +892,26 @@ def reconstruct(
                    f"{unsettled} (then the step is the model's best point towards the QP's answer, short of a full SQP step): "
                    if unsettled else "the cost was still decreasing: ")
         raise SolveError(f"{pb.src}: the consistent reconstruction did not converge in {n_it} iterations ({state}); {why}"
-                         "the result is not usable: " + _infeasibility_hint(known, S.known_loads))
+                         f"{_iterate_state(model, kinematics, pb, par, S, sol, marker_rms0)}; the result is not usable: "
+                         + _infeasibility_hint(known, S.known_loads))
     return _results(model, kinematics, known, pb, pl, par, acc, con, S, sol, marker_rms0, t_start)
+
+
+def _iterate_state(model, kinematics, pb, par, S, sol, marker_rms0) -> str:
+    """Where an unconverged solve stands against the input kinematics: how far it had to leave them (marker RMS, the
+    largest coordinate change) and the mass, for the error message (a solve that must move far from the markers or the
+    given mass to balance the loads points at loads and markers that disagree)."""
+    rms1 = float(np.nanmean(marker_errors(pb.prob, sol.q, pb.targets, pb.w)[1]))
+    d_rms = np.sqrt(np.mean((sol.q - np.asarray(kinematics.q, float)) ** 2, axis=0))
+    rot = np.array([u == "rad" for u in model.coordinate_units])
+    text = f"at the last iterate the marker RMS is {1000 * rms1:.1f} mm (the input kinematics' {1000 * marker_rms0:.1f})"
+    if rot.any():
+        k = int(np.flatnonzero(rot)[np.argmax(d_rms[rot])])
+        text += f", the largest coordinate change {np.rad2deg(d_rms[k]):.1f} deg RMS ({model.coordinate_names[k]})"
+    if S.estimate_parameters and len(sol.theta):
+        m1 = float(par.dyn.model(sol.theta).total_mass)
+        text += (f", the mass {m1:.1f} kg ({float(model.total_mass):.1f} given, {float(sol.theta[0]) / S.mass_prior_sd:+.1f} prior sd)")
+    return text
 
 
 @dataclass(frozen=True)
