@@ -3,6 +3,7 @@
 import dataclasses
 
 import re
+import warnings
 
 import numpy as np
 import pytest
@@ -582,3 +583,18 @@ def test_interior_point_matches_the_exact_minimum_of_a_bounded_qp():
     q = lambda v: 0.5 * v @ (H @ v) + g @ v  # noqa: E731
     assert q(u_ex) - 1e-12 <= q(u) <= q(u_ex) + float(s @ lam) + 1e-9
     np.testing.assert_allclose(u, u_ex, atol=1e-5)
+
+
+def test_a_result_far_from_the_kinematics_or_the_mass_is_warned_about(model, syn):
+    # plates reading 8 % heavy: the solve balances them with a heavier body (4 prior sds), which it says
+    from gaitopt.reconstruct import reconstruct
+
+    L = _operator_consistent_plates(model, syn)
+    heavy = dataclasses.replace(L, f_W=1.08 * L.f_W, free_moment=1.08 * L.free_moment)
+    with pytest.warns(UserWarning, match=r"moved far from the input kinematics .*the mass 72\.0 -> 7[6-8]\.\d kg \(\+[34]\.\d prior sd\)"):
+        rec = reconstruct(model, syn.trial, syn.kinematics, measured=heavy)
+    assert rec.info["converged"]
+    with warnings.catch_warnings(record=True) as caught:  # the plates as they are: no such warning
+        warnings.simplefilter("always")
+        reconstruct(model, syn.trial, syn.kinematics, measured=L)
+    assert not [w for w in caught if "moved far" in str(w.message)]

@@ -897,6 +897,30 @@ def reconstruct(
     return _results(model, kinematics, known, pb, pl, par, acc, con, S, sol, marker_rms0, t_start)
 
 
+#: Largest RMS change of a joint angle (deg) and of a translation (m) from the input kinematics that a dynamically
+#: consistent result is expected to need: the upper end of "less than 2-5 deg (or less than 2 cm for translations)" in
+#: OpenSim's simulation best practices (Hicks et al. 2015, J Biomech Eng 137: 020905) for RRA's kinematic changes.
+KINEMATIC_CHANGE_LIMITS = (5.0, 0.02)
+
+
+def _warn_far_from_kinematics(src, info: dict, params: dict, S) -> None:
+    """Warn when a converged result departs from the input kinematics beyond :data:`KINEMATIC_CHANGE_LIMITS`, or its mass
+    from the given one by more than 3 prior sds: it obeys the equations of motion, but the loads and the markers may
+    disagree (plates off their markers, a wrong mass), and the kinematics are no longer the markers'."""
+    deg, metres = KINEMATIC_CHANGE_LIMITS
+    change, units = info["coordinate_rms_change"], info["coordinate_rms_change_units"]
+    far = [f"{n} {v:.1f} deg" for n, v in change.items() if units[n] == "deg" and v > deg]
+    far += [f"{n} {1000 * v:.0f} mm" for n, v in change.items() if units[n] == "m" and v > metres]
+    if params.get("estimated") and abs(params["mass_scale"] - 1.0) > 3 * S.mass_prior_sd:
+        m = params["total_mass_kg"]
+        far.append(f"the mass {m['before']:.1f} -> {m['after']:.1f} kg ({(params['mass_scale'] - 1.0) / S.mass_prior_sd:+.1f} prior sd)")
+    if far:
+        warnings.warn(f"{src}: the consistent reconstruction moved far from the input kinematics (RMS change beyond {deg:g} deg / "
+                      f"{1000 * metres:g} mm, Hicks et al. 2015): {', '.join(far)}; it obeys the equations of motion, but the loads "
+                      "and the markers may disagree (plates and markers out of sync, a wrong mass): compare "
+                      "marker_errors_consistent.sto with IK's", stacklevel=3)
+
+
 def _iterate_state(model, kinematics, pb, par, S, sol, marker_rms0) -> str:
     """Where an unconverged solve stands against the input kinematics: how far it had to leave them (marker RMS, the
     largest coordinate change) and the mass, for the error message (a solve that must move far from the markers or the
@@ -2270,6 +2294,7 @@ def _results(model, kinematics, measured, pb: _Problem, pl: _PlateLoads, par: _B
     wall = time.perf_counter() - t_start
     params = _parameters_report(model, model_c, par, S, theta, sol.theta_cov)
     info = _info_report(model, kinematics, measured, pb, acc, con, S, sol, marker_rms0, marker_rms1, times, wall)
+    _warn_far_from_kinematics(pb.src, info, params, S)
     return Reconstruction(model=model_c, kinematics=kin_c, loads=loads, joint_loads=jl,
                           point_forces=tuple(sol.f_pts[:, sl] for sl in slices), point_active=tuple(sol.active[:, sl] for sl in slices),
                           parameters=params, info=info)
