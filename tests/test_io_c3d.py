@@ -536,3 +536,39 @@ def test_frames_that_jump_faster_than_a_runner_are_reported_as_misread(shared, m
     with pytest.warns(UserWarning, match=r"the markers move 1\d\d m/s from frame to frame .* probably misread"):
         bad = read_c3d(src, isolate=False)
     assert any("frames suspicious" in n for n in bad.provenance.notes)
+
+
+@pytest.mark.parametrize("rel", ["c3d/walking/Vicon_analysis.c3d", "c3d/walking/walking2.c3d", "c3d/edge/TYPE-4.C3D",
+                                 "c3d/edge/Eb015pi.c3d", "c3d/walking/gait-pig.c3d"])
+def test_type_2_and_4_plates_computed_as_ezc3d_does(shared, rel):
+    # the reader child computes type 2/4 plates on the analog array at once (ezc3d's wrapper converts its samples one
+    # call at a time: 0.44 s of Vicon_analysis' read); every quantity equals ezc3d's extraction
+    import ezc3d
+
+    from gaitopt.io._c3d_child import _platforms_type_2_4
+
+    path = str(shared(rel))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ours = _platforms_type_2_4(ezc3d.c3d(path))
+        ref = ezc3d.c3d(path, extract_forceplat_data=True)["data"]["platform"]
+    assert ours is not None and len(ours) == len(ref) > 0
+    for a, b in zip(ours, ref):
+        for k in ("unit_force", "unit_moment", "unit_position"):
+            assert a[k] == b[k]
+        for k in ("force", "moment", "center_of_pressure", "Tz", "corners", "origin", "cal_matrix"):
+            A, B = np.asarray(a[k], float), np.asarray(b[k], float)
+            assert A.shape == B.shape and np.array_equal(np.isfinite(A), np.isfinite(B)), k
+            ok = np.isfinite(B)
+            np.testing.assert_allclose(A[ok], B[ok], rtol=0, atol=1e-12 * max(np.abs(B[ok]).max(), 1.0), err_msg=k)
+
+
+def test_other_plate_types_are_left_to_ezc3d(shared):
+    import ezc3d
+
+    from gaitopt.io._c3d_child import _platforms_type_2_4
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert _platforms_type_2_4(ezc3d.c3d(str(shared("c3d/edge/TYPE-3.c3d")))) is None  # types 3, 3, 2, 2
+        assert _platforms_type_2_4(ezc3d.c3d(str(shared("c3d/edge/561xxa01_anonym.C3D")))) is None  # type 1

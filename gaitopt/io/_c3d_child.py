@@ -118,17 +118,88 @@ def _points_in_header_layout(path: str, c) -> tuple | None:
     return xyz, res, note
 
 
+def _first_string(params: dict, group: str, name: str, default: str) -> str:
+    v = params.get(group, {}).get(name, {}).get("value")
+    return str(v[0]) if isinstance(v, (list, tuple)) and len(v) and str(v[0]) else default
+
+
+def _platforms_type_2_4(c) -> list | None:
+    """ezc3d's ``extract_forceplat_data`` for plates of type 2 and 4, computed on the analog array at once.
+
+    ezc3d's Python wrapper converts its per-sample vectors one call at a time (four per analog sample and plate: 0.3 s
+    of the 0.4 s read of ``Vicon_analysis.c3d``'s 10,410 samples x 3 plates).  The same arithmetic as ezc3d's
+    ``ForcePlatform`` (plate axes from the corners, x = c0 - c1, z = x × (c0 - c3), y = z × x; ORIGIN negated when its z is
+    positive; type 4 channels through CAL_MATRIX; the moment moved by f × ORIGIN; CoP = (-m_y/f_z, m_x/f_z, 0) from the
+    corners' mean; Tz = m - f × (-CoP)), equal to it to 1e-15 on the shared files (``tests/test_io_c3d.py``).  None for
+    anything else (other plate types, parameters ezc3d would refuse): ezc3d's own extraction then runs, as before.
+    """
+    import numpy as np
+
+    pr = c["parameters"]
+    fp = pr.get("FORCE_PLATFORM")
+    if not isinstance(fp, dict):
+        return None
+    try:
+        value = {k: np.asarray(fp[k]["value"]) for k in ("USED", "TYPE", "CORNERS", "ORIGIN", "CHANNEL")}
+        n = int(value["USED"].ravel()[0])
+        types = value["TYPE"].ravel().astype(int)
+        corners = value["CORNERS"].astype(float)
+        origins = value["ORIGIN"].astype(float)
+        channels = value["CHANNEL"].astype(int)
+        analogs = np.asarray(c["data"]["analogs"], dtype=float)
+        if (n < 1 or len(types) < n or not set(types[:n].tolist()) <= {2, 4} or corners.ndim != 3 or corners.shape[:2] != (3, 4)
+                or corners.shape[2] < n or origins.ndim != 2 or origins.shape[0] != 3 or origins.shape[1] < n or channels.ndim != 2
+                or channels.shape[0] < 6 or channels.shape[1] < n or analogs.ndim != 3 or analogs.shape[2] == 0):
+            return None
+        cal = np.asarray(fp["CAL_MATRIX"]["value"], dtype=float) if "CAL_MATRIX" in fp else np.zeros((0,))
+    except (KeyError, IndexError, TypeError, ValueError):
+        return None
+    unit_position = _first_string(pr, "POINT", "UNITS", "m")
+    unit_force = _first_string(pr, "FORCE_PLATFORM", "UNITS", "N")
+    out = []
+    for i in range(n):
+        ch = channels[:6, i] - 1
+        if ch.min() < 0 or ch.max() >= analogs.shape[1]:
+            return None
+        C = np.zeros((6, 6))
+        if cal.ndim == 3 and cal.shape[:2] == (6, 6) and cal.shape[2] > i:
+            C = cal[:, :, i]
+        elif types[i] == 4:
+            return None  # ezc3d refuses a type 4 plate without its calibration matrix: let it say so
+        raw = analogs[0, ch].T  # (N, 6)
+        if types[i] == 4:
+            raw = raw @ C.T
+        f, m = raw[:, :3], raw[:, 3:]
+        cor = corners[:, :, i].T  # (4, 3)
+        o = origins[:, i].copy()
+        if o[2] > 0.0:
+            o = -o
+        ax, ay = cor[0] - cor[1], cor[0] - cor[3]
+        az = np.cross(ax, ay)
+        ay = np.cross(az, ax)
+        R = np.column_stack([ax / np.linalg.norm(ax), ay / np.linalg.norm(ay), az / np.linalg.norm(az)])
+        m = m + np.cross(f, o)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cop = np.column_stack([-m[:, 1] / f[:, 2], m[:, 0] / f[:, 2], np.zeros(len(f))])
+            tz = m - np.cross(f, -cop)
+        out.append({"unit_force": unit_force, "unit_moment": unit_force + unit_position, "unit_position": unit_position,
+                    "cal_matrix": C, "corners": cor.T.copy(), "origin": o, "force": (f @ R.T).T.copy(), "moment": (m @ R.T).T.copy(),
+                    "center_of_pressure": (cop @ R.T + cor.mean(axis=0)).T.copy(), "Tz": (tz @ R.T).T.copy()})
+    return out
+
+
 def _extract(path: str) -> dict:
     import ezc3d
     import numpy as np
 
     plate_error = None
-    try:
-        c = ezc3d.c3d(path, extract_forceplat_data=True)
-    except Exception as e:  # noqa: BLE001 - re-raised below when the plain read fails too
-        first = e
-        c = ezc3d.c3d(path)  # raises if the file itself cannot be read
-        plate_error = f"{type(first).__name__}: {first}"
+    c = ezc3d.c3d(path)  # raises if the file itself cannot be read
+    fast = _platforms_type_2_4(c)
+    if fast is None and "FORCE_PLATFORM" in c["parameters"]:
+        try:
+            c = ezc3d.c3d(path, extract_forceplat_data=True)
+        except Exception as e:  # noqa: BLE001 - the markers are read without plates, the reason kept
+            plate_error = f"{type(e).__name__}: {e}"
     h = c["header"]
     d = c["data"]
     res = {
@@ -150,7 +221,8 @@ def _extract(path: str) -> dict:
     if relaid is not None:
         res["points"], res["residuals"], res["layout_note"] = relaid
         res["n_analog_frames"] = 0
-    for pf in d.get("platform", []) if plate_error is None and relaid is None else []:
+    platforms = fast if fast is not None else d.get("platform", [])
+    for pf in platforms if plate_error is None and relaid is None else []:
         res["platforms"].append({
             k: (np.asarray(pf[k]) if not isinstance(pf[k], str) else pf[k])
             for k in ("unit_force", "unit_moment", "unit_position", "cal_matrix", "corners", "origin",
