@@ -262,3 +262,92 @@ def test_dynamic_calibration_converges_and_does_not_depend_on_blas_threads(share
         assert abs(v - two["scales"][k]) <= 1e-8 * abs(v), (k, v, two["scales"][k])
     for k, v in one["offsets"].items():
         assert np.max(np.abs(np.subtract(v, two["offsets"][k]))) <= 1e-9, k  # m
+
+
+def _sole_motion(model, pos, side, theta, c, t):
+    """``pos`` with the foot landmarks of ``side`` (markers on calcn/toes, the malleolus marker on the tibia) moved by
+    the sole-plane motion ``p -> R(θ)(p - c) + c + t`` on calcaneus (x, z) coordinates at the zero pose."""
+    q0 = model.default_q
+    X_c = model.body_pose(q0, f"calcn_{side}")
+    R = np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
+    out = dict(pos)
+    for name, (body, p) in pos.items():
+        if body not in (f"calcn_{side}", f"tibia_{side}") or (body.startswith("tibia") and not name.endswith("ANK")):
+            continue
+        X_b = model.body_pose(q0, body)
+        p_c = (np.linalg.inv(X_c) @ X_b @ np.r_[p, 1.0])[:3]  # in calcn coordinates
+        p_c[[0, 2]] = R @ (p_c[[0, 2]] - c) + c + t
+        out[name] = (body, (np.linalg.inv(X_b) @ X_c @ np.r_[p_c, 1.0])[:3])
+    return out
+
+
+def _contacts_in_calcn(model, side):
+    q0 = model.default_q
+    X_c = model.body_pose(q0, f"calcn_{side}")
+    spec = model.contacts[side]
+    return np.array([(np.linalg.inv(X_c) @ model.body_pose(q0, b) @ np.r_[p, 1.0])[:3] for b, p in zip(spec.point_bodies, spec.p_BC)])
+
+
+def test_sole_points_follow_the_foot_landmarks():
+    """Synthetic truth: foot markers moved by a known rigid motion of the sole plane carry the contact points with them."""
+    from gaitopt.model import humanoid
+
+    h, m = 1.80, 80.0
+    base = humanoid.load_shipped("humanoid", height_m=h, mass_kg=m, markerset="plugin_gait")
+    rel = {b: 1.0 for b in humanoid.BODY_NAMES}
+    pos = {mk.name: (mk.body, np.asarray(mk.p_BM, float)) for mk in base.markers}
+    theta, c, t = np.deg2rad(12.0), np.array([0.08, 0.0]), np.array([0.006, -0.035])
+    moved = _sole_motion(base, pos, "r", theta, c, t)
+    R = np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
+    before = {s: _contacts_in_calcn(base, s) for s in ("r", "l")}
+    placement = {}
+    on = _model_from_sdf(_calibrated_sdf("humanoid", h, m, "male", rel, moved, ("plugin_gait",), placement, soles=True), "humanoid",
+                         ("plugin_gait",), metadata={"height_m": h, "mass_kg": m})
+    off = _model_from_sdf(_calibrated_sdf("humanoid", h, m, "male", rel, moved, ("plugin_gait",)), "humanoid", ("plugin_gait",),
+                          metadata={"height_m": h, "mass_kg": m})
+    want = before["r"].copy()
+    want[:, [0, 2]] = (want[:, [0, 2]] - c) @ R.T + c + t
+    np.testing.assert_allclose(_contacts_in_calcn(on, "r"), want, atol=1e-9)
+    np.testing.assert_allclose(_contacts_in_calcn(on, "l"), before["l"], atol=1e-9)  # its markers did not move
+    np.testing.assert_allclose(_contacts_in_calcn(off, "r"), before["r"], atol=1e-9)  # off: the generic points
+    assert placement["r"]["landmarks"] == 3 and placement["r"]["yaw_deg"] == pytest.approx(12.0, abs=1e-6)
+    # A shift alone where the landmarks do not span the foot (the malleolus marker only).
+    only_ank = {k: v for k, v in moved.items() if k not in ("RHEE", "RTOE")}
+    one = _model_from_sdf(_calibrated_sdf("humanoid", h, m, "male", rel, only_ank, ("plugin_gait",), soles=True), "humanoid",
+                          ("plugin_gait",), metadata={"height_m": h, "mass_kg": m})
+    d = _contacts_in_calcn(one, "r") - before["r"]
+    np.testing.assert_allclose(d, np.broadcast_to(d[0], d.shape), atol=1e-9)  # every point shifted alike
+    assert np.linalg.norm(d[0]) > 0.02
+
+
+def test_calibration_places_the_sole_points_of_a_subject_with_moved_foot_landmarks():
+    """End to end: a subject whose foot sits turned and shifted against the generic chain (its foot markers and
+    sole points moved together); calibrating with sole_landmarks recovers its sole points, without it they stay generic."""
+    from gaitopt.model import humanoid
+
+    h, m = 1.80, 80.0
+    base = humanoid.load_shipped("humanoid", height_m=h, mass_kg=m, markerset="plugin_gait")
+    pos = {mk.name: (mk.body, np.asarray(mk.p_BM) * TRUE_REL.get(mk.body, 1.0)) for mk in base.markers}
+    pos = _sole_motion(base, pos, "r", np.deg2rad(15.0), np.array([0.08, 0.0]), np.array([0.0, -0.04]))
+    pos = _sole_motion(base, pos, "l", np.deg2rad(-15.0), np.array([0.08, 0.0]), np.array([0.0, 0.04]))
+    sdf = _calibrated_sdf("humanoid", h, m, "male", TRUE_REL, pos, ("plugin_gait",), soles=True)
+    subject = _model_from_sdf(sdf, "humanoid", ("plugin_gait",), metadata={"height_m": h, "mass_kg": m})
+    t, q = gait_like(subject, T=40)
+    trial = trial_from(subject, t, q, height_m=h, mass_kg=m)
+    cal = calibrate("humanoid", trial, max_frames=20, sole_landmarks=True)
+    plain = calibrate("humanoid", trial, max_frames=20)
+    # Where the sole points are in the lab over the trial (the fit may turn the foot with its joints instead of
+    # moving the markers on it: the world positions are what the contact detection and the split use).
+    truth_W = subject.contact_positions(q)
+    on_W = cal.model.contact_positions(solve_ik(cal.model, trial).q)
+    off_W = plain.model.contact_positions(solve_ik(plain.model, trial).q)
+    for side in ("r", "l"):
+        err_on = np.linalg.norm(on_W[side] - truth_W[side], axis=2).max(axis=0)
+        err_off = np.linalg.norm(off_W[side] - truth_W[side], axis=2).max(axis=0)
+        # heel points (the first two): 4 cm shift and 15° turn recovered to < 1 cm; the generic ones stay > 2 cm off
+        assert err_on[:2].max() < 0.01 and err_on.max() < 0.015, (side, err_on)
+        assert err_off[:2].min() > 0.02, (side, err_off)
+    assert cal.info["sole_placement"]["r"]["yaw_deg"] > 3 and plain.info["sole_placement"] is None  # part of the turn goes to the joints
+    # The placement survives a change of mass (the SDF is generated again).
+    heavy = cal.with_mass(90.0)
+    np.testing.assert_allclose(_contacts_in_calcn(heavy.model, "r"), _contacts_in_calcn(cal.model, "r"), atol=1e-9)

@@ -34,6 +34,29 @@ Coordinates the marker set cannot resolve (marker-based posterior sd above 10° 
 subtalar joint seen only by heel and toe markers, an mtp joint without toe markers) are locked at
 their default in the calibrated model.
 
+Sole points (``sole_landmarks=True``; off by default).  The generic sole contact points (heel, 1st and
+5th metatarsal heads, toe; :mod:`gaitopt.model.humanoid`) are fixed in the calcaneus frame, while the fit
+moves the foot's markers from their anatomical placement wherever the subject's foot is not where the
+generic chain puts it.  The foot's landmarks are the fitted markers on the calcaneus, toes and talus and
+the malleolus markers on the tibia (within :data:`SOLE_LANDMARK_RADIUS` of the ankle), in calcaneus
+coordinates at the zero pose; the rigid motion of the sole plane (a turn about the vertical and a shift,
+least squares, a shift only when the landmarks do not span :data:`SOLE_YAW_MIN_SPREAD` along the foot)
+that carries their anatomical placements onto their calibrated positions is applied to the contact points
+(their heights are kept: :func:`gaitopt.grf.detect_contacts` measures each point's rest height).  On the
+held-out Plug-in Gait trials the fit moves the ankle markers 27-54 mm and the heel markers 48-61 mm
+medially (the model's ankle and heel sit lateral of the markers' and its foot lacks the subject's toe-out),
+which put the plates' loading-response CoP 38-50 mm medial of the generic heel points; the sole motion
+turns the foot by 15-20° and moves the heel points 39-63 mm medially.  Measured with it on
+(``studies/split_diagnosis.py``, ``studies/consistency_study.py --c3d --no-plates --skip-main``,
+``studies/grf_study.py``): the held-out split's pooled CoP error 33.1 -> 19.9 mm, ML 1.8 -> 1.5 %BW, worst
+window 13.0 -> 11.3 %BW, but median vertical 5.9 -> 6.0 and AP 3.3 -> 3.4 %BW; the split of the plates'
+own summed wrench gains most (grf_study ``measured-split`` CoP Vicon_analysis right 28.1 -> 8.7 mm,
+gait-pig 15.2 / 19.3 -> 6.1 / 9.9 mm, ML 1.6 -> 0.6 %BW), while some of the kinematics' rows lose (QP
+vertical PiG_Motion3_FF 5.7 / 6.5 -> 6.1 / 7.0 %BW): in double support the feet's vertical and AP shares
+follow the kinematics' wrench, whose moment carries the model's CoM error (the plates put it 20-27 mm
+ahead of the model's on the trials whose trunk no marker sees), and the truer sole geometry maps that
+error differently.  Hence off by default.
+
 The calibrated model is written as SDFormat (the shipped generator's file with the segment
 offsets, inertial frames, contact points and markers replaced) plus a JSON of the scales and
 offsets; :func:`load_calibrated` reads it back for the other trials of the subject.
@@ -196,8 +219,8 @@ class Calibration:
         md = dict(self.model.metadata)
         markers = {m.name: (m.body, np.asarray(m.p_BM, float)) for m in self.model.markers}
         sdf_text = _calibrated_sdf(self.base_model, self.height_m, float(mass_kg), md.get("sex", humanoid.VARIANTS[self.base_model]["sex"]), self.info["body_scales"], markers,
-                                   self.marker_sets)
-        keys = ("height_m", "mass_kg", "sex", "segment_scales", "locked_coordinates", "locked_values")
+                                   self.marker_sets, soles=bool(md.get("sole_placement")))
+        keys = ("height_m", "mass_kg", "sex", "segment_scales", "locked_coordinates", "locked_values", "sole_placement")
         meta = {k: md[k] for k in keys if k in md}
         meta["mass_kg"] = float(mass_kg)
         model = _model_from_sdf(sdf_text, self.base_model, self.marker_sets, keep=list(markers), source=self.model.source, metadata=meta)
@@ -717,7 +740,7 @@ def _unresolved_coordinates(model, w, Jq, n_frames, marker_noise_sd, src):
     return lock, sd_q
 
 
-def _calibrated_model(model_name, start: _Start, sol: _Solved, lock, src):
+def _calibrated_model(model_name, start: _Start, sol: _Solved, lock, src, sole_landmarks=False):
     """The calibrated model: generator at the fitted stature, segments scaled by s_g / s̄, markers moved.
 
     Returns ``(cal_model, sdf_text, height_m, body_rel, group_rel, offsets, locked_values)``.
@@ -736,14 +759,15 @@ def _calibrated_model(model_name, start: _Start, sol: _Solved, lock, src):
     first = {m.name: np.asarray(m.p_BM) for m in model.markers}  # placement the fit started from (auto markers)
     offsets = {n: marker_pos[n][1] - (np.asarray(anat_p[n]) * body_rel.get(marker_pos[n][0], 1.0) if n in anat_p else first[n])
                for n in present}
-    sdf_text = _calibrated_sdf(model_name, height_m, M_kg, v["sex"], body_rel, marker_pos, sets)
+    placement = {} if sole_landmarks else None
+    sdf_text = _calibrated_sdf(model_name, height_m, M_kg, v["sex"], body_rel, marker_pos, sets, placement, soles=sole_landmarks)
     # A trunk no marker sees is held upright (its mean long axis vertical over the fitted frames)
     # instead of following the pelvis frame, which sits 10-15° reclined in walking.
     locked_values = upright_trunk_values(model, sol.q, lock, marker_bodies={marker_pos[n][0] for n in present})
     cal_model = _model_from_sdf(sdf_text, model_name, sets, keep=present,
                                 source=f"{model_name} calibrated on {src}",
                                 metadata={"height_m": height_m, "mass_kg": M_kg, "sex": v["sex"], "segment_scales": group_rel,
-                                          "locked_coordinates": lock, "locked_values": locked_values})
+                                          "locked_coordinates": lock, "locked_values": locked_values, "sole_placement": placement})
     return cal_model, sdf_text, height_m, body_rel, group_rel, offsets, locked_values
 
 
@@ -777,6 +801,7 @@ def calibrate(
     prior: "Calibration | None" = None,
     moved_markers: Sequence[str] = (),
     attach_unknown: bool = True,
+    sole_landmarks: bool = False,
 ) -> Calibration:
     """Calibrate a shipped model to a subject from a static or a dynamic trial.
 
@@ -815,6 +840,11 @@ def calibrate(
         (set ``"auto"``).  Needs a dynamic trial (at least 5 frames).  Unlabelled points
         (``*12``) and Plug-in Gait's modelled segment points (``LFEO``, ``PELA``...) are never
         attached.  Default True.
+    sole_landmarks : bool
+        Carry the sole contact points with the foot's landmarks (module docstring, "Sole points"): the rigid
+        motion of the sole plane that takes the foot markers' anatomical placements (calcaneus, toes, malleoli)
+        to their calibrated positions moves the contact points too.  Default False: the contact points are the
+        generic ones, scaled with the foot.
 
     Returns
     -------
@@ -850,7 +880,8 @@ def calibrate(
     err = np.where(w > 0, np.linalg.norm(p - targets, axis=2), np.nan)
     lock, sd_q = _unresolved_coordinates(start.model, w, Jq, len(q), marker_noise_sd, src)
     rms = float(np.sqrt(np.nanmean(err**2)))
-    cal_model, sdf_text, height_m, body_rel, group_rel, offsets, locked_values = _calibrated_model(model_name, start, sol, lock, src)
+    cal_model, sdf_text, height_m, body_rel, group_rel, offsets, locked_values = _calibrated_model(model_name, start, sol, lock, src,
+                                                                                                    sole_landmarks)
     info = {
         "iterations": sol.iterations,
         "wall_time_s": time.perf_counter() - t0,
@@ -867,6 +898,7 @@ def calibrate(
         "coordinate_sd_rad": dict(zip(start.model.coordinate_names, sd_q.tolist())),
         "locked_coordinates": lock,
         "locked_values": locked_values,
+        "sole_placement": cal_model.metadata.get("sole_placement"),
     }
     what = "static" if static else "dynamic"
     source = f"{what} trial {src}" if prior is None else f"{prior.source}, refined on {what} trial {src}"
@@ -984,8 +1016,34 @@ def _attach_unknown(model, trial, frames, q, *, known):
 
 
 # ----------------------------------------------------------------------------- SDF
-def _calibrated_sdf(model_name, height_m, mass_kg, sex, body_rel, marker_pos, sets) -> str:
-    """The generator's SDF at ``height_m`` with segment offsets/inertia scaled and markers moved."""
+SOLE_LANDMARK_RADIUS = 0.10
+"""Tibia markers within this distance (m, on the generic geometry) of the ankle joint centre are ankle landmarks
+(the malleoli: 40-55 mm from it; the next shank markers lie 200 mm above) that place the foot's sole points."""
+SOLE_YAW_MIN_SPREAD = 0.05
+"""Least spread of the foot landmarks along the foot (m, generic geometry) for which the sole points are also turned
+about the vertical (heel-to-toe landmarks); below it they are only shifted."""
+
+
+def _sole_placement(landmarks, scale):
+    """Rigid motion of the sole plane (calcn x, z) that carries the foot landmarks' anatomical placements onto their
+    calibrated positions: ``(R (2, 2), a_bar (2,), p_bar (2,))`` with ``p = R (a - a_bar) + p_bar``; the identity
+    without landmarks, a shift with one or with landmarks closer than :data:`SOLE_YAW_MIN_SPREAD` along the foot."""
+    if not landmarks:
+        return np.eye(2), np.zeros(2), np.zeros(2)
+    A = np.array([a[[0, 2]] for a, _ in landmarks], float)
+    P = np.array([p[[0, 2]] for _, p in landmarks], float)
+    a_bar, p_bar = A.mean(axis=0), P.mean(axis=0)
+    R = np.eye(2)
+    if len(A) >= 2 and np.ptp(A[:, 0]) >= SOLE_YAW_MIN_SPREAD * scale:
+        U, _, Vt = np.linalg.svd((P - p_bar).T @ (A - a_bar))
+        R = U @ np.diag([1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt  # proper rotation in the (x, z) plane
+    return R, a_bar, p_bar
+
+
+def _calibrated_sdf(model_name, height_m, mass_kg, sex, body_rel, marker_pos, sets, placement=None, *, soles=False) -> str:
+    """The generator's SDF at ``height_m`` with segment offsets/inertia scaled and markers moved; with ``soles`` the sole
+    contact points are carried with the foot's landmarks (module docstring) and ``placement`` (a dict), when given,
+    receives each side's sole-plane motion (yaw in degrees, landmark count, shift of each contact point in m)."""
     import re
 
     text = humanoid.generate_sdf(height_m=height_m, mass_kg=mass_kg, sex=sex, name=model_name)
@@ -1015,20 +1073,51 @@ def _calibrated_sdf(model_name, height_m, mass_kg, sex, body_rel, marker_pos, se
                     for c in I:
                         c.text = format_number(float(c.text) * r * r)
     set_names = set(sets)
+    # Scaled joint offsets of the feet: talus in tibia, calcn in talus, toes in calcn (body frames aligned at zero).
+    offset = {link.get("name"): np.array([float(x) for x in link.find("pose").text.split()[:3]]) for link in mdl.findall("link")
+              if link.find("pose") is not None and link.find("pose").get("relative_to")}
+    s_len = height_m / humanoid.GENERIC_STATURE_M
+    landmarks = {"r": [], "l": []}  # side -> [(anatomical, calibrated) in calcn coordinates at zero pose]
+    contacts = []
     for fr in mdl.findall("frame"):
         n = fr.get("name", "")
         body = fr.get("attached_to")
         pose = fr.find("pose")
         if n.startswith("contact__") and body in body_rel:
             scale_pose(pose, body_rel[body])
+            contacts.append(fr)
         elif n.startswith("marker__"):
             _, set_name, label = n.split("__", 2)
             if set_name in set_names and label in marker_pos:
                 b, p = marker_pos[label]
+                if b == body and body in body_rel:
+                    a = np.array([float(x) for x in pose.text.split()[:3]]) * body_rel[body]
+                    to_calcn = _to_calcn(body, offset, a, s_len)
+                    if to_calcn is not None:
+                        landmarks[body[-1]].append((a + to_calcn, np.asarray(p, float) + to_calcn))
                 fr.set("attached_to", b)
                 pose.text = format_vector(p) + " 0 0 0"
             elif body in body_rel:
                 scale_pose(pose, body_rel[body])
+    # The sole points sit under the foot's bony landmarks: where the fit moved the landmarks' markers from their
+    # anatomical placement (a rigid motion in the sole plane), it moved the sole with them.
+    for side in (("r", "l") if soles else ()):
+        R, a_bar, p_bar = _sole_placement(landmarks[side], s_len)
+        moved = {}
+        for fr in contacts:
+            body = fr.get("attached_to")
+            if body not in (f"calcn_{side}", f"toes_{side}"):
+                continue
+            pose = fr.find("pose")
+            vals = [float(x) for x in pose.text.split()]
+            c = np.zeros(3) if body.startswith("calcn") else offset[body]
+            p = np.array(vals[:3]) + c
+            p[[0, 2]] = R @ (p[[0, 2]] - a_bar) + p_bar
+            moved[fr.get("name").split("__")[-1]] = p - c - np.array(vals[:3])
+            pose.text = format_vector(p - c) + " " + format_vector(vals[3:])
+        if placement is not None:
+            placement[side] = {"yaw_deg": float(np.degrees(np.arctan2(R[1, 0], R[0, 0]))), "landmarks": len(landmarks[side]),
+                               "shift_m": {k: [float(x) for x in v] for k, v in moved.items()}}
     written = set()
     for fr in mdl.findall("frame"):
         parts = fr.get("name", "").split("__", 2)
@@ -1043,6 +1132,21 @@ def _calibrated_sdf(model_name, height_m, mass_kg, sex, body_rel, marker_pos, se
               f"     segment scales (relative to the stature-scaled model): "
               + ", ".join(f"{b} {r:.4f}" for b, r in sorted(body_rel.items())) + " -->\n")
     return '<?xml version="1.0"?>\n' + header + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def _to_calcn(body, offset, p_B, s_len):
+    """Shift from ``body`` coordinates to the calcaneus' at the zero pose, for the foot's landmarks (markers on the
+    calcaneus, toes or talus, and on the tibia within :data:`SOLE_LANDMARK_RADIUS` of the ankle); None for others."""
+    side = body[-1]
+    if body == f"calcn_{side}":
+        return np.zeros(3)
+    if body == f"toes_{side}":
+        return offset[body]
+    if body == f"talus_{side}":
+        return -offset[f"calcn_{side}"]
+    if body == f"tibia_{side}" and np.linalg.norm(p_B - offset[f"talus_{side}"]) < SOLE_LANDMARK_RADIUS * s_len:
+        return -offset[f"talus_{side}"] - offset[f"calcn_{side}"]
+    return None
 
 
 def _model_from_sdf(sdf_text, model_name, sets, *, keep=None, source="", metadata=None):
@@ -1174,7 +1278,7 @@ def load_model_spec(spec):
 
 # ----------------------------------------------------------------------------- CLI helper
 def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height_m=None, mass_kg=None, fit: bool = True,
-                        static_calibration: Calibration | None = None) -> Calibration:
+                        static_calibration: Calibration | None = None, sole_landmarks: bool = False) -> Calibration:
     """Model for ``gaitopt ik TRIAL``: calibrated on the static trial, or on the trial itself.
 
     Parameters
@@ -1196,6 +1300,9 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height_m=No
         static=True, markerset=..., height_m=..., mass_kg=..., attach_unknown=False)`` with the same
         stature and mass), computed once for a subject's trials (:mod:`gaitopt.batch`): used instead of
         fitting it again; the refinement on ``trial`` (moved or unknown markers) is done as without it.
+    sole_landmarks : bool
+        See :func:`calibrate` (default False); passed to every fit this function runs (not to a given
+        ``static_calibration``).
 
     Returns
     -------
@@ -1234,7 +1341,7 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height_m=No
         return Calibration(m, str(spec), float(h or v["height_m"]), float(mk or v["mass_kg"]), sets, {}, {}, float("nan"),
                            "not calibrated (height scaling only)", 0, "", calibrated=False)
     if static is None:
-        return calibrate(str(spec), trial, static=False, markerset=markerset, height_m=h, mass_kg=mk)
+        return calibrate(str(spec), trial, static=False, markerset=markerset, height_m=h, mass_kg=mk, sole_landmarks=sole_landmarks)
     # Markers of no known placement are attached from the motion of the dynamic trial: in a
     # standing trial every marker is rigid with every segment.
     if not markerset:
@@ -1243,10 +1350,10 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height_m=No
         except MissingDataError:  # clusters only: placed from the motion, which a standing trial does not have
             warnings.warn(f"{source_name(static, 'the static trial')}: no protocol names its markers and a standing "
                           f"trial has no motion to place clusters from: calibrating on {src_name} instead", stacklevel=2)
-            return calibrate(str(spec), trial, static=False, markerset=markerset, height_m=h, mass_kg=mk)
+            return calibrate(str(spec), trial, static=False, markerset=markerset, height_m=h, mass_kg=mk, sole_landmarks=sole_landmarks)
     cal = static_calibration
     if cal is None:
-        cal = calibrate(str(spec), static, static=True, markerset=markerset, height_m=h, mass_kg=mk, attach_unknown=False)
+        cal = calibrate(str(spec), static, static=True, markerset=markerset, height_m=h, mass_kg=mk, attach_unknown=False, sole_landmarks=sole_landmarks)
     unknown = [n for n in trial.marker_names if n not in cal.model.marker_names and not n.startswith("*") and not _MODEL_OUTPUT.match(n)]
     if unknown:
         named = [n for n in cal.model.marker_names if n in trial.marker_names]
@@ -1258,8 +1365,9 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height_m=No
             warnings.warn(f"{src_name}: only {len(named)} of its {len(named) + len(unknown)} markers are among the static trial's "
                           f"calibrated markers: its markers are placed from its own motion, with the stature calibrated on the "
                           f"static trial ({cal.height_m:.3f} m)", stacklevel=2)
-            return calibrate(str(spec), trial, static=False, markerset=markerset, height_m=h or cal.height_m, mass_kg=mk)
-        return calibrate(str(spec), trial, static=False, prior=cal, moved_markers=moved_markers(cal.model, static, trial))
+            return calibrate(str(spec), trial, static=False, markerset=markerset, height_m=h or cal.height_m, mass_kg=mk, sole_landmarks=sole_landmarks)
+        return calibrate(str(spec), trial, static=False, prior=cal, moved_markers=moved_markers(cal.model, static, trial),
+                         sole_landmarks=sole_landmarks)
     moved = moved_markers(cal.model, static, trial)
     if not moved:
         return cal
@@ -1267,4 +1375,4 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height_m=No
         f"markers {', '.join(moved)} sit more than 2 cm away, relative to the other markers of their segment, in "
         f"{source_name(trial, 'the trial')} than in the static trial (re-placed markers, or markers on parts "
         f"the model treats as rigid): refining the calibration on the dynamic trial", stacklevel=2)
-    return calibrate(str(spec), trial, static=False, prior=cal, moved_markers=moved)
+    return calibrate(str(spec), trial, static=False, prior=cal, moved_markers=moved, sole_landmarks=sole_landmarks)
