@@ -44,18 +44,21 @@ least squares, a shift only when the landmarks do not span :data:`SOLE_YAW_MIN_S
 that carries their anatomical placements onto their calibrated positions is applied to the contact points
 (their heights are kept: :func:`gaitopt.grf.detect_contacts` measures each point's rest height).  On the
 held-out Plug-in Gait trials the fit moves the ankle markers 27-54 mm and the heel markers 48-61 mm
-medially (the model's ankle and heel sit lateral of the markers' and its foot lacks the subject's toe-out),
-which put the plates' loading-response CoP 38-50 mm medial of the generic heel points; the sole motion
-turns the foot by 15-20° and moves the heel points 39-63 mm medially.  Measured with it on
+medially (Plug-in Gait's own ankle centres in PiG_Motion3_FF lie 18-22 mm medial of the model's, its knee
+centres within 7 mm: the hinge-knee shank carries the ankle lateral, and the foot lacks the subject's
+toe-out), which put the plates' loading-response CoP 38-50 mm medial of the active sole points' centroid;
+the sole motion turns the foot by 15-20° and moves the heel points 30-63 mm medially.  Measured with it on
 (``studies/split_diagnosis.py``, ``studies/consistency_study.py --c3d --no-plates --skip-main``,
-``studies/grf_study.py``): the held-out split's pooled CoP error 33.1 -> 19.9 mm, ML 1.8 -> 1.5 %BW, worst
-window 13.0 -> 11.3 %BW, but median vertical 5.9 -> 6.0 and AP 3.3 -> 3.4 %BW; the split of the plates'
-own summed wrench gains most (grf_study ``measured-split`` CoP Vicon_analysis right 28.1 -> 8.7 mm,
-gait-pig 15.2 / 19.3 -> 6.1 / 9.9 mm, ML 1.6 -> 0.6 %BW), while some of the kinematics' rows lose (QP
-vertical PiG_Motion3_FF 5.7 / 6.5 -> 6.1 / 7.0 %BW): in double support the feet's vertical and AP shares
-follow the kinematics' wrench, whose moment carries the model's CoM error (the plates put it 20-27 mm
-ahead of the model's on the trials whose trunk no marker sees), and the truer sole geometry maps that
-error differently.  Hence off by default.
+``studies/grf_study.py``): the held-out split's 8 windows, median vertical 5.93 -> 6.00 %BW, worst 12.97 ->
+11.26, AP 3.27 -> 3.45, ML 1.8 -> 1.5, CoP 33.1 -> 19.9 mm; the consistent solve without plates 12.3 ->
+6.7 / 18.7 -> 10.4 / 3.8 -> 3.6 / 1.7 -> 1.7 / 32.4 -> 21.8 mm.  The split of the plates' own summed wrench
+gains most (grf_study ``measured-split``: Vicon_analysis right CoP 28.1 -> 8.7 mm and ML 1.6 -> 0.6 %BW,
+gait-pig CoP 15.2 / 19.3 -> 6.1 / 9.9 mm), while some rows lose (QP vertical PiG_Motion3_FF 5.73 / 6.50 ->
+6.11 / 6.97 %BW; AP up to +0.3 %BW on several rows): the loss is in double support (the
+leading foot takes its load early: PiG_Motion3_FF left, mean error in the first half of double support
++8.2 -> +11.0 %BW), where the feet's vertical shares follow the kinematics' ZMP across the feet, now
+closer together; shifting the model's CoM by the plates' estimate of its error (a diagnosis, not a
+method) does not remove it.  Hence off by default.
 
 The calibrated model is written as SDFormat (the shipped generator's file with the segment
 offsets, inertial frames, contact points and markers replaced) plus a JSON of the scales and
