@@ -77,7 +77,6 @@ import time as _time
 from typing import NamedTuple
 
 import numpy as np
-import scipy.sparse as sp
 
 from gaitopt.errors import SolveError
 from gaitopt.grf.contact import detect_contacts
@@ -276,6 +275,9 @@ def split_wrench(
         If OSQP does not report "solved" (iteration limit, "solved inaccurate", infeasible, non-convex) or
         returns non-finite values; never for an unmatched wrench, which is a result.
     """
+    # deferred: a run with measured loads only (the OpenSim-like ID) never splits; scipy.sparse is 0.15 s of import
+    import scipy.sparse as sp
+
     t_start = _time.perf_counter()
     if matching not in ("least-squares", "exact"):
         raise ValueError(f"matching must be 'least-squares' or 'exact', got {matching!r}")
@@ -514,6 +516,8 @@ def _residual_report(sol: _SplitSolution, g: _SplitGeometry, contacts) -> dict:
 
 def _objective(times, P, nf, ne, n, *, exact, yaw_weight, regularization, smoothness_time):
     """Quadratic and linear objective terms of the split (scaled variables); returns ``(Pm, qv, smoothness_time)``."""
+    import scipy.sparse as sp
+
     T = len(times)
     # --- objective in scaled variables f~ = f / s_f, e~ = [e_m / s_m, e_f / s_f]
     if exact:
@@ -547,6 +551,8 @@ def _constraints(pts, p_M, w_M, s_f, s_m, D, *, nf, ne, n, exact):
     Returns ``(A, lo, up, Gm, w_s, base, nk)``: ``A`` (rows, n) CSC, the moment rows ``Gm`` (T, P, 3, 3), the
     scaled target ``w_s`` (6T,), the row count ``base`` and the number of point-frames ``nk``.
     """
+    import scipy.sparse as sp
+
     T, P = pts.shape[:2]
     n_facets = len(D)
     # --- wrench rows: G f~ - e~ = w~   (e~ = e+ - e- when exact)
