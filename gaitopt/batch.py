@@ -826,6 +826,11 @@ def local_executor(workers: int | None = None, *, blas_threads: int = 1, model: 
     try:
         method = _start_method()
         ex = ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context(method), initializer=_init_worker, initargs=(blas_threads, model))
+        if method == "fork" and not hasattr(ex, "_safe_to_dynamically_spawn_children"):
+            # a Python whose fork pool forks workers on demand, beside its own thread (before CPython gh-90622): spawn
+            ex.shutdown(wait=False)
+            method = "spawn"
+            ex = ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context(method), initializer=_init_worker, initargs=(blas_threads, model))
         if method == "fork":
             # a fork pool forks all its workers at its first submit, just before it starts its manager thread: submit
             # now, while this process is still single-threaded (later, another thread of the caller's may exist)
