@@ -20,6 +20,42 @@ constant values of the locked trunk coordinates that make the trunk's long axis 
 the calibrated model's locked trunk is not reclined with the pelvis frame.  The trunk is
 :func:`trunk_body` (the heaviest body other than the floating base) and its chain to the floating base
 :func:`trunk_coordinates`: no body or coordinate name is assumed.
+
+Which axis is "vertical on average" (session 8, not the default)
+-----------------------------------------------------------------
+Walking studies report the trunk angle of the *thorax* as the markers define it (Plug-in Gait: from
+mid(T10, xiphoid) to mid(C7, jugular notch)), either to the vertical ("global") or to the pelvis.  Chung,
+Park, Lee, Kong & Lee (2010, J NeuroEng Rehabil 7:9; 20 adults, 1.2 m/s self-selected): thorax tilt mean
+-0.2 ± 3.6° to the vertical (sd between subjects; range over the cycle 4.0°), -10.2 ± 5.5° to the pelvis -
+so vertical on average, the pelvis-relative angle being the pelvis' own anterior tilt.  Thorstensson et al.
+(1984, Acta Physiol Scand 121:9-22) and Krebs et al. (1992, Phys Ther 72:505-514) are cited for a forward
+inclination that grows with speed (walking to running); their text was not available to this session, so
+neither their numbers nor a speed law are used here.  Leteneur et al. (2009, Clin Biomech 24:190-195) split 25
+men into natural forward and backward leaners: the sign of the mean lean differs between healthy subjects.
+On the shared trials with thorax markers (``trial.marker`` C7/T10/CLAV/STRN, lean toward the pelvis'
+walking direction): Vicon_analysis -4.4 ± 1.3° at 1.15 m/s, walking2 +4.0 ± 0.8° at 1.66 m/s - both within
+1.2 sd of Chung's mean, and forward at the faster speed.
+
+The model's trunk long axis is not that thorax axis: on the shipped humanoid the Plug-in Gait thorax
+(:func:`thorax_axis`, from the shipped placements) lies 5.0° behind the torso frame's y axis, so a thorax
+vertical on average puts the torso frame 5° forward and its centre of mass 0.32 m x sin 5° = 28 mm forward
+of the long-axis-vertical trunk (the brief's Vicon_analysis torso, fitted to its trunk markers, leans
+2.8°).  ``upright_trunk_values(..., axis_B=thorax_axis(model))`` does that; with it (in calibration, trials
+without trunk markers; Vicon_analysis unchanged, it has them):
+
+- the plates' CoM relative to the model's (``studies/split_diagnosis.py``): PiG_Motion3_FF +20 -> +9 mm,
+  gait-pig +27 -> +16 mm; the consistent solve with plates (``consistency_study.py --c3d --skip-main``)
+  puts the trunk CoM offset at 21 -> -1 mm (PiG) and 39 -> 18 mm (gait-pig), its residual moment before
+  the solve 2.97 -> 2.67 and 3.12 -> 2.76 %, every with-plates target still met;
+- the single-support ZMP with the plates' force: 31 -> 25 mm (PiG), 33 -> 26 mm (gait-pig);
+- but the held-out split (``consistency_study.py --c3d --no-plates --skip-main``): median vertical 5.9 ->
+  6.3 %BW, worst window 13.0 -> 12.5, AP 3.3 -> 3.2, ML 1.8 -> 1.8, CoP 33.1 -> 31.6 mm; ``grf_study.py``
+  rows PiG_Motion3_FF vertical r/l 5.73 / 6.50 -> 6.22 / 7.00 %BW (AP 3.36 / 3.30 -> 3.23 / 3.12),
+  gait-pig left AP 3.61 -> 3.69, CoP 36.2 -> 39.2 mm.  The vertical loss is in double support
+  (PiG: the leading foot, whose contact the estimate opens 30-40 ms early, +1.9 -> +3.3 %BW mean error at
+  loading; the trailing foot -4.2 -> -5.7): a forward CoM moves double-support load to the leading foot.
+  The CoM is then nearer the plates', and the error it had been cancelling (contact timing, the split's
+  double-support sharing) shows.  So the long axis stays the default until those are fixed.
 """
 
 from __future__ import annotations
@@ -29,7 +65,10 @@ from dataclasses import replace
 import numpy as np
 from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable, JointIndex
 
-__all__ = ["trunk_body", "trunk_coordinates", "unobserved_trunk_coordinates", "upright_trunk", "upright_trunk_values"]
+__all__ = ["thorax_axis", "trunk_body", "trunk_coordinates", "unobserved_trunk_coordinates", "upright_trunk", "upright_trunk_values"]
+
+_THORAX_TOP = ("C7", "CLAV")  # Plug-in Gait thorax: long axis from mid(T10, STRN) to mid(C7, CLAV)
+_THORAX_BOTTOM = ("T10", "STRN")
 
 
 def trunk_body(model) -> str:
@@ -55,6 +94,41 @@ def trunk_body(model) -> str:
         if m > mbest:
             best, mbest = b.name(), m
     return best
+
+
+def thorax_axis(model, *, long_axis: int = 1):
+    """Unit direction of the thorax long axis in the trunk body's frame, as gait analysis measures it.
+
+    The Plug-in Gait thorax (the definition of the trunk angles that walking studies report) runs from the
+    midpoint of T10 and the xiphoid (STRN) to the midpoint of C7 and the jugular notch (CLAV).  Its
+    direction in :func:`trunk_body` is taken from the model's own markers of those names on that body, else
+    from the shipped Plug-in Gait placements (:func:`gaitopt.model.markersets.marker_set`) when they are on a
+    body of that name; else the body's ``long_axis``.  On the shipped humanoid the thorax axis is tilted
+    5.0° backward of the torso frame's y axis (the sternum leans forward less than the spine's landmarks), so
+    a thorax held vertical puts the torso frame 5° forward of vertical.
+
+    Parameters
+    ----------
+    model : gaitopt.model.model.Model
+    long_axis : int
+        Index (0, 1, 2) of the trunk's long axis in its body frame, the fallback.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+    """
+    from gaitopt.model.markersets import marker_set
+
+    body = trunk_body(model)
+    own = {m.name: np.asarray(m.p_BM, float) for m in model.markers if m.body == body}
+    need = _THORAX_TOP + _THORAX_BOTTOM
+    if not all(n in own for n in need):
+        own = {m.name: np.asarray(m.p_BM, float) for m in marker_set("plugin_gait") if m.body == body}
+    if all(n in own for n in need):
+        a = 0.5 * (own[_THORAX_TOP[0]] + own[_THORAX_TOP[1]]) - 0.5 * (own[_THORAX_BOTTOM[0]] + own[_THORAX_BOTTOM[1]])
+        if np.linalg.norm(a) > 1e-6:
+            return a / np.linalg.norm(a)
+    return np.eye(3)[long_axis]
 
 
 def _chain_coordinates(model, body_name: str) -> list:
@@ -200,8 +274,9 @@ def upright_trunk(model, kin, *, coordinates=None, iterations: int = 6):
     return replace(kin, q=q, qd=qd, qdd=qdd, info=info)
 
 
-def upright_trunk_values(model, q, locked, *, marker_bodies, long_axis: int = 1, iterations: int = 8) -> dict:
-    """Constant values of the locked trunk coordinates that make the trunk's long axis vertical on average.
+def upright_trunk_values(model, q, locked, *, marker_bodies, long_axis: int = 1, axis_B=None, lean: float = 0.0,
+                         forward_axis: int = 0, iterations: int = 8) -> dict:
+    """Constant values of the locked trunk coordinates that make the trunk's long axis (or ``axis_B``) vertical on average.
 
     For calibration, when no marker is on the trunk (otherwise the fit already placed it).  The mean
     world-up direction in the floating base's frame over (up to 12 of) the frames ``q`` is found, and
@@ -223,6 +298,16 @@ def upright_trunk_values(model, q, locked, *, marker_bodies, long_axis: int = 1,
         Bodies carrying markers; nothing is done when the trunk is one of them.
     long_axis : int
         Index (0, 1, 2 = x, y, z) of the trunk's long axis in its body frame (y in OpenSim-style models).
+    axis_B : array_like, shape (3,), optional
+        The trunk axis to hold vertical (plus ``lean``), in the trunk body's frame; default the
+        ``long_axis``.  :func:`thorax_axis` gives the thorax axis walking studies measure (see the module
+        docstring for what it changes).
+    lean : float
+        Forward tilt (rad) of ``axis_B`` from the mean vertical, toward the floating base's
+        ``forward_axis`` levelled in the world; default 0 (Chung et al. 2010: thorax -0.2 ± 3.6°).
+    forward_axis : int
+        Index of the floating base's forward axis in its body frame (x in OpenSim-style models); used only
+        when ``lean`` is not 0.
     iterations : int
         Gauss-Newton iterations (converges in 3-4).
 
@@ -240,27 +325,34 @@ def upright_trunk_values(model, q, locked, *, marker_bodies, long_axis: int = 1,
         return {}
     q = np.asarray(q, float)
     frames = q[np.linspace(0, len(q) - 1, min(len(q), 12)).round().astype(int)]
-    up_P = np.zeros(3)
+    a_B = np.eye(3)[long_axis] if axis_B is None else np.asarray(axis_B, float) / np.linalg.norm(axis_B)
+    up_P, fwd_P = np.zeros(3), np.zeros(3)
     for qf in frames:
-        up_P += model.body_pose(qf, parent)[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+        R_WP = model.body_pose(qf, parent)[:3, :3]
+        up_P += R_WP.T @ np.array([0.0, 0.0, 1.0])
+        fwd_P += R_WP.T @ np.r_[R_WP[:2, forward_axis], 0.0]  # the base's forward axis, level in the world
     up_P /= np.linalg.norm(up_P)
+    fwd_P -= (fwd_P @ up_P) * up_P
+    if lean and np.linalg.norm(fwd_P) > 1e-9:
+        up_P = np.cos(lean) * up_P + np.sin(lean) * fwd_P / np.linalg.norm(fwd_P)
     q0 = frames[len(frames) // 2].copy()
 
-    def axis_of(idx):
+    def axis_of(idx, a=a_B):
         def axis(x):
             qq = q0.copy()
             qq[idx] = x
             R_WP = model.body_pose(qq, parent)[:3, :3]
             R_WT = model.body_pose(qq, body)[:3, :3]
-            return R_WP.T @ R_WT[:, long_axis]
+            return R_WP.T @ R_WT @ a
         return axis
 
     # Keep the coordinates that tilt the long axis (a rotation about it leaves it unchanged).
-    a0 = axis_of([model.coordinate_index(c) for c in candidates])(q0[[model.coordinate_index(c) for c in candidates]])
+    e_long = np.eye(3)[long_axis]
+    a0 = axis_of([model.coordinate_index(c) for c in candidates], e_long)(q0[[model.coordinate_index(c) for c in candidates]])
     names = []
     for c in candidates:
         k = model.coordinate_index(c)
-        if np.linalg.norm(axis_of([k])(q0[[k]] + 1e-6) - a0) > 1e-9:
+        if np.linalg.norm(axis_of([k], e_long)(q0[[k]] + 1e-6) - a0) > 1e-9:
             names.append(c)
     if not names:
         return {}
