@@ -71,3 +71,45 @@ def test_cop_outside_the_sole_leaves_fz_times_the_distance_unmatched(beyond):
     assert np.abs(u[:, :3] - expected).max() <= tol * 0.25
     assert np.abs(u[:, 3:]).max() <= tol  # the force itself is produced
     assert np.abs(loads.p_WCp[:, 0, :2] - edge[:2]).max() <= 1e-3  # the CoP goes to the edge
+
+
+def _two_feet_leading_landing():
+    """Trailing foot (r) landed, x 0-0.2 m; leading foot (l) 0.5-0.7 m ahead, in contact but still landing."""
+    t = np.arange(T) * 0.01
+    pr = np.broadcast_to(SOLE, (T, 4, 3)).copy()
+    pl = np.broadcast_to(SOLE + [0.5, 0.2, 0.0], (T, 4, 3)).copy()
+    return ContactState(
+        times=t, sides=("r", "l"), bodies=("calcn_r", "calcn_l"), p_WC=(pr, pl), point_active=(np.ones((T, 4), bool),) * 2,
+        in_contact=np.ones((T, 2), bool), floor_height=0.0, floor_source="given", rest_offset=(np.zeros(4),) * 2, height_on=0.01,
+        height_off=0.015, speed_on=0.2, speed_off=0.3, landed_in_contact=np.column_stack([np.ones(T, bool), np.zeros(T, bool)]),
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("matching", ["least-squares", "exact"])
+def test_landing_regularization_keeps_a_landing_foot_unloaded_where_the_landed_foot_produces_the_wrench(matching):
+    # Truth: body weight through a CoP inside the landed foot, nothing on the landing foot.
+    cs = _two_feet_leading_landing()
+    ref = np.array([0.2, 0.05, 0.9])
+    f = np.array([0.0, 0.0, BW])
+    w = np.tile(np.concatenate([np.cross(np.array([0.1, 0.0, 0.0]) - ref, f), f]), (T, 1))
+    kw = dict(body_weight_n=BW, matching=matching, smoothness_time=0.0)
+    plain = split_wrench(cs.times, w, np.tile(ref, (T, 1)), cs, **kw)
+    held = split_wrench(cs.times, w, np.tile(ref, (T, 1)), cs, landing_regularization=1.0, **kw)
+    assert plain.f_W[:, 1, 2].min() > 0.01 * BW  # minimum norm shares the load with the landing foot
+    assert held.f_W[:, 1, 2].max() < 0.001 * BW  # the truth: none on it
+    np.testing.assert_allclose(held.f_W[:, 0], np.tile(f, (T, 1)), atol=0.002 * BW)
+    np.testing.assert_allclose(held.p_WCp[:, 0, :2], np.tile([0.1, 0.0], (T, 1)), atol=2e-3)
+
+
+def test_landing_regularization_still_loads_a_landing_foot_the_wrench_needs():
+    # A CoP between the feet, beyond the landed foot's reach: exact matching reproduces it with both feet.
+    cs = _two_feet_leading_landing()
+    ref = np.array([0.2, 0.05, 0.9])
+    f = np.array([0.0, 0.0, BW])
+    w = np.tile(np.concatenate([np.cross(np.array([0.35, 0.1, 0.0]) - ref, f), f]), (T, 1))
+    held = split_wrench(cs.times, w, np.tile(ref, (T, 1)), cs, body_weight_n=BW, matching="exact", smoothness_time=0.0,
+                        landing_regularization=1.0)
+    assert np.abs(held.info["unmatched_about_floor_W"]).max() < 0.005 * BW  # the OSQP tolerance (1e-3 BW) scale
+    # The landed foot's CoP at its front edge: the landing foot carries only what that edge cannot.
+    np.testing.assert_allclose(held.p_WCp[:, 0, 0], 0.2, atol=2e-3)
+    assert (held.f_W[:, 1, 2] > 0.2 * BW).all() and (held.f_W[:, 1, 2] < 0.5 * BW).all()

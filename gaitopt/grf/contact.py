@@ -73,6 +73,26 @@ Method
    Vicon_analysis 24 ms; the vertical motion alone cannot replace the speed condition, since on
    subject01 and gait-pig the heel is at its level and not descending 50-70 ms before the plate loads,
    skimming the floor at 1.4-2.4 m/s.
+
+   Why the estimate's contacts open 25-42 ms before the plates load (session 8, the held-out trials of
+   ``studies/split_diagnosis.py`` through :func:`gaitopt.pipeline.run` and this detection on its kinematics,
+   every plate onset): at the opening frame the lowest sole point is 4-10 mm above its rest height and
+   descending at 0.27-0.33 m/s, near its fastest; at the plate onset it is within 4 mm of its level (-3.9 to
+   +2.6 mm) and still descending at 0.20-0.27 m/s, and its descent ends 30-60 ms after the plate loads, 6-12
+   mm below its level (PiG_Motion3_FF cut-off 7.4 Hz, Vicon_analysis 7.7 Hz).  The kinematics spread the
+   heel's arrest over their bandwidth, so a rule waiting for the downward velocity to be arrested would
+   open 30-60 ms late.  The same bandwidth spreads
+   the total wrench: 20-30 ms before the onset the kinematics' total vertical force is 9-15 %BW above the
+   plates' sum (PiG_Motion3_FF right, 20 ms before: 118.8 vs 103.9 %BW; Vicon_analysis right, 17 ms
+   before: 124.7 vs 110.0), and the plate of the landing foot low-passed at the kinematics' cut-off
+   (2nd-order Butterworth, zero lag) carries 0.4-6 %BW at the opening frame and 13-17 %BW 8-10 ms before the raw
+   onset.  At the kinematics' bandwidth the opening is not early; against the raw plates the early rise of
+   the wrench lands on one foot or the other whichever frame opens the contact (a later opening puts it on
+   the trailing foot: the landing rule above, and :func:`gaitopt.grf.split_wrench`'s
+   ``landing_regularization``, measured there).  The opposite error, at 50 Hz: gait-pig's left foot,
+   landing at 1.50 s beside no plate, is at its level (-1.4 mm) but moving at 1.21 m/s (``v_off`` 0.99) and
+   opens at 1.54 s, while the right plate already unloads (105.6 %BW at 1.48 s, 72.2 at 1.54): that late
+   opening is the right foot's +21.6 %BW in push-off double support, the held-out worst window.
 8. Pressed points (``ContactState.pressed_in_contact``, always computed; :func:`gaitopt.gait.detect_events`
    uses it for the foot offs of the ``estimated`` source only): an active point more than ``h_on`` below its
    rest height (beyond the 3 σ noise of a point at rest) is pressed into the floor, and its speed does not

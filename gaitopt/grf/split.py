@@ -69,6 +69,27 @@ on the shared trial).  OSQP tolerance 1e-4 body weights for least squares, 1e-3 
 (:func:`split_wrench`), polishing off (the
 redundant facets of unloaded points make the active set degenerate: polishing fails and costs a
 factorisation).
+
+Landing feet (``landing_regularization``, off by default)
+    A foot the detection has in contact but whose landing rule (:mod:`gaitopt.grf.contact`, item 7) says is
+    still descending gets the regularisation weight ``landing_regularization`` instead of ``ε`` on its
+    points, so that it carries load only as far as the wrench needs it (the total CoP beyond the landed
+    foot's points; ``tests/test_grf_closed_form.py``: none where the landed foot alone produces the
+    wrench, the rest where its CoP reaches its front edge).  Measured with ``python
+    studies/split_diagnosis.py --out DIR`` (the 8 held-out plate windows: median / worst vertical, median
+    AP %BW, median CoP mm), without -> with ``landing_regularization=1``: options off 5.93 / 12.97 / 3.27 /
+    33.1 -> 5.91 / 12.97 / 3.17 / 33.1; thorax axis held vertical (``upright_trunk_values(axis_B=
+    thorax_axis(model))`` in calibration) 6.28 / 12.52 / 3.16 / 31.6 -> 6.12 / 12.52 / 3.02 / 31.6;
+    ``sole_landmarks=True`` 6.00 / 11.26 / 3.45 / 19.9 -> 5.75 / 11.26 / 3.14 / 19.9; both 6.28 / 10.72 / 3.36
+    / 20.3 -> 5.94 / 10.72 / 3.03 / 20.4 (weight 0.1: off 5.90, both 6.22; 3: off 6.32, both 5.92; 10: off
+    6.43, both 5.84).  Not the default: ``python studies/grf_study.py`` rows get worse with it in every
+    option combination (weight 1, options off, vertical %BW): Vicon_analysis 9.76 / 9.39 -> 10.71 / 9.80,
+    pc_real right 5.46 -> 5.73, synthetic-ik right 7.62 -> 8.03 (CoP 18.1 / 19.1 -> 18.8 / 20.7 mm), while
+    PiG_Motion3_FF gains (5.73 / 6.50 -> 5.69 / 6.11; with both options 6.76 / 7.60 -> 6.09 / 6.87).  On the
+    synthetic-ik trial (exact truth) the contacts already open 20 ms *after* the true strikes, and a landing
+    foot held unloaded hands its load to the trailing foot; on the plate trials the kinematics' total
+    wrench rises before the strike (:mod:`gaitopt.grf.contact`, item 7), and whichever foot gets that rise
+    is wrong against the raw plates.
 """
 
 from __future__ import annotations
@@ -208,6 +229,7 @@ def split_wrench(
     max_iter: int = 20000,
     polish: bool = False,
     source: str = "estimated",
+    landing_regularization: float | None = None,
 ) -> ContactLoads:
     """Split a target ground wrench between the feet's active sole points (one QP over all frames).
 
@@ -256,6 +278,10 @@ def split_wrench(
         ``info["polish"]`` reports the outcome when enabled).
     source : str
         ``ContactLoads.source`` of the result.
+    landing_regularization : float, optional
+        Regularisation weight, replacing ``regularization``, of the points of a foot in contact that has not
+        landed yet (``contacts.in_contact`` and not ``contacts.landed_in_contact``: the foot still descending,
+        :mod:`gaitopt.grf.contact` item 7); default None: none such (every point ``regularization``).
 
     Returns
     -------
@@ -291,7 +317,11 @@ def split_wrench(
     ne = 6 * T
     n_e = 2 * ne if exact else ne  # exact: e = e+ - e-, both >= 0 (L1); least squares: e free
     n = nf + n_e
-    Pm, qv, smoothness_time = _objective(times, P, nf, ne, n, exact=exact, yaw_weight=yaw_weight, regularization=regularization,
+    reg = np.full((T, P), float(regularization))
+    if landing_regularization is not None and contacts.landed_in_contact is not None:
+        landing = np.asarray(contacts.in_contact, bool) & ~np.asarray(contacts.landed_in_contact, bool)  # (T, F)
+        reg[np.repeat(landing, g.counts, axis=1)] = float(landing_regularization)
+    Pm, qv, smoothness_time = _objective(times, P, nf, ne, n, exact=exact, yaw_weight=yaw_weight, regularization=np.repeat(reg.ravel(), 3),
                                          smoothness_time=smoothness_time)
     A, lo, up, Gm, w_s, base, nk = _constraints(g.pts, g.p_M, g.w_M, g.s_f, g.s_m, g.D, nf=nf, ne=ne, n=n, exact=exact)
     x0 = _warm_start(Gm, g.active, w_s, A, g.D, nf=nf, ne=ne, n=n, exact=exact, regularization=regularization)
@@ -319,6 +349,7 @@ def split_wrench(
         "mu": float(mu),
         "n_facets": int(n_facets),
         "regularization": float(regularization),
+        "landing_regularization": None if landing_regularization is None else float(landing_regularization),
         "smoothness_time": float(smoothness_time),
         "moment_length": float(g.L),
         "yaw_weight": float(yaw_weight) if exact else None,
@@ -527,7 +558,7 @@ def _objective(times, P, nf, ne, n, *, exact, yaw_weight, regularization, smooth
     else:
         e_quad = np.full(ne, 2.0)
         qv = np.zeros(n)
-    Pm = sp.diags(np.concatenate([np.full(nf, 2.0 * regularization), e_quad]), format="csc")
+    Pm = sp.diags(np.concatenate([np.broadcast_to(2.0 * np.asarray(regularization, float), (nf,)), e_quad]), format="csc")
     if smoothness_time is None:
         smoothness_time = DEFAULT_SMOOTHNESS_TIME
     if smoothness_time > 0 and T > 1:
@@ -724,7 +755,7 @@ def estimate_grf(
         kinematics as given; ``"upright"``: the trunk held at its mean world orientation whatever the IK did.
         ``info["trunk"]`` says what was done.
     **options
-        Keyword options of :func:`split_wrench` (``matching``, ``mu``, ``n_facets``, ``regularization``,
+        Keyword options of :func:`split_wrench` (``matching``, ``mu``, ``n_facets``, ``regularization``, ``landing_regularization``,
         ``smoothness_time``...).  ``smoothness_time`` defaults to :func:`smoothness_time_for` ``(kin)``,
         ``matching`` to :func:`matching_for` ``(kin)`` (exact for exact kinematics).
 
