@@ -17,7 +17,7 @@ from pathlib import Path
 import gaitopt
 
 ROOT = Path(gaitopt.__file__).parent
-BASE = ("errors", "frames", "numfmt", "signal", "_progress", "_blas", "_shipped")
+BASE = ("errors", "frames", "numfmt", "signal", "_progress", "_blas", "_shipped", "_c3d_spawn", "_c3d_check", "_files")
 STAGES = ("io", "model", "kinematics", "grf", "dynamics", "reconstruct", "gait", "pipeline", "batch")
 ABOVE = ("baseline", "synthetic", "cli", "__main__")
 
