@@ -870,7 +870,7 @@ def reconstruct(
     con = _contact_setup(model, trial, known, pb, pl, q, plate_foot_distance_m)
     if S.floor_z is not None:
         S = dataclasses.replace(S, floor_z=con.floor)
-    marker_rms0 = float(np.nanmean(marker_errors(pb.prob, q, pb.targets, pb.w)[1]))
+    marker_rms0 = _mean_marker_rms(pb, q)
     with single_blas_thread():  # small dense blocks: BLAS threads only spin (gaitopt._blas)
         sol = _iterate(model, pb, pl, par, acc, con, S, q, known, progress)
     if not sol.converged:
@@ -921,13 +921,23 @@ def _warn_far_from_kinematics(src, info: dict, params: dict, S) -> None:
                       "marker_errors_consistent.sto with IK's", stacklevel=3)
 
 
+def _mean_marker_rms(pb, q) -> float:
+    """The mean over frames of the markers' RMS error at coordinates ``q``, m."""
+    return float(np.nanmean(marker_errors(pb.prob, q, pb.targets, pb.w)[1]))
+
+
+def _coordinate_rms_change(model, kinematics, q):
+    """Each coordinate's RMS change from the input kinematics (rad or m), and which coordinates are rotations."""
+    d_rms = np.sqrt(np.mean((q - np.asarray(kinematics.q, float)) ** 2, axis=0))
+    return d_rms, np.array([u == "rad" for u in model.coordinate_units])
+
+
 def _iterate_state(model, kinematics, pb, par, S, sol, marker_rms0) -> str:
     """Where an unconverged solve stands against the input kinematics: how far it had to leave them (marker RMS, the
     largest coordinate change) and the mass, for the error message (a solve that must move far from the markers or the
     given mass to balance the loads points at loads and markers that disagree)."""
-    rms1 = float(np.nanmean(marker_errors(pb.prob, sol.q, pb.targets, pb.w)[1]))
-    d_rms = np.sqrt(np.mean((sol.q - np.asarray(kinematics.q, float)) ** 2, axis=0))
-    rot = np.array([u == "rad" for u in model.coordinate_units])
+    rms1 = _mean_marker_rms(pb, sol.q)
+    d_rms, rot = _coordinate_rms_change(model, kinematics, sol.q)
     text = f"at the last iterate the marker RMS is {1000 * rms1:.1f} mm (the input kinematics' {1000 * marker_rms0:.1f})"
     if rot.any():
         k = int(np.flatnonzero(rot)[np.argmax(d_rms[rot])])
@@ -965,6 +975,11 @@ class _Settings:
     eom_weight: object = None  # (n_r, n_r) block-diagonal inverse covariance of the EOM residual, 1/BW²; None: eom_sd_bw
     fresh_jacobians: bool = False  # linearise the wrench afresh at every iteration (the split's loads: every load known)
     known_loads: str = "free"  # what the feet's loads are: "measured" plates, the "split"'s per-foot loads, or "free" point forces
+
+
+def _parameter_prior_sd(S: _Settings, n_segments: int) -> np.ndarray:
+    """Prior sds of the body parameters ``θ = [mass scale, trunk CoM offset (3, m), segment scale factors]``, in θ's order."""
+    return np.r_[S.mass_prior_sd, np.full(3, S.com_prior_sd), np.full(n_segments, S.segment_prior_sd)]
 
 
 @dataclass(frozen=True)
@@ -1367,7 +1382,7 @@ class _Merit:
             c += 0.5 * float(fv @ (self.Hff @ fv))
         n_theta = par.n_theta
         if n_theta:
-            sd = np.r_[S.mass_prior_sd, S.com_prior_sd, S.com_prior_sd, S.com_prior_sd, np.full(len(par.dyn.segments), S.segment_prior_sd)][:n_theta]
+            sd = _parameter_prior_sd(S, len(par.dyn.segments))[:n_theta]
             c += 0.5 * float(np.sum((theta[:n_theta] / sd) ** 2))
         eom = _eom_residual(par.dyn, par.dyn.model(theta), pb.times, q, pb.spl, pb.cprob, f_pts, self.W_pl, S.floor_z)[pb.interior]
         r = (eom / pb.BW).reshape(-1)
@@ -1402,7 +1417,7 @@ MAX_BACKTRACKS = 12
 EOM_RESIDUAL_SD_LIMIT = 10.0
 
 
-def _take_step(pb: _Problem, lay: _Layout, x, use, released, q, f_pts, theta, n_theta, S: _Settings, merit=None, phi0=None, radius=None):
+def _take_step(pb: _Problem, lay: _Layout, x, use, released, q, f_pts, theta, n_theta, S: _Settings, merit: "_Merit", phi0, radius=None):
     """Apply the QP's step ``x``: points that would pull are released (``released`` updated in place), the step is
     scaled into the trust region (forces are not), then shortened until the true cost decreases (Armijo, on
     ``merit``).  Returns the new q, point forces (N), theta, the step dq, its scale and the line search's record."""
@@ -1417,8 +1432,8 @@ def _take_step(pb: _Problem, lay: _Layout, x, use, released, q, f_pts, theta, n_
         released |= pull
         F3[pull[use]] = 0.0  # (x's view) their force is zero
     xs = x[:off_r]
-    x0 = merit.x_of(f_pts) if merit is not None else np.zeros(off_r)
-    m0 = merit.model(x0) if merit is not None else 0.0
+    x0 = merit.x_of(f_pts)
+    m0 = merit.model(x0)
     # Trust region: damp a step that would leave the linearisation's range.
     smax = float(np.max(np.abs(xs[:nx]))) if nx else 0.0
     radius = S.trust_region if radius is None else radius
@@ -1438,15 +1453,15 @@ def _take_step(pb: _Problem, lay: _Layout, x, use, released, q, f_pts, theta, n_
     # m(x0 + t p) = m0 + a t + b t²/2.  Its minimiser t_m on [0, 1] is 1 when the QP is solved exactly (its solution is
     # the model's minimiser over the feasible set); smaller when the active set stopped short of the optimum.
     p = xs - x0
-    m1 = merit.model(xs) if merit is not None else 0.0
-    mh = merit.model(x0 + 0.5 * p) if merit is not None else 0.0
+    m1 = merit.model(xs)
+    mh = merit.model(x0 + 0.5 * p)
     b = 8.0 * (m1 - 2.0 * mh + m0) / 2.0  # m1 = m0 + a + b/2, mh = m0 + a/2 + b/8
     a = m1 - m0 - b / 2.0
     t_m = 1.0 if a < 0 and b <= 0 else (min(1.0, max(0.0, -a / b)) if a < 0 else 0.0)
     shortfall = max(0.0, (m1 - m0) - (a * t_m + 0.5 * b * t_m**2))  # the QP's answer above the segment's best point
     if shortfall <= 0.1 * STATIONARITY:
         t_m = 1.0  # (rounding: the QP's own solution is the segment's minimum)
-    predicted_full = max(0.0, -(a * t_m + 0.5 * b * t_m**2)) if merit is not None else np.inf
+    predicted_full = max(0.0, -(a * t_m + 0.5 * b * t_m**2))
     # First candidate: coordinates and parameters scaled into the trust region, forces at the QP's (they enter the
     # model linearly), when the QP was solved to its minimum; then points on the segment, from the model's minimiser
     # (within the trust region) halving.
@@ -1464,21 +1479,18 @@ def _take_step(pb: _Problem, lay: _Layout, x, use, released, q, f_pts, theta, n_
     last = None
     for k, (sc, xt) in enumerate(cand):
         qn, fn, thn, dq = point(xt)
-        if merit is None:
-            record.update(accepted=True, trials=1)
-            return qn, fn, thn, dq, sc, record
         pred = m0 - merit.model(xt)
         if k == 0 and alpha < 1.0 and t_m >= 1.0 and pred <= 0.0:
             continue  # the mixed step is not a model decrease: the segment only
         phi, eom = merit.value(qn, fn, thn)
         record["trials"] = k + 1
-        last = (qn, fn, thn, dq, sc)
+        last = (dq, sc)
         if phi0 - phi >= ARMIJO * max(pred, 0.0) and phi < phi0 + 1e-12 * abs(phi0) and pred > 0.0:
             record.update(accepted=True, actual_decrease=phi0 - phi, eom=eom, ratio=(phi0 - phi) / pred, trust_limited=bool(alpha < 1.0 and sc >= alpha and alpha <= t_m))
             return qn, fn, thn, dq, sc, record
         if pred <= 1e-12 * max(1.0, abs(phi0)):
             break  # the model predicts nothing more along the segment
-    qn, fn, thn, dq, sc = last if last is not None else (*point(x0), 0.0)
+    dq, sc = last if last is not None else (point(x0)[3], 0.0)  # no decrease: the point stays
     return q, f_pts, theta, dq, sc, record
 
 
@@ -1591,7 +1603,7 @@ def _cost(pb: _Problem, lin: _Linearisation, lay: _Layout, acc: _AccelerationWei
         if len(ends):
             cnt = np.bincount(ends, minlength=nf).astype(float)
             Hf = Hf + eps_r * sp.diags(np.repeat(cnt, 3))
-    sd = np.r_[S.mass_prior_sd, S.com_prior_sd, S.com_prior_sd, S.com_prior_sd, np.full(len(par.dyn.segments), S.segment_prior_sd)][:n_theta]
+    sd = _parameter_prior_sd(S, len(par.dyn.segments))[:n_theta]
     Hth = sp.diags(1.0 / sd**2) if n_theta else sp.csc_matrix((0, 0))
     gth = theta[:n_theta] / sd**2 if n_theta else np.zeros(0)
     Hr = sp.identity(n_r) / S.eom_sd_bw**2 if S.eom_weight is None else S.eom_weight
@@ -1728,7 +1740,7 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
     nf, nx, off_f, off_th, off_r, N = lay.nf, lay.nx, lay.off_f, lay.off_th, lay.off_r, lay.N
     qf = q.reshape(-1)
     lo_all, hi_all = np.tile(pb.prob.lower, T), np.tile(pb.prob.upper, T)
-    fr = np.array([[1, 0, -S.mu], [-1, 0, -S.mu], [0, 1, -S.mu], [0, -1, -S.mu]], float)
+    fr = _facet_normals(S.mu)
     bases = _facet_null_spaces(fr)  # per subset of held facets: the same for every factorisation of this QP
     th_bound = np.r_[S.mass_bound, S.com_bound_m, S.com_bound_m, S.com_bound_m, np.full(len(par.dyn.segments), S.segment_bound)][:n_theta]
     fidx = np.flatnonzero(free)
@@ -1954,6 +1966,12 @@ IPM_CROSSOVER_ROUNDS = 3
 IPM_GAP = 1e-3
 
 
+def _facet_normals(mu):
+    """The outward normals (4, 3) of the friction pyramid ``|f_x|, |f_y| ≤ μ f_z``: a force is inside it when ``fr @ f ≤ 0``
+    (facet ``k`` of point ``v`` is the pair ``(v, k)`` of the held sets)."""
+    return np.array([[1, 0, -mu], [-1, 0, -mu], [0, 1, -mu], [0, -1, -mu]], float)
+
+
 def _project_pyramid(F, mu):
     """Euclidean projection of forces ``F`` (n, 3) onto the friction pyramid ``|f_x|, |f_y| ≤ μ f_z``: the nearest
     feasible point among the projections onto each face's affine hull (the point itself, the four facets, the four
@@ -1961,7 +1979,7 @@ def _project_pyramid(F, mu):
     F = np.asarray(F, float)
     if not len(F):
         return F.copy()
-    fr = np.array([[1, 0, -mu], [-1, 0, -mu], [0, 1, -mu], [0, -1, -mu]], float)
+    fr = _facet_normals(mu)
     cands = [F]
     for a in fr:
         cands.append(F - np.outer(F @ a / (a @ a), a))
@@ -2047,12 +2065,17 @@ def _active_rows(bound_set, facet_set, fr, nf, off_f, N):
     return sp.vstack(Ar, format="csr"), np.concatenate(br)
 
 
+def _concat(parts, dtype):
+    """``np.concatenate(parts)``, or an empty array of ``dtype`` when there are none."""
+    return np.concatenate(parts) if parts else np.zeros(0, dtype)
+
+
 def _qp_inequalities(nu, n_z, nf, n_theta, Zq, lo_x, hi_x, mu):
     """The QP's inequalities on ``u = [z, f, θ]`` as rows ``C u ≤ d``: the four friction-pyramid facets of every point
     force (``a_kᵀ f ≤ 0``, rows ``4v + k``), then the finite bounds of the bounded vector ``[Zq u, θ]`` (the
     coordinates' and parameters' steps; rows of held coordinates, which do not move, are left out).  Returns ``C``
     (sparse), ``d``, each bound row's index ``i`` in the bounded vector and whether it is an upper bound."""
-    fr = np.array([[1, 0, -mu], [-1, 0, -mu], [0, 1, -mu], [0, -1, -mu]], float)
+    fr = _facet_normals(mu)
     blocks, d, idx, upper = [], [], [], []
     if nf:
         v, k = np.divmod(np.arange(4 * nf), 4)
@@ -2073,8 +2096,7 @@ def _qp_inequalities(nu, n_z, nf, n_theta, Zq, lo_x, hi_x, mu):
             idx.append(i)
             upper.append(np.full(len(i), up))
     C = sp.vstack(blocks, format="csr") if blocks else sp.csr_matrix((0, nu))
-    cat = lambda a, dt: np.concatenate(a) if a else np.zeros(0, dt)  # noqa: E731
-    return C, cat(d, float), cat(idx, int), cat(upper, bool)
+    return C, _concat(d, float), _concat(idx, int), _concat(upper, bool)
 
 
 def _interior_point(H, g, C, d, order, border, u0, gap_tol, max_iter=None):
@@ -2112,8 +2134,7 @@ def _interior_point(H, g, C, d, order, border, u0, gap_tol, max_iter=None):
         pr_i.append(c_of[ent[:, a.ravel()]].ravel())
         pr_j.append(c_of[ent[:, b.ravel()]].ravel())
         pr_v.append((v_of[ent[:, a.ravel()]] * v_of[ent[:, b.ravel()]]).ravel())
-    cat = lambda a, dt: np.concatenate(a) if a else np.zeros(0, dt)  # noqa: E731
-    pr_row, pr_i, pr_j, pr_v = cat(pr_row, int), cat(pr_i, int), cat(pr_j, int), cat(pr_v, float)
+    pr_row, pr_i, pr_j, pr_v = _concat(pr_row, int), _concat(pr_i, int), _concat(pr_j, int), _concat(pr_v, float)
     lay = _BandLayout(order, border, np.r_[Hc.row, pr_i], np.r_[Hc.col, pr_j], n)
     nH = Hc.nnz
     u = np.asarray(u0, float).copy()
@@ -2331,7 +2352,7 @@ def _parameters_report(model, model_c, par: _BodyParameters, S: _Settings, theta
     post = {}
     if theta_cov is not None:
         sd_post = np.sqrt(np.maximum(np.diag(theta_cov), 0.0))
-        sd_prior = np.r_[S.mass_prior_sd, S.com_prior_sd, S.com_prior_sd, S.com_prior_sd, np.full(len(dyn.segments), S.segment_prior_sd)][:len(sd_post)]
+        sd_prior = _parameter_prior_sd(S, len(dyn.segments))[:len(sd_post)]
         if par.long_axis is not None:
             sd_post[1 + par.long_axis] = 0.0
         share = np.where(sd_prior > 0, sd_post**2 / sd_prior**2, np.nan)
@@ -2359,9 +2380,7 @@ def _parameters_report(model, model_c, par: _BodyParameters, S: _Settings, theta
 def _info_report(model, kinematics, measured, pb: _Problem, acc: _AccelerationWeights, con: _Contacts, S: _Settings,
                  sol: _Solution, marker_rms0, marker_rms1, times, wall) -> dict:
     """``Reconstruction.info``."""
-    d = sol.q - np.asarray(kinematics.q, float)
-    rot = np.array([u == "rad" for u in model.coordinate_units])
-    d_rms = np.sqrt(np.mean(d**2, axis=0))
+    d_rms, rot = _coordinate_rms_change(model, kinematics, sol.q)
     out = {}
     if S.known_loads == "split":
         # Where the split's contacts and the solve's differ (the split decided its own from the input kinematics; the
