@@ -1078,7 +1078,7 @@ def _calibrated_sdf(model_name, height_m, mass_kg, sex, body_rel, marker_pos, se
     set_names = set(sets)
     # Scaled joint offsets of the feet: talus in tibia, calcn in talus, toes in calcn (body frames aligned at zero).
     offset = {link.get("name"): np.array([float(x) for x in link.find("pose").text.split()[:3]]) for link in mdl.findall("link")
-              if link.find("pose") is not None and link.find("pose").get("relative_to")}
+              if link.find("pose") is not None and link.find("pose").get("relative_to")} if soles else {}
     s_len = height_m / humanoid.GENERIC_STATURE_M
     landmarks = {"r": [], "l": []}  # side -> [(anatomical, calibrated) in calcn coordinates at zero pose]
     contacts = []
@@ -1093,7 +1093,7 @@ def _calibrated_sdf(model_name, height_m, mass_kg, sex, body_rel, marker_pos, se
             _, set_name, label = n.split("__", 2)
             if set_name in set_names and label in marker_pos:
                 b, p = marker_pos[label]
-                if b == body and body in body_rel:
+                if soles and b == body and body in body_rel:  # the foot's landmarks, for the sole placement below
                     a = np.array([float(x) for x in pose.text.split()[:3]]) * body_rel[body]
                     to_calcn = _to_calcn(body, offset, a, s_len)
                     if to_calcn is not None:
