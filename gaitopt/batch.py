@@ -819,35 +819,29 @@ def local_executor(workers: int | None = None, *, blas_threads: int = 1, model: 
     from concurrent.futures import ProcessPoolExecutor
 
     n = int(workers or os.cpu_count() or 1)
-    # Spawned children inherit the environment at start: pin BLAS before numpy loads there too.
-    saved = {v: os.environ.get(v) for v in BLAS_ENV_VARS}
-    for v in BLAS_ENV_VARS:
-        os.environ[v] = str(blas_threads)
-    try:
+    def pool(method):
+        return ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context(method), initializer=_init_worker, initargs=(blas_threads, model))
+
+    # Children inherit the environment at start: pin BLAS before numpy loads there too.
+    with _SpawnEnv(blas_threads):
         method = _start_method()
-        ex = ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context(method), initializer=_init_worker, initargs=(blas_threads, model))
+        ex = pool(method)
         if method == "fork" and not hasattr(ex, "_safe_to_dynamically_spawn_children"):
             # a Python whose fork pool forks workers on demand, beside its own thread (before CPython gh-90622): spawn
             ex.shutdown(wait=False)
             method = "spawn"
-            ex = ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context(method), initializer=_init_worker, initargs=(blas_threads, model))
+            ex = pool(method)
         if method == "fork":
             # a fork pool forks all its workers at its first submit, just before it starts its manager thread: submit
             # now, while this process is still single-threaded (later, another thread of the caller's may exist)
             ex.submit(int)
-    finally:
-        for v, old in saved.items():
-            if old is None:
-                os.environ.pop(v, None)
-            else:
-                os.environ[v] = old
     ex._gaitopt_workers = n  # noqa: SLF001 (read back by run_batch)
     ex._gaitopt_blas = blas_threads  # noqa: SLF001
     return ex
 
 
 class _SpawnEnv:
-    """Set the BLAS variables while a pool of ours spawns its workers (they read them before numpy loads)."""
+    """Set the BLAS variables while a pool of ours starts its workers, forked or spawned (they read them before numpy loads)."""
 
     def __init__(self, n):
         self.n = n
