@@ -201,10 +201,11 @@ def test_recovers_perturbed_mass_and_trunk_com_with_plates(model, syn):
     np.testing.assert_allclose(r.kinematics.qd, _natural_quintic(r.kinematics.times, r.kinematics.q, 1), rtol=1e-7, atol=1e-8)
 
 
-def test_without_plates_forces_are_physical_and_residuals_vanish(model, syn):
+def test_without_plates_free_forces_are_physical_and_residuals_vanish(model, syn):
+    """no_plate_loads="free" (not the default): free point forces at the feet in contact."""
     from gaitopt.reconstruct import reconstruct
 
-    r = reconstruct(model, syn.trial, syn.kinematics)
+    r = reconstruct(model, syn.trial, syn.kinematics, no_plate_loads="free")
     # every QP reaches its certified minimum (feasible, multipliers of the right sign): measured 15-21 rounds per QP
     assert all(h["qp_settled"] for h in r.info["history"])
     # without measured loads the body parameters are not estimated by default (the free forces would absorb them)
@@ -233,7 +234,7 @@ def test_without_plates_forces_are_physical_and_residuals_vanish(model, syn):
     # vertical force nearer the truth than with trajectory IK's acceleration penalty alone (measured 4.27/4.58 against
     # 5.07/5.54 % BW RMS, total vertical 0.87 against 1.34 % BW)
     assert r.info["options"]["jerk_rolloff"] is True
-    r0 = reconstruct(model, syn.trial, syn.kinematics, jerk_rolloff=False)
+    r0 = reconstruct(model, syn.trial, syn.kinematics, no_plate_loads="free", jerk_rolloff=False)
     foot_err = lambda rec: [np.sqrt(np.mean((rec.loads.f_W[:, j, 2] - syn.loads.f_W[:, syn.loads.sides.index(s), 2]) ** 2))
                             for j, s in enumerate(rec.loads.sides)]
     assert all(a < b for a, b in zip(foot_err(r), foot_err(r0)))
@@ -241,13 +242,14 @@ def test_without_plates_forces_are_physical_and_residuals_vanish(model, syn):
 
 
 def test_without_plates_split_loads_are_the_known_loads(model, syn):
-    """no_plate_loads="split": the split's per-foot loads are the feet's known loads (as plates are with plates), so the
-    consistent loads equal the split's and the new kinematics obey the floating-base equations with them."""
+    """Without measured loads the default (no_plate_loads="split"): the split's per-foot loads are the feet's known loads
+    (as plates are with plates), so the consistent loads equal the split's and the new kinematics obey the floating-base
+    equations with them."""
     from gaitopt.grf import estimate_grf
     from gaitopt.reconstruct import reconstruct
 
     est = estimate_grf(model, syn.kinematics, trunk="as-is")
-    r = reconstruct(model, syn.trial, syn.kinematics, no_plate_loads="split", estimated=est)
+    r = reconstruct(model, syn.trial, syn.kinematics, estimated=est)
     assert r.info["options"]["known_loads"] == "split" and r.info["n_point_force_variables"] == 0
     # the body parameters stay at the model's (the split's total force comes from the same model's mass)
     assert r.parameters["estimated"] is False and r.parameters["total_mass_kg"]["after"] == pytest.approx(model.total_mass, rel=1e-12)

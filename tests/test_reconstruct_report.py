@@ -119,9 +119,9 @@ def test_report_without_consistent_block_has_no_section(consistent_run, tmp_path
     assert "consistent" not in doc.ids and "fig-residuals_consistent" not in doc.ids
 
 
-def test_consistent_without_plates_says_which_forces_to_use():
-    """Without measured loads the consistent forces were measured further from plates than the split estimate on the
-    held-out walks: the run says so, in summary.json (``consistent.note``) and as a warning."""
+def test_consistent_without_plates_free_forces_say_which_forces_to_use():
+    """``no_plate_loads="free"`` (not the default): free contact forces were measured further from plates than the split
+    estimate on the held-out walks; the run says so, in summary.json (``consistent.note``) and as a warning."""
     from dataclasses import replace
 
     from gaitopt.model import load_model
@@ -131,14 +131,16 @@ def test_consistent_without_plates_says_which_forces_to_use():
     syn = make_walking_trial(duration_s=1.2, n_balance_iterations=2)
     model = load_model(syn.model_name, height_m=syn.height_m, mass_kg=syn.mass_kg, markerset=syn.markerset)
     with pytest.warns(UserWarning, match=r"--consistent without force plates: .* use grf_estimated\.mot for the forces themselves"):
-        res = run(replace(syn.trial, forceplates=()), model=model, grf="estimated", consistent=True, progress=False)
+        res = run(replace(syn.trial, forceplates=()), model=model, grf="estimated", consistent=True,
+                  consistent_options={"no_plate_loads": "free"}, progress=False)
     block = res.summary["consistent"]
-    assert block["loads"].startswith("estimated") and "grf_estimated.mot" in block["note"]
+    assert block["loads"] == "estimated (free point forces)" and "grf_estimated.mot" in block["note"]
 
 
-def test_consistent_without_plates_with_split_loads_uses_the_runs_split():
-    """``consistent_options={"no_plate_loads": "split"}``: the run's own split (grf_estimated) is the feet's known load,
-    so the consistent loads are the estimated ones, and summary.json says so (no warning to prefer the split)."""
+def test_consistent_without_plates_uses_the_runs_split_by_default():
+    """Without plates ``--consistent`` takes the run's own split (grf_estimated) as the feet's known load (the default
+    ``no_plate_loads="split"``), so the consistent loads are the estimated ones, and summary.json says so (no warning to
+    prefer the split)."""
     import warnings
     from dataclasses import replace
 
@@ -150,8 +152,7 @@ def test_consistent_without_plates_with_split_loads_uses_the_runs_split():
     model = load_model(syn.model_name, height_m=syn.height_m, mass_kg=syn.mass_kg, markerset=syn.markerset)
     with warnings.catch_warnings():
         warnings.simplefilter("error", UserWarning)
-        res = run(replace(syn.trial, forceplates=()), model=model, grf="estimated", consistent=True,
-                  consistent_options={"no_plate_loads": "split"}, progress=False)
+        res = run(replace(syn.trial, forceplates=()), model=model, grf="estimated", consistent=True, progress=False)
     block = res.summary["consistent"]
     assert "known loads" in block["loads"] and "grf_consistent.mot equals them" in block["note"]
     np.testing.assert_allclose(res.consistent.loads.f_W, res.grf_estimated.f_W, rtol=0, atol=1e-9)

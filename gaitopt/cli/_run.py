@@ -45,7 +45,8 @@ def register(subparsers) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bars or stage messages")
     p.add_argument("--consistent", action="store_true",
                    help="also solve kinematics, contact forces and body parameters together (dynamically consistent; "
-                        "ik_consistent.mot, grf_consistent.mot/.xml, id_consistent.sto)")
+                        "ik_consistent.mot, grf_consistent.mot/.xml, id_consistent.sto); without force plates the "
+                        "estimated GRF (grf_estimated.mot) are the feet's known loads and the kinematics are made to obey them")
     p.add_argument("--segment-masses", default=None, metavar="BODY[,BODY...]|all",
                    help="with --consistent (implied): also estimate a mass scale factor of these model bodies (comma-separated "
                         "body names, or 'all'), reported per segment in summary.json")

@@ -288,7 +288,8 @@ support only) the loosened moment takes away kinematic corrections that help the
 functions (``_trial``, ``C3D_TRIALS``, the same ``run`` calls, ``grf_vs_plates``) and module-level switches in the
 weight, not committed; its default and split rows reproduce the study's.
 
-The split's per-foot loads as the solve's loads (round four; an option, ``no_plate_loads="split"``, not the default).
+The split's per-foot loads as the solve's loads (round four; ``no_plate_loads="split"``, the default without measured
+loads since session 9, see round five below).
 Without plates the forces carry no information the markers lack, and the split is the best per-foot estimate from the
 kinematics, so its loads (force, CoP, free moment; the pipeline's ``grf_estimated``) take the role the plates have with
 plates: every foot's known load at every frame, no point-force variables.  A foot the solve's detection puts in contact
@@ -321,7 +322,22 @@ mm, 1.06 deg.  With the EOM sd at 0.3 % BW (a sensitivity run chosen after seein
 the fresh Jacobians and 60 iterations) every walk converges within the limits (subject01_walk1 0.35 %BW, 1.05 deg;
 PiG_Motion3_FF 0.43, 1.08; gait-pig 0.58, +3.0 mm, 2.29; Vicon_analysis 0.64, +2.0 mm, 1.89) but running goes to
 2.71 %BW.  The mode fails a limit on the shared trials either way (at 0.1 % BW running's force residual and gait-pig's
-coordinate change), so ``"free"`` stays the default.
+coordinate change), so ``"free"`` stayed the default then.
+
+Round five (session 9): ``"split"`` is the default without measured loads.  The limits the split mode misses above are
+the issue's *with-plates* targets (residual force, coordinate change); without plates the issue's target is the per-foot
+GRF against the plates, "no worse than today's split on any shared trial", which the split mode meets by construction
+(its loads are the split's) and the free mode misses on five of the six trials it was measured on.  Re-measured on
+main at f7f917a (``python studies/consistency_study.py --out DIR --c3d --no-plates --no-rra
+--skip-main``; median / worst per-foot vertical %BW over the plate windows, free -> split): subject01_walk1 4.1/19.7 ->
+5.8/18.7 (the one median the free mode wins), running 9.6/11.4 -> 8.9/10.3, PiG_Motion3_FF 10.6/12.1 -> 6.2/6.7,
+gait-pig 15.6/18.7 -> 9.7/13.0, Vicon_analysis 12.6/12.9 -> 5.2/5.3; the 8 held-out windows pooled 12.3/18.7 ->
+5.9/13.0, AP 3.8 -> 3.3, CoP 32.4 -> 33.1 mm; the synthetic walk against its truth 3.41/3.69 -> 1.44/1.44 %BW RMS.  The
+price: the kinematics move more to balance loads they did not produce (marker RMS +0.5 to +3.0 mm, largest coordinate
+change 1.7-2.4 deg, gait-pig 8.2 deg: its right subtalar angle at mid-swing, which the far-from-kinematics warning
+names), running keeps 1.21 %BW of residual force (the free mode 3.98), and the solve takes more iterations (gait-pig 30,
+Vicon_analysis 46: 6.5 and 38.9 s against 1.7 and 14.9).  ``no_plate_loads="free"`` remains for a study of the free
+forces.
 
 Contact timing is decided with the solve by **iterating detection and solve** (an active-set outer
 loop) rather than relaxing complementarity: a complementarity constraint ``f·gap = 0`` is
@@ -694,7 +710,7 @@ def reconstruct(
     rate_ends: bool = True,
     forces_at_floor: bool = True,
     jerk_rolloff: bool | None = None,
-    no_plate_loads: str = "free",
+    no_plate_loads: str = "split",
     estimated=None,
     progress: Callable[[int, int], None] | None = None,
 ):
@@ -797,13 +813,14 @@ def reconstruct(
         after): running 11.0/12.8 -> 9.6/11.4, subject01_walk1 3.9/19.9 -> 4.1/19.7, PiG_Motion3_FF 11.8/13.3 ->
         10.6/12.1, gait-pig 15.6/18.6 -> 15.6/18.7, Vicon_analysis 13.3/13.3 -> 12.6/12.9; the 1.2 s synthetic walk
         against its truth, per-foot vertical 5.07/5.54 -> 4.27/4.58 %BW RMS, total 1.34 -> 0.87.
-    no_plate_loads : {"free", "split"}
-        Without ``measured`` loads: ``"free"``, every foot in contact gets free point forces;
-        ``"split"``, the split's per-foot loads (``estimated``, the pipeline's ``grf_estimated``) are the known load of
+    no_plate_loads : {"split", "free"}
+        Without ``measured`` loads: ``"split"`` (default), the split's per-foot loads (``estimated``, the pipeline's ``grf_estimated``) are the known load of
         every foot at every frame, in the role the plates have with plates (force, CoP and free moment; a foot the split
         leaves unloaded has zero load, not free forces), and the solve makes the coordinates obey the floating-base
         equations with them; the body parameters stay at the model's (the split's total force comes from the same model's
-        mass: estimating the mass from it would be circular).  Ignored with ``measured`` loads.
+        mass: estimating the mass from it would be circular); ``"free"``, every foot in contact gets free point forces
+        (further from force plates than the split on five of the six trials measured: module docstring, round five).
+        Ignored with ``measured`` loads.
     estimated : gaitopt.grf.types.ContactLoads, optional
         The split's loads for ``no_plate_loads="split"``, on the kinematics' frames; default
         :func:`gaitopt.grf.estimate_grf` ``(model, kinematics, trunk="as-is")`` (as the pipeline computes them).
