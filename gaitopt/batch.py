@@ -98,12 +98,16 @@ CSV_COLUMNS = (
     "grf_l_x_rmse_bw", "grf_l_y_rmse_bw", "grf_l_z_rmse_bw", "grf_l_z_r",
     "residual_force_rms_n_estimated", "residual_moment_rms_nm_estimated",
     "residual_force_rms_n_measured", "residual_moment_rms_nm_measured",
-    "calibration", "time_model_s", "time_ik_s", "time_grf_s", "time_id_s", "time_write_s", "time_total_s",
+    "consistent_loads", "consistent_residual_force_rms_n", "consistent_residual_moment_rms_nm", "consistent_marker_rms_m",
+    "consistent_max_rotation_change_deg", "consistent_mass_kg", "consistent_iterations",
+    "calibration", "time_model_s", "time_ik_s", "time_grf_s", "time_id_s", "time_consistent_s", "time_write_s", "time_total_s",
     "worker", "worker_max_rss_mb", "resumed", "warnings",
 )
 """Columns of ``batch.csv``: marker RMS/max (m), GRF RMSE (fraction of body weight) and Pearson r per
 foot (``r``/``l``) and axis (x anteroposterior, y mediolateral, z vertical; empty without plates),
-pelvis residual RMS (N, N·m) with estimated and measured GRF, stage wall times (s), how the model was
+pelvis residual RMS (N, N·m) with estimated and measured GRF; with ``--consistent``, the consistent reconstruction's
+loads (``measured`` or ``estimated``), its pelvis residual RMS (N, N·m), marker RMS (m), largest coordinate RMS change from
+IK (deg), total mass after (kg) and iterations; stage wall times (s), how the model was
 calibrated, the worker's host:pid and its peak resident memory so far (MB), whether the row was carried over by ``resume``, and the warnings
 the trial raised (`` | `` separated)."""
 
@@ -138,6 +142,10 @@ class RunOptions:
     outputs : {"all", "ik-id"}
         Every output of ``gaitopt run`` (default), or only the IK, GRF and ID files and ``summary.json``
         (no gait analysis, figures, report or replay: what OpenSim's IK and ID tools write).
+    consistent : bool
+        Also run the dynamically consistent reconstruction (``gaitopt run --consistent``; default False).
+    segment_masses : tuple of str, "all" or None
+        With ``consistent`` (implied): bodies whose mass scale factors are estimated (``--segment-masses``).
     """
 
     model: str | None = None
@@ -152,6 +160,21 @@ class RunOptions:
     plots: bool = True
     ik: str = "trajectory"
     outputs: str = "all"
+    consistent: bool = False
+    segment_masses: tuple | str | None = None
+
+    def __post_init__(self):
+        if self.outputs == "ik-id" and (self.consistent or self.segment_masses is not None):
+            raise ValueError("consistent / segment_masses with outputs='ik-id': ik-id writes the IK and ID files only, "
+                             "not the consistent reconstruction's; use outputs='all'")
+        if isinstance(self.segment_masses, list):  # from asdict() through a worker's JSON-like payload
+            object.__setattr__(self, "segment_masses", tuple(self.segment_masses))
+
+    def consistent_run(self) -> tuple[bool, dict | None]:
+        """``(consistent, consistent_options)`` as :func:`gaitopt.pipeline.run` takes them."""
+        if self.segment_masses is not None:
+            return True, {"segment_masses": self.segment_masses}
+        return bool(self.consistent), None
 
     def model_spec(self) -> str:
         """The model argument as ``gaitopt run`` passes it on (``"humanoid"`` by default)."""
@@ -587,6 +610,18 @@ def _row_from_summary(s: dict) -> dict:
     row["time_ik_s"] = t.get("ik")
     row["time_grf_s"] = t.get("grf_estimated", 0.0) + t.get("grf_measured", 0.0)
     row["time_id_s"] = t.get("id")
+    c = s.get("consistent")
+    if c:
+        after = (c.get("residuals") or {}).get("after") or {}
+        loads = str(c.get("loads", ""))
+        row.update({"consistent_loads": "measured" if loads.startswith("measured") else "estimated",
+                    "consistent_residual_force_rms_n": after.get("force_rms_n"),
+                    "consistent_residual_moment_rms_nm": after.get("moment_rms_nm"),
+                    "consistent_marker_rms_m": (c.get("marker_rms_m") or {}).get("after"),
+                    "consistent_max_rotation_change_deg": c.get("max_rotation_rms_change_deg"),
+                    "consistent_mass_kg": ((c.get("parameters") or {}).get("total_mass_kg") or {}).get("after"),
+                    "consistent_iterations": c.get("iterations"),
+                    "time_consistent_s": t.get("consistent")})
     return row
 
 
@@ -696,8 +731,10 @@ def _pipeline_for(spec: TrialSpec, opts: RunOptions, deadline: _Deadline, cal_pa
     if grf == "both" and not trial.forceplates:
         grf = "estimated"
     mdl_spec = opts.model_spec()
+    consistent, consistent_options = opts.consistent_run()
     kw = dict(grf=grf, markerset=opts.markerset, ik=opts.ik, cutoff_hz=opts.cutoff, marker_weights=weights, height_m=opts.height_m,
-              mass_kg=opts.mass_kg, calibrate=opts.calibrate, progress=False, on_stage=deadline.check)
+              mass_kg=opts.mass_kg, calibrate=opts.calibrate, progress=False, on_stage=deadline.check, consistent=consistent,
+              consistent_options=consistent_options)
 
     if not opts.is_shipped():  # a model file loaded once per worker: summary['model'] names the file as gaitopt run does
         cal = _file_model(mdl_spec)

@@ -409,3 +409,33 @@ print(len(specs), "numpy" in sys.modules)
     assert len(read_batch_csv(tmp_path / "batch.csv")) == 3 and (tmp_path / "index.html").is_file()
     with open(tmp_path / "cycles.csv", newline="") as f:
         assert len(list(csv.DictReader(f))) == 3
+
+
+def test_consistent_batch_rows_equal_the_trials_summary_and_a_single_run(study, tmp_path):
+    """``--consistent`` in a batch: each trial's consistent files equal a separate ``run(..., consistent=True)`` and its
+    batch.csv row carries the consistent block's residuals, marker RMS and kinematic change (here without plates: the
+    split's loads as the known loads, the default)."""
+    from gaitopt.io import read_trial
+    from gaitopt.pipeline import run, write_results
+
+    with pytest.raises(ValueError, match="ik-id"):
+        RunOptions(consistent=True, outputs="ik-id")
+    spec = next(s for s in discover_trials([str(study)]) if s.name == "walk_a")
+    opts = replace(OPTS, grf="estimated", consistent=True)
+    res = run_batch([spec], tmp_path / "out", options=opts, workers=1, progress=False)
+    assert [o.status for o in res.outcomes] == ["ok"], res.outcomes[0].error
+    out = tmp_path / "out" / "S1" / "walk_a"
+    s = json.loads((out / "summary.json").read_text())
+    c = s["consistent"]
+    assert "known loads" in c["loads"]
+    row = read_batch_csv(tmp_path / "out" / "batch.csv")[0]
+    assert row["consistent_loads"] == "estimated"
+    assert float(row["consistent_residual_force_rms_n"]) == pytest.approx(c["residuals"]["after"]["force_rms_n"], rel=1e-12)
+    assert float(row["consistent_marker_rms_m"]) == pytest.approx(c["marker_rms_m"]["after"], rel=1e-12)
+    assert float(row["consistent_max_rotation_change_deg"]) == pytest.approx(c["max_rotation_rms_change_deg"], rel=1e-12)
+    assert int(row["consistent_iterations"]) == c["iterations"] and float(row["time_consistent_s"]) > 0
+    single = run(read_trial(spec.path), model="humanoid", static=read_trial(spec.static), grf="estimated", mass_kg=72.0,
+                 height_m=1.75, consistent=True, progress=False)
+    ref = write_results(single, tmp_path / "single", plots=False, replay=False)
+    for f in ("ik_consistent.mot", "grf_consistent.mot", "id_consistent.sto"):
+        assert (out / f).read_bytes() == (ref / f).read_bytes(), f

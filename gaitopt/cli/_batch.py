@@ -72,6 +72,11 @@ def _add_run_options(g) -> None:
                    help="whole-trial smooth IK (default) or per-frame IK low-passed at --cutoff as OpenSim's ID tool does")
     g.add_argument("--outputs", choices=("all", "ik-id"), default="all",
                    help="all outputs (default) or only the IK, GRF, ID files and summary.json (no gait analysis, figures, report, replay)")
+    g.add_argument("--consistent", action="store_true",
+                   help="also the dynamically consistent reconstruction of every trial (as gaitopt run --consistent; "
+                        "its residuals, marker RMS and kinematic change in batch.csv)")
+    g.add_argument("--segment-masses", default=None, metavar="BODY[,BODY...]|all",
+                   help="with --consistent (implied): also estimate a mass scale factor of these model bodies")
 
 
 def options_from_args(args):
@@ -86,10 +91,18 @@ def options_from_args(args):
     model = args.model
     if model and Path(model).is_file():
         model = str(Path(model).resolve())
+    from gaitopt.cli._run import _consistent_options
+
+    if args.outputs == "ik-id" and (args.consistent or args.segment_masses is not None):
+        opt = "--consistent" if args.consistent else "--segment-masses"
+        raise BatchUsageError(f"{opt} with --outputs ik-id: ik-id writes the IK and ID files only, not the consistent "
+                              "reconstruction; use --outputs all, or leave out " + opt)
+    segments = (_consistent_options(args) or {}).get("segment_masses")
     return RunOptions(model=model, markerset=args.markerset, grf=args.grf, mass_kg=args.mass, height_m=args.height,
                       ik_setup=str(Path(args.ik_setup).resolve()) if args.ik_setup else None,
                       cutoff=None if args.cutoff == "none" else args.cutoff, calibrate=not args.no_calibrate,
-                      replay=not args.no_replay, plots=not args.no_plots, ik=args.ik, outputs=args.outputs)
+                      replay=not args.no_replay, plots=not args.no_plots, ik=args.ik, outputs=args.outputs,
+                      consistent=bool(args.consistent or segments is not None), segment_masses=segments)
 
 
 def _batch(args) -> int:
