@@ -324,6 +324,10 @@ def run(
         Also run the dynamically consistent reconstruction (:func:`gaitopt.reconstruct.reconstruct`)
         from the IK and, with ``grf="measured"|"both"``, the measured plates; written as
         ``ik_consistent.mot``, ``grf_consistent.mot``/``.xml``, ``id_consistent.sto`` and summary key ``consistent``.
+        Without plates the run's ``grf_estimated`` are the feet's known loads (``no_plate_loads="split"``); when the
+        solve with them does not converge (no motion near the input kinematics balances them), it is solved again with
+        free contact forces (``no_plate_loads="free"``), with a warning and ``consistent.split_loads_attempt`` in the
+        summary, unless ``consistent_options`` names ``no_plate_loads`` (then its mode alone, raising on failure).
     consistent_options : dict, optional
         Keyword arguments of :func:`gaitopt.reconstruct.reconstruct` (e.g. ``{"segment_masses": ("femur_r",)}``).
 
@@ -403,11 +407,27 @@ def run(
         from gaitopt.reconstruct import consistent_summary, reconstruct
 
         t0 = stage("consistent")
-        # without plates, no_plate_loads="split" takes this run's split (grf_estimated.mot) as the feet's known loads
+        # without plates, no_plate_loads="split" (the default) takes this run's split (grf_estimated.mot) as the feet's
+        # known loads; when no motion near the input kinematics balances them (the solve does not converge: on 6 of the
+        # 16 readable shared files with their plates hidden, Eb015pi and its three variants, TYPE-3 and 561xxa01), free contact forces are solved for instead, and
+        # the summary and a warning say so (an explicit no_plate_loads="split" raises instead)
+        options = dict(consistent_options or {})
+        fallback = meas is None and "no_plate_loads" not in options
+        split_attempt = None
         bar = FrameProgress("consistent", enabled=progress, unit="iteration")  # a hybrid trial's QP takes seconds each
         try:
-            recon = reconstruct(mdl, trial, kin, measured=meas, marker_weights=marker_weights, estimated=est if meas is None else None,
-                                progress=bar, **(consistent_options or {}))
+            try:
+                recon = reconstruct(mdl, trial, kin, measured=meas, marker_weights=marker_weights, estimated=est if meas is None else None,
+                                    progress=bar, **options)
+            except SolveError as e:
+                if not fallback:
+                    raise
+                split_attempt = str(e).strip().splitlines()[0]
+                warnings.warn(f"{source_name(trial)}: --consistent without force plates: the estimated GRF (grf_estimated.mot) "
+                              f"cannot be balanced by a motion near the input kinematics ({split_attempt}); solving for free contact "
+                              "forces instead", stacklevel=2)
+                recon = reconstruct(mdl, trial, kin, measured=None, marker_weights=marker_weights, progress=bar,
+                                    **{**options, "no_plate_loads": "free"})
         finally:
             bar.close()
         full = _fully_measured(est, meas) if meas is not None else None
@@ -425,6 +445,11 @@ def run(
             consistent_block["note"] = ("without measured loads the consistent contact forces obey the equations of motion with "
                                         "ik_consistent.mot, but on walks this project was not tuned on they were further from force "
                                         "plates than grf_estimated.mot: use grf_estimated.mot for the forces themselves")
+            if split_attempt is not None:
+                consistent_block["split_loads_attempt"] = split_attempt
+                consistent_block["note"] = ("the estimated GRF (grf_estimated.mot) could not be balanced by a motion near the input "
+                                            "kinematics (split_loads_attempt), so free contact forces were solved for; "
+                                            + consistent_block["note"])
             warnings.warn(f"{source_name(trial)}: --consistent without force plates: {consistent_block['note']}", stacklevel=2)
         timings["consistent"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all

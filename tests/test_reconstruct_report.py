@@ -156,3 +156,38 @@ def test_consistent_without_plates_uses_the_runs_split_by_default():
     block = res.summary["consistent"]
     assert "known loads" in block["loads"] and "grf_consistent.mot equals them" in block["note"]
     np.testing.assert_allclose(res.consistent.loads.f_W, res.grf_estimated.f_W, rtol=0, atol=1e-9)
+
+
+def test_consistent_without_plates_falls_back_to_free_forces_when_the_split_cannot_be_balanced(monkeypatch):
+    """Without plates and without an explicit ``no_plate_loads``, a split-loads solve that fails (no motion near the
+    input kinematics balances the split's loads) is followed by the free-force solve, said in a warning and in
+    summary.json; with ``no_plate_loads="split"`` given, the failure is raised."""
+    from dataclasses import replace
+
+    import gaitopt.reconstruct as rc
+    from gaitopt.errors import SolveError
+    from gaitopt.model import load_model
+    from gaitopt.pipeline import run
+    from gaitopt.synthetic import make_walking_trial
+
+    real = rc.reconstruct
+    modes = []
+
+    def split_fails(*a, **kw):
+        modes.append(kw.get("no_plate_loads", "split"))
+        if modes[-1] == "split":
+            raise SolveError("the consistent reconstruction did not converge in 60 iterations (a stand-in)")
+        return real(*a, **kw)
+
+    monkeypatch.setattr(rc, "reconstruct", split_fails)
+    syn = make_walking_trial(duration_s=1.2, n_balance_iterations=2)
+    model = load_model(syn.model_name, height_m=syn.height_m, mass_kg=syn.mass_kg, markerset=syn.markerset)
+    trial = replace(syn.trial, forceplates=())
+    with pytest.warns(UserWarning, match=r"cannot be balanced by a motion near the input kinematics .*a stand-in.*free contact forces"):
+        res = run(trial, model=model, grf="estimated", consistent=True, progress=False)
+    assert modes == ["split", "free"]
+    block = res.summary["consistent"]
+    assert block["loads"] == "estimated (free point forces)" and "a stand-in" in block["split_loads_attempt"]
+    assert block["converged"] is True and "could not be balanced" in block["note"]
+    with pytest.raises(SolveError, match="a stand-in"):
+        run(trial, model=model, grf="estimated", consistent=True, consistent_options={"no_plate_loads": "split"}, progress=False)
