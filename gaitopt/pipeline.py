@@ -409,8 +409,8 @@ def run(
         t0 = stage("consistent")
         # without plates, no_plate_loads="split" (the default) takes this run's split (grf_estimated.mot) as the feet's
         # known loads; when no motion near the input kinematics balances them (the solve does not converge: on 6 of the
-        # 16 readable shared files with their plates hidden, Eb015pi and its three variants, TYPE-3 and 561xxa01), free contact forces are solved for instead, and
-        # the summary and a warning say so (an explicit no_plate_loads="split" raises instead)
+        # 16 readable shared files with their plates hidden, Eb015pi and its three variants, TYPE-3 and 561xxa01), free
+        # contact forces are solved for instead, and the summary and a warning say so (an explicit no_plate_loads raises)
         options = dict(consistent_options or {})
         fallback = meas is None and "no_plate_loads" not in options
         split_attempt = None
