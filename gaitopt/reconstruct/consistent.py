@@ -589,10 +589,15 @@ class _Dynamics:
         JT0 = self.floating_map(model, q)
         JTq = {i: self.floating_map(model, q_p[i]) for i in sorted(floating)}
 
-        def tau_d(v, a):
+        # Gravity alone (Drake's one force element of every plant) does not depend on the velocities: for the velocity
+        # perturbations the frame's force elements are evaluated once (about a tenth of the Jacobians' time).
+        position_only = plant.num_force_elements() == 1
+
+        def tau_d(v, a, keep_forces=False):
             plant.SetVelocities(ctx, v)
-            forces.SetZero()
-            plant.CalcForceElementsContribution(ctx, forces)
+            if not keep_forces:
+                forces.SetZero()
+                plant.CalcForceElementsContribution(ctx, forces)
             return plant.CalcInverseDynamics(ctx, a, forces)
 
         tau0 = np.empty((T, 6))
@@ -606,7 +611,7 @@ class _Dynamics:
             M = plant.CalcMassMatrix(ctx)
             C[t] = ((S.T @ M @ S)[fi])
             for i in range(nq):
-                tv[t, i] = (S.T @ tau_d(vdv[i, t], adv[i, t]))[fi]
+                tv[t, i] = (S.T @ tau_d(vdv[i, t], adv[i, t], keep_forces=position_only))[fi]
             for i in range(nq):
                 Si = model.drake_map_jacobian(q_p[i, t]) if i in drivers else S
                 plant.SetPositions(ctx, qdq[i, t])
@@ -1543,7 +1548,9 @@ def _linearise(pb: _Problem, par: _BodyParameters, theta, q, jac) -> _Linearisat
     W = dyn.wrench(mdl, pb.times, q, qd, qdd, JT=JT_it)
     if jac is None:
         jac = dyn.jacobians(mdl, pb.times, q, qd, qdd, W)
-    Wth = dyn.parameter_jacobian(mdl, theta, q, W, qd, qdd, JT=JT_it)[:, :, :n_theta]
+    # (without estimated parameters -- no plates -- their wrench columns are not needed: the trunk CoM's was 16 % of
+    # the split mode's solve time)
+    Wth = dyn.parameter_jacobian(mdl, theta, q, W, qd, qdd, JT=JT_it)[:, :, :n_theta] if n_theta else np.zeros((len(q), 6, 0))
     if n_theta and par.long_axis is not None:
         Wth[:, :, 1 + par.long_axis] = 0.0  # held at its prior (0): not estimated
     pm, Jm = pb.prob.fk(q)
