@@ -600,3 +600,60 @@ def test_a_result_far_from_the_kinematics_or_the_mass_is_warned_about(model, syn
         warnings.simplefilter("always")
         reconstruct(model, syn.trial, syn.kinematics, measured=L)
     assert not [w for w in caught if "moved far" in str(w.message)]
+
+
+class _ValleyMerit:
+    """Two coordinates (u, v) from (0, 0): prior ½h((u − 1)² + v²) and a stiff residual r = v − βu² (weight w), whose
+    Gauss-Newton model at the origin is r ≈ v: the model's step (1, 0) leaves the valley v = βu², the true cost rises
+    there although the model predicts a decrease (the Maratos effect; the split mode's bilinear ∂M/∂q·dq·dq̈ term)."""
+
+    h, w, beta = 1.0, 100.0, 0.5
+
+    def __init__(self):
+        import scipy.sparse as sp
+
+        self.Ae = sp.csr_matrix(np.array([[0.0, -1.0]]))  # the QP's residual r = rhs − Ae x = v (rhs = 0)
+
+    def model(self, x):
+        return 0.5 * self.h * ((x[0] - 1.0) ** 2 + x[1] ** 2) + 0.5 * self.w * x[1] ** 2
+
+    def x_of(self, f_pts):
+        return np.zeros(2)
+
+    def value(self, q, f_pts, theta):
+        u, v = q[0]
+        r = v - self.beta * u**2
+        return 0.5 * self.h * ((u - 1.0) ** 2 + v**2) + 0.5 * self.w * r**2, np.array([[-r]])  # eom/BW = −r (one residual row)
+
+
+def test_second_order_correction_follows_a_curved_valley():
+    """Where the full Gauss-Newton step's true decrease is poor, the EOM residual's remainder along it is cancelled by the
+    same QP (second-order correction): on the valley the corrected full step is taken and lands near the valley's floor,
+    where the plain line search only halves the step."""
+    from types import SimpleNamespace
+
+    from gaitopt.reconstruct.consistent import _take_step
+
+    m = _ValleyMerit()
+    pb = SimpleNamespace(T=1, nq=2, BW=1.0, prob=SimpleNamespace(lower=np.full(2, -10.0), upper=np.full(2, 10.0)))
+    lay = SimpleNamespace(nf=0, nx=2, off_f=2, off_th=2, off_r=2)
+    S = SimpleNamespace(trust_region=10.0)
+    none = np.zeros((1, 0), bool)
+    phi0 = m.value(np.zeros((1, 2)), None, None)[0]
+
+    def correction(b, q_s):  # the QP without gradient for residual b: (hI + w AᵀA) p = w Aᵀ b
+        A = m.Ae.toarray()
+        return np.linalg.solve(m.h * np.eye(2) + m.w * A.T @ A, m.w * A.T @ b)
+
+    def step(corr):
+        return _take_step(pb, lay, np.array([1.0, 0.0]), none, none.copy(), np.zeros((1, 2)), np.zeros((1, 0, 3)), np.zeros(4), 0, S, m,
+                          phi0, correction=corr, rhs=np.zeros(1))
+
+    assert m.value(np.array([[1.0, 0.0]]), None, None)[0] > phi0  # the model's full step raises the true cost
+    q_plain, *_, scale_plain, rec_plain = step(None)
+    q_soc, *_, scale_soc, rec_soc = step(correction)
+    phi_plain, phi_soc = m.value(q_plain, None, None)[0], m.value(q_soc, None, None)[0]
+    assert rec_plain["accepted"] and scale_plain < 1.0 and not rec_plain.get("corrected", False)
+    assert rec_soc["accepted"] and rec_soc["corrected"] and scale_soc == 1.0
+    assert phi_soc < 0.5 * phi_plain and phi0 - phi_soc >= 0.25 * rec_soc["predicted_decrease"]  # 0.124 against 0.330
+    assert abs(q_soc[0, 1] - m.beta * q_soc[0, 0] ** 2) < 0.01  # near the valley's floor

@@ -339,6 +339,47 @@ names), running keeps 1.21 %BW of residual force (the free mode 3.98), and the s
 Vicon_analysis 46: 6.5 and 38.9 s against 1.7 and 14.9).  ``no_plate_loads="free"`` remains for a study of the free
 forces.
 
+Round six (session 9): why the split mode's solve is slow, and a second-order correction.  Measured on
+Vicon_analysis (46 iterations, 38.9-42.3 s) with each ``_Merit`` term's predicted (Gauss-Newton) and true change along
+the QP's step: in iterations 6-21, backtracked to 1/8-1/2, the markers', smoothness' and contact terms are predicted
+within 0.1 % (iteration 9, full step, largest coordinate change 0.046 rad: markers 605.5 vs 605.4, contact -26.8 vs
+-26.0), the EOM term is not (+3,014 predicted, -135,205 true; at 1/8 of the step 516 vs 300).  Splitting the EOM
+residual's nonlinear remainder at the full step (10.2 sds RMS per row) by argument: ``q`` alone 0.17, ``q̇`` alone 0.06,
+``q̈`` alone 0 (exact), the cross term of ``q`` and ``q̈`` 10.18 -- the bilinear ``∂M/∂q·dq·dq̈`` the linearisation
+drops.  It is large because the step has frame-alternating components the spline's ``q̈`` amplifies by about
+``π²/Δt²`` (pelvis_rotation: ``dq`` 0.026 rad, ``dq̈`` +-230 rad/s² on alternate frames), which trajectory IK's ``Δ²``
+prior penalises (4/π²)² = 0.16 times as much as the dynamics see them; consecutive QP steps were the same step
+(cosine 0.999 at 7-12), an eighth of it taken each time.  Hence, with every load known (the split mode: no point
+forces, no parameters), a first step whose true decrease is below 3/4 of the model's gets a **second-order
+correction** (Nocedal & Wright 2006, sec. 18.3; Transtrum & Sethna 2012's geodesic acceleration): the remainder ``b``
+of the EOM residual at the step is cancelled in the least-squares sense of the same QP (its answer for residual ``b``
+without gradient, ``p_c``) and the curve ``x + s p + s² p_c`` is searched at s = 1, 1/2, 1/4, 1/8 (accepted at a
+quarter of the model's decrease for ``s p``, else the best below the plain step's cost; else the plain line search);
+the stationarity tests are unchanged.  ``python studies/consistency_study.py --out DIR --c3d --no-plates --no-rra
+--skip-main``, split mode, before -> after: Vicon_analysis 46 -> 39 iterations, 42.3 -> 33.8 s (cost 7,629 at
+iteration 12, where the plain line search stood at 7,974 at iteration 22), gait-pig 30 -> 29, the other three unchanged; every residual, marker RMS, coordinate
+change and GRF column identical at the table's precision, every with-plates and free-mode row identical but times (the
+correction is not used there).  Tried and not adopted (Vicon_analysis unless named): Levenberg-Marquardt damping in the
+metric of the correction's acceleration prior, raised tenfold until the full step is good -- the model then predicts
+every step (ratios about 1) but the damped steps are short, 55 iterations, 53 s; the correction on every step (40, 41
+s); doubling a full step whose true decrease exceeds the model's (never lower at t = 2); Aitken extrapolation of
+consecutive parallel full steps (never lower); the bilinear term's exact Hessian ``Σ (W r)_i ∂²r_i/∂q∂q̈`` added to the
+Gauss-Newton one (indefinite at every iteration); the acceleration prior on the spline's ``q̈`` instead of ``Δ²``, or
+``jerk_rolloff`` (both forbid the alternating corrections): 5 iterations, 3.8-4.5 s, but marker RMS 6.5 -> 9.3 mm,
+largest coordinate change 2.35 -> 2.76 deg, residual force 0.23 -> 0.55 %BW, and gait-pig does not converge in 60
+(subtalar 7.0-7.6 deg RMS).  The last ~25 iterations (7,488 -> 7,202 from iteration 13) are Gauss-Newton's linear
+convergence (rate about 0.85, consecutive steps nearly parallel, most predicted within a factor 2) and cannot be cut by a
+principled test: each step's predicted decrease of 1-25 is sqrt(2·1..25) = 1.4-7 posterior sds in the QP Hessian's
+metric; hip_rotation_l at 3.94 s, where the steps are largest (about 0.06 deg each), has a marginal posterior sd of
+0.90 deg (0.95 from the markers and prior alone) and moves 0.73 deg RMS (2.5 deg at most) from iteration 12 to the
+end, while the marker RMS goes 6.74 -> 6.48 mm and the residual force 0.248 -> 0.230 %BW; the full-step test
+(``tolerance``) still ends about 0.03 deg RMS per three iterations short of the fixed point.  gait-pig's subtalar lever
+has no prior in the data: RTOE is the only marker the right subtalar moves (information 0.0093 m²/rad² at every frame,
+well above ``UNOBSERVED_INFORMATION``), its IK posterior sd at 0.88 s is 5.2 deg (3.7 with the EOM) and the solve turns
+it by 39.7 deg (7.7 prior sds) against a wrench the split's loads do not match at 0.1 %BW; the model's subtalar range
+is +-90 deg -- a physiological range in the model would be the bound, not a change of this solve.  Measured with
+scripts over the study's own trials (``C3D_TRIALS``, the same ``run`` calls) and module switches, not committed.
+
 Contact timing is decided with the solve by **iterating detection and solve** (an active-set outer
 loop) rather than relaxing complementarity: a complementarity constraint ``f·gap = 0`` is
 non-convex and would break the convexity of every QP (OSQP could no longer certify a step or an
@@ -1298,7 +1339,12 @@ def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _A
         nf = lay.nf
         merit = _Merit(pb, lay, acc, par, con, S, active, use, pl.W_pl, q_in, g_in, Hmat, gvec, Aeom, rhs)
         phi0, _ = merit.value(q, f_pts, theta)
-        q_new, f_new, theta_new, dq, alpha, ls = _take_step(pb, lay, x, use, released, q, f_pts, theta, n_theta, S, merit, phi0, radius)
+        correction = None
+        if S.fresh_jacobians and not nf and not n_theta:  # every load known: the QP is the Gauss-Newton model of merit (round six)
+            def correction(p_s, q_s, _lay=lay, _H=Hmat, _g=np.zeros_like(gvec), _A=Aeom, _fs=set(facet_set), _it=it):
+                return _solve_active_set(pb, _lay, _H, _g, _A, p_s, acc.free, set(_fs), theta, q_s, par, S, measured, _it, None)[0][:_lay.off_r]
+        q_new, f_new, theta_new, dq, alpha, ls = _take_step(pb, lay, x, use, released, q, f_pts, theta, n_theta, S, merit, phi0, radius,
+                                                            correction=correction, rhs=rhs)
         predicted = ls["predicted_decrease"]
         step = float(np.max(np.abs(dq)))
         if ls["accepted"]:
@@ -1331,7 +1377,8 @@ def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _A
         history.append({"iteration": it + 1, "step": step, "step_coordinate": model.coordinate_names[c_max], "step_time_s": float(pb.times[t_max]), "eom_force_rms_bw": rf, "eom_moment_rms_bw_m": rm, "contact_changed": changed,
                         "contact_misfit": contact_cost, "qp_status": "solved", "active_set_solves": n_as, "interior_point_iterations": n_ip, "step_scale": alpha,
                         "cost": float(phi0), "predicted_decrease": float(predicted), "actual_decrease": float(ls["actual_decrease"]),
-                        "line_search_steps": ls["trials"], "trust_region": radius, "qp_settled": bool(settled), "qp_segment_minimum": float(ls["t_model"]), "eom_residual_sd": eom_sd_rms, "jacobians_fresh": bool(relinearise)})
+                        "line_search_steps": ls["trials"], "trust_region": radius, "qp_settled": bool(settled), "qp_segment_minimum": float(ls["t_model"]), "eom_residual_sd": eom_sd_rms, "jacobians_fresh": bool(relinearise),
+                        "corrected": bool(ls.get("corrected", False))})
         if progress is not None:
             progress(it + 1, S.max_iterations)
         # Converged (module docstring, "Convergence and failure"): the contact set settled, the equations of motion met
@@ -1439,10 +1486,15 @@ MAX_BACKTRACKS = 12
 EOM_RESIDUAL_SD_LIMIT = 10.0
 
 
-def _take_step(pb: _Problem, lay: _Layout, x, use, released, q, f_pts, theta, n_theta, S: _Settings, merit: "_Merit", phi0, radius=None):
+def _take_step(pb: _Problem, lay: _Layout, x, use, released, q, f_pts, theta, n_theta, S: _Settings, merit: "_Merit", phi0, radius=None,
+               correction=None, rhs=None):
     """Apply the QP's step ``x``: points that would pull are released (``released`` updated in place), the step is
     scaled into the trust region (forces are not), then shortened until the true cost decreases (Armijo, on
-    ``merit``).  Returns the new q, point forces (N), theta, the step dq, its scale and the line search's record."""
+    ``merit``).  Returns the new q, point forces (N), theta, the step dq, its scale and the line search's record.
+
+    ``correction(b, q_s)`` (every load known: no point forces): the QP's answer, without its gradient, for the EOM
+    residual ``b`` around the coordinates ``q_s`` -- the second-order correction of a first step whose true decrease is
+    poor (:func:`_second_order_correction`); ``rhs`` the QP's EOM right-hand side."""
     T, nq, BW, P_n = pb.T, pb.nq, pb.BW, use.shape[1]
     nf, nx, off_f, off_th, off_r = lay.nf, lay.nx, lay.off_f, lay.off_th, lay.off_r
     # pulling points leave contact (complementarity: no adhesion)
@@ -1507,13 +1559,53 @@ def _take_step(pb: _Problem, lay: _Layout, x, use, released, q, f_pts, theta, n_
         phi, eom = merit.value(qn, fn, thn)
         record["trials"] = k + 1
         last = (dq, sc)
-        if phi0 - phi >= ARMIJO * max(pred, 0.0) and phi < phi0 + 1e-12 * abs(phi0) and pred > 0.0:
+        ok = phi0 - phi >= ARMIJO * max(pred, 0.0) and phi < phi0 + 1e-12 * abs(phi0) and pred > 0.0
+        if k == 0 and correction is not None and pred > 0.0 and (not ok or phi0 - phi < 0.75 * pred):
+            soc = _second_order_correction(pb, lay, merit, correction, rhs, q, f_pts, theta, x0, xt, m0, phi0, phi if ok else np.inf, eom)
+            if soc is not None:
+                qn, phi, eom, dq, pred, t_c, pc_ratio = soc
+                record.update(trials=k + 1, accepted=True, actual_decrease=phi0 - phi, eom=eom, ratio=(phi0 - phi) / pred,
+                              trust_limited=bool(alpha < 1.0 and sc >= alpha and alpha <= t_m), corrected=True, correction_size=pc_ratio,
+                              correction_scale=t_c)
+                return qn, fn, thn, dq, sc * t_c, record
+        if ok:
             record.update(accepted=True, actual_decrease=phi0 - phi, eom=eom, ratio=(phi0 - phi) / pred, trust_limited=bool(alpha < 1.0 and sc >= alpha and alpha <= t_m))
             return qn, fn, thn, dq, sc, record
         if pred <= 1e-12 * max(1.0, abs(phi0)):
             break  # the model predicts nothing more along the segment
     dq, sc = last if last is not None else (point(x0)[3], 0.0)  # no decrease: the point stays
     return q, f_pts, theta, dq, sc, record
+
+
+def _second_order_correction(pb, lay, merit, correction, rhs, q, f_pts, theta, x0, xt, m0, phi0, phi_t, eom1):
+    """A second-order correction of the step ``p = xt − x0`` (no point forces; Nocedal & Wright 2006, sec. 18.3 and
+    Transtrum & Sethna 2012's geodesic acceleration): the EOM residual's remainder along it, ``b = r(x + p) − (r₀ − A p)``
+    (whitened as the QP's, mostly the bilinear ``∂M/∂q·dq·dq̈`` term, module docstring round six), is cancelled in the
+    least-squares sense of the same QP by ``p_c`` (its answer for residual ``b``, without gradient), and the curve
+    ``x + s p + s² p_c`` is searched at s = 1, ½, ¼, ⅛ for a point whose decrease is at least a quarter of the
+    Gauss-Newton model's for ``s p`` (else the best better than ``phi_t``, the plain step's cost; ``eom1`` its EOM
+    residual).  Returns (q, cost, EOM residual, dq, predicted decrease, s, |p_c|/|p|) or None."""
+    nx, BW = lay.nx, pb.BW
+    p = xt - x0
+    dq1 = p[:nx].reshape(q.shape)
+    b = -(eom1 / BW).reshape(-1) - (rhs - merit.Ae @ p)
+    pc = correction(b, q + dq1)
+    best = None
+    for s_ in (1.0, 0.5, 0.25, 0.125):
+        dqs = (s_ * p + s_ * s_ * pc)[:nx].reshape(q.shape)
+        if np.any(q + dqs < pb.prob.lower - 1e-12) or np.any(q + dqs > pb.prob.upper + 1e-12):
+            continue
+        pred = m0 - merit.model(x0 + s_ * p)
+        if pred <= 0.0:
+            break
+        phis, eoms = merit.value(q + dqs, f_pts, theta)
+        if phis < min(phi_t, phi0) and phi0 - phis >= ARMIJO * pred and (best is None or phis < best[1]):
+            best = (q + dqs, phis, eoms, dqs, pred, s_)
+            if phi0 - phis >= 0.25 * pred:
+                break
+    if best is None:
+        return None
+    return best + (float(np.linalg.norm(pc[:nx]) / max(np.linalg.norm(p[:nx]), 1e-300)),)
 
 
 def _redetect(con: _Contacts, q, f_pts, released, BW):
