@@ -356,14 +356,17 @@ of the EOM residual at the step is cancelled in the least-squares sense of the s
 without gradient, ``p_c``) and the curve ``x + s p + s² p_c`` is searched at s = 1, 1/2, 1/4, 1/8 (accepted at a
 quarter of the model's decrease for ``s p``, else the best below the plain step's cost; else the plain line search);
 the stationarity tests are unchanged.  ``python studies/consistency_study.py --out DIR --c3d --no-plates --no-rra
---skip-main``, split mode, before -> after: Vicon_analysis 46 -> 39 iterations, 42.3 -> 33.8 s (cost 7,629 at
-iteration 12, where the plain line search stood at 7,974 at iteration 22), gait-pig 30 -> 29, the other three unchanged; every residual, marker RMS, coordinate
-change and GRF column identical at the table's precision, every with-plates and free-mode row identical but times (the
-correction is not used there).  Tried and not adopted (Vicon_analysis unless named): Levenberg-Marquardt damping in the
-metric of the correction's acceleration prior, raised tenfold until the full step is good -- the model then predicts
+--skip-main``, split mode, before -> after: Vicon_analysis 46 -> 39 iterations, 42.3 -> 33.8 s (37.6 -> 32.8 s CPU
+in a separate run; cost 7,629 at iteration 12, where the plain line search stood at 7,974 at iteration 22), gait-pig
+30 -> 29 (5.5-6.3 -> 5.9-6.5 s CPU over two runs: equal within the noise), the other three unchanged; every residual,
+marker RMS, coordinate change and GRF column identical at the table's precision, every with-plates and free-mode row
+identical but times (the correction is not used there).  Tried and not adopted (Vicon_analysis unless named):
+Levenberg-Marquardt damping in the metric of the correction's acceleration prior, raised tenfold until the full step is good -- the model then predicts
 every step (ratios about 1) but the damped steps are short, 55 iterations, 53 s; the correction on every step (40, 41
 s); doubling a full step whose true decrease exceeds the model's (never lower at t = 2); Aitken extrapolation of
-consecutive parallel full steps (never lower); the bilinear term's exact Hessian ``Σ (W r)_i ∂²r_i/∂q∂q̈`` added to the
+consecutive parallel full steps (never lower); keeping the wrench Jacobians after full steps below 2e-3 rad (the
+stale QPs predict 0.01-1 where fresh ones predict 2-10: the Jacobian changes with such steps, the large-residual term
+below; 49 iterations, 36 s); the bilinear term's exact Hessian ``Σ (W r)_i ∂²r_i/∂q∂q̈`` added to the
 Gauss-Newton one (indefinite at every iteration); the acceleration prior on the spline's ``q̈`` instead of ``Δ²``, or
 ``jerk_rolloff`` (both forbid the alternating corrections): 5 iterations, 3.8-4.5 s, but marker RMS 6.5 -> 9.3 mm,
 largest coordinate change 2.35 -> 2.76 deg, residual force 0.23 -> 0.55 %BW, and gait-pig does not converge in 60
