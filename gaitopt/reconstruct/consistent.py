@@ -354,8 +354,8 @@ forces, no parameters), a first step whose true decrease is below 3/4 of the mod
 correction** (Nocedal & Wright 2006, sec. 18.3; Transtrum & Sethna 2012's geodesic acceleration): the remainder ``b``
 of the EOM residual at the step is cancelled in the least-squares sense of the same QP (its answer for residual ``b``
 without gradient, ``p_c``) and the curve ``x + s p + s² p_c`` is searched at s = 1, 1/2, 1/4, 1/8 (accepted at a
-quarter of the model's decrease for ``s p``, else the best below the plain step's cost; else the plain line search);
-the stationarity tests are unchanged.  ``python studies/consistency_study.py --out DIR --c3d --no-plates --no-rra
+quarter of the model's decrease for ``s p``, else the best below the plain step's cost; else the plain line search;
+``info["history"]``'s ``corrected`` says which iterations took it); the stationarity tests are unchanged.  ``python studies/consistency_study.py --out DIR --c3d --no-plates --no-rra
 --skip-main``, split mode, before -> after: Vicon_analysis 46 -> 39 iterations, 42.3 -> 33.8 s (37.6 -> 32.8 s CPU
 in a separate run; cost 7,629 at iteration 12, where the plain line search stood at 7,974 at iteration 22), gait-pig
 30 -> 29 (5.5-6.3 -> 5.9-6.5 s CPU over two runs: equal within the noise), the other three unchanged; every residual,
