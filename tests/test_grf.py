@@ -728,3 +728,38 @@ def test_a_point_pressed_below_its_rest_height_is_not_released_by_its_speed():
     on = lambda m: (float(t[np.flatnonzero(m[:, 0])[0]]), float(t[np.flatnonzero(m[:, 0])[-1]]))  # noqa: E731
     assert on(plain) == (0.2, 0.59)
     assert on(held) == (0.2, 0.74)
+
+
+def test_a_plate_that_pulls_is_left_out_and_a_ringing_one_kept(biped):
+    """A plate reading below minus its threshold for longer than its ringing (cross-talk from the loaded plate, as on
+    the shared gait-pig-nz.c3d's plates 1 and 3) carries no foot's load: it is left out with a warning, so it adds
+    nothing to the foot nearest its CoP.  A 2 ms negative spike (ringing) does not reject a plate."""
+    from gaitopt.io.trial import ForcePlate, Trial
+
+    m = biped
+    t = np.linspace(0.0, 0.5, 51)
+    kin = sine_kin(m, t, GENTLE, FREQ, pose())
+    p = m.contact_positions(kin.q)["l"][:, 0].copy()  # under the left heel
+    p[:, 2] = 0.0
+    f = np.tile([5.0, 1.0, 300.0], (len(t), 1))
+    real = ForcePlate(1, 2, 100.0, t, f, p, np.zeros(len(t)), np.full((4, 3), np.nan), f, p, np.zeros(len(t)))
+    # cross-talk: a scaled copy of a signal that swings -60 .. +60 N, its CoP fixed under the same heel
+    ta = np.linspace(0.0, 0.5, 501)  # 1 kHz
+    fz = 60.0 * np.sin(2 * np.pi * 4 * ta)
+    fx = np.column_stack([0.3 * fz, fz, fz])
+    px = np.tile(p[0], (len(ta), 1))
+    px[fz < 20.0] = np.nan
+    ghost = ForcePlate(2, 2, 1000.0, ta, fx, px, np.zeros(len(ta)), np.full((4, 3), np.nan), fx[::10], px[::10], np.zeros(len(t)))
+    trial = Trial(t, (), np.zeros((len(t), 0, 3)), 100.0, forceplates=(real, ghost))
+    with pytest.warns(UserWarning, match="force plate 2: .* cannot pull"):
+        loads = assign_plates_to_feet(trial, m, kin.q)
+    assert np.allclose(loads.f_W[:, 1], f) and np.all(loads.f_W[:, 0] == 0)
+    assert [r["plate"] for r in loads.info["rejected_plates"]] == [2]
+    # ringing: 2 ms below -threshold after the load; the plate is kept
+    fr = np.tile([5.0, 1.0, 300.0], (len(ta), 1))
+    fr[300:302, 2] = -40.0
+    pr = np.tile(p[0], (len(ta), 1))
+    pr[300:302] = np.nan
+    ring = ForcePlate(1, 2, 1000.0, ta, fr, pr, np.zeros(len(ta)), np.full((4, 3), np.nan), f, p, np.zeros(len(t)))
+    loads = assign_plates_to_feet(Trial(t, (), np.zeros((len(t), 0, 3)), 100.0, forceplates=(ring,)), m, kin.q)
+    assert loads.info["rejected_plates"] == [] and np.median(loads.f_W[:, 1, 2]) == pytest.approx(300.0)

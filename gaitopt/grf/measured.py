@@ -25,7 +25,34 @@ from gaitopt.model.model import Model
 from gaitopt.signal import true_runs
 from gaitopt.io.trial import source_name
 
-__all__ = ["assign_plates_to_feet", "loads_from_plates", "measured_contact_loads", "over_plate"]
+__all__ = ["assign_plates_to_feet", "loads_from_plates", "measured_contact_loads", "over_plate", "plate_pulls"]
+
+#: A plate's resonance (ringing after an impact or a toe-off) lies above about 300 Hz on plates fit for gait (a cycle
+#: of a few ms); a vertical force below minus the loaded threshold for longer than this is not ringing, s.
+PULL_MIN_DURATION_S = 0.010
+
+
+def plate_pulls(plate, threshold_n: float | None = None) -> float:
+    """How long a plate reads a vertical force below minus its loaded threshold, s.
+
+    A foot pushes on a plate and never pulls: a plate that reads ``f_z < -threshold`` for longer than its
+    ringing (:data:`PULL_MIN_DURATION_S`) has a wrong zero or carries another plate's signal (cross-talk), and
+    its "loads" are not a foot's.
+
+    Parameters
+    ----------
+    plate : gaitopt.io.trial.ForcePlate
+    threshold_n : float, optional
+        Loaded threshold, N (default the plate's ``threshold_n``).
+
+    Returns
+    -------
+    float
+        Total duration of the native samples below ``-threshold``, s.
+    """
+    thr = plate.threshold_n if threshold_n is None else threshold_n
+    fz = np.asarray(plate.f_W, float)[:, 2]
+    return float(np.sum(np.nan_to_num(fz, nan=0.0) < -thr) / plate.rate_hz)
 
 
 def assign_plates_to_feet(trial, model, q: np.ndarray, *, times: np.ndarray | None = None, threshold_n: float | None = None,
@@ -197,7 +224,9 @@ def loads_from_plates(
     estimated ones), otherwise by the lever rule along the line joining the soles' nearest points;
     either way the two feet's wrenches sum to the plate's.  When two plates load one foot at once
     their wrenches are combined: summed force, CoP where the horizontal moment about the floor
-    vanishes, residual vertical moment as free moment.
+    vanishes, residual vertical moment as free moment.  A plate that pulls (:func:`plate_pulls`: vertical force below
+    minus its threshold for longer than :data:`PULL_MIN_DURATION_S`) is left out with a warning: a foot cannot pull,
+    so its readings are a wrong zero or cross-talk, not a foot's load.
 
     Parameters
     ----------
@@ -221,7 +250,8 @@ def loads_from_plates(
         ``distance_m`` (median horizontal CoP-to-sole distance per side), ``ambiguous`` (the other foot
         was within 2x the distance of the chosen one, or the plate was split) and, for a split,
         ``share`` (median share of the first side) and ``split`` (``"estimate"`` or ``"lever"``);
-        ``info["both_feet_on_one_plate"]`` (T,) bool.
+        ``info["both_feet_on_one_plate"]`` (T,) bool; ``info["rejected_plates"]``: per plate left out, ``plate``
+        (index), ``reason``, ``min_fz_n``, ``pull_s``.
     """
     if not plates:
         raise MissingDataError("no force plates to assign to feet")
@@ -264,8 +294,17 @@ def loads_from_plates(
 
     mvec = np.array([margin[s] for s in sides])
     per_plate = []
+    rejected = []
     for plate in plates:
         thr = plate.threshold_n if threshold_n is None else threshold_n
+        pull = plate_pulls(plate, thr)
+        if pull > PULL_MIN_DURATION_S:
+            min_fz = float(np.nanmin(plate.f_W[:, 2]))
+            rejected.append({"plate": int(plate.index), "reason": "pulls", "min_fz_n": min_fz, "pull_s": pull})
+            warnings.warn(f"force plate {plate.index}: vertical force down to {min_fz:.0f} N, below -{thr:.0f} N for {1000 * pull:.0f} ms: "
+                          "a foot cannot pull on a plate, so its zero is wrong or it carries another plate's signal (cross-talk); "
+                          "its loads are not used", stacklevel=2)
+            continue
         f = np.column_stack([np.interp(times, plate.times, np.nan_to_num(plate.f_W[:, k])) for k in range(3)])
         cop_ok = np.isfinite(plate.p_WCp).all(axis=1)
         if cop_ok.sum() == 0:
@@ -414,7 +453,7 @@ def loads_from_plates(
     return ContactLoads(
         times=times, sides=tuple(sides), bodies=tuple(model.contacts[s].body for s in sides), f_W=f_sum, p_WCp=p_out,
         free_moment=tau_out, in_contact=n_plates > 0, source="measured",
-        info={"assignment": report, "both_feet_on_one_plate": both_any,
+        info={"assignment": report, "both_feet_on_one_plate": both_any, "rejected_plates": rejected,
               "method": "per frame: foot whose sole polygon is nearest to the CoP (horizontal); both feet on one plate split "
                         + ("by the estimate" if est_fz is not None else "by the lever rule")},
     )
