@@ -763,3 +763,37 @@ def test_a_plate_that_pulls_is_left_out_and_a_ringing_one_kept(biped):
     ring = ForcePlate(1, 2, 1000.0, ta, fr, pr, np.zeros(len(ta)), np.full((4, 3), np.nan), f, p, np.zeros(len(t)))
     loads = assign_plates_to_feet(Trial(t, (), np.zeros((len(t), 0, 3)), 100.0, forceplates=(ring,)), m, kin.q)
     assert loads.info["rejected_plates"] == [] and np.median(loads.f_W[:, 1, 2]) == pytest.approx(300.0)
+
+
+def test_a_foot_whose_heel_stands_behind_the_plate_is_flagged_beside_it(biped):
+    """beside_plates flags the frames where a foot in contact has an active sole point beyond the margin of every
+    loaded plate (heel behind the plate's edge, as on walking2.c3d's left step), and only those."""
+    from gaitopt.grf import beside_plates
+    from gaitopt.io.trial import ForcePlate
+
+    m = biped
+    t = np.linspace(0.0, 0.5, 51)
+    q = np.tile(pose(), (len(t), 1))
+    kin = Kinematics(t, m.coordinate_names, q, np.zeros_like(q), np.zeros_like(q), "test")
+    cs = contact_state(m, kin, True, True)
+    P = m.contact_positions(q)
+    x_r, x_l = P["r"][0, :, 0], P["l"][0, :, 0]
+    y_r, y_l = P["r"][0, :, 1], P["l"][0, :, 1]
+
+    def plate(x0, x1, y0, y1, idx):
+        c = np.array([[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0]], float)
+        f = np.tile([0.0, 0.0, 300.0], (len(t), 1))
+        p = np.tile([0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.0], (len(t), 1))
+        return ForcePlate(idx, 2, 100.0, t, f, p, np.zeros(len(t)), c, f, p, np.zeros(len(t)))
+
+    ry = (y_r.min() - 0.1, y_r.max() + 0.1)
+    ly = (y_l.min() - 0.1, y_l.max() + 0.1)
+    # the right foot's heel 5 cm behind its plate's edge; the left heel 1 cm behind its plate's, within the margin
+    heel_off = plate(x_r.min() + 0.05, x_r.max() + 0.2, *ry, 1)
+    near = plate(x_l.min() + 0.01, x_l.max() + 0.2, *ly, 2)
+    beside, d = beside_plates(cs, (heel_off, near))
+    assert beside[:, 0].all() and not beside[:, 1].any()
+    assert np.allclose(d[:, 0], 0.05, atol=1e-9) and np.allclose(d[:, 1], 0.01, atol=1e-9)
+    # a foot off the floor is never flagged
+    cs_up = contact_state(m, kin, False, True)
+    assert not beside_plates(cs_up, (heel_off, near))[0][:, 0].any()

@@ -25,7 +25,11 @@ from gaitopt.model.model import Model
 from gaitopt.signal import true_runs
 from gaitopt.io.trial import source_name
 
-__all__ = ["assign_plates_to_feet", "loads_from_plates", "measured_contact_loads", "over_plate", "plate_pulls"]
+__all__ = ["assign_plates_to_feet", "beside_plates", "loads_from_plates", "measured_contact_loads", "over_plate", "plate_pulls"]
+
+#: How far a foot's active sole point may lie outside a plate's outline and still count as on it, m: the model's sole
+#: points stand for the real foot's contact area to about this (their placement from the markers, the shoe's sole).
+BESIDE_PLATE_MARGIN_M = 0.02
 
 #: A plate's resonance (ringing after an impact or a toe-off) lies above about 300 Hz on plates fit for gait (a cycle
 #: of a few ms); a vertical force below minus the loaded threshold for longer than this is not ringing, s.
@@ -91,6 +95,74 @@ def assign_plates_to_feet(trial, model, q: np.ndarray, *, times: np.ndarray | No
         raise MissingDataError(f"{src}: no force plates; measured loads cannot be assigned to the feet")
     t = np.asarray(trial.times if times is None else times, float)
     return loads_from_plates(model, q, t, trial.forceplates, threshold_n=threshold_n, estimate=estimate)
+
+
+def _outside_distance(corners_W: np.ndarray, p_xy: np.ndarray) -> np.ndarray:
+    """Horizontal distance of points to a plate's outline, m: 0 over the plate (see :func:`over_plate`)."""
+    c = np.asarray(corners_W, float)[:, :2]
+    cen = c.mean(axis=0)
+    c = c[np.argsort(np.arctan2(c[:, 1] - cen[1], c[:, 0] - cen[0]))]
+    p = np.atleast_2d(np.asarray(p_xy, float))
+    d = np.full(len(p), np.inf)
+    for a in range(4):
+        A, B = c[a], c[(a + 1) % 4]
+        u = np.clip(((p - A) @ (B - A)) / max(float((B - A) @ (B - A)), 1e-12), 0.0, 1.0)
+        d = np.minimum(d, np.linalg.norm(p - (A + u[:, None] * (B - A)), axis=1))
+    d[over_plate(np.asarray(corners_W, float), p)] = 0.0
+    return d
+
+
+def beside_plates(contacts, plates: Sequence, *, threshold_n: float | None = None, margin_m: float = BESIDE_PLATE_MARGIN_M):
+    """Where a foot in contact stands partly or wholly beside the loaded plates: its measured load is then partial.
+
+    At each frame, the largest horizontal distance of a foot's active sole points (``contacts.point_active``, the points
+    that may carry its load) to the nearest plate loaded at that frame (outline from the plate's corners).  A foot
+    whose heel lands behind a plate's edge (the shared walking2.c3d and TYPE-3.c3d) loads the plate only with its
+    forefoot: the plate reads part of the foot's load, so neither the per-foot loads, nor the whole-body total (the
+    mass it implies, the residuals of inverse dynamics) are measured there.
+
+    Parameters
+    ----------
+    contacts : gaitopt.grf.contact.ContactState
+        Sole points and their activity on the kinematics' frames.
+    plates : sequence of gaitopt.io.trial.ForcePlate
+        Plates without corners (e.g. from an OpenSim GRF file) are not tested (distance 0 on them).
+    threshold_n : float, optional
+        Vertical force above which a plate is loaded, N (default each plate's ``threshold_n``).
+    margin_m : float
+        Distance beyond the outline still counted as on the plate, m (default :data:`BESIDE_PLATE_MARGIN_M`).
+
+    Returns
+    -------
+    beside : ndarray of bool, shape (T, F)
+        The foot is in contact and an active point lies farther than ``margin_m`` from every loaded plate.
+    distance : ndarray, shape (T, F)
+        That largest distance, m (NaN where the foot has no active point or no plate is loaded).
+    """
+    t = np.asarray(contacts.times, float)
+    T, F = len(t), len(contacts.sides)
+    dist = np.full((T, F), np.nan)
+    loaded = []
+    for pl in plates:
+        thr = pl.threshold_n if threshold_n is None else threshold_n
+        if plate_pulls(pl, thr) > PULL_MIN_DURATION_S:
+            continue
+        fz = np.interp(t, pl.times, np.nan_to_num(np.asarray(pl.f_W, float)[:, 2]))
+        loaded.append((pl, fz > thr))
+    for j in range(F):
+        P = np.asarray(contacts.p_WC[j], float)[:, :, :2]
+        act = np.asarray(contacts.point_active[j], bool)
+        for i in np.flatnonzero(act.any(axis=1) & np.asarray(contacts.in_contact[:, j], bool)):
+            pts = P[i, act[i]]
+            d = np.full(len(pts), np.inf)
+            for pl, on in loaded:
+                if not on[i]:
+                    continue
+                c = np.asarray(pl.corners_W, float)
+                d = np.minimum(d, _outside_distance(c, pts) if c.shape == (4, 3) and np.isfinite(c).all() else 0.0)
+            if np.isfinite(d).all():
+                dist[i, j] = float(d.max())
+    return np.nan_to_num(dist, nan=0.0) > margin_m, dist
 
 
 def _sole_distance(p_xy: np.ndarray, pts_xy: np.ndarray):
