@@ -6,6 +6,7 @@ points) moves along analytic trajectories, so ``q, q̇, q̈`` are exact.  True p
 independent computation from the momentum route under test.
 """
 
+import warnings
 from dataclasses import replace
 
 import numpy as np
@@ -797,3 +798,31 @@ def test_a_foot_whose_heel_stands_behind_the_plate_is_flagged_beside_it(biped):
     # a foot off the floor is never flagged
     cs_up = contact_state(m, kin, False, True)
     assert not beside_plates(cs_up, (heel_off, near))[0][:, 0].any()
+
+
+def test_sole_points_resting_beyond_the_rest_tolerance_are_named_in_a_warning(biped):
+    """A sole point whose rest height (median while slow) is farther above the floor than rest_tolerance never becomes
+    active (as the left heel points of the shared Eb015pi.c3d, 113-130 mm up: the model's foot is pitched toe-down
+    against its marker cluster); detect_contacts says so instead of silently opening the foot's contacts late."""
+    from gaitopt.model.model import ContactSpec
+
+    m = biped
+    t = np.linspace(0.0, 1.0, 101)
+    q = np.tile(pose(), (len(t), 1))
+    kin = Kinematics(t, m.coordinate_names, q, np.zeros_like(q), np.zeros_like(q), "test")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        cs = detect_contacts(m, kin, floor_height=0.0)
+    assert cs.info["rest_above_tolerance"] == {} and cs.in_contact.all()
+    c = m.contacts["l"]
+    p = np.array(c.p_BC, float)
+    heel = [i for i in range(len(p)) if p[i, 0] < 0]  # the two points behind the ankle
+    up = np.zeros(3)
+    up[2] = 0.12
+    p[heel] += up  # in the foot frame of the biped z is up
+    raised = m.with_contacts([m.contacts["r"], ContactSpec(c.side, c.body, c.point_names, c.point_bodies, p)])
+    assert np.allclose(raised.contact_positions(q)["l"][0, heel, 2], 0.12, atol=1e-6)
+    with pytest.warns(UserWarning, match="never become active: foot l"):
+        cs = detect_contacts(raised, kin, floor_height=0.0)
+    assert cs.info["rest_above_tolerance"] == {"l": [c.point_names[i] for i in heel]}
+    assert not cs.point_active[1][:, heel].any() and cs.in_contact.all()

@@ -122,6 +122,7 @@ the plates, see item 5).
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -501,7 +502,8 @@ def detect_contacts(
         Largest offset between the model's sole at rest and the floor accepted as model/marker error, m
         (default 0.08: sole points derived from foot markers sit one marker radius plus a shoe sole, i.e.
         several cm, above the floor — about 4-5 cm for OpenSim's gait2392 subject01 feet); a foot resting
-        higher than that is measured from ``rest_tolerance``, and ``h_on`` never exceeds it.
+        higher than that is measured from ``rest_tolerance``, and ``h_on`` never exceeds it.  Such points never become
+        active: a warning names them (``info["rest_above_tolerance"]``: side -> point names).
     rest_per_stance : bool
         Rest heights per stance rather than per trial (default False; module docstring, item 6).
     release_rising : bool
@@ -576,6 +578,18 @@ def detect_contacts(
             z_floor, src = float(min(np.median(r) for r in rest_abs)), "feet"
     # Rest heights are trusted within rest_tolerance of the floor: a point resting higher is not on it.
     rest = tuple(np.clip(r - z_floor, -rest_tolerance, rest_tolerance) for r in rest_abs)
+    names = {side: model.contacts[side].point_names for side in sides}
+    high = {side: [(names[side][c] if c < len(names[side]) else f"point {c}", float(r[c] - z_floor)) for c in range(len(r))
+                   if r[c] - z_floor > rest_tolerance]
+            for side, r in zip(sides, rest_abs)}
+    high = {k: v for k, v in high.items() if v}
+    if high:
+        warnings.warn("sole points resting (median height while slow) higher above the floor than rest_tolerance "
+                      f"({1000 * rest_tolerance:.0f} mm) never become active: "
+                      + "; ".join(f"foot {k}: " + ", ".join(f"{n} {1000 * h:.0f} mm" for n, h in v) for k, v in high.items())
+                      + ".  The model's sole is misplaced relative to the foot's markers (its calibration, e.g. the pitch of a foot "
+                        "seen only by a marker cluster, or its IK fit), or the foot never lands flat; the foot's contacts open late, "
+                        "close early or not at all", stacklevel=2)
     h_off, v_off = hysteresis * h_on, hysteresis * v_on
     # Vertical velocity noise of a point at rest: robust spread of its vertical velocity over its slow frames.
     vz_spread = [1.4826 * np.median(np.abs(v[sl, c, 2] - np.median(v[sl, c, 2]))) for v, s in zip(vel, speed) for c in range(v.shape[1])
@@ -626,7 +640,7 @@ def detect_contacts(
         info={"walking_speed": v_walk, "rest_spread_median": float(np.median(spread)) if spread else float("nan"), "ground_velocity": v_g,
               "rest": "per stance" if rest_per_stance else "per trial", "passes": n_passes, "vertical_speed_noise": vz_noise,
               "rise_release_speed": RISE_RELEASE_SIGMAS * vz_noise if release_rising else None,
-              "landing_speed": vz_land},
+              "landing_speed": vz_land, "rest_above_tolerance": {k: [n for n, _ in v] for k, v in high.items()}},
         rest_offset_t=tuple(np.ascontiguousarray(r) for r in rest_t),
         landed_in_contact=landed,
         pressed_in_contact=pressed,
