@@ -2,7 +2,10 @@
 
 Usage::
 
-    python studies/split_diagnosis.py --out DIR [--trials PiG_Motion3_FF gait-pig Vicon_analysis]
+    python studies/split_diagnosis.py --out DIR [--trials PiG_Motion3_FF gait-pig Vicon_analysis] [--trials FILE.c3d ...]
+
+``--trials`` takes names of :data:`consistency_study.C3D_TRIALS` or paths to any other C3D file with plates (run as
+``gaitopt run FILE`` runs it: no static trial).
 
 Method
 ------
@@ -33,6 +36,46 @@ that best explains the plates' moment about it (least squares over the frames wh
 plate): a consistent shift is a body-parameter error the split cannot see.  And in the loading response (each window's first frames in double support) the plate's
 and the estimate's CoP relative to the foot's active sole points: a CoP the plates put outside those points bounds what
 any split of the wrench over them can reach.
+
+Whether the plate is a fair per-foot reference, per window (column "unfit reference", :func:`window_flags`, from the
+trial's own data): part of the foot beside the plates (:func:`gaitopt.grf.beside_plates`: an active sole point more
+than 20 mm outside every loaded plate's outline in more than a tenth of the window's frames: the plate then measures
+part of the foot's load), both feet on one plate, a plate CoP outside its outline, or a plate left out because it
+pulls (:func:`gaitopt.grf.measured.plate_pulls`) under the foot.  The pooled line is printed over all windows (the
+held-out line's statistics) and over the windows with a fit reference; nothing is excluded from the former.  Per
+window, over its frames where every foot in contact stands on a plate: the error of the same split given the plates'
+summed wrench instead of the kinematics' (what is left is the split's share and timing error) and the kinematics'
+total against the plates' (RMSE and mean: the mean is mostly the model's mass).  Per trial, the mass the plates
+imply over the frames where every foot in contact stands wholly on a plate (a diagnosis of the model's mass, not an
+estimate the pipeline makes), the IK marker RMS and cut-off.
+
+Findings on the shared files with plates outside the held-out three (``python studies/split_diagnosis.py --out DIR
+--trials PiG_Motion3_FF gait-pig Vicon_analysis $D/walking/pc_real.c3d $D/walking/walking2.c3d $D/edge/Eb015pi.c3d
+$D/edge/TYPE-3.c3d $D/edge/gait-pig-nz.c3d``, D = the shared ``c3d`` folder; branch wide):
+
+- given the plates' total, the split's per-foot vertical error is 0.2-4.0 %BW in every window with a fit reference
+  but one (TYPE-3 left 2.58 s: 12.4, its left forefoot points rest 84-109 mm up, see below): on these trials the
+  per-foot error is the kinematics' total, not the share;
+- gait-pig-nz.c3d: plates 1 and 3 pull (-100 / -72 N, cross-talk of plate 2: fixed CoP, |F_h|/F_z 0.4) and are left
+  out (before: plate 3 added up to +127 N to the right foot, plate 1 made a 39 N 'window' under the left foot, 33.6
+  %BW); the file has no mass and the plates carry the whole body 0.375 s, less than ``mass_from_plates``' 0.5 s, so
+  the model keeps the default 75 kg where the plates imply 64.0: total vertical mean +13.9 of 14.2 %BW RMSE
+  (``gaitopt run --mass 64``: right window 13.0 -> 5.9 %BW); the missing unlabeled markers ``*5``, ``*10`` are not
+  foot markers;
+- walking2.c3d: the left heel lands up to 108 mm behind plate 2's edge (101 of 128 frames): that window (30.4 %BW,
+  contact 72 ms 'early') is an artefact; the same frames make ``mass_from_plates`` 60.1 kg where the frames with every
+  foot wholly on a plate imply 64.6 (right window 10.8 -> 6.3 %BW at 64.6 kg);
+- TYPE-3.c3d: the right foot's heel stands up to 138 mm behind plate 2 (33.2 %BW window, artefact), the left heel
+  up to 25 mm behind plate 3 (16.6); mass 65.0 kg from plates (those frames included) against 68.8 without them;
+  the remaining windows (13.7, 17.6 %BW) carry a total error of 14-16 %BW RMS (60 Hz, marker RMS 7.7 mm, ZMP 121 mm
+  from the plates' CoP) and a left forefoot resting 84-109 mm above the floor;
+- Eb015pi.c3d (clusters only, the feet placed from the data): only the right foot lands on the plates; the left
+  foot's heel points rest 113-130 mm above the floor (the model's left foot is pitched against its cluster), so its
+  contact opens about 200 ms after it starts to take load (plate unloading from 4.56 s, contact 4.76 s): the right
+  foot keeps too much at the end of its stance (+12 / +18 %BW in DS2) and takes too little at its start (-14 %BW,
+  DS1, 1 s long in this slow gait); mass 82.7 kg from the file;
+- pc_real.c3d: 5.4 / 9.2 %BW, 50 Hz, the left window's error at loading (DS1, 5 frames, -13 %BW mean); the total
+  is 10.4 %BW RMS there (mean -2).
 
 Findings (``python studies/split_diagnosis.py --out DIR`` on main at 1d7e6ef; the split then scores median vertical
 5.9 %BW, worst window 13.0, AP 3.3, ML 1.8, CoP 33.1 mm over the 8 plate windows):
@@ -211,6 +254,63 @@ def heel_strike_cop(est, meas, contacts, ap_xy, bw, n_frames=8):
     return {"frames": int(len(o)), **{k: (float(np.median(o[:, i])) if len(o) else None) for i, k in enumerate(keys)}}
 
 
+def window_flags(meas, contacts, plates, bw):
+    """Per plate window (the windows of :func:`window_rows`, same order): what makes the plate an unfit reference for
+    that foot, from the trial's own data.
+
+    - ``off_plate``: frames where one of the foot's active sole points (:func:`gaitopt.grf.detect_contacts`, the points
+      the split may load) lies beyond the margin of every loaded plate (:func:`gaitopt.grf.beside_plates`, margin
+      :data:`gaitopt.grf.measured.BESIDE_PLATE_MARGIN_M`), and the largest such distance (mm): part of the foot stands on
+      the floor beside the plates, which then measure part of its load;
+    - ``shared``: frames where the other foot's active points lie over a plate this foot's active points are over
+      (both feet on one plate: the per-foot reference is then the assignment's split, in the estimate's proportion);
+    - ``cop_outside``: frames where a loaded plate under the foot has its CoP outside its own outline (a wrong
+      calibration or origin);
+    - ``rejected``: plates left out by :func:`gaitopt.grf.measured.loads_from_plates` (they pull: cross-talk or a wrong
+      zero) whose outline holds one of this foot's active points during the window.
+    """
+    from gaitopt.grf import beside_plates
+    from gaitopt.grf.measured import over_plate
+
+    beside, dist = beside_plates(contacts, plates)
+    rejected = {r["plate"] for r in meas.info.get("rejected_plates", [])}
+    t = meas.times
+    fz = [np.interp(t, pl.times, np.nan_to_num(pl.f_W[:, 2])) for pl in plates]
+    outline = [np.asarray(pl.corners_W, float) for pl in plates]
+    known = [c.shape == (4, 3) and np.isfinite(c).all() for c in outline]
+    out = []
+    for k, side in enumerate(meas.sides):
+        j = contacts.sides.index(side)
+        P, act = contacts.p_WC[j][:, :, :2], contacts.point_active[j]
+        Po, acto = contacts.p_WC[1 - j][:, :, :2], contacts.point_active[1 - j]
+        for win in _windows(meas.f_W[:, k, 2] > 20.0):
+            if len(win) < 5:
+                continue
+            n_shared, n_cop, rej = 0, 0, set()
+            for i in win:
+                pts, ptso = P[i][act[i]], Po[i][acto[i]]
+                if not len(pts):
+                    continue
+                under = [ip for ip, pl in enumerate(plates) if known[ip] and over_plate(outline[ip], pts).any()]
+                used = [ip for ip in under if plates[ip].index not in rejected and fz[ip][i] > 20.0]
+                n_shared += bool(len(ptso) and any(over_plate(outline[ip], ptso).any() for ip in used))
+                cops = [_interp_cop(plates[ip], t[i]) for ip in used]
+                n_cop += any(np.isfinite(c).all() and not over_plate(outline[ip], c)[0] for ip, c in zip(used, cops))
+                rej |= {int(plates[ip].index) for ip in under if plates[ip].index in rejected}
+            d = dist[win, j]
+            out.append({"off_plate_frames": int(beside[win, j].sum()),
+                        "off_plate_max_mm": float(1000 * np.nanmax(d)) if np.isfinite(d).any() else 0.0,
+                        "shared_frames": int(n_shared), "cop_outside_frames": int(n_cop),
+                        "rejected_plates_under_foot": sorted(rej), "frames": int(len(win))})
+    return out
+
+
+def _interp_cop(pl, ti):
+    """The plate's CoP (1, 2) at the native sample nearest after ``ti`` (NaN where unloaded)."""
+    i = int(np.clip(np.searchsorted(pl.times, ti), 0, len(pl.times) - 1))
+    return np.asarray(pl.p_WCp, float)[i, :2][None]
+
+
 def com_offset(est, meas, full, ap_xy):
     """Horizontal shift (AP, ML; m) of the model's CoM that best explains the plates' moment about it over ``full``."""
     from gaitopt.grf import plate_wrench
@@ -228,34 +328,135 @@ def com_offset(est, meas, full, ap_xy):
 
 
 def diagnose(name):
-    """Run the pipeline on one shared C3D trial and diagnose its split against the plates."""
+    """Run the pipeline on one shared C3D trial (a name of :data:`C3D_TRIALS`, or a path to any C3D file with plates,
+    run as ``gaitopt run FILE`` would: no static trial) and diagnose its split against the plates."""
+    from consistency_study import grf_vs_plates
+
     from gaitopt.frames import STANDARD_GRAVITY
     from gaitopt.grf import detect_contacts
     from gaitopt.gait.events import walking_direction
     from gaitopt.io import read_trial
     from gaitopt.pipeline import _fully_measured, run
 
-    spec = C3D_TRIALS[name]
-    trial = read_trial(ROOT / spec["c3d"])
-    static = read_trial(ROOT / spec["static"]) if spec["static"] else None
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    if name in C3D_TRIALS:
+        spec = C3D_TRIALS[name]
+        trial = read_trial(ROOT / spec["c3d"])
+        static = read_trial(ROOT / spec["static"]) if spec["static"] else None
+    else:
+        trial, static, name = read_trial(name), None, Path(name).name
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         res = run(trial, static=static, grf="both", progress=False)
     est, meas = res.grf_estimated, res.grf_measured
     bw = res.model.total_mass * STANDARD_GRAVITY
     xy = walking_direction(res.model, np.asarray(res.kinematics.q))
     full = _fully_measured(est, meas) & (meas.f_W[:, :, 2].sum(axis=1) > 0.5 * bw)
-    return {"trial": name, "windows": window_rows(name, est, meas, xy, bw), "zmp_single_support": zmp_single_support(est, meas, xy, bw),
+    contacts = detect_contacts(res.model, res.kinematics)
+    score = grf_vs_plates(est, meas, xy, bw, total_frames=_fully_measured(est, meas))
+    rows = window_rows(name, est, meas, xy, bw)
+    flags = window_flags(meas, contacts, trial.forceplates, bw)
+    given = given_total_rows(res.model, res.kinematics, est, meas, contacts, xy, bw, _fully_measured(est, meas))
+    for r, fl, v, a, m, g in zip(rows, flags, score["per_window"]["vertical"], score["per_window"]["AP"], score["per_window"]["ML"], given):
+        r["flags"], r["ML"], r["given_total"] = fl, m, g
+        assert abs(v - r["vertical"]) < 1e-9 and abs(a - r["AP"]) < 1e-9
+    summ = res.summary if isinstance(getattr(res, "summary", None), dict) else {}
+    return {"trial": name, "mass_kg": float(res.model.total_mass), "mass_source": summ.get("model", {}).get("mass_source"),
+            "plates_mass_kg": plates_mass(est, meas, contacts, trial.forceplates),
+            "marker_rms_mm": 1000 * float(summ.get("marker_rms_m", np.nan)), "cutoff_hz": summ.get("ik", {}).get("cutoff_hz"),
+            "warnings": sorted({str(w.message)[:300] for w in caught}),
+            "windows": rows, "zmp_single_support": zmp_single_support(est, meas, xy, bw),
             "com_offset": com_offset(est, meas, full, xy),
-            "heel_strike_cop": heel_strike_cop(est, meas, detect_contacts(res.model, res.kinematics), xy, bw)}
+            "heel_strike_cop": heel_strike_cop(est, meas, contacts, xy, bw)}
+
+
+def given_total_rows(model, kin, est, meas, contacts, ap_xy, bw, full):
+    """Per plate window (the order of :func:`window_rows`), over its frames where every foot in contact stands on a
+    plate (``full``, where the plates' sum is the whole-body total): the vertical RMSE (%BW) of the split's foot, of
+    the same split given the plates' summed wrench instead of the kinematics' (about the same CoM, same contacts, the
+    split's default settings), and of the kinematics' total against the plates' (RMSE and mean).  What the split
+    leaves with the true total is its share / timing error; the rest is the total's (mass, CoM acceleration).  A foot
+    partly beside the plates still spoils the plates' sum (:func:`window_flags`)."""
+    from gaitopt.grf import plate_wrench, smoothness_time_for, split_wrench
+
+    com = est.info["p_WCom"]
+    w = plate_wrench(meas.f_W, meas.p_WCp, meas.free_moment, com)
+    alt = split_wrench(kin.times, w, com, contacts, body_weight_n=bw, smoothness_time=smoothness_time_for(kin), source="measured-split")
+    ap = np.r_[np.asarray(ap_xy, float) / np.linalg.norm(ap_xy), 0.0]
+    out = []
+    for k, side in enumerate(meas.sides):
+        j = alt.sides.index(side)
+        for win in _windows(meas.f_W[:, k, 2] > 20.0):
+            if len(win) < 5:
+                continue
+            win = win[full[win]]
+            if not len(win):
+                out.append({"frames": 0, "split": None, "vertical": None, "AP": None, "total_vertical": None, "total_vertical_mean": None})
+                continue
+            e = alt.f_W[win, j] - meas.f_W[win, k]
+            es = est.f_W[win, est.sides.index(side)] - meas.f_W[win, k]
+            et = est.f_W[win].sum(axis=1) - meas.f_W[win].sum(axis=1)
+            rms = lambda x: float(100 * np.sqrt(np.mean(x**2)) / bw)
+            out.append({"frames": int(len(win)), "split": rms(es[:, 2]), "vertical": rms(e[:, 2]), "AP": rms(e @ ap),
+                        "total_vertical": rms(et[:, 2]), "total_vertical_mean": float(100 * np.mean(et[:, 2]) / bw)})
+    return out
+
+
+def plates_mass(est, meas, contacts, plates):
+    """The mass the plates imply, ``Σ F_z / Σ (g + z̈_CoM)`` (the split's CoM), over the frames where every foot in
+    contact stands wholly on a plate (:func:`gaitopt.pipeline._fully_measured` less :func:`gaitopt.grf.beside_plates`),
+    however few: a diagnosis of the model's mass (kg, and the frames used), not an estimate the pipeline could make
+    from so few frames."""
+    from gaitopt.grf import beside_plates
+    from gaitopt.pipeline import _fully_measured
+
+    full = _fully_measured(est, meas) & ~beside_plates(contacts, plates)[0].any(axis=1)
+    z, t = est.info["p_WCom"][:, 2], est.times
+    zdd = np.gradient(np.gradient(z, t), t)
+    if not full.any():
+        return {"mass_kg": None, "frames": 0}
+    return {"mass_kg": float(meas.f_W[full, :, 2].sum() / np.sum(9.80665 + zdd[full])), "frames": int(full.sum())}
+
+
+def _given(g):
+    if not g["frames"]:
+        return "0"
+    return f"{g['frames']}, {g['split']:.1f}, {g['vertical']:.1f}, {g['total_vertical']:.1f} ({g['total_vertical_mean']:+.1f})"
+
+
+def unfit(row) -> str | None:
+    """Why a window's plate is not a fair per-foot reference (None when it is): part of the foot beside the plates in
+    more than a tenth of the window's frames, the other foot on the same plate in any frame, the plate's CoP outside
+    its outline, or a pulling plate (left out) under the foot."""
+    f = row["flags"]
+    if f["rejected_plates_under_foot"]:
+        return f"foot over plate(s) {f['rejected_plates_under_foot']} left out (they pull)"
+    if f["off_plate_frames"] > 0.1 * f["frames"]:
+        return f"foot partly beside the plates in {f['off_plate_frames']} of {f['frames']} frames (up to {f['off_plate_max_mm']:.0f} mm)"
+    if f["shared_frames"]:
+        return f"both feet on the plate in {f['shared_frames']} frames"
+    if f["cop_outside_frames"]:
+        return f"plate CoP outside its outline in {f['cop_outside_frames']} frames"
+    return None
+
+
+def pooled(results, exclude: bool):
+    """Median vertical / AP / ML / CoP and worst vertical over the windows of ``results`` (fit windows only with
+    ``exclude``), the held-out line's statistics."""
+    rows = [r for res in results for r in res["windows"] if not (exclude and unfit(r))]
+    if not rows:
+        return {"n_windows": 0}
+    cop = [r["CoP_mm"] for r in rows if r["CoP_mm"] is not None]
+    return {"n_windows": len(rows), "vertical_median": float(np.median([r["vertical"] for r in rows])),
+            "vertical_max": float(max(r["vertical"] for r in rows)), "AP_median": float(np.median([r["AP"] for r in rows])),
+            "ML_median": float(np.median([r["ML"] for r in rows])), "CoP_mm_median": float(np.median(cop)) if cop else None}
 
 
 def report(results) -> str:
     """Markdown: the per-window table, the pooled phase shares, the ZMP and CoM-offset lines."""
     f = lambda x, d=1: "n/a" if x is None else f"{x:.{d}f}"
     lines = ["| trial | foot | window (s) | onset / offset (ms) | vertical %BW | AP %BW | CoP mm | "
-             + " | ".join(f"{p}: frames, vertical RMSE (mean), AP RMSE (mean), CoP mm (AP/ML)" for p in PHASES[:3]) + " |",
-             "|" + "---|" * 10]
+             + " | ".join(f"{p}: frames, vertical RMSE (mean), AP RMSE (mean), CoP mm (AP/ML)" for p in PHASES[:3]) + " | frames with every foot in contact on a plate: n, vertical %BW: split, split given the plates' total, total (mean) | unfit reference |",
+             "|" + "---|" * 12]
     rows = [r for res in results for r in res["windows"]]
     for r in rows:
         cells = []
@@ -264,7 +465,20 @@ def report(results) -> str:
             cells.append("-" if q is None else f"{q['frames']}, {f(q['vertical_rmse'])} ({q['vertical_mean']:+.1f}), {f(q['AP_rmse'])} "
                                                f"({q['AP_mean']:+.1f}), {f(q['CoP_mm'], 0)} ({f(q['CoP_AP_mm'], 0)}/{f(q['CoP_ML_mm'], 0)})")
         lines.append(f"| {r['trial']} | {r['side']} | {r['t0']:.2f}-{r['t1']:.2f} | {f(r['onset_ms'], 0)} / {f(r['offset_ms'], 0)} | "
-                     f"{f(r['vertical'])} | {f(r['AP'])} | {f(r['CoP_mm'], 0)} | " + " | ".join(cells) + " |")
+                     f"{f(r['vertical'])} | {f(r['AP'])} | {f(r['CoP_mm'], 0)} | " + " | ".join(cells)
+                     + f" | {_given(r['given_total'])} | {unfit(r) or '-'} |")
+    lines.append("")
+    for ex in (False, True):
+        p = pooled(results, ex)
+        if p["n_windows"]:
+            lines.append(("windows with a fit reference" if ex else "all windows") + f" ({p['n_windows']}): median vertical "
+                         f"{p['vertical_median']:.1f} %BW, worst {p['vertical_max']:.1f}, AP {p['AP_median']:.1f}, ML {p['ML_median']:.1f}, "
+                         f"CoP {f(p['CoP_mm_median'])} mm")
+    for res in results:
+        pm = res["plates_mass_kg"]
+        lines.append(f"{res['trial']}: model mass {res['mass_kg']:.1f} kg ({res['mass_source'] or 'file or default'}); the plates imply "
+                     f"{f(pm['mass_kg'])} kg over the {pm['frames']} frames where every foot in contact stands wholly on a plate; "
+                     f"IK marker RMS {res['marker_rms_mm']:.1f} mm, cut-off {f(res['cutoff_hz'], 2)} Hz")
     lines.append("")
     for key in ("vertical", "AP"):
         tot = sum(q[f"{key}_sq_share"] * r[key] ** 2 * r["frames"] for r in rows for q in r["phases"].values())
@@ -294,14 +508,19 @@ def report(results) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--trials", nargs="*", default=list(C3D_TRIALS))
+    ap.add_argument("--trials", nargs="*", default=list(C3D_TRIALS),
+                    help="names of consistency_study.C3D_TRIALS or paths to other C3D files with plates")
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
     results = [diagnose(n) for n in a.trials]
     text = report(results)
+    for res in results:
+        for r in res["windows"]:
+            r["unfit"] = unfit(r)
+    pj = {"all": pooled(results, False), "fit": pooled(results, True)}
     print(text)
     (a.out / "split_diagnosis.md").write_text(text + "\n")
-    (a.out / "split_diagnosis.json").write_text(json.dumps(results, indent=1) + "\n")
+    (a.out / "split_diagnosis.json").write_text(json.dumps({"trials": results, "pooled": pj}, indent=1) + "\n")
     return 0
 
 
