@@ -40,7 +40,9 @@ Scores per foot over the plates' stance frames (vertical > 20 N): RMSE (N and %B
 vertical, anteroposterior (AP, along the walking direction relative to the floor) and mediolateral (ML)
 force; median CoP distance (mm, frames where both CoPs exist); detected foot strike / foot off minus the
 plates' onsets/offsets (native rate) and the C3D events, in ms.  The reference is the raw plate signal
-resampled to the kinematics' times; a second table uses plates low-passed at the kinematics' cut-off (6 Hz,
+resampled to the kinematics' times (a table lists the feet that stand partly beside the plates,
+:func:`gaitopt.grf.beside_plates`, where the plate measures part of the foot's load: walking2's left foot, its heel up to
+108 mm behind plate 2 in 101 of 128 stance frames; nothing is excluded); a second table uses plates low-passed at the kinematics' cut-off (6 Hz,
 or the trajectory IK's; same bandwidth, as OpenSim practice recommends when forces and kinematics are used together).
 
 The QP for a 150-frame window is timed (best of 5) and printed as a ratio to the 0.1 s target.  When
@@ -598,7 +600,7 @@ def trial_makers(subset) -> list:
     return makers
 
 
-TABLES = ("raw", "lp", "events", "checks", "totals", "sensitivity", "modes", "diagnosis")
+TABLES = ("raw", "lp", "events", "checks", "totals", "sensitivity", "modes", "diagnosis", "beside")
 """The row lists the per-trial steps fill, one per table of the report."""
 
 
@@ -743,6 +745,7 @@ def study_trial(name, tr, out, rows, report, timing):
     if ref_lp is not None:
         scores_lp = {m: score(L, ref_lp, bw=bw, e_ap=e_ap) for m, L in est.items()}
         rows["lp"] += score_rows(name, "plates 6 Hz", scores_lp)
+    beside_rows(name, contacts, ref, plates, rows)
     evs = event_rows(name, tr, kin, contacts, ref, plates, rows)
     sensitivity_rows(name, kin, w, com, contacts, bw, ref, e_ap, rows)
     mode_rows(name, kin, w, com, contacts, bw, ref, e_ap, est, rows)
@@ -773,10 +776,32 @@ def study_trial(name, tr, out, rows, report, timing):
     return timing
 
 
+def beside_rows(name, contacts, ref, plates, rows):
+    """Per foot: its stance frames (the reference's) where it stands partly beside the loaded plates
+    (:func:`gaitopt.grf.beside_plates`): there the plate measures part of its load, and its row above scores a partial
+    reference (nothing is excluded from the scores)."""
+    from gaitopt.grf import beside_plates
+
+    if not plates:
+        return
+    flag, dist = beside_plates(contacts, plates)
+    for k, side in enumerate(ref.sides):
+        j = contacts.sides.index(side)
+        on = ref.in_contact[:, k]
+        n = int((flag[:, j] & on).sum())
+        if n:
+            rows["beside"].append([name, side, f"{n} of {int(on.sum())}", f"{1000 * np.nanmax(dist[on, j]):.0f}"])
+
+
 def md_score_tables(rows) -> list:
     """Report: per-foot scores (raw and low-passed plates), totals, their diagnosis."""
     header = ["trial", "reference", "method", "foot", "frames", "vertical RMSE N / %BW / r", "AP RMSE N / %BW / r", "ML RMSE N / %BW / r", "CoP median mm (bias AP, ML)"]
     md = ["## Per-foot scores on stance frames (reference: raw plates or synthetic truth)", "", fmt_table(rows["raw"], header), ""]
+    if rows["beside"]:
+        md += ["Feet standing partly beside the plates (an active sole point more than 20 mm outside every loaded plate, "
+               "``gaitopt.grf.beside_plates``): on those stance frames the plate measures part of the foot's load, and the "
+               "foot's rows score a partial reference (not excluded).", "",
+               fmt_table(rows["beside"], ["trial", "foot", "stance frames beside the plates", "largest distance mm"]), ""]
     if rows["lp"]:
         md += ["## Same, reference plates low-passed at 6 Hz (the kinematics' bandwidth)", "", fmt_table(rows["lp"], header), ""]
     md += ["## Total force from kinematics vs the sum of the plates: %BW RMSE / r", "",
