@@ -68,7 +68,10 @@ $D/edge/TYPE-3.c3d $D/edge/gait-pig-nz.c3d``, D = the shared ``c3d`` folder; bra
 - TYPE-3.c3d: the right foot's heel stands up to 138 mm behind plate 2 (33.2 %BW window, artefact), the left heel
   up to 25 mm behind plate 3 (16.6); mass 65.0 kg from plates (those frames included) against 68.8 without them;
   the remaining windows (13.7, 17.6 %BW) carry a total error of 14-16 %BW RMS (60 Hz, marker RMS 7.7 mm, ZMP 121 mm
-  from the plates' CoP) and a left forefoot resting 84-109 mm above the floor;
+  from the plates' CoP) and a left forefoot resting 84-109 mm above the floor: the calibration moved the foot
+  markers far from their Plug-in Gait placements (LTOE 127 mm, RANK 114 mm, RTOE 89 mm; on the other trials no foot
+  marker moves more than 62 mm), the labels of this lab's set (RANK and RLMA both, RTRC, RMKN, RTUB) do not follow the
+  protocol they were matched to;
 - Eb015pi.c3d (clusters only, the feet placed from the data): only the right foot lands on the plates; the left
   foot's heel points rest 113-130 mm above the floor (the model's left foot is pitched against its cluster), so its
   contact opens about 200 ms after it starts to take load (plate unloading from 4.56 s, contact 4.76 s): the right
