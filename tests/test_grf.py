@@ -6,6 +6,7 @@ points) moves along analytic trajectories, so ``q, q̇, q̈`` are exact.  True p
 independent computation from the momentum route under test.
 """
 
+import warnings
 from dataclasses import replace
 
 import numpy as np
@@ -728,3 +729,100 @@ def test_a_point_pressed_below_its_rest_height_is_not_released_by_its_speed():
     on = lambda m: (float(t[np.flatnonzero(m[:, 0])[0]]), float(t[np.flatnonzero(m[:, 0])[-1]]))  # noqa: E731
     assert on(plain) == (0.2, 0.59)
     assert on(held) == (0.2, 0.74)
+
+
+def test_a_plate_that_pulls_is_left_out_and_a_ringing_one_kept(biped):
+    """A plate reading below minus its threshold for longer than its ringing (cross-talk from the loaded plate, as on
+    the shared gait-pig-nz.c3d's plates 1 and 3) carries no foot's load: it is left out with a warning, so it adds
+    nothing to the foot nearest its CoP.  A 2 ms negative spike (ringing) does not reject a plate."""
+    from gaitopt.io.trial import ForcePlate, Trial
+
+    m = biped
+    t = np.linspace(0.0, 0.5, 51)
+    kin = sine_kin(m, t, GENTLE, FREQ, pose())
+    p = m.contact_positions(kin.q)["l"][:, 0].copy()  # under the left heel
+    p[:, 2] = 0.0
+    f = np.tile([5.0, 1.0, 300.0], (len(t), 1))
+    real = ForcePlate(1, 2, 100.0, t, f, p, np.zeros(len(t)), np.full((4, 3), np.nan), f, p, np.zeros(len(t)))
+    # cross-talk: a scaled copy of a signal that swings -60 .. +60 N, its CoP fixed under the same heel
+    ta = np.linspace(0.0, 0.5, 501)  # 1 kHz
+    fz = 60.0 * np.sin(2 * np.pi * 4 * ta)
+    fx = np.column_stack([0.3 * fz, fz, fz])
+    px = np.tile(p[0], (len(ta), 1))
+    px[fz < 20.0] = np.nan
+    ghost = ForcePlate(2, 2, 1000.0, ta, fx, px, np.zeros(len(ta)), np.full((4, 3), np.nan), fx[::10], px[::10], np.zeros(len(t)))
+    trial = Trial(t, (), np.zeros((len(t), 0, 3)), 100.0, forceplates=(real, ghost))
+    with pytest.warns(UserWarning, match="force plate 2: .* cannot pull"):
+        loads = assign_plates_to_feet(trial, m, kin.q)
+    assert np.allclose(loads.f_W[:, 1], f) and np.all(loads.f_W[:, 0] == 0)
+    assert [r["plate"] for r in loads.info["rejected_plates"]] == [2]
+    # ringing: 2 ms below -threshold after the load; the plate is kept
+    fr = np.tile([5.0, 1.0, 300.0], (len(ta), 1))
+    fr[300:302, 2] = -40.0
+    pr = np.tile(p[0], (len(ta), 1))
+    pr[300:302] = np.nan
+    ring = ForcePlate(1, 2, 1000.0, ta, fr, pr, np.zeros(len(ta)), np.full((4, 3), np.nan), f, p, np.zeros(len(t)))
+    loads = assign_plates_to_feet(Trial(t, (), np.zeros((len(t), 0, 3)), 100.0, forceplates=(ring,)), m, kin.q)
+    assert loads.info["rejected_plates"] == [] and np.median(loads.f_W[:, 1, 2]) == pytest.approx(300.0)
+
+
+def test_a_foot_whose_heel_stands_behind_the_plate_is_flagged_beside_it(biped):
+    """beside_plates flags the frames where a foot in contact has an active sole point beyond the margin of every
+    loaded plate (heel behind the plate's edge, as on walking2.c3d's left step), and only those."""
+    from gaitopt.grf import beside_plates
+    from gaitopt.io.trial import ForcePlate
+
+    m = biped
+    t = np.linspace(0.0, 0.5, 51)
+    q = np.tile(pose(), (len(t), 1))
+    kin = Kinematics(t, m.coordinate_names, q, np.zeros_like(q), np.zeros_like(q), "test")
+    cs = contact_state(m, kin, True, True)
+    P = m.contact_positions(q)
+    x_r, x_l = P["r"][0, :, 0], P["l"][0, :, 0]
+    y_r, y_l = P["r"][0, :, 1], P["l"][0, :, 1]
+
+    def plate(x0, x1, y0, y1, idx):
+        c = np.array([[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0]], float)
+        f = np.tile([0.0, 0.0, 300.0], (len(t), 1))
+        p = np.tile([0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.0], (len(t), 1))
+        return ForcePlate(idx, 2, 100.0, t, f, p, np.zeros(len(t)), c, f, p, np.zeros(len(t)))
+
+    ry = (y_r.min() - 0.1, y_r.max() + 0.1)
+    ly = (y_l.min() - 0.1, y_l.max() + 0.1)
+    # the right foot's heel 5 cm behind its plate's edge; the left heel 1 cm behind its plate's, within the margin
+    heel_off = plate(x_r.min() + 0.05, x_r.max() + 0.2, *ry, 1)
+    near = plate(x_l.min() + 0.01, x_l.max() + 0.2, *ly, 2)
+    beside, d = beside_plates(cs, (heel_off, near))
+    assert beside[:, 0].all() and not beside[:, 1].any()
+    assert np.allclose(d[:, 0], 0.05, atol=1e-9) and np.allclose(d[:, 1], 0.01, atol=1e-9)
+    # a foot off the floor is never flagged
+    cs_up = contact_state(m, kin, False, True)
+    assert not beside_plates(cs_up, (heel_off, near))[0][:, 0].any()
+
+
+def test_sole_points_resting_beyond_the_rest_tolerance_are_named_in_a_warning(biped):
+    """A sole point whose rest height (median while slow) is farther above the floor than rest_tolerance never becomes
+    active (as the left heel points of the shared Eb015pi.c3d, 113-130 mm up: the model's foot is pitched toe-down
+    against its marker cluster); detect_contacts says so instead of silently opening the foot's contacts late."""
+    from gaitopt.model.model import ContactSpec
+
+    m = biped
+    t = np.linspace(0.0, 1.0, 101)
+    q = np.tile(pose(), (len(t), 1))
+    kin = Kinematics(t, m.coordinate_names, q, np.zeros_like(q), np.zeros_like(q), "test")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        cs = detect_contacts(m, kin, floor_height=0.0)
+    assert cs.info["rest_above_tolerance"] == {} and cs.in_contact.all()
+    c = m.contacts["l"]
+    p = np.array(c.p_BC, float)
+    heel = [i for i in range(len(p)) if p[i, 0] < 0]  # the two points behind the ankle
+    up = np.zeros(3)
+    up[2] = 0.12
+    p[heel] += up  # in the foot frame of the biped z is up
+    raised = m.with_contacts([m.contacts["r"], ContactSpec(c.side, c.body, c.point_names, c.point_bodies, p)])
+    assert np.allclose(raised.contact_positions(q)["l"][0, heel, 2], 0.12, atol=1e-6)
+    with pytest.warns(UserWarning, match="never become active: foot l"):
+        cs = detect_contacts(raised, kin, floor_height=0.0)
+    assert cs.info["rest_above_tolerance"] == {"l": [c.point_names[i] for i in heel]}
+    assert not cs.point_active[1][:, heel].any() and cs.in_contact.all()
