@@ -26,7 +26,7 @@ from gaitopt.dynamics import JointLoads, inverse_dynamics, write_id_storage
 from gaitopt.errors import MissingDataError, SolveError
 from gaitopt.frames import STANDARD_GRAVITY
 from gaitopt.gait import write_gait_outputs
-from gaitopt.grf import ContactLoads, assign_plates_to_feet, detect_contacts, estimate_grf, write_grf
+from gaitopt.grf import ContactLoads, assign_plates_to_feet, beside_plates, detect_contacts, estimate_grf, write_grf
 from gaitopt.io.files import atomic_write_text
 from gaitopt.io.trial import Trial, source_name
 from gaitopt.kinematics import DEFAULT_CUTOFF_HZ, Calibration, Kinematics, calibrate_for_trial, run_info, solve_ik, solve_trajectory
@@ -184,6 +184,48 @@ def mass_from_plates(model, kin, trial, *, min_duration_s: float = 0.5):
     zdd = np.gradient(np.gradient(z, kin.times), kin.times)
     g = float(np.linalg.norm(model.gravity_W))
     return float(meas.f_W[full, :, 2].sum() / np.sum(g + zdd[full])), int(full.sum())
+
+
+def feet_beside_plates(model, kin, trial, measured) -> list:
+    """Feet that stand partly on a plate: loaded on it, with active sole points beyond the loaded plates' outlines
+    (:func:`gaitopt.grf.beside_plates`).
+
+    There a plate reads only part of the foot's load: the per-foot GRF scores, the measured-GRF residuals and a
+    consistent solve with the plates' loads are all off on those frames.  (A foot wholly beside the plates carries no
+    plate load and is not counted: on a hybrid trial its load is simply not measured.)
+
+    Parameters
+    ----------
+    model : gaitopt.model.model.Model
+    kin : gaitopt.kinematics.types.Kinematics
+    trial : gaitopt.io.trial.Trial
+        With force plates.
+    measured : gaitopt.grf.types.ContactLoads
+        The plates assigned to the feet (:func:`gaitopt.grf.assign_plates_to_feet`), on the kinematics' frames.
+
+    Returns
+    -------
+    list of dict
+        Per flagged foot: ``side``, ``frames`` (flagged), ``stance_frames`` (in contact), ``max_distance_m`` (the
+        farthest active sole point beyond the loaded plates' outlines), ``first_s``/``last_s`` and ``text`` (one line);
+        ``stance_frames``: the foot's frames in contact.
+    """
+    contacts = detect_contacts(model, kin, plates=trial.forceplates)
+    beside, dist = beside_plates(contacts, trial.forceplates)
+    out = []
+    for j, side in enumerate(contacts.sides):
+        on_plate = (measured.f_W[:, measured.sides.index(side), 2] > 20.0) if side in measured.sides else np.zeros(len(beside), bool)
+        k = np.flatnonzero(beside[:, j] & on_plate)
+        if not len(k):
+            continue
+        n_stance = int(np.sum(contacts.in_contact[:, j]))
+        d = float(np.nanmax(dist[k, j]))
+        t0, t1 = float(contacts.times[k[0]]), float(contacts.times[k[-1]])
+        name = {"r": "right", "l": "left"}.get(side, side)
+        out.append({"side": side, "frames": int(len(k)), "stance_frames": n_stance, "max_distance_m": d, "first_s": t0, "last_s": t1,
+                    "text": f"the {name} foot stands up to {1000 * d:.0f} mm beside the loaded plates in {len(k)} of its {n_stance} "
+                            f"frames in contact ({t0:.2f}-{t1:.2f} s): the plates read only part of its load there"})
+    return out
 
 
 def grf_scores(estimated, measured, *, body_weight_n: float) -> dict:
@@ -382,6 +424,7 @@ def run(
 
     # 4. Ground reaction loads: estimated from the kinematics, measured plates assigned to the feet.
     est = meas = None
+    partial: list = []  # feet standing partly beside the loaded plates (feet_beside_plates)
     if grf in ("estimated", "both"):
         t0 = stage("grf_estimated")
         est = estimate_grf(mdl, kin, trunk="as-is")  # the trunk step is done above
@@ -389,6 +432,9 @@ def run(
     if has_plates and grf in ("measured", "both"):
         t0 = stage("grf_measured")
         meas = assign_plates_to_feet(trial, mdl, kin.q, times=kin.times, estimate=est)
+        partial = feet_beside_plates(mdl, kin, trial, meas)
+        for p in partial:
+            warnings.warn(f"{source_name(trial)}: {p['text']}", stacklevel=2)
         timings["grf_measured"] = time.perf_counter() - t0
 
     # 5. Inverse dynamics with each set of loads.
@@ -420,6 +466,9 @@ def run(
                 recon = reconstruct(mdl, trial, kin, measured=meas, marker_weights=marker_weights, estimated=est if meas is None else None,
                                     progress=bar, **options)
             except SolveError as e:
+                if meas is not None and partial:  # the likeliest cause the data show: name it in the error
+                    raise SolveError(f"{e}; the plates read only part of a foot's load: "
+                                     + "; ".join(p["text"] for p in partial)) from e
                 if not fallback:
                     raise
                 split_attempt = str(e).strip().splitlines()[0]
@@ -457,6 +506,8 @@ def run(
     results = Results(trial=trial, model=mdl, calibration=calibration, kinematics=kin, grf_estimated=est, grf_measured=meas,
                       id_estimated=id_est, id_measured=id_meas, timings_s=timings, stages_run=tuple(stages), consistent=recon)
     summary = build_summary(results, model_info=model_info, cutoff_info=cutoff_info, trunk=trunk)
+    if meas is not None:
+        summary["feet_beside_plates"] = [{k: v for k, v in p.items() if k != "text"} for p in partial]
     if consistent_block is not None:
         summary["consistent"] = consistent_block
     return replace(results, summary=summary)

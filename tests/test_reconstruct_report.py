@@ -191,3 +191,39 @@ def test_consistent_without_plates_falls_back_to_free_forces_when_the_split_cann
     assert block["converged"] is True and "could not be balanced" in block["note"]
     with pytest.raises(SolveError, match="a stand-in"):
         run(trial, model=model, grf="estimated", consistent=True, consistent_options={"no_plate_loads": "split"}, progress=False)
+
+
+def test_a_foot_partly_beside_its_plate_is_reported_and_named_in_a_failed_consistent_solve(monkeypatch):
+    """A plate whose outline leaves the heel points of the foot it carries outside (here: moved 15 cm forward, so its
+    loads are unchanged but they no longer cover the whole foot) reads part of the foot's load: the run warns, lists the
+    foot in summary["feet_beside_plates"], and a consistent solve with the plates that fails names that cause."""
+    from dataclasses import replace
+
+    import gaitopt.reconstruct as rc
+    from gaitopt.errors import SolveError
+    from gaitopt.model import load_model
+    from gaitopt.pipeline import run
+    from gaitopt.synthetic import make_walking_trial
+
+    syn = make_walking_trial(duration_s=1.2, n_balance_iterations=2)
+    model = load_model(syn.model_name, height_m=syn.height_m, mass_kg=syn.mass_kg, markerset=syn.markerset)
+    plain = run(syn.trial, model=model, grf="both", progress=False)
+    assert plain.summary["feet_beside_plates"] == []
+    # the synthetic plates have no outline (one per foot, under all its stances): give the first one a 4 cm square about
+    # its median loaded CoP, so that the foot it carries has sole points beyond it (its readings stay those of the foot)
+    pl = syn.trial.forceplates[0]
+    on = pl.f_W[:, 2] > pl.threshold_n
+    c = np.nanmedian(pl.p_WCp[on], axis=0)
+    corners = np.array([[c[0] + dx, c[1] + dy, 0.0] for dx, dy in ((0.02, 0.02), (-0.02, 0.02), (-0.02, -0.02), (0.02, -0.02))])
+    trial = replace(syn.trial, forceplates=(replace(pl, corners_W=corners), *syn.trial.forceplates[1:]))
+    with pytest.warns(UserWarning, match=r"foot stands up to \d+ mm beside the loaded plates"):
+        res = run(trial, model=model, grf="both", progress=False)
+    flagged = res.summary["feet_beside_plates"]
+    assert len(flagged) == 1 and flagged[0]["frames"] > 0 and flagged[0]["max_distance_m"] > 0.02
+
+    def fails(*a, **kw):
+        raise SolveError("the consistent reconstruction did not converge (a stand-in)")
+
+    monkeypatch.setattr(rc, "reconstruct", fails)
+    with pytest.raises(SolveError, match=r"a stand-in.*plates read only part of a foot's load: the \w+ foot stands up to"):
+        run(trial, model=model, grf="both", consistent=True, progress=False)
