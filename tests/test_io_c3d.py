@@ -304,6 +304,40 @@ def test_child_crash_and_hang_become_clean_errors(shared, tmp_path, monkeypatch)
         read_c3d(src, timeout_s=1.0)
 
 
+def test_a_reader_child_that_cannot_import_its_reader_is_retried_once_and_then_named(shared, tmp_path, monkeypatch):
+    """A child whose import of ezc3d fails reports an environment problem, not a corrupt file: the read is tried once
+    more in a new child (a transient failure reads the file), and a second failure says what failed."""
+    import gaitopt.io.c3d as c3d_mod
+
+    src = shared(W + "pc_real.c3d")
+    calls = tmp_path / "calls"
+    # fails its first run with the ModuleNotFoundError a child without ezc3d reports, then runs the real child
+    flaky = tmp_path / "flaky.py"
+    flaky.write_text(
+        "import os, pickle, runpy, sys\n"
+        f"calls = {str(calls)!r}\n"
+        "n = len(open(calls).read()) if os.path.exists(calls) else 0\n"
+        "open(calls, 'a').write('x')\n"
+        "if n == 0:\n"
+        "    pickle.dump({'error': 'ModuleNotFoundError', 'message': \"No module named 'ezc3d'\"}, open(sys.argv[2], 'wb'))\n"
+        "    sys.exit(0)\n"
+        f"sys.argv[0] = {str(c3d_mod._CHILD)!r}\n"
+        f"runpy.run_path({str(c3d_mod._CHILD)!r}, run_name='__main__')\n")
+    expected = read_c3d(src)
+    monkeypatch.setattr(c3d_mod, "_CHILD", flaky)
+    again = read_c3d(src)
+    assert calls.read_text() == "xx"
+    np.testing.assert_array_equal(again.p_WM, expected.p_WM)
+    broken = tmp_path / "broken.py"
+    broken.write_text("import pickle, sys\n"
+                      "pickle.dump({'error': 'ModuleNotFoundError', 'message': \"No module named 'ezc3d'\"}, open(sys.argv[2], 'wb'))\n")
+    monkeypatch.setattr(c3d_mod, "_CHILD", broken)
+    with pytest.raises(InputFileError, match=r"pc_real\.c3d: not read: .*could not import .*No module named 'ezc3d'.*twice; "
+                                             r"check that ezc3d is installed") as e:
+        read_c3d(src)
+    assert "corrupt" not in str(e.value)
+
+
 def test_all_missing_markers_load_then_a_stage_gets_a_clear_error(shared):
     from gaitopt.errors import MissingDataError
 

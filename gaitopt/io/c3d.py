@@ -90,7 +90,7 @@ def _raw_error(path: Path, kind: str, msg: str) -> InputFileError:
                           "or non-standard: re-export it from the capture software")
 
 
-def _read_raw(path: Path, *, isolate: bool, timeout_s: float | None) -> dict:
+def _read_raw(path: Path, *, isolate: bool, timeout_s: float | None, _retried: bool = False) -> dict:
     size = path.stat().st_size
     if not isolate:
         try:
@@ -112,7 +112,7 @@ def _read_raw(path: Path, *, isolate: bool, timeout_s: float | None) -> dict:
                 "probably corrupt (pass timeout_s= to allow longer)"
             )
     # a child the command line started early (gaitopt.cli.start_reading_c3d), else a new one
-    started = (_c3d_spawn.take(path) if default else None) or _c3d_spawn.spawn(path, script=_CHILD)
+    started = (_c3d_spawn.take(path) if default and not _retried else None) or _c3d_spawn.spawn(path, script=_CHILD)
     proc, _, out = started
     try:
         try:
@@ -134,6 +134,13 @@ def _read_raw(path: Path, *, isolate: bool, timeout_s: float | None) -> dict:
             result = pickle.load(f)  # written by our own child process
     finally:
         _c3d_spawn.discard(started)
+    if "error" in result and result["error"] in ("ImportError", "ModuleNotFoundError"):
+        # the reader's own environment failed (seen once, not reproduced, with two runs starting together), not the
+        # file: read it once more in a new child, and if that fails too, say what failed
+        if not _retried:
+            return _read_raw(path, isolate=isolate, timeout_s=timeout_s, _retried=True)
+        raise InputFileError(f"{path}: not read: the C3D reader's child process could not import its reader ({result['message']}), "
+                             "twice; check that ezc3d is installed for this Python (python -m pip install ezc3d)")
     if "error" in result:
         raise _raw_error(path, result["error"], result["message"])
     return result["ok"]
