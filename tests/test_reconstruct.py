@@ -657,3 +657,30 @@ def test_second_order_correction_follows_a_curved_valley():
     assert rec_soc["accepted"] and rec_soc["corrected"] and scale_soc == 1.0
     assert phi_soc < 0.5 * phi_plain and phi0 - phi_soc >= 0.25 * rec_soc["predicted_decrease"]  # 0.124 against 0.330
     assert abs(q_soc[0, 1] - m.beta * q_soc[0, 0] ** 2) < 0.01  # near the valley's floor
+
+
+def test_a_foot_partly_beside_its_plate_gets_free_forces_at_the_points_off_it(model, syn):
+    """With plates, a foot whose plate outline leaves some of its sole points off (the right heel 28-52 mm behind the
+    edge in the first stance) keeps the plate's load and gets free point forces at those points only (the plate may read
+    part of its load); with the plate's full reading here they stay small, and the loads written are the plate's plus
+    theirs."""
+    from gaitopt.reconstruct import reconstruct
+
+    plates = _operator_consistent_plates(model, syn)
+    pl = next(p for p in syn.trial.forceplates if np.nanmean(p.p_WCp[p.f_W[:, 2] > 20.0, 1]) < 0)  # the right foot's
+    corners = np.array([[0.25, -0.4, 0.0], [1.6, -0.4, 0.0], [1.6, 0.0, 0.0], [0.25, 0.0, 0.0]])
+    trial = dataclasses.replace(syn.trial, forceplates=tuple(dataclasses.replace(p, corners_W=corners) if p is pl else p
+                                                             for p in syn.trial.forceplates))
+    r = reconstruct(model, trial, syn.kinematics, measured=plates)
+    assert r.info["converged"]
+    assert r.info["n_point_force_variables"] > 0  # none where every foot on a plate lies over it (the other tests)
+    on = r.loads.info["on_plate"]
+    j = r.loads.sides.index("r")
+    bw = model.total_mass * 9.80665
+    k = plates.sides.index("r")
+    extra = r.loads.f_W[on[:, j], j] - plates.f_W[on[:, j], k]
+    assert np.abs(extra).max() > 0.0  # the heel's free forces are in the written loads
+    assert np.sqrt(np.mean(extra[:, 2] ** 2)) < 0.02 * bw  # and small: the plate reads the whole load here
+    inner = slice(1, -1)
+    F = np.linalg.norm(r.joint_loads.residual_force_W[inner], axis=1)
+    assert np.sqrt(np.mean(F**2)) < 5e-3 * bw

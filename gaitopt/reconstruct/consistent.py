@@ -383,6 +383,20 @@ it by 39.7 deg (7.7 prior sds) against a wrench the split's loads do not match a
 is +-90 deg -- a physiological range in the model would be the bound, not a change of this solve.  Measured with
 scripts over the study's own trials (``C3D_TRIALS``, the same ``run`` calls) and module switches, not committed.
 
+A foot partly beside its plate (session 9).  A foot loaded on a plate whose sole points reach beyond the loaded plates'
+outlines (more than :data:`gaitopt.grf.measured.BESIDE_PLATE_MARGIN_M`, at the input kinematics: its heel behind the
+plate's edge) has the plate's load as known and free point forces at the points off the plates (``_PlateLoads.
+point_on_plate``): the plate reads only the part of the load over it.  Before, the whole foot took the plate's load as
+its own and no motion near the markers balanced it: ``c3d/edge/TYPE-3.c3d`` (right heel up to 138 mm behind plate 2 in
+48 frames, left 25 mm in 33; :func:`gaitopt.pipeline.feet_beside_plates`) ended unconverged after 20 iterations (43 s);
+now it converges in 10 (21.7 s, ``gaitopt run TYPE-3.c3d --consistent``): residual force 22.9 -> 0.23 %BW RMS, moment
+4.8 -> 0.11 % of 1 m x peak external force, but marker RMS 7.7 -> 13.4 mm, largest coordinate change 8.3 deg RMS and the
+mass 65.0 -> 71.3 kg (the far-from-kinematics warning names them; the file's left forefoot rests 84-109 mm above the
+floor, a calibration that does not fit its labels).  ``walking2.c3d`` (left heel up to 108 mm behind plate 2): 3
+iterations, 21.0 -> 0.03 %BW, marker RMS +0.3 mm, 1.1 deg, mass 60.1 -> 66.3 kg.  Trials whose feet lie over their
+plates get the same point forces as before: ``studies/consistency_study.py --c3d --trials --skip-main`` rows identical
+but solve times; plates without an outline (OpenSim files) are taken to cover the foot.
+
 Contact timing is decided with the solve by **iterating detection and solve** (an active-set outer
 loop) rather than relaxing complementarity: a complementarity constraint ``f·gap = 0`` is
 non-convex and would break the convexity of every QP (OSQP could no longer certify a step or an
@@ -470,6 +484,7 @@ from gaitopt.dynamics import inverse_dynamics
 from gaitopt.errors import InputFileError, MissingDataError, ModelError, SolveError
 from gaitopt.frames import STANDARD_GRAVITY
 from gaitopt.grf import DEFAULT_SMOOTHNESS_TIME, ContactLoads, DEFAULT_FRICTION, detect_contacts, estimate_ground_velocity, foot_loads_from_point_forces
+from gaitopt.grf.split import cop_from_wrench, plate_wrench
 from gaitopt.grf.wrench import floating_base_body
 from gaitopt.kinematics import DEFAULT_CUTOFF_HZ, IKProblem, Kinematics, acceleration_weights, marker_errors
 from gaitopt.kinematics.trunk import trunk_body
@@ -922,7 +937,7 @@ def reconstruct(
                   floor_z=None if not forces_at_floor else 0.0, known_loads="measured" if measured is not None else no_plate_loads,
                   fresh_jacobians=split)
     pb = _setup(model, trial, kinematics, marker_weights)
-    pl = _known_plate_loads(model, kinematics, known, pb, plate_foot_distance_m, every_frame=split)
+    pl = _known_plate_loads(model, kinematics, known, pb, plate_foot_distance_m, every_frame=split, plates=trial.forceplates)
     par = _body_parameters(model, kinematics, segment_masses, estimate_parameters, com_axes)
     if refuse_segments and segment_masses:
         raise MissingDataError("segment_masses (--segment-masses) needs measured loads (--grf measured|both): without plates the "
@@ -1115,13 +1130,18 @@ def _setup(model, trial, kinematics, marker_weights) -> _Problem:
 
 class _PlateLoads(NamedTuple):
     """``on_plate`` (T, F) bool: foot ``j`` stands on a plate (its measured vertical force > 20 N) at frame ``t``;
-    ``W_pl`` (T, 6) the plates' wrench about the world origin, [N·m moment; N force]."""
+    ``W_pl`` (T, 6) the plates' wrench about the world origin, [N·m moment; N force]; ``point_on_plate`` (T, P) bool:
+    a sole point of a foot on a plate lies over a loaded plate (within :data:`gaitopt.grf.measured.BESIDE_PLATE_MARGIN_M`
+    of its outline, at the input kinematics; every point of such a foot where the plates have no outline).  A foot on a
+    plate whose points reach beyond the loaded plates (its heel behind the plate's edge: the plate reads part of its
+    load) keeps the plate's load and gets free point forces at those points, as a foot beside the plates does."""
 
     on_plate: np.ndarray
     W_pl: np.ndarray
+    point_on_plate: np.ndarray
 
 
-def _known_plate_loads(model, kinematics, measured, pb: _Problem, plate_foot_distance_m, every_frame=False) -> _PlateLoads:
+def _known_plate_loads(model, kinematics, measured, pb: _Problem, plate_foot_distance_m, every_frame=False, plates=()) -> _PlateLoads:
     """Known plate loads per foot and frame.  ``every_frame`` (the split's loads, ``no_plate_loads="split"``): every
     foot's load is known at every frame, zero where it has none (no free point forces anywhere)."""
     T, dt, times, src = pb.T, pb.dt, pb.times, pb.src
@@ -1145,7 +1165,34 @@ def _known_plate_loads(model, kinematics, measured, pb: _Problem, plate_foot_dis
             W_pl[on, 2] += np.nan_to_num(measured.free_moment[on, k])
         if not every_frame:
             _check_plates_under_feet(model, kinematics.q, measured, plate_foot_distance_m, src)
-    return _PlateLoads(on_plate, W_pl)
+    side_of_point = np.concatenate([np.full(sl.stop - sl.start, j) for j, sl in enumerate(pb.slices)]) if pb.slices else np.zeros(0, int)
+    point_on_plate = on_plate[:, side_of_point].copy()
+    if measured is not None and not every_frame and plates and point_on_plate.any():
+        point_on_plate &= _points_over_loaded_plates(pb, kinematics.q, plates, times)
+    return _PlateLoads(on_plate, W_pl, point_on_plate)
+
+
+def _points_over_loaded_plates(pb: _Problem, q, plates, times) -> np.ndarray:
+    """(T, P) bool: each sole point lies over (within the margin of) a plate loaded at that frame, at coordinates ``q``;
+    True at every point where no loaded plate has an outline (plates read from an OpenSim file)."""
+    from gaitopt.grf.measured import BESIDE_PLATE_MARGIN_M, _outside_distance, plate_pulls, PULL_MIN_DURATION_S
+
+    pc, _ = pb.cprob.fk(np.asarray(q, float))
+    T, P = pc.shape[:2]
+    d = np.full((T, P), np.inf)
+    any_outline = np.zeros(T, bool)
+    for pl in plates:
+        if plate_pulls(pl, pl.threshold_n) > PULL_MIN_DURATION_S:
+            continue  # left out of the measured loads (grf.measured)
+        on = np.interp(times, pl.times, np.nan_to_num(np.asarray(pl.f_W, float)[:, 2])) > pl.threshold_n
+        c = np.asarray(pl.corners_W, float)
+        if not (c.shape == (4, 3) and np.isfinite(c).all()):
+            d[on] = 0.0
+            continue
+        for t in np.flatnonzero(on):
+            d[t] = np.minimum(d[t], _outside_distance(c, pc[t, :, :2]))
+        any_outline |= on
+    return (d <= BESIDE_PLATE_MARGIN_M) | ~any_outline[:, None]
 
 
 class _BodyParameters(NamedTuple):
@@ -1326,7 +1373,7 @@ def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _A
         relinearise = jac is None or stale_failed or S.fresh_jacobians or (history and history[-1]["step"] > RELINEARISE_STEP)
         lin = _linearise(pb, par, theta, q, None if relinearise else jac)
         jac = lin.jac
-        use = active & ~pl.on_plate[:, con.side_of_point] & ~released
+        use = active & ~pl.point_on_plate & ~released
         # The held facets are keyed by force-variable index, which any change of the free points renumbers (a new
         # contact set, or a point released by the last step without one): start those QPs with none held.
         if it == 0 or changed_prev or not np.array_equal(use, use_prev):
@@ -2456,6 +2503,14 @@ def _foot_loads(model, measured, pb: _Problem, pl: _PlateLoads, con: _Contacts, 
             k = measured.sides.index(sides[j])
             on = on_plate[:, j]
             F[on, j], Pc[on, j], tau[on, j] = measured.f_W[on, k], measured.p_WCp[on, k], measured.free_moment[on, k]
+            both = on & np.any(sol.f_pts[:, sl] != 0.0, axis=(1, 2))  # on a plate, with points beyond it (point_on_plate)
+            if both.any():
+                Wp = plate_wrench(measured.f_W[both, k], measured.p_WCp[both, k], np.nan_to_num(measured.free_moment[both, k]),
+                                  np.zeros((int(both.sum()), 3)))
+                Ft = measured.f_W[both, k] + Fj[both]
+                Mt = Wp[:, :3] + np.cross(pc[both][:, sl], sol.f_pts[both][:, sl]).sum(axis=1)
+                p_b, tau_b = cop_from_wrench(Ft, Mt, con.floor)
+                F[both, j], Pc[both, j], tau[both, j] = Ft, p_b, tau_b
     in_contact = F[:, :, 2] > 1.0
     return ContactLoads(times=times, sides=sides, bodies=tuple(model.contacts[s].body for s in sides), f_W=F, p_WCp=Pc, free_moment=tau,
                         in_contact=in_contact, source="consistent", info={"floor_height_m": con.floor, "on_plate": on_plate})
