@@ -392,8 +392,9 @@ its own and no motion near the markers balanced it: ``c3d/edge/TYPE-3.c3d`` (rig
 now it converges in 10 (21.7 s, ``gaitopt run TYPE-3.c3d --consistent``): residual force 22.9 -> 0.23 %BW RMS, moment
 4.8 -> 0.11 % of 1 m x peak external force, but marker RMS 7.7 -> 13.4 mm, largest coordinate change 8.3 deg RMS and the
 mass 65.0 -> 71.3 kg (the far-from-kinematics warning names them; the file's left forefoot rests 84-109 mm above the
-floor, a calibration that does not fit its labels).  ``walking2.c3d`` (left heel up to 108 mm behind plate 2): 3
-iterations, 21.0 -> 0.03 %BW, marker RMS +0.3 mm, 1.1 deg, mass 60.1 -> 66.3 kg.  Trials whose feet lie over their
+floor, a calibration that does not fit its labels).  ``walking2.c3d`` (left heel up to 108 mm behind plate 2)
+converged before as well (4 iterations, residual force 0.06 %BW, marker RMS +1.1 mm, 1.5 deg, mass 60.1 -> 65.2 kg)
+and now in 3 (0.03 %BW, +0.3 mm, 1.1 deg, 66.3 kg).  Trials whose feet lie over their
 plates get the same point forces as before: ``studies/consistency_study.py --c3d --trials --skip-main`` rows identical
 but solve times; plates without an outline (OpenSim files) are taken to cover the foot.
 
