@@ -210,6 +210,8 @@ def feet_beside_plates(model, kin, trial, measured) -> list:
         farthest active sole point beyond the loaded plates' outlines), ``first_s``/``last_s`` and ``text`` (one line);
         ``stance_frames``: the foot's frames in contact.
     """
+    if not any(np.shape(p.corners_W) == (4, 3) and np.isfinite(p.corners_W).all() for p in trial.forceplates):
+        return []  # plates without outlines (an OpenSim GRF file) are taken to cover the feet
     contacts = detect_contacts(model, kin, plates=trial.forceplates)
     beside, dist = beside_plates(contacts, trial.forceplates)
     out = []

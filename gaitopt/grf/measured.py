@@ -152,16 +152,24 @@ def beside_plates(contacts, plates: Sequence, *, threshold_n: float | None = Non
     for j in range(F):
         P = np.asarray(contacts.p_WC[j], float)[:, :, :2]
         act = np.asarray(contacts.point_active[j], bool)
-        for i in np.flatnonzero(act.any(axis=1) & np.asarray(contacts.in_contact[:, j], bool)):
-            pts = P[i, act[i]]
-            d = np.full(len(pts), np.inf)
-            for pl, on in loaded:
-                if not on[i]:
-                    continue
-                c = np.asarray(pl.corners_W, float)
-                d = np.minimum(d, _outside_distance(c, pts) if c.shape == (4, 3) and np.isfinite(c).all() else 0.0)
-            if np.isfinite(d).all():
-                dist[i, j] = float(d.max())
+        rows = np.flatnonzero(act.any(axis=1) & np.asarray(contacts.in_contact[:, j], bool))
+        if not len(rows):
+            continue
+        # each point's distance to the nearest plate loaded at its frame (inf: none loaded), all frames at once
+        d = np.full((len(rows), P.shape[1]), np.inf)
+        for pl, on in loaded:
+            sel = on[rows]
+            if not sel.any():
+                continue
+            c = np.asarray(pl.corners_W, float)
+            if c.shape == (4, 3) and np.isfinite(c).all():
+                dk = _outside_distance(c, P[rows[sel]].reshape(-1, 2)).reshape(int(sel.sum()), P.shape[1])
+            else:  # no outline (a plate from an OpenSim file): taken to cover the foot
+                dk = np.zeros((int(sel.sum()), P.shape[1]))
+            d[sel] = np.minimum(d[sel], dk)
+        d = np.where(act[rows], d, -np.inf)  # only the active points count
+        ok = ~np.any(np.isposinf(d), axis=1)  # every active point has a loaded plate at its frame
+        dist[rows[ok], j] = d[ok].max(axis=1)
     return np.nan_to_num(dist, nan=0.0) > margin_m, dist
 
 
