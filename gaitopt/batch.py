@@ -1232,11 +1232,13 @@ def write_batch_csv(result: BatchResult, path) -> Path:
 
 def write_index(result: BatchResult, path) -> Path:
     """Write ``index.html``: one line per trial with its status, a link to its report, frames, marker RMS, the
-    estimated GRF's vertical error against the plates (where the trial has them), the residual force, its run
+    estimated GRF's vertical error against the plates (where the trial has them), the residual force (with
+    ``--consistent``, the consistent reconstruction's residual force, marker RMS and largest coordinate change), its run
     time, its warnings (folded) and its error."""
     from gaitopt._files import atomic_write_text  # standard library only: the parent of a batch loads no numpy
 
     out = Path(path).parent
+    consistent = any(o.row.get("consistent_loads") for o in result.outcomes)
     rows = []
     for o in result.outcomes:
         rep = o.out_dir / "report.html"
@@ -1256,8 +1258,13 @@ def write_index(result: BatchResult, path) -> Path:
         cls = "ok" if o.status == "ok" else "failed"
         rows.append(f'<tr class="{cls}"><td>{html.escape(o.spec.subject)}</td><td>{link}</td><td>{cls}</td>'
                     f'<td>{num("n_frames", "{:.0f}")}</td><td>{num("marker_rms_m", "{:.2f}", 1000)}</td><td>{grf}</td>'
-                    f'<td>{num("residual_force_rms_n_estimated", "{:.1f}")}</td><td>{num("time_total_s", "{:.1f}")}</td>'
-                    f'<td>{wcell}</td><td>{html.escape(str(r.get("error") or ""))}</td></tr>')
+                    f'<td>{num("residual_force_rms_n_estimated", "{:.1f}")}</td>'
+                    + (f'<td>{num("consistent_residual_force_rms_n", "{:.2f}")}</td><td>{num("consistent_marker_rms_m", "{:.2f}", 1000)}</td>'
+                       f'<td>{num("consistent_max_rotation_change_deg", "{:.1f}")}</td>' if consistent else "")
+                    + f'<td>{num("time_total_s", "{:.1f}")}</td><td>{wcell}</td><td>{html.escape(str(r.get("error") or ""))}</td></tr>')
+    consistent_head = ('<th title="pelvis residual force RMS of the consistent reconstruction">consistent residual (N)</th>'
+                       '<th>consistent marker RMS (mm)</th><th title="largest coordinate RMS change from IK">consistent change (deg)</th>'
+                       if consistent else "")
     doc = f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>gaitopt batch: {html.escape(out.name)}</title>
 <style>body{{font-family:sans-serif}} table{{border-collapse:collapse}} td,th{{border:1px solid #ccc;padding:2px 6px}}
@@ -1267,7 +1274,7 @@ tr.failed td{{background:#fdd}} tr.ok td:nth-child(3){{color:#070}}</style></hea
 <a href="batch.csv">batch.csv</a></p>
 <table><tr><th>subject</th><th>trial</th><th>status</th><th>frames</th><th>marker RMS (mm)</th>
 <th title="estimated vs measured vertical GRF, stance on plates">GRF vertical RMSE R / L (%BW)</th>
-<th title="pelvis residual force RMS with the estimated GRF">residual force (N)</th><th>time (s)</th><th>warnings</th><th>error</th></tr>
+<th title="pelvis residual force RMS with the estimated GRF">residual force (N)</th>{consistent_head}<th>time (s)</th><th>warnings</th><th>error</th></tr>
 {chr(10).join(rows)}
 </table></body></html>
 """

@@ -439,3 +439,5 @@ def test_consistent_batch_rows_equal_the_trials_summary_and_a_single_run(study, 
     ref = write_results(single, tmp_path / "single", plots=False, replay=False)
     for f in ("ik_consistent.mot", "grf_consistent.mot", "id_consistent.sto"):
         assert (out / f).read_bytes() == (ref / f).read_bytes(), f
+    idx = (tmp_path / "out" / "index.html").read_text()
+    assert "consistent residual (N)" in idx and f"<td>{float(row['consistent_residual_force_rms_n']):.2f}</td>" in idx
