@@ -85,8 +85,9 @@ def _numbers_equal(a: Path, b: Path, rtol=1e-6):
 
 def _json_close(x, y, rtol, where):
     if isinstance(x, dict):
-        keys = set(x) - {"timings_s", "source", "calibration_source", "wall_time_s"}
-        assert keys == set(y) - {"timings_s", "source", "calibration_source", "wall_time_s"}, where
+        skip = {"timings_s", "source", "calibration_source"}  # and every wall-clock time (*time_s: solve_time_s, ...)
+        keys = {k for k in x if k not in skip and not k.endswith("time_s")}
+        assert keys == {k for k in y if k not in skip and not k.endswith("time_s")}, where
         for k in keys:
             _json_close(x[k], y[k], rtol, f"{where}.{k}")
     elif isinstance(x, list):
@@ -412,7 +413,7 @@ print(len(specs), "numpy" in sys.modules)
 
 
 def test_consistent_batch_rows_equal_the_trials_summary_and_a_single_run(study, tmp_path):
-    """``--consistent`` in a batch: each trial's consistent files equal a separate ``run(..., consistent=True)`` and its
+    """``--consistent`` in a batch: each trial's files equal a separate ``run(..., consistent=True)``'s and its
     batch.csv row carries the consistent block's residuals, marker RMS and kinematic change (here without plates: the
     split's loads as the known loads, the default)."""
     from gaitopt.io import read_trial
@@ -437,7 +438,8 @@ def test_consistent_batch_rows_equal_the_trials_summary_and_a_single_run(study, 
     single = run(read_trial(spec.path), model="humanoid", static=read_trial(spec.static), grf="estimated", mass_kg=72.0,
                  height_m=1.75, consistent=True, progress=False)
     ref = write_results(single, tmp_path / "single", plots=False, replay=False)
-    for f in ("ik_consistent.mot", "grf_consistent.mot", "id_consistent.sto"):
-        assert (out / f).read_bytes() == (ref / f).read_bytes(), f
+    # the batch's outputs equal the single run's (as every batch output: to 1e-6 relative; the worker pins BLAS to one
+    # thread, so the last digits may move with the BLAS kernel)
+    _numbers_equal(out, ref)
     idx = (tmp_path / "out" / "index.html").read_text()
     assert "consistent residual (N)" in idx and f"<td>{float(row['consistent_residual_force_rms_n']):.2f}</td>" in idx
