@@ -826,3 +826,26 @@ def test_sole_points_resting_beyond_the_rest_tolerance_are_named_in_a_warning(bi
         cs = detect_contacts(raised, kin, floor_height=0.0)
     assert cs.info["rest_above_tolerance"] == {"l": [c.point_names[i] for i in heel]}
     assert not cs.point_active[1][:, heel].any() and cs.in_contact.all()
+
+
+def test_a_plates_many_short_ringing_spikes_are_not_a_pull():
+    """plate_pulls is the longest unbroken run below minus the threshold: 40 ringing spikes of 2 ms each (one per
+    impact of a long treadmill trial, 80 ms in total) are not a pull; one 20 ms run is."""
+    from gaitopt.grf.measured import PULL_MIN_DURATION_S, plate_pulls
+    from gaitopt.io.trial import ForcePlate
+
+    rate = 1000.0
+    t = np.arange(0.0, 20.0, 1.0 / rate)
+    fz = np.full(len(t), 600.0)
+    for k in range(40):
+        i = int(0.5 * rate * k) + 100
+        fz[i:i + 2] = -50.0
+    f = np.column_stack([np.zeros(len(t)), np.zeros(len(t)), fz])
+    p = np.zeros((len(t), 3))
+    plate = ForcePlate(1, 2, rate, t, f, p, np.zeros(len(t)), np.full((4, 3), np.nan), f, p, np.zeros(len(t)))
+    assert plate_pulls(plate) == pytest.approx(0.002) and plate_pulls(plate) < PULL_MIN_DURATION_S
+    fz2 = fz.copy()
+    fz2[5000:5020] = -50.0
+    f2 = np.column_stack([np.zeros(len(t)), np.zeros(len(t)), fz2])
+    plate2 = ForcePlate(1, 2, rate, t, f2, p, np.zeros(len(t)), np.full((4, 3), np.nan), f2, p, np.zeros(len(t)))
+    assert plate_pulls(plate2) == pytest.approx(0.020)

@@ -37,7 +37,7 @@ PULL_MIN_DURATION_S = 0.010
 
 
 def plate_pulls(plate, threshold_n: float | None = None) -> float:
-    """How long a plate reads a vertical force below minus its loaded threshold, s.
+    """How long a plate reads a vertical force below minus its loaded threshold without a break, s (the longest run).
 
     A foot pushes on a plate and never pulls: a plate that reads ``f_z < -threshold`` for longer than its
     ringing (:data:`PULL_MIN_DURATION_S`) has a wrong zero or carries another plate's signal (cross-talk), and
@@ -52,11 +52,13 @@ def plate_pulls(plate, threshold_n: float | None = None) -> float:
     Returns
     -------
     float
-        Total duration of the native samples below ``-threshold``, s.
+        The longest run of consecutive native samples below ``-threshold``, s (not their total: a long trial's many
+        short ringing spikes, one per impact, add up but are each ringing).
     """
     thr = plate.threshold_n if threshold_n is None else threshold_n
     fz = np.asarray(plate.f_W, float)[:, 2]
-    return float(np.sum(np.nan_to_num(fz, nan=0.0) < -thr) / plate.rate_hz)
+    runs = true_runs(np.nan_to_num(fz, nan=0.0) < -thr)
+    return float(max((b - a for a, b in runs), default=0) / plate.rate_hz)
 
 
 def assign_plates_to_feet(trial, model, q: np.ndarray, *, times: np.ndarray | None = None, threshold_n: float | None = None,
