@@ -72,3 +72,30 @@ def test_positive_float_options(shared, tmp_path, capsys):
     assert main(["ik", trc, "--model", str(shared(s01 + "subject01_simbody.osim")), "--trajectory",
                  "--cutoff", "100", "--out", str(tmp_path / "i")]) == 2
     assert "half the marker rate" in capsys.readouterr().err
+
+
+def test_the_command_line_prints_each_warning_text_once(monkeypatch):
+    """The same finding reached by several stages (warned from different lines) is printed once per command, and the
+    caller's showwarning is back afterwards."""
+    import warnings
+
+    import gaitopt.cli as cli
+
+    def twice(args):
+        warnings.warn("a finding reached twice", stacklevel=1)
+        warnings.warn("a finding reached twice", stacklevel=2)
+        warnings.warn("another finding", stacklevel=1)
+        return 0
+
+    before = warnings.showwarning
+    parser = cli.build_parser()
+    real_parse = parser.parse_args
+    monkeypatch.setattr(cli, "build_parser", lambda: parser)
+    monkeypatch.setattr(parser, "parse_args", lambda argv=None: real_parse(["inspect", "x.c3d"]))
+    monkeypatch.setattr(cli, "_dispatch", lambda p, a: twice(a))
+    with warnings.catch_warnings(record=True) as shown:
+        warnings.simplefilter("always")
+        assert cli.main([]) == 0
+    texts = [str(w.message) for w in shown]
+    assert texts.count("a finding reached twice") == 1 and texts.count("another finding") == 1
+    assert warnings.showwarning is before

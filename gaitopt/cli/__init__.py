@@ -241,12 +241,37 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
     return f"gaitopt: warning: {message}\n"
 
 
+def _show_once(show):
+    """``warnings.showwarning`` that prints each message text once per command: the same finding (a sole point resting
+    too high, a plate left out) is reached by several stages, and Python's own filter repeats it once per calling line."""
+    seen = set()
+
+    def showwarning(message, category, filename, lineno, file=None, line=None):
+        key = str(message)
+        if key in seen:
+            return
+        seen.add(key)
+        show(message, category, filename, lineno, file, line)
+
+    return showwarning
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``gaitopt`` console script; returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if not args.debug:
         warnings.formatwarning = _one_line_warning
+    shown = warnings.showwarning
+    if not args.debug:
+        warnings.showwarning = _show_once(shown)
+    try:
+        return _dispatch(parser, args)
+    finally:
+        warnings.showwarning = shown  # a caller's own (a test calling main twice) comes back
+
+
+def _dispatch(parser, args) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
