@@ -26,7 +26,7 @@ from gaitopt.dynamics import JointLoads, inverse_dynamics, write_id_storage
 from gaitopt.errors import MissingDataError, SolveError
 from gaitopt.frames import STANDARD_GRAVITY
 from gaitopt.gait import write_gait_outputs
-from gaitopt.grf import ContactLoads, assign_plates_to_feet, beside_plates, detect_contacts, estimate_grf, write_grf
+from gaitopt.grf import ContactLoads, assign_plates_to_feet, beside_plates, detect_contacts, estimate_grf, has_outline, write_grf
 from gaitopt.io.files import atomic_write_text
 from gaitopt.io.trial import Trial, source_name
 from gaitopt.kinematics import DEFAULT_CUTOFF_HZ, Calibration, Kinematics, calibrate_for_trial, run_info, solve_ik, solve_trajectory
@@ -210,7 +210,7 @@ def feet_beside_plates(model, kin, trial, measured) -> list:
         farthest active sole point beyond the loaded plates' outlines), ``first_s``/``last_s`` and ``text`` (one line);
         ``stance_frames``: the foot's frames in contact.
     """
-    if not any(np.shape(p.corners_W) == (4, 3) and np.isfinite(p.corners_W).all() for p in trial.forceplates):
+    if not any(has_outline(p.corners_W) for p in trial.forceplates):
         return []  # plates without outlines (an OpenSim GRF file) are taken to cover the feet
     contacts = detect_contacts(model, kin, plates=trial.forceplates)
     beside, dist = beside_plates(contacts, trial.forceplates)

@@ -24,7 +24,7 @@ from gaitopt.grf.contact import (
     walking_speed,
 )
 from gaitopt.grf.io import grf_columns, grf_labels, write_grf, write_unmatched
-from gaitopt.grf.measured import assign_plates_to_feet, beside_plates, loads_from_plates, measured_contact_loads
+from gaitopt.grf.measured import assign_plates_to_feet, beside_plates, has_outline, loads_from_plates, measured_contact_loads
 from gaitopt.grf.smooth_transition import smooth_transition_grf, smooth_transition_split
 from gaitopt.grf.split import (
     DEFAULT_FRICTION,
@@ -50,6 +50,7 @@ __all__ = [
     "DEFAULT_YAW_WEIGHT",
     "assign_plates_to_feet",
     "beside_plates",
+    "has_outline",
     "contact_events",
     "detect_contacts",
     "estimate_grf",

@@ -25,7 +25,8 @@ from gaitopt.model.model import Model
 from gaitopt.signal import true_runs
 from gaitopt.io.trial import source_name
 
-__all__ = ["assign_plates_to_feet", "beside_plates", "loads_from_plates", "measured_contact_loads", "over_plate", "plate_pulls"]
+__all__ = ["assign_plates_to_feet", "beside_plates", "has_outline", "loaded_plate_distance", "loads_from_plates", "measured_contact_loads",
+           "over_plate", "plate_pulls"]
 
 #: How far a foot's active sole point may lie outside a plate's outline and still count as on it, m: the model's sole
 #: points stand for the real foot's contact area to about this (their placement from the markers, the shoe's sole).
@@ -114,6 +115,60 @@ def _outside_distance(corners_W: np.ndarray, p_xy: np.ndarray) -> np.ndarray:
     return d
 
 
+def has_outline(corners_W) -> bool:
+    """Whether a plate's corners are known (four finite points): plates read from an OpenSim GRF file have none.
+
+    Parameters
+    ----------
+    corners_W : array_like, shape (4, 3)
+        Plate corners, m, world frame (``ForcePlate.corners_W``).
+
+    Returns
+    -------
+    bool
+    """
+    c = np.asarray(corners_W, float)
+    return c.shape == (4, 3) and bool(np.isfinite(c).all())
+
+
+def loaded_plate_distance(times, p_xy, plates: Sequence, *, threshold_n: float | None = None) -> np.ndarray:
+    """Horizontal distance of points to the nearest plate loaded at their frame.
+
+    Parameters
+    ----------
+    times : ndarray, shape (T,)
+        The points' frames, s.
+    p_xy : ndarray, shape (T, P, 2)
+        Horizontal point positions, m, world frame.
+    plates : sequence of gaitopt.io.trial.ForcePlate
+        Plates that pull (:func:`plate_pulls`) are left out, as the measured loads leave them out; a loaded plate
+        without an outline (:func:`has_outline`) is taken to cover every point (distance 0).
+    threshold_n : float, optional
+        Vertical force above which a plate is loaded, N (default each plate's ``threshold_n``).
+
+    Returns
+    -------
+    ndarray, shape (T, P)
+        m: 0 over a loaded plate, ``inf`` at frames where no plate is loaded.
+    """
+    t = np.asarray(times, float)
+    p = np.asarray(p_xy, float)
+    d = np.full(p.shape[:2], np.inf)
+    for pl in plates:
+        thr = pl.threshold_n if threshold_n is None else threshold_n
+        if plate_pulls(pl, thr) > PULL_MIN_DURATION_S:
+            continue
+        on = np.interp(t, pl.times, np.nan_to_num(np.asarray(pl.f_W, float)[:, 2])) > thr
+        if not on.any():
+            continue
+        if has_outline(pl.corners_W):
+            dk = _outside_distance(pl.corners_W, p[on].reshape(-1, 2)).reshape(int(on.sum()), p.shape[1])
+        else:
+            dk = 0.0
+        d[on] = np.minimum(d[on], dk)
+    return d
+
+
 def beside_plates(contacts, plates: Sequence, *, threshold_n: float | None = None, margin_m: float = BESIDE_PLATE_MARGIN_M):
     """Where a foot in contact stands partly or wholly beside the loaded plates: its measured load is then partial.
 
@@ -144,31 +199,13 @@ def beside_plates(contacts, plates: Sequence, *, threshold_n: float | None = Non
     t = np.asarray(contacts.times, float)
     T, F = len(t), len(contacts.sides)
     dist = np.full((T, F), np.nan)
-    loaded = []
-    for pl in plates:
-        thr = pl.threshold_n if threshold_n is None else threshold_n
-        if plate_pulls(pl, thr) > PULL_MIN_DURATION_S:
-            continue
-        fz = np.interp(t, pl.times, np.nan_to_num(np.asarray(pl.f_W, float)[:, 2]))
-        loaded.append((pl, fz > thr))
     for j in range(F):
         P = np.asarray(contacts.p_WC[j], float)[:, :, :2]
         act = np.asarray(contacts.point_active[j], bool)
         rows = np.flatnonzero(act.any(axis=1) & np.asarray(contacts.in_contact[:, j], bool))
         if not len(rows):
             continue
-        # each point's distance to the nearest plate loaded at its frame (inf: none loaded), all frames at once
-        d = np.full((len(rows), P.shape[1]), np.inf)
-        for pl, on in loaded:
-            sel = on[rows]
-            if not sel.any():
-                continue
-            c = np.asarray(pl.corners_W, float)
-            if c.shape == (4, 3) and np.isfinite(c).all():
-                dk = _outside_distance(c, P[rows[sel]].reshape(-1, 2)).reshape(int(sel.sum()), P.shape[1])
-            else:  # no outline (a plate from an OpenSim file): taken to cover the foot
-                dk = np.zeros((int(sel.sum()), P.shape[1]))
-            d[sel] = np.minimum(d[sel], dk)
+        d = loaded_plate_distance(t[rows], P[rows], plates, threshold_n=threshold_n)
         d = np.where(act[rows], d, -np.inf)  # only the active points count
         ok = ~np.any(np.isposinf(d), axis=1)  # every active point has a loaded plate at its frame
         dist[rows[ok], j] = d[ok].max(axis=1)
@@ -240,10 +277,9 @@ def over_plate(corners_W: np.ndarray, p_xy: np.ndarray, *, margin: float = 0.0) 
     ndarray of bool, shape (N,), or None
         Inside or on the outline; None when the corners are unknown (OpenSim files, virtual plates).
     """
-    c = np.asarray(corners_W, float)
-    if c.shape != (4, 3) or not np.isfinite(c).all():
+    if not has_outline(corners_W):
         return None
-    c = c[:, :2]
+    c = np.asarray(corners_W, float)[:, :2]
     centre = c.mean(axis=0)
     if margin:
         c = centre + (c - centre) * (1.0 + margin / max(np.linalg.norm(c - centre, axis=1).min(), 1e-9))

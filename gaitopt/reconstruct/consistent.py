@@ -485,8 +485,8 @@ from gaitopt.dynamics import inverse_dynamics
 from gaitopt.errors import InputFileError, MissingDataError, ModelError, SolveError
 from gaitopt.frames import STANDARD_GRAVITY
 from gaitopt.grf import DEFAULT_SMOOTHNESS_TIME, ContactLoads, DEFAULT_FRICTION, detect_contacts, estimate_ground_velocity, foot_loads_from_point_forces
-from gaitopt.grf.split import cop_from_wrench, plate_wrench
-from gaitopt.grf.wrench import floating_base_body
+from gaitopt.grf.split import plate_wrench
+from gaitopt.grf.wrench import cop_from_wrench, floating_base_body
 from gaitopt.kinematics import DEFAULT_CUTOFF_HZ, IKProblem, Kinematics, acceleration_weights, marker_errors
 from gaitopt.kinematics.trunk import trunk_body
 from gaitopt.model.model import MarkerSpec
@@ -1175,25 +1175,12 @@ def _known_plate_loads(model, kinematics, measured, pb: _Problem, plate_foot_dis
 
 def _points_over_loaded_plates(pb: _Problem, q, plates, times) -> np.ndarray:
     """(T, P) bool: each sole point lies over (within the margin of) a plate loaded at that frame, at coordinates ``q``;
-    True at every point where no loaded plate has an outline (plates read from an OpenSim file)."""
-    from gaitopt.grf.measured import BESIDE_PLATE_MARGIN_M, _outside_distance, plate_pulls, PULL_MIN_DURATION_S
+    True at frames where no plate is loaded, and over a loaded plate without an outline (read from an OpenSim file)."""
+    from gaitopt.grf.measured import BESIDE_PLATE_MARGIN_M, loaded_plate_distance
 
     pc, _ = pb.cprob.fk(np.asarray(q, float))
-    T, P = pc.shape[:2]
-    d = np.full((T, P), np.inf)
-    any_outline = np.zeros(T, bool)
-    for pl in plates:
-        if plate_pulls(pl, pl.threshold_n) > PULL_MIN_DURATION_S:
-            continue  # left out of the measured loads (grf.measured)
-        on = np.interp(times, pl.times, np.nan_to_num(np.asarray(pl.f_W, float)[:, 2])) > pl.threshold_n
-        c = np.asarray(pl.corners_W, float)
-        if not (c.shape == (4, 3) and np.isfinite(c).all()):
-            d[on] = 0.0
-            continue
-        for t in np.flatnonzero(on):
-            d[t] = np.minimum(d[t], _outside_distance(c, pc[t, :, :2]))
-        any_outline |= on
-    return (d <= BESIDE_PLATE_MARGIN_M) | ~any_outline[:, None]
+    d = loaded_plate_distance(times, pc[..., :2], plates)
+    return (d <= BESIDE_PLATE_MARGIN_M) | np.isinf(d)
 
 
 class _BodyParameters(NamedTuple):
