@@ -441,16 +441,25 @@ def test_write_grf_files_readable_as_opensim_external_loads(biped, tmp_path):
     assert np.allclose(data[:, 2], loads.f_W[:, 0, 2], atol=1e-9)
 
 
-def test_plates_assigned_to_nearest_foot(biped):
-    from gaitopt.io.trial import ForcePlate, Trial
+def _left_heel_plate(m):
+    """Gentle sine kinematics of ``m`` (0.5 s at 100 Hz) and a plate without outline reading a constant load
+    (5, 1, 300) N with its CoP under the left heel: ``(t, kin, p, f, plate)``."""
+    from gaitopt.io.trial import ForcePlate
 
-    m = biped
     t = np.linspace(0.0, 0.5, 51)
     kin = sine_kin(m, t, GENTLE, FREQ, pose())
     p = m.contact_positions(kin.q)["l"][:, 0].copy()  # under the left heel
     p[:, 2] = 0.0
     f = np.tile([5.0, 1.0, 300.0], (len(t), 1))
     plate = ForcePlate(1, 2, 100.0, t, f, p, np.zeros(len(t)), np.full((4, 3), np.nan), f, p, np.zeros(len(t)))
+    return t, kin, p, f, plate
+
+
+def test_plates_assigned_to_nearest_foot(biped):
+    from gaitopt.io.trial import Trial
+
+    m = biped
+    t, kin, p, f, plate = _left_heel_plate(m)
     trial = Trial(t, (), np.zeros((len(t), 0, 3)), 100.0, forceplates=(plate,))
     loads = assign_plates_to_feet(trial, m, kin.q)
     assert loads.sides == ("r", "l") and np.allclose(loads.f_W[:, 1], f) and np.all(loads.f_W[:, 0] == 0)
@@ -738,12 +747,7 @@ def test_a_plate_that_pulls_is_left_out_and_a_ringing_one_kept(biped):
     from gaitopt.io.trial import ForcePlate, Trial
 
     m = biped
-    t = np.linspace(0.0, 0.5, 51)
-    kin = sine_kin(m, t, GENTLE, FREQ, pose())
-    p = m.contact_positions(kin.q)["l"][:, 0].copy()  # under the left heel
-    p[:, 2] = 0.0
-    f = np.tile([5.0, 1.0, 300.0], (len(t), 1))
-    real = ForcePlate(1, 2, 100.0, t, f, p, np.zeros(len(t)), np.full((4, 3), np.nan), f, p, np.zeros(len(t)))
+    t, kin, p, f, real = _left_heel_plate(m)
     # cross-talk: a scaled copy of a signal that swings -60 .. +60 N, its CoP fixed under the same heel
     ta = np.linspace(0.0, 0.5, 501)  # 1 kHz
     fz = 60.0 * np.sin(2 * np.pi * 4 * ta)
