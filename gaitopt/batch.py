@@ -613,8 +613,8 @@ def _row_from_summary(s: dict) -> dict:
     c = s.get("consistent")
     if c:
         after = (c.get("residuals") or {}).get("after") or {}
-        loads = str(c.get("loads", ""))
-        row.update({"consistent_loads": "measured" if loads.startswith("measured") else "estimated",
+        known = (c.get("options") or {}).get("known_loads")  # "measured" (plates), "split" or "free" (estimated)
+        row.update({"consistent_loads": "measured" if known == "measured" else "estimated",
                     "consistent_residual_force_rms_n": after.get("force_rms_n"),
                     "consistent_residual_moment_rms_nm": after.get("moment_rms_nm"),
                     "consistent_marker_rms_m": (c.get("marker_rms_m") or {}).get("after"),

@@ -91,12 +91,11 @@ def options_from_args(args):
     model = args.model
     if model and Path(model).is_file():
         model = str(Path(model).resolve())
-    from gaitopt.cli._run import _consistent_options
+    from gaitopt.cli._run import _consistent_options, consistent_outputs_problem
 
-    if args.outputs == "ik-id" and (args.consistent or args.segment_masses is not None):
-        opt = "--consistent" if args.consistent else "--segment-masses"
-        raise BatchUsageError(f"{opt} with --outputs ik-id: ik-id writes the IK and ID files only, not the consistent "
-                              "reconstruction; use --outputs all, or leave out " + opt)
+    problem = consistent_outputs_problem(args)
+    if problem:
+        raise BatchUsageError(problem)
     segments = (_consistent_options(args) or {}).get("segment_masses")
     return RunOptions(model=model, markerset=args.markerset, grf=args.grf, mass_kg=args.mass, height_m=args.height,
                       ik_setup=str(Path(args.ik_setup).resolve()) if args.ik_setup else None,

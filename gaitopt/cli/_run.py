@@ -141,10 +141,9 @@ def _run(args) -> int:
     # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.cli import check_below_nyquist, check_time_range, start_reading_c3d
 
-    if args.outputs == "ik-id" and (args.consistent or args.segment_masses is not None):
-        opt = "--consistent" if args.consistent else "--segment-masses"
-        raise InputFileError(f"{opt} with --outputs ik-id: ik-id writes the IK and ID files only, not the consistent "
-                             "reconstruction; use --outputs all, or leave out " + opt)
+    problem = consistent_outputs_problem(args)
+    if problem:
+        raise InputFileError(problem)
     start_reading_c3d(args.trial)
     from gaitopt.io.files import check_readable
 
@@ -191,6 +190,25 @@ def _run(args) -> int:
     _print_summary(res.summary)
     print(f"wrote {out}/ ({'report.html, ' if full else ''}summary.json, ...)")
     return 0
+
+
+def consistent_outputs_problem(args) -> str | None:
+    """Why the ``--consistent``/``--segment-masses`` and ``--outputs`` options cannot go together, or None
+    (``gaitopt run`` and ``gaitopt batch``).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+
+    Returns
+    -------
+    str or None
+    """
+    if args.outputs == "ik-id" and (args.consistent or args.segment_masses is not None):
+        opt = "--consistent" if args.consistent else "--segment-masses"
+        return (f"{opt} with --outputs ik-id: ik-id writes the IK and ID files only, not the consistent reconstruction; "
+                "use --outputs all, or leave out " + opt)
+    return None
 
 
 def _consistent_options(args) -> dict | None:
