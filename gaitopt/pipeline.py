@@ -207,8 +207,7 @@ def feet_beside_plates(model, kin, trial, measured) -> list:
     -------
     list of dict
         Per flagged foot: ``side``, ``frames`` (flagged), ``stance_frames`` (in contact), ``max_distance_m`` (the
-        farthest active sole point beyond the loaded plates' outlines), ``first_s``/``last_s`` and ``text`` (one line);
-        ``stance_frames``: the foot's frames in contact.
+        farthest active sole point beyond the loaded plates' outlines), ``first_s``/``last_s`` and ``text`` (one line).
     """
     if not any(has_outline(p.corners_W) for p in trial.forceplates):
         return []  # plates without outlines (an OpenSim GRF file) are taken to cover the feet

@@ -1299,7 +1299,8 @@ def _contact_setup(model, trial, measured, pb: _Problem, pl: _PlateLoads, q, pla
     times, spl, slices, T = pb.times, pb.spl, pb.slices, pb.T
 
     def contact_state(qk):
-        kin_k = Kinematics(times=times, coordinate_names=model.coordinate_names, q=qk, qd=spl.derivatives(qk)[0], qdd=spl.derivatives(qk)[1], derivative_method="consistent")
+        qd, qdd = spl.derivatives(qk)
+        kin_k = Kinematics(times=times, coordinate_names=model.coordinate_names, q=qk, qd=qd, qdd=qdd, derivative_method="consistent")
         # The hysteresis rule alone (release_rising=False): here the forces of a point in contact may go to zero,
         # so a contact held a little long costs nothing, while one ended early (a model whose foremost sole point
         # lies behind the true toe rises while the toe still pushes) removes the push-off impulse the equations of
@@ -1648,7 +1649,11 @@ def _second_order_correction(pb, lay, merit, correction, rhs, q, f_pts, theta, x
 
 def _redetect(con: _Contacts, q, f_pts, released, BW):
     """The sole points in contact (T, P) at ``q``: detected from the kinematics, or carrying load, and not released."""
-    cs_new = con.contact_state(q)
+    with warnings.catch_warnings():
+        # what the detection finds about the feet (a sole point resting too high) it said at the input kinematics
+        # (_contacts); at every iterate again, with slightly other numbers, it would repeat it once per iteration
+        warnings.simplefilter("ignore")
+        cs_new = con.contact_state(q)
     act_new = np.concatenate([np.asarray(a, bool) for a in cs_new.point_active], axis=1)
     act_new |= np.linalg.norm(f_pts, axis=2) > 1e-3 * BW
     act_new &= ~released
