@@ -145,19 +145,26 @@ def write_replay(path, model, times: np.ndarray, q: np.ndarray, *, markers_W: np
         bw = model.total_mass * float(np.linalg.norm(model.gravity_W))
         anim = MeshcatAnimation(fps)
         q_d = model.drake_positions(q)
-        seen = np.all(np.isfinite(markers_W), axis=2) if n_markers else None  # (T, M): one call, not one per marker and frame
+        # (T, M) Python bools: one isfinite call, not one per marker and frame
+        seen = np.all(np.isfinite(markers_W), axis=2).tolist() if n_markers else None
         body_paths = [(b, f"/skeleton/{b.name()}") for b in bodies]
         marker_paths = [f"/markers/m{m}" for m in range(n_markers)]
+        # One marker pose, moved to each position: SetTransform copies it into the track, and setting a
+        # translation costs a quarter of constructing a RigidTransform from a point (pybind tries each of the
+        # constructor's overloads in turn); the rotation stays the identity, as RigidTransform(p)'s.
+        X_WMarker = RigidTransform()
         for k, t in enumerate(frames):
             plant.SetPositions(ctx, q_d[t])
             for b, path_b in body_paths:
                 anim.SetTransform(k, path_b, b.EvalPoseInWorld(ctx))
+            if n_markers:
+                p_WM_t, seen_t = markers_W[t], seen[t]
             for m, path_m in enumerate(marker_paths):
-                p = markers_W[t, m]
-                ok = bool(seen[t, m])
+                ok = seen_t[m]
                 anim.SetProperty(k, path_m, "visible", ok)
                 if ok:
-                    anim.SetTransform(k, path_m, RigidTransform(p))
+                    X_WMarker.set_translation(p_WM_t[m])
+                    anim.SetTransform(k, path_m, X_WMarker)
             for p, ld, j in arrows:
                 ti = int(np.argmin(np.abs(ld.times - times[t])))
                 f = ld.f_W[ti, j]
