@@ -126,7 +126,8 @@ def _path(px: np.ndarray, py: np.ndarray) -> str:
     """SVG path data through the finite points (NaN starts a new sub-path)."""
     ok = np.isfinite(px) & np.isfinite(py)
     out, pen = [], False
-    for a, b, k in zip(px, py, ok):
+    # Python floats: formatting a numpy scalar converts it to one first, at twice the cost
+    for a, b, k in zip(np.asarray(px, float).tolist(), np.asarray(py, float).tolist(), ok.tolist()):
         if not k:
             pen = False
             continue
@@ -208,7 +209,7 @@ def svg_panels(panels: Sequence[Panel], *, ncols: int = 3, panel_w: int = 300, p
                 if ok.sum() > 1:
                     xs = np.asarray(s.x, float)
                     pts = np.concatenate([np.column_stack([sx(xs[ok]), sy(hi[ok])]), np.column_stack([sx(xs[ok]), sy(lo[ok])])[::-1]])
-                    d = "M" + "L".join(f"{a:.1f},{b:.1f}" for a, b in pts) + "Z"
+                    d = "M" + "L".join(f"{a:.1f},{b:.1f}" for a, b in pts.tolist()) + "Z"
                     o.append(f"<path d='{d}' fill='{s.colour}' fill-opacity='0.18' stroke='none'/>")
         for s in p.series:
             d = _path(sx(s.x), sy(s.y))

@@ -122,9 +122,10 @@ class GaitCycles:
                 v = self.values.get((var, side))
                 if v is None:
                     continue
-                for c, row in enumerate(v, start=1):
+                # Python floats and bools: a numpy scalar is converted to one at each format and isfinite
+                for c, (row, finite) in enumerate(zip(v.tolist(), np.isfinite(v).tolist()), start=1):
                     pre = f"{var},{side},{c},"
-                    buf.write("".join(f"{pre}{p},{'' if not np.isfinite(x) else f'{x:.6g}'}\n" for p, x in zip(range(N_POINTS), row)))
+                    buf.write("".join(f"{pre}{p},{f'{x:.6g}' if ok else ''}\n" for p, x, ok in zip(range(N_POINTS), row, finite)))
         return buf.getvalue()
 
 
@@ -196,7 +197,8 @@ def _sided_stems(names, suffixes=("_r", "_l")):
 
 
 def cut_cycles(events, *, kinematics, model, grf_estimated=None, grf_measured=None, id_estimated=None,
-               plate_event_times: dict | None = None, walking_direction_W: np.ndarray | None = None) -> GaitCycles:
+               plate_event_times: dict | None = None, walking_direction_W: np.ndarray | None = None,
+               contact_positions: dict | None = None) -> GaitCycles:
     """Cut every series into strides per side and normalise them to 101 points.
 
     Parameters
@@ -215,6 +217,9 @@ def cut_cycles(events, *, kinematics, model, grf_estimated=None, grf_measured=No
         strike and foot off are plate events (within 1 ms).
     walking_direction_W : ndarray, shape (2,), optional
         Horizontal unit vector of progression for the CoP axes (default from the pelvis displacement).
+    contact_positions : dict, optional
+        ``model.contact_positions(kinematics.q)`` when the caller has it (the gait analysis reads it in several places);
+        computed otherwise.
 
     Returns
     -------
@@ -234,7 +239,7 @@ def cut_cycles(events, *, kinematics, model, grf_estimated=None, grf_measured=No
 
     u = walking_direction(model, kin.q) if walking_direction_W is None else np.asarray(walking_direction_W, float)
     lat = np.array([-u[1], u[0]])
-    pos = model.contact_positions(kin.q)
+    pos = model.contact_positions(kin.q) if contact_positions is None else contact_positions
     heel = {s: pos[s][:, h] for s, (h, _) in heel_toe_points(model).items()}
 
     variables, units, values, strides, n_partial, why = [], {}, {}, {}, {}, {}

@@ -243,10 +243,6 @@ def read_storage(path: str | os.PathLike) -> Storage:
     )
 
 
-def _fmt(x: float) -> str:
-    return repr(float(x))
-
-
 def write_storage(
     path: str | os.PathLike,
     times: np.ndarray,
@@ -297,8 +293,8 @@ def write_storage(
     head.append("endheader")
     out = ["\n".join(head), "\t".join(["time"] + labels)]
     full = np.column_stack([times, data]) if len(times) else np.zeros((0, len(labels) + 1))
-    for row in full.tolist():
-        out.append("\t".join(map(_fmt, row)))
+    for row in full.tolist():  # Python floats, whose repr is the shortest text that round-trips
+        out.append("\t".join(map(repr, row)))
     return atomic_write_text(path, "\n".join(out) + "\n")
 
 
