@@ -137,6 +137,36 @@ def test_cycles_have_101_points_and_partial_strides_are_counted(synth_run):
     assert mean.shape == sd.shape == (101,) and np.all(sd >= 0)
 
 
+def test_analyse_gait_shares_the_contact_points_with_steps_that_compute_their_own(synth_run, monkeypatch):
+    """analyse_gait computes the sole points once and hands them to every step: each step called alone, computing
+    its own from the coordinates, gives the same events, cycles and parameters, and the steps ask the model once."""
+    from gaitopt.gait import detect_events, spatiotemporal_parameters
+
+    s, m, res, ga = synth_run
+    kin, est, meas = res.kinematics, res.grf_estimated, res.grf_measured
+    ev = detect_events(s.trial, m, kin, estimated=est, measured=meas)
+    assert ev.by_source == ga.events.by_source and ev.used == ga.events.used
+    plates = {}
+    for e in ev.by_source["plates"]:
+        plates.setdefault((e.side, e.kind), []).append(e.time_s)
+    cyc = cut_cycles(ev.used, kinematics=kin, model=m, grf_estimated=est, grf_measured=meas, id_estimated=res.id_estimated,
+                     plate_event_times=plates)
+    assert cyc.to_csv() == ga.cycles.to_csv() and cyc.strides == ga.cycles.strides
+    assert spatiotemporal_parameters(ev.used, cyc.strides, model=m, kinematics=kin) == ga.spatiotemporal
+    # Calls on the trial's coordinates (heel_toe_points asks for the default pose, one frame): the analysis' own,
+    # and sole_points_from_markers' (gaitopt.grf.contact, the landing on the markers), against 6 before.
+    calls = []
+    original = type(m).contact_positions
+
+    def counting(self, q):
+        calls.append(len(np.atleast_2d(q)))
+        return original(self, q)
+
+    monkeypatch.setattr(type(m), "contact_positions", counting)
+    analyse_gait(s.trial, m, kin, grf_estimated=est, grf_measured=meas, id_estimated=res.id_estimated)
+    assert sum(n == len(kin.times) for n in calls) <= 2, calls
+
+
 def test_spatiotemporal_parameters_equal_the_generator(synth_run):
     s, m, res, ga = synth_run
     # With the generator's own events: exact cadence and stance, speed and stride length of the prescription.

@@ -85,13 +85,14 @@ def analyse_gait(trial, model, kinematics, *, grf_estimated=None, grf_measured=N
     -------
     GaitAnalysis
     """
-    ev = detect_events(trial, model, kinematics, estimated=grf_estimated, measured=grf_measured)
+    feet = model.contact_positions(kinematics.q)  # read by the events, the cycles and the spatio-temporal parameters
+    ev = detect_events(trial, model, kinematics, estimated=grf_estimated, measured=grf_measured, contact_positions=feet)
     plates = {}
     for e in ev.by_source.get("plates", ()):
         plates.setdefault((e.side, e.kind), []).append(e.time_s)
     cyc = cut_cycles(ev.used, kinematics=kinematics, model=model, grf_estimated=grf_estimated, grf_measured=grf_measured,
-                     id_estimated=id_estimated, plate_event_times=plates)
-    st = spatiotemporal_parameters(ev.used, cyc.strides, model=model, kinematics=kinematics)
+                     id_estimated=id_estimated, plate_event_times=plates, contact_positions=feet)
+    st = spatiotemporal_parameters(ev.used, cyc.strides, model=model, kinematics=kinematics, contact_positions=feet)
     return GaitAnalysis(events=ev, cycles=cyc, spatiotemporal=st)
 
 

@@ -303,7 +303,8 @@ def _drop_short_contacts(up: np.ndarray, down: np.ndarray, loaded_at_start: bool
     return (np.array([iv[0] for iv in keep if np.isfinite(iv[0])]), np.array([iv[1] for iv in keep if np.isfinite(iv[1])]))
 
 
-def plate_events(trial, measured, model, q: np.ndarray, times: np.ndarray, *, threshold_n: float = FORCE_THRESHOLD_N) -> tuple:
+def plate_events(trial, measured, model, q: np.ndarray, times: np.ndarray, *, threshold_n: float = FORCE_THRESHOLD_N,
+                 contact_positions: dict | None = None) -> tuple:
     """Foot strikes and foot offs from the force plates, where a foot is on one.
 
     Per foot, the vertical forces of the plates assigned to it (``measured.info["assignment"]``) are
@@ -332,6 +333,9 @@ def plate_events(trial, measured, model, q: np.ndarray, times: np.ndarray, *, th
     times : ndarray, shape (T,), s
     threshold_n : float
         N (default 20).
+    contact_positions : dict, optional
+        ``model.contact_positions(q)`` when the caller has it (the gait analysis reads it in several places);
+        computed otherwise.
 
     Returns
     -------
@@ -345,7 +349,7 @@ def plate_events(trial, measured, model, q: np.ndarray, times: np.ndarray, *, th
         return ()
     ref = next(iter(plates.values()))
     tn = np.asarray(ref.times, float)
-    feet = model.contact_positions(np.atleast_2d(q))
+    feet = model.contact_positions(np.atleast_2d(q)) if contact_positions is None else contact_positions
     # An assigned interval, widened by two kinematics frames so its native-rate edges are inside.
     pad = 2.0 * float(np.median(np.diff(times))) if len(times) > 1 else 0.0
 
@@ -376,6 +380,7 @@ def plate_events(trial, measured, model, q: np.ndarray, times: np.ndarray, *, th
             used.append(plates[a["plate"]])
         up, down = _drop_short_contacts(*threshold_crossings(tn, fz, threshold_n), fz[0] > threshold_n, MIN_CONTACT_S)
         c = feet[side]
+        speed = np.linalg.norm(np.gradient(c, times, axis=0), axis=2) if len(times) > 2 else np.zeros(c.shape[:2])
         for kind, ts in (("foot_strike", up), ("foot_off", down)):
             for t in ts:
                 # The contact this event begins or ends must carry the weight of a whole foot.
@@ -398,7 +403,6 @@ def plate_events(trial, measured, model, q: np.ndarray, times: np.ndarray, *, th
                 kk = np.flatnonzero((times >= lo) & (times <= hi))
                 if not len(kk):
                     kk = np.array([int(np.clip(np.searchsorted(times, t), 0, len(times) - 1))])
-                speed = np.linalg.norm(np.gradient(c, times, axis=0), axis=2) if len(times) > 2 else np.zeros(c.shape[:2])
                 foot = c[kk][np.argmin(speed[kk], axis=0), np.arange(c.shape[1]), :2]
                 if kind == "foot_off":
                     foot = foot[[heel_toe_points(model)[side][1]]]  # the toe leaves last: the heel may have risen off the plate's edge
@@ -556,7 +560,7 @@ def walking_direction(model, q: np.ndarray) -> np.ndarray:
     return d / n if n > 0.2 else np.array([1.0, 0.0])
 
 
-def kinematic_events(model, kinematics, *, min_step_s: float = 0.3) -> tuple:
+def kinematic_events(model, kinematics, *, min_step_s: float = 0.3, contact_positions: dict | None = None) -> tuple:
     """Zeni et al. (2008): foot strike at the heel's most anterior position relative to the pelvis, foot off
     at the toe's most posterior position, along the walking direction.
 
@@ -568,6 +572,9 @@ def kinematic_events(model, kinematics, *, min_step_s: float = 0.3) -> tuple:
     min_step_s : float
         Shortest time between two events of one kind on one side, s (default 0.3: shorter than any walking
         or running stride).
+    contact_positions : dict, optional
+        ``model.contact_positions(kinematics.q)`` when the caller has it (the gait analysis reads it in several places);
+        computed otherwise.
 
     Returns
     -------
@@ -580,7 +587,7 @@ def kinematic_events(model, kinematics, *, min_step_s: float = 0.3) -> tuple:
         return ()
     u = walking_direction(model, q)
     pelvis = model.points_positions(q, [model.floating_base_body()], np.zeros((1, 3)))[:, 0, :2]
-    pos = model.contact_positions(q)
+    pos = model.contact_positions(q) if contact_positions is None else contact_positions
     out = []
     for side, (h, k) in heel_toe_points(model).items():
         heel = (pos[side][:, h, :2] - pelvis) @ u
@@ -887,7 +894,8 @@ def _merge(primary: Sequence, secondary: Sequence, window_s: float) -> tuple:
 
 
 def detect_events(trial, model, kinematics, *, estimated=None, measured=None, threshold_n: float = FORCE_THRESHOLD_N,
-                  landing: bool = True, pressed: bool = True, marker_landing: bool = True) -> GaitEvents:
+                  landing: bool = True, pressed: bool = True, marker_landing: bool = True,
+                  contact_positions: dict | None = None) -> GaitEvents:
     """Gait events from every source available, and the ones gait cycles are cut at.
 
     Parameters
@@ -913,6 +921,9 @@ def detect_events(trial, model, kinematics, *, estimated=None, measured=None, th
         estimate's strikes earlier or later to it (the default); else on the fitted coordinates, later only.  The
         default since session 6: every shared and held-out real trial within 20 ms of its plates, the synthetic walks
         not (their generator's foot stops at rest before it loads; module docstring, ``estimated``).
+    contact_positions : dict, optional
+        ``model.contact_positions(kinematics.q)`` when the caller has it (the gait analysis reads it in several places);
+        computed otherwise.
 
     Returns
     -------
@@ -924,11 +935,11 @@ def detect_events(trial, model, kinematics, *, estimated=None, measured=None, th
     rng = (float(t[0]), float(t[-1]))
     by, info = {}, {}
     if measured is not None and trial.forceplates:
-        by["plates"] = plate_events(trial, measured, model, kinematics.q, t, threshold_n=threshold_n)
+        by["plates"] = plate_events(trial, measured, model, kinematics.q, t, threshold_n=threshold_n, contact_positions=contact_positions)
         info["plates"] = {"threshold_n": threshold_n, "rate_hz": float(trial.forceplates[0].rate_hz),
                           "min_contact_s": MIN_CONTACT_S, "whole_foot_fraction_of_body_weight": WHOLE_FOOT_FRACTION,
                           "method": "vertical force of the plates assigned to the foot crossing the threshold (native rate, interpolated)"}
-    by["kinematics"] = kinematic_events(model, kinematics)
+    by["kinematics"] = kinematic_events(model, kinematics, contact_positions=contact_positions)
     if estimated is not None:
         est = estimated_events(estimated, threshold_n=threshold_n)
         te = np.asarray(estimated.times, float)

@@ -44,7 +44,7 @@ PARAMETERS = (
 """(key, unit) of every parameter, in table order."""
 
 
-def spatiotemporal_parameters(events, strides: dict, *, model, kinematics) -> dict:
+def spatiotemporal_parameters(events, strides: dict, *, model, kinematics, contact_positions: dict | None = None) -> dict:
     """Spatio-temporal parameters of a trial.
 
     Parameters
@@ -55,6 +55,9 @@ def spatiotemporal_parameters(events, strides: dict, *, model, kinematics) -> di
         ``side -> [(t_strike, t_off, t_next_strike), ...]`` (``GaitCycles.strides``).
     model : gaitopt.model.model.Model
     kinematics : gaitopt.kinematics.types.Kinematics
+    contact_positions : dict, optional
+        ``model.contact_positions(kinematics.q)`` when the caller has it (the gait analysis reads it in several places);
+        computed otherwise.
 
     Returns
     -------
@@ -65,10 +68,10 @@ def spatiotemporal_parameters(events, strides: dict, *, model, kinematics) -> di
     """
     t = np.asarray(kinematics.times, float)
     q = np.asarray(kinematics.q, float)
-    pos = model.contact_positions(q)
+    pos = model.contact_positions(q) if contact_positions is None else contact_positions
     ht = heel_toe_points(model)
     heel = {s.upper(): pos[s][:, ht[s][0], :2] for s in pos}
-    v_g = floor_velocity(model, kinematics)
+    v_g = floor_velocity(model, kinematics, contact_positions=pos)
     u = walking_direction(model, q) if not np.any(v_g) else -v_g / np.linalg.norm(v_g)
     lat = np.array([-u[1], u[0]])
 
@@ -126,7 +129,7 @@ def spatiotemporal_parameters(events, strides: dict, *, model, kinematics) -> di
             "definitions": "per stride (foot strike to next foot strike of one side), mean over strides; see gaitopt.gait.spatiotemporal"}
 
 
-def floor_velocity(model, kinematics) -> np.ndarray:
+def floor_velocity(model, kinematics, *, contact_positions: dict | None = None) -> np.ndarray:
     """Horizontal velocity of the floor: a treadmill belt's, zero overground, m/s, world frame.
 
     The stance feet's velocity (:func:`gaitopt.grf.estimate_ground_velocity`), accepted as the floor's only
@@ -137,6 +140,9 @@ def floor_velocity(model, kinematics) -> np.ndarray:
     ----------
     model : gaitopt.model.model.Model
     kinematics : gaitopt.kinematics.types.Kinematics
+    contact_positions : dict, optional
+        ``model.contact_positions(kinematics.q)`` when the caller has it (the gait analysis reads it in several places);
+        computed otherwise.
 
     Returns
     -------
@@ -146,7 +152,7 @@ def floor_velocity(model, kinematics) -> np.ndarray:
     q = np.asarray(kinematics.q, float)
     if len(t) < 3:
         return np.zeros(2)
-    pos = model.contact_positions(q)
+    pos = model.contact_positions(q) if contact_positions is None else contact_positions
     P = [pos[s] for s in pos]
     v_g = estimate_ground_velocity(P, [np.gradient(p, t, axis=0) for p in P])[:2]
     pel = model.points_positions(q[[0, -1]], [model.floating_base_body()], np.zeros((1, 3)))[:, 0, :2]
