@@ -122,7 +122,8 @@ class GaitCycles:
                 v = self.values.get((var, side))
                 if v is None:
                     continue
-                # Python floats and bools: a numpy scalar is converted to one at each format and isfinite
+                # Python floats and bools (tolist): format() converts a numpy scalar to a float at each call, and
+                # np.isfinite per value is a ufunc call per value
                 for c, (row, finite) in enumerate(zip(v.tolist(), np.isfinite(v).tolist()), start=1):
                     pre = f"{var},{side},{c},"
                     buf.write("".join(f"{pre}{p},{f'{x:.6g}' if ok else ''}\n" for p, x, ok in zip(range(N_POINTS), row, finite)))
