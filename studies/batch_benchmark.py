@@ -12,8 +12,8 @@ costs the same as a new one), so 8 trials:
 - ``vicon``: ``Vicon_analysis.c3d``; ``gaitpig``: ``gait-pig.c3d`` (no static trial, no mass in the
   file: each trial calibrates on itself and takes its mass from the plates, as ``gaitopt run``).
 
-Every command runs as a subprocess of this script, one after another in the same run, and is timed
-from process start to exit (wall clock): (1) ``gaitopt run`` once per trial with the subject's
+Every command runs as a subprocess of this script, one after another in the same run, with gaitopt's byte code
+cached as an installed copy has it (:func:`installed_env`), and is timed from process start to exit (wall clock): (1) ``gaitopt run`` once per trial with the subject's
 ``--static`` and ``--forces``; (2) ``gaitopt batch --workers 1``; (3) ``gaitopt batch --workers 2``, (1), (2) and (3)
 in turn ``--rounds`` times (default 3; medians and the median of each round's ratios reported: the machine's speed moves
 by tens of percent between half-minutes);
@@ -324,6 +324,25 @@ CPU = {"last": 0.0}
 LOAD0 = (0.0, 0.0, 0.0)
 
 
+def installed_env() -> dict:
+    """The environment of every timed command, gaitopt's as an installed copy runs: byte code cached.
+
+    A ``pip install`` (not editable) writes gaitopt's byte code at install time, as OpenSim's, numpy's and Drake's
+    packages carry theirs; where ``PYTHONDONTWRITEBYTECODE`` is set (this machine sets it) an editable checkout
+    recompiles gaitopt's modules in every process (~0.15 s each, 0.1 s of a batch worker's start), which the
+    benchmark would count against gaitopt alone.  So the variable is removed for the timed commands and gaitopt's
+    byte code is compiled once, untimed, beside its sources (``__pycache__``, ignored by git).
+    """
+    import compileall
+
+    env = {**os.environ}
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    pkg = Path(__file__).resolve().parents[1] / "gaitopt"
+    if not compileall.compile_dir(str(pkg), quiet=1):
+        raise SystemExit(f"could not compile the byte code of {pkg}")
+    return env
+
+
 def timed(cmd, **kw) -> tuple:
     """Run ``cmd``; returns (wall s, CompletedProcess) and leaves its CPU time (user+sys of it and its
     children, s) in ``CPU["last"]``: the machine is shared, so CPU time is reported next to wall time."""
@@ -387,7 +406,7 @@ def main(argv=None) -> int:
     n = len(trials)
     distinct = len({str(t["path"].resolve()) for t in trials})
     print(f"study: {n} trials ({distinct} distinct files, each linked under {-(-n // distinct)} names) in {len(SUBJECTS)} subjects")
-    env = {**os.environ}
+    env = installed_env()
     results = {"n_trials": n, "n_distinct": distinct, "cpu_count": os.cpu_count()}
 
     fails, diffs = [], []
