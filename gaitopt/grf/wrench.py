@@ -27,7 +27,6 @@ from typing import Literal
 import numpy as np
 
 from gaitopt.errors import ModelError
-from gaitopt.frames import cross3
 
 __all__ = ["required_wrench", "shift_wrench", "floating_base_body", "cop_from_wrench"]
 
@@ -92,7 +91,15 @@ def _about_points(about, T: int, com: np.ndarray | None) -> np.ndarray:
 
 
 def _momentum_rate_about_origin(model, q, qd, qdd) -> np.ndarray:
-    """d/dt of the spatial momentum about the world origin, shape (T, 6), [N·m, N]."""
+    """d/dt of the spatial momentum about the world origin, shape (T, 6), [N·m, N].
+
+    Drake gives each body's pose, angular velocity and spatial acceleration frame by frame; the
+    momentum rates are then evaluated for all frames and bodies at once, with the same operations
+    as the body-by-body sum (bitwise equal to it): each body's rotation is stored as Drake returns
+    it (column-major, so ``R @ c`` takes the same BLAS path), the CoM acceleration is
+    ``a_Bo + (α × p + ω × (ω × p))`` as in Drake's ``SpatialAcceleration.Shift``, and the bodies are
+    summed in order (not by numpy's pairwise reduction).
+    """
     plant = model.plant
     ctx = plant.CreateDefaultContext()
     q_d, v_d, a_d = model.drake_state(q, qd, qdd)
@@ -101,37 +108,46 @@ def _momentum_rate_about_origin(model, q, qd, qdd) -> np.ndarray:
     world = plant.world_body().index()
     bodies = [plant.get_body(BodyIndex(i)) for i in range(plant.num_bodies()) if BodyIndex(i) != world]
     T = len(q_d)
-    out = np.zeros((T, 6))
     # Mass, CoM and central inertia per body depend on the model's parameters only, not on the state: once.
-    inertia = []
+    massive, m, c, I_cm_B = [], [], [], []
     for b in bodies:
         M = b.CalcSpatialInertiaInBodyFrame(ctx)
-        m = M.get_mass()
-        if m == 0.0:
+        mass = M.get_mass()
+        if mass == 0.0:
             continue
         I_Bo_B = M.CalcRotationalInertia().CopyToFullMatrix3()
-        c = M.get_com()
-        inertia.append((b, int(b.index()), m, c, I_Bo_B - m * (np.dot(c, c) * np.eye(3) - np.outer(c, c))))
+        com = M.get_com()
+        massive.append((b, int(b.index())))
+        m.append(mass)
+        c.append(com)
+        I_cm_B.append(I_Bo_B - mass * (np.dot(com, com) * np.eye(3) - np.outer(com, com)))
+    nb = len(massive)
+    m, c, I_cm_B = np.array(m), np.array(c).reshape(nb, 3), np.array(I_cm_B).reshape(nb, 3, 3)
+    R_BW = np.empty((T, nb, 3, 3))  # R_WB transposed: each R_WB column-major in memory, as Drake returns it
+    p_WBo, w_WB, alpha_WB, a_WBo = (np.empty((T, nb, 3)) for _ in range(4))
     for t in range(T):
         plant.SetPositions(ctx, q_d[t])
         plant.SetVelocities(ctx, v_d[t])
         A = plant.CalcSpatialAccelerationsFromVdot(ctx, a_d[t])
-        Ldot = np.zeros(6)
-        for b, bi, m, c, I_cm_B in inertia:
+        for k, (b, bi) in enumerate(massive):
             X = b.EvalPoseInWorld(ctx)
-            R = X.rotation().matrix()
-            V = b.EvalSpatialVelocityInWorld(ctx)
-            w = V.rotational()
-            p_BoBcm_W = R @ c
-            A_WB = A[bi]
-            a_cm = A_WB.Shift(p_BoBcm_W, w).translational()
-            alpha = A_WB.rotational()
-            I_cm_W = R @ I_cm_B @ R.T
-            p_cm = X.translation() + p_BoBcm_W
-            hdot_cm = I_cm_W @ alpha + cross3(w, I_cm_W @ w)
-            Ldot[:3] += hdot_cm + cross3(p_cm, m * a_cm)
-            Ldot[3:] += m * a_cm
-        out[t] = Ldot
+            R_BW[t, k] = X.rotation().matrix().T
+            p_WBo[t, k] = X.translation()
+            w_WB[t, k] = b.EvalSpatialVelocityInWorld(ctx).rotational()
+            alpha_WB[t, k] = A[bi].rotational()
+            a_WBo[t, k] = A[bi].translational()
+    R = R_BW.swapaxes(-1, -2)
+    p_BoBcm_W = (R @ c[None, :, :, None])[..., 0]
+    a_cm = a_WBo + (np.cross(alpha_WB, p_BoBcm_W) + np.cross(w_WB, np.cross(w_WB, p_BoBcm_W)))
+    I_cm_W = R @ I_cm_B[None] @ R.swapaxes(-1, -2)
+    p_cm = p_WBo + p_BoBcm_W
+    hdot_cm = (I_cm_W @ alpha_WB[..., None])[..., 0] + np.cross(w_WB, (I_cm_W @ w_WB[..., None])[..., 0])
+    ma_cm = m[None, :, None] * a_cm
+    moment = hdot_cm + np.cross(p_cm, ma_cm)
+    out = np.zeros((T, 6))
+    for k in range(nb):
+        out[:, :3] += moment[:, k]
+        out[:, 3:] += ma_cm[:, k]
     return out
 
 
