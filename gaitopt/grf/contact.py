@@ -323,6 +323,7 @@ def sole_points_from_markers(model, kin, trial) -> dict | None:
     pos = model.contact_positions(q)
     used = set(kin.marker_names) if kin.marker_names else set(model.marker_names)
     p_model = None
+    eye3 = np.eye(3)
     out = {}
     for side, c in model.contacts.items():
         bodies = set(c.point_bodies) | {c.body}
@@ -335,20 +336,33 @@ def sole_points_from_markers(model, kin, trial) -> dict | None:
         mm = p_model[:, [i for i, _ in idx]]
         meas = np.asarray(trial.p_WM, float)[rows][:, [j for _, j in idx]]
         pc = np.array(pos[side], float)
+        x = np.zeros((len(t_k), 6))  # per frame: the small rigid motion (dp, dθ) about the markers' centroid
+        ctr = np.zeros((len(t_k), 3))
+        moved = np.zeros(len(t_k), bool)
         for k in range(len(t_k)):
             ok = np.isfinite(meas[k]).all(axis=1)
             if not ok.any():
                 continue
-            ctr = mm[k, ok].mean(axis=0)
-            d = mm[k, ok] - ctr
-            A = np.zeros((3 * ok.sum(), 6))
-            for n, dn in enumerate(d):
-                A[3 * n:3 * n + 3, :3] = np.eye(3)
-                A[3 * n:3 * n + 3, 3:] = -np.array([[0.0, -dn[2], dn[1]], [dn[2], 0.0, -dn[0]], [-dn[1], dn[0], 0.0]])
-            x = np.linalg.lstsq(A, (meas[k, ok] - mm[k, ok]).reshape(-1), rcond=1e-6)[0]
-            pc[k] = pc[k] + x[:3] + np.cross(x[3:], pc[k] - ctr)
+            ctr[k] = mm[k, ok].mean(axis=0)
+            d = mm[k, ok] - ctr[k]
+            A = np.zeros((len(d), 3, 6))  # per marker: [I, -[d]x], the rows of the linearised rigid motion
+            A[:, :, :3] = eye3
+            A[:, :, 3:] = -_skew(d)
+            x[k] = np.linalg.lstsq(A.reshape(-1, 6), (meas[k, ok] - mm[k, ok]).reshape(-1), rcond=1e-6)[0]
+            moved[k] = True
+        x, ctr = x[moved, None], ctr[moved, None]
+        pc[moved] = pc[moved] + x[..., :3] + np.cross(x[..., 3:], pc[moved] - ctr)
         out[side] = pc
     return out
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """Cross-product matrices ``[v]x`` (N, 3, 3) of vectors ``v`` (N, 3): ``[v]x u = v × u``."""
+    S = np.zeros((len(v), 3, 3))
+    S[:, 0, 1], S[:, 0, 2] = -v[:, 2], v[:, 1]
+    S[:, 1, 0], S[:, 1, 2] = v[:, 2], -v[:, 0]
+    S[:, 2, 0], S[:, 2, 1] = -v[:, 1], v[:, 0]
+    return S
 
 
 def _hysteresis(on: np.ndarray, stay: np.ndarray) -> np.ndarray:
