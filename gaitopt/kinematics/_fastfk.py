@@ -466,7 +466,7 @@ class KinematicTree:
         -------
         p_WP : ndarray, shape (T, P, 3), m
         J : ndarray, shape (T, P, 3, nq), only when ``jacobian``
-            ``∂p_WP/∂q`` chained through the couplings.
+            ``∂p_WP/∂q`` chained through the couplings; a new array of the caller's (it may be modified in place).
         """
         q = np.asarray(q, float)
         if body_scale is None and p_BP.ndim == 2 and len(q) <= self.drake_max_batch:
@@ -492,14 +492,15 @@ class KinematicTree:
         pr = self.is_prismatic[pk]
         if pr.any():
             Jp[pr] = a[pr]
-        J = np.zeros((P * 3 * self.nq, T))
+        # Written frames-first directly (no transposed copy of the mostly-zero J): the same values and sums.
+        J = np.zeros((T, P * 3 * self.nq))
         sel, idx = dst
         for c in range(3):
-            J[idx[c]] = Jp[sel, c]
+            J[:, idx[c]] = Jp[sel, c].T
         for sel_k, idx_k, k, i in deps:
             for c in range(3):
-                J[idx_k[c]] += Jp[sel_k, c] * dS[k]
-        J = np.ascontiguousarray(J.T).reshape(T, P, 3, self.nq)
+                J[:, idx_k[c]] += (Jp[sel_k, c] * dS[k]).T
+        J = J.reshape(T, P, 3, self.nq)
         return pT.transpose(2, 0, 1), J
 
     def _drake_positions(self, q: np.ndarray, *, derivative: bool):

@@ -296,7 +296,8 @@ def _lm(prob: IKProblem, q0, targets, w, *, free=None, max_iterations=50, x_tol=
         r = p - tb
         sw = np.sqrt(wb)[..., None]
         rw = (r * sw).reshape(len(qb), -1)
-        Jw = (J * sw[..., None]).reshape(len(qb), -1, nq)
+        J *= sw[..., None]  # in place: J is this call's own array (no second (B, 3M, nq) buffer)
+        Jw = J.reshape(len(qb), -1, nq)
         c = np.einsum("ti,ti->t", rw, rw)
         if len(ti):
             e = qb[:, ti] - tvb
