@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from gaitopt.model.model import Coordinate, DependentDof, ExternalWrench, MarkerSpec, Model
+from gaitopt.model.model import ContactSpec, Coordinate, DependentDof, ExternalWrench, MarkerSpec, Model
 
 SDF = """<?xml version="1.0"?>
 <sdf version="1.9"><model name="m">
@@ -39,6 +39,27 @@ def test_marker_fk_and_jacobian_closed_form():
     assert np.allclose(p[0], [0.3 - np.sin(0.2), 0, 0.05 - np.cos(0.2)], atol=1e-14)
     assert np.allclose(J[0, :, 2], [-np.cos(0.2), 0, np.sin(0.2)], atol=1e-14)
     assert np.allclose(m.marker_positions(q[None])[0], p)
+
+
+def test_contact_positions_all_sides_in_one_pass_match_each_side_alone():
+    # Points of each side interleaved over bodies (b, a, b / c, b): the one-pass grouping must put every
+    # point back in its side's order, and give the positions points_positions gives that side alone.
+    m = make()
+    r = ContactSpec("r", "b", ("r0", "r1", "r2"), ("b", "a", "b"), np.array([[0.1, 0, 0], [0, 0.2, 0], [0, 0, 0.3]]))
+    l = ContactSpec("l", "b", ("l0", "l1"), ("c", "b"), np.array([[0.4, 0, 0.1], [-0.1, 0.5, 0]]))
+    m = m.with_contacts([r, l])
+    q = np.array([[0.3, 0.05, 0.2], [-0.1, 0.2, -1.1], [0.0, 0.0, 0.0]])
+    pos = m.contact_positions(q)
+    assert set(pos) == {"r", "l"}
+    for c in (r, l):
+        alone = m.points_positions(q, c.point_bodies, c.p_BC)
+        assert pos[c.side].shape == (3, len(c.point_bodies), 3)
+        assert np.array_equal(pos[c.side], alone)
+        for i, (b, p) in enumerate(zip(c.point_bodies, c.p_BC)):  # each point by itself
+            assert np.allclose(pos[c.side][:, i], m.points_positions(q, [b], p[None])[:, 0], atol=1e-14)
+    # at q = 0 body b's origin is at (0, 0, -1): its point (0, 0, 0.3) is at (0, 0, -0.7)
+    assert np.allclose(pos["r"][2, 2], [0.0, 0.0, -1.0 + 0.3], atol=1e-14)
+    assert np.array_equal(m.contact_positions(q[0])["l"], pos["l"][:1])
 
 
 def test_coupled_jacobian_matches_finite_difference():

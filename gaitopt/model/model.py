@@ -311,6 +311,7 @@ class Model:
         self._dep_const = [(k, d.value3(0.0)[0]) for k, i, d in self._dep if i is None]
         self._dep_fast = [(k, i, d.scalar if d.scalar is not None else d.value3) for k, i, d in self._dep_coupled]
         self._marker_groups = self._group(self.markers)
+        self._contact_groups_cache = None  # built by the first contact_positions
 
     # ----------------------------------------------------------------- helpers
     @property
@@ -501,12 +502,15 @@ class Model:
     def _fk(self, qb, groups, n):
         plant, ctx, W = self.plant, self._context, self._world
         q_d = self.drake_positions(qb)
+        # Rows in group order (each group a contiguous slice), put in point order once at the end.
         out = np.empty((len(qb), n, 3))
+        items = [(frame, s1, pts) for frame, _, s1, pts, _ in groups.items]
         for t in range(len(qb)):
             plant.SetPositions(ctx, q_d[t])
-            for frame, _, _, pts, ix in groups.items:
-                out[t, ix, :] = plant.CalcPointsPositions(ctx, frame, pts, W).T
-        return out
+            o = out[t]
+            for frame, s1, pts in items:
+                o[s1] = plant.CalcPointsPositions(ctx, frame, pts, W).T
+        return out if groups.perm is None else out[:, groups.perm]
 
     def marker_positions(self, q: np.ndarray) -> np.ndarray:
         """Model marker positions ``p_WM``.
@@ -597,7 +601,35 @@ class Model:
         dict
             ``side -> ndarray (T, C, 3)``, m, world frame.
         """
-        return {s: self.points_positions(np.atleast_2d(q), c.point_bodies, c.p_BC) for s, c in self.contacts.items()}
+        qb, _ = self._as_batch(np.atleast_2d(q), self.nq)
+        if not self.contacts:
+            return {}
+        groups, rows = self._contact_groups()
+        out = self._fk(qb, groups, groups.n)  # every side's points in one pass over the frames
+        return {s: np.ascontiguousarray(out[:, r]) for s, r in rows.items()}
+
+    def _contact_groups(self):
+        """Every side's contact points grouped as :meth:`points_positions` groups each side (the same Drake
+        calls, one after the other), and the rows of each side; built once per model."""
+        cached = self._contact_groups_cache
+        if cached is None:
+            items, rows, start = [], {}, 0
+            for s, c in self.contacts.items():
+                specs = [MarkerSpec(f"p{i}", b, np.asarray(p, float)) for i, (b, p) in enumerate(zip(c.point_bodies, np.asarray(c.p_BC, float)))]
+                g = self._group(specs)
+                k0 = 0
+                for frame, _, s1, pts, ix in g.items:
+                    k = s1.stop - s1.start
+                    items.append((frame, None, slice(start + k0, start + k0 + k), pts, start + np.asarray(ix)))
+                    k0 += k
+                n = len(specs)
+                rows[s] = (start, n, g.perm)
+                start += n
+            perm = np.concatenate([np.arange(n) + st if p is None else p + st for st, n, p in rows.values()])
+            groups = _MarkerGroups(start, items, None if np.array_equal(perm, np.arange(start)) else perm)
+            cached = (groups, {s: slice(st, st + n) for s, (st, n, _) in rows.items()})
+            self._contact_groups_cache = cached
+        return cached
 
     def com_position(self, q: np.ndarray) -> np.ndarray:
         """Whole-body centre of mass ``p_WCom``, shape (T, 3) (or (3,)), m."""
