@@ -85,6 +85,22 @@ def test_inverse_dynamics_pendulum_static_and_supported():
     assert np.allclose(m.inverse_dynamics(q, z, z, [w]), 0, atol=1e-12)
 
 
+def test_inverse_dynamics_frames_without_a_load_point_and_nan_components():
+    # Frame by frame: a load whose point is NaN acts nowhere; NaN force or moment components count as 0.
+    m = make()
+    q = np.array([[0.3, 0.0, 0.2], [0.1, 0.0, -0.4], [0.0, 0.0, 0.5]])
+    z = np.zeros_like(q)
+    g = -m.gravity_W[2]
+    p = m.marker_positions(q)[:, 0]
+    p[1] = np.nan
+    f = np.array([[np.nan, 0, 2 * g], [0, 0, 2 * g], [0, np.nan, 2 * g]])
+    tau = m.inverse_dynamics(q, z, z, [ExternalWrench("b", p, f, np.array([[0, np.nan, 0], [0, 0, 0], [0, 0, 0]]))])
+    free = m.inverse_dynamics(q, z, z)
+    assert np.allclose(tau[[0, 2]], 0, atol=1e-12)  # supported at the mass centre
+    assert np.array_equal(tau[1], free[1])  # no load point: gravity alone
+    assert abs(free[1, 1]) > 1.0
+
+
 def test_coupled_generalized_force_is_virtual_work_projection():
     m = make(coupled=True)
     q = np.array([[0.0, 0.5]])

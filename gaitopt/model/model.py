@@ -916,7 +916,11 @@ class Model:
         plant, ctx, W = self.plant, self._context, self._world
         from pydrake.multibody.math import SpatialForce
 
-        bodies = [(plant.GetBodyByName(w.body), w) for w in wrenches]
+        # Per load, for all frames at once: where it acts (finite p_WP) and its moment and force with NaN as 0.
+        loads = []
+        for w in wrenches:
+            p_WP = np.asarray(w.p_WP)
+            loads.append((plant.GetBodyByName(w.body), p_WP, np.all(np.isfinite(p_WP), axis=-1), np.nan_to_num(w.tau_W), np.nan_to_num(w.f_P_W)))
         tau = np.empty((T, self.nq))
         forces = MultibodyForces(plant)
         for t in range(T):
@@ -925,13 +929,12 @@ class Model:
             forces.SetZero()
             if gravity:
                 plant.CalcForceElementsContribution(ctx, forces)
-            for body, w in bodies:
-                p = w.p_WP[t]
-                if not np.all(np.isfinite(p)):
+            for body, p_WP, acts, tau_W, f_P_W in loads:
+                if not acts[t]:
                     continue
                 p_WBo = body.EvalPoseInWorld(ctx).translation()
-                F = SpatialForce(np.nan_to_num(w.tau_W[t]), np.nan_to_num(w.f_P_W[t]))
-                body.AddInForce(ctx, p - p_WBo, F, W, forces)
+                F = SpatialForce(tau_W[t], f_P_W[t])
+                body.AddInForce(ctx, p_WP[t] - p_WBo, F, W, forces)
             tau_d = plant.CalcInverseDynamics(ctx, a_d[t], forces)
             tau[t] = self.drake_map_jacobian(qb[t]).T @ tau_d
         return tau
