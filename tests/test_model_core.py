@@ -62,6 +62,26 @@ def test_contact_positions_all_sides_in_one_pass_match_each_side_alone():
     assert np.array_equal(m.contact_positions(q[0])["l"], pos["l"][:1])
 
 
+def test_repeated_contact_and_com_queries_give_fresh_equal_arrays():
+    # Asked again for the same frames, a model answers from what it kept: equal values, arrays of the caller's.
+    m = make().with_contacts([ContactSpec("r", "b", ("r0",), ("b",), np.array([[0.1, 0, 0]]))])
+    q = np.array([[0.3, 0.05, 0.2], [-0.1, 0.2, -1.1]])
+    c1, g1 = m.contact_positions(q), m.com_position(q)
+    c1["r"][:] = 99.0
+    g1[:] = 99.0
+    c2, g2 = m.contact_positions(q.copy()), m.com_position(q.copy())
+    assert not np.any(c2["r"] == 99.0) and not np.any(g2 == 99.0)
+    assert np.array_equal(c2["r"], m.points_positions(q, ["b"], np.array([[0.1, 0, 0]])))
+    assert np.allclose(g2, [[0.3 - np.sin(0.2), 0, 0.05 - np.cos(0.2)], [-0.1 - np.sin(-1.1), 0, 0.2 - np.cos(-1.1)]], atol=1e-14)
+    q2 = q.copy()
+    q2[1, 2] = 0.4  # other frames: computed, not the kept answer
+    assert m.com_position(q2)[1, 0] == pytest.approx(-0.1 - np.sin(0.4), abs=1e-14)
+    assert m.contact_positions(q2)["r"][1, 0, 0] == pytest.approx(-0.1 - np.sin(0.4) + 0.1 * np.cos(0.4), abs=1e-14)
+    # a model with the mass elsewhere has its own centre of mass
+    heavy = m.with_body_inertias({"b": (2.0, np.array([0.0, 0.0, 0.5]), 0.1 * np.eye(3))})
+    assert not np.allclose(heavy.com_position(q), g2)
+
+
 def test_coupled_jacobian_matches_finite_difference():
     m = make(coupled=True)
     q = np.array([0.1, 0.7])

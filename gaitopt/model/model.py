@@ -245,6 +245,7 @@ class Model:
         self.contacts = {c.side: c for c in contacts}
         self.floating_coordinates = tuple(floating_coordinates)
         self._context = plant.CreateDefaultContext()
+        self._memo = {}  # (kind, shape, bytes of q) -> result, see _remember
         self._body_inertias = {}
         for b, (m, com, I_cm) in (body_inertias or {}).items():
             self._set_body_inertia(b, float(m), np.asarray(com, float).reshape(3), np.asarray(I_cm, float).reshape(3, 3), source or name)
@@ -605,8 +606,24 @@ class Model:
         if not self.contacts:
             return {}
         groups, rows = self._contact_groups()
-        out = self._fk(qb, groups, groups.n)  # every side's points in one pass over the frames
-        return {s: np.ascontiguousarray(out[:, r]) for s, r in rows.items()}
+        out = self._remembered("contacts", qb)
+        if out is None:
+            out = self._fk(qb, groups, groups.n)  # every side's points in one pass over the frames
+            self._remember("contacts", qb, out)
+        return {s: out[:, r].copy() for s, r in rows.items()}  # copies: the caller's to change
+
+    _REMEMBERED = 8
+    """Results kept per model by :meth:`_remember` (the stages of one trial ask again for the same frames)."""
+
+    def _remembered(self, kind: str, qb: np.ndarray):
+        """A result :meth:`_remember` kept for exactly these coordinates (the same bytes), else None; the caller copies it."""
+        return self._memo.get((kind, qb.shape, qb.tobytes()))
+
+    def _remember(self, kind: str, qb: np.ndarray, value: np.ndarray) -> None:
+        """Keep ``value``, computed from ``qb`` alone (kinematics of this model's plant and context), for :meth:`_remembered`."""
+        if len(self._memo) >= self._REMEMBERED:
+            self._memo.pop(next(iter(self._memo)))  # the oldest
+        self._memo[(kind, qb.shape, qb.tobytes())] = value
 
     def _contact_groups(self):
         """Every side's contact points grouped as :meth:`points_positions` groups each side (the same Drake
@@ -634,11 +651,15 @@ class Model:
     def com_position(self, q: np.ndarray) -> np.ndarray:
         """Whole-body centre of mass ``p_WCom``, shape (T, 3) (or (3,)), m."""
         qb, single = self._as_batch(q, self.nq)
-        q_d = self.drake_positions(qb)
-        out = np.empty((len(qb), 3))
-        for t in range(len(qb)):
-            self.plant.SetPositions(self._context, q_d[t])
-            out[t] = self.plant.CalcCenterOfMassPositionInWorld(self._context)
+        out = self._remembered("com", qb)
+        if out is None:
+            q_d = self.drake_positions(qb)
+            out = np.empty((len(qb), 3))
+            for t in range(len(qb)):
+                self.plant.SetPositions(self._context, q_d[t])
+                out[t] = self.plant.CalcCenterOfMassPositionInWorld(self._context)
+            self._remember("com", qb, out)
+        out = out.copy()
         return out[0] if single else out
 
     def spatial_momentum(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
@@ -774,6 +795,7 @@ class Model:
             raise ModelError(f"{where}: body {body!r}: mass, centre of mass and inertia must be finite (mass >= 0)")
         I = RotationalInertia(I_cm[0, 0], I_cm[1, 1], I_cm[2, 2], I_cm[0, 1], I_cm[0, 2], I_cm[1, 2])
         b.SetSpatialInertiaInBodyFrame(self._context, SpatialInertia.MakeFromCentralInertia(m, com, I))
+        self._memo.clear()  # the centre of mass moves
         self._body_inertias[body] = (m, com.copy(), I_cm.copy())
 
     def body_inertia(self, body: str) -> tuple:
