@@ -427,6 +427,25 @@ def test_numpy_tree_matches_drake_for_one_frame_and_batch_paths_agree(mini):
     np.testing.assert_allclose(J_all, J_dr, atol=1e-12, rtol=0)
 
 
+def test_small_batches_asked_again_get_equal_arrays_of_their_own(mini):
+    """Drake's per-frame path keeps its last answers: asked again for the same coordinates it gives equal
+    positions and Jacobians in new arrays (a caller weights its Jacobian in place), other coordinates computed."""
+    kt, slots, p_BM = _tree_and_markers(mini)
+    q = random_poses(mini, 2, np.random.default_rng(3), spread=0.5)
+    p1, J1 = kt.points(q[:1], slots, p_BM)
+    ref_p, ref_J = p1.copy(), J1.copy()
+    J1 *= 0.0
+    p1[:] = np.nan
+    p2, J2 = kt.points(q[:1].copy(), slots, p_BM)
+    assert np.array_equal(p2, ref_p) and np.array_equal(J2, ref_J)
+    assert np.array_equal(kt.points(q[:1], slots, p_BM, jacobian=False), ref_p)
+    p3, J3 = kt.points(q[1:], slots, p_BM)
+    d_p, d_J = mini.marker_positions_and_jacobian(q[1])
+    np.testing.assert_allclose(p3[0], d_p, atol=1e-13, rtol=0)
+    np.testing.assert_allclose(J3[0], d_J, atol=1e-13, rtol=0)
+    assert np.abs(p3 - ref_p).max() > 1e-3
+
+
 def test_extrapolated_lm_reaches_the_reference_minimum(mini):
     """The LM with step extrapolation ends where the plain LM ends (exact markers: at the true pose;
     noisy markers: the same least-squares minimum), from warm starts 0.25 s away."""

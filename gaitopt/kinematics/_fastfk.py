@@ -180,6 +180,7 @@ class KinematicTree:
         self.nq = model.nq
         self._pair_cache: dict = {}
         self._group_cache: dict = {}
+        self._recent: dict = {}  # the last answers of :meth:`_points_drake`
         # Batches up to this size go through Drake frame by frame (its C++ costs ~0.2 ms a frame; the numpy
         # tree, :meth:`body_poses`, ~50 numpy calls at any batch size: about 1 ms, so it wins from ~5 frames).
         self.drake_max_batch = 4
@@ -250,6 +251,12 @@ class KinematicTree:
             if len(self._group_cache) > 64:
                 self._group_cache.clear()
             self._group_cache[key] = groups
+        # A solve continued from an earlier one's result (the next key frame, a repair) asks again for the
+        # coordinates it ended at: the last few answers are kept (exact bytes of q) and handed out as copies.
+        mkey = (key, jacobian, q.shape, q.tobytes())
+        kept = self._recent.get(mkey)
+        if kept is not None:
+            return tuple(x.copy() for x in kept) if jacobian else kept.copy()
         T, P = len(q), len(slots)
         p = np.empty((T, P, 3))
         J = np.empty((T, P, 3, self.nq)) if jacobian else None
@@ -258,6 +265,9 @@ class KinematicTree:
                 p[t], J[t] = self.model.marker_positions_and_jacobian(q[t], groups)
             else:
                 p[t] = self.model.marker_positions_and_jacobian(q[t], groups)[0]
+        if len(self._recent) >= 8:
+            self._recent.pop(next(iter(self._recent)))  # the oldest
+        self._recent[mkey] = (p.copy(), J.copy()) if jacobian else p.copy()
         return (p, J) if jacobian else p
 
     def _pairs(self, slots: tuple):
