@@ -505,8 +505,9 @@ class KinematicTree:
         # Written frames-first directly (no transposed copy of the mostly-zero J): the same values and sums.
         J = np.zeros((T, P * 3 * self.nq))
         sel, idx = dst
+        Jsel = Jp if len(sel) == len(Jp) else Jp[sel]  # every pair lands in J unless some dofs are not coordinates
         for c in range(3):
-            J[:, idx[c]] = Jp[sel, c].T
+            J[:, idx[c]] = Jsel[:, c].T
         for sel_k, idx_k, k, i in deps:
             for c in range(3):
                 J[:, idx_k[c]] += (Jp[sel_k, c] * dS[k]).T
