@@ -60,6 +60,9 @@ def test_contact_positions_all_sides_in_one_pass_match_each_side_alone():
     # at q = 0 body b's origin is at (0, 0, -1): its point (0, 0, 0.3) is at (0, 0, -0.7)
     assert np.allclose(pos["r"][2, 2], [0.0, 0.0, -1.0 + 0.3], atol=1e-14)
     assert np.array_equal(m.contact_positions(q[0])["l"], pos["l"][:1])
+    # points given out of body order come back in C order (the layout decides which loops numpy runs on them)
+    assert m.points_positions(q, r.point_bodies, r.p_BC).flags.c_contiguous
+    assert all(v.flags.c_contiguous for v in pos.values())
 
 
 def test_repeated_contact_and_com_queries_give_fresh_equal_arrays():

@@ -511,7 +511,7 @@ class Model:
             o = out[t]
             for frame, s1, pts in items:
                 o[s1] = plant.CalcPointsPositions(ctx, frame, pts, W).T
-        return out if groups.perm is None else out[:, groups.perm]
+        return out if groups.perm is None else np.ascontiguousarray(out[:, groups.perm])  # C order, as callers always had it
 
     def marker_positions(self, q: np.ndarray) -> np.ndarray:
         """Model marker positions ``p_WM``.
