@@ -245,6 +245,7 @@ class Model:
         self.contacts = {c.side: c for c in contacts}
         self.floating_coordinates = tuple(floating_coordinates)
         self._context = plant.CreateDefaultContext()
+        self._memo = {}  # (kind, shape, bytes of q) -> result, see _remember
         self._body_inertias = {}
         for b, (m, com, I_cm) in (body_inertias or {}).items():
             self._set_body_inertia(b, float(m), np.asarray(com, float).reshape(3), np.asarray(I_cm, float).reshape(3, 3), source or name)
@@ -311,6 +312,7 @@ class Model:
         self._dep_const = [(k, d.value3(0.0)[0]) for k, i, d in self._dep if i is None]
         self._dep_fast = [(k, i, d.scalar if d.scalar is not None else d.value3) for k, i, d in self._dep_coupled]
         self._marker_groups = self._group(self.markers)
+        self._contact_groups_cache = None  # built by the first contact_positions
 
     # ----------------------------------------------------------------- helpers
     @property
@@ -501,12 +503,15 @@ class Model:
     def _fk(self, qb, groups, n):
         plant, ctx, W = self.plant, self._context, self._world
         q_d = self.drake_positions(qb)
+        # Rows in group order (each group a contiguous slice), put in point order once at the end.
         out = np.empty((len(qb), n, 3))
+        items = [(frame, s1, pts) for frame, _, s1, pts, _ in groups.items]
         for t in range(len(qb)):
             plant.SetPositions(ctx, q_d[t])
-            for frame, _, _, pts, ix in groups.items:
-                out[t, ix, :] = plant.CalcPointsPositions(ctx, frame, pts, W).T
-        return out
+            o = out[t]
+            for frame, s1, pts in items:
+                o[s1] = plant.CalcPointsPositions(ctx, frame, pts, W).T
+        return out if groups.perm is None else np.ascontiguousarray(out[:, groups.perm])  # C order, as callers always had it
 
     def marker_positions(self, q: np.ndarray) -> np.ndarray:
         """Model marker positions ``p_WM``.
@@ -597,16 +602,64 @@ class Model:
         dict
             ``side -> ndarray (T, C, 3)``, m, world frame.
         """
-        return {s: self.points_positions(np.atleast_2d(q), c.point_bodies, c.p_BC) for s, c in self.contacts.items()}
+        qb, _ = self._as_batch(np.atleast_2d(q), self.nq)
+        if not self.contacts:
+            return {}
+        groups, rows = self._contact_groups()
+        out = self._remembered("contacts", qb)
+        if out is None:
+            out = self._fk(qb, groups, groups.n)  # every side's points in one pass over the frames
+            self._remember("contacts", qb, out)
+        return {s: out[:, r].copy() for s, r in rows.items()}  # copies: the caller's to change
+
+    _REMEMBERED = 8
+    """Results kept per model by :meth:`_remember` (the stages of one trial ask again for the same frames)."""
+
+    def _remembered(self, kind: str, qb: np.ndarray):
+        """A result :meth:`_remember` kept for exactly these coordinates (the same bytes), else None; the caller copies it."""
+        return self._memo.get((kind, qb.shape, qb.tobytes()))
+
+    def _remember(self, kind: str, qb: np.ndarray, value: np.ndarray) -> None:
+        """Keep ``value``, computed from ``qb`` alone (kinematics of this model's plant and context), for :meth:`_remembered`."""
+        if len(self._memo) >= self._REMEMBERED:
+            self._memo.pop(next(iter(self._memo)))  # the oldest
+        self._memo[(kind, qb.shape, qb.tobytes())] = value
+
+    def _contact_groups(self):
+        """Every side's contact points grouped as :meth:`points_positions` groups each side (the same Drake
+        calls, one after the other), and the rows of each side; built once per model."""
+        cached = self._contact_groups_cache
+        if cached is None:
+            items, rows, start = [], {}, 0
+            for s, c in self.contacts.items():
+                specs = [MarkerSpec(f"p{i}", b, np.asarray(p, float)) for i, (b, p) in enumerate(zip(c.point_bodies, np.asarray(c.p_BC, float)))]
+                g = self._group(specs)
+                k0 = 0
+                for frame, _, s1, pts, ix in g.items:
+                    k = s1.stop - s1.start
+                    items.append((frame, None, slice(start + k0, start + k0 + k), pts, start + np.asarray(ix)))
+                    k0 += k
+                n = len(specs)
+                rows[s] = (start, n, g.perm)
+                start += n
+            perm = np.concatenate([np.arange(n) + st if p is None else p + st for st, n, p in rows.values()])
+            groups = _MarkerGroups(start, items, None if np.array_equal(perm, np.arange(start)) else perm)
+            cached = (groups, {s: slice(st, st + n) for s, (st, n, _) in rows.items()})
+            self._contact_groups_cache = cached
+        return cached
 
     def com_position(self, q: np.ndarray) -> np.ndarray:
         """Whole-body centre of mass ``p_WCom``, shape (T, 3) (or (3,)), m."""
         qb, single = self._as_batch(q, self.nq)
-        q_d = self.drake_positions(qb)
-        out = np.empty((len(qb), 3))
-        for t in range(len(qb)):
-            self.plant.SetPositions(self._context, q_d[t])
-            out[t] = self.plant.CalcCenterOfMassPositionInWorld(self._context)
+        out = self._remembered("com", qb)
+        if out is None:
+            q_d = self.drake_positions(qb)
+            out = np.empty((len(qb), 3))
+            for t in range(len(qb)):
+                self.plant.SetPositions(self._context, q_d[t])
+                out[t] = self.plant.CalcCenterOfMassPositionInWorld(self._context)
+            self._remember("com", qb, out)
+        out = out.copy()
         return out[0] if single else out
 
     def spatial_momentum(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
@@ -742,6 +795,7 @@ class Model:
             raise ModelError(f"{where}: body {body!r}: mass, centre of mass and inertia must be finite (mass >= 0)")
         I = RotationalInertia(I_cm[0, 0], I_cm[1, 1], I_cm[2, 2], I_cm[0, 1], I_cm[0, 2], I_cm[1, 2])
         b.SetSpatialInertiaInBodyFrame(self._context, SpatialInertia.MakeFromCentralInertia(m, com, I))
+        self._memo.clear()  # the centre of mass moves
         self._body_inertias[body] = (m, com.copy(), I_cm.copy())
 
     def body_inertia(self, body: str) -> tuple:
@@ -884,7 +938,11 @@ class Model:
         plant, ctx, W = self.plant, self._context, self._world
         from pydrake.multibody.math import SpatialForce
 
-        bodies = [(plant.GetBodyByName(w.body), w) for w in wrenches]
+        # Per load, for all frames at once: where it acts (finite p_WP) and its moment and force with NaN as 0.
+        loads = []
+        for w in wrenches:
+            p_WP = np.asarray(w.p_WP)
+            loads.append((plant.GetBodyByName(w.body), p_WP, np.all(np.isfinite(p_WP), axis=-1), np.nan_to_num(w.tau_W), np.nan_to_num(w.f_P_W)))
         tau = np.empty((T, self.nq))
         forces = MultibodyForces(plant)
         for t in range(T):
@@ -893,13 +951,12 @@ class Model:
             forces.SetZero()
             if gravity:
                 plant.CalcForceElementsContribution(ctx, forces)
-            for body, w in bodies:
-                p = w.p_WP[t]
-                if not np.all(np.isfinite(p)):
+            for body, p_WP, acts, tau_W, f_P_W in loads:
+                if not acts[t]:
                     continue
                 p_WBo = body.EvalPoseInWorld(ctx).translation()
-                F = SpatialForce(np.nan_to_num(w.tau_W[t]), np.nan_to_num(w.f_P_W[t]))
-                body.AddInForce(ctx, p - p_WBo, F, W, forces)
+                F = SpatialForce(tau_W[t], f_P_W[t])
+                body.AddInForce(ctx, p_WP[t] - p_WBo, F, W, forces)
             tau_d = plant.CalcInverseDynamics(ctx, a_d[t], forces)
             tau[t] = self.drake_map_jacobian(qb[t]).T @ tau_d
         return tau
