@@ -537,7 +537,9 @@ def _calibrate_subject(job: dict) -> dict:
                             height_m=key["height_m"], mass_kg=key["mass_kg"], attach_unknown=False)
         except Exception as e:
             return {"ok": False, "error": _one_line(e)}
-    return {"ok": True, "key": key, "sdf_text": cal.sdf_text, "json": cal.to_json(),
+    # plain Python only (the calibration's JSON as its file holds it): a numpy value would make the batch's parent import
+    # numpy to unpickle the answer, 0.04-0.08 s during which both workers wait for their next trial
+    return {"ok": True, "key": key, "sdf_text": cal.sdf_text, "json": json.loads(json.dumps(cal.to_json())),
             "fields": {"base_model": cal.base_model, "height_m": float(cal.height_m), "mass_kg": float(cal.mass_kg),
                        "marker_sets": list(cal.marker_sets), "segment_scales": {k: float(v) for k, v in cal.segment_scales.items()},
                        "marker_offsets": {k: [float(x) for x in v] for k, v in cal.marker_offsets.items()},
@@ -1318,7 +1320,8 @@ def combine_cycles(result: BatchResult, path) -> Path | None:
             # the common case (every trial has the same columns, plain numbers and names): prefix each line as is
             lines = [ln for ln in body.split("\n") if ln]
             if lines:
-                buf.write("\n".join(f"{prefix.getvalue()},{ln}" for ln in lines) + "\n")
+                lead = prefix.getvalue()
+                buf.write("\n".join(f"{lead},{ln}" for ln in lines) + "\n")
             continue
         for r in csv.DictReader(io.StringIO(text)):
             w.writerow([o.spec.name, o.spec.subject, *(r.get(k) if r.get(k) is not None else "" for k in header)])

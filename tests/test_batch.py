@@ -412,6 +412,34 @@ print(len(specs), "numpy" in sys.modules)
         assert len(list(csv.DictReader(f))) == 3
 
 
+def _non_builtin_leaves(x, path=""):
+    """Paths of the values in ``x`` (dicts, lists, tuples) that are not plain Python str/int/float/bool/None."""
+    if isinstance(x, dict):
+        return [p for k, v in x.items() for p in _non_builtin_leaves(v, f"{path}/{k}")]
+    if isinstance(x, (list, tuple)):
+        return [p for i, v in enumerate(x) for p in _non_builtin_leaves(v, f"{path}[{i}]")]
+    return [] if x is None or type(x) in (str, int, float, bool) else [f"{path}: {type(x).__module__}.{type(x).__name__}"]
+
+
+def test_what_a_worker_sends_back_is_plain_python(study, tmp_path):
+    # a numpy value in a worker's answer makes the batch's parent import numpy to unpickle it (0.04-0.08 s, on the
+    # critical path: both workers wait for their next trial meanwhile), as the subject calibration's priors once did
+    from dataclasses import asdict
+
+    from gaitopt import batch
+
+    static = str(study / "S1" / "Static01.trc")
+    cal = batch._calibrate_subject({"subject": "S1", "first_trial": str(study / "S1" / "walk_a.trc"), "static": static,
+                                    "options": asdict(OPTS)})
+    assert cal["ok"], cal
+    assert _non_builtin_leaves(cal) == []
+    spec = next(s for s in discover_trials([str(study)]) if s.name == "walk_a")
+    res = batch._run_job({"kind": "trial", "spec": asdict(spec), "options": asdict(OPTS), "out_dir": str(tmp_path / "S1" / "walk_a"),
+                          "calibration": cal})
+    assert res["status"] == "ok", res
+    assert _non_builtin_leaves(res) == []
+
+
 def test_consistent_batch_rows_equal_the_trials_summary_and_a_single_run(study, tmp_path):
     """``--consistent`` in a batch: each trial's files equal a separate ``run(..., consistent=True)``'s and its
     batch.csv row carries the consistent block's residuals, marker RMS and kinematic change (here without plates: the
