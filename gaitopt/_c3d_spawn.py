@@ -66,7 +66,7 @@ def start(path) -> None:
     if not _STARTED:
         import atexit
 
-        atexit.register(_discard_all)
+        atexit.register(discard_started)
     _STARTED[key] = spawn(path)
 
 
@@ -90,7 +90,8 @@ def discard(started) -> None:
     shutil.rmtree(td, ignore_errors=True)
 
 
-def _discard_all() -> None:
+def discard_started() -> None:
+    """Stop every child :func:`start` started that no read claimed (a command that stopped before reading its file)."""
     while _STARTED:
         discard(_STARTED.popitem()[1])
 

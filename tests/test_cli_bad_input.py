@@ -304,3 +304,14 @@ def test_truncated_trc_is_refused_not_read_short(shared, tmp_path):
         read_trc(tmp_path / "cut_rows.trc")
     full = read_trc(shared(S01 + "subject01_walk1.trc"))
     assert full.n_frames == 151 and np.isfinite(full.p_WM).any()
+
+
+def test_a_command_that_stops_before_reading_its_c3d_leaves_no_early_reader(files, capsys):
+    # gaitopt run starts reading a .c3d argument before it imports the library; a command that stops first (here a
+    # --static file that does not exist) must not leave that child for a later read of the file in this process (a
+    # test, a notebook calling main): the later read would take its answer whatever reader it asks for
+    from gaitopt import _c3d_spawn
+
+    assert main(["run", str(files["c3d"]), "--static", str(files["missing"]), "--out", str(files["new"])]) == 2
+    assert "no_such_file" in capsys.readouterr().err
+    assert _c3d_spawn.take(files["c3d"]) is None

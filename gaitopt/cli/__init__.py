@@ -269,6 +269,11 @@ def main(argv: list[str] | None = None) -> int:
         return _dispatch(parser, args)
     finally:
         warnings.showwarning = shown  # a caller's own (a test calling main twice) comes back
+        spawn = sys.modules.get("gaitopt._c3d_spawn")
+        if spawn is not None:
+            # a C3D read started early (start_reading_c3d) that the command did not claim, because it stopped first
+            # (a missing --static file, say), must not serve a later read of the same file in this process
+            spawn.discard_started()
 
 
 def _dispatch(parser, args) -> int:
