@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["R_WO", "R_OW", "GRAVITY_W", "STANDARD_GRAVITY", "rotation_to_world", "apply_rotation", "cross3"]
+__all__ = ["R_WO", "R_OW", "GRAVITY_W", "STANDARD_GRAVITY", "rotation_to_world", "apply_rotation", "cross3", "skew"]
 
 STANDARD_GRAVITY = 9.80665
 """Standard acceleration of gravity, m/s²."""
@@ -118,3 +118,22 @@ def cross3(a, b) -> np.ndarray:
     a0, a1, a2 = (float(c) for c in a)
     b0, b1, b2 = (float(c) for c in b)
     return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+def skew(v) -> np.ndarray:
+    """Cross-product matrices ``[v]×`` of vectors: ``skew(a) @ b = a × b``.
+
+    Parameters
+    ----------
+    v : array_like, shape (..., 3)
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+    """
+    v = np.asarray(v, dtype=float)
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
+    return S

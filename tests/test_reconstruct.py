@@ -475,7 +475,8 @@ def _pyramid_qp(seed, T=12, P=5):
     import scipy.sparse as sp
     from types import SimpleNamespace
 
-    from gaitopt.reconstruct.consistent import _layout, _skew
+    from gaitopt.frames import skew
+    from gaitopt.reconstruct.consistent import _layout
     from gaitopt.reconstruct.spline import SplineDerivatives
 
     rng = np.random.default_rng(seed)
@@ -494,7 +495,7 @@ def _pyramid_qp(seed, T=12, P=5):
     p = rng.normal(size=(P, 3)) * [0.1, 0.05, 0.0]
     for j, t in enumerate(pb.interior):
         for pt in range(P):
-            M = np.concatenate([-_skew(p[pt]), -np.eye(3)])
+            M = np.concatenate([-skew(p[pt]), -np.eye(3)])
             a, b = np.nonzero(M)
             rows += list(6 * j + a)
             cols += list(lay.off_f + 3 * lay.fidx[t, pt] + b)

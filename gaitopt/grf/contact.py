@@ -128,6 +128,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gaitopt.errors import ModelError
+from gaitopt.frames import skew
 from gaitopt.io.trial import Event
 from gaitopt.signal import true_runs
 
@@ -347,22 +348,13 @@ def sole_points_from_markers(model, kin, trial) -> dict | None:
             d = mm[k, ok] - ctr[k]
             A = np.zeros((len(d), 3, 6))  # per marker: [I, -[d]x], the rows of the linearised rigid motion
             A[:, :, :3] = eye3
-            A[:, :, 3:] = -_skew(d)
+            A[:, :, 3:] = -skew(d)
             x[k] = np.linalg.lstsq(A.reshape(-1, 6), (meas[k, ok] - mm[k, ok]).reshape(-1), rcond=1e-6)[0]
             moved[k] = True
         x, ctr = x[moved, None], ctr[moved, None]
         pc[moved] = pc[moved] + x[..., :3] + np.cross(x[..., 3:], pc[moved] - ctr)
         out[side] = pc
     return out
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    """Cross-product matrices ``[v]x`` (N, 3, 3) of vectors ``v`` (N, 3): ``[v]x u = v × u``."""
-    S = np.zeros((len(v), 3, 3))
-    S[:, 0, 1], S[:, 0, 2] = -v[:, 2], v[:, 1]
-    S[:, 1, 0], S[:, 1, 2] = v[:, 2], -v[:, 0]
-    S[:, 2, 0], S[:, 2, 1] = -v[:, 1], v[:, 0]
-    return S
 
 
 def _hysteresis(on: np.ndarray, stay: np.ndarray) -> np.ndarray:

@@ -100,6 +100,7 @@ from typing import NamedTuple
 import numpy as np
 
 from gaitopt.errors import SolveError
+from gaitopt.frames import skew
 from gaitopt.grf.contact import detect_contacts
 from gaitopt.grf.types import ContactLoads
 from gaitopt.grf.wrench import cop_from_wrench, required_wrench
@@ -118,21 +119,32 @@ __all__ = [
     "plate_wrench",
 ]
 
-try:
-    from importlib.metadata import version as _version
-
-    _OSQP_1 = int(_version("osqp").split(".")[0]) >= 1
-except Exception:  # pragma: no cover - metadata missing: assume the current API
-    _OSQP_1 = True
 
 DEFAULT_FRICTION = 0.5
 """Default friction coefficient μ (see the module docstring)."""
 DEFAULT_SMOOTHNESS_TIME = 0.01
+"""Default smoothness time scale τ_s, s (see the module docstring)."""
 DEFAULT_YAW_WEIGHT = 0.1
 """Weight of the vertical moment in exact matching, relative to the other wrench components."""
 _EXACT_PENALTY = 10.0  # L1 weight of the exact matching (scaled units; yaw: 10 x DEFAULT_YAW_WEIGHT)
 _EXACT_QUADRATIC = 1e-2  # small quadratic on the exact-matching residual (unique residual where L1 ties)
-"""Default smoothness time scale τ_s, s (see the module docstring)."""
+
+
+def _osqp_1(osqp) -> bool:
+    """Whether the imported OSQP has the 1.0 API (settings renamed, ``solve(raise_error=)``).
+
+    Read from the module (``osqp.__version__``) when the QP is first solved, not from the package metadata at import:
+    ``importlib.metadata`` costs every process ~30 ms of start-up.
+    """
+    try:
+        v = getattr(osqp, "__version__", None)
+        if v is None:
+            from importlib.metadata import version
+
+            v = version("osqp")
+        return int(str(v).split(".")[0]) >= 1
+    except Exception:  # pragma: no cover - no version to read: assume the current API
+        return True
 
 
 def _pyramid(n_facets: int, mu: float) -> np.ndarray:
@@ -143,13 +155,6 @@ def _pyramid(n_facets: int, mu: float) -> np.ndarray:
         raise ValueError(f"mu must be > 0, got {mu}")
     a = 2 * np.pi * np.arange(n_facets) / n_facets
     return np.column_stack([np.cos(a), np.sin(a), np.full(n_facets, -mu * np.cos(np.pi / n_facets))])
-
-
-def _skew_rows(r: np.ndarray) -> np.ndarray:
-    """``[r]×`` for a batch of vectors, shape (..., 3, 3)."""
-    x, y, z = r[..., 0], r[..., 1], r[..., 2]
-    o = np.zeros_like(x)
-    return np.stack([np.stack([o, -z, y], -1), np.stack([z, o, -x], -1), np.stack([-y, x, o], -1)], -2)
 
 
 def foot_loads_from_point_forces(f_W: np.ndarray, p_WC: np.ndarray, floor_height: float, *, min_force: float = 1.0):
@@ -446,17 +451,18 @@ def _solve_osqp(Pr, qr, Ar, lo_r, up_r, x0r, *, exact, eps, max_iter, polish, T)
     """OSQP on the reduced problem (upper-triangular ``Pr``), warm-started at ``x0r``; raises SolveError unless solved."""
     import osqp
 
+    osqp_1 = _osqp_1(osqp)
     solver = osqp.OSQP()
     # rho: OSQP's initial ADMM step (adapted during the solve); 0.01 (least squares) and 0.001 (exact)
     # instead of OSQP's 0.1 suit the scaled problem (unit body weight): 2-3x fewer iterations on the
     # walking trials.  Termination checked every 5 iterations (OSQP: 25).
     settings = dict(verbose=False, eps_abs=eps, eps_rel=eps, max_iter=max_iter, warm_starting=True, rho=1e-3 if exact else 1e-2, check_termination=5)
-    settings["polishing" if _OSQP_1 else "polish"] = bool(polish)  # renamed in OSQP 1.0
-    if not _OSQP_1:
+    settings["polishing" if osqp_1 else "polish"] = bool(polish)  # renamed in OSQP 1.0
+    if not osqp_1:
         settings["warm_start"] = settings.pop("warm_starting")
     solver.setup(Pr, qr, Ar, lo_r, up_r, **settings)
     solver.warm_start(x=x0r)
-    res = solver.solve(raise_error=False) if _OSQP_1 else solver.solve()
+    res = solver.solve(raise_error=False) if osqp_1 else solver.solve()
     status = str(res.info.status)
     if res.info.status_val != 1 or res.x is None or not np.all(np.isfinite(res.x)):
         raise SolveError(
@@ -588,7 +594,7 @@ def _constraints(pts, p_M, w_M, s_f, s_m, D, *, nf, ne, n, exact):
     n_facets = len(D)
     # --- wrench rows: G f~ - e~ = w~   (e~ = e+ - e- when exact)
     r = pts - p_M[:, None, :]  # (T, P, 3)
-    Gm = _skew_rows(r) * (s_f / s_m)  # moment rows (T, P, 3, 3)
+    Gm = skew(r) * (s_f / s_m)  # moment rows (T, P, 3, 3)
     t_i, k_i, a_i, b_i = np.meshgrid(np.arange(T), np.arange(P), np.arange(3), np.arange(3), indexing="ij")
     col = (t_i * P + k_i) * 3 + b_i
     rows_m = t_i * 6 + a_i

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gaitopt.errors import ModelError
+from gaitopt.frames import skew
 from gaitopt.model.model import MarkerSpec
 
 __all__ = ["KinematicTree"]
@@ -54,10 +55,6 @@ def _tune_malloc() -> None:
         libc.mallopt(M_TOP_PAD, 16 * 1024 * 1024)
     except (OSError, AttributeError):  # not glibc: nothing to tune
         return
-
-
-def _skew(a):
-    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
 
 
 @dataclass
@@ -135,7 +132,7 @@ class KinematicTree:
                     axis = np.zeros(3)
                 else:
                     raise ModelError(f"{model.source or model.name}: joint {j.name()!r} of type {t!r} is not supported by the fast kinematics (revolute, prismatic, weld only)")
-                K = _skew(axis)
+                K = skew(axis)
                 jj = _Joint(
                     kind=t,
                     parent=slot[b],

@@ -483,7 +483,7 @@ import scipy.sparse as sp
 
 from gaitopt.dynamics import inverse_dynamics
 from gaitopt.errors import InputFileError, MissingDataError, ModelError, SolveError
-from gaitopt.frames import STANDARD_GRAVITY
+from gaitopt.frames import STANDARD_GRAVITY, skew
 from gaitopt.grf import DEFAULT_SMOOTHNESS_TIME, ContactLoads, DEFAULT_FRICTION, detect_contacts, estimate_ground_velocity, foot_loads_from_point_forces
 from gaitopt.grf.split import plate_wrench
 from gaitopt.grf.wrench import cop_from_wrench, floating_base_body
@@ -552,15 +552,6 @@ def difference_operators(T: int, dt: float):
         v += [1 / dt**2, -2 / dt**2, 1 / dt**2]
     D2 = sp.csr_matrix((v, (r, c)), shape=(T, T))
     return D1, D2
-
-
-def _skew(v):
-    """Cross-product matrices of vectors (..., 3) -> (..., 3, 3): ``skew(a) @ b = a × b``."""
-    S = np.zeros(v.shape[:-1] + (3, 3))
-    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
-    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
-    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
-    return S
 
 
 class _Dynamics:
@@ -1799,7 +1790,7 @@ def _eom_constraints(pb: _Problem, lin: _Linearisation, lay: _Layout, active, f_
         Jc[:, :, 2] = 0.0
         pc = pc.copy()
         pc[..., 2] = floor_z
-    Aq[:, :3] += np.einsum("tpij,tpjk->tik", _skew(fa), Jc)
+    Aq[:, :3] += np.einsum("tpij,tpjk->tik", skew(fa), Jc)
     add((row0[:, None, None] + ii6).repeat(nq, 2).ravel(), np.broadcast_to(ti[:, None, None] * nq + jq, Aq.shape).ravel(), Aq.ravel() / BW)
     # spline coefficients of frame t
     B1, B2 = spl.B1.tocsr(), spl.B2.tocsr()
@@ -1813,7 +1804,7 @@ def _eom_constraints(pb: _Problem, lin: _Linearisation, lay: _Layout, active, f_
     # point forces of frame t: −[p×; I] f (f in BW)
     tp, pp = np.nonzero(fidx[ti] >= 0)
     if len(tp):
-        Mblk = np.concatenate([-_skew(pc[ti[tp], pp]), -np.broadcast_to(np.eye(3), (len(tp), 3, 3))], axis=1)  # (n, 6, 3)
+        Mblk = np.concatenate([-skew(pc[ti[tp], pp]), -np.broadcast_to(np.eye(3), (len(tp), 3, 3))], axis=1)  # (n, 6, 3)
         add((row0[tp][:, None, None] + ii6).repeat(3, 2).ravel(),
             np.broadcast_to(lay.off_f + 3 * fidx[ti[tp], pp][:, None, None] + np.arange(3)[None, None, :], Mblk.shape).ravel(), Mblk.ravel())
     if n_theta:
