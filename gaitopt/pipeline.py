@@ -196,10 +196,8 @@ def feet_beside_plates(model, kin, trial, measured) -> list:
 
     Parameters
     ----------
-    model : gaitopt.model.model.Model
-    kin : gaitopt.kinematics.types.Kinematics
-    trial : gaitopt.io.trial.Trial
-        With force plates.
+    model, kin, trial
+        As :func:`mass_from_plates`.
     measured : gaitopt.grf.types.ContactLoads
         The plates assigned to the feet (:func:`gaitopt.grf.assign_plates_to_feet`), on the kinematics' frames.
 
