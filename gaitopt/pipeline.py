@@ -171,12 +171,7 @@ def mass_from_plates(model, kin, trial, *, min_duration_s: float = 0.5):
     """
     contacts = detect_contacts(model, kin, plates=trial.forceplates)
     meas = assign_plates_to_feet(trial, model, kin.q, times=kin.times)
-    loaded = meas.f_W[:, :, 2] > 20.0
-    need = np.zeros_like(loaded)
-    for j, side in enumerate(meas.sides):
-        if side in contacts.sides:
-            need[:, j] = contacts.in_contact[:, contacts.sides.index(side)]
-    full = np.all(loaded | ~need, axis=1) & loaded.any(axis=1)
+    full = _fully_measured(contacts, meas)
     dt = float(np.median(np.diff(kin.times))) if kin.n_frames > 1 else 0.0
     if full.sum() * dt < min_duration_s:
         return None, int(full.sum())
@@ -287,6 +282,9 @@ def _residuals(jl, frames: np.ndarray | None = None) -> dict:
 
 def _fully_measured(est, meas, threshold_n: float = 20.0) -> np.ndarray:
     """Frames where every foot the kinematics put on the floor is loaded on a plate (T,) bool.
+
+    ``est``: the feet's contacts (``sides``, ``in_contact``: estimated loads or a contact state), or None for any plate
+    loaded.
 
     Elsewhere a foot stands beside the plates, the measured loads are incomplete and their
     residuals say nothing about the model.
