@@ -131,6 +131,34 @@ def test_banded_factor_solves_a_bordered_banded_system():
         _BandedFactor(-Hs, order, np.arange(n, n + nb))
 
 
+def test_band_layout_is_reused_only_for_the_same_pattern():
+    """A QP with the sparsity pattern of the last one reuses its band layout (same object, same band); another pattern
+    gets its own; the factor of a matrix is the same either way."""
+    from gaitopt.reconstruct.consistent import _BandedFactor, _BandLayout
+
+    rng = np.random.default_rng(1)
+    n = 30
+    rows, cols = np.nonzero(np.abs(np.subtract.outer(np.arange(n), np.arange(n))) <= 2)
+    order, border = np.arange(n), np.zeros(0, int)
+    _BandLayout._last = None
+    a = _BandLayout.reused(order, border, rows, cols, n)
+    assert _BandLayout.reused(order.copy(), border, rows.copy(), cols.copy(), n) is a
+    b = _BandLayout.reused(order, border, rows[:-1], cols[:-1], n)  # one entry fewer: another pattern
+    assert b is not a and _BandLayout.reused(order, border, rows, cols, n) is not a
+    M = rng.normal(size=(n, n))
+    vals = (M + M.T + 10.0 * np.eye(n))[rows, cols]  # symmetric, positive definite on the band
+    for x, y in zip(_BandLayout(order, border, rows, cols, n).assemble(vals), _BandLayout.reused(order, border, rows, cols, n).assemble(vals)):
+        np.testing.assert_array_equal(x, y)
+    import scipy.sparse as sp
+
+    H = sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
+    _BandLayout._last = None
+    x1 = _BandedFactor(H, order, border).solve(np.ones(n))
+    x2 = _BandedFactor(H, order, border).solve(np.ones(n))  # the second with the reused layout
+    np.testing.assert_array_equal(x1, x2)
+    np.testing.assert_allclose(H @ x1, np.ones(n), atol=1e-10)
+
+
 def test_wrench_jacobians_match_finite_differences(model, syn):
     """The frame-by-frame Jacobians of the floating-base wrench (one Drake context, exact in q̈) against forward
     differences of the wrench itself, and the analytic trunk CoM columns against central differences."""

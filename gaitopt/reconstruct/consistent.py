@@ -944,8 +944,11 @@ def reconstruct(
     if S.floor_z is not None:
         S = dataclasses.replace(S, floor_z=con.floor)
     marker_rms0 = _mean_marker_rms(pb, q)
-    with single_blas_thread():  # small dense blocks: BLAS threads only spin (gaitopt._blas)
-        sol = _iterate(model, pb, pl, par, acc, con, S, q, known, progress)
+    try:
+        with single_blas_thread():  # small dense blocks: BLAS threads only spin (gaitopt._blas)
+            sol = _iterate(model, pb, pl, par, acc, con, S, q, known, progress)
+    finally:
+        _BandLayout._last = None  # the last QP's index arrays (tens of MB on a long trial) are not kept after the solve
     if not sol.converged:
         last = sol.history[-1]
         warnings.warn("consistent reconstruction history: " + "; ".join(f"{h['iteration']}: step {h['step']:.3g} ({h['step_coordinate']} at "
@@ -1951,15 +1954,16 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
             held = set(facet_set)
             Rf, slot_w = _facet_basis(held, bases, nf, slot_point)
             R = sp.block_diag([sp.identity(n_z), Rf, sp.identity(n_theta)], format="csr")
-            Hr = (R.T @ Hu @ R).tocsr()
+            # without point forces R is the identity: the products would copy Hu, Zu and gu (exactly)
+            Hr = Hu if not nf else (R.T @ Hu @ R).tocsr()
             order = np.argsort(np.r_[slot_z, slot_w], kind="stable")
             try:
                 F = _BandedFactor(Hr, order, np.arange(n_z + len(slot_w), Hr.shape[0]))
             except np.linalg.LinAlgError:
                 raise SolveError(f"{pb.src}: the consistent reconstruction's equations are singular at iteration {it + 1}: "
                                  + _infeasibility_hint(measured, S.known_loads)) from None
-            ZR = (Zu @ R).tocsr()
-            w0 = -F.solve(R.T @ gu)
+            ZR = Zu if not nf else (Zu @ R).tocsr()
+            w0 = -F.solve(gu if not nf else R.T @ gu)
         C, d = _active_rows(bound_set, set(), fr, nf, off_f, Nx)
         lam = None
         if C is None:
@@ -2285,7 +2289,7 @@ def _interior_point(H, g, C, d, order, border, u0, gap_tol, max_iter=None):
         pr_j.append(c_of[ent[:, b.ravel()]].ravel())
         pr_v.append((v_of[ent[:, a.ravel()]] * v_of[ent[:, b.ravel()]]).ravel())
     pr_row, pr_i, pr_j, pr_v = _concat(pr_row, int), _concat(pr_i, int), _concat(pr_j, int), _concat(pr_v, float)
-    lay = _BandLayout(order, border, np.r_[Hc.row, pr_i], np.r_[Hc.col, pr_j], n)
+    lay = _BandLayout.reused(order, border, np.r_[Hc.row, pr_i], np.r_[Hc.col, pr_j], n)
     nH = Hc.nnz
     u = np.asarray(u0, float).copy()
     s = np.maximum(d - C @ u, 0.0) + IPM_SLACK0
@@ -2364,7 +2368,7 @@ class _BandedFactor:
         H = sp.csr_matrix(H)
         H.sum_duplicates()  # one entry per position: the band is filled by assignment
         H = H.tocoo()
-        lay = _BandLayout(order, border, H.row, H.col, H.shape[0])
+        lay = _BandLayout.reused(order, border, H.row, H.col, H.shape[0])
         self._factor(*lay.assemble(H.data), lay)
 
     @classmethod
@@ -2428,6 +2432,24 @@ class _BandLayout:
         self.i_ob, self.k_ob = np.flatnonzero(ob), (pr * nbd + bc)[ob]
         bb = (br >= 0) & (bc >= 0)
         self.i_bb, self.k_bb = np.flatnonzero(bb), (br * nbd + bc)[bb]
+
+    #: ``(arguments, layout)`` of the last :meth:`reused` call (one tuple: read and replaced whole).
+    _last: tuple | None = None
+
+    @classmethod
+    def reused(cls, order, border, rows, cols, n) -> "_BandLayout":
+        """``_BandLayout(order, border, rows, cols, n)``, or the last call's layout when its arguments were equal: every
+        QP of a solve whose contact set and free points do not change has the same sparsity pattern, and so has the
+        second-order correction's QP beside its iteration's.  Equal arguments give an equal layout, so the band is
+        assembled exactly as with a new one; comparing the index arrays costs ~2 ms where building the layout costs
+        ~40 ms on a 450-frame trial."""
+        args = (np.asarray(order), np.asarray(border), np.asarray(rows), np.asarray(cols))
+        last = cls._last
+        if last is not None and last[0][0] == n and all(np.array_equal(a, b) for a, b in zip(last[0][1:], args)):
+            return last[1]
+        lay = cls(*args[:2], args[2], args[3], n)
+        cls._last = ((n, *(a.copy() for a in args)), lay)
+        return lay
 
     def assemble(self, vals):
         """``(ab, Hbt, Hbb)``: the entries' values ``vals`` summed into the band, band-border and border blocks."""
