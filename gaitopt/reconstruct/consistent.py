@@ -637,8 +637,25 @@ class _Dynamics:
         qd0, vd0, ad0 = model.drake_state(q, qd, qdd)
         qdq, vdq, adq = (a.reshape(nq, T, nd) for a in model.drake_state(q_p.reshape(-1, nq), rep(qd), rep(qdd)))
         _, vdv, adv = (a.reshape(nq, T, nd) for a in model.drake_state(rep(q), v_p.reshape(-1, nq), rep(qdd)))
-        JT0 = self.floating_map(model, q)
-        JTq = {i: self.floating_map(model, q_p[i]) for i in sorted(floating)}
+        # The pelvis maps (floating_map's, frame by frame) at the base and the floating coordinates' perturbed positions
+        # are taken in the loop below, from the positions the inverse dynamics has just set (their kinematics cached).
+        from pydrake.multibody.tree import JacobianWrtVariable
+
+        base = plant.GetBodyByName(floating_base_body(model))
+        b_frame, w_frame = base.body_frame(), plant.world_frame()
+
+        def pelvis_map(S_t):
+            X = base.EvalPoseInWorld(ctx)
+            p_BoO_B = X.rotation().matrix().T @ (-X.translation())
+            Jd = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, b_frame, p_BoO_B, w_frame, w_frame)
+            return ((Jd @ S_t)[:, fi]).T
+
+        JT0 = np.empty((T, 6, 6))
+        JTq = {i: np.empty((T, 6, 6)) for i in sorted(floating)}
+        # No dependent Drake positions and S the identity (the shipped humanoid): Sᵀτ is τ itself, taken without the
+        # product (which adds only zeros: the same numbers).
+        S_const = model.drake_map_jacobian(q[0])
+        identity = not model.dependent_maps and S_const.shape == (nq, nq) and np.array_equal(S_const, np.eye(nq))
 
         # Gravity alone (Drake's one force element of every plant) does not depend on the velocities: for the velocity
         # perturbations the frame's force elements are evaluated once (about a tenth of the Jacobians' time).
@@ -658,15 +675,20 @@ class _Dynamics:
         for t in range(T):
             S = model.drake_map_jacobian(q[t])
             plant.SetPositions(ctx, qd0[t])
-            tau0[t] = (S.T @ tau_d(vd0[t], ad0[t]))[fi]
+            tau0[t] = tau_d(vd0[t], ad0[t])[fi] if identity else (S.T @ tau_d(vd0[t], ad0[t]))[fi]
+            JT0[t] = pelvis_map(S)
             M = plant.CalcMassMatrix(ctx)
             C[t] = ((S.T @ M @ S)[fi])
             for i in range(nq):
-                tv[t, i] = (S.T @ tau_d(vdv[i, t], adv[i, t], keep_forces=position_only))[fi]
+                tau = tau_d(vdv[i, t], adv[i, t], keep_forces=position_only)
+                tv[t, i] = tau[fi] if identity else (S.T @ tau)[fi]
             for i in range(nq):
                 Si = model.drake_map_jacobian(q_p[i, t]) if i in drivers else S
                 plant.SetPositions(ctx, qdq[i, t])
-                tq[t, i] = (Si.T @ tau_d(vdq[i, t], adq[i, t]))[fi]
+                tau = tau_d(vdq[i, t], adq[i, t])
+                tq[t, i] = tau[fi] if identity else (Si.T @ tau)[fi]
+                if i in floating:
+                    JTq[i][t] = pelvis_map(Si)
         W = np.linalg.solve(JT0, tau0[:, :, None])[:, :, 0]  # (T, 6)
         JTq_all = np.broadcast_to(JT0[:, None], (T, nq, 6, 6)).copy()
         for i, J in JTq.items():
