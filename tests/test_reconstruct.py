@@ -301,6 +301,43 @@ def test_without_plates_split_loads_are_the_known_loads(model, syn):
     assert r.info["max_rotation_rms_change_deg"] < 5.0
 
 
+def test_qp_reuse_on_the_same_matrices_changes_no_number(model, syn, monkeypatch):
+    """A QP on the last QP's matrices (the second-order correction's, beside its iteration's) takes their reduced
+    Hessian and first factorisation from it: its answer is the one computed afresh, to the last bit."""
+    import gaitopt.reconstruct.consistent as C
+    from gaitopt.grf import estimate_grf
+
+    est = estimate_grf(model, syn.kinematics, trunk="as-is")
+    seen = []
+    real = C._solve_active_set
+
+    def record(*a, **k):
+        if not seen:
+            seen.append((a, k, set(a[7])))
+        return real(*a, **k)
+
+    monkeypatch.setattr(C, "_solve_active_set", record)
+    C.reconstruct(model, syn.trial, syn.kinematics, estimated=est)
+    a, k, fs = seen[0]
+
+    def solve():
+        args = list(a)
+        args[7] = set(fs)  # the held facets, changed in place by the solve
+        return real(*args, **k)[0]
+
+    C._QP_REUSE.clear()
+    x1 = solve()
+    Hu = C._QP_REUSE["mats"][2]
+    x2 = solve()  # the same Hmat and Aeom: reused
+    assert C._QP_REUSE["mats"][2] is Hu
+    C._QP_REUSE.clear()
+    x3 = solve()
+    assert C._QP_REUSE["mats"][2] is not Hu
+    np.testing.assert_array_equal(x2, x1)
+    np.testing.assert_array_equal(x3, x1)
+    C._QP_REUSE.clear()
+
+
 def test_segment_masses_without_measured_loads_is_refused(model, syn):
     from gaitopt.errors import MissingDataError
     from gaitopt.reconstruct import reconstruct

@@ -970,7 +970,8 @@ def reconstruct(
         with single_blas_thread():  # small dense blocks: BLAS threads only spin (gaitopt._blas)
             sol = _iterate(model, pb, pl, par, acc, con, S, q, known, progress)
     finally:
-        _BandLayout._last = None  # the last QP's index arrays (tens of MB on a long trial) are not kept after the solve
+        _BandLayout._last = None  # the last QP's index arrays and matrices (tens of MB on a long trial) are not kept
+        _QP_REUSE.clear()
     if not sol.converged:
         last = sol.history[-1]
         warnings.warn("consistent reconstruction history: " + "; ".join(f"{h['iteration']}: step {h['step']:.3g} ({h['step_coordinate']} at "
@@ -1922,14 +1923,26 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
     nfree = len(fidx)
     Sel = sp.csr_matrix((np.ones(nfree), (fidx, np.arange(nfree))), shape=(nq, nfree))
     n_rest = 3 * nf + n_theta
-    Zu = sp.block_diag([sp.vstack([sp.kron(spl.B0 @ spl.N, Sel), sp.kron(spl.N, Sel)]), sp.identity(n_rest)], format="csr")
     Nx = off_r  # x without the residual r
-    if abs(Aeom[:, off_r:] - sp.identity(lay.n_r)).max() > 0 or Hmat[:Nx, off_r:].nnz:
-        raise AssertionError("the EOM residual enters the QP other than as r = rhs - A x with its own penalty")
-    W_r = Hmat[off_r:, off_r:].tocsr()  # the residual's weight: diagonal, or 6x6 blocks per frame (no plates)
     Ae = Aeom[:, :Nx]
-    AeZ = (Ae @ Zu).tocsr()
-    Hu = (Zu.T @ Hmat[:Nx, :Nx] @ Zu + AeZ.T @ W_r @ AeZ).tocsr()
+    # The reduced Hessian depends on Hmat, Aeom and the free coordinates only: a QP on the same matrices (the
+    # second-order correction's, beside its iteration's) takes it, and the factorisations of its held facet sets,
+    # from the last QP (_QP_REUSE) -- the same numbers, computed once.
+    dims = (T, nq, nf, n_theta, off_r, n_rest)
+    last = _QP_REUSE.get("key")
+    if last is not None and last[0] is Hmat and last[1] is Aeom and np.array_equal(last[2], free) and last[3] == dims:
+        Zu, AeZ, Hu, W_r, Zq = _QP_REUSE["mats"]
+    else:
+        Zu = sp.block_diag([sp.vstack([sp.kron(spl.B0 @ spl.N, Sel), sp.kron(spl.N, Sel)]), sp.identity(n_rest)], format="csr")
+        if abs(Aeom[:, off_r:] - sp.identity(lay.n_r)).max() > 0 or Hmat[:Nx, off_r:].nnz:
+            raise AssertionError("the EOM residual enters the QP other than as r = rhs - A x with its own penalty")
+        W_r = Hmat[off_r:, off_r:].tocsr()  # the residual's weight: diagonal, or 6x6 blocks per frame (no plates)
+        AeZ = (Ae @ Zu).tocsr()
+        Hu = (Zu.T @ Hmat[:Nx, :Nx] @ Zu + AeZ.T @ W_r @ AeZ).tocsr()
+        _QP_REUSE.clear()
+        Zq = Zu[:nx].tocsr()  # the coordinates' step from u
+        _QP_REUSE.update(key=(Hmat, Aeom, np.array(free, copy=True), dims), mats=(Zu, AeZ, Hu, W_r, Zq), factors={})
+    factors = _QP_REUSE["factors"]  # frozenset of held facets -> (R, F, ZR), for the first held set
     gu = Zu.T @ gvec[:Nx] - AeZ.T @ (W_r @ rhs)
     # band order: the spline coefficients' slot, the forces at their frame's slot (+2: q_t's coefficients are t..t+5)
     slot_z = np.repeat(np.arange(T), nfree).astype(float)
@@ -1937,7 +1950,6 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
     n_z = T * nfree
     nu = Hu.shape[0]
     n_as = 0
-    Zq = Zu[:nx].tocsr()  # the coordinates' step from u
     sl_f = slice(n_z, n_z + 3 * nf)
 
     def qval(uu):
@@ -1974,17 +1986,22 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
             # Held pyramid facets are met by construction: each point's force on the null space of its held facets
             # (f = R_v w_v; all four facets held: f = 0), which keeps the system banded; a new factorisation.
             held = set(facet_set)
-            Rf, slot_w = _facet_basis(held, bases, nf, slot_point)
-            R = sp.block_diag([sp.identity(n_z), Rf, sp.identity(n_theta)], format="csr")
-            # without point forces R is the identity: the products would copy Hu, Zu and gu (exactly)
-            Hr = Hu if not nf else (R.T @ Hu @ R).tocsr()
-            order = np.argsort(np.r_[slot_z, slot_w], kind="stable")
-            try:
-                F = _BandedFactor(Hr, order, np.arange(n_z + len(slot_w), Hr.shape[0]))
-            except np.linalg.LinAlgError:
-                raise SolveError(f"{pb.src}: the consistent reconstruction's equations are singular at iteration {it + 1}: "
-                                 + _infeasibility_hint(measured, S.known_loads)) from None
-            ZR = Zu if not nf else (Zu @ R).tocsr()
+            if frozenset(held) in factors:
+                R, F, ZR = factors[frozenset(held)]
+            else:
+                Rf, slot_w = _facet_basis(held, bases, nf, slot_point)
+                R = sp.block_diag([sp.identity(n_z), Rf, sp.identity(n_theta)], format="csr")
+                # without point forces R is the identity: the products would copy Hu, Zu and gu (exactly)
+                Hr = Hu if not nf else (R.T @ Hu @ R).tocsr()
+                order = np.argsort(np.r_[slot_z, slot_w], kind="stable")
+                try:
+                    F = _BandedFactor(Hr, order, np.arange(n_z + len(slot_w), Hr.shape[0]))
+                except np.linalg.LinAlgError:
+                    raise SolveError(f"{pb.src}: the consistent reconstruction's equations are singular at iteration {it + 1}: "
+                                     + _infeasibility_hint(measured, S.known_loads)) from None
+                ZR = Zu if not nf else (Zu @ R).tocsr()
+                if not factors:  # the QP's first held set (a QP on the same matrices starts from it): one factor kept
+                    factors[frozenset(held)] = (R, F, ZR)
             w0 = -F.solve(gu if not nf else R.T @ gu)
         C, d = _active_rows(bound_set, set(), fr, nf, off_f, Nx)
         lam = None
@@ -2380,6 +2397,10 @@ IPM_MULTIPLIER0 = 1e-2
 IPM_FEASIBILITY = 1e-9
 #: Step fraction to the boundary the interior point takes (keeps the iterates strictly interior).
 IPM_STEP_FRACTION = 0.99
+
+#: The last QP's reduced matrices and factorisations (:func:`_solve_active_set`), cleared when a solve ends.
+_QP_REUSE: dict = {}
+
 
 class _BandedFactor:
     """Cholesky factor of a sparse symmetric positive definite matrix that is banded in the variable order ``order``
