@@ -608,6 +608,10 @@ class _Dynamics:
         return np.linalg.solve(JT, tau[:, :, None])[:, :, 0]
 
     def jacobians(self, model, times, q, qd, qdd, W0=None):
+        """``[∂W/∂q, ∂W/∂q̇, ∂W/∂q̈]`` (:meth:`jacobians_and_base`' first part; ``W0`` is accepted for the old signature and not used)."""
+        return self.jacobians_and_base(model, times, q, qd, qdd)[0]
+
+    def jacobians_and_base(self, model, times, q, qd, qdd):
         """``∂W/∂q``, ``∂W/∂q̇``, ``∂W/∂q̈``, each (T, 6, nq): forward differences in ``q`` (step 1e-6) and ``q̇``
         (1e-4), exact in ``q̈`` (``W`` is linear in it: ``∂τ/∂q̈ = SᵀM S`` with Drake's mass matrix ``M`` and the
         coordinate map ``S``).
@@ -616,8 +620,9 @@ class _Dynamics:
         are set once for all velocity perturbations (Drake keeps its position kinematics cached), the coordinate
         map is re-evaluated only for coordinates that drive coupled joints and the pelvis map only for the floating
         coordinates.  (Through :meth:`gaitopt.model.Model.inverse_dynamics` for each perturbed coordinate this was
-        ~80 % of the running trial's solve time.)  ``W0`` is accepted for the old signature and not used: the
-        differences are taken against the base wrench of the same evaluation."""
+        ~80 % of the running trial's solve time.)  The differences are taken against the base wrench of the same
+        evaluation, which is returned with the pelvis maps there: ``([A, B, C], W (T, 6), JT (T, 6, 6))``, ``W`` and
+        ``JT`` the values :meth:`wrench` and :meth:`floating_map` give at ``q`` (the same calls)."""
         from pydrake.multibody.tree import MultibodyForces
 
         T, nq = q.shape
@@ -698,7 +703,7 @@ class _Dynamics:
         A = np.transpose(Wq - W[:, None], (0, 2, 1)) / hq
         B = np.transpose(Wv - W[:, None], (0, 2, 1)) / hv
         Cw = np.linalg.solve(JT0, C)
-        return [A, B, Cw]
+        return [A, B, Cw], W, JT0
 
     def parameter_jacobian(self, model, theta, q, W, qd, qdd, JT=None):
         """``∂W/∂θ`` (T, 6, 4 + K) at the accelerations ``qd``, ``qdd``: mass scale (exact, W is linear in it), trunk
@@ -1696,10 +1701,11 @@ def _linearise(pb: _Problem, par: _BodyParameters, theta, q, jac) -> _Linearisat
     dyn, n_theta = par.dyn, par.n_theta
     mdl = dyn.model(theta)
     qd, qdd = pb.spl.derivatives(q)
-    JT_it = dyn.floating_map(mdl, q)
-    W = dyn.wrench(mdl, pb.times, q, qd, qdd, JT=JT_it)
-    if jac is None:
-        jac = dyn.jacobians(mdl, pb.times, q, qd, qdd, W)
+    if jac is None:  # the Jacobians' own base evaluation gives the wrench and the pelvis maps (the same calls, once)
+        jac, W, JT_it = dyn.jacobians_and_base(mdl, pb.times, q, qd, qdd)
+    else:
+        JT_it = dyn.floating_map(mdl, q)
+        W = dyn.wrench(mdl, pb.times, q, qd, qdd, JT=JT_it)
     # (without estimated parameters -- no plates -- their wrench columns are not needed: the trunk CoM's was 16 % of
     # the split mode's solve time)
     Wth = dyn.parameter_jacobian(mdl, theta, q, W, qd, qdd, JT=JT_it)[:, :, :n_theta] if n_theta else np.zeros((len(q), 6, 0))
