@@ -2494,10 +2494,13 @@ class _BandLayout:
         ~40 ms on a 450-frame trial."""
         args = (np.asarray(order), np.asarray(border), np.asarray(rows), np.asarray(cols))
         last = cls._last
-        if last is not None and last[0][0] == n and all(np.array_equal(a, b) for a, b in zip(last[0][1:], args)):
+        if last is not None and last[0][0] == n and all(a.shape == b.shape for a, b in zip(last[0][1:], args)) \
+                and all(np.array_equal(a, b) for a, b in zip(last[0][1:], args)):
             return last[1]
-        lay = cls(*args[:2], args[2], args[3], n)
-        cls._last = ((n, *(a.copy() for a in args)), lay)
+        lay = cls(*args, n)
+        # the arrays are kept, not copied (tens of MB): every caller passes arrays it made for this call and does not
+        # change afterwards
+        cls._last = ((n, *args), lay)
         return lay
 
     def assemble(self, vals):
