@@ -1406,6 +1406,7 @@ def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _A
                 return _solve_active_set(pb, _lay, _H, _g, _A, p_s, acc.free, set(_fs), theta, q_s, par, S, measured, _it, None)[0][:_lay.off_r]
         q_new, f_new, theta_new, dq, alpha, ls = _take_step(pb, lay, x, use, released, q, f_pts, theta, n_theta, S, merit, phi0, radius,
                                                             correction=correction, rhs=rhs)
+        _QP_REUSE.clear()  # kept only from a QP to its correction's: not through the next linearisation (peak memory)
         predicted = ls["predicted_decrease"]
         step = float(np.max(np.abs(dq)))
         if ls["accepted"]:
@@ -1939,13 +1940,13 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
     if last is not None and last[0] is Hmat and last[1] is Aeom and np.array_equal(last[2], free) and last[3] == dims:
         Zu, AeZ, Hu, W_r, Zq = _QP_REUSE["mats"]
     else:
+        _QP_REUSE.clear()  # the last QP's matrices are freed before this one's are made (peak memory)
         Zu = sp.block_diag([sp.vstack([sp.kron(spl.B0 @ spl.N, Sel), sp.kron(spl.N, Sel)]), sp.identity(n_rest)], format="csr")
         if abs(Aeom[:, off_r:] - sp.identity(lay.n_r)).max() > 0 or Hmat[:Nx, off_r:].nnz:
             raise AssertionError("the EOM residual enters the QP other than as r = rhs - A x with its own penalty")
         W_r = Hmat[off_r:, off_r:].tocsr()  # the residual's weight: diagonal, or 6x6 blocks per frame (no plates)
         AeZ = (Ae @ Zu).tocsr()
         Hu = (Zu.T @ Hmat[:Nx, :Nx] @ Zu + AeZ.T @ W_r @ AeZ).tocsr()
-        _QP_REUSE.clear()
         Zq = Zu[:nx].tocsr()  # the coordinates' step from u
         _QP_REUSE.update(key=(Hmat, Aeom, np.array(free, copy=True), dims), mats=(Zu, AeZ, Hu, W_r, Zq), factors={})
     factors = _QP_REUSE["factors"]  # frozenset of held facets -> (R, F, ZR), for the first held set
@@ -2001,7 +2002,8 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
                 Hr = Hu if not nf else (R.T @ Hu @ R).tocsr()
                 order = np.argsort(np.r_[slot_z, slot_w], kind="stable")
                 try:
-                    F = _BandedFactor(Hr, order, np.arange(n_z + len(slot_w), Hr.shape[0]))
+                    # without point forces every QP of the solve has one pattern: its layout is kept for the next
+                    F = _BandedFactor(Hr, order, np.arange(n_z + len(slot_w), Hr.shape[0]), reuse=not nf)
                 except np.linalg.LinAlgError:
                     raise SolveError(f"{pb.src}: the consistent reconstruction's equations are singular at iteration {it + 1}: "
                                      + _infeasibility_hint(measured, S.known_loads)) from None
@@ -2334,7 +2336,7 @@ def _interior_point(H, g, C, d, order, border, u0, gap_tol, max_iter=None):
         pr_j.append(c_of[ent[:, b.ravel()]].ravel())
         pr_v.append((v_of[ent[:, a.ravel()]] * v_of[ent[:, b.ravel()]]).ravel())
     pr_row, pr_i, pr_j, pr_v = _concat(pr_row, int), _concat(pr_i, int), _concat(pr_j, int), _concat(pr_v, float)
-    lay = _BandLayout.reused(order, border, np.r_[Hc.row, pr_i], np.r_[Hc.col, pr_j], n)
+    lay = _BandLayout(order, border, np.r_[Hc.row, pr_i], np.r_[Hc.col, pr_j], n)
     nH = Hc.nnz
     u = np.asarray(u0, float).copy()
     s = np.maximum(d - C @ u, 0.0) + IPM_SLACK0
@@ -2404,7 +2406,8 @@ IPM_FEASIBILITY = 1e-9
 #: Step fraction to the boundary the interior point takes (keeps the iterates strictly interior).
 IPM_STEP_FRACTION = 0.99
 
-#: The last QP's reduced matrices and factorisations (:func:`_solve_active_set`), cleared when a solve ends.
+#: The last QP's reduced matrices and first factorisation (:func:`_solve_active_set`), for the second-order correction's
+#: QP on the same matrices; cleared after every step and when a solve ends.
 _QP_REUSE: dict = {}
 
 
@@ -2413,11 +2416,11 @@ class _BandedFactor:
     but for a few ``border`` variables coupled to all (the body parameters): LAPACK's banded Cholesky of the banded
     block and a dense Schur complement for the border.  Raises ``numpy.linalg.LinAlgError`` if not positive definite."""
 
-    def __init__(self, H, order, border):
+    def __init__(self, H, order, border, reuse: bool = False):
         H = sp.csr_matrix(H)
         H.sum_duplicates()  # one entry per position: the band is filled by assignment
         H = H.tocoo()
-        lay = _BandLayout.reused(order, border, H.row, H.col, H.shape[0])
+        lay = (_BandLayout.reused if reuse else _BandLayout)(order, border, H.row, H.col, H.shape[0])
         self._factor(*lay.assemble(H.data), lay)
 
     @classmethod
@@ -2487,9 +2490,10 @@ class _BandLayout:
 
     @classmethod
     def reused(cls, order, border, rows, cols, n) -> "_BandLayout":
-        """``_BandLayout(order, border, rows, cols, n)``, or the last call's layout when its arguments were equal: every
-        QP of a solve whose contact set and free points do not change has the same sparsity pattern, and so has the
-        second-order correction's QP beside its iteration's.  Equal arguments give an equal layout, so the band is
+        """``_BandLayout(order, border, rows, cols, n)``, or the last call's layout when its arguments were equal: the QPs
+        of a solve without point forces (every load known) have one sparsity pattern, the second-order correction's QP
+        beside its iteration's too (with point forces the pattern changes with the contacts and held facets, and the
+        factor does not ask for this).  Equal arguments give an equal layout, so the band is
         assembled exactly as with a new one; comparing the index arrays costs ~2 ms where building the layout costs
         ~40 ms on a 450-frame trial."""
         args = (np.asarray(order), np.asarray(border), np.asarray(rows), np.asarray(cols))
@@ -2497,6 +2501,7 @@ class _BandLayout:
         if last is not None and last[0][0] == n and all(a.shape == b.shape for a, b in zip(last[0][1:], args)) \
                 and all(np.array_equal(a, b) for a, b in zip(last[0][1:], args)):
             return last[1]
+        cls._last = None  # the old arrays are freed before the new layout's are made (peak memory)
         lay = cls(*args, n)
         # the arrays are kept, not copied (tens of MB): every caller passes arrays it made for this call and does not
         # change afterwards
