@@ -134,28 +134,31 @@ def test_banded_factor_solves_a_bordered_banded_system():
 def test_band_layout_is_reused_only_for_the_same_pattern():
     """A QP with the sparsity pattern of the last one reuses its band layout (same object, same band); another pattern
     gets its own; the factor of a matrix is the same either way."""
-    from gaitopt.reconstruct.consistent import _BandedFactor, _BandLayout
+    import scipy.sparse as sp
+
+    from gaitopt.reconstruct.consistent import _BandedFactor, _BandLayout, _Reuse
 
     rng = np.random.default_rng(1)
     n = 30
     rows, cols = np.nonzero(np.abs(np.subtract.outer(np.arange(n), np.arange(n))) <= 2)
     order, border = np.arange(n), np.zeros(0, int)
-    _BandLayout._last = None
-    a = _BandLayout.reused(order, border, rows, cols, n)
-    assert _BandLayout.reused(order.copy(), border, rows.copy(), cols.copy(), n) is a
-    b = _BandLayout.reused(order, border, rows[:-1], cols[:-1], n)  # one entry fewer: another pattern
-    assert b is not a and _BandLayout.reused(order, border, rows, cols, n) is not a
+    reuse = _Reuse()
+    a = _BandLayout.reused(order, border, rows, cols, n, reuse)
+    assert _BandLayout.reused(order.copy(), border, rows.copy(), cols.copy(), n, reuse) is a
+    b = _BandLayout.reused(order, border, rows[:-1], cols[:-1], n, reuse)  # one entry fewer: another pattern
+    assert b is not a and _BandLayout.reused(order, border, rows, cols, n, reuse) is not a
+    assert _BandLayout.reused(order, border, rows, cols, n, _Reuse()) is not _BandLayout.reused(order, border, rows, cols, n, reuse)
     M = rng.normal(size=(n, n))
     vals = (M + M.T + 10.0 * np.eye(n))[rows, cols]  # symmetric, positive definite on the band
-    for x, y in zip(_BandLayout(order, border, rows, cols, n).assemble(vals), _BandLayout.reused(order, border, rows, cols, n).assemble(vals)):
+    for x, y in zip(_BandLayout(order, border, rows, cols, n).assemble(vals), _BandLayout.reused(order, border, rows, cols, n, reuse).assemble(vals)):
         np.testing.assert_array_equal(x, y)
-    import scipy.sparse as sp
-
     H = sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
-    _BandLayout._last = None
-    x1 = _BandedFactor(H, order, border).solve(np.ones(n))
-    x2 = _BandedFactor(H, order, border).solve(np.ones(n))  # the second with the reused layout
+    reuse = _Reuse()
+    x1 = _BandedFactor(H, order, border, reuse).solve(np.ones(n))
+    x2 = _BandedFactor(H, order, border, reuse).solve(np.ones(n))  # the second with the reused layout
+    x3 = _BandedFactor(H, order, border).solve(np.ones(n))
     np.testing.assert_array_equal(x1, x2)
+    np.testing.assert_array_equal(x1, x3)
     np.testing.assert_allclose(H @ x1, np.ones(n), atol=1e-10)
 
 
@@ -303,7 +306,7 @@ def test_without_plates_split_loads_are_the_known_loads(model, syn):
 
 def test_qp_reuse_on_the_same_matrices_changes_no_number(model, syn, monkeypatch):
     """A QP on the last QP's matrices (the second-order correction's, beside its iteration's) takes their reduced
-    Hessian and first factorisation from it: its answer is the one computed afresh, to the last bit."""
+    Hessian and first factorisation from the solve's record: its answer is the one computed afresh, to the last bit."""
     import gaitopt.reconstruct.consistent as C
     from gaitopt.grf import estimate_grf
 
@@ -319,23 +322,24 @@ def test_qp_reuse_on_the_same_matrices_changes_no_number(model, syn, monkeypatch
     monkeypatch.setattr(C, "_solve_active_set", record)
     C.reconstruct(model, syn.trial, syn.kinematics, estimated=est)
     a, k, fs = seen[0]
+    assert isinstance(k.get("reuse"), C._Reuse)  # the solve passes its record
 
-    def solve():
+    def solve(reuse):
         args = list(a)
         args[7] = set(fs)  # the held facets, changed in place by the solve
-        return real(*args, **k)[0]
+        return real(*args, **{**k, "reuse": reuse})[0]
 
-    C._QP_REUSE.clear()
-    x1 = solve()
-    Hu = C._QP_REUSE["mats"][2]
-    x2 = solve()  # the same Hmat and Aeom: reused
-    assert C._QP_REUSE["mats"][2] is Hu
-    C._QP_REUSE.clear()
-    x3 = solve()
-    assert C._QP_REUSE["mats"][2] is not Hu
-    np.testing.assert_array_equal(x2, x1)
-    np.testing.assert_array_equal(x3, x1)
-    C._QP_REUSE.clear()
+    reuse = C._Reuse()
+    x1 = solve(reuse)
+    Hu = reuse.qp[4][2]
+    x2 = solve(reuse)  # the same Hmat and Aeom: reused
+    assert reuse.qp[4][2] is Hu
+    x3 = solve(None)  # nothing recorded or reused
+    fresh = C._Reuse()
+    x4 = solve(fresh)
+    assert fresh.qp[4][2] is not Hu
+    for x in (x2, x3, x4):
+        np.testing.assert_array_equal(x, x1)
 
 
 def test_segment_masses_without_measured_loads_is_refused(model, syn):

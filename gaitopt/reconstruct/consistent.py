@@ -971,12 +971,8 @@ def reconstruct(
     if S.floor_z is not None:
         S = dataclasses.replace(S, floor_z=con.floor)
     marker_rms0 = _mean_marker_rms(pb, q)
-    try:
-        with single_blas_thread():  # small dense blocks: BLAS threads only spin (gaitopt._blas)
-            sol = _iterate(model, pb, pl, par, acc, con, S, q, known, progress)
-    finally:
-        _BandLayout._last = None  # the last QP's index arrays and matrices (tens of MB on a long trial) are not kept
-        _QP_REUSE.clear()
+    with single_blas_thread():  # small dense blocks: BLAS threads only spin (gaitopt._blas)
+        sol = _iterate(model, pb, pl, par, acc, con, S, q, known, progress)
     if not sol.converged:
         last = sol.history[-1]
         warnings.warn("consistent reconstruction history: " + "; ".join(f"{h['iteration']}: step {h['step']:.3g} ({h['step_coordinate']} at "
@@ -1378,6 +1374,7 @@ def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _A
     stale_failed = False  # the last line search found no decrease with kept wrench Jacobians
     radius = S.trust_region  # the trust region, grown while the model predicts the true decrease well
     n_no_descent = 0
+    reuse = _Reuse()  # this solve's: the last banded layout, a QP's matrices for its correction
     for it in range(S.max_iterations):
         # Fresh Jacobians while the steps are large; then they are kept (the residual is always
         # evaluated exactly, so the iteration still converges to a point satisfying the equations).
@@ -1396,17 +1393,18 @@ def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _A
         Aeom, rhs = _eom_constraints(pb, lin, lay, active, f_pts, pl.W_pl, n_theta, S.floor_z)
         Hmat, gvec, contact_cost = _contact_penalties(pb, lin, lay, con, active, S, Hmat, gvec)
         x, n_as, theta_cov, settled, n_ip = _solve_active_set(pb, lay, Hmat, gvec, Aeom, rhs, acc.free, facet_set, theta, q, par, S, measured, it,
-                                                        f_pts[use] / BW)
+                                                        f_pts[use] / BW, reuse=reuse)
         nf = lay.nf
         merit = _Merit(pb, lay, acc, par, con, S, active, use, pl.W_pl, q_in, g_in, Hmat, gvec, Aeom, rhs)
         phi0, _ = merit.value(q, f_pts, theta)
         correction = None
         if S.fresh_jacobians and not nf and not n_theta:  # every load known: the QP is the Gauss-Newton model of merit (round six)
             def correction(p_s, q_s, _lay=lay, _H=Hmat, _g=np.zeros_like(gvec), _A=Aeom, _fs=set(facet_set), _it=it):
-                return _solve_active_set(pb, _lay, _H, _g, _A, p_s, acc.free, set(_fs), theta, q_s, par, S, measured, _it, None)[0][:_lay.off_r]
+                return _solve_active_set(pb, _lay, _H, _g, _A, p_s, acc.free, set(_fs), theta, q_s, par, S, measured, _it, None,
+                                         reuse=reuse)[0][:_lay.off_r]
         q_new, f_new, theta_new, dq, alpha, ls = _take_step(pb, lay, x, use, released, q, f_pts, theta, n_theta, S, merit, phi0, radius,
                                                             correction=correction, rhs=rhs)
-        _QP_REUSE.clear()  # kept only from a QP to its correction's: not through the next linearisation (peak memory)
+        reuse.qp = None  # kept only from a QP to its correction's: not through the next linearisation (peak memory)
         predicted = ls["predicted_decrease"]
         step = float(np.max(np.abs(dq)))
         if ls["accepted"]:
@@ -1903,7 +1901,7 @@ def _contact_penalties(pb: _Problem, lin: _Linearisation, lay: _Layout, con: _Co
 
 
 def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, facet_set, theta, q, par: _BodyParameters,
-                      S: _Settings, measured, it, f0=None):
+                      S: _Settings, measured, it, f0=None, reuse: "_Reuse | None" = None):
     """The QP, reduced to the free spline coefficients, forces and parameters, solved to its minimum (module docstring,
     "Method, and why"): the previous QP's held set first, then (unless that settled) the interior point
     (:func:`_interior_point`) and the crossover to the held set it identifies.  A held set is solved as equalities by one
@@ -1912,7 +1910,9 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
     updated in place; ``f0`` (nf, 3) the current point forces in BW, the incumbent's start.  Returns the step x (N,),
     the number of held-set solves, the parameters' covariance, whether the QP settled (its answer certified the minimum:
     exactly by feasibility and the multipliers' signs, or within the interior point's duality gap) and the interior
-    point's iterations (0 when it was not needed).
+    point's iterations (0 when it was not needed).  ``reuse`` (a solve's :class:`_Reuse`): a QP on the matrices of the
+    last one it recorded takes their reduced Hessian and first factorisation from it, and without point forces the
+    banded layout of the last factorisation (the same numbers, computed once).
 
     The reduction is exact: the coordinates' step is the spline's, ``dq = B0 dc``; the natural end conditions and the
     held coordinates are met by construction (``dc = N z`` for the free coordinates, :attr:`SplineDerivatives.N`;
@@ -1933,14 +1933,16 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
     Nx = off_r  # x without the residual r
     Ae = Aeom[:, :Nx]
     # The reduced Hessian depends on Hmat, Aeom and the free coordinates only: a QP on the same matrices (the
-    # second-order correction's, beside its iteration's) takes it, and the factorisations of its held facet sets,
-    # from the last QP (_QP_REUSE) -- the same numbers, computed once.
+    # second-order correction's, beside its iteration's) takes it, and its first held set's factorisation, from the
+    # last QP recorded in ``reuse``.
     dims = (T, nq, nf, n_theta, off_r, n_rest)
-    last = _QP_REUSE.get("key")
+    last = reuse.qp if reuse is not None else None
     if last is not None and last[0] is Hmat and last[1] is Aeom and np.array_equal(last[2], free) and last[3] == dims:
-        Zu, AeZ, Hu, W_r, Zq = _QP_REUSE["mats"]
+        Zu, AeZ, Hu, W_r, Zq = last[4]
+        factors = last[5]  # frozenset of held facets -> (R, F, ZR), for the first held set
     else:
-        _QP_REUSE.clear()  # the last QP's matrices are freed before this one's are made (peak memory)
+        if reuse is not None:
+            reuse.qp = None  # the last QP's matrices are freed before this one's are made (peak memory)
         Zu = sp.block_diag([sp.vstack([sp.kron(spl.B0 @ spl.N, Sel), sp.kron(spl.N, Sel)]), sp.identity(n_rest)], format="csr")
         if abs(Aeom[:, off_r:] - sp.identity(lay.n_r)).max() > 0 or Hmat[:Nx, off_r:].nnz:
             raise AssertionError("the EOM residual enters the QP other than as r = rhs - A x with its own penalty")
@@ -1948,8 +1950,9 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
         AeZ = (Ae @ Zu).tocsr()
         Hu = (Zu.T @ Hmat[:Nx, :Nx] @ Zu + AeZ.T @ W_r @ AeZ).tocsr()
         Zq = Zu[:nx].tocsr()  # the coordinates' step from u
-        _QP_REUSE.update(key=(Hmat, Aeom, np.array(free, copy=True), dims), mats=(Zu, AeZ, Hu, W_r, Zq), factors={})
-    factors = _QP_REUSE["factors"]  # frozenset of held facets -> (R, F, ZR), for the first held set
+        factors = {}
+        if reuse is not None:
+            reuse.qp = (Hmat, Aeom, np.array(free, copy=True), dims, (Zu, AeZ, Hu, W_r, Zq), factors)
     gu = Zu.T @ gvec[:Nx] - AeZ.T @ (W_r @ rhs)
     # band order: the spline coefficients' slot, the forces at their frame's slot (+2: q_t's coefficients are t..t+5)
     slot_z = np.repeat(np.arange(T), nfree).astype(float)
@@ -2003,7 +2006,7 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
                 order = np.argsort(np.r_[slot_z, slot_w], kind="stable")
                 try:
                     # without point forces every QP of the solve has one pattern: its layout is kept for the next
-                    F = _BandedFactor(Hr, order, np.arange(n_z + len(slot_w), Hr.shape[0]), reuse=not nf)
+                    F = _BandedFactor(Hr, order, np.arange(n_z + len(slot_w), Hr.shape[0]), reuse=reuse if not nf else None)
                 except np.linalg.LinAlgError:
                     raise SolveError(f"{pb.src}: the consistent reconstruction's equations are singular at iteration {it + 1}: "
                                      + _infeasibility_hint(measured, S.known_loads)) from None
@@ -2406,9 +2409,16 @@ IPM_FEASIBILITY = 1e-9
 #: Step fraction to the boundary the interior point takes (keeps the iterates strictly interior).
 IPM_STEP_FRACTION = 0.99
 
-#: The last QP's reduced matrices and first factorisation (:func:`_solve_active_set`), for the second-order correction's
-#: QP on the same matrices; cleared after every step and when a solve ends.
-_QP_REUSE: dict = {}
+class _Reuse:
+    """What one solve's QPs hand on (:func:`_iterate` makes one per solve, so concurrent solves share nothing):
+    ``layout`` the last banded layout (:meth:`_BandLayout.reused`) and ``qp`` the last QP's matrices and first
+    factorisation, for the second-order correction's QP on the same matrices (dropped after every step)."""
+
+    __slots__ = ("layout", "qp")
+
+    def __init__(self):
+        self.layout = None
+        self.qp = None
 
 
 class _BandedFactor:
@@ -2416,11 +2426,12 @@ class _BandedFactor:
     but for a few ``border`` variables coupled to all (the body parameters): LAPACK's banded Cholesky of the banded
     block and a dense Schur complement for the border.  Raises ``numpy.linalg.LinAlgError`` if not positive definite."""
 
-    def __init__(self, H, order, border, reuse: bool = False):
+    def __init__(self, H, order, border, reuse: "_Reuse | None" = None):
         H = sp.csr_matrix(H)
         H.sum_duplicates()  # one entry per position: the band is filled by assignment
         H = H.tocoo()
-        lay = (_BandLayout.reused if reuse else _BandLayout)(order, border, H.row, H.col, H.shape[0])
+        lay = _BandLayout.reused(order, border, H.row, H.col, H.shape[0], reuse) if reuse is not None else \
+            _BandLayout(order, border, H.row, H.col, H.shape[0])
         self._factor(*lay.assemble(H.data), lay)
 
     @classmethod
@@ -2485,27 +2496,24 @@ class _BandLayout:
         bb = (br >= 0) & (bc >= 0)
         self.i_bb, self.k_bb = np.flatnonzero(bb), (br * nbd + bc)[bb]
 
-    #: ``(arguments, layout)`` of the last :meth:`reused` call (one tuple: read and replaced whole).
-    _last: tuple | None = None
-
     @classmethod
-    def reused(cls, order, border, rows, cols, n) -> "_BandLayout":
-        """``_BandLayout(order, border, rows, cols, n)``, or the last call's layout when its arguments were equal: the QPs
-        of a solve without point forces (every load known) have one sparsity pattern, the second-order correction's QP
-        beside its iteration's too (with point forces the pattern changes with the contacts and held facets, and the
-        factor does not ask for this).  Equal arguments give an equal layout, so the band is
-        assembled exactly as with a new one; comparing the index arrays costs ~2 ms where building the layout costs
-        ~40 ms on a 450-frame trial."""
+    def reused(cls, order, border, rows, cols, n, reuse: "_Reuse") -> "_BandLayout":
+        """``_BandLayout(order, border, rows, cols, n)``, or the layout ``reuse`` holds when it was made from equal
+        arguments: the QPs of a solve without point forces (every load known) have one sparsity pattern, the
+        second-order correction's QP beside its iteration's too (with point forces the pattern changes with the
+        contacts and held facets, and the factor is not asked to reuse).  Equal arguments give an equal layout, so the
+        band is assembled exactly as with a new one; comparing the index arrays costs ~2 ms where building the layout
+        costs ~40 ms on a 450-frame trial."""
         args = (np.asarray(order), np.asarray(border), np.asarray(rows), np.asarray(cols))
-        last = cls._last
+        last = reuse.layout
         if last is not None and last[0][0] == n and all(a.shape == b.shape for a, b in zip(last[0][1:], args)) \
                 and all(np.array_equal(a, b) for a, b in zip(last[0][1:], args)):
             return last[1]
-        cls._last = None  # the old arrays are freed before the new layout's are made (peak memory)
+        reuse.layout = None  # the old arrays are freed before the new layout's are made (peak memory)
         lay = cls(*args, n)
         # the arrays are kept, not copied (tens of MB): every caller passes arrays it made for this call and does not
         # change afterwards
-        cls._last = ((n, *args), lay)
+        reuse.layout = ((n, *args), lay)
         return lay
 
     def assemble(self, vals):
