@@ -174,6 +174,12 @@ def test_wrench_jacobians_match_finite_differences(model, syn):
     mdl = dyn.model(np.array([0.02, 0.01, -0.01, 0.005]))
     W0 = dyn.wrench(mdl, None, q, qd, qdd)
     A, B, C = dyn.jacobians(mdl, None, q, qd, qdd)
+    # the base evaluation handed to the linearisation is wrench()'s and floating_map()'s, to the last bit
+    (A2, B2, C2), W_base, JT_base = dyn.jacobians_and_base(mdl, None, q, qd, qdd)
+    np.testing.assert_array_equal(W_base, W0)
+    np.testing.assert_array_equal(JT_base, dyn.floating_map(mdl, q))
+    for x, y in ((A, A2), (B, B2), (C, C2)):
+        np.testing.assert_array_equal(x, y)
     rng = np.random.default_rng(1)
     for J, k, h in ((A, 0, 1e-6), (B, 1, 1e-4), (C, 2, 1.0)):
         for i in rng.choice(model.nq, 6, replace=False):
