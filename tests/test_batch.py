@@ -285,6 +285,30 @@ def test_dask_cluster_gives_the_local_pool_numbers(local_run, study, tmp_path):
                 p.kill()
 
 
+def test_an_executor_with_threads_gives_the_local_pool_numbers(local_run, study, tmp_path):
+    """A thread pool (as a Dask worker with more than one thread) runs a subject's trials at once in one process, on its
+    one calibration: with the threads switching every 10 µs they give the process pool's numbers (no trial's solve
+    changes state another one reads: a shared Model's own Drake context, set by two threads, gives wrong inverse
+    dynamics)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    _, out_local, _ = local_run
+    out = tmp_path / "threads_out"
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-5)  # threads switch every 10 µs: inside any sequence of Drake calls
+    try:
+        with ThreadPoolExecutor(max_workers=2) as ex:
+            res = run_batch([study], out, options=OPTS, executor=ex, progress=False)
+    finally:
+        sys.setswitchinterval(interval)
+    assert res.n_ok == 2
+    local = {r["trial"]: r for r in read_batch_csv(out_local / "batch.csv")}
+    threaded = {r["trial"]: r for r in read_batch_csv(out / "batch.csv")}
+    for name in ("walk_a", "walk_b"):
+        for k in NUMERIC:
+            assert threaded[name][k] == local[name][k], (name, k)
+
+
 def test_combined_cycles_csv_takes_every_trial_file_with_trial_and_subject(tmp_path):
     from gaitopt.batch import BatchResult, TrialOutcome, combine_cycles
 
