@@ -133,3 +133,40 @@ def test_coupled_generalized_force_is_virtual_work_projection():
     # Potential V = -m g (z_c - cos th) with z_c = 0.1 th^2 -> dV/dth = -m g (0.2 th - sin th) ... tau = dV/dth
     expected = 2 * g * (0.2 * 0.5) + 2 * g * np.sin(0.5)
     assert tau[0, 1] == pytest.approx(expected, rel=1e-12)
+
+
+def test_threads_sharing_a_model_get_their_own_drake_state():
+    """Two threads calling one model's Drake-backed methods at once (a Dask worker's threads, a user's pool) give each
+    the numbers it gets alone: each thread has its own context (the constructing thread keeps the model's first)."""
+    import sys
+    import threading
+
+    from gaitopt.model import load_model
+
+    m = load_model("humanoid")
+    rng = np.random.default_rng(0)
+    T = 400
+    qs = [m.default_q + rng.normal(0.0, 0.2, (T, m.nq)) for _ in range(2)]
+    qd, qdd = rng.normal(0.0, 1.0, (T, m.nq)), rng.normal(0.0, 3.0, (T, m.nq))
+    ref = [(m.inverse_dynamics(q, qd, qdd), m.com_position(q + 1e-3)) for q in qs]
+    out = [None, None]
+
+    def work(k):
+        out[k] = (m.inverse_dynamics(qs[k], qd, qdd), m.com_position(qs[k] + 1e-3))
+
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-5)  # switch every 10 µs: between any two Drake calls
+    try:
+        for _ in range(2):
+            m._memo.clear()
+            threads = [threading.Thread(target=work, args=(k,)) for k in range(2)]
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join()
+            for k in range(2):
+                np.testing.assert_array_equal(out[k][0], ref[k][0])
+                np.testing.assert_array_equal(out[k][1], ref[k][1])
+    finally:
+        sys.setswitchinterval(interval)
+    assert m.total_mass == pytest.approx(sum(m.body_inertia(b)[0] for b in m.body_names))

@@ -263,7 +263,10 @@ class KinematicTree:
             else:
                 p[t] = self.model.marker_positions_and_jacobian(q[t], groups)[0]
         if len(self._recent) >= 8:
-            self._recent.pop(next(iter(self._recent)))  # the oldest
+            try:  # the oldest (another thread may have just dropped it)
+                self._recent.pop(next(iter(self._recent)), None)
+            except (StopIteration, RuntimeError):
+                pass
         self._recent[mkey] = (p.copy(), J.copy()) if jacobian else p.copy()
         return (p, J) if jacobian else p
 

@@ -23,6 +23,7 @@ Stages never touch the plant directly: they call the batch methods below.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from typing import Callable, Literal, Sequence
 
@@ -244,7 +245,11 @@ class Model:
         self.markers = tuple(markers)
         self.contacts = {c.side: c for c in contacts}
         self.floating_coordinates = tuple(floating_coordinates)
-        self._context = plant.CreateDefaultContext()
+        # Drake's state for this model's calls: the constructing thread's context, and a clone of it for any other
+        # thread (``_context``), so that threads sharing one model (a Dask worker's, a user's pool) do not set each
+        # other's positions between two Drake calls
+        self._context_owner = (threading.get_ident(), plant.CreateDefaultContext())
+        self._thread_contexts = threading.local()
         self._memo = {}  # (kind, shape, bytes of q) -> result, see _remember
         self._body_inertias = {}
         for b, (m, com, I_cm) in (body_inertias or {}).items():
@@ -615,6 +620,17 @@ class Model:
     _REMEMBERED = 8
     """Results kept per model by :meth:`_remember` (the stages of one trial ask again for the same frames)."""
 
+    @property
+    def _context(self):
+        """The calling thread's Drake context of this model (its parameters: masses and inertias as constructed)."""
+        owner, ctx = self._context_owner
+        if threading.get_ident() == owner:
+            return ctx
+        mine = getattr(self._thread_contexts, "ctx", None)
+        if mine is None:
+            mine = self._thread_contexts.ctx = ctx.Clone()
+        return mine
+
     def _remembered(self, kind: str, qb: np.ndarray):
         """A result :meth:`_remember` kept for exactly these coordinates (the same bytes), else None; the caller copies it."""
         return self._memo.get((kind, qb.shape, qb.tobytes()))
@@ -622,7 +638,10 @@ class Model:
     def _remember(self, kind: str, qb: np.ndarray, value: np.ndarray) -> None:
         """Keep ``value``, computed from ``qb`` alone (kinematics of this model's plant and context), for :meth:`_remembered`."""
         if len(self._memo) >= self._REMEMBERED:
-            self._memo.pop(next(iter(self._memo)))  # the oldest
+            try:  # the oldest (another thread may have just dropped it)
+                self._memo.pop(next(iter(self._memo)), None)
+            except (StopIteration, RuntimeError):
+                pass
         self._memo[(kind, qb.shape, qb.tobytes())] = value
 
     def _contact_groups(self):
