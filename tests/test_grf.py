@@ -174,6 +174,14 @@ def test_required_wrench_two_ways_agree_and_match_finite_differences(biped):
     # About the CoM: the same wrench shifted.
     w_c = required_wrench(m, kin)
     assert np.allclose(w_c[:, :3], w_mom[:, :3] - np.cross(c0, w_mom[:, 3:]), rtol=0, atol=1e-9 * scale)
+    # A model with other masses (with_body_inertias, as the consistent reconstruction's): both ways use its own (the
+    # momentum way took the plant's defaults and was 92 N off on a doubled torso)
+    b = m.body_names[-1]
+    mb, cb, Ib = m.body_inertia(b)
+    m2 = m.with_body_inertias({b: (2.0 * mb, cb, 2.0 * Ib)})
+    w2_mom, w2_id = required_wrench(m2, kin, about="origin"), required_wrench(m2, kin, method="inverse-dynamics", about="origin")
+    assert np.abs(w2_mom - w2_id).max() <= 1e-9 * np.abs(w2_id).max()
+    assert np.abs(w2_mom - w_mom).max() > 1e-3 * scale
 
 
 def test_prescribed_true_loads_satisfy_inverse_dynamics_and_total_is_recovered(biped):

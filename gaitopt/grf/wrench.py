@@ -101,8 +101,10 @@ def _momentum_rate_about_origin(model, q, qd, qdd) -> np.ndarray:
     summed in order (not by numpy's pairwise reduction).
     """
     plant = model.plant
-    ctx = plant.CreateDefaultContext()
     q_d, v_d, a_d = model.drake_state(q, qd, qdd)
+    # the model's own context (its masses and inertias, which a model from with_body_inertias changes: the plant's
+    # defaults are another model's), cloned: the frames below are set on the copy
+    ctx = model.set_coordinates(np.asarray(q, float).reshape(-1, model.nq)[0]).Clone()
     from pydrake.multibody.tree import BodyIndex
 
     world = plant.world_body().index()
