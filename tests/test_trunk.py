@@ -66,3 +66,15 @@ def test_thorax_is_held_vertical_or_leaning_toward_the_walking_direction():
     side = np.cross([0.0, 0.0, 1.0], fwd)
     assert abs(np.degrees(np.arcsin(m4 @ side))) < 0.1
     assert "lumbar_rotation" not in v4  # a turn about the long axis is still not used to tilt it
+
+
+def test_trunk_body_is_the_heaviest_by_the_models_own_masses():
+    """The trunk is the heaviest body but the floating base, by the model's masses (a with_body_inertias model's
+    changed ones, not the plant's defaults)."""
+    from gaitopt.kinematics.trunk import trunk_body
+    from gaitopt.model import load_model
+
+    m = load_model("humanoid")
+    assert trunk_body(m) == "torso"
+    _, c, I = m.body_inertia("femur_r")
+    assert trunk_body(m.with_body_inertias({"femur_r": (2.0 * m.body_inertia("torso")[0], c, I)})) == "femur_r"

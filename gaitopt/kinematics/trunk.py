@@ -83,14 +83,13 @@ def trunk_body(model) -> str:
     str
     """
     plant = model.plant
-    ctx = plant.CreateDefaultContext()
     base = model.floating_base_body()
     best, mbest = None, -1.0
     for i in range(plant.num_bodies()):
         b = plant.get_body(BodyIndex(i))
         if b.index() == plant.world_body().index() or b.name() == base:
             continue
-        m = b.CalcSpatialInertiaInBodyFrame(ctx).get_mass()
+        m = model.body_inertia(b.name())[0]  # the model's own masses (with_body_inertias may change them)
         if m > mbest:
             best, mbest = b.name(), m
     return best
