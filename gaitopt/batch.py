@@ -627,11 +627,18 @@ def _row_from_summary(s: dict) -> dict:
     return row
 
 
+#: One job at a time per process: a worker that runs tasks in several threads (a Dask worker started with more than
+#: one thread, a thread pool given as the executor) would otherwise mix the trials' warnings (``warnings.catch_warnings``
+#: is process-wide: a trial's row got another's warnings and lost its own) and share its models' caches.
+_JOB_LOCK = threading.Lock()
+
+
 def _run_job(job: dict) -> dict:
-    """Worker task: a subject calibration or a trial (``job['kind']``)."""
-    # one C3D reader child per worker for all its trials, not one per file (gaitopt._c3d_spawn.keep_reader)
-    _c3d_spawn.keep_reader(True)
-    return _calibrate_subject(job) if job.get("kind") == "calibration" else _run_trial(job)
+    """Worker task: a subject calibration or a trial (``job['kind']``), one at a time in this process (:data:`_JOB_LOCK`)."""
+    with _JOB_LOCK:
+        # one C3D reader child per worker for all its trials, not one per file (gaitopt._c3d_spawn.keep_reader)
+        _c3d_spawn.keep_reader(True)
+        return _calibrate_subject(job) if job.get("kind") == "calibration" else _run_trial(job)
 
 
 def _run_trial(job: dict) -> dict:

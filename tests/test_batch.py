@@ -309,6 +309,36 @@ def test_an_executor_with_threads_gives_the_local_pool_numbers(local_run, study,
             assert threaded[name][k] == local[name][k], (name, k)
 
 
+def test_threads_of_one_worker_run_its_trials_one_at_a_time_with_their_own_warnings(shared, tmp_path):
+    """Two trials given to one process's two threads at once: each row has its own warnings (the process-wide warning
+    capture of one trial no longer takes the other's: before, one row had both trials' warnings and the other none)."""
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    src = shared("c3d/walking/gait-pig.c3d")
+    for k in range(2):
+        (tmp_path / "in" / f"s{k}").mkdir(parents=True)
+        os.symlink(src, tmp_path / "in" / f"s{k}" / f"gait-pig_{k}.c3d")
+    opts = RunOptions(plots=False, replay=False, outputs="ik-id")
+    serial = run_batch([tmp_path / "in"], tmp_path / "serial", options=opts, workers=1, progress=False)
+    assert serial.n_ok == 2
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-5)
+    try:
+        with ThreadPoolExecutor(max_workers=2) as ex:
+            res = run_batch([tmp_path / "in"], tmp_path / "threads", options=opts, executor=ex, progress=False)
+    finally:
+        sys.setswitchinterval(interval)
+    assert res.n_ok == 2
+    a = {r["trial"]: r for r in read_batch_csv(tmp_path / "serial" / "batch.csv")}
+    b = {r["trial"]: r for r in read_batch_csv(tmp_path / "threads" / "batch.csv")}
+    for name in a:
+        assert a[name]["warnings"], "gait-pig warns (no mass in the file): the test needs a warning"
+        assert b[name]["warnings"] == a[name]["warnings"], name
+        for k in NUMERIC:
+            assert b[name][k] == a[name][k], (name, k)
+
+
 def test_combined_cycles_csv_takes_every_trial_file_with_trial_and_subject(tmp_path):
     from gaitopt.batch import BatchResult, TrialOutcome, combine_cycles
 
