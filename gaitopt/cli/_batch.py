@@ -125,6 +125,15 @@ def _batch(args) -> int:
             raise BatchUsageError(f"--dask {args.dask}: cannot reach the scheduler ({e}); start one with 'dask scheduler' "
                                   "and give its tcp://HOST:PORT") from None
         executor = client.get_executor()
+        if not args.quiet:
+            try:
+                threads = [int(w.get("nthreads", 1)) for w in client.scheduler_info().get("workers", {}).values()]
+            except Exception:  # noqa: BLE001 - a scheduler that does not say: nothing to advise
+                threads = []
+            if any(n > 1 for n in threads):
+                print(f"gaitopt batch: note: the Dask workers have {max(threads)} threads each; a worker process runs one "
+                      "gaitopt trial at a time, so start them as 'dask worker ADDRESS --nthreads 1 --nworkers N' for N "
+                      "trials at once", file=sys.stderr)
     try:
         # run_batch finds the trials (discover_trials) while its workers start
         res = run_batch(args.paths, args.out, options=opts, executor=executor, workers=args.workers, resume=args.resume,
