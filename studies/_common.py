@@ -31,7 +31,9 @@ __all__ = [
     "longest_valid_window",
     "landmark_lengths",
     "opensim_python",
+    "revision_source",
     "run_opensim",
+    "shared_root",
 ]
 
 OPENSIM_PYTHON = os.environ.get("GAITOPT_OPENSIM_PYTHON") or str(Path(sys.prefix).parent / "venv-osim" / "bin" / "python")
@@ -210,6 +212,28 @@ def landmark_lengths(jc, window) -> dict:
         pel = 0.5 * (jc["hip_r"] + jc["hip_l"])[window]
         L["hip_to_shoulder"] = float(np.nanmedian(np.linalg.norm(jc["trunk"][window] - pel, axis=1)))
     return L
+
+
+# ------------------------------------------------------------------------------------------ data and revisions
+def shared_root() -> Path:
+    """The shared data folder (``$GAITOPT_SHARED_DATA``, else ``../shared/data`` beside the checkout); exits when absent."""
+    root = Path(os.environ.get("GAITOPT_SHARED_DATA") or Path(__file__).resolve().parents[1].parent / "shared" / "data")
+    if not root.is_dir():
+        sys.exit(f"shared data not found at {root} (set GAITOPT_SHARED_DATA)")
+    return root
+
+
+def revision_source(rev: str, dest: Path) -> Path:
+    """gaitopt's package at git revision ``rev`` of this checkout, extracted under ``dest`` (``git archive``; emptied
+    first): put ``dest`` on ``PYTHONPATH`` to run that revision beside this tree."""
+    import shutil
+
+    repo = Path(__file__).resolve().parents[1]
+    shutil.rmtree(dest, ignore_errors=True)
+    dest.mkdir(parents=True)
+    arch = subprocess.run(["git", "-C", str(repo), "archive", rev, "gaitopt"], capture_output=True, check=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(dest)], input=arch, check=True)
+    return dest
 
 
 # ------------------------------------------------------------------------------------------ OpenSim

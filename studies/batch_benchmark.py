@@ -55,7 +55,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import OPENSIM_PYTHON, atomic_text, md_table, opensim_python  # noqa: E402
+from _common import OPENSIM_PYTHON, atomic_text, md_table, opensim_python, revision_source, shared_root  # noqa: E402
 
 GAITOPT = [sys.executable, "-m", "gaitopt"]
 LIKE_OPENSIM = ["--ik", "frame", "--outputs", "ik-id", "--cutoff", "6"]
@@ -211,11 +211,7 @@ def compare_compute(out: Path, study: Path, os_study: Path | None, rev: str, rou
     from gaitopt.batch import RunOptions, discover_trials
 
     repo = Path(__file__).resolve().parents[1]
-    src = out / f"src_{rev}"
-    shutil.rmtree(src, ignore_errors=True)
-    src.mkdir(parents=True)
-    arch = subprocess.run(["git", "-C", str(repo), "archive", rev, "gaitopt"], capture_output=True, check=True).stdout
-    subprocess.run(["tar", "-x", "-C", str(src)], input=arch, check=True)
+    src = revision_source(rev, out / f"src_{rev}")
     sides = {"base": str(src), "this": str(repo)}
     sets = {}
     if os_study is not None:
@@ -277,13 +273,6 @@ def compare_table(cmp: dict) -> list:
                   f"warm per-trial wall {wb:.2f} -> {wt:.2f} s):", "",
                   md_table(["trial", "CPU s base", "CPU s this", "ratio", "marker RMS mm base", "marker RMS mm this"], rows), ""]
     return lines
-
-
-def shared_root() -> Path:
-    root = Path(os.environ.get("GAITOPT_SHARED_DATA") or Path(__file__).resolve().parents[1].parent / "shared" / "data")
-    if not root.is_dir():
-        sys.exit(f"shared data not found at {root} (set GAITOPT_SHARED_DATA)")
-    return root
 
 
 def link(src: Path, dst: Path) -> None:

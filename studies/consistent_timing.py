@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -26,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import atomic_text, md_table  # noqa: E402
+from _common import atomic_text, md_table, revision_source, shared_root  # noqa: E402
 
 TRIALS = [f"c3d/walking/{f}.c3d:{m}" for f in ("Vicon_analysis", "gait-pig", "PiG_Motion3_FF") for m in ("split", "plates")]
 
@@ -50,13 +49,6 @@ print("JSON" + json.dumps({"solve_s": wall, "iterations": rec.info["iterations"]
 """
 
 
-def shared_root() -> Path:
-    root = Path(os.environ.get("GAITOPT_SHARED_DATA") or Path(__file__).resolve().parents[1].parent / "shared" / "data")
-    if not root.is_dir():
-        sys.exit(f"shared data not found at {root} (set GAITOPT_SHARED_DATA)")
-    return root
-
-
 def _difference(a: np.ndarray, b: np.ndarray) -> float:
     """Largest difference relative to the column's largest magnitude (0 when bit-identical)."""
     a, b = a.reshape(len(a), -1), b.reshape(len(b), -1)
@@ -76,12 +68,7 @@ def main(argv=None) -> None:
     repo = Path(__file__).resolve().parents[1]
     sides = {"this": str(repo)}
     if a.compare_rev:
-        src = out / f"src_{a.compare_rev}"
-        shutil.rmtree(src, ignore_errors=True)
-        src.mkdir(parents=True)
-        arch = subprocess.run(["git", "-C", str(repo), "archive", a.compare_rev, "gaitopt"], capture_output=True, check=True).stdout
-        subprocess.run(["tar", "-x", "-C", str(src)], input=arch, check=True)
-        sides = {"base": str(src), "this": str(repo)}
+        sides = {"base": str(revision_source(a.compare_rev, out / f"src_{a.compare_rev}")), "this": str(repo)}
     script = out / "_timer.py"
     script.write_text(TIMER)
     best: dict = {}
