@@ -583,20 +583,30 @@ class _Dynamics:
     def floating_map(model, q):
         """Per frame, ``Jᵀ`` (T, 6, 6) with ``τ_float = Jᵀ W``: the pelvis' spatial-velocity Jacobian at the
         world origin with respect to the floating coordinates (every body moves rigidly with them)."""
+        pelvis_map = _Dynamics._pelvis_map_at(model)
+        out = np.empty((len(q), 6, 6))
+        for t in range(len(q)):
+            out[t] = pelvis_map(model.set_coordinates(q[t]), model.drake_map_jacobian(q[t]))
+        return out
+
+    @staticmethod
+    def _pelvis_map_at(model):
+        """``pelvis_map(ctx, S)``: one frame's :meth:`floating_map` (``Jᵀ``, 6 × 6) at the positions set in ``ctx``, ``S``
+        the frame's coordinate map."""
         from pydrake.multibody.tree import JacobianWrtVariable
 
         fi = np.array([model.coordinate_index(c) for c in model.floating_coordinates])
+        plant = model.plant
+        body = plant.GetBodyByName(floating_base_body(model))
+        frame, Wf = body.body_frame(), plant.world_frame()
 
-        body = model.plant.GetBodyByName(floating_base_body(model))
-        frame, Wf = body.body_frame(), model.plant.world_frame()
-        out = np.empty((len(q), 6, 6))
-        for t in range(len(q)):
-            ctx = model.set_coordinates(q[t])
+        def pelvis_map(ctx, S):
             X = body.EvalPoseInWorld(ctx)
             p_BoO_B = X.rotation().matrix().T @ (-X.translation())
-            Jd = model.plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, frame, p_BoO_B, Wf, Wf)
-            out[t] = ((Jd @ model.drake_map_jacobian(q[t]))[:, fi]).T
-        return out
+            Jd = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, frame, p_BoO_B, Wf, Wf)
+            return ((Jd @ S)[:, fi]).T
+
+        return pelvis_map
 
     @staticmethod
     def wrench(model, times, q, qd, qdd, JT=None):
@@ -644,23 +654,16 @@ class _Dynamics:
         _, vdv, adv = (a.reshape(nq, T, nd) for a in model.drake_state(rep(q), v_p.reshape(-1, nq), rep(qdd)))
         # The pelvis maps (floating_map's, frame by frame) at the base and the floating coordinates' perturbed positions
         # are taken in the loop below, from the positions the inverse dynamics has just set (their kinematics cached).
-        from pydrake.multibody.tree import JacobianWrtVariable
-
-        base = plant.GetBodyByName(floating_base_body(model))
-        b_frame, w_frame = base.body_frame(), plant.world_frame()
-
-        def pelvis_map(S_t):
-            X = base.EvalPoseInWorld(ctx)
-            p_BoO_B = X.rotation().matrix().T @ (-X.translation())
-            Jd = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, b_frame, p_BoO_B, w_frame, w_frame)
-            return ((Jd @ S_t)[:, fi]).T
-
+        pelvis_map = self._pelvis_map_at(model)
         JT0 = np.empty((T, 6, 6))
         JTq = {i: np.empty((T, 6, 6)) for i in sorted(floating)}
         # No dependent Drake positions and S the identity (the shipped humanoid): Sᵀτ is τ itself, taken without the
         # product (which adds only zeros: the same numbers).
         S_const = model.drake_map_jacobian(q[0])
         identity = not model.dependent_maps and S_const.shape == (nq, nq) and np.array_equal(S_const, np.eye(nq))
+
+        def floating_rows(S_t, tau):
+            return tau[fi] if identity else (S_t.T @ tau)[fi]
 
         # Gravity alone (Drake's one force element of every plant) does not depend on the velocities: for the velocity
         # perturbations the frame's force elements are evaluated once (about a tenth of the Jacobians' time).
@@ -680,20 +683,18 @@ class _Dynamics:
         for t in range(T):
             S = model.drake_map_jacobian(q[t])
             plant.SetPositions(ctx, qd0[t])
-            tau0[t] = tau_d(vd0[t], ad0[t])[fi] if identity else (S.T @ tau_d(vd0[t], ad0[t]))[fi]
-            JT0[t] = pelvis_map(S)
+            tau0[t] = floating_rows(S, tau_d(vd0[t], ad0[t]))
+            JT0[t] = pelvis_map(ctx, S)
             M = plant.CalcMassMatrix(ctx)
             C[t] = ((S.T @ M @ S)[fi])
             for i in range(nq):
-                tau = tau_d(vdv[i, t], adv[i, t], keep_forces=position_only)
-                tv[t, i] = tau[fi] if identity else (S.T @ tau)[fi]
+                tv[t, i] = floating_rows(S, tau_d(vdv[i, t], adv[i, t], keep_forces=position_only))
             for i in range(nq):
                 Si = model.drake_map_jacobian(q_p[i, t]) if i in drivers else S
                 plant.SetPositions(ctx, qdq[i, t])
-                tau = tau_d(vdq[i, t], adq[i, t])
-                tq[t, i] = tau[fi] if identity else (Si.T @ tau)[fi]
+                tq[t, i] = floating_rows(Si, tau_d(vdq[i, t], adq[i, t]))
                 if i in floating:
-                    JTq[i][t] = pelvis_map(Si)
+                    JTq[i][t] = pelvis_map(ctx, Si)
         W = np.linalg.solve(JT0, tau0[:, :, None])[:, :, 0]  # (T, 6)
         JTq_all = np.broadcast_to(JT0[:, None], (T, nq, 6, 6)).copy()
         for i, J in JTq.items():
