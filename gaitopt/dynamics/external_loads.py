@@ -52,11 +52,14 @@ def sample_like_opensim(t_src: np.ndarray, y_src: np.ndarray, t: np.ndarray) -> 
     y_src = np.asarray(y_src, float).reshape(len(t_src), -1)
     t = np.asarray(t, float)
     out = np.empty((len(t), y_src.shape[1]))
-    for k in range(y_src.shape[1]):
+    whole = np.isfinite(y_src).all(axis=0) & (len(t_src) >= 4)
+    if whole.any():  # the complete columns share one collocation system: one solve for all of them
+        out[:, whole] = InterpolatingSpline(t_src, y_src[:, whole], 3)(t)
+    for k in np.flatnonzero(~whole):
         y = y_src[:, k]
         ok = np.isfinite(y)
-        if ok.all() and len(y) >= 4:
-            out[:, k] = InterpolatingSpline(t_src, y, 3)(t)
+        if ok.all():
+            out[:, k] = np.interp(t, t_src, y) if len(y) > 1 else y[0]
         elif ok.sum() == 0:
             out[:, k] = np.nan
         elif ok.sum() == 1:

@@ -1,15 +1,16 @@
-"""Interpolating natural B-splines of odd degree in numpy and LAPACK (what ``scipy.interpolate.make_interp_spline`` does
-for them), without importing ``scipy.interpolate``.
+"""Interpolating natural B-splines of odd degree in numpy (what ``scipy.interpolate.make_interp_spline`` does for them),
+without importing ``scipy.interpolate`` or ``scipy.linalg``.
 
 ``scipy.interpolate`` costs 0.2 s of import beside Drake and the pipeline (it imports ``scipy.optimize`` and
 ``scipy.spatial``, and its array-API decorators parse ~300 docstrings), paid by every process and batch worker that
-differentiates coordinates as OpenSim's ID tool does (:func:`gaitopt.kinematics.filtering.derivatives_like_opensim`).
+differentiates coordinates as OpenSim's ID tool does (:func:`gaitopt.kinematics.filtering.derivatives_like_opensim`);
+``scipy.linalg`` another 0.19 s (:mod:`gaitopt._banded`).
 
 Construction, as scipy's for odd ``k`` with derivative end conditions: knots ``t`` = ``x₀`` repeated ``k`` times, the
 samples, ``x_{T-1}`` repeated ``k`` times (``T + k − 1`` coefficients); the ``T`` interpolation conditions and, at each
 end, the derivatives of orders ``(k+1)/2 … k−1`` set to zero (``k = 5``: the third and fourth, OpenSim's ``GCVSpline``
-of zero variance; ``k = 3``: the natural cubic spline); one banded square system (LAPACK ``dgbsv``, ``k`` sub- and
-super-diagonals).  Basis values by Cox–de Boor's recurrence (Piegl & Tiller, *The NURBS Book*, A2.2), derivatives by
+of zero variance; ``k = 3``: the natural cubic spline); one banded square system, ``k`` sub- and super-diagonals
+(:func:`gaitopt._banded.solve_banded`: block LU in numpy).  Basis values by Cox–de Boor's recurrence (Piegl & Tiller, *The NURBS Book*, A2.2), derivatives by
 differencing the coefficients (de Boor, *A Practical Guide to Splines*, X (15)).
 """
 
@@ -114,19 +115,18 @@ class InterpolatingSpline:
         self.c = self._solve(x, y)
 
     def _solve(self, x, y):
-        from scipy.linalg.lapack import dgbsv
+        from gaitopt._banded import solve_banded
 
         k, t, T = self.k, self.t, len(x)
         n = T + k - 1
         m = (k + 1) // 2
         orders = range(m, k)  # (k - 1) / 2 conditions per end
         top = len(orders)
-        kl = ku = k
-        ab = np.zeros((2 * kl + ku + 1, n))  # LAPACK's band storage: A[i, j] at ab[kl + ku + i - j, j]
+        ab = np.zeros((2 * k + 1, n))  # A[i, j] at ab[k + i - j, j] (k sub- and super-diagonals)
 
         def put(i, first, vals):  # rows i (P,), their first non-zero columns (P,), values (P, k + 1)
             cols = first[:, None] + np.arange(k + 1)
-            ab[kl + ku + i[:, None] - cols, cols] = vals
+            ab[k + i[:, None] - cols, cols] = vals
 
         N, first = basis(x, t, k)
         put(top + np.arange(T), first, N)
@@ -140,9 +140,10 @@ class InterpolatingSpline:
         flat = y.reshape(T, -1)
         rhs = np.zeros((n, flat.shape[1]))
         rhs[top:top + T] = flat
-        _, _, c, info = dgbsv(kl, ku, ab, rhs)
-        if info != 0:
-            raise np.linalg.LinAlgError(f"the spline's collocation system is singular (LAPACK dgbsv info {info})")
+        try:
+            c = solve_banded(k, k, ab, rhs)
+        except np.linalg.LinAlgError as e:
+            raise np.linalg.LinAlgError(f"the spline's collocation system could not be solved: {e}") from None
         return c.reshape((n,) + y.shape[1:])
 
     def __call__(self, x, nu: int = 0):
