@@ -24,7 +24,8 @@ Peak memory per worker is the largest ``worker_max_rss_mb`` of ``batch.csv`` (th
 ``subject01_simbody.osim`` and the IK task set ``subject01_Setup_IK.xml`` through ``gaitopt batch
 --model … --ik-setup … --grf measured`` (IK, measured-GRF ID; with and without figures/replay) vs
 OpenSim 4.6's ``InverseKinematicsTool`` then ``InverseDynamicsTool`` on the same setups, 8 times one
-after another in one OpenSim process (``$GAITOPT_OPENSIM_PYTHON``), timed from process start.
+after another in one OpenSim process (``$GAITOPT_OPENSIM_PYTHON``), timed from process start; the gaitopt rows and
+OpenSim in turn ``--rounds`` times, the median of each round's ratio reported (the study-sized count once).
 
 Targets (issue 17): (2) ≤ 0.6 × (1); (3) ≤ 0.55 × (2); (4) ≤ 0.05 × (2); OpenSim ≥ 10 × gaitopt;
 ≤ 1.5 GB per worker. The machine is shared: the ratios hold only within one run.
@@ -145,9 +146,12 @@ OSIM_EXTRA = {"w2": ["--workers", "2"], "w2_noplots": ["--workers", "2", "--no-p
               "w2_ik-id": ["--workers", "2", *LIKE_OPENSIM], "w1_ik-id": ["--workers", "1", *LIKE_OPENSIM]}
 
 
-def opensim_comparison(out: Path, data: Path, py: str, n: int, tags, env: dict, prefix: str) -> dict:
-    """``gaitopt batch`` rows ``tags`` and OpenSim's IK + ID tools on ``n`` copies of subject01_walk1, one after another."""
-    osim: dict = {"n_trials": n}
+def opensim_comparison(out: Path, data: Path, py: str, n: int, tags, env: dict, prefix: str, rounds: int = 1) -> dict:
+    """``gaitopt batch`` rows ``tags`` and OpenSim's IK + ID tools on ``n`` copies of subject01_walk1, one after another,
+    ``rounds`` times in turn: each ratio is OpenSim's time over gaitopt's within a round, and the median over the rounds
+    is reported (both sides move by tens of percent between runs on a shared machine: OpenSim's 8 trials took 9.8 s
+    in one run and 12.7 s in the next), with the medians of the times."""
+    osim: dict = {"n_trials": n, "rounds": rounds}
     d = data / S01
     os_study = out / f"{prefix}_study"
     shutil.rmtree(os_study, ignore_errors=True)
@@ -156,33 +160,44 @@ def opensim_comparison(out: Path, data: Path, py: str, n: int, tags, env: dict, 
         link(d / "subject01_walk1_grf.mot", os_study / "s01" / f"walk{k}_grf.mot")
     common = [str(os_study), "--model", str(d / "subject01_simbody.osim"), "--ik-setup", str(d / "subject01_Setup_IK.xml"),
               "--grf", "measured", "--quiet"]
-    for tag in tags:
-        extra = OSIM_EXTRA[tag]
-        dest = out / f"{prefix}_batch_{tag}"
-        shutil.rmtree(dest, ignore_errors=True)
-        w, p = timed([*GAITOPT, "batch", *common[:1], "--out", str(dest), *common[1:], *extra], env=env)
-        rows = read_rows(dest / "batch.csv") if (dest / "batch.csv").exists() else []
-        osim[f"gaitopt_{tag}_s"] = w
-        osim[f"gaitopt_{tag}_cpu_s"] = CPU["last"]
-        osim[f"gaitopt_{tag}_ok"] = sum(r["status"] == "ok" for r in rows)
-        if rows and rows[0]["status"] != "ok":
-            osim[f"gaitopt_{tag}_error"] = rows[0]["error"]
-        print(f"  gaitopt batch (OpenSim model, {n} trials) {' '.join(extra)}: {w:.1f} s, {osim[f'gaitopt_{tag}_ok']}/{n} ok", flush=True)
     script = out / "_opensim_ik_id.py"
     script.write_text(OSIM_SCRIPT)
     od = out / f"{prefix}_opensim"
-    shutil.rmtree(od, ignore_errors=True)
-    w, p = timed([py, str(script), str(d / "subject01_Setup_IK.xml"), str(d / "subject01_Setup_InverseDynamics.xml"),
-                  str(d / "subject01_simbody.osim"), str(d / "subject01_walk1.trc"), str(d / "subject01_walk1_grf.xml"), str(od), str(n)],
-                 cwd=str(d))
-    line = [s for s in p.stdout.splitlines() if s.startswith("JSON")]
-    if p.returncode != 0 or not line:
-        osim["error"] = (p.stderr or p.stdout)[-1000:]
-    else:
+    per: dict = {}
+    for rnd in range(max(1, rounds)):
+        for tag in tags:
+            extra = OSIM_EXTRA[tag]
+            dest = out / f"{prefix}_batch_{tag}"
+            shutil.rmtree(dest, ignore_errors=True)
+            w, p = timed([*GAITOPT, "batch", *common[:1], "--out", str(dest), *common[1:], *extra], env=env)
+            rows = read_rows(dest / "batch.csv") if (dest / "batch.csv").exists() else []
+            per.setdefault(f"gaitopt_{tag}_s", []).append(w)
+            per.setdefault(f"gaitopt_{tag}_cpu_s", []).append(CPU["last"])
+            osim[f"gaitopt_{tag}_ok"] = sum(r["status"] == "ok" for r in rows)
+            if rows and rows[0]["status"] != "ok":
+                osim[f"gaitopt_{tag}_error"] = rows[0]["error"]
+            print(f"  round {rnd + 1}: gaitopt batch (OpenSim model, {n} trials) {' '.join(extra)}: {w:.1f} s, "
+                  f"{osim[f'gaitopt_{tag}_ok']}/{n} ok", flush=True)
+        shutil.rmtree(od, ignore_errors=True)
+        w, p = timed([py, str(script), str(d / "subject01_Setup_IK.xml"), str(d / "subject01_Setup_InverseDynamics.xml"),
+                      str(d / "subject01_simbody.osim"), str(d / "subject01_walk1.trc"), str(d / "subject01_walk1_grf.xml"), str(od),
+                      str(n)], cwd=str(d))
+        line = [s for s in p.stdout.splitlines() if s.startswith("JSON")]
+        if p.returncode != 0 or not line:
+            osim["error"] = (p.stderr or p.stdout)[-1000:]
+            break
         r = json.loads(line[-1][4:])
-        osim.update({"opensim_s": w, "opensim_cpu_s": CPU["last"], "opensim_import_s": r["import_s"], "opensim_ik_s": sum(x["ik_s"] for x in r["runs"]),
-                     "opensim_id_s": sum(x["id_s"] for x in r["runs"]), "opensim_ok": sum(x["ok"] for x in r["runs"])})
-        print(f"  OpenSim IK+ID x{n} in one process: {w:.1f} s (IK {osim['opensim_ik_s']:.1f} s, ID {osim['opensim_id_s']:.1f} s)", flush=True)
+        for key, v in (("opensim_s", w), ("opensim_cpu_s", CPU["last"]), ("opensim_import_s", r["import_s"]),
+                       ("opensim_ik_s", sum(x["ik_s"] for x in r["runs"])), ("opensim_id_s", sum(x["id_s"] for x in r["runs"]))):
+            per.setdefault(key, []).append(v)
+        osim["opensim_ok"] = sum(x["ok"] for x in r["runs"])
+        for tag in tags:
+            per.setdefault(f"ratio_{tag}", []).append(w / per[f"gaitopt_{tag}_s"][-1])
+        print(f"  round {rnd + 1}: OpenSim IK+ID x{n} in one process: {w:.1f} s (IK {per['opensim_ik_s'][-1]:.1f} s, "
+              f"ID {per['opensim_id_s'][-1]:.1f} s)", flush=True)
+    for key, v in per.items():
+        osim[key] = float(np.median(v))
+        osim[f"{key}_rounds"] = v
     return osim
 
 
@@ -192,9 +207,12 @@ def opensim_rows(osim: dict) -> list:
     n = osim.get("n_trials")
     for tag in OSIM_TAGS:
         g = osim.get(f"gaitopt_{tag}_s")
-        if g and "opensim_s" in osim:
+        if g and f"ratio_{tag}" in osim:
+            each = osim[f"ratio_{tag}_rounds"]
+            rounds = f" (median of {len(each)} alternated rounds: " + ", ".join(f"{x:.2f}" for x in each) + ")" if len(each) > 1 else ""
             rows.append([f"OpenSim model, {n} trials: `gaitopt batch` {tag.replace('_', ' ')}", f"{g:.1f}", f"{osim[f'gaitopt_{tag}_cpu_s']:.1f}",
-                         f"OpenSim IK+ID ({osim['opensim_s']:.1f} s, CPU {osim['opensim_cpu_s']:.1f} s) = {osim['opensim_s'] / g:.2f} × gaitopt", "≥ 10"])
+                         f"OpenSim IK+ID ({osim['opensim_s']:.1f} s, CPU {osim['opensim_cpu_s']:.1f} s) = {osim[f'ratio_{tag}']:.2f} × gaitopt"
+                         + rounds, "≥ 10"])
     return rows
 
 
@@ -486,7 +504,7 @@ def main(argv=None) -> int:
     elif py is None:
         osim = {"error": f"OpenSim 4.6 Python not found at {OPENSIM_PYTHON} (set GAITOPT_OPENSIM_PYTHON)"}
     else:
-        osim = opensim_comparison(out, data, py, n, OSIM_TAGS, env, "osim")
+        osim = opensim_comparison(out, data, py, n, OSIM_TAGS, env, "osim", rounds=max(1, args.rounds))
         if args.opensim_trials and args.opensim_trials != n:
             osim["large"] = opensim_comparison(out, data, py, args.opensim_trials, ("w2_ik-id", "w1_ik-id"), env, "osim_large")
     results["opensim"] = osim
