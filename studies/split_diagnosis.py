@@ -47,7 +47,10 @@ window, over its frames where every foot in contact stands on a plate: the error
 summed wrench instead of the kinematics' (what is left is the split's share and timing error) and the kinematics'
 total against the plates' (RMSE and mean: the mean is mostly the model's mass).  Per trial, the mass the plates
 imply over the frames where every foot in contact stands wholly on a plate (a diagnosis of the model's mass, not an
-estimate the pipeline makes), the IK marker RMS and cut-off.
+estimate the pipeline makes), the IK marker RMS and cut-off.  The bandwidth floor (:func:`bandwidth_floor`): the
+plates' own per-foot forces low-passed at the trial's IK cut-off, scored against the raw plates as the estimate is
+(what any estimate from kinematics of that bandwidth could reach at best), and the kinematics' total against the
+low-passed plates' total (RMSE, gain, offset).
 
 Findings on the shared files with plates outside the held-out three (``python studies/split_diagnosis.py --out DIR
 --trials PiG_Motion3_FF gait-pig Vicon_analysis $D/walking/pc_real.c3d $D/walking/walking2.c3d $D/edge/Eb015pi.c3d
@@ -98,6 +101,12 @@ Findings (``python studies/split_diagnosis.py --out DIR`` on main at 1d7e6ef; th
   the loading response the plates' CoP lies 38-50 mm medial of the active sole points' centroid, beyond the points'
   reach (25-33 mm either side), while the split, whose minimum-norm regularisation centres the CoP on the active
   points where the wrench does not place it, stays 5-8 mm medial of it.
+
+Bandwidth floor (session 12, same command): median vertical 2.3 %BW, worst 3.0, AP 1.0, ML 0.5 over the 8
+windows, against the split's 5.9 / 13.0 / 3.3 / 1.8: most of the split's error is not the cut-off.  The kinematics'
+total against the low-passed plates': vertical RMSE 4.3 / 9.2 / 3.5 %BW with gains 0.82 / 0.77 / 0.98
+(PiG_Motion3_FF / gait-pig / Vicon_analysis: the two trials without trunk markers swing 18-23 % less than their
+plates), AP RMSE 2.8 / 3.1 / 2.5 %BW with gains 0.87 / 0.93 / 0.91: the AP total's error is neither lag nor gain.
 
 Tried on the split and not kept (held-out pooled median vertical / worst / AP / ML / CoP against 5.93 / 12.97 /
 3.27 / 1.78 / 33.1; "grf_study rows" the per-foot rows of ``studies/grf_study.py``'s trials):
@@ -363,13 +372,43 @@ def diagnose(name):
         r["flags"], r["ML"], r["given_total"] = fl, m, g
         assert abs(v - r["vertical"]) < 1e-9 and abs(a - r["AP"]) < 1e-9
     summ = res.summary if isinstance(getattr(res, "summary", None), dict) else {}
-    return {"trial": name, "mass_kg": float(res.model.total_mass), "mass_source": summ.get("model", {}).get("mass_source"),
+    floor = bandwidth_floor(est, meas, xy, bw, summ.get("cutoff", {}).get("cutoff_hz"), _fully_measured(est, meas))
+    return {"trial": name, "bandwidth_floor": floor, "mass_kg": float(res.model.total_mass), "mass_source": summ.get("model", {}).get("mass_source"),
             "plates_mass_kg": plates_mass(est, meas, contacts, trial.forceplates),
             "marker_rms_mm": 1000 * float(summ.get("marker_rms_m", np.nan)), "cutoff_hz": summ.get("ik", {}).get("cutoff_hz"),
             "warnings": sorted({str(w.message)[:300] for w in caught}),
             "windows": rows, "zmp_single_support": zmp_single_support(est, meas, xy, bw),
             "com_offset": com_offset(est, meas, full, xy),
             "heel_strike_cop": heel_strike_cop(est, meas, contacts, xy, bw)}
+
+
+def bandwidth_floor(est, meas, ap_xy, bw, cutoff_hz, total_frames):
+    """What kinematics low-passed at ``cutoff_hz`` could reach at best: the plates' own per-foot forces through a
+    zero-lag 4th-order Butterworth at the cut-off (two passes of second order, -3 dB at ``cutoff_hz``, the usual
+    kinematics filter), scored against the raw plates per window as :func:`consistency_study.grf_vs_plates` scores the
+    estimate (forces only: the CoP is the plates'); and the kinematics' both-feet total against the low-passed plates'
+    total over ``total_frames`` with a plate loaded: RMSE (%BW) and the least-squares gain and offset of the fit
+    ``total_est ≈ gain · total_plates,lp + offset`` (a gain below 1: the kinematics' force swings less than the plates').
+    None without a cut-off (an interpolating spline)."""
+    import dataclasses
+
+    from consistency_study import grf_vs_plates
+
+    from gaitopt.signal import butter_filtfilt
+
+    if not cutoff_hz:
+        return None
+    rate = 1.0 / float(np.median(np.diff(meas.times)))
+    f_lp = butter_filtfilt(meas.f_W, rate, float(cutoff_hz), order=2)
+    per = grf_vs_plates(dataclasses.replace(meas, f_W=f_lp), meas, ap_xy, bw)["per_window"]
+    ap = np.r_[np.asarray(ap_xy, float) / np.linalg.norm(ap_xy), 0.0]
+    on = np.asarray(total_frames, bool) & (meas.f_W[:, :, 2].sum(axis=1) > 20.0)
+    total = {}
+    for key, v in (("vertical", np.array([0.0, 0.0, 1.0])), ("AP", ap)):
+        y, x = est.f_W.sum(axis=1)[on] @ v, f_lp.sum(axis=1)[on] @ v
+        (gain, off), *_ = np.linalg.lstsq(np.c_[x, np.ones_like(x)], y, rcond=None)
+        total[key] = {"rmse": float(100 * np.sqrt(np.mean((y - x) ** 2)) / bw), "gain": float(gain), "offset": float(100 * off / bw)}
+    return {"per_window": {k: per[k] for k in ("vertical", "AP", "ML")}, "total_vs_lowpassed": total}
 
 
 def given_total_rows(model, kin, est, meas, contacts, ap_xy, bw, full):
@@ -477,6 +516,17 @@ def report(results) -> str:
             lines.append(("windows with a fit reference" if ex else "all windows") + f" ({p['n_windows']}): median vertical "
                          f"{p['vertical_median']:.1f} %BW, worst {p['vertical_max']:.1f}, AP {p['AP_median']:.1f}, ML {p['ML_median']:.1f}, "
                          f"CoP {f(p['CoP_mm_median'])} mm")
+    fl = [res["bandwidth_floor"] for res in results if res.get("bandwidth_floor")]
+    if fl:
+        pool = {k: [x for f_ in fl for x in f_["per_window"][k]] for k in ("vertical", "AP", "ML")}
+        lines.append(f"bandwidth floor ({len(pool['vertical'])} windows: the plates' own forces low-passed at each trial's IK cut-off "
+                     f"against the raw plates): median vertical {np.median(pool['vertical']):.1f} %BW, worst {max(pool['vertical']):.1f}, "
+                     f"AP {np.median(pool['AP']):.1f}, ML {np.median(pool['ML']):.1f}")
+        for res in results:
+            t = (res.get("bandwidth_floor") or {}).get("total_vs_lowpassed")
+            if t:
+                lines.append(f"{res['trial']}: the kinematics' total against the low-passed plates': "
+                             + "; ".join(f"{k} RMSE {v['rmse']:.1f} %BW, gain {v['gain']:.2f}, offset {v['offset']:+.1f} %BW" for k, v in t.items()))
     for res in results:
         pm = res["plates_mass_kg"]
         lines.append(f"{res['trial']}: model mass {res['mass_kg']:.1f} kg ({res['mass_source'] or 'file or default'}); the plates imply "
