@@ -10,8 +10,9 @@ Construction, as scipy's for odd ``k`` with derivative end conditions: knots ``t
 samples, ``x_{T-1}`` repeated ``k`` times (``T + k − 1`` coefficients); the ``T`` interpolation conditions and, at each
 end, the derivatives of orders ``(k+1)/2 … k−1`` set to zero (``k = 5``: the third and fourth, OpenSim's ``GCVSpline``
 of zero variance; ``k = 3``: the natural cubic spline); one banded square system, ``k`` sub- and super-diagonals
-(:func:`gaitopt._banded.solve_banded`: block LU in numpy).  Basis values by Cox–de Boor's recurrence (Piegl & Tiller, *The NURBS Book*, A2.2), derivatives by
-differencing the coefficients (de Boor, *A Practical Guide to Splines*, X (15)).
+(:func:`gaitopt._banded.solve_banded`: blocked Householder QR in numpy).  Basis values by Cox–de Boor's recurrence
+(Piegl & Tiller, *The NURBS Book*, A2.2), derivatives by differencing the coefficients (de Boor, *A Practical Guide to
+Splines*, X (15)).
 """
 
 from __future__ import annotations
