@@ -18,7 +18,7 @@ from typing import Any, Iterator
 
 from gaitopt.errors import InputFileError
 
-__all__ = ["atomic_output", "atomic_write_text", "check_readable", "check_output_folder", "output_folder", "jsonable"]
+__all__ = ["atomic_output", "atomic_write_text", "check_readable", "check_output_folder", "output_folder", "jsonable", "publish_mode"]
 
 
 @contextlib.contextmanager
@@ -119,6 +119,21 @@ def check_output_folder(path: str | os.PathLike, *, option: str = "--out") -> Pa
     return p
 
 
+def publish_mode(folder: str | os.PathLike) -> None:
+    """Give a temporary folder about to become an output folder the mode a new folder gets (``0o777`` less the umask).
+
+    ``tempfile.mkdtemp`` makes its folders private (0700), which would leave reports that others (a colleague, a web
+    server serving ``index.html``) cannot open.
+
+    Parameters
+    ----------
+    folder : str or path-like
+    """
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(folder, 0o777 & ~umask)
+
+
 @contextlib.contextmanager
 def output_folder(path: str | os.PathLike, *, option: str = "--out") -> Iterator[Path]:
     """All-or-nothing output into a folder: yield a temporary folder, move its files into ``path`` on success.
@@ -151,12 +166,10 @@ def output_folder(path: str | os.PathLike, *, option: str = "--out") -> Iterator
         raise InputFileError(f"{option} {out}: cannot write in {base}: {e.strerror}; choose another folder with {option}") from None
     try:
         yield stage
-        umask = os.umask(0)
-        os.umask(umask)
         try:
             if not existed:
                 out.parent.mkdir(parents=True, exist_ok=True)
-                os.chmod(stage, 0o777 & ~umask)
+                publish_mode(stage)
                 os.replace(stage, out)
             else:
                 for src in sorted(stage.rglob("*")):

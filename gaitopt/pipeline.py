@@ -21,9 +21,10 @@ from typing import TYPE_CHECKING, Callable, Literal
 import numpy as np
 
 from gaitopt import plots as P
+from gaitopt._files import publish_mode
 from gaitopt._progress import FrameProgress
 from gaitopt.dynamics import JointLoads, inverse_dynamics, write_id_storage
-from gaitopt.errors import MissingDataError, SolveError
+from gaitopt.errors import InputFileError, MissingDataError, SolveError
 from gaitopt.frames import STANDARD_GRAVITY
 from gaitopt.gait import write_gait_outputs
 from gaitopt.grf import ContactLoads, assign_plates_to_feet, beside_plates, detect_contacts, estimate_grf, has_outline, write_grf
@@ -149,7 +150,11 @@ def model_summary(spec: str, trial, static, cal, *, mass_kg: float | None = None
     return info
 
 
-def mass_from_plates(model, kin, trial, *, min_duration_s: float = 0.5):
+#: Shortest time the plates must carry the whole body for :func:`mass_from_plates` to weigh it, s (about one step).
+MIN_PLATE_MASS_DURATION_S = 0.5
+
+
+def mass_from_plates(model, kin, trial, *, min_duration_s: float = MIN_PLATE_MASS_DURATION_S):
     """Subject mass implied by the force plates: ``Σ F_z / Σ (g + z̈_CoM)`` over the frames where
     every foot the kinematics put on the floor stands on a plate.
 
@@ -160,7 +165,7 @@ def mass_from_plates(model, kin, trial, *, min_duration_s: float = 0.5):
     trial : gaitopt.io.trial.Trial
         With force plates.
     min_duration_s : float
-        Shortest total duration of such frames for an estimate, s (default 0.5 s, about one step).
+        Shortest total duration of such frames for an estimate, s (default :data:`MIN_PLATE_MASS_DURATION_S`).
 
     Returns
     -------
@@ -381,6 +386,7 @@ def run(
     """
     if grf not in ("estimated", "measured", "both"):
         raise ValueError(f"grf must be 'estimated', 'measured' or 'both', got {grf!r}")
+    check_motion_frames(trial, ik)
     has_plates = len(trial.forceplates) > 0
     if grf == "measured" and not has_plates:
         raise MissingDataError(f"{source_name(trial)}: --grf measured needs force plates and this trial has none; use --grf estimated")
@@ -565,6 +571,12 @@ def _apply_plate_mass(mdl, calibration, kin, trial, model_info):
     """The model at the mass the plates imply (:func:`mass_from_plates`), same geometry; ``model_info`` updated."""
     m_est, n_used = mass_from_plates(mdl, kin, trial)
     if m_est is None:
+        dt = float(np.median(np.diff(kin.times))) if kin.n_frames > 1 else 0.0
+        model_info["mass_plates_frames"] = n_used
+        warnings.warn(f"{source_name(trial)}: the file gives no subject mass and the force plates carry the whole body in only "
+                      f"{n_used} frames ({n_used * dt:.2f} s, less than the {MIN_PLATE_MASS_DURATION_S:g} s an estimate needs): the shipped model's default "
+                      f"mass {mdl.total_mass:.1f} kg is used and every force and moment scales with it: pass the subject's mass "
+                      "(gaitopt run --mass KG)", stacklevel=3)
         return mdl, calibration
     calibration = calibration.with_mass(m_est)
     mdl = calibration.model
@@ -574,6 +586,35 @@ def _apply_plate_mass(mdl, calibration, kin, trial, model_info):
     warnings.warn(f"{source_name(trial)}: no subject mass in the file: {mdl.total_mass:.1f} kg from the force plates "
                   f"({n_used} frames); pass --mass to override", stacklevel=3)
     return mdl, calibration
+
+
+#: Fewest frames of a motion trial: inverse dynamics needs accelerations, and a second difference three samples
+#: (``ik="trajectory"``); OpenSim's ID-tool filtering (``ik="frame"``, :func:`derivatives_like_opensim`) needs four.
+MIN_MOTION_FRAMES = {"trajectory": 3, "frame": 4}
+
+
+def check_motion_frames(trial, ik: str = "trajectory") -> None:
+    """Refuse a trial with too few frames for a motion (a static trial, or a time range a few frames long).
+
+    Parameters
+    ----------
+    trial : gaitopt.io.trial.Trial
+    ik : {"trajectory", "frame"}
+        The IK mode (:data:`MIN_MOTION_FRAMES`).
+
+    Raises
+    ------
+    InputFileError
+        Fewer frames than the mode needs; a one-frame file is named as a static trial.
+    """
+    n, need = len(trial.times), MIN_MOTION_FRAMES.get(ik, 3)
+    if n >= need:
+        return
+    why = ("OpenSim's ID-tool filter and spline derivatives, --ik frame, need 4 samples" if ik == "frame" else
+           "inverse dynamics needs accelerations, a second difference of 3 frames")
+    hint = ("; a one-frame file is a static (calibration) trial: give it as the static trial (--static)" if n == 1 else
+            "; give a longer --time-range")
+    raise InputFileError(f"{source_name(trial)}: {n} frame{'s' if n != 1 else ''}, a motion needs at least {need} ({why}){hint}")
 
 
 def build_summary(results: Results, *, model_info: dict, cutoff_info: dict, trunk=()) -> dict:
@@ -753,12 +794,13 @@ def write_results(results: Results, out_dir, *, plots: bool = True, report: bool
         atomic_write_text(tmp / "summary.json", json.dumps(summary, indent=2, default=_json_default))
         if report:
             write_report(tmp / "report.html", title=f"gaitopt: {Path(str(summary.get('source', 'trial'))).name}", summary=json.loads(json.dumps(summary, default=_json_default)), figures=figures,
-                         results=r, gait=analysis)
+                         results=r, gait=analysis, replay=replay)
         if replay:
             loads = {k: v for k, v in (("estimated", r.grf_estimated), ("measured", r.grf_measured)) if v is not None}
             idx = _trial_rows(r.trial.times, r.kinematics.times)
             write_replay(tmp / "replay.html", r.model, r.kinematics.times, r.kinematics.q, markers_W=r.trial.p_WM[idx], loads=loads)
         # Swap in atomically: the old folder (if any) is removed only after the new one is complete.
+        publish_mode(tmp)
         if out_dir.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.old-", dir=out_dir.parent))
             os.replace(out_dir, old / out_dir.name)

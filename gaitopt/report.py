@@ -120,7 +120,9 @@ def plain_warnings(summary: Mapping) -> list:
     if m.get("mass_source"):
         w.append(f"The file gives no subject mass: {m.get('mass_kg', 0):.1f} kg was taken from the force plates. Forces and moments scale with it.")
     elif m.get("mass_unknown"):
-        w.append("The file gives no subject mass and there are no plates: the model's default mass is used, so every force and moment "
+        why = ("there are no plates" if m.get("mass_plates_frames") is None else
+               f"the plates carry the whole body in too few frames to weigh it ({m['mass_plates_frames']})")
+        w.append(f"The file gives no subject mass and {why}: the model's default mass is used, so every force and moment "
                  "is only as right as that guess (pass --mass).")
     ik = summary.get("ik") or {}
     if ik.get("trunk_held_upright"):
@@ -141,7 +143,7 @@ def plain_warnings(summary: Mapping) -> list:
     return w
 
 
-def _headline(summary: Mapping, results, title: str) -> str:
+def _headline(summary: Mapping, results, title: str, replay: bool = True) -> str:
     src = Path(str(summary.get("source", "trial"))).name
     m = summary.get("model") or {}
     subj = None
@@ -166,7 +168,8 @@ def _headline(summary: Mapping, results, title: str) -> str:
     tr = (summary.get("ik") or {}).get("time_range_s")
     if nf:
         parts.append(f"<span><b>Frames</b> {nf}" + (f" ({tr[0]:.2f}–{tr[1]:.2f} s)" if tr else "") + "</span>")
-    parts.append("<span><a class='replay' href='replay.html'>Open the 3D replay ▸</a></span>")
+    if replay:  # the link only where the run writes replay.html (not with --no-replay)
+        parts.append("<span><a class='replay' href='replay.html'>Open the 3D replay ▸</a></span>")
     out = [f"<h1>{html.escape(title)}</h1>", "<div class='headline'>" + "".join(parts) + "</div>"]
     w = plain_warnings(summary)
     if w:
@@ -307,7 +310,7 @@ def _consistent_section(summary: Mapping, results) -> str:
 
 
 def write_report(path, *, title: str, summary: Mapping, figures: Sequence[str | os.PathLike] = (), tables: Mapping[str, tuple] | None = None,
-                 results=None, gait=None) -> Path:
+                 results=None, gait=None, replay: bool = True) -> Path:
     """Write ``report.html``: headline, spatio-temporal table, gait-cycle plots, GRF, events, data quality,
     figures over time, and the raw summary collapsed at the end.
 
@@ -328,6 +331,8 @@ def write_report(path, *, title: str, summary: Mapping, figures: Sequence[str | 
         For the subject and the residual limits.
     gait : gaitopt.gait.GaitAnalysis, optional
         For the key cycle plot next to the spatio-temporal table.
+    replay : bool
+        Whether ``replay.html`` is written beside the report (the headline links to it only then).
 
     Returns
     -------
@@ -337,7 +342,7 @@ def write_report(path, *, title: str, summary: Mapping, figures: Sequence[str | 
     parts = ["<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
              "<meta name='viewport' content='width=device-width,initial-scale=1'>",
              f"<title>{html.escape(title)}</title>", f"<style>{_CSS}</style>", "</head><body>",
-             _headline(summary, results, title)]
+             _headline(summary, results, title, replay)]
     st = summary.get("spatiotemporal")
     key = ""
     if gait is not None:

@@ -169,7 +169,8 @@ class TimeRange(argparse.Action):
 
 
 def check_time_range(time_range, times, *, what) -> None:
-    """Raise :class:`gaitopt.errors.InputFileError` unless ``--time-range`` overlaps ``times``.
+    """Raise :class:`gaitopt.errors.InputFileError` unless ``--time-range`` overlaps ``times``; warn when part of it lies
+    outside them (that part is dropped: the range used is named).
 
     Parameters
     ----------
@@ -190,6 +191,11 @@ def check_time_range(time_range, times, *, what) -> None:
     if t1 < a or t0 > b:
         raise InputFileError(f"--time-range {t0:g} {t1:g} s is outside {what}, which covers {a:.3f}-{b:.3f} s; "
                              "give times inside it")
+    if t0 < a or t1 > b:
+        import warnings
+
+        warnings.warn(f"--time-range {t0:g} {t1:g} s reaches beyond {what}, which covers {a:.3f}-{b:.3f} s: using "
+                      f"{max(t0, a):.3f}-{min(t1, b):.3f} s", stacklevel=2)
 
 
 def check_below_nyquist(cutoff_hz, rate_hz: float, *, option: str, what, rate_name: str = "sample rate") -> None:

@@ -126,6 +126,9 @@ def _print_summary(s: dict) -> None:
                 parts = [f"{ax}: RMSE {100 * row[ax]['rmse_bw']:.1f} %BW r={row[ax]['r']:.3f}" for ax in "xyz" if row[ax]["rmse_bw"] is not None and row[ax]["r"] is not None]
                 print(f"GRF {side.upper()} foot (estimated vs plates, stance):  " + "   ".join(parts))
     for k, v in s.get("residuals", {}).items():
+        if v.get("force_rms_n") is None:  # no frame to score (e.g. a time range with no foot wholly on a plate)
+            print(f"residuals ({k} GRF): none: no frame qualifies ({v.get('frames') or 'no frames'})")
+            continue
         print(f"residuals ({k} GRF): force RMS {v['force_rms_n']:.1f} N (peak {v['force_peak_n']:.1f}), moment RMS {v['moment_rms_nm']:.1f} N·m (peak {v['moment_peak_nm']:.1f})")
     c = s.get("consistent")
     if c:

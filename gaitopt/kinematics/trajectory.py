@@ -149,7 +149,7 @@ def solve_trajectory(
     Raises
     ------
     InputFileError
-        Non-uniform sampling.
+        Non-uniform sampling, or fewer than 3 frames.
     MissingDataError
         With ``trim_unsupported``: no frame whose markers determine the pose.
     SolveError
@@ -157,6 +157,9 @@ def solve_trajectory(
     """
     t_start = time.perf_counter()
     times, p_WM = trial_arrays(trial, time_range)
+    if len(times) < 3:
+        raise InputFileError(f"{source_name(trial)}: {len(times)} frame{'s' if len(times) != 1 else ''} in the range, trajectory IK "
+                             "needs at least 3 (its penalty is on second differences); a one-frame file is a static trial")
     keep = _uniform_part(trial, times)
     times, p_WM = times[keep], p_WM[keep]
     prob = IKProblem(model, trial.marker_names, marker_weights=marker_weights, coordinate_tasks=coordinate_tasks)

@@ -1,0 +1,71 @@
+"""What a user-style sweep of the command line over the shared files found (session 12), each fixed and kept fixed."""
+
+from __future__ import annotations
+
+import json
+import os
+import stat
+import warnings
+
+import pytest
+
+from _cli import the_error_line
+from gaitopt.cli import check_time_range, main
+from gaitopt.cli._run import _print_summary
+
+
+def test_summary_without_a_scorable_frame_prints_instead_of_crashing(capsys):
+    # a --time-range where no foot stands wholly on a plate: the measured residuals have no frame (None), which the
+    # summary printer formatted as numbers (a TypeError after every file had been written, exit 1)
+    none = {"n_frames": 0, "force_rms_n": None, "force_peak_n": None, "moment_rms_nm": None, "moment_peak_nm": None}
+    s = {"n_frames": 10, "marker_rms_m": 0.004, "marker_max_m": 0.01, "timings_s": {"total": 1.0},
+         "residuals": {"estimated": {"n_frames": 10, "force_rms_n": 20.0, "force_peak_n": 40.0, "moment_rms_nm": 2.0, "moment_peak_nm": 4.0},
+                       "measured": {**none, "frames": "frames where every foot in contact is on a plate"}}}
+    _print_summary(s)
+    out = capsys.readouterr().out
+    assert "residuals (estimated GRF): force RMS 20.0 N" in out
+    assert "residuals (measured GRF): none" in out and "every foot in contact is on a plate" in out
+
+
+def test_a_one_frame_file_is_named_a_static_trial(shared, tmp_path, capsys):
+    static = str(shared("c3d/walking/PiG_Calibration-FlatFoot-One.c3d"))
+    assert main(["run", static, "--out", str(tmp_path / "a")]) == 2
+    the_error_line(capsys.readouterr().err, "1 frame", "static", "--static")
+    assert not (tmp_path / "a").exists()
+    assert main(["ik", static, "--trajectory", "--out", str(tmp_path / "b")]) == 2
+    the_error_line(capsys.readouterr().err, "1 frame", "trajectory IK needs at least 3")
+
+
+def test_too_short_a_time_range_for_frame_ik_is_one_line(shared, tmp_path, capsys):
+    c3d = str(shared("c3d/walking/PiG_Motion3_FF.c3d"))  # 100 Hz: 8.00-8.02 s holds 3 frames
+    assert main(["run", c3d, "--time-range", "8", "8.02", "--ik", "frame", "--out", str(tmp_path / "a")]) == 2
+    the_error_line(capsys.readouterr().err, "3 frames", "at least 4", "--time-range")
+    assert not (tmp_path / "a").exists()
+
+
+def test_a_time_range_reaching_beyond_the_trial_is_warned_with_the_range_used():
+    times = [7.24, 8.0, 9.0, 10.16]
+    with pytest.warns(UserWarning, match=r"reaches beyond T\.c3d.*7\.240-10\.160 s: using 7\.240-8\.000 s"):
+        check_time_range((6.0, 8.0), times, what="T.c3d")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_time_range((7.5, 9.0), times, what="T.c3d")  # inside: silent
+    with pytest.raises(Exception, match="outside T.c3d"):
+        check_time_range((1.0, 2.0), times, what="T.c3d")
+
+
+def test_plates_too_brief_to_weigh_the_subject_are_said_so(shared, tmp_path):
+    # gait-pig-nz.c3d: no subject mass, and the plates carry the whole body 0.37 s (mass_from_plates needs 0.5 s): the
+    # default mass was used without a word on stderr and the report said "there are no plates"; also, with
+    # --no-replay the report linked to a replay.html that was not written, and the output folder was private (0700)
+    out = tmp_path / "nz"
+    with pytest.warns(UserWarning, match="no subject mass and the force plates carry the whole body in only .*--mass"):
+        assert main(["run", str(shared("c3d/edge/gait-pig-nz.c3d")), "--no-replay", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["model"]["mass_unknown"] and summary["model"]["mass_plates_frames"] > 0
+    report = (out / "report.html").read_text()
+    assert "there are no plates" not in report and "too few frames to weigh it" in report
+    assert not (out / "replay.html").exists() and "replay.html" not in report
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(out.stat().st_mode) == 0o777 & ~umask
