@@ -710,7 +710,10 @@ def choose_cutoff(trial, cutoff_hz) -> tuple:
             warnings.warn(f"{source_name(trial)}: the kinematics cut-off cannot be chosen from the markers ({e}); "
                           f"using {fc:g} Hz (give --cutoff HZ to choose)", stacklevel=3)
             return fc, {"cutoff_hz": fc, "method": f"{fc:g} Hz default: no stride found in the markers ({e})"}
-        return fc, {"cutoff_hz": fc, "method": f"stride harmonics ({d['harmonics']:g} x the stride frequency)", **d}
+        method = f"stride harmonics ({d['harmonics']:g} x the stride frequency)"
+        if d.get("capped_at_quarter_rate"):
+            method += f", capped at a quarter of the {trial.rate_hz:g} Hz marker rate"
+        return fc, {"cutoff_hz": fc, "method": method, **d}
     fc = float(cutoff_hz)
     if not 0 < fc < trial.rate_hz / 2:
         raise ValueError(f"cutoff_hz {fc} must lie between 0 and half the marker rate ({trial.rate_hz / 2} Hz)")

@@ -726,7 +726,8 @@ def stride_harmonic_cutoff(x: np.ndarray, rate_hz: float, *, harmonics: float = 
         Rounded to 0.01 Hz, capped at a quarter of the sample rate.
     details : dict
         ``stride_hz``, ``stride_correlation``, ``stride_from`` (``"stride"`` or ``"step"``, see
-        :func:`stride_frequency`) and ``harmonics``.
+        :func:`stride_frequency`), ``harmonics`` and ``capped_at_quarter_rate`` (the harmonics' frequency was above a
+        quarter of the sample rate, which was used instead).
 
     Raises
     ------
@@ -734,5 +735,7 @@ def stride_harmonic_cutoff(x: np.ndarray, rate_hz: float, *, harmonics: float = 
         When the markers show no periodic gait (:func:`stride_frequency`).
     """
     f, d = stride_frequency(x, rate_hz)
+    capped = harmonics * f > 0.25 * rate_hz
     return round(float(min(harmonics * f, 0.25 * rate_hz)), 2), {"stride_hz": float(f), "stride_correlation": d["correlation"],
-                                                                  "stride_from": d["source"], "harmonics": harmonics}
+                                                                  "stride_from": d["source"], "harmonics": harmonics,
+                                                                  "capped_at_quarter_rate": bool(capped)}

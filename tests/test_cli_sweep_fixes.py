@@ -69,3 +69,15 @@ def test_plates_too_brief_to_weigh_the_subject_are_said_so(shared, tmp_path):
     umask = os.umask(0)
     os.umask(umask)
     assert stat.S_IMODE(out.stat().st_mode) == 0o777 & ~umask
+
+
+def test_a_capped_cutoff_says_so(shared):
+    # std_walking2_markers.trc is sampled at 25 Hz: 8 x its 1.035 Hz stride (8.28 Hz) is above a quarter of the rate, so
+    # 6.25 Hz is used, while the method said "8 x the stride frequency" alone
+    from gaitopt.io import read_trial
+    from gaitopt.pipeline import choose_cutoff
+
+    trial = read_trial(shared("c3d/walking/std_walking2_markers.trc"))
+    fc, info = choose_cutoff(trial, "auto")
+    assert fc == pytest.approx(0.25 * trial.rate_hz) and info["capped_at_quarter_rate"]
+    assert "capped at a quarter of the 25 Hz marker rate" in info["method"]
