@@ -303,7 +303,8 @@ def _c3d_subject_name(path: Path) -> str | None:
 
 
 def _safe_name(s: str) -> str:
-    s = re.sub(r"[^A-Za-z0-9._-]+", "_", s.strip()).strip("._")
+    """A subject or trial name as a folder name: letters (any script) and digits kept, other runs of characters ``_``."""
+    s = re.sub(r"[^\w.-]+", "_", s.strip()).strip("._")
     return s or "subject"
 
 
@@ -1055,10 +1056,16 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
             specs = discover_trials(specs, static_pattern=static_pattern, group_by=group_by)
         keys = [s.key for s in specs]
         if len(set(keys)) != len(keys):
-            raise InputFileError(f"two trials would write the same folder: {sorted({k for k in keys if keys.count(k) > 1})}")
+            k = sorted({k for k in keys if keys.count(k) > 1})[0]
+            same = [s.path for s in specs if s.key == k]
+            raise InputFileError(f"{' and '.join(same)} would both write the folder {k!r} (subject and trial names, made safe "
+                                 "for a file system, coincide): rename one of the folders or files")
         if timeout_s is not None and not timeout_s > 0:
             raise ValueError(f"timeout_s must be positive, got {timeout_s!r}")
         out = Path(out_dir)
+        if out.exists() and not out.is_dir():
+            raise InputFileError(f"{out}: a file, not a folder: the batch's output (--out) is a folder, created if missing; "
+                                 "give another path")
         out.mkdir(parents=True, exist_ok=True)
         (out / ".batch").mkdir(exist_ok=True)
     except BaseException:

@@ -81,3 +81,27 @@ def test_a_capped_cutoff_says_so(shared):
     fc, info = choose_cutoff(trial, "auto")
     assert fc == pytest.approx(0.25 * trial.rate_hz) and info["capped_at_quarter_rate"]
     assert "capped at a quarter of the 25 Hz marker rate" in info["method"]
+
+
+def test_batch_out_naming_a_file_and_colliding_trial_folders_are_one_line(shared, tmp_path, capsys):
+    c3d = shared("c3d/walking/pc_real.c3d")
+    study = tmp_path / "study"
+    (study / "a").mkdir(parents=True)
+    (study / "a" / "w x.c3d").symlink_to(c3d)
+    (study / "a" / "w_x.c3d").symlink_to(c3d)
+    assert main(["batch", str(study), "--out", str(tmp_path / "o")]) == 2
+    the_error_line(capsys.readouterr().err, "w x.c3d", "w_x.c3d", "'a/w_x'", "rename")
+    assert not (tmp_path / "o").exists()
+    (study / "a" / "w_x.c3d").unlink()
+    (tmp_path / "file.txt").write_text("keep")
+    assert main(["batch", str(study), "--out", str(tmp_path / "file.txt")]) == 2
+    the_error_line(capsys.readouterr().err, "file.txt", "not a folder", "--out")
+    assert (tmp_path / "file.txt").read_text() == "keep"
+
+
+def test_subject_folders_keep_letters_of_any_script():
+    from gaitopt.batch import _safe_name
+
+    # "s ü" and "s ä" were both "s": two subjects' trials in one folder name, refused as a collision
+    assert _safe_name("s ü") == "s_ü" and _safe_name("s ä") == "s_ä"
+    assert _safe_name("../x y") == "x_y" and _safe_name("  ") == "subject"
