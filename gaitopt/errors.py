@@ -15,6 +15,7 @@ __all__ = [
     "ModelError",
     "SolveError",
     "MissingDataError",
+    "Finding",
 ]
 
 
@@ -40,3 +41,20 @@ class MissingDataError(GaitoptError):
 
 class SolveError(GaitoptError):
     """An optimisation (IK, calibration, GRF QP) failed; the message says how and where."""
+
+
+class Finding(UserWarning):
+    """A warning about the data that several stages reach, each with its own numbers (a sole point's height above a
+    floor that one stage takes from the plates and another from the feet): ``key`` names the finding, so that a command
+    shows it once (:func:`gaitopt.cli.main`), the first stage's text.
+
+    Parameters
+    ----------
+    message : str
+    key : str
+        What the finding is, without its numbers.
+    """
+
+    def __init__(self, message: str, key: str):
+        super().__init__(message)
+        self.key = key

@@ -105,3 +105,37 @@ def test_subject_folders_keep_letters_of_any_script():
     # "s ü" and "s ä" were both "s": two subjects' trials in one folder name, refused as a collision
     assert _safe_name("s ü") == "s_ü" and _safe_name("s ä") == "s_ä"
     assert _safe_name("../x y") == "x_y" and _safe_name("  ") == "subject"
+
+
+def test_a_finding_reached_with_different_numbers_is_shown_once_and_warnings_name_the_file(monkeypatch):
+    # Eb015pi.c3d: the sole-point warning came three times, its heights measured from the floor of three detections
+    # (the estimate's, the plates', the events' marker-based soles); some warnings named no file
+    import gaitopt.cli as cli
+    from gaitopt.errors import Finding
+
+    def stages(args):
+        warnings.warn(Finding("sole points resting ... foot l: heel 130 mm", key="sole points above"), stacklevel=1)
+        warnings.warn(Finding("sole points resting ... foot l: heel 104 mm", key="sole points above"), stacklevel=2)
+        warnings.warn("trajectory IK stopped after 30 iterations", stacklevel=1)
+        return 0
+
+    parser = cli.build_parser()
+    real_parse = parser.parse_args
+    monkeypatch.setattr(cli, "build_parser", lambda: parser)
+    monkeypatch.setattr(parser, "parse_args", lambda argv=None: real_parse(["inspect", "walk.c3d"]))
+    monkeypatch.setattr(cli, "_dispatch", lambda p, a: stages(a))
+    with warnings.catch_warnings(record=True) as shown:
+        warnings.simplefilter("always")
+        assert cli.main([]) == 0
+    texts = [str(w.message) for w in shown]
+    assert texts == ["sole points resting ... foot l: heel 130 mm", "trajectory IK stopped after 30 iterations"]
+    monkeypatch.setattr(cli, "_SUBJECT_FILE", ["data/walk.c3d"])
+    assert cli._one_line_warning("trajectory IK stopped", UserWarning, "f", 1) == "gaitopt: warning: data/walk.c3d: trajectory IK stopped\n"
+    assert cli._one_line_warning("walk.c3d: plate 1 pulls", UserWarning, "f", 1) == "gaitopt: warning: walk.c3d: plate 1 pulls\n"
+
+
+def test_convert_warns_on_stderr(shared, tmp_path, capsys):
+    # evart.c3d: its plates cannot be extracted (a warning), which convert printed on stdout among the written files
+    assert main(["convert", str(shared("c3d/edge/evart.c3d")), "--out", str(tmp_path / "o")]) == 0
+    cap = capsys.readouterr()
+    assert "warning" not in cap.out and "gaitopt: warning:" in cap.err

@@ -243,8 +243,14 @@ def start_reading_c3d(path) -> None:
     _c3d_spawn.start(path)
 
 
+_SUBJECT_FILE: list = []  # the file the running command reads (TRIAL, FILE), named in warnings that do not name it
+
+
 def _one_line_warning(message, category, filename, lineno, file=None, line=None):
-    return f"gaitopt: warning: {message}\n"
+    text = str(message)
+    if _SUBJECT_FILE and os.path.basename(_SUBJECT_FILE[0]) not in text:
+        text = f"{_SUBJECT_FILE[0]}: {text}"
+    return f"gaitopt: warning: {text}\n"
 
 
 def _show_once(show):
@@ -253,7 +259,7 @@ def _show_once(show):
     seen = set()
 
     def showwarning(message, category, filename, lineno, file=None, line=None):
-        key = str(message)
+        key = getattr(message, "key", None) or str(message)  # a gaitopt.errors.Finding: its key, without the numbers
         if key in seen:
             return
         seen.add(key)
@@ -266,6 +272,8 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``gaitopt`` console script; returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    subject = next((v for v in (getattr(args, "trial", None), getattr(args, "file", None)) if isinstance(v, str)), None)
+    _SUBJECT_FILE[:] = [subject] if subject else []
     if not args.debug:
         warnings.formatwarning = _one_line_warning
     shown = warnings.showwarning

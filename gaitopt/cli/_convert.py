@@ -11,6 +11,7 @@ Y up, X forward.
 
 from __future__ import annotations
 
+import sys
 import warnings
 from pathlib import Path
 
@@ -56,13 +57,14 @@ def run(args) -> int:
         with output_folder(out) as tmp:
             paths = export_opensim(trial, tmp, src.stem, frame=args.frame)
         paths = {k: (out / v.name if isinstance(v, Path) else v) for k, v in paths.items()}
-    for w in rec:
-        print(f"warning: {w.message}")
+    for w in rec:  # on stderr, as every command's warnings (stdout: what was written)
+        print(f"gaitopt: warning: {w.message}", file=sys.stderr)
     print(f"lab vertical axis {trial.provenance.lab_vertical_axis}; written in the {args.frame} frame:")
     for key in ("trc", "grf", "external_loads"):
         if paths[key] is not None:
             print(f"  {paths[key]}")
     for idx, side in paths["assignment"].items():
         if side is None:
-            print(f"warning: plate {idx} could not be assigned to a foot; edit applied_to_body in {paths['external_loads']}")
+            print(f"gaitopt: warning: plate {idx} could not be assigned to a foot; edit applied_to_body in {paths['external_loads']}",
+                  file=sys.stderr)
     return 0

@@ -127,7 +127,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gaitopt.errors import ModelError
+from gaitopt.errors import Finding, ModelError
 from gaitopt.frames import skew
 from gaitopt.io.trial import Event
 from gaitopt.signal import true_runs
@@ -590,12 +590,12 @@ def detect_contacts(
             for side, r in zip(sides, rest_abs)}
     high = {k: v for k, v in high.items() if v}
     if high:
-        warnings.warn("sole points resting (median height while slow) higher above the floor than rest_tolerance "
+        warnings.warn(Finding("sole points resting (median height while slow) higher above the floor than rest_tolerance "
                       f"({1000 * rest_tolerance:.0f} mm) never become active: "
                       + "; ".join(f"foot {k}: " + ", ".join(f"{n} {1000 * h:.0f} mm" for n, h in v) for k, v in high.items())
                       + ".  The model's sole is misplaced relative to the foot's markers (its calibration, e.g. the pitch of a foot "
                         "seen only by a marker cluster, or its IK fit), or the foot never lands flat; the foot's contacts open late, "
-                        "close early or not at all", stacklevel=2)
+                        "close early or not at all", key="sole points resting above rest_tolerance"), stacklevel=2)
     h_off, v_off = hysteresis * h_on, hysteresis * v_on
     # Vertical velocity noise of a point at rest: robust spread of its vertical velocity over its slow frames.
     vz_spread = [1.4826 * np.median(np.abs(v[sl, c, 2] - np.median(v[sl, c, 2]))) for v, s in zip(vel, speed) for c in range(v.shape[1])
