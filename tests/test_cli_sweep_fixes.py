@@ -139,3 +139,15 @@ def test_convert_warns_on_stderr(shared, tmp_path, capsys):
     assert main(["convert", str(shared("c3d/edge/evart.c3d")), "--out", str(tmp_path / "o")]) == 0
     cap = capsys.readouterr()
     assert "warning" not in cap.out and "gaitopt: warning:" in cap.err
+
+
+def test_version_and_id_measured_with_a_trc_trial(shared, tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0 and capsys.readouterr().out.startswith("gaitopt ")
+    s01 = "opensim/gait2392_subject01/"
+    argv = ["id", "--model", str(shared(s01 + "subject01_simbody.osim")), "--coordinates",
+            str(shared(s01 + "reference_opensim46/subject01_walk1_ik.mot")), "--grf", "measured",
+            "--trial", str(shared(s01 + "subject01_walk1.trc")), "--out", str(tmp_path / "o")]
+    assert main(argv) == 2  # was: "not a C3D file (header key byte is 0x61, expected 0x50)"
+    the_error_line(capsys.readouterr().err, "--trial", ".trc", "--grf FILE.mot")

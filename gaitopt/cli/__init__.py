@@ -48,6 +48,9 @@ def build_parser() -> argparse.ArgumentParser:
     """
     parser = _Parser(prog="gaitopt", description=__doc__.splitlines()[0])
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    from gaitopt import __version__  # the package's __init__ is standard library only
+
+    parser.add_argument("--version", action="version", version=f"gaitopt {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
         if info.name.startswith("_") and not info.name.startswith("__"):

@@ -140,6 +140,9 @@ def run(args) -> int:
         if not np.any(loads_in.in_contact):
             print("gaitopt id: warning: the GRF estimate found no foot contact; the residuals carry the whole ground reaction", file=sys.stderr)
     elif grf == "measured":
+        if args.trial is not None and Path(args.trial).suffix.lower() != ".c3d":
+            raise InputFileError(f"--trial {args.trial}: --grf measured reads the force plates of a C3D trial, and this is a "
+                                 f"{Path(args.trial).suffix or 'file without extension'}; give its GRF .mot as --grf FILE.mot")
         if args.trial is None:
             raise MissingDataError("--grf measured needs --trial TRIAL.c3d (the force plates), or give the GRF .mot as --grf FILE.mot")
         try:
