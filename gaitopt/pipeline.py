@@ -405,6 +405,11 @@ def run(
     mdl, calibration, model_info = _resolve_model(trial, model, static, markerset=markerset, calibrate=calibrate,
                                                   height_m=height_m, mass_kg=mass_kg)
     timings["model"] = time.perf_counter() - t0
+    if consistent and (consistent_options or {}).get("segment_masses") is not None:
+        # refused now, not after IK, the GRF and the inverse dynamics: a mistyped body, or no plates to estimate them with
+        from gaitopt.reconstruct import check_segment_masses
+
+        check_segment_masses(mdl, consistent_options["segment_masses"], measured=has_plates and grf in ("measured", "both"))
 
     # 2. Kinematics: IK at the chosen cut-off, then a trunk no marker sees held upright.
     t0 = stage("ik")

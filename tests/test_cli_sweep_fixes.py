@@ -151,3 +151,20 @@ def test_version_and_id_measured_with_a_trc_trial(shared, tmp_path, capsys):
             "--trial", str(shared(s01 + "subject01_walk1.trc")), "--out", str(tmp_path / "o")]
     assert main(argv) == 2  # was: "not a C3D file (header key byte is 0x61, expected 0x50)"
     the_error_line(capsys.readouterr().err, "--trial", ".trc", "--grf FILE.mot")
+
+
+def test_segment_masses_are_checked_right_after_the_model(shared):
+    # a mistyped body (or segment masses without plates) was refused only after IK, the GRF and the inverse dynamics
+    from gaitopt.errors import MissingDataError, ModelError
+    from gaitopt.io import read_trial
+    from gaitopt.pipeline import run
+
+    trial = read_trial(shared("c3d/walking/gait-pig.c3d"))
+    stages = []
+    with pytest.raises(ModelError, match="nonsense are not bodies"):
+        run(trial, consistent=True, consistent_options={"segment_masses": ["femur_r", "nonsense"]}, progress=False, on_stage=stages.append)
+    assert stages == ["model"]
+    stages.clear()
+    with pytest.raises(MissingDataError, match="needs measured loads"):
+        run(trial, grf="estimated", consistent=True, consistent_options={"segment_masses": "all"}, progress=False, on_stage=stages.append)
+    assert stages == ["model"]

@@ -959,9 +959,8 @@ def reconstruct(
     pb = _setup(model, trial, kinematics, marker_weights)
     pl = _known_plate_loads(model, kinematics, known, pb, plate_foot_distance_m, every_frame=split, plates=trial.forceplates)
     par = _body_parameters(model, kinematics, segment_masses, estimate_parameters, com_axes)
-    if refuse_segments and segment_masses:
-        raise MissingDataError("segment_masses (--segment-masses) needs measured loads (--grf measured|both): without plates the "
-                               "contact forces absorb any segment mass and the dynamics cannot estimate it")
+    if refuse_segments:
+        check_segment_masses(model, segment_masses, measured=False)
     q = np.array(kinematics.q, float)
     if jerk_rolloff is None:
         jerk_rolloff = known is None
@@ -1213,12 +1212,32 @@ class _BodyParameters(NamedTuple):
     n_theta: int
 
 
-def _body_parameters(model, kinematics, segment_masses, estimate_parameters, com_axes) -> _BodyParameters:
-    """Which body parameters are estimated: the trunk, the segments with their own scale, the CoM axes."""
-    trunk = trunk_body(model)
+def check_segment_masses(model, segment_masses, *, measured: bool = True) -> tuple:
+    """The bodies ``segment_masses`` names (:func:`reconstruct`'s option), refused as :func:`reconstruct` refuses them,
+    so that a caller can check them before any work (:func:`gaitopt.pipeline.run` does, right after the model).
+
+    Parameters
+    ----------
+    model : gaitopt.model.model.Model
+    segment_masses : sequence of str, "all" or None
+    measured : bool
+        Whether the solve has measured loads (without them segment masses cannot be estimated).
+
+    Returns
+    -------
+    tuple of str
+        The bodies (empty for None).
+
+    Raises
+    ------
+    ModelError
+        A name that is not a body with mass of ``model``.
+    MissingDataError
+        Segment masses without measured loads.
+    """
     if segment_masses is None:
-        segments = ()
-    elif isinstance(segment_masses, str) and segment_masses == "all":
+        return ()
+    if isinstance(segment_masses, str) and segment_masses == "all":
         segments = tuple(model.body_names)
     else:
         segments = tuple(segment_masses)
@@ -1226,6 +1245,16 @@ def _body_parameters(model, kinematics, segment_masses, estimate_parameters, com
         if bad:
             raise ModelError(f"segment_masses (--segment-masses): {', '.join(bad)} are not bodies with mass of the model "
                              f"{model.name}; its bodies are {', '.join(model.body_names)}")
+    if segments and not measured:
+        raise MissingDataError("segment_masses (--segment-masses) needs measured loads (--grf measured|both): without plates the "
+                               "contact forces absorb any segment mass and the dynamics cannot estimate it")
+    return segments
+
+
+def _body_parameters(model, kinematics, segment_masses, estimate_parameters, com_axes) -> _BodyParameters:
+    """Which body parameters are estimated: the trunk, the segments with their own scale, the CoM axes."""
+    trunk = trunk_body(model)
+    segments = check_segment_masses(model, segment_masses)
     dyn = _Dynamics(model, trunk, segments if estimate_parameters else ())
     if com_axes not in ("horizontal", "all"):
         raise ValueError(f"com_axes must be 'horizontal' or 'all', got {com_axes!r}")
