@@ -168,3 +168,12 @@ def test_segment_masses_are_checked_right_after_the_model(shared):
     with pytest.raises(MissingDataError, match="needs measured loads"):
         run(trial, grf="estimated", consistent=True, consistent_options={"segment_masses": "all"}, progress=False, on_stage=stages.append)
     assert stages == ["model"]
+
+
+def test_convert_names_a_plate_that_pulls(shared, tmp_path, capsys):
+    # gait-pig-nz.c3d: plates 1 and 3 read down to -100 / -72 N (cross-talk), which run leaves out with a warning and
+    # convert wrote without a word
+    assert main(["convert", str(shared("c3d/edge/gait-pig-nz.c3d")), "--out", str(tmp_path / "o")]) == 0
+    err = capsys.readouterr().err
+    assert "force plate 1: vertical force below" in err and "force plate 3: vertical force below" in err
+    assert "force plate 2: vertical force below" not in err

@@ -54,6 +54,14 @@ def run(args) -> int:
         warnings.simplefilter("always")
         trial = read_c3d(src, vertical_axis=args.vertical_axis, forward_axis=args.forward_axis,
                          cop_threshold_n=args.threshold)
+        from gaitopt.grf.measured import PULL_MIN_DURATION_S, plate_pulls
+
+        for plate in trial.forceplates:  # written as read (a converter keeps the data), but named as run names it
+            pull = plate_pulls(plate)
+            if pull > PULL_MIN_DURATION_S:
+                warnings.warn(f"force plate {plate.index}: vertical force below -{plate.threshold_n:.0f} N for {1000 * pull:.0f} ms: a foot "
+                              "cannot pull on a plate (a wrong zero or another plate's cross-talk); written as read, but gaitopt run "
+                              "leaves its loads out", stacklevel=1)
         with output_folder(out) as tmp:
             paths = export_opensim(trial, tmp, src.stem, frame=args.frame)
         paths = {k: (out / v.name if isinstance(v, Path) else v) for k, v in paths.items()}
