@@ -65,7 +65,8 @@ def _add_run_options(g) -> None:
     g.add_argument("--height", type=height_m, default=None, help="subject stature, m, for every trial (default: from the files)")
     g.add_argument("--ik-setup", default=None, help="take the IK marker weights from an OpenSim IK setup .xml (its task set)")
     g.add_argument("--cutoff", type=cutoff_argument, default="auto",
-                   help="kinematics low-pass cut-off: Hz, 'auto' (default: 8 x each trial's stride frequency) or 'none'")
+                   help="kinematics low-pass cut-off: Hz, 'auto' (default: 8 x each trial's stride frequency) or 'none' (no "
+                        "low-pass: for noise-free markers, not for measured kinetics)")
     g.add_argument("--no-calibrate", action="store_true", help="use the shipped model scaled to height only")
     g.add_argument("--no-replay", action="store_true", help="skip replay.html")
     g.add_argument("--ik", choices=("trajectory", "frame"), default="trajectory",

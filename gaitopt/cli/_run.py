@@ -32,7 +32,9 @@ def register(subparsers) -> None:
     p.add_argument("--forces", default=None, help="measured GRF for a TRC trial: an OpenSim GRF .mot (plates found by column names)")
     p.add_argument("--cutoff", type=cutoff_argument, default="auto",
                    help="kinematics low-pass cut-off: Hz, 'auto' (default: 8 x the stride frequency found in the markers, "
-                        "e.g. 11.6 Hz for running, 6.5 Hz for walking; 6 Hz when no stride is found) or 'none'")
+                        "e.g. 11.6 Hz for running, 6.5 Hz for walking; 6 Hz when no stride is found) or 'none' (no low-pass: an "
+                        "interpolating spline, whose accelerations carry the markers' noise: for noise-free markers, not for "
+                        "measured kinetics)")
     p.add_argument("--no-calibrate", action="store_true", help="use the shipped model scaled to height only (no calibration fit)")
     p.add_argument("--time-range", type=finite_float, nargs=2, action=TimeRange, metavar=("T0", "T1"), default=None,
                    help="use only this part of the trial, s on its own time axis (markers, plates and events cut alike)")
