@@ -37,7 +37,8 @@ def report_page(tmp_path_factory):
     from _synthetic_results import synthetic_results
 
     _, _, res = synthetic_results(source="synthetic_walk.c3d")
-    out = res.write(tmp_path_factory.mktemp("report") / "out", replay=False)
+    out = res.write(tmp_path_factory.mktemp("report") / "out")  # with its replay: the headline links to it only then
+    assert (out / "replay.html").exists()
     return out / "report.html"
 
 
