@@ -225,7 +225,7 @@ def test_write_results_writes_gait_outputs_and_a_report_for_people(synth_run, tm
     i_head, i_st, i_key = page.index("class='headline'"), page.index("id='spatiotemporal'"), page.index("id='key-cycles'")
     i_raw = page.index("<details id='raw-summary'>")
     assert i_head < i_st < i_key < i_raw
-    assert "href='replay.html'" in page and "Cadence" in page
+    assert "href='replay.html'" not in page and "Cadence" in page  # no replay written: no link to it
     assert page.count("<svg") >= 5 and "<img" not in page
     assert "http://" not in page.replace("http://www.w3.org/2000/svg", "") and "https://" not in page
     for f in ("cycles_kinematics.svg", "cycles_kinetics.svg", "cycles_grf.svg", "joint_angles.svg", "grf.svg"):
