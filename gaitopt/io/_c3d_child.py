@@ -130,7 +130,7 @@ def _platforms_type_2_4(c) -> list | None:
     of the 0.4 s read of ``Vicon_analysis.c3d``'s 10,410 samples x 3 plates).  The same arithmetic as ezc3d's
     ``ForcePlatform`` (plate axes from the corners, x = c0 - c1, z = x × (c0 - c3), y = z × x; ORIGIN negated when its z is
     positive; type 4 channels through CAL_MATRIX; the moment moved by f × ORIGIN; CoP = (-m_y/f_z, m_x/f_z, 0) from the
-    corners' mean; Tz = m - f × (-CoP)), equal to it to 1e-15 on the shared files (``tests/test_io_c3d.py``).  None for
+    corners' mean, NaN where f_z is exactly 0; Tz = m - f × (-CoP)), equal to it to 1e-15 on the shared files (``tests/test_io_c3d.py``).  None for
     anything else (other plate types, parameters ezc3d would refuse): ezc3d's own extraction then runs, as before.
     """
     import numpy as np
@@ -179,12 +179,17 @@ def _platforms_type_2_4(c) -> list | None:
         ay = np.cross(az, ax)
         R = np.column_stack([ax / np.linalg.norm(ax), ay / np.linalg.norm(ay), az / np.linalg.norm(az)])
         m = m + np.cross(f, o)
-        with np.errstate(divide="ignore", invalid="ignore"):
+        # An unloaded sample (f_z exactly 0) has no CoP: NaN there (ezc3d's division gives inf or NaN, and rotating an
+        # inf makes NaN with numpy's "invalid value" RuntimeWarning, which reached users as a warning about their file).
+        # Every step that can meet those samples runs under errstate, so reading a file never emits a RuntimeWarning.
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             cop = np.column_stack([-m[:, 1] / f[:, 2], m[:, 0] / f[:, 2], np.zeros(len(f))])
+            cop[f[:, 2] == 0.0, :2] = np.nan
             tz = m - np.cross(f, -cop)
+            cop_W, tz_W = cop @ R.T + cor.mean(axis=0), tz @ R.T
         out.append({"unit_force": unit_force, "unit_moment": unit_force + unit_position, "unit_position": unit_position,
                     "cal_matrix": C, "corners": cor.T.copy(), "origin": o, "force": (f @ R.T).T.copy(), "moment": (m @ R.T).T.copy(),
-                    "center_of_pressure": (cop @ R.T + cor.mean(axis=0)).T.copy(), "Tz": (tz @ R.T).T.copy()})
+                    "center_of_pressure": cop_W.T.copy(), "Tz": tz_W.T.copy()})
     return out
 
 
