@@ -43,3 +43,92 @@ def test_unloaded_type_2_4_samples_have_nan_cop(shared):
         fz_zero = np.asarray(pf["force"])[2] == 0.0  # the plate's z is normal to it; pc_real's plates lie flat
         cop = np.asarray(pf["center_of_pressure"])
         assert np.isnan(cop[:2, fz_zero]).all()
+
+
+# ------------------------------------------------------------------------------------------------
+# 2. a Y-up TRC (gaitopt convert's) read back Y-up: the labelled body outweighs the marker cloud's extent
+# ------------------------------------------------------------------------------------------------
+
+_WALKING_C3D = ["PiG_Calibration-FlatFoot-One.c3d", "PiG_Motion3_FF.c3d", "Vicon_analysis.c3d", "gait-pig.c3d", "pc_real.c3d",
+                "walking2.c3d"]
+
+
+@pytest.fixture(scope="module")
+def converted_walking(shared, tmp_path_factory):
+    """Every C3D of c3d/walking through ``gaitopt convert`` (Y up, X forward): {stem: (c3d path, folder)}."""
+    from gaitopt.cli import main
+
+    out = {}
+    for name in _WALKING_C3D:
+        src = shared("c3d/walking/" + name)
+        d = tmp_path_factory.mktemp("conv_" + src.stem.replace("-", "_"))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            assert main(["convert", str(src), "--out", str(d)]) == 0
+        out[src.stem] = (src, d)
+    return out
+
+
+def test_converted_trc_files_read_back_y_up(converted_walking):
+    from gaitopt.io import read_c3d, read_trc
+
+    for stem, (src, d) in converted_walking.items():
+        with warnings.catch_warnings(record=True) as rec:
+            warnings.simplefilter("always")
+            tr = read_trc(d / f"{stem}.trc")
+        assert not [w for w in rec if "not Y-up" in str(w.message)], stem
+        assert tr.provenance.lab_vertical_axis == "+y", stem
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            c3d = read_c3d(src)
+        # the same world markers as the C3D read directly (the TRC prints 0.1 um)
+        k = [c3d.marker_names.index(n) for n in tr.marker_names]
+        np.testing.assert_allclose(tr.p_WM, c3d.p_WM[:, k], atol=1e-6, err_msg=stem)
+
+
+def test_shared_trc_files_vertical_axis(shared):
+    from gaitopt.io import read_trc
+
+    y_up = ["opensim/gait2392_subject01/subject01_walk1.trc", "opensim/gait2392_subject01/subject01_static.trc",
+            "opensim/rajagopal_running/ExpData/motion_capture_run.trc", "opensim/rajagopal_running/ExpData/static_run.trc"]
+    for rel in y_up:
+        with warnings.catch_warnings(record=True) as rec:
+            warnings.simplefilter("always")
+            tr = read_trc(shared(rel))
+        assert tr.provenance.lab_vertical_axis == "+y" and not [w for w in rec if "not Y-up" in str(w.message)], rel
+    # OpenSim's export of walking2 in the C3D's own Z-up lab: the pelvis is 1.2 m above the feet along z
+    with pytest.warns(UserWarning, match=r"not Y-up.*pelvis/trunk markers 1\.2\d m above the foot markers along \+z"):
+        tr = read_trc(shared("c3d/walking/std_walking2_markers.trc"))
+    assert tr.provenance.lab_vertical_axis == "+z"
+
+
+def _body(T=50, stray=None):
+    """A Y-up body walking along x (pelvis 0.95 m, feet 0.05 m), optionally with a far stray marker."""
+    t = np.arange(T) / 100.0
+    names = ["LASI", "RASI", "LPSI", "RPSI", "LHEE", "RHEE", "LTOE", "RTOE", "LKNE", "RKNE"]
+    y = [0.95, 0.95, 0.97, 0.97, 0.05, 0.05, 0.04, 0.04, 0.5, 0.5]
+    x0 = [0.1, 0.1, -0.05, -0.05, -0.1, -0.1, 0.1, 0.1, 0.0, 0.0]
+    z = [-0.12, 0.12, -0.05, 0.05, -0.1, 0.1, -0.1, 0.1, -0.1, 0.1]
+    P = np.array([[[x + 1.2 * tt, yy, zz] for x, yy, zz in zip(x0, y, z)] for tt in t])
+    if stray is not None:
+        names.append("*1")
+        P = np.concatenate([P, np.broadcast_to(np.asarray(stray, float), (T, 1, 3))], axis=1)
+    return t, names, P
+
+
+def test_stray_marker_does_not_turn_a_y_up_trc(tmp_path):
+    from gaitopt.io import read_trc, write_trc
+
+    t, names, P = _body(stray=[-2.4, -0.4, 0.9])  # as PiG_Motion3_FF's unlabeled *1: 2.4 m behind, in every frame
+    f = write_trc(tmp_path / "stray.trc", t, names, P, units="mm", rate_hz=100.0)
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        tr = read_trc(f)
+    assert tr.provenance.lab_vertical_axis == "+y" and not [w for w in rec if "not Y-up" in str(w.message)]
+    # the same body in a Z-up lab (y -> z, z -> -y) is still detected, its sign from the body
+    Pz = np.stack([P[..., 0], -P[..., 2], P[..., 1]], axis=-1)
+    f = write_trc(tmp_path / "zup.trc", t, names, Pz, units="mm", rate_hz=100.0)
+    with pytest.warns(UserWarning, match="not Y-up"):
+        tr = read_trc(f)
+    assert tr.provenance.lab_vertical_axis == "+z"
+    np.testing.assert_allclose(tr.p_WM[:, names.index("LASI"), 2], 0.95, atol=1e-6)

@@ -11,7 +11,7 @@ import warnings
 
 import numpy as np
 
-__all__ = ["cloud_extent", "cloud_extent_per_axis", "detect_lab_axes", "unique_names", "warn_all_missing"]
+__all__ = ["anatomical_vertical", "cloud_extent", "cloud_extent_per_axis", "detect_lab_axes", "unique_names", "warn_all_missing"]
 
 _AXES = "xyz"
 
@@ -89,6 +89,62 @@ def _pelvis_facing(P: np.ndarray, names) -> np.ndarray | None:
     return v if np.isfinite(v).all() else None
 
 
+#: Markers on the feet and ankles (heel, toe, ankle/malleoli, metatarsals, calcaneus, ankle joint centre) and on the
+#: pelvis, trunk and head (ASIS, PSIS, sacrum, hip joint centre, C7, T10, clavicle, sternum, shoulders, head), by the
+#: names of the common marker sets (Plug-in Gait, OpenSim's gait models, CAST, Helen Hayes).
+_LOW = re.compile(r"hee|heel|toe|ank|mal|mt\d|met|mh\d|calc|cal$|[lr]?cal\d|ajc|foot", re.I)
+_HIGH = re.compile(r"asi|psi|sacr|hjc|^c7$|^t10$|clav|strn|sho|head|[fb]hd$", re.I)
+_LOW_EXCLUDE = re.compile(r"^\*|clav|shank", re.I)
+
+
+def anatomical_vertical(p_LM: np.ndarray, marker_names) -> tuple | None:
+    """The vertical axis from which markers are above which: pelvis, trunk and head markers above the feet's.
+
+    Gravity orders a standing, walking or running body: whatever the lab's axes, the pelvis/trunk/head markers
+    (``*ASI*``, ``*PSI*``, ``SACR``, ``C7``, ``CLAV``, ``*SHO*``, ``*HD``...) are 0.6-1.5 m above the foot markers
+    (``*HEE*``, ``*TOE*``, ``*ANK*``, ``*MAL*``, ``*MT1``...), and the horizontal offset between the two groups
+    averages out over a trial.  The median over frames of (mean of the upper markers - mean of the foot markers) thus
+    points up.  Unlike the marker cloud's extent or motion, it does not depend on the lab's size, on stray or unlabeled
+    markers (``*1`` lying metres away) or on the walking distance.
+
+    Parameters
+    ----------
+    p_LM : ndarray, shape (T, M, 3)
+        Markers in the lab frame, m (NaN where missing).
+    marker_names : sequence of str
+        Their labels.
+
+    Returns
+    -------
+    (int, float, float) or None
+        Axis index (0, 1, 2 for x, y, z), sign (+1 or -1) and the median height of the upper markers above the foot
+        markers along it, m; None when the labels name no upper and no foot markers, or when the evidence is not clear
+        (less than 0.25 m along the strongest axis, or less than twice any other component).
+    """
+    if marker_names is None:
+        return None
+    names = list(marker_names)
+    P = np.asarray(p_LM, dtype=float)
+    if P.ndim != 3 or P.shape[1] != len(names) or P.shape[0] == 0:
+        return None
+    low = [i for i, n in enumerate(names) if _LOW.search(n) and not _LOW_EXCLUDE.search(n)]
+    high = [i for i, n in enumerate(names) if _HIGH.search(n) and not n.startswith("*") and i not in low]
+    if not low or not high:
+        return None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        d = np.nanmean(P[:, high, :], axis=1) - np.nanmean(P[:, low, :], axis=1)
+        d = d[np.isfinite(d).all(axis=1)]
+        if not len(d):
+            return None
+        v = np.median(d, axis=0)
+    a = np.abs(v)
+    k = int(np.argmax(a))
+    if a[k] < 0.25 or a[k] < 2.0 * np.delete(a, k).max():
+        return None
+    return k, float(np.sign(v[k])), float(a[k])
+
+
 def cloud_extent_per_axis(p_LM: np.ndarray):
     """Median over frames (with >= 4 markers) of the marker cloud's extent along each axis, shape (3,)."""
     fin = np.isfinite(p_LM).all(axis=2)
@@ -109,6 +165,13 @@ def detect_lab_axes(p_LM: np.ndarray, corners_L=(), *, vertical_axis: str | None
                     forward_axis: str | None = None, marker_names=None, source: str = "") -> tuple[str, str, tuple]:
     """Find the lab's vertical and walking axes from plate corners and marker motion.
 
+    Evidence for the vertical axis, strongest first: the plates' normals (plates lie flat on the floor); the labelled
+    body (:func:`anatomical_vertical`: pelvis, trunk and head markers above the foot markers, which also gives the
+    sign); the axis of the marker cloud's largest extent (a person is taller than wide, but a cloud stretched by the
+    walk, by stray or unlabeled markers far from the subject, is not: it is the weakest evidence, used only without the
+    other two).  Without the body's evidence the sign is that of the markers' median height above the plates (or
+    the lab origin).
+
     Parameters
     ----------
     p_LM : ndarray, shape (T, M, 3)
@@ -118,8 +181,9 @@ def detect_lab_axes(p_LM: np.ndarray, corners_L=(), *, vertical_axis: str | None
     vertical_axis, forward_axis : str, optional
         Overrides (e.g. ``"+y"``); the other one is then detected.
     marker_names : sequence of str, optional
-        When the markers do not move (a standing trial), pelvis landmarks (``*ASI*`` ahead of
-        ``*PSI*``/``SACR*``) give the facing direction.
+        Labels of the markers: foot and pelvis/trunk/head markers give the vertical axis without plates
+        (:func:`anatomical_vertical`); when the markers do not move (a standing trial), pelvis landmarks (``*ASI*``
+        ahead of ``*PSI*``/``SACR*``) give the facing direction.
     source : str
         File name used in warnings.
 
@@ -151,6 +215,15 @@ def detect_lab_axes(p_LM: np.ndarray, corners_L=(), *, vertical_axis: str | None
             ks = [int(np.argmax(np.abs(n))) for n in normals]
             vk = max(set(ks), key=ks.count)
             how = "plate normals"
+        anat = anatomical_vertical(P, marker_names)
+        anat_sign = None
+        if anat is not None:
+            if vk is None:
+                vk, anat_sign = anat[0], anat[1]
+                how = f"pelvis/trunk markers {anat[2]:.2f} m above the foot markers"
+            elif anat[0] != vk:
+                notes.append(f"pelvis/trunk markers are above the foot markers along {_AXES[anat[0]]} but plates lie flat "
+                             f"in {_AXES[vk]}: trusting plates")
         spread = None
         if finite.sum(axis=1).max(initial=0) >= 4:
             rows = finite.sum(axis=1) >= 4
@@ -162,14 +235,18 @@ def detect_lab_axes(p_LM: np.ndarray, corners_L=(), *, vertical_axis: str | None
                 if srt[-1] > 1.2 * srt[-2]:
                     vk, how = mk, "tallest extent of the marker cloud"
             elif mk != vk and spread[mk] > 1.5 * spread[vk]:
-                notes.append(f"markers are tallest along {_AXES[mk]} but plates lie flat in {_AXES[vk]}: trusting plates")
+                notes.append(f"markers are tallest along {_AXES[mk]} but {'plates lie flat' if normals else 'the body stands'} "
+                             f"in {_AXES[vk]}: trusting {'plates' if normals else 'the body'}")
         if vk is None:
             vk, how = 2, "default (no plates and no usable markers)"
             warnings.warn(f"{source or 'trial'}: cannot detect the lab's vertical axis (no plates, too few markers): "
                           "assuming +z; pass vertical_axis= to override", stacklevel=3)
         floor = float(np.mean([c[:, vk].mean() for c in corners])) if corners else 0.0
         h = float(np.nanmedian(P[..., vk][finite])) - floor if finite.any() else 0.0
-        if abs(h) > 0.05:
+        if anat_sign is not None:
+            vs = anat_sign
+            notes.append(f"vertical axis {_axis_spec(vk, vs)} from {how}")
+        elif abs(h) > 0.05:
             vs = 1.0 if h > 0 else -1.0
             notes.append(f"vertical axis {_axis_spec(vk, vs)} from {how}; sign: markers lie above the "
                          f"{'plate surface' if corners else 'lab origin'}")

@@ -24,7 +24,7 @@ import numpy as np
 from gaitopt.errors import InputFileError, UnsupportedFileError
 from gaitopt.frames import R_WO, apply_rotation, rotation_to_world
 from gaitopt.io.files import atomic_write_text, check_readable
-from gaitopt.io._markers import cloud_extent_per_axis, detect_lab_axes, unique_names, warn_all_missing
+from gaitopt.io._markers import anatomical_vertical, cloud_extent_per_axis, detect_lab_axes, unique_names, warn_all_missing
 from gaitopt.io.trial import ForcePlate, Provenance, Trial
 from gaitopt.signal import on_time_grid
 from gaitopt.signal import resample
@@ -317,9 +317,13 @@ def read_trc(
     vertical_axis, forward_axis : str, optional
         Lab axes pointing up and along the walking direction. Default: the OpenSim convention
         ``"+y"``/``"+x"`` (then ``R_WL`` equals :data:`gaitopt.frames.R_WO`), unless the markers
-        clearly contradict it (the marker cloud is at least 1.5 times taller along another axis,
-        e.g. a Z-up lab exported to TRC): then both axes are detected as for C3D files
-        (:func:`gaitopt.io.detect_lab_axes`) and a warning says so.
+        clearly contradict it: then both axes are detected as for C3D files
+        (:func:`gaitopt.io.detect_lab_axes`) and a warning says so.  What decides: when the labels name
+        foot markers and pelvis/trunk/head markers (:func:`gaitopt.io._markers.anatomical_vertical`), the
+        direction in which the upper markers stand above the feet (gravity's ordering of the body); Y up is
+        kept when that is +y, whatever the marker cloud's extent (a long walk or stray, unlabeled markers
+        metres away stretch the cloud along a horizontal axis).  Only without such labels, the cloud's
+        extent: another axis at least 1.5 times the extent along y (e.g. a Z-up lab exported to TRC).
 
     Returns
     -------
@@ -396,16 +400,24 @@ def read_trc(
         vertical_axis = "+y"
         if forward_axis is None:
             forward_axis = "+x"
-            ext = cloud_extent_per_axis(p_LM)
-            if ext is not None and ext.argmax() != 1 and ext.max() > 1.5 * ext[1]:
-                vertical_axis, forward_axis, how = detect_lab_axes(p_LM, source=str(path))
-                warnings.warn(f"{path}: markers are not Y-up as OpenSim files usually are; detected vertical "
+            anat = anatomical_vertical(p_LM, names)
+            if anat is not None:
+                # the labelled body decides: it is the evidence a stray marker or a long walk cannot fake
+                contradicts = (anat[0], anat[1]) != (1, 1.0)
+                why = f"pelvis/trunk markers {anat[2]:.2f} m above the foot markers along {'+-'[anat[1] < 0]}{'xyz'[anat[0]]}"
+            else:
+                ext = cloud_extent_per_axis(p_LM)
+                contradicts = ext is not None and ext.argmax() != 1 and ext.max() > 1.5 * ext[1]
+                why = None if ext is None else f"marker cloud {ext.max():.2f} m along {'xyz'[int(ext.argmax())]}, {ext[1]:.2f} m along y"
+            if contradicts:
+                vertical_axis, forward_axis, how = detect_lab_axes(p_LM, marker_names=names, source=str(path))
+                warnings.warn(f"{path}: markers are not Y-up as OpenSim files usually are ({why}); detected vertical "
                               f"{vertical_axis}, forward {forward_axis} (pass vertical_axis= to override)", stacklevel=2)
                 notes.extend(how)
             else:
-                notes.append("OpenSim convention: Y up, X forward")
+                notes.append("OpenSim convention: Y up, X forward" + (f" ({why})" if anat is not None else ""))
     if forward_axis is None:
-        _, forward_axis, how = detect_lab_axes(p_LM, vertical_axis=vertical_axis, source=str(path))
+        _, forward_axis, how = detect_lab_axes(p_LM, vertical_axis=vertical_axis, marker_names=names, source=str(path))
         notes.extend(how)
     R_WL = rotation_to_world(vertical_axis, forward_axis)
     p_WM = apply_rotation(R_WL, p_LM)
