@@ -721,9 +721,9 @@ def _pipeline_for(spec: TrialSpec, opts: RunOptions, deadline: _Deadline, cal_pa
 
     trial = _read(spec.path)
     if spec.forces:
-        from gaitopt.io import plates_from_storage
+        from gaitopt.io import trial_with_storage_plates
 
-        trial = replace(trial, forceplates=tuple(plates_from_storage(spec.forces, times=trial.times)))
+        trial = trial_with_storage_plates(trial, spec.forces)
     if isinstance(opts.cutoff, float) and not opts.cutoff < trial.rate_hz / 2:
         raise InputFileError(f"{spec.path}: --cutoff {opts.cutoff:g} Hz is not below half the marker rate "
                              f"({trial.rate_hz / 2:g} Hz); choose a lower cut-off, 'auto' or 'none'")

@@ -132,3 +132,87 @@ def test_stray_marker_does_not_turn_a_y_up_trc(tmp_path):
         tr = read_trc(f)
     assert tr.provenance.lab_vertical_axis == "+z"
     np.testing.assert_allclose(tr.p_WM[:, names.index("LASI"), 2], 0.95, atol=1e-6)
+
+
+# ------------------------------------------------------------------------------------------------
+# 1. --forces data are used only within their own time span
+# ------------------------------------------------------------------------------------------------
+
+S01 = "opensim/gait2392_subject01/"
+
+
+def test_forces_wholly_outside_the_trial_are_refused(shared, capsys, tmp_path):
+    from gaitopt.cli import main
+    from gaitopt.errors import InputFileError
+    from gaitopt.io import plates_from_storage
+
+    grf = shared(S01 + "subject01_walk1_grf.mot")  # 0-2.5 s
+    with pytest.raises(InputFileError, match=r"cover 0\.000-2\.500 s but the trial \(P\.c3d\) spans 7\.240-10\.160 s"):
+        plates_from_storage(grf, times=np.arange(7.24, 10.165, 0.01), times_source="P.c3d")
+    c3d = shared("c3d/walking/PiG_Motion3_FF.c3d")  # 7.24-10.16 s
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert main(["run", str(c3d), "--forces", str(grf), "--out", str(tmp_path / "nope")]) == 2
+    err = capsys.readouterr().err
+    assert "0.000-2.500 s" in err and "7.240-10.160 s" in err and "PiG_Motion3_FF.c3d" in err and "subject01_walk1_grf.mot" in err
+    assert not (tmp_path / "nope").exists()
+
+
+def test_forces_partly_outside_the_trial_are_not_extended(shared):
+    from gaitopt.io import plates_from_storage
+
+    grf = shared(S01 + "subject01_walk1_grf.mot")  # 0-2.5 s
+    times = np.round(np.arange(0.23, 5.3201, 0.01), 6)  # the running trial's frames
+    with pytest.warns(UserWarning, match=r"no measured load at 2\.510-5\.320 s \(282 of 510 frames\)"):
+        plates = plates_from_storage(grf, times=times, times_source="run.trc")
+    beyond = times > 2.5 + 0.5 / 600
+    for pl in plates:
+        assert np.isnan(pl.f_W_resampled[beyond]).all() and np.isnan(pl.free_moment_resampled[beyond]).all()
+        assert np.isfinite(pl.f_W_resampled[~beyond]).all()
+
+
+def test_loads_from_plates_never_hold_a_plates_last_sample():
+    from test_dynamics import pelvis_model
+
+    from gaitopt.grf.measured import loads_from_plates, within_plate_samples
+    from gaitopt.io.trial import ForcePlate
+
+    model = pelvis_model(legs=("r", "l"))
+    times = np.linspace(0, 1.0, 11)  # kinematics 0-1 s
+    q = np.zeros((len(times), model.nq))
+    q[:, 2] = 0.94
+    under_r = model.contact_positions(q)["r"].mean(axis=1)[0] * [1, 1, 0]
+    tp = np.linspace(0, 0.5, 51)  # the plate recorded 0-0.5 s only, loaded to its last sample
+    f = np.tile([0.0, 0.0, 600.0], (len(tp), 1))
+    p = np.tile(under_r, (len(tp), 1))
+    plate = ForcePlate(index=1, plate_type=0, rate_hz=100.0, times=tp, f_W=f, p_WCp=p, free_moment=np.zeros(len(tp)),
+                       corners_W=np.full((4, 3), np.nan), f_W_resampled=f[::5], p_WCp_resampled=p[::5],
+                       free_moment_resampled=np.zeros(11))
+    inside = within_plate_samples(times, plate)
+    assert inside.tolist() == [True] * 6 + [False] * 5
+    loads = loads_from_plates(model, q, times, [plate])
+    r = loads.sides.index("r")
+    assert loads.in_contact[:, r].tolist() == [True] * 6 + [False] * 5
+    assert np.allclose(loads.f_W[6:], 0.0) and np.allclose(loads.f_W[:6, r, 2], 600.0)
+    assert [a["t1"] for a in loads.info["assignment"]] == [0.5]
+
+
+def test_c3d_plates_replaced_by_forces_warns(shared, tmp_path):
+    from gaitopt.frames import R_OW, apply_rotation
+    from gaitopt.io import read_c3d, trial_with_storage_plates, write_storage
+
+    src = shared("c3d/walking/PiG_Motion3_FF.c3d")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        trial = read_c3d(src)
+    pl = trial.forceplates[0]  # its plate 1, in OpenSim's layout (ground_force_v*, ground_force_p*, ground_torque_*)
+    labels = [f"ground_force_v{a}" for a in "xyz"] + [f"ground_force_p{a}" for a in "xyz"] + [f"ground_torque_{a}" for a in "xyz"]
+    tq = np.zeros((len(pl.times), 3))
+    tq[:, 2] = pl.free_moment
+    data = np.column_stack([apply_rotation(R_OW, pl.f_W), apply_rotation(R_OW, np.nan_to_num(pl.p_WCp)), apply_rotation(R_OW, tq)])
+    mot = write_storage(tmp_path / "plate1_grf.mot", pl.times, labels, data, in_degrees=False, name="plate1_grf.mot", kind="mot")
+    with pytest.warns(UserWarning, match=r"PiG_Motion3_FF\.c3d: its own 3 force plate\(s\) are replaced by the 1 of .*plate1_grf\.mot"):
+        out = trial_with_storage_plates(trial, mot)
+    assert len(out.forceplates) == 1 and out.forceplates[0].plate_type == 0
+    on = pl.f_W[:, 2] > pl.threshold_n
+    np.testing.assert_allclose(out.forceplates[0].f_W[on], pl.f_W[on], atol=1e-3)

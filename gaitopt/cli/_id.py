@@ -160,7 +160,8 @@ def run(args) -> int:
             raise InputFileError(f"{path}: --grf takes the GRF .mot itself; pass an ExternalLoads .xml as --external-loads "
                                  "(with --grf GRF.mot to override its <datafile>)")
         R_WG = model.metadata.get("R_WG") if model.metadata else None
-        loads_in = loads_from_plates(model, kin.q, kin.times, plates_from_storage(path, R_WG=R_WG))
+        plates = plates_from_storage(path, R_WG=R_WG, times=kin.times, times_source=str(coords_path))
+        loads_in = loads_from_plates(model, kin.q, kin.times, plates)
         source = f"measured ({path.name}, plates assigned to feet)"
 
     loads = inverse_dynamics(model, kin, loads_in, loads_source=source)

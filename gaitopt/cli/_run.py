@@ -152,15 +152,13 @@ def _run(args) -> int:
             check_readable(f, what=f"file ({opt})")
     out = check_run_folder(args.out if args.out else Path.cwd() / (Path(args.trial).stem + "_gaitopt"))
     trial = _read_trial(args.trial)
-    if args.forces:
-        from dataclasses import replace
-
-        from gaitopt.io import plates_from_storage
-
-        trial = replace(trial, forceplates=tuple(plates_from_storage(args.forces, times=trial.times)))
     if args.time_range is not None:
         check_time_range(args.time_range, trial.times, what=args.trial)
         trial = trial.window(*args.time_range)
+    if args.forces:  # after the cut: the force file must cover the frames processed
+        from gaitopt.io import trial_with_storage_plates
+
+        trial = trial_with_storage_plates(trial, args.forces)
     check_below_nyquist(args.cutoff, trial.rate_hz, option="--cutoff", what=args.trial, rate_name="marker rate")
     static = _read_trial(args.static, "static trial (--static)") if args.static else None
     weights = None

@@ -26,7 +26,7 @@ from gaitopt.signal import true_runs
 from gaitopt.io.trial import source_name
 
 __all__ = ["assign_plates_to_feet", "beside_plates", "has_outline", "loaded_plate_distance", "loads_from_plates", "measured_contact_loads",
-           "over_plate", "plate_pulls"]
+           "over_plate", "plate_pulls", "within_plate_samples"]
 
 #: How far a foot's active sole point may lie outside a plate's outline and still count as on it, m: the model's sole
 #: points stand for the real foot's contact area to about this (their placement from the markers, the shoe's sole).
@@ -115,6 +115,31 @@ def _outside_distance(corners_W: np.ndarray, p_xy: np.ndarray) -> np.ndarray:
     return d
 
 
+def within_plate_samples(times, plate) -> np.ndarray:
+    """Which of ``times`` lie within the plate's own samples (their span, widened by half a sample interval), (T,) bool.
+
+    Outside it the plate measured nothing: its loads are not extended there (a linear interpolation would hold the
+    first or last sample, inventing a load; a GRF file shorter than the trial is the case,
+    :func:`gaitopt.io.plates_from_storage`).
+
+    Parameters
+    ----------
+    times : ndarray, shape (T,)
+        s.
+    plate : gaitopt.io.trial.ForcePlate
+
+    Returns
+    -------
+    ndarray of bool, shape (T,)
+    """
+    t = np.asarray(times, float)
+    pt = np.asarray(plate.times, float)
+    if not len(pt):
+        return np.zeros(len(t), bool)
+    tol = 0.5 / plate.rate_hz if plate.rate_hz > 0 else 0.0
+    return (t >= pt[0] - tol) & (t <= pt[-1] + tol)
+
+
 def has_outline(corners_W) -> bool:
     """Whether a plate's corners are known (four finite points): plates read from an OpenSim GRF file have none.
 
@@ -158,7 +183,9 @@ def loaded_plate_distance(times, p_xy, plates: Sequence, *, threshold_n: float |
         thr = pl.threshold_n if threshold_n is None else threshold_n
         if plate_pulls(pl, thr) > PULL_MIN_DURATION_S:
             continue
-        on = np.interp(t, pl.times, np.nan_to_num(np.asarray(pl.f_W, float)[:, 2])) > thr
+        if not len(pl.times):
+            continue
+        on = (np.interp(t, pl.times, np.nan_to_num(np.asarray(pl.f_W, float)[:, 2])) > thr) & within_plate_samples(t, pl)
         if not on.any():
             continue
         if has_outline(pl.corners_W):
@@ -353,7 +380,8 @@ def loads_from_plates(
     q : ndarray, shape (T, nq)
         Coordinates at ``times`` (rad, m).
     times : ndarray, shape (T,)
-        Kinematics times, s; plate data are linearly interpolated onto them from their native rate.
+        Kinematics times, s; plate data are linearly interpolated onto them from their native rate (no load at
+        times outside a plate's samples, :func:`within_plate_samples`).
     plates : sequence of gaitopt.io.trial.ForcePlate
     threshold_n : float, keyword-only, optional
         Vertical force above which a plate is loaded, N; default each plate's ``threshold_n``.
@@ -423,14 +451,16 @@ def loads_from_plates(
                           "a foot cannot pull on a plate, so its zero is wrong or it carries another plate's signal (cross-talk); "
                           "its loads are not used", stacklevel=2)
             continue
-        f = np.column_stack([np.interp(times, plate.times, np.nan_to_num(plate.f_W[:, k])) for k in range(3)])
         cop_ok = np.isfinite(plate.p_WCp).all(axis=1)
         if cop_ok.sum() == 0:
             continue
+        # no load at frames outside the plate's samples (never the first or last sample held)
+        inside = within_plate_samples(times, plate)
+        f = np.column_stack([np.interp(times, plate.times, np.nan_to_num(plate.f_W[:, k])) for k in range(3)]) * inside[:, None]
         p = np.column_stack([np.interp(times, plate.times[cop_ok], plate.p_WCp[cop_ok, k]) for k in range(3)])
-        tz = np.interp(times, plate.times, np.nan_to_num(plate.free_moment))
+        tz = np.interp(times, plate.times, np.nan_to_num(plate.free_moment)) * inside
         near = np.clip(np.searchsorted(plate.times, times), 0, len(plate.times) - 1)
-        loaded = (f[:, 2] > thr) & cop_ok[near]
+        loaded = (f[:, 2] > thr) & cop_ok[near] & inside
         if not loaded.any():
             continue
         dist = np.zeros((T, F))

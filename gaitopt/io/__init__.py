@@ -22,6 +22,7 @@ from gaitopt.io.opensim import (
     read_ik_setup,
     read_storage,
     read_trc,
+    trial_with_storage_plates,
     write_external_loads,
     write_storage,
     write_trc,
@@ -59,4 +60,5 @@ __all__ = [
     "MeasuredLoad",
     "read_grf_mot",
     "plates_from_storage",
+    "trial_with_storage_plates",
 ]

@@ -48,6 +48,7 @@ __all__ = [
     "external_force_columns",
     "read_grf_mot",
     "plates_from_storage",
+    "trial_with_storage_plates",
 ]
 
 _NAN_SPELLINGS = {"nan", "-nan", "+nan", "nan(ind)", "-nan(ind)", "1.#qnan", "-1.#qnan", "1.#ind", "-1.#ind", "na", ""}
@@ -1061,12 +1062,52 @@ def read_grf_mot(storage, external_loads, *, R_WG: np.ndarray | None = None) -> 
     return out
 
 
+def _force_coverage(st_times: np.ndarray, rate: float, times: np.ndarray, src, times_source: str | None) -> np.ndarray:
+    """Which of ``times`` the force data cover (within half a force sample); refuses no overlap, warns on a partial one."""
+    t = np.asarray(times, float)
+    if not len(t) or not len(st_times):
+        return np.zeros(len(t), bool)
+    s0, s1 = float(st_times[0]), float(st_times[-1])
+    tol = 0.5 / rate if rate > 0 else 0.0
+    covered = (t >= s0 - tol) & (t <= s1 + tol)
+    trial = f"the trial{f' ({times_source})' if times_source else ''}"
+    if not covered.any():
+        raise InputFileError(f"{src}: the force data cover {s0:.3f}-{s1:.3f} s but {trial} spans {t[0]:.3f}-{t[-1]:.3f} s: "
+                             "no frame of the trial has force data; give the GRF file recorded with this trial (or correct "
+                             "its time column)")
+    if not covered.all():
+        runs, k = [], 0
+        miss = ~covered
+        while k < len(t):
+            if miss[k]:
+                j = k
+                while j + 1 < len(t) and miss[j + 1]:
+                    j += 1
+                runs.append(f"{t[k]:.3f}-{t[j]:.3f} s")
+                k = j + 1
+            else:
+                k += 1
+        warnings.warn(f"{src}: the force data cover {s0:.3f}-{s1:.3f} s but {trial} spans {t[0]:.3f}-{t[-1]:.3f} s: "
+                      f"no measured load at {', '.join(runs)} ({int(miss.sum())} of {len(t)} frames); the plates read "
+                      "nothing there, and those frames are left out of the measured-load figures", stacklevel=3)
+    return covered
+
+
 def plates_from_storage(storage: Storage | str | os.PathLike, *, R_WG: np.ndarray | None = None, threshold_n: float = 20.0,
-                        times: np.ndarray | None = None) -> list:
+                        times: np.ndarray | None = None, times_source: str | None = None) -> list:
     """Force plates from an OpenSim GRF ``.mot`` without an ExternalLoads file.
 
     Plates are found by OpenSim's column convention: every ``<prefix>force_vx/vy/vz`` with
     ``<prefix>force_px/py/pz`` (and ``<prefix>torque_x/y/z`` when present), e.g. ``ground_`` and ``1_ground_``.
+
+    Time span: with ``times``, the trial's frames farther than half a force sample interval outside the file's time
+    span have no force data.  When no frame is covered the file cannot belong to the trial (or its time column is
+    off) and it is refused.  When some are, the covered frames are real measurements and are kept; the others get
+    no measured load, as the library treats a foot beside the plates: the ``*_resampled`` fields are NaN there, the
+    plates read nothing there when assigned to the feet (:func:`gaitopt.grf.loads_from_plates` never extends a
+    plate's samples past their span), so those frames drop out of every figure made on measured loads, and a warning
+    names the uncovered span.  No minimum overlap is imposed: any fraction would be arbitrary, and the warning
+    gives the numbers to judge by.  The last sample is never held.
 
     Parameters
     ----------
@@ -1077,17 +1118,27 @@ def plates_from_storage(storage: Storage | str | os.PathLike, *, R_WG: np.ndarra
         Vertical force below which the CoP is undefined (NaN), N (default 20 N).
     times : ndarray, shape (T,), keyword-only, optional
         Marker times of the trial the plates belong to: the ``*_resampled`` fields are then the
-        loads resampled onto them (anti-aliasing low-pass, :func:`gaitopt.signal.resample`).
-        Without it they repeat the native samples.
+        loads resampled onto them (anti-aliasing low-pass, :func:`gaitopt.signal.resample`), NaN at
+        frames outside the file's time span.  Without it they repeat the native samples.
+    times_source : str, keyword-only, optional
+        The file ``times`` come from, named in the time-span error and warning.
 
     Returns
     -------
     list of gaitopt.io.trial.ForcePlate
         World frame, SI; ``free_moment`` the vertical (world z) component of the torque column.
+
+    Raises
+    ------
+    gaitopt.errors.InputFileError
+        No force-plate columns; or ``times`` wholly outside the file's time span.
     """
     st = storage if isinstance(storage, Storage) else read_storage(storage)
+    src = storage if not isinstance(storage, Storage) else st.name
     R = R_WO if R_WG is None else np.asarray(R_WG, float)
     prefixes = [lab[: -len("force_vx")] for lab in st.labels if lab.endswith("force_vx")]
+    rate = 1.0 / float(np.median(np.diff(st.times))) if len(st.times) > 1 else 0.0
+    covered = None if times is None else _force_coverage(st.times, rate, times, src, times_source) if prefixes else None
     plates = []
     for k, pre in enumerate(prefixes):
         need = [pre + f"force_v{a}" for a in "xyz"] + [pre + f"force_p{a}" for a in "xyz"]
@@ -1100,7 +1151,6 @@ def plates_from_storage(storage: Storage | str | os.PathLike, *, R_WG: np.ndarra
         else:
             tq = np.zeros_like(f)
         p = np.where((np.nan_to_num(f[:, 2]) > threshold_n)[:, None], p, np.nan)
-        rate = 1.0 / float(np.median(np.diff(st.times))) if len(st.times) > 1 else 0.0
         if times is None:
             fr, pr, tr = f, p, tq[:, 2]
         else:
@@ -1108,11 +1158,46 @@ def plates_from_storage(storage: Storage | str | os.PathLike, *, R_WG: np.ndarra
             pr = resample(np.where(np.isfinite(p), p, np.nan), rate, times, t0=float(st.times[0]))
             pr = np.where((np.nan_to_num(fr[:, 2]) > threshold_n)[:, None], pr, np.nan)
             tr = resample(tq[:, 2], rate, times, t0=float(st.times[0]))
+            fr[~covered], pr[~covered], tr[~covered] = np.nan, np.nan, np.nan
         plates.append(ForcePlate(index=k + 1, plate_type=0, rate_hz=rate, times=st.times.copy(), f_W=f, p_WCp=p, free_moment=tq[:, 2],
                                  corners_W=np.full((4, 3), np.nan), f_W_resampled=fr, p_WCp_resampled=pr, free_moment_resampled=tr,
                                  threshold_n=threshold_n))
     if not plates:
-        src = storage if not isinstance(storage, Storage) else st.name
         raise InputFileError(f"{src}: no force-plate columns found (expected <prefix>force_vx/vy/vz and <prefix>force_px/py/pz); "
                              "pass the ExternalLoads .xml that names the columns")
     return plates
+
+
+def trial_with_storage_plates(trial: Trial, storage: Storage | str | os.PathLike, *, threshold_n: float = 20.0) -> Trial:
+    """The trial with the force plates of an OpenSim GRF storage (``gaitopt run --forces``), resampled onto its frames.
+
+    A trial that has plates of its own (a C3D) gets the storage's instead, with a warning naming both files.
+
+    Parameters
+    ----------
+    trial : Trial
+    storage : Storage or path
+        The GRF storage (:func:`plates_from_storage`; its time span checked against the trial's frames there).
+    threshold_n : float, keyword-only
+        Vertical force below which the CoP is undefined, N (default 20 N).
+
+    Returns
+    -------
+    Trial
+
+    Raises
+    ------
+    gaitopt.errors.InputFileError
+        As :func:`plates_from_storage`.
+    """
+    from dataclasses import replace
+
+    from gaitopt.io.trial import source_name
+
+    name = source_name(trial)
+    plates = plates_from_storage(storage, threshold_n=threshold_n, times=trial.times, times_source=name)
+    if trial.forceplates:
+        src = storage.name if isinstance(storage, Storage) else storage
+        warnings.warn(f"{name}: its own {len(trial.forceplates)} force plate(s) are replaced by the {len(plates)} of {src} "
+                      "(--forces); leave out --forces to use the trial's plates", stacklevel=2)
+    return replace(trial, forceplates=tuple(plates))
