@@ -216,3 +216,80 @@ def test_c3d_plates_replaced_by_forces_warns(shared, tmp_path):
     assert len(out.forceplates) == 1 and out.forceplates[0].plate_type == 0
     on = pl.f_W[:, 2] > pl.threshold_n
     np.testing.assert_allclose(out.forceplates[0].f_W[on], pl.f_W[on], atol=1e-3)
+
+
+# ------------------------------------------------------------------------------------------------
+# 3. every GRF file gaitopt writes reads back as plates (--forces, id --grf FILE)
+# ------------------------------------------------------------------------------------------------
+
+def test_storage_force_groups_layouts():
+    from gaitopt.grf.io import grf_labels
+    from gaitopt.io import storage_force_groups
+
+    def cols(pre):
+        return [f"{pre}force_v{a}" for a in "xyz"] + [f"{pre}force_p{a}" for a in "xyz"] + [f"{pre}torque_{a}" for a in "xyz"]
+
+    assert storage_force_groups(cols("ground_") + cols("1_ground_")) == [
+        ("ground_force_v", "ground_force_p", "ground_torque_"), ("1_ground_force_v", "1_ground_force_p", "1_ground_torque_")]
+    assert storage_force_groups(cols("R_ground_") + cols("L_ground_")[:6]) == [
+        ("R_ground_force_v", "R_ground_force_p", "R_ground_torque_"), ("L_ground_force_v", "L_ground_force_p", None)]
+    assert storage_force_groups(grf_labels("r") + grf_labels("l")) == [
+        ("ground_force_r_v", "ground_force_r_p", "ground_torque_r_"), ("ground_force_l_v", "ground_force_l_p", "ground_torque_l_")]
+    conv = [f"ground_force_{i}_v{a}" for i in (1, 2) for a in "xyz"] + [f"ground_force_{i}_p{a}" for i in (1, 2) for a in "xyz"]
+    assert [g[0] for g in storage_force_groups(conv)] == ["ground_force_1_v", "ground_force_2_v"]
+    assert storage_force_groups(["time", "ground_force_vx", "ground_force_vy", "ground_force_vz"]) == []  # no point columns
+
+
+@pytest.mark.parametrize("stem", ["PiG_Motion3_FF", "walking2", "Vicon_analysis"])
+def test_converted_grf_reads_back_as_the_c3d_plates(converted_walking, stem):
+    from gaitopt.io import read_c3d, read_trc, trial_with_storage_plates
+
+    src, d = converted_walking[stem]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        c3d = read_c3d(src)
+        trc = trial_with_storage_plates(read_trc(d / f"{stem}.trc"), d / f"{stem}_grf.mot")
+    assert len(trc.forceplates) == len(c3d.forceplates) > 0
+    for a, b in zip(c3d.forceplates, trc.forceplates):
+        np.testing.assert_allclose(b.times, a.times, atol=1e-6)
+        on = a.f_W[:, 2] > a.threshold_n
+        np.testing.assert_allclose(b.f_W[on], a.f_W[on], atol=1e-3, rtol=1e-6)
+        np.testing.assert_allclose(b.p_WCp[on], a.p_WCp[on], atol=1e-6)
+        np.testing.assert_allclose(b.free_moment[on], a.free_moment[on], atol=1e-3)
+
+
+def test_round_trip_convert_then_run_measures_what_the_c3d_does(converted_walking, tmp_path):
+    """gaitopt run X.trc --forces X_grf.mot (from gaitopt convert X.c3d) against gaitopt run X.c3d: the same measured loads;
+    then gaitopt id --grf grf_estimated.mot (gaitopt run's own GRF file) reads back."""
+    import json
+
+    from gaitopt.cli import main
+    from gaitopt.io import read_storage
+
+    src, d = converted_walking["PiG_Motion3_FF"]
+    common = ["--mass", "70", "--no-replay", "--quiet"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert main(["run", str(src), *common, "--out", str(tmp_path / "c3d")]) == 0
+        assert main(["run", str(d / "PiG_Motion3_FF.trc"), "--forces", str(d / "PiG_Motion3_FF_grf.mot"), *common,
+                     "--out", str(tmp_path / "trc")]) == 0
+    a, b = (json.loads((tmp_path / k / "summary.json").read_text()) for k in ("c3d", "trc"))
+    ma, mb = a["residuals"]["measured"], b["residuals"]["measured"]
+    assert ma["n_frames"] == mb["n_frames"] > 100
+    assert mb["force_rms_n"] == pytest.approx(ma["force_rms_n"], rel=0.01)
+    assert mb["moment_rms_nm"] == pytest.approx(ma["moment_rms_nm"], rel=0.01)
+    for side in ("r", "l"):
+        for axis in "xyz":
+            assert b["grf"][side][axis]["n_frames"] == a["grf"][side][axis]["n_frames"]
+            assert b["grf"][side][axis]["rmse_n"] == pytest.approx(a["grf"][side][axis]["rmse_n"], rel=0.02, abs=0.5)
+    ia, ib = read_storage(tmp_path / "c3d" / "id_measured_grf.sto"), read_storage(tmp_path / "trc" / "id_measured_grf.sto")
+    assert ia.labels == ib.labels
+    assert np.abs(ia.data - ib.data).max() < 0.005 * np.abs(ia.data).max()
+    # gaitopt id with gaitopt run's grf_estimated.mot
+    r = tmp_path / "c3d"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert main(["id", "--model", str(r / "calibrated_model.json"), "--coordinates", str(r / "ik.mot"),
+                     "--grf", str(r / "grf_estimated.mot"), "--trial", str(src), "--out", str(tmp_path / "id")]) == 0
+    s = json.loads((tmp_path / "id" / "ik_id_summary.json").read_text())
+    assert s

@@ -22,6 +22,7 @@ from gaitopt.io.opensim import (
     read_ik_setup,
     read_storage,
     read_trc,
+    storage_force_groups,
     trial_with_storage_plates,
     write_external_loads,
     write_storage,
@@ -60,5 +61,6 @@ __all__ = [
     "MeasuredLoad",
     "read_grf_mot",
     "plates_from_storage",
+    "storage_force_groups",
     "trial_with_storage_plates",
 ]

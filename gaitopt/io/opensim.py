@@ -48,6 +48,7 @@ __all__ = [
     "external_force_columns",
     "read_grf_mot",
     "plates_from_storage",
+    "storage_force_groups",
     "trial_with_storage_plates",
 ]
 
@@ -1062,6 +1063,45 @@ def read_grf_mot(storage, external_loads, *, R_WG: np.ndarray | None = None) -> 
     return out
 
 
+def storage_force_groups(labels) -> list:
+    """The force-plate column groups of a GRF storage: ``(force, point, torque)`` identifiers, in file order.
+
+    A group is a force identifier ``F`` ending in ``v`` with columns ``Fx``, ``Fy``, ``Fz`` and the word ``force`` in
+    it, its point identifier ``F`` with the final ``v`` replaced by ``p`` (columns ``…px/py/pz``, required) and its
+    torque identifier ``F`` without the final ``v`` and with the last ``force`` replaced by ``torque`` (columns
+    ``…x/y/z``; None when absent).  This covers OpenSim's layout, where the plate's prefix comes first
+    (``ground_force_vx``, ``1_ground_force_px``, ``R_ground_torque_x``), and gaitopt's own, where the plate or foot
+    sits after ``force_`` (``ground_force_1_vx`` from ``gaitopt convert``, ``ground_force_r_px`` /
+    ``ground_torque_r_x`` in ``grf_estimated.mot``).
+
+    Parameters
+    ----------
+    labels : sequence of str
+        The storage's column labels.
+
+    Returns
+    -------
+    list of (str, str, str or None)
+        Force, point and torque identifiers (append ``x``/``y``/``z`` for the columns).
+    """
+    have = set(labels)
+    out = []
+    for lab in labels:
+        if not lab.endswith("vx"):
+            continue
+        f = lab[:-1]
+        if "force" not in f.lower() or f + "y" not in have or f + "z" not in have:
+            continue
+        p = f[:-1] + "p"
+        if not all(p + a in have for a in "xyz"):
+            continue
+        base = f[:-1]
+        i = base.lower().rfind("force")
+        t = base[:i] + "torque" + base[i + len("force"):]
+        out.append((f, p, t if all(t + a in have for a in "xyz") else None))
+    return out
+
+
 def _force_coverage(st_times: np.ndarray, rate: float, times: np.ndarray, src, times_source: str | None) -> np.ndarray:
     """Which of ``times`` the force data cover (within half a force sample); refuses no overlap, warns on a partial one."""
     t = np.asarray(times, float)
@@ -1097,8 +1137,10 @@ def plates_from_storage(storage: Storage | str | os.PathLike, *, R_WG: np.ndarra
                         times: np.ndarray | None = None, times_source: str | None = None) -> list:
     """Force plates from an OpenSim GRF ``.mot`` without an ExternalLoads file.
 
-    Plates are found by OpenSim's column convention: every ``<prefix>force_vx/vy/vz`` with
-    ``<prefix>force_px/py/pz`` (and ``<prefix>torque_x/y/z`` when present), e.g. ``ground_`` and ``1_ground_``.
+    Plates are found by the column names (:func:`storage_force_groups`): every ``<prefix>force_vx/vy/vz`` with
+    ``<prefix>force_px/py/pz`` (and ``<prefix>torque_x/y/z`` when present), e.g. ``ground_``, ``1_ground_``,
+    ``R_ground_``, and gaitopt's own ``ground_force_<i>_vx`` / ``ground_force_<i>_px`` / ``ground_torque_<i>_x``
+    (``gaitopt convert``'s ``_grf.mot``, ``gaitopt run``'s ``grf_estimated.mot``).
 
     Time span: with ``times``, the trial's frames farther than half a force sample interval outside the file's time
     span have no force data.  When no frame is covered the file cannot belong to the trial (or its time column is
@@ -1136,20 +1178,17 @@ def plates_from_storage(storage: Storage | str | os.PathLike, *, R_WG: np.ndarra
     st = storage if isinstance(storage, Storage) else read_storage(storage)
     src = storage if not isinstance(storage, Storage) else st.name
     R = R_WO if R_WG is None else np.asarray(R_WG, float)
-    prefixes = [lab[: -len("force_vx")] for lab in st.labels if lab.endswith("force_vx")]
+    groups = storage_force_groups(st.labels)
+    if not groups:
+        raise InputFileError(f"{src}: no force-plate columns found (expected <prefix>force_vx/vy/vz and <prefix>force_px/py/pz, "
+                             "or ground_force_<i>_vx/.../ground_force_<i>_px/...); pass the ExternalLoads .xml that names the columns")
     rate = 1.0 / float(np.median(np.diff(st.times))) if len(st.times) > 1 else 0.0
-    covered = None if times is None else _force_coverage(st.times, rate, times, src, times_source) if prefixes else None
+    covered = None if times is None else _force_coverage(st.times, rate, times, src, times_source)
     plates = []
-    for k, pre in enumerate(prefixes):
-        need = [pre + f"force_v{a}" for a in "xyz"] + [pre + f"force_p{a}" for a in "xyz"]
-        if not all(st.has(n) for n in need):
-            continue
-        f = np.column_stack([st.column(pre + f"force_v{a}") for a in "xyz"]) @ R.T
-        p = np.column_stack([st.column(pre + f"force_p{a}") for a in "xyz"]) @ R.T
-        if all(st.has(pre + f"torque_{a}") for a in "xyz"):
-            tq = np.column_stack([st.column(pre + f"torque_{a}") for a in "xyz"]) @ R.T
-        else:
-            tq = np.zeros_like(f)
+    for k, (fid, pid, tid) in enumerate(groups):
+        f = np.column_stack([st.column(fid + a) for a in "xyz"]) @ R.T
+        p = np.column_stack([st.column(pid + a) for a in "xyz"]) @ R.T
+        tq = np.column_stack([st.column(tid + a) for a in "xyz"]) @ R.T if tid is not None else np.zeros_like(f)
         p = np.where((np.nan_to_num(f[:, 2]) > threshold_n)[:, None], p, np.nan)
         if times is None:
             fr, pr, tr = f, p, tq[:, 2]
@@ -1162,9 +1201,6 @@ def plates_from_storage(storage: Storage | str | os.PathLike, *, R_WG: np.ndarra
         plates.append(ForcePlate(index=k + 1, plate_type=0, rate_hz=rate, times=st.times.copy(), f_W=f, p_WCp=p, free_moment=tq[:, 2],
                                  corners_W=np.full((4, 3), np.nan), f_W_resampled=fr, p_WCp_resampled=pr, free_moment_resampled=tr,
                                  threshold_n=threshold_n))
-    if not plates:
-        raise InputFileError(f"{src}: no force-plate columns found (expected <prefix>force_vx/vy/vz and <prefix>force_px/py/pz); "
-                             "pass the ExternalLoads .xml that names the columns")
     return plates
 
 
