@@ -24,7 +24,7 @@ import numpy as np
 from gaitopt.errors import InputFileError, UnsupportedFileError
 from gaitopt.frames import R_WO, apply_rotation, rotation_to_world
 from gaitopt.io.files import atomic_write_text, check_readable
-from gaitopt.io._markers import cloud_extent_per_axis, detect_lab_axes, unique_names, warn_all_missing
+from gaitopt.io._markers import anatomical_vertical, cloud_extent_per_axis, detect_lab_axes, unique_names, warn_all_missing
 from gaitopt.io.trial import ForcePlate, Provenance, Trial
 from gaitopt.signal import on_time_grid
 from gaitopt.signal import resample
@@ -48,6 +48,8 @@ __all__ = [
     "external_force_columns",
     "read_grf_mot",
     "plates_from_storage",
+    "storage_force_groups",
+    "trial_with_storage_plates",
 ]
 
 _NAN_SPELLINGS = {"nan", "-nan", "+nan", "nan(ind)", "-nan(ind)", "1.#qnan", "-1.#qnan", "1.#ind", "-1.#ind", "na", ""}
@@ -317,9 +319,13 @@ def read_trc(
     vertical_axis, forward_axis : str, optional
         Lab axes pointing up and along the walking direction. Default: the OpenSim convention
         ``"+y"``/``"+x"`` (then ``R_WL`` equals :data:`gaitopt.frames.R_WO`), unless the markers
-        clearly contradict it (the marker cloud is at least 1.5 times taller along another axis,
-        e.g. a Z-up lab exported to TRC): then both axes are detected as for C3D files
-        (:func:`gaitopt.io.detect_lab_axes`) and a warning says so.
+        clearly contradict it: then both axes are detected as for C3D files
+        (:func:`gaitopt.io.detect_lab_axes`) and a warning says so.  What decides: when the labels name
+        foot markers and pelvis/trunk/head markers (:func:`gaitopt.io._markers.anatomical_vertical`), the
+        direction in which the upper markers stand above the feet (gravity's ordering of the body); Y up is
+        kept when that is +y, whatever the marker cloud's extent (a long walk or stray, unlabeled markers
+        metres away stretch the cloud along a horizontal axis).  Only without such labels, the cloud's
+        extent: another axis at least 1.5 times the extent along y (e.g. a Z-up lab exported to TRC).
 
     Returns
     -------
@@ -396,16 +402,24 @@ def read_trc(
         vertical_axis = "+y"
         if forward_axis is None:
             forward_axis = "+x"
-            ext = cloud_extent_per_axis(p_LM)
-            if ext is not None and ext.argmax() != 1 and ext.max() > 1.5 * ext[1]:
-                vertical_axis, forward_axis, how = detect_lab_axes(p_LM, source=str(path))
-                warnings.warn(f"{path}: markers are not Y-up as OpenSim files usually are; detected vertical "
+            anat = anatomical_vertical(p_LM, names)
+            if anat is not None:
+                # the labelled body decides: it is the evidence a stray marker or a long walk cannot fake
+                contradicts = (anat[0], anat[1]) != (1, 1.0)
+                why = f"pelvis/trunk markers {anat[2]:.2f} m above the foot markers along {'+-'[anat[1] < 0]}{'xyz'[anat[0]]}"
+            else:
+                ext = cloud_extent_per_axis(p_LM)
+                contradicts = ext is not None and ext.argmax() != 1 and ext.max() > 1.5 * ext[1]
+                why = None if ext is None else f"marker cloud {ext.max():.2f} m along {'xyz'[int(ext.argmax())]}, {ext[1]:.2f} m along y"
+            if contradicts:
+                vertical_axis, forward_axis, how = detect_lab_axes(p_LM, marker_names=names, source=str(path))
+                warnings.warn(f"{path}: markers are not Y-up as OpenSim files usually are ({why}); detected vertical "
                               f"{vertical_axis}, forward {forward_axis} (pass vertical_axis= to override)", stacklevel=2)
                 notes.extend(how)
             else:
-                notes.append("OpenSim convention: Y up, X forward")
+                notes.append("OpenSim convention: Y up, X forward" + (f" ({why})" if anat is not None else ""))
     if forward_axis is None:
-        _, forward_axis, how = detect_lab_axes(p_LM, vertical_axis=vertical_axis, source=str(path))
+        _, forward_axis, how = detect_lab_axes(p_LM, vertical_axis=vertical_axis, marker_names=names, source=str(path))
         notes.extend(how)
     R_WL = rotation_to_world(vertical_axis, forward_axis)
     p_WM = apply_rotation(R_WL, p_LM)
@@ -1049,12 +1063,93 @@ def read_grf_mot(storage, external_loads, *, R_WG: np.ndarray | None = None) -> 
     return out
 
 
+def storage_force_groups(labels) -> list:
+    """The force-plate column groups of a GRF storage: ``(force, point, torque)`` identifiers, in file order.
+
+    A group is a force identifier ``F`` ending in ``v`` with columns ``Fx``, ``Fy``, ``Fz`` and the word ``force`` in
+    it, its point identifier ``F`` with the final ``v`` replaced by ``p`` (columns ``…px/py/pz``, required) and its
+    torque identifier ``F`` without the final ``v`` and with the last ``force`` replaced by ``torque`` (columns
+    ``…x/y/z``; None when absent).  This covers OpenSim's layout, where the plate's prefix comes first
+    (``ground_force_vx``, ``1_ground_force_px``, ``R_ground_torque_x``), and gaitopt's own, where the plate or foot
+    sits after ``force_`` (``ground_force_1_vx`` from ``gaitopt convert``, ``ground_force_r_px`` /
+    ``ground_torque_r_x`` in ``grf_estimated.mot``).
+
+    Parameters
+    ----------
+    labels : sequence of str
+        The storage's column labels.
+
+    Returns
+    -------
+    list of (str, str, str or None)
+        Force, point and torque identifiers (append ``x``/``y``/``z`` for the columns).
+    """
+    have = set(labels)
+    out = []
+    for lab in labels:
+        if not lab.endswith("vx"):
+            continue
+        f = lab[:-1]
+        if "force" not in f.lower() or f + "y" not in have or f + "z" not in have:
+            continue
+        p = f[:-1] + "p"
+        if not all(p + a in have for a in "xyz"):
+            continue
+        base = f[:-1]
+        i = base.lower().rfind("force")
+        t = base[:i] + "torque" + base[i + len("force"):]
+        out.append((f, p, t if all(t + a in have for a in "xyz") else None))
+    return out
+
+
+def _force_coverage(st_times: np.ndarray, rate: float, times: np.ndarray, src, times_source: str | None) -> np.ndarray:
+    """Which of ``times`` the force data cover (within half a force sample); refuses no overlap, warns on a partial one."""
+    t = np.asarray(times, float)
+    if not len(t) or not len(st_times):
+        return np.zeros(len(t), bool)
+    s0, s1 = float(st_times[0]), float(st_times[-1])
+    tol = 0.5 / rate if rate > 0 else 0.0
+    covered = (t >= s0 - tol) & (t <= s1 + tol)
+    trial = f"the trial{f' ({times_source})' if times_source else ''}"
+    if not covered.any():
+        raise InputFileError(f"{src}: the force data cover {s0:.3f}-{s1:.3f} s but {trial} spans {t[0]:.3f}-{t[-1]:.3f} s: "
+                             "no frame of the trial has force data; give the GRF file recorded with this trial (or correct "
+                             "its time column)")
+    if not covered.all():
+        runs, k = [], 0
+        miss = ~covered
+        while k < len(t):
+            if miss[k]:
+                j = k
+                while j + 1 < len(t) and miss[j + 1]:
+                    j += 1
+                runs.append(f"{t[k]:.3f}-{t[j]:.3f} s")
+                k = j + 1
+            else:
+                k += 1
+        warnings.warn(f"{src}: the force data cover {s0:.3f}-{s1:.3f} s but {trial} spans {t[0]:.3f}-{t[-1]:.3f} s: "
+                      f"no measured load at {', '.join(runs)} ({int(miss.sum())} of {len(t)} frames); the plates read "
+                      "nothing there, and those frames are left out of the measured-load figures", stacklevel=3)
+    return covered
+
+
 def plates_from_storage(storage: Storage | str | os.PathLike, *, R_WG: np.ndarray | None = None, threshold_n: float = 20.0,
-                        times: np.ndarray | None = None) -> list:
+                        times: np.ndarray | None = None, times_source: str | None = None) -> list:
     """Force plates from an OpenSim GRF ``.mot`` without an ExternalLoads file.
 
-    Plates are found by OpenSim's column convention: every ``<prefix>force_vx/vy/vz`` with
-    ``<prefix>force_px/py/pz`` (and ``<prefix>torque_x/y/z`` when present), e.g. ``ground_`` and ``1_ground_``.
+    Plates are found by the column names (:func:`storage_force_groups`): every ``<prefix>force_vx/vy/vz`` with
+    ``<prefix>force_px/py/pz`` (and ``<prefix>torque_x/y/z`` when present), e.g. ``ground_``, ``1_ground_``,
+    ``R_ground_``, and gaitopt's own ``ground_force_<i>_vx`` / ``ground_force_<i>_px`` / ``ground_torque_<i>_x``
+    (``gaitopt convert``'s ``_grf.mot``, ``gaitopt run``'s ``grf_estimated.mot``).
+
+    Time span: with ``times``, the trial's frames farther than half a force sample interval outside the file's time
+    span have no force data.  When no frame is covered the file cannot belong to the trial (or its time column is
+    off) and it is refused.  When some are, the covered frames are real measurements and are kept; the others get
+    no measured load, as the library treats a foot beside the plates: the ``*_resampled`` fields are NaN there, the
+    plates read nothing there when assigned to the feet (:func:`gaitopt.grf.loads_from_plates` never extends a
+    plate's samples past their span), so those frames drop out of every figure made on measured loads, and a warning
+    names the uncovered span.  No minimum overlap is imposed: any fraction would be arbitrary, and the warning
+    gives the numbers to judge by.  The last sample is never held.
 
     Parameters
     ----------
@@ -1065,30 +1160,36 @@ def plates_from_storage(storage: Storage | str | os.PathLike, *, R_WG: np.ndarra
         Vertical force below which the CoP is undefined (NaN), N (default 20 N).
     times : ndarray, shape (T,), keyword-only, optional
         Marker times of the trial the plates belong to: the ``*_resampled`` fields are then the
-        loads resampled onto them (anti-aliasing low-pass, :func:`gaitopt.signal.resample`).
-        Without it they repeat the native samples.
+        loads resampled onto them (anti-aliasing low-pass, :func:`gaitopt.signal.resample`), NaN at
+        frames outside the file's time span.  Without it they repeat the native samples.
+    times_source : str, keyword-only, optional
+        The file ``times`` come from, named in the time-span error and warning.
 
     Returns
     -------
     list of gaitopt.io.trial.ForcePlate
         World frame, SI; ``free_moment`` the vertical (world z) component of the torque column.
+
+    Raises
+    ------
+    gaitopt.errors.InputFileError
+        No force-plate columns; or ``times`` wholly outside the file's time span.
     """
     st = storage if isinstance(storage, Storage) else read_storage(storage)
+    src = storage if not isinstance(storage, Storage) else st.name
     R = R_WO if R_WG is None else np.asarray(R_WG, float)
-    prefixes = [lab[: -len("force_vx")] for lab in st.labels if lab.endswith("force_vx")]
+    groups = storage_force_groups(st.labels)
+    if not groups:
+        raise InputFileError(f"{src}: no force-plate columns found (expected <prefix>force_vx/vy/vz and <prefix>force_px/py/pz, "
+                             "or ground_force_<i>_vx/.../ground_force_<i>_px/...); pass the ExternalLoads .xml that names the columns")
+    rate = 1.0 / float(np.median(np.diff(st.times))) if len(st.times) > 1 else 0.0
+    covered = None if times is None else _force_coverage(st.times, rate, times, src, times_source)
     plates = []
-    for k, pre in enumerate(prefixes):
-        need = [pre + f"force_v{a}" for a in "xyz"] + [pre + f"force_p{a}" for a in "xyz"]
-        if not all(st.has(n) for n in need):
-            continue
-        f = np.column_stack([st.column(pre + f"force_v{a}") for a in "xyz"]) @ R.T
-        p = np.column_stack([st.column(pre + f"force_p{a}") for a in "xyz"]) @ R.T
-        if all(st.has(pre + f"torque_{a}") for a in "xyz"):
-            tq = np.column_stack([st.column(pre + f"torque_{a}") for a in "xyz"]) @ R.T
-        else:
-            tq = np.zeros_like(f)
+    for k, (fid, pid, tid) in enumerate(groups):
+        f = np.column_stack([st.column(fid + a) for a in "xyz"]) @ R.T
+        p = np.column_stack([st.column(pid + a) for a in "xyz"]) @ R.T
+        tq = np.column_stack([st.column(tid + a) for a in "xyz"]) @ R.T if tid is not None else np.zeros_like(f)
         p = np.where((np.nan_to_num(f[:, 2]) > threshold_n)[:, None], p, np.nan)
-        rate = 1.0 / float(np.median(np.diff(st.times))) if len(st.times) > 1 else 0.0
         if times is None:
             fr, pr, tr = f, p, tq[:, 2]
         else:
@@ -1096,11 +1197,43 @@ def plates_from_storage(storage: Storage | str | os.PathLike, *, R_WG: np.ndarra
             pr = resample(np.where(np.isfinite(p), p, np.nan), rate, times, t0=float(st.times[0]))
             pr = np.where((np.nan_to_num(fr[:, 2]) > threshold_n)[:, None], pr, np.nan)
             tr = resample(tq[:, 2], rate, times, t0=float(st.times[0]))
+            fr[~covered], pr[~covered], tr[~covered] = np.nan, np.nan, np.nan
         plates.append(ForcePlate(index=k + 1, plate_type=0, rate_hz=rate, times=st.times.copy(), f_W=f, p_WCp=p, free_moment=tq[:, 2],
                                  corners_W=np.full((4, 3), np.nan), f_W_resampled=fr, p_WCp_resampled=pr, free_moment_resampled=tr,
                                  threshold_n=threshold_n))
-    if not plates:
-        src = storage if not isinstance(storage, Storage) else st.name
-        raise InputFileError(f"{src}: no force-plate columns found (expected <prefix>force_vx/vy/vz and <prefix>force_px/py/pz); "
-                             "pass the ExternalLoads .xml that names the columns")
     return plates
+
+
+def trial_with_storage_plates(trial: Trial, storage: Storage | str | os.PathLike, *, threshold_n: float = 20.0) -> Trial:
+    """The trial with the force plates of an OpenSim GRF storage (``gaitopt run --forces``), resampled onto its frames.
+
+    A trial that has plates of its own (a C3D) gets the storage's instead, with a warning naming both files.
+
+    Parameters
+    ----------
+    trial : Trial
+    storage : Storage or path
+        The GRF storage (:func:`plates_from_storage`; its time span checked against the trial's frames there).
+    threshold_n : float, keyword-only
+        Vertical force below which the CoP is undefined, N (default 20 N).
+
+    Returns
+    -------
+    Trial
+
+    Raises
+    ------
+    gaitopt.errors.InputFileError
+        As :func:`plates_from_storage`.
+    """
+    from dataclasses import replace
+
+    from gaitopt.io.trial import source_name
+
+    name = source_name(trial)
+    plates = plates_from_storage(storage, threshold_n=threshold_n, times=trial.times, times_source=name)
+    if trial.forceplates:
+        src = storage.name if isinstance(storage, Storage) else storage
+        warnings.warn(f"{name}: its own {len(trial.forceplates)} force plate(s) are replaced by the {len(plates)} of {src} "
+                      "(--forces); leave out --forces to use the trial's plates", stacklevel=2)
+    return replace(trial, forceplates=tuple(plates))
