@@ -23,3 +23,21 @@ def the_error_line(stderr: str, *must_contain: str) -> str:
     for s in must_contain:
         assert s in errors[0], f"{s!r} not in the error line {errors[0]!r}"
     return errors[0]
+
+
+def warnings_shown(monkeypatch, argv, command) -> list:
+    """The warning texts ``gaitopt.cli.main`` shows while ``command(args)`` stands in for the command ``argv`` parses to
+    (its parser and option checks run; the command's work is ``command``)."""
+    import warnings
+
+    import gaitopt.cli as cli
+
+    parser = cli.build_parser()
+    real_parse = parser.parse_args
+    monkeypatch.setattr(cli, "build_parser", lambda: parser)
+    monkeypatch.setattr(parser, "parse_args", lambda a=None: real_parse(argv))
+    monkeypatch.setattr(cli, "_dispatch", lambda p, a: command(a))
+    with warnings.catch_warnings(record=True) as shown:
+        warnings.simplefilter("always")
+        assert cli.main([]) == 0
+    return [str(w.message) for w in shown]

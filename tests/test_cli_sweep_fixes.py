@@ -9,7 +9,7 @@ import warnings
 
 import pytest
 
-from _cli import the_error_line
+from _cli import the_error_line, warnings_shown
 from gaitopt.cli import check_time_range, main
 from gaitopt.cli._run import _print_summary
 
@@ -119,15 +119,7 @@ def test_a_finding_reached_with_different_numbers_is_shown_once_and_warnings_nam
         warnings.warn("trajectory IK stopped after 30 iterations", stacklevel=1)
         return 0
 
-    parser = cli.build_parser()
-    real_parse = parser.parse_args
-    monkeypatch.setattr(cli, "build_parser", lambda: parser)
-    monkeypatch.setattr(parser, "parse_args", lambda argv=None: real_parse(["inspect", "walk.c3d"]))
-    monkeypatch.setattr(cli, "_dispatch", lambda p, a: stages(a))
-    with warnings.catch_warnings(record=True) as shown:
-        warnings.simplefilter("always")
-        assert cli.main([]) == 0
-    texts = [str(w.message) for w in shown]
+    texts = warnings_shown(monkeypatch, ["inspect", "walk.c3d"], stages)
     assert texts == ["sole points resting ... foot l: heel 130 mm", "trajectory IK stopped after 30 iterations"]
     monkeypatch.setattr(cli, "_SUBJECT_FILE", ["data/walk.c3d"])
     assert cli._one_line_warning("trajectory IK stopped", UserWarning, "f", 1) == "gaitopt: warning: data/walk.c3d: trajectory IK stopped\n"

@@ -2,7 +2,7 @@
 
 import pytest
 
-from _cli import the_error_line
+from _cli import the_error_line, warnings_shown
 from gaitopt.cli import axis_argument, main
 
 
@@ -79,8 +79,6 @@ def test_the_command_line_prints_each_warning_text_once(monkeypatch):
     caller's showwarning is back afterwards."""
     import warnings
 
-    import gaitopt.cli as cli
-
     def twice(args):
         warnings.warn("a finding reached twice", stacklevel=1)
         warnings.warn("a finding reached twice", stacklevel=2)
@@ -88,14 +86,6 @@ def test_the_command_line_prints_each_warning_text_once(monkeypatch):
         return 0
 
     before = warnings.showwarning
-    parser = cli.build_parser()
-    real_parse = parser.parse_args
-    monkeypatch.setattr(cli, "build_parser", lambda: parser)
-    monkeypatch.setattr(parser, "parse_args", lambda argv=None: real_parse(["inspect", "x.c3d"]))
-    monkeypatch.setattr(cli, "_dispatch", lambda p, a: twice(a))
-    with warnings.catch_warnings(record=True) as shown:
-        warnings.simplefilter("always")
-        assert cli.main([]) == 0
-    texts = [str(w.message) for w in shown]
+    texts = warnings_shown(monkeypatch, ["inspect", "x.c3d"], twice)
     assert texts.count("a finding reached twice") == 1 and texts.count("another finding") == 1
     assert warnings.showwarning is before
