@@ -293,3 +293,17 @@ def test_round_trip_convert_then_run_measures_what_the_c3d_does(converted_walkin
                      "--grf", str(r / "grf_estimated.mot"), "--trial", str(src), "--out", str(tmp_path / "id")]) == 0
     s = json.loads((tmp_path / "id" / "ik_id_summary.json").read_text())
     assert s
+
+
+def test_measured_contact_loads_refuse_times_beyond_the_loads(shared):
+    # the library's per-foot route (GRF .mot + ExternalLoads) held the last sample for times past the data, as --forces did
+    from gaitopt.errors import InputFileError
+    from gaitopt.grf import measured_contact_loads
+    from gaitopt.io import read_grf_mot
+
+    base = shared("opensim/gait2392_subject01")
+    loads = read_grf_mot(base / "subject01_walk1_grf.mot", base / "subject01_walk1_grf.xml")
+    ok = measured_contact_loads(loads, times=np.linspace(0.5, 2.0, 10))
+    assert ok.f_W.shape == (10, 2, 3)
+    with pytest.raises(InputFileError, match=r"covers 0\.000-2\.500 s.*2\.000-3\.000 s"):
+        measured_contact_loads(loads, times=np.linspace(2.0, 3.0, 10))

@@ -625,11 +625,22 @@ def measured_contact_loads(loads, *, threshold_n: float = 20.0, times: np.ndarra
     -------
     gaitopt.grf.types.ContactLoads
         ``free_moment`` is the vertical component of the measured torque at the CoP (N·m).
+
+    Raises
+    ------
+    InputFileError
+        ``times`` reaching beyond a load's samples (by more than half a sample interval).
     """
     if not loads:
         raise InputFileError("no measured loads to convert")
     t_src = loads[0].times
     t = t_src if times is None else np.asarray(times, dtype=float)
+    for ld in loads:  # never hold the first or last sample beyond the data (within_plate_samples' rule)
+        lt = np.asarray(ld.times, float)
+        tol = 0.5 * float(np.median(np.diff(lt))) if len(lt) > 1 else 0.0
+        if len(t) and len(lt) and (t[0] < lt[0] - tol or t[-1] > lt[-1] + tol):
+            raise InputFileError(f"measured load {ld.name!r} covers {lt[0]:.3f}-{lt[-1]:.3f} s, but it is asked for at "
+                                 f"{t[0]:.3f}-{t[-1]:.3f} s: crop the times to the load's span")
     sides, bodies, F, P, TZ, C = [], [], [], [], [], []
     for ld in loads:
         b = ld.body.lower()
