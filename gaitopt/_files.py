@@ -18,7 +18,8 @@ from typing import Any, Iterator
 
 from gaitopt.errors import InputFileError
 
-__all__ = ["atomic_output", "atomic_write_text", "check_readable", "check_output_folder", "output_folder", "jsonable", "publish_mode"]
+__all__ = ["atomic_output", "atomic_write_text", "check_readable", "check_output_folder", "output_folder", "jsonable", "publish_mode",
+           "check_results_folder"]
 
 
 @contextlib.contextmanager
@@ -117,6 +118,29 @@ def check_output_folder(path: str | os.PathLike, *, option: str = "--out") -> Pa
         what = "folder" if anc == p.absolute() else f"folder {anc} (where {p} would be created)"
         raise InputFileError(f"{option} {p}: the {what} is not writable; choose another folder with {option}")
     return p
+
+
+def check_results_folder(path: str | os.PathLike, *, option: str = "--out") -> Path:
+    """Check that ``path`` may be replaced whole by a run's results (``gaitopt run``, :meth:`gaitopt.pipeline.Results.write`).
+
+    The results replace the whole folder (atomically), so it must be new, empty, or an earlier gaitopt output (it has
+    ``summary.json``); besides, :func:`check_output_folder` (an existing file is never replaced).
+
+    Parameters
+    ----------
+    path : str or path-like
+    option : str
+        What gave the path (``--out``, ``out_dir``), for the message.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    out = check_output_folder(path, option=option)
+    if out.is_dir() and any(out.iterdir()) and not (out / "summary.json").is_file():
+        raise InputFileError(f"{option} {out}: is a folder with other files in it, not an earlier gaitopt output (no summary.json); "
+                             "the results replace the whole folder: give a new or empty folder")
+    return out
 
 
 def publish_mode(folder: str | os.PathLike) -> None:

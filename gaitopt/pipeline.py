@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Callable, Literal
 import numpy as np
 
 from gaitopt import plots as P
-from gaitopt._files import publish_mode
+from gaitopt._files import check_results_folder, publish_mode
 from gaitopt._progress import FrameProgress
 from gaitopt.dynamics import JointLoads, inverse_dynamics, write_id_storage
 from gaitopt.errors import InputFileError, MissingDataError, SolveError
@@ -764,8 +764,14 @@ def write_results(results: Results, out_dir, *, plots: bool = True, report: bool
     -------
     pathlib.Path
         ``out_dir``.
+
+    Raises
+    ------
+    InputFileError
+        ``out_dir`` is an existing file, or a folder holding other files that is not an earlier gaitopt output (no
+        ``summary.json``): the results replace the whole folder.
     """
-    out_dir = Path(out_dir)
+    out_dir = check_results_folder(out_dir, option="out_dir")  # never a user's file or a folder of other files
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.partial-", dir=out_dir.parent))
     try:

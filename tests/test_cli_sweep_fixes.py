@@ -169,3 +169,22 @@ def test_convert_names_a_plate_that_pulls(shared, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "force plate 1: vertical force below" in err and "force plate 3: vertical force below" in err
     assert "force plate 2: vertical force below" not in err
+
+
+def test_results_write_never_replaces_a_users_file_or_folder(tmp_path):
+    # the library call replaced a folder of other files whole, and an existing file with a folder; the CLI refused both
+    from _synthetic_results import synthetic_results
+    from gaitopt.errors import InputFileError
+
+    _, _, res = synthetic_results(source="synthetic_walk.c3d")
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("x")
+    (tmp_path / "f.json").write_text("{}")
+    with pytest.raises(InputFileError, match="other files in it"):
+        res.write(mine, plots=False, replay=False)
+    with pytest.raises(InputFileError, match="existing file"):
+        res.write(tmp_path / "f.json", plots=False, replay=False)
+    assert (mine / "notes.txt").read_text() == "x" and (tmp_path / "f.json").read_text() == "{}"
+    out = res.write(tmp_path / "out", plots=False, replay=False)
+    assert res.write(out, plots=False, replay=False) == out  # an earlier gaitopt output is replaced

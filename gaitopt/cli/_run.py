@@ -82,14 +82,9 @@ def check_run_folder(path) -> Path:
     -------
     pathlib.Path
     """
-    # deferred: building the parser (gaitopt --help) must not load numpy or Drake
-    from gaitopt.io.files import check_output_folder
+    from gaitopt._files import check_results_folder
 
-    out = check_output_folder(path)
-    if out.is_dir() and any(out.iterdir()) and not (out / "summary.json").is_file():
-        raise InputFileError(f"--out {out}: is a folder with other files in it, not an earlier gaitopt output (no summary.json); "
-                             "the results replace the whole folder: give a new or empty folder")
-    return out
+    return check_results_folder(path)
 
 
 def _read_trial(path: str, what: str = "trial file"):
