@@ -188,3 +188,28 @@ def test_results_write_never_replaces_a_users_file_or_folder(tmp_path):
     assert (mine / "notes.txt").read_text() == "x" and (tmp_path / "f.json").read_text() == "{}"
     out = res.write(tmp_path / "out", plots=False, replay=False)
     assert res.write(out, plots=False, replay=False) == out  # an earlier gaitopt output is replaced
+
+
+def test_marker_weights_must_be_finite_and_not_negative(shared, tmp_path, capsys):
+    # a NaN weight reached Drake (SetPositions: condition 'AllFinite(q)' failed: the process aborted); a negative one
+    # dropped the marker silently; an IK task set with one said "none of the markers weighted (LASI) is in the trial"
+    from gaitopt.errors import InputFileError, MissingDataError
+    from gaitopt.io import read_trial
+    from gaitopt.kinematics.ik import IKProblem
+    from gaitopt.model import load_model
+
+    trial = read_trial(shared("c3d/walking/PiG_Motion3_FF.c3d"))
+    model = load_model("humanoid")
+    for bad in (float("nan"), -5.0, float("inf")):
+        with pytest.raises(InputFileError, match="marker weight of LASI"):
+            IKProblem(model, trial.marker_names, marker_weights={"LASI": bad, "RASI": 1.0})
+    with pytest.raises(MissingDataError, match="Weighted but not found: LASI_typo"):
+        IKProblem(model, trial.marker_names, marker_weights={"LASI_typo": 1.0})
+    setup = shared("opensim/gait2392_subject01/subject01_Setup_IK.xml").read_text()
+    i = setup.index("<weight>", setup.index("<IKMarkerTask"))
+    bad_setup = tmp_path / "Setup_IK.xml"
+    bad_setup.write_text(setup[:i] + "<weight>-5</weight>" + setup[setup.index("</weight>", i) + len("</weight>"):])
+    from gaitopt.io import read_ik_setup
+
+    with pytest.raises(InputFileError, match="has weight -5"):
+        read_ik_setup(bad_setup)

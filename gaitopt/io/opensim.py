@@ -889,12 +889,18 @@ def read_ik_setup(path: str | os.PathLike) -> IKSetup:
                 raise InputFileError(f'{path}: <IKTaskSet file="{ref}"> refers to {p}, which does not exist; '
                                      "put the task set file there or write the tasks into the setup")
             roots.append(_parse_xml(p, "IK task set file"))
+    def weight(t):  # a task's weight: finite and >= 0 (OpenSim's tool rejects others too; 0 = not used)
+        w = _num(_text(t, "weight"), 1.0, path, "weight")
+        if not (math.isfinite(w) and w >= 0):
+            raise InputFileError(f"{path}: <{t.tag} name=\"{t.get('name', '')}\"> has weight {w:g}; a weight must be a finite "
+                                 "number >= 0 (0 leaves the task out)")
+        return w
+
     for t in (t for r in roots for t in r.iter("IKMarkerTask")):
-        mtasks.append(IKMarkerTask(t.get("name", ""), _bool(_text(t, "apply"), True),
-                                   _num(_text(t, "weight"), 1.0, path, "weight")))
+        mtasks.append(IKMarkerTask(t.get("name", ""), _bool(_text(t, "apply"), True), weight(t)))
     for t in (t for r in roots for t in r.iter("IKCoordinateTask")):
         ctasks.append(IKCoordinateTask(t.get("name", ""), _bool(_text(t, "apply"), True),
-                                       _num(_text(t, "weight"), 1.0, path, "weight"),
+                                       weight(t),
                                        _text(t, "value_type", "default_value"),
                                        _num(_text(t, "value"), 0.0, path, "value")))
     cw = _num(_text(tool, "constraint_weight"), math.inf, path, "constraint_weight")

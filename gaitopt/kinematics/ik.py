@@ -135,13 +135,22 @@ class IKProblem:
         else:
             tset = set(trial_names)
             for n, w in marker_weights.items():
-                if w is None or float(w) <= 0:
+                if w is not None and not (np.isfinite(float(w)) and float(w) >= 0):
+                    raise InputFileError(f"marker weight of {n}: {w!r}; a weight must be a finite number >= 0 (0 leaves the "
+                                         "marker out)")
+                if w is None or float(w) == 0:
                     continue
                 if n not in model_markers or n not in tset:
                     missing.append(n)
                     continue
                 used.append(n)
                 weights.append(float(w))
+        if len(used) < 3 and marker_weights is not None:
+            raise MissingDataError(
+                f"model {model.name!r}: the marker weights (marker_weights, or the IK task set) name {len(used)} marker(s) that are in "
+                f"both the model and the trial ({', '.join(used) or 'none'}); at least 3 are needed. Weighted but not found: "
+                f"{', '.join(missing[:12]) or 'none'}; trial markers: {', '.join(trial_names)}"
+            )
         if len(used) < 3:
             raise MissingDataError(
                 f"model {model.name!r}: only {len(used)} of its markers ({', '.join(used) or 'none'}) are in the trial; "
