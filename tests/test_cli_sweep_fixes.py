@@ -213,3 +213,37 @@ def test_marker_weights_must_be_finite_and_not_negative(shared, tmp_path, capsys
 
     with pytest.raises(InputFileError, match="has weight -5"):
         read_ik_setup(bad_setup)
+
+
+def _ik_mot_variant(shared, tmp_path, name, edit):
+    """subject01's reference IK .mot with its header or rows changed by ``edit(header_lines, rows) -> (header, rows)``."""
+    lines = shared("opensim/gait2392_subject01/reference_opensim46/subject01_walk1_ik.mot").read_text().splitlines()
+    end = next(i for i, ln in enumerate(lines) if ln.strip().lower() == "endheader")
+    head, rows = edit(lines[:end + 2], lines[end + 2:])
+    p = tmp_path / name
+    p.write_text("\n".join(head + rows) + "\n")
+    return p
+
+
+def test_coordinate_files_that_go_wrong_are_named(shared, tmp_path, capsys):
+    # a repeated time row, two rows, or degrees without inDegrees=yes gave tracebacks or an all-zero GRF with exit 0
+    osim = str(shared("opensim/gait2392_subject01/subject01_simbody.osim"))
+    cases = {
+        "dup.mot": (lambda h, r: (h, r[:50] + [r[50]] + r[50:]), ["does not increase at row", "repeated"]),
+        "two.mot": (lambda h, r: (h, r[:2]), ["2 row(s)", "at least 4"]),
+        "deg.mot": (lambda h, r: ([ln.replace("inDegrees=yes", "inDegrees=no") for ln in h], r), ["look like degrees", "inDegrees=yes"]),
+    }
+    for name, (edit, words) in cases.items():
+        f = _ik_mot_variant(shared, tmp_path, name, edit)
+        for cmd in (["grf", "--model", osim, "--coordinates", str(f), "--out", str(tmp_path / f"g_{name}")],
+                    ["id", "--model", osim, "--coordinates", str(f), "--grf", "estimated", "--out", str(tmp_path / f"i_{name}")]):
+            assert main(cmd) == 2, (name, cmd[0])
+            the_error_line(capsys.readouterr().err, name, *words)
+
+
+def test_grf_says_when_no_foot_ever_touches_the_floor(shared, tmp_path):
+    # gait2392's normal.mot has no pelvis translation: the feet never reach the floor and the GRF written is all zero
+    osim = str(shared("opensim/gait2392_subject01/subject01_simbody.osim"))
+    mot = str(shared("opensim/gait2392_motions/normal.mot"))
+    with pytest.warns(UserWarning, match="no foot is in contact with the floor in any frame"):
+        assert main(["grf", "--model", osim, "--coordinates", mot, "--out", str(tmp_path / "g")]) == 0

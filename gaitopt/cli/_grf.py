@@ -101,11 +101,17 @@ def run(args) -> int:
     lowpass = args.lowpass if args.lowpass else None
     check_below_nyquist(lowpass, _rate_hz(storage.times), option="--lowpass", what=args.coordinates)
     model = _load_model(str(args.model))
-    kin = kinematics_from_storage(storage, model, lowpass_hz=lowpass)
+    kin = kinematics_from_storage(storage, model, lowpass_hz=lowpass, source=str(args.coordinates))
     floor = None
     if args.floor_height is not None:
         floor = float(args.floor_height)  # OpenSim Y up = world Z
     contacts = detect_contacts(model, kin, floor_height=floor)
+    if not np.asarray(contacts.in_contact).any():
+        import warnings
+
+        warnings.warn(f"{args.coordinates}: no foot is in contact with the floor in any frame, so every ground force written is "
+                      "zero: check that the coordinates belong to this model (its names, units and the motion's floor), and "
+                      "--floor-height", stacklevel=1)
     options = {} if args.mu is None else {"mu": float(args.mu)}
     if getattr(args, "matching", None):
         options["matching"] = args.matching

@@ -122,7 +122,7 @@ def run(args) -> int:
     check_below_nyquist(lowpass, _rate_hz(storage.times), option="--lowpass", what=coords_path)
 
     model = _load_model(model_src)
-    kin = kinematics_from_storage(storage, model, lowpass_hz=lowpass, time_range=time_range)
+    kin = kinematics_from_storage(storage, model, lowpass_hz=lowpass, time_range=time_range, source=str(coords_path))
 
     grf = args.grf
     xml = args.external_loads or (setup.external_loads_file if setup and grf is None else None)

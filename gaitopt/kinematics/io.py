@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gaitopt.errors import MissingDataError
+from gaitopt.errors import InputFileError, MissingDataError
 from gaitopt.io.opensim import Storage, read_storage, write_storage
 from gaitopt.kinematics.filtering import prepare_kinematics
 from gaitopt.kinematics.types import Kinematics
@@ -59,6 +59,7 @@ def kinematics_from_storage(
     *,
     lowpass_hz: float | None = None,
     time_range: tuple[float, float] | None = None,
+    source: str | None = None,
 ):
     """Coordinates of an OpenSim ``.mot``/``.sto`` as :class:`Kinematics`, prepared as OpenSim's ID tool does.
 
@@ -77,13 +78,33 @@ def kinematics_from_storage(
         Low-pass cut-off, Hz; None (default) for none.
     time_range : (float, float) or None, keyword-only
         s; None keeps every frame.
+    source : str, optional
+        The file, for messages (default the path given, else the storage's name).
 
     Returns
     -------
     Kinematics
         Coordinates in the model's order (rad, m) with ``qd``, ``qdd``.
+
+    Raises
+    ------
+    InputFileError
+        Times not strictly increasing, fewer than 4 rows (the ID tool's filter and spline need 4), or joint angles beyond
+        a full turn in a file not marked ``inDegrees=yes`` (degrees read as radians).
+    MissingDataError
+        No column for any coordinate, or missing values.
     """
     st = storage if isinstance(storage, Storage) else read_storage(storage)
+    src = source or (st.name if isinstance(storage, Storage) else str(storage))
+    t = np.asarray(st.times, float)
+    if len(t) < 4:
+        raise InputFileError(f"{src}: {len(t)} row(s); the coordinates need at least 4 (OpenSim's ID-tool filter and spline "
+                             "derivatives)")
+    back = np.flatnonzero(np.diff(t) <= 0)
+    if len(back):
+        i = int(back[0]) + 1
+        raise InputFileError(f"{src}: the time column does not increase at row {i + 1} ({t[i - 1]:.6g} then {t[i]:.6g} s): "
+                             "remove the repeated or out-of-order rows")
     if any("/" in lab for lab in st.labels):
         # OpenSim 4 states file: /jointset/<joint>/<coordinate>/value (speeds and other states ignored)
         keep = [i for i, lab in enumerate(st.labels) if lab.endswith("/value") and lab.count("/") >= 2]
@@ -98,13 +119,23 @@ def kinematics_from_storage(
             q[:, j] = np.deg2rad(v) if (st.in_degrees and unit == "rad") else v
         else:
             missing.append(name)
+    if not st.in_degrees:
+        # a joint angle beyond a full turn is not a joint angle: degrees in a file whose header does not say so
+        floating = set(getattr(model, "floating_coordinates", ()) or ())
+        turns = [(name, float(np.nanmax(np.abs(q[:, j])))) for j, (name, unit) in enumerate(zip(model.coordinate_names, model.coordinate_units))
+                 if unit == "rad" and name not in floating and name not in missing and np.nanmax(np.abs(q[:, j])) > 2 * np.pi]
+        if turns:
+            name, v = max(turns, key=lambda x: x[1])
+            raise InputFileError(f"{src}: {name} reaches {v:.1f} rad ({len(turns)} joint angle(s) beyond a full turn) and the header "
+                                 "does not say inDegrees=yes: the values look like degrees; add inDegrees=yes to the header")
     if len(missing) == model.nq:
-        raise MissingDataError(f"{st.name}: no column matches a coordinate of model {model.name!r} (columns: {', '.join(st.labels[:8])}...)")
+        raise MissingDataError(f"{src}: no column matches a coordinate of model {model.name!r} (columns: {', '.join(st.labels[:8])}...)")
     if missing:
-        warnings.warn(f"{st.name}: no column for coordinates {', '.join(missing)}; holding them at their default values", stacklevel=2)
+        warnings.warn(f"{src}: no column for coordinates {', '.join(missing)}; holding them at their default values", stacklevel=2)
     if np.isnan(q).any():
         bad = [model.coordinate_names[j] for j in np.flatnonzero(np.isnan(q).any(axis=0))]
-        raise MissingDataError(f"{st.name}: coordinates {', '.join(bad)} have missing (NaN) values; fill them before inverse dynamics")
+        raise MissingDataError(f"{src}: coordinates {', '.join(bad)} have missing (NaN) values; fill or remove those rows (every frame "
+                               "needs every coordinate)")
     zero = np.zeros_like(q)
     kin = Kinematics(times=np.asarray(st.times, float), coordinate_names=tuple(model.coordinate_names), q=q, qd=zero, qdd=zero,
                      derivative_method="none", model_name=model.name, info={"source": st.name, "missing_coordinates": missing})
