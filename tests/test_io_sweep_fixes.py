@@ -307,3 +307,23 @@ def test_measured_contact_loads_refuse_times_beyond_the_loads(shared):
     assert ok.f_W.shape == (10, 2, 3)
     with pytest.raises(InputFileError, match=r"covers 0\.000-2\.500 s.*2\.000-3\.000 s"):
         measured_contact_loads(loads, times=np.linspace(2.0, 3.0, 10))
+
+
+def test_external_loads_carry_no_load_beyond_their_data(shared, tmp_path):
+    # the ExternalLoads route (id --setup, id --grf FILE --external-loads XML) extrapolated the splines beyond the data,
+    # as OpenSim's ID tool does: a GRF file 0.3 s late gave kilonewtons from nothing
+    from gaitopt.dynamics.external_loads import external_wrenches
+
+    s01 = shared("opensim/gait2392_subject01")
+    lines = (s01 / "subject01_walk1_grf.mot").read_text().splitlines()
+    end = next(i for i, ln in enumerate(lines) if ln.strip().lower() == "endheader") + 2
+    rows = ["\t".join([f"{float(r.split()[0]) + 0.3:.6f}"] + r.split()[1:]) for r in lines[end:] if r.strip()]
+    late = tmp_path / "late_grf.mot"
+    late.write_text("\n".join(lines[:end] + rows) + "\n")
+    t = np.linspace(0.05, 2.5, 100)
+    with pytest.warns(UserWarning, match=r"late_grf\.mot: external load data cover 0\.3-2\.8 s.*carry no load"):
+        ws = external_wrenches(s01 / "subject01_walk1_grf.xml", t, storage=late)
+    assert all(np.abs(w.f_P_W[t < 0.29]).max() == 0.0 and np.abs(w.tau_W[t < 0.29]).max() == 0.0 for w in ws)
+    assert max(np.abs(w.f_P_W[t > 0.31]).max() for w in ws) > 500.0  # the data themselves are used
+    inside = external_wrenches(s01 / "subject01_walk1_grf.xml", np.linspace(0.5, 2.0, 50))  # no warning inside the span
+    assert len(inside) == 2

@@ -113,7 +113,8 @@ def external_wrenches(
     gaitopt.errors.InputFileError
         Missing data file or columns.
     gaitopt.errors.MissingDataError
-        ``times`` entirely outside the data's time span (a partial overlap extrapolates, with a warning).
+        ``times`` entirely outside the data's time span (with a partial overlap, the frames beyond the data carry no
+        load, with a warning; OpenSim's ID tool extrapolates its splines there).
     gaitopt.errors.ModelError
         A body-expressed load or a force without point given without ``model``/``q``, or an unknown body.
     """
@@ -150,17 +151,23 @@ def external_wrenches(
     out = []
     for spec in specs:
         st = data_for(spec)
+        src = storage if storage is not None else spec.data_file
+        label = str(src) if not isinstance(src, Storage) else st.name
         span = (st.times[0], st.times[-1])
         tol = 0.5 * float(np.min(np.diff(st.times))) if len(st.times) > 1 else 0.0
         if T and (times[-1] < span[0] or times[0] > span[1]):
             raise MissingDataError(
-                f"{st.name}: external load data cover {span[0]:g}-{span[1]:g} s, outside the coordinates' "
+                f"{label}: external load data cover {span[0]:g}-{span[1]:g} s, outside the coordinates' "
                 f"{times[0]:g}-{times[-1]:g} s; check the time range and the files"
             )
-        if T and (times[0] < span[0] - tol or times[-1] > span[-1] + tol):
+        # Frames beyond the data carry no load.  OpenSim's ID tool extrapolates its splines there, which a few tenths of a
+        # second out gives kilonewtons from nothing (a GRF file 0.3 s late: 108 kN residual); gaitopt does not.
+        beyond = (times < span[0] - tol) | (times > span[1] + tol)
+        if beyond.any():
             warnings.warn(
-                f"{st.name}: external load data cover {span[0]:g}-{span[1]:g} s but the coordinates need "
-                f"{times[0]:g}-{times[-1]:g} s; the loads are extrapolated there (as OpenSim's splines do)", stacklevel=2)
+                f"{label}: external load data cover {span[0]:g}-{span[1]:g} s but the coordinates span "
+                f"{times[0]:g}-{times[-1]:g} s: {int(beyond.sum())} frame(s) beyond the data carry no load there "
+                "(OpenSim's ID tool would extrapolate its splines)", stacklevel=2)
         if model is not None:
             try:
                 model.body_frame(spec.applied_to_body)
@@ -177,6 +184,10 @@ def external_wrenches(
             raise InputFileError(f"ExternalForce {spec.name!r}: neither force_identifier nor torque_identifier given")
         f = np.zeros((T, 3)) if f is None else np.nan_to_num(f)
         tq = np.zeros((T, 3)) if tq is None else np.nan_to_num(tq)
+        f[beyond], tq[beyond] = 0.0, 0.0
+        if p is not None:
+            p = p.copy()
+            p[beyond] = np.nan
         fb = spec.force_expressed_in_body.strip()
         if fb.lower() == "ground":
             f_W, tq_W = f @ R_WG.T, tq @ R_WG.T
