@@ -386,6 +386,20 @@ def run(
     """
     if grf not in ("estimated", "measured", "both"):
         raise ValueError(f"grf must be 'estimated', 'measured' or 'both', got {grf!r}")
+    if ik not in MIN_MOTION_FRAMES:
+        raise ValueError(f"ik must be 'trajectory' or 'frame', got {ik!r}")
+    if consistent and consistent_options:
+        # checked now, not after IK, the GRF and the inverse dynamics
+        import inspect
+
+        from gaitopt.reconstruct import reconstruct
+
+        known = set(inspect.signature(reconstruct).parameters) - {"model", "trial", "kinematics", "measured", "marker_weights",
+                                                                   "estimated", "progress"}
+        unknown = sorted(set(consistent_options) - known)
+        if unknown:
+            raise ValueError(f"consistent_options: {', '.join(unknown)} not options of gaitopt.reconstruct.reconstruct; "
+                             f"its options are {', '.join(sorted(known))}")
     check_motion_frames(trial, ik)
     has_plates = len(trial.forceplates) > 0
     if grf == "measured" and not has_plates:

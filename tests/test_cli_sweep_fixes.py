@@ -247,3 +247,17 @@ def test_grf_says_when_no_foot_ever_touches_the_floor(shared, tmp_path):
     mot = str(shared("opensim/gait2392_motions/normal.mot"))
     with pytest.warns(UserWarning, match="no foot is in contact with the floor in any frame"):
         assert main(["grf", "--model", osim, "--coordinates", mot, "--out", str(tmp_path / "g")]) == 0
+
+
+def test_run_checks_its_modes_and_consistent_options_first():
+    # ik="bogus" ran frame IK silently; an unknown consistent option raised TypeError after IK, the GRF and ID
+    from gaitopt.pipeline import run
+    from gaitopt.synthetic import make_walking_trial
+
+    trial = make_walking_trial().trial
+    stages = []
+    with pytest.raises(ValueError, match="ik must be"):
+        run(trial, ik="bogus", progress=False, on_stage=stages.append)
+    with pytest.raises(ValueError, match="no_such_option not options of gaitopt.reconstruct.reconstruct"):
+        run(trial, consistent=True, consistent_options={"no_such_option": 1}, progress=False, on_stage=stages.append)
+    assert stages == []
