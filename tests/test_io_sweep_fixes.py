@@ -327,3 +327,16 @@ def test_external_loads_carry_no_load_beyond_their_data(shared, tmp_path):
     assert max(np.abs(w.f_P_W[t > 0.31]).max() for w in ws) > 500.0  # the data themselves are used
     inside = external_wrenches(s01 / "subject01_walk1_grf.xml", np.linspace(0.5, 2.0, 50))  # no warning inside the span
     assert len(inside) == 2
+
+
+def test_trc_time_column_must_increase(shared, tmp_path):
+    # a duplicated row gave "coordinate times must be strictly increasing" (a traceback) with --ik frame
+    from gaitopt.errors import InputFileError
+    from gaitopt.io import read_trial
+
+    lines = shared("opensim/gait2392_subject01/subject01_walk1.trc").read_text().splitlines()
+    first = next(i for i, ln in enumerate(lines) if ln.split("\t")[0].strip() == "1")
+    dup = tmp_path / "dup.trc"
+    dup.write_text("\n".join(lines[:first + 60] + [lines[first + 60]] + lines[first + 60:]) + "\n")
+    with pytest.raises(InputFileError, match=r"dup\.trc: the Time column does not increase at data row 62"):
+        read_trial(dup)

@@ -397,6 +397,7 @@ def read_trc(
     times = arr[:, 0]
     p_LM = arr[:, 1:].reshape(len(rows), M, 3) * scale
     notes = [f"converted {units} -> m"]
+    times = _increasing_times(path, times)
     rate = _rate_from_times(path, times, rate, notes)
     if vertical_axis is None:
         vertical_axis = "+y"
@@ -434,6 +435,20 @@ def read_trc(
             notes=tuple(notes),
         ),
     )
+
+
+def _increasing_times(path, times: np.ndarray) -> np.ndarray:
+    """The TRC's Time column, which must increase: a repeated or out-of-order row is refused, naming it.
+
+    No repair is tried: a duplicated row cannot be told from times printed too coarsely for the rate (milliseconds at
+    2000 Hz repeat values) once the print resolution exceeds a frame, so either is sent back to the exporter.
+    """
+    if len(times) < 2 or np.all(np.diff(times) > 0):
+        return times
+    i = int(np.flatnonzero(~(np.diff(times) > 0))[0]) + 1
+    raise InputFileError(f"{path}: the Time column does not increase at data row {i + 1} ({times[i - 1]:.6g} then {times[i]:.6g} s): "
+                         "a repeated or out-of-order row, or times printed too coarsely for the rate; remove the row or export "
+                         "the file again with finer times")
 
 
 def _rate_from_times(path, times: np.ndarray, header_rate: float, notes: list) -> float:
