@@ -340,3 +340,18 @@ def test_trc_time_column_must_increase(shared, tmp_path):
     dup.write_text("\n".join(lines[:first + 60] + [lines[first + 60]] + lines[first + 60:]) + "\n")
     with pytest.raises(InputFileError, match=r"dup\.trc: the Time column does not increase at data row 62"):
         read_trial(dup)
+
+
+def test_grf_rows_without_values_are_warned(shared, tmp_path):
+    # 60 NaN rows of a GRF .mot were read as no load without a word, splitting a stance in two
+    from gaitopt.io import plates_from_storage
+
+    lines = shared("opensim/gait2392_subject01/subject01_walk1_grf.mot").read_text().splitlines()
+    end = next(i for i, ln in enumerate(lines) if ln.strip().lower() == "endheader") + 2
+    rows = [r.split() for r in lines[end:] if r.strip()]
+    for r in rows[300:360]:
+        r[1:] = ["nan"] * (len(r) - 1)
+    f = tmp_path / "holes_grf.mot"
+    f.write_text("\n".join(lines[:end] + ["\t".join(r) for r in rows]) + "\n")
+    with pytest.warns(UserWarning, match=r"holes_grf\.mot: force plate 1 .*no values \(NaN\) in 60 row\(s\), first at 0\.500-0\.598 s"):
+        plates_from_storage(f)

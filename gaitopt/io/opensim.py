@@ -27,7 +27,7 @@ from gaitopt.io.files import atomic_write_text, check_readable
 from gaitopt.io._markers import anatomical_vertical, cloud_extent_per_axis, detect_lab_axes, unique_names, warn_all_missing
 from gaitopt.io.trial import ForcePlate, Provenance, Trial
 from gaitopt.signal import on_time_grid
-from gaitopt.signal import resample
+from gaitopt.signal import resample, true_runs
 
 __all__ = [
     "Storage",
@@ -1210,6 +1210,13 @@ def plates_from_storage(storage: Storage | str | os.PathLike, *, R_WG: np.ndarra
         f = np.column_stack([st.column(fid + a) for a in "xyz"]) @ R.T
         p = np.column_stack([st.column(pid + a) for a in "xyz"]) @ R.T
         tq = np.column_stack([st.column(tid + a) for a in "xyz"]) @ R.T if tid is not None else np.zeros_like(f)
+        gap = ~np.isfinite(f).all(axis=1)
+        if gap.any():  # read as no force there, which a stance foot's plate did not measure: say so
+            runs = true_runs(gap)
+            a, b = runs[0]
+            warnings.warn(f"{src}: force plate {k + 1} ({fid}*) has no values (NaN) in {int(gap.sum())} row(s), first at "
+                          f"{st.times[a]:.3f}-{st.times[b - 1]:.3f} s ({len(runs)} run(s)): read as no load there; fill the gap "
+                          "or crop the trial (--time-range) if a foot stood on the plate then", stacklevel=2)
         p = np.where((np.nan_to_num(f[:, 2]) > threshold_n)[:, None], p, np.nan)
         if times is None:
             fr, pr, tr = f, p, tq[:, 2]
