@@ -261,3 +261,14 @@ def test_run_checks_its_modes_and_consistent_options_first():
     with pytest.raises(ValueError, match="no_such_option not options of gaitopt.reconstruct.reconstruct"):
         run(trial, consistent=True, consistent_options={"no_such_option": 1}, progress=False, on_stage=stages.append)
     assert stages == []
+
+
+def test_id_refuses_external_loads_that_its_grf_mode_would_ignore(shared, tmp_path, capsys):
+    # --grf estimated --external-loads X.xml used the XML's measured loads, and said "loads: ExternalLoads"
+    s01 = "opensim/gait2392_subject01/"
+    argv = ["id", "--model", str(shared(s01 + "subject01_simbody.osim")), "--coordinates",
+            str(shared(s01 + "reference_opensim46/subject01_walk1_ik.mot")), "--grf", "estimated",
+            "--external-loads", str(shared(s01 + "subject01_walk1_grf.xml")), "--out", str(tmp_path / "o")]
+    assert main(argv) == 2
+    the_error_line(capsys.readouterr().err, "--external-loads", "--grf estimated")
+    assert not (tmp_path / "o").exists()

@@ -125,6 +125,12 @@ def run(args) -> int:
     kin = kinematics_from_storage(storage, model, lowpass_hz=lowpass, time_range=time_range, source=str(coords_path))
 
     grf = args.grf
+    if args.external_loads and grf in ("estimated", "measured"):
+        raise InputFileError(f"--external-loads {args.external_loads} applies a GRF file's loads, which --grf {grf} replaces: give "
+                             "one of them (--external-loads, with --grf FILE.mot to override its <datafile>)")
+    if args.trial is not None and grf != "measured":
+        print(f"gaitopt id: warning: --trial {args.trial} gives the force plates for --grf measured only; with --grf "
+              f"{grf or '(the setup)'} it is not used", file=sys.stderr)
     xml = args.external_loads or (setup.external_loads_file if setup and grf is None else None)
     if xml is not None:
         data = Path(grf) if grf not in (None, "measured", "estimated") else None
