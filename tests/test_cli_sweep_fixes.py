@@ -272,3 +272,12 @@ def test_id_refuses_external_loads_that_its_grf_mode_would_ignore(shared, tmp_pa
     assert main(argv) == 2
     the_error_line(capsys.readouterr().err, "--external-loads", "--grf estimated")
     assert not (tmp_path / "o").exists()
+
+
+def test_ik_with_an_osim_refuses_calibration_options(shared, tmp_path, capsys):
+    # --static / --height with an .osim model gave output identical to running without them
+    s01 = "opensim/gait2392_subject01/"
+    argv = ["ik", str(shared(s01 + "subject01_walk1.trc")), "--model", str(shared(s01 + "subject01_simbody.osim")),
+            "--static", str(shared(s01 + "subject01_static.trc")), "--height", "1.8", "--out", str(tmp_path / "o")]
+    assert main(argv) == 2
+    the_error_line(capsys.readouterr().err, ".osim model is used as it is", "--static", "--height")

@@ -251,6 +251,11 @@ def _model_for_trial(args, trial):
     spec = args.model or "humanoid"
     p = Path(spec)
     if p.suffix.lower() == ".osim":
+        given = [opt for opt, v in (("--static", args.static), ("--height", args.height), ("--mass", args.mass),
+                                    ("--markerset", args.markerset)) if v is not None]
+        if given:  # they calibrate a shipped model; an .osim is used as it is (scaled by OpenSim's Scale tool)
+            raise InputFileError(f"--model {spec}: an .osim model is used as it is, so {', '.join(given)} would not be used; "
+                                 "drop them, or scale the model with OpenSim's Scale tool")
         # deferred: building the parser (gaitopt --help) must not load numpy or Drake
         from gaitopt.model.osim import load_osim
 
