@@ -1096,6 +1096,7 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
     if progress:
         bar = _quiet_tqdm()(total=len(specs), desc="gaitopt batch", unit="trial", disable=None, initial=len(specs) - len(todo))
     n_cal = 0
+    interrupted = False  # Ctrl-C during the trials: the finished ones are written up, then the interrupt goes on
     try:
         # 1. one calibration per subject that has a static trial (shipped model)
         payloads: dict[str, dict] = {}
@@ -1153,20 +1154,32 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
             return None
 
         if jobs:
-            _drive(jobs, _run_job, executor_now, recreate if own else None, capacity, blas_threads, on_job, env_ctx)
+            try:
+                _drive(jobs, _run_job, executor_now, recreate if own else None, capacity, blas_threads, on_job, env_ctx)
+            except KeyboardInterrupt:
+                interrupted = True  # the finished trials are written up below, then the interrupt goes on
         n_cal = sum(1 for p in payloads.values() if p.get("ok"))
     finally:
         if bar is not None:
             bar.close()
         if own and holder["ex"] is not None:
-            holder["ex"].shutdown(wait=True, cancel_futures=True)
+            holder["ex"].shutdown(wait=not interrupted, cancel_futures=True)
 
     _remove_partial_folders(out, {s.subject for s in specs})
+    if interrupted:
+        for s in specs:
+            if s.key not in outcomes:
+                err = "interrupted before it finished; run the batch again with --resume"
+                row = {**{c: "" for c in CSV_COLUMNS}, "trial": s.name, "subject": s.subject, "source": s.path, "static": s.static or "",
+                       "status": "failed", "error": err, "resumed": 0}
+                outcomes[s.key] = TrialOutcome(s, "failed", err, row, out / s.subject / s.name)
     ordered = tuple(outcomes[s.key] for s in specs)
     result = BatchResult(out_dir=out, outcomes=ordered, wall_s=time.perf_counter() - t_all, n_calibrations=n_cal)
     write_batch_csv(result, out / "batch.csv")
     write_index(result, out / "index.html")
     combine_cycles(result, out / "cycles.csv")
+    if interrupted:
+        raise KeyboardInterrupt
     return result
 
 

@@ -281,3 +281,27 @@ def test_ik_with_an_osim_refuses_calibration_options(shared, tmp_path, capsys):
             "--static", str(shared(s01 + "subject01_static.trc")), "--height", "1.8", "--out", str(tmp_path / "o")]
     assert main(argv) == 2
     the_error_line(capsys.readouterr().err, ".osim model is used as it is", "--static", "--height")
+
+
+def test_an_interrupted_batch_writes_up_what_it_finished(tmp_path, monkeypatch):
+    # Ctrl-C on a batch wrote no batch.csv or index.html, though some trials had finished
+    import gaitopt.batch as B
+    from gaitopt.synthetic import make_walking_trial
+    from gaitopt.io import write_trc
+
+    study = tmp_path / "study" / "s1"
+    study.mkdir(parents=True)
+    tr = make_walking_trial().trial
+    for k in range(2):
+        write_trc(study / f"walk{k}.trc", tr.times, tr.marker_names, tr.p_WM, units="m", rate_hz=tr.rate_hz)
+
+    def drive(jobs, run_job, executor_now, recreate, capacity, blas_threads, on_job, env_ctx):
+        on_job(jobs[0], None, "stand-in for a finished trial")  # one trial's outcome is in, then Ctrl-C
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(B, "_drive", drive)
+    with pytest.raises(KeyboardInterrupt):
+        B.run_batch([str(tmp_path / "study")], tmp_path / "out", workers=1, progress=False)
+    rows = (tmp_path / "out" / "batch.csv").read_text().splitlines()
+    assert len(rows) == 3 and sum("interrupted before it finished" in r for r in rows) == 1
+    assert (tmp_path / "out" / "index.html").exists()

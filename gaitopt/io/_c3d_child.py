@@ -255,9 +255,14 @@ def serve(stdin, stdout, workdir: str | None = None) -> int:
     answered by ``done`` on ``stdout`` once OUT is written (:func:`gaitopt._c3d_spawn.read_served`).
 
     ``workdir``: the requester's folder for OUT files (a ``gaitopt_c3d_*`` temporary folder), removed when ``stdin``
-    closes, so that a requester killed without its own clean-up (SIGKILL, out of memory) leaves no folder behind."""
+    closes, so that a requester killed without its own clean-up (SIGKILL, out of memory, Ctrl-C: SIGINT is ignored
+    here) leaves no folder behind."""
     import json
+    import signal
 
+    # Ctrl-C reaches the whole process group: this child ends when its requester does (stdin closes), after removing
+    # the folder, not half-way through that clean-up
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     import ezc3d  # noqa: F401  (imported once: what a child per file pays every time)
     import numpy  # noqa: F401
 
