@@ -394,10 +394,10 @@ def run(
 
         from gaitopt.reconstruct import reconstruct
 
-        known = set(inspect.signature(reconstruct).parameters) - {"model", "trial", "kinematics", "measured", "marker_weights",
-                                                                   "estimated", "progress"}
+        params = inspect.signature(reconstruct).parameters
+        known = set(params) - {"model", "trial", "kinematics", "measured", "marker_weights", "estimated", "progress"}
         unknown = sorted(set(consistent_options) - known)
-        if unknown:
+        if unknown and not any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):  # a wrapper's: cannot tell
             raise ValueError(f"consistent_options: {', '.join(unknown)} not options of gaitopt.reconstruct.reconstruct; "
                              f"its options are {', '.join(sorted(known))}")
     check_motion_frames(trial, ik)
