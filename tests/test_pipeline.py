@@ -274,6 +274,7 @@ def test_failed_write_leaves_no_partial_output(tmp_path, monkeypatch, synth):
     out = tmp_path / "out"
     out.mkdir()
     (out / "previous.txt").write_text("an earlier complete run")
+    (out / "summary.json").write_text("{}")  # an earlier gaitopt output: write replaces it whole (a user's folder it refuses)
 
     def boom(*a, **k):
         raise RuntimeError("disk full")
@@ -282,7 +283,7 @@ def test_failed_write_leaves_no_partial_output(tmp_path, monkeypatch, synth):
     with pytest.raises(RuntimeError):
         res.write(out, replay=False)
     # The earlier folder is untouched and no temporary folder is left behind.
-    assert sorted(p.name for p in out.iterdir()) == ["previous.txt"]
+    assert sorted(p.name for p in out.iterdir()) == ["previous.txt", "summary.json"]
     assert [p.name for p in tmp_path.iterdir()] == ["out"]
     assert res.summary["stages_run"] == ["model", "ik", "grf_estimated", "id"]
 
