@@ -305,3 +305,21 @@ def test_an_interrupted_batch_writes_up_what_it_finished(tmp_path, monkeypatch):
     rows = (tmp_path / "out" / "batch.csv").read_text().splitlines()
     assert len(rows) == 3 and sum("interrupted before it finished" in r for r in rows) == 1
     assert (tmp_path / "out" / "index.html").exists()
+
+
+def test_id_warns_when_a_foot_load_lies_under_the_other_foot(shared, tmp_path, capsys):
+    # left and right GRF columns swapped under an ExternalLoads file: the right knee moment 247 N·m off, nothing said
+    s01 = shared("opensim/gait2392_subject01")
+    lines = (s01 / "subject01_walk1_grf.mot").read_text().splitlines()
+    end = next(i for i, ln in enumerate(lines) if ln.strip().lower() == "endheader") + 1
+    head = lines[end].split("\t")
+    swapped = ["\t".join(h[2:] if h.startswith("1_") else ("1_" + h if h.startswith("ground_") else h) for h in head)]
+    f = tmp_path / "swapped_grf.mot"
+    f.write_text("\n".join(lines[:end] + swapped + lines[end + 1:]) + "\n")
+    argv = ["id", "--model", str(s01 / "subject01_simbody.osim"), "--coordinates", str(s01 / "reference_opensim46/subject01_walk1_ik.mot"),
+            "--external-loads", str(s01 / "subject01_walk1_grf.xml")]
+    assert main(argv + ["--out", str(tmp_path / "a")]) == 0
+    assert "nearer the" not in capsys.readouterr().err  # the file as shipped: no warning
+    assert main(argv + ["--grf", str(f), "--out", str(tmp_path / "b")]) == 0
+    err = capsys.readouterr().err
+    assert "calcn_r lies nearer the l foot" in err and "calcn_l lies nearer the r foot" in err and "swapped" in err

@@ -136,6 +136,10 @@ def run(args) -> int:
         data = Path(grf) if grf not in (None, "measured", "estimated") else None
         loads_in = external_wrenches(xml, kin.times, storage=data, model=model, q=kin.q)
         source = f"ExternalLoads {Path(xml).name}"
+        from gaitopt.dynamics.external_loads import loads_on_the_other_foot
+
+        for msg in loads_on_the_other_foot(model, kin.q, loads_in):
+            print(f"gaitopt id: warning: {data or xml}: {msg}", file=sys.stderr)
     elif grf is None:
         raise InputFileError("no external loads; give --grf measured|estimated|FILE.mot (or a setup with <external_loads_file>)")
     elif grf == "estimated":

@@ -25,7 +25,7 @@ from gaitopt.frames import R_WO
 from gaitopt.io.opensim import ExternalForceSpec, Storage, external_force_columns, read_external_loads, read_storage
 from gaitopt.model.model import ExternalWrench, Model
 
-__all__ = ["ExternalForceSpec", "read_external_loads", "external_wrenches", "sample_like_opensim"]
+__all__ = ["ExternalForceSpec", "read_external_loads", "external_wrenches", "sample_like_opensim", "loads_on_the_other_foot"]
 
 
 def sample_like_opensim(t_src: np.ndarray, y_src: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -205,4 +205,54 @@ def external_wrenches(
         bad = ~np.all(np.isfinite(p_W), axis=1)
         p_W[bad] = np.nan
         out.append(ExternalWrench(body=spec.applied_to_body, p_WP=p_W, f_P_W=f_W, tau_W=tq_W))
+    return out
+
+
+def loads_on_the_other_foot(model, q, wrenches, *, min_fraction_bw: float = 0.1) -> list:
+    """Foot loads that lie under the other foot: left and right swapped in a GRF file or its ExternalLoads.
+
+    A ground reaction acts under the foot it is applied to.  For each wrench applied to a foot's body (a
+    :class:`~gaitopt.model.model.ContactSpec` ``body``), over the frames where it carries more than ``min_fraction_bw``
+    of body weight (where a CoP is reliable) and both feet's sole points are known: the horizontal distance from its point
+    to the nearest sole point of its own foot and of the other.  Nearer the other foot in more than half of those frames
+    means the load is the other foot's.  No distance threshold: the two feet's distances are compared with each other.
+
+    Parameters
+    ----------
+    model : gaitopt.model.model.Model
+        With contacts for both feet.
+    q : ndarray, shape (T, nq)
+    wrenches : sequence of gaitopt.model.model.ExternalWrench
+        On the frames of ``q``, world frame.
+    min_fraction_bw : float
+        Loaded frames: vertical force above this fraction of body weight (default 0.1).
+
+    Returns
+    -------
+    list of str
+        One message per load on the other foot (empty when none, or without two feet's contacts).
+    """
+    contacts = getattr(model, "contacts", None) or {}
+    side_of = {c.body: s for s, c in contacts.items()}
+    if len(contacts) < 2 or not any(w.body in side_of for w in wrenches):
+        return []
+    pos = model.contact_positions(np.asarray(q, float))
+    bw = model.total_mass * float(np.linalg.norm(model.gravity_W))
+    out = []
+    for w in wrenches:
+        side = side_of.get(w.body)
+        if side is None:
+            continue
+        other = next(s for s in contacts if s != side)
+        on = (np.asarray(w.f_P_W)[:, 2] > min_fraction_bw * bw) & np.isfinite(w.p_WP).all(axis=1)
+        if on.sum() < 3:
+            continue
+        d_own = np.min(np.linalg.norm(pos[side][on][:, :, :2] - w.p_WP[on, None, :2], axis=2), axis=1)
+        d_other = np.min(np.linalg.norm(pos[other][on][:, :, :2] - w.p_WP[on, None, :2], axis=2), axis=1)
+        nearer = d_other < d_own
+        if nearer.mean() > 0.5:
+            out.append(f"the load applied to {w.body} lies nearer the {other} foot than its own in {int(nearer.sum())} of its "
+                       f"{int(on.sum())} loaded frames (median {np.median(d_other):.2f} m from the {other} foot's sole, "
+                       f"{np.median(d_own):.2f} m from its own): are the left and right columns, or the bodies in the "
+                       "ExternalLoads file, swapped?")
     return out
