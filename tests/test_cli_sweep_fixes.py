@@ -323,3 +323,21 @@ def test_id_warns_when_a_foot_load_lies_under_the_other_foot(shared, tmp_path, c
     assert main(argv + ["--grf", str(f), "--out", str(tmp_path / "b")]) == 0
     err = capsys.readouterr().err
     assert "calcn_r lies nearer the l foot" in err and "calcn_l lies nearer the r foot" in err and "swapped" in err
+
+
+def test_summary_names_the_markers_the_fit_could_not_use(shared):
+    # a renamed marker (R.Heel -> R.Hee1) was dropped without a mention in the warnings or summary.json
+    import dataclasses
+
+    from gaitopt.io import read_trial
+    from gaitopt.kinematics import run_info, solve_ik
+    from gaitopt.model import load_model
+
+    s01 = shared("opensim/gait2392_subject01")
+    trial = read_trial(s01 / "subject01_walk1.trc")
+    names = tuple("R.Hee1" if n == "R.Heel" else n for n in trial.marker_names)
+    trial = dataclasses.replace(trial, marker_names=names)
+    model = load_model(s01 / "subject01_simbody.osim")
+    info = run_info(solve_ik(model, trial, time_range=(1.0, 1.1), progress=None))
+    assert "R.Heel" in info["unused_model_markers"] and "R.Hee1" in info["ignored_trial_markers"]
+    assert "R.Heel" not in info["markers_used"] and "L.Heel" in info["markers_used"]

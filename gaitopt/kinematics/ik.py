@@ -1015,7 +1015,9 @@ def run_info(kin: Kinematics) -> dict:
     -------
     dict
         ``solver``, ``n_frames``, ``time_range_s`` (first, last), ``locked_coordinates`` (held at
-        the model default), ``unobserved_coordinates`` (free but rarely seen by the markers),
+        the model default), ``unobserved_coordinates`` (free but rarely seen by the markers), ``markers_used``,
+        ``unused_model_markers`` (model markers the trial lacks) and ``ignored_trial_markers`` (trial markers the model
+        lacks),
         ``n_unsupported_frames`` (frames kept whose markers do not determine the pose: bridged
         by the smoother or interpolated), ``support_range`` (trimming of the leading/trailing
         unsupported frames, when done), ``converged`` (bool: every frame / the trajectory solve),
@@ -1028,6 +1030,10 @@ def run_info(kin: Kinematics) -> dict:
         "time_range_s": [float(kin.times[0]), float(kin.times[-1])] if kin.n_frames else None,
         "locked_coordinates": list(info.get("locked_coordinates", ())),
         "unobserved_coordinates": list(info.get("unobserved_coordinates", ())),
+        # which markers the fit used and which it could not: a renamed or mislabelled marker shows here
+        "markers_used": list(kin.marker_names),
+        "unused_model_markers": list(info.get("unused_model_markers", ())),
+        "ignored_trial_markers": list(info.get("ignored_trial_markers", ())),
     }
     sup = info.get("pose_supported")
     if sup is not None:
