@@ -341,3 +341,15 @@ def test_summary_names_the_markers_the_fit_could_not_use(shared):
     info = run_info(solve_ik(model, trial, time_range=(1.0, 1.1), progress=None))
     assert "R.Heel" in info["unused_model_markers"] and "R.Hee1" in info["ignored_trial_markers"]
     assert "R.Heel" not in info["markers_used"] and "L.Heel" in info["markers_used"]
+
+
+def test_a_floor_far_above_the_feet_is_warned(shared, tmp_path):
+    # grf --floor-height 0.5 (0.47 m above the resting soles) was accepted without a word, the CoP written at 0.5 m
+    s01 = shared("opensim/gait2392_subject01")
+    argv = ["grf", "--model", str(s01 / "subject01_simbody.osim"), "--coordinates", str(s01 / "reference_opensim46/subject01_walk1_ik.mot")]
+    with pytest.warns(UserWarning, match=r"the floor \(given: z = 0\.500 m\) is 0\.4\d m above the feet"):
+        assert main(argv + ["--floor-height", "0.5", "--out", str(tmp_path / "a")]) == 0
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        assert main(argv + ["--out", str(tmp_path / "b")]) == 0
+    assert not any("the floor (" in str(w.message) for w in rec)

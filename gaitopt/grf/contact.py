@@ -582,6 +582,13 @@ def detect_contacts(
         if z_floor is None:
             # The lowest foot's median point rest height (a foot held up must not lift the floor).
             z_floor, src = float(min(np.median(r) for r in rest_abs)), "feet"
+    lowest = float(min(np.min(r) for r in rest_abs))
+    if z_floor - lowest > rest_tolerance:  # every sole point rests inside the floor: the floor is not where the feet are
+        warnings.warn(Finding(f"the floor ({'given' if src == 'given' else 'from the ' + src}: z = {z_floor:.3f} m) is "
+                              f"{z_floor - lowest:.2f} m above the feet's lowest resting sole point, more than rest_tolerance "
+                              f"({1000 * rest_tolerance:.0f} mm): the feet stand in it and the CoP is put at its height; check "
+                              "the floor height (--floor-height), the plates' position or the lab axes",
+                              key="floor above the feet"), stacklevel=2)
     # Rest heights are trusted within rest_tolerance of the floor: a point resting higher is not on it.
     rest = tuple(np.clip(r - z_floor, -rest_tolerance, rest_tolerance) for r in rest_abs)
     names = {side: model.contacts[side].point_names for side in sides}
