@@ -374,6 +374,11 @@ def discover_trials(paths: Sequence[str | os.PathLike], *, static_pattern: str |
     specs = []
     for subject in sorted(subjects):
         g = subjects[subject]
+        if g["static"] and not g["dynamic"]:  # a static trial no dynamic trial shares a subject with would vanish unseen
+            how = "SUBJECTS:NAMES" if group_by == "metadata" else "folder"
+            warnings.warn(f"{', '.join(str(f) for f in sorted(g['static']))}: static trial of subject {subject!r} (its {how}), which "
+                          "has no dynamic trials: not used; group the trials by folder (--group-by folder) or give the static "
+                          "trial the subject's name", stacklevel=2)
         static = str(sorted(g["static"], key=lambda x: x.name)[0]) if g["static"] else None
         stems = [f.stem for f in g["dynamic"]]
         for f in sorted(g["dynamic"], key=lambda x: (x.stem, x.suffix)):

@@ -353,3 +353,16 @@ def test_a_floor_far_above_the_feet_is_warned(shared, tmp_path):
         warnings.simplefilter("always")
         assert main(argv + ["--out", str(tmp_path / "b")]) == 0
     assert not any("the floor (" in str(w.message) for w in rec)
+
+
+def test_a_static_trial_without_dynamic_trials_is_warned(shared, tmp_path):
+    # with --group-by metadata a static trial whose SUBJECTS:NAMES differs from its dynamic trials' was silently absent
+    from gaitopt.batch import discover_trials
+
+    (tmp_path / "s").mkdir()
+    (tmp_path / "s" / "walk.c3d").symlink_to(shared("c3d/walking/PiG_Motion3_FF.c3d"))
+    (tmp_path / "t").mkdir()
+    (tmp_path / "t" / "static_cal.c3d").symlink_to(shared("c3d/walking/PiG_Calibration-FlatFoot-One.c3d"))
+    with pytest.warns(UserWarning, match="static_cal.c3d: static trial of subject 't' .*no dynamic trials: not used"):
+        specs = discover_trials([tmp_path])
+    assert [s.name for s in specs] == ["walk"] and specs[0].static is None
