@@ -496,6 +496,13 @@ def make_walking_trial(
     """
     if strike not in ("heel", "forefoot"):
         raise ValueError(f"strike must be 'heel' or 'forefoot', got {strike!r}")
+    checks = (("rate_hz", rate_hz, rate_hz > 0), ("duration_s", duration_s, duration_s * rate_hz >= 10),
+              ("period_s", period_s, period_s > 0), ("noise_m", noise_m, noise_m >= 0),
+              ("gap_fraction", gap_fraction, 0 <= gap_fraction < 1))
+    for name, value, ok in checks:
+        if not (np.isfinite(value) and ok):
+            raise ValueError(f"{name} = {value!r} is out of range (rate_hz > 0, at least 10 frames of duration_s, period_s > 0, "
+                             "noise_m >= 0, 0 <= gap_fraction < 1)")
     return _make_trial(model_name=model_name, height_m=height_m, mass_kg=mass_kg, markerset=markerset, duration_s=duration_s,
                        rate_hz=rate_hz, speed_mps=speed_mps, period_s=period_s, noise_m=noise_m, gap_fraction=gap_fraction,
                        seed=seed, n_balance_iterations=n_balance_iterations, strike=strike, lateral_steps=None)

@@ -366,3 +366,13 @@ def test_a_static_trial_without_dynamic_trials_is_warned(shared, tmp_path):
     with pytest.warns(UserWarning, match="static_cal.c3d: static trial of subject 't' .*no dynamic trials: not used"):
         specs = discover_trials([tmp_path])
     assert [s.name for s in specs] == ["walk"] and specs[0].static is None
+
+
+@pytest.mark.parametrize("kw", [{"gap_fraction": 1.0}, {"gap_fraction": -0.1}, {"noise_m": -0.001}, {"rate_hz": 0.0},
+                                {"duration_s": 0.01}, {"noise_m": float("nan")}])
+def test_the_synthetic_generator_checks_its_arguments(kw):
+    # accepted silently (gap_fraction 1.0, negative gaps and noise) or a raw scipy / NaN-conversion error
+    from gaitopt.synthetic import make_walking_trial
+
+    with pytest.raises(ValueError, match="out of range"):
+        make_walking_trial(**kw)
