@@ -376,3 +376,14 @@ def test_the_synthetic_generator_checks_its_arguments(kw):
 
     with pytest.raises(ValueError, match="out of range"):
         make_walking_trial(**kw)
+
+
+def test_a_saved_calibration_refuses_size_options(shared, tmp_path, capsys):
+    # gaitopt run/ik --model calibrated_model.json --mass 90 ignored the mass (summary: the calibration's)
+    c3d = str(shared("c3d/walking/pc_real.c3d"))
+    assert main(["run", c3d, "--outputs", "ik-id", "--out", str(tmp_path / "a")]) == 0
+    cal = tmp_path / "a" / "calibrated_model.json"
+    capsys.readouterr()
+    assert main(["run", c3d, "--model", str(cal), "--mass", "90", "--out", str(tmp_path / "b")]) == 2
+    the_error_line(capsys.readouterr().err, "calibrated_model.json", "saved calibration", "mass")
+    assert not (tmp_path / "b").exists()

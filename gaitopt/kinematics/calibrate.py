@@ -1314,6 +1314,11 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height_m=No
     """
     p = Path(str(spec))
     if is_calibration_file(p):
+        given = [n for n, v in (("height", height_m), ("mass", mass_kg), ("static trial", static)) if v is not None]
+        if given:  # a saved calibration is the subject: these would go unused
+            raise InputFileError(f"{p}: a saved calibration fixes the subject's size and markers, so its {', '.join(given)} cannot "
+                                 "be changed here; calibrate the shipped model again with them (e.g. gaitopt run TRIAL --static "
+                                 "STATIC --mass KG)")
         m = load_calibrated(p)
         return Calibration(m, m.metadata.get("base_model", ""), float(m.metadata.get("height_m", np.nan)), float(m.metadata.get("mass_kg", np.nan)),
                            tuple(m.metadata.get("marker_sets", ())), dict(m.metadata.get("segment_scales", {})), {}, float("nan"),
