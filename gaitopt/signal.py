@@ -20,6 +20,7 @@ __all__ = [
     "fill_gaps",
     "nan_runs",
     "true_runs",
+    "within_sample_span",
     "resample",
     "spline_derivatives",
     "central_difference",
@@ -217,6 +218,37 @@ def on_time_grid(times: np.ndarray, tolerance: float = 0.1) -> tuple[float, np.n
     steps = np.diff(np.asarray(times, float))
     med = float(np.median(steps))
     return med, np.abs(steps - med) <= tolerance * med
+
+
+def within_sample_span(times, sample_times, step: float | None = None) -> np.ndarray:
+    """Which of ``times`` lie within the span of ``sample_times``, widened by half a sample step at each end, (T,) bool.
+
+    The one rule for data that end before or begin after the frames asked of them (a GRF file shorter than its trial):
+    outside the span the data measured nothing, and neither holding the first or last sample nor extrapolating may
+    invent it.
+
+    Parameters
+    ----------
+    times : array_like, shape (T,)
+        s.
+    sample_times : array_like, shape (N,)
+        The data's sample times, s (increasing).
+    step : float, optional
+        Sample interval, s (default the median step of ``sample_times``; 0 for a single sample).
+
+    Returns
+    -------
+    ndarray of bool, shape (T,)
+        All False when there are no samples.
+    """
+    t = np.asarray(times, float)
+    st = np.asarray(sample_times, float)
+    if not len(st):
+        return np.zeros(len(t), bool)
+    if step is None:
+        step = float(np.median(np.diff(st))) if len(st) > 1 else 0.0
+    tol = 0.5 * step
+    return (t >= st[0] - tol) & (t <= st[-1] + tol)
 
 
 def true_runs(mask: np.ndarray) -> list[tuple[int, int]]:

@@ -24,6 +24,7 @@ from gaitopt.errors import InputFileError, MissingDataError, ModelError
 from gaitopt.frames import R_WO
 from gaitopt.io.opensim import ExternalForceSpec, Storage, external_force_columns, read_external_loads, read_storage
 from gaitopt.model.model import ExternalWrench, Model
+from gaitopt.signal import within_sample_span
 
 __all__ = ["ExternalForceSpec", "read_external_loads", "external_wrenches", "sample_like_opensim", "loads_on_the_other_foot"]
 
@@ -126,15 +127,16 @@ def external_wrenches(
     cache: dict = {}
 
     def data_for(spec):
+        """The load data of ``spec`` and the name to call them by (the file given, else the storage's name)."""
         src = storage if storage is not None else spec.data_file
         if src is None:
             raise InputFileError(f"ExternalForce {spec.name!r}: no data file (neither <datafile> nor data_source_name); pass storage=")
         if isinstance(src, Storage):
-            return src
+            return src, src.name
         key = str(src)
         if key not in cache:
             cache[key] = read_storage(src)
-        return cache[key]
+        return cache[key], key
 
     def body_pose(body):
         if model is None or q is None:
@@ -150,11 +152,8 @@ def external_wrenches(
 
     out = []
     for spec in specs:
-        st = data_for(spec)
-        src = storage if storage is not None else spec.data_file
-        label = str(src) if not isinstance(src, Storage) else st.name
+        st, label = data_for(spec)
         span = (st.times[0], st.times[-1])
-        tol = 0.5 * float(np.min(np.diff(st.times))) if len(st.times) > 1 else 0.0
         if T and (times[-1] < span[0] or times[0] > span[1]):
             raise MissingDataError(
                 f"{label}: external load data cover {span[0]:g}-{span[1]:g} s, outside the coordinates' "
@@ -162,7 +161,7 @@ def external_wrenches(
             )
         # Frames beyond the data carry no load.  OpenSim's ID tool extrapolates its splines there, which a few tenths of a
         # second out gives kilonewtons from nothing (a GRF file 0.3 s late: 108 kN residual); gaitopt does not.
-        beyond = (times < span[0] - tol) | (times > span[1] + tol)
+        beyond = ~within_sample_span(times, st.times, float(np.min(np.diff(st.times))) if len(st.times) > 1 else 0.0)
         if beyond.any():
             warnings.warn(
                 f"{label}: external load data cover {span[0]:g}-{span[1]:g} s but the coordinates span "

@@ -22,7 +22,7 @@ import numpy as np
 from gaitopt.errors import InputFileError, MissingDataError, ModelError
 from gaitopt.grf.types import ContactLoads
 from gaitopt.model.model import Model
-from gaitopt.signal import true_runs
+from gaitopt.signal import true_runs, within_sample_span
 from gaitopt.io.trial import source_name
 
 __all__ = ["assign_plates_to_feet", "beside_plates", "has_outline", "loaded_plate_distance", "loads_from_plates", "measured_contact_loads",
@@ -132,12 +132,7 @@ def within_plate_samples(times, plate) -> np.ndarray:
     -------
     ndarray of bool, shape (T,)
     """
-    t = np.asarray(times, float)
-    pt = np.asarray(plate.times, float)
-    if not len(pt):
-        return np.zeros(len(t), bool)
-    tol = 0.5 / plate.rate_hz if plate.rate_hz > 0 else 0.0
-    return (t >= pt[0] - tol) & (t <= pt[-1] + tol)
+    return within_sample_span(times, plate.times, 1.0 / plate.rate_hz if plate.rate_hz > 0 else 0.0)
 
 
 def has_outline(corners_W) -> bool:
@@ -635,10 +630,9 @@ def measured_contact_loads(loads, *, threshold_n: float = 20.0, times: np.ndarra
         raise InputFileError("no measured loads to convert")
     t_src = loads[0].times
     t = t_src if times is None else np.asarray(times, dtype=float)
-    for ld in loads:  # never hold the first or last sample beyond the data (within_plate_samples' rule)
+    for ld in loads:  # never hold the first or last sample beyond the data
         lt = np.asarray(ld.times, float)
-        tol = 0.5 * float(np.median(np.diff(lt))) if len(lt) > 1 else 0.0
-        if len(t) and len(lt) and (t[0] < lt[0] - tol or t[-1] > lt[-1] + tol):
+        if len(t) and len(lt) and not within_sample_span(t[[0, -1]], lt).all():
             raise InputFileError(f"measured load {ld.name!r} covers {lt[0]:.3f}-{lt[-1]:.3f} s, but it is asked for at "
                                  f"{t[0]:.3f}-{t[-1]:.3f} s: crop the times to the load's span")
     sides, bodies, F, P, TZ, C = [], [], [], [], [], []

@@ -27,7 +27,7 @@ from gaitopt.io.files import atomic_write_text, check_readable
 from gaitopt.io._markers import anatomical_vertical, cloud_extent_per_axis, detect_lab_axes, unique_names, warn_all_missing
 from gaitopt.io.trial import ForcePlate, Provenance, Trial
 from gaitopt.signal import on_time_grid
-from gaitopt.signal import resample, true_runs
+from gaitopt.signal import resample, true_runs, within_sample_span
 
 __all__ = [
     "Storage",
@@ -1129,27 +1129,16 @@ def _force_coverage(st_times: np.ndarray, rate: float, times: np.ndarray, src, t
     if not len(t) or not len(st_times):
         return np.zeros(len(t), bool)
     s0, s1 = float(st_times[0]), float(st_times[-1])
-    tol = 0.5 / rate if rate > 0 else 0.0
-    covered = (t >= s0 - tol) & (t <= s1 + tol)
+    covered = within_sample_span(t, st_times, 1.0 / rate if rate > 0 else 0.0)
     trial = f"the trial{f' ({times_source})' if times_source else ''}"
     if not covered.any():
         raise InputFileError(f"{src}: the force data cover {s0:.3f}-{s1:.3f} s but {trial} spans {t[0]:.3f}-{t[-1]:.3f} s: "
                              "no frame of the trial has force data; give the GRF file recorded with this trial (or correct "
                              "its time column)")
     if not covered.all():
-        runs, k = [], 0
-        miss = ~covered
-        while k < len(t):
-            if miss[k]:
-                j = k
-                while j + 1 < len(t) and miss[j + 1]:
-                    j += 1
-                runs.append(f"{t[k]:.3f}-{t[j]:.3f} s")
-                k = j + 1
-            else:
-                k += 1
+        runs = [f"{t[a]:.3f}-{t[b - 1]:.3f} s" for a, b in true_runs(~covered)]
         warnings.warn(f"{src}: the force data cover {s0:.3f}-{s1:.3f} s but {trial} spans {t[0]:.3f}-{t[-1]:.3f} s: "
-                      f"no measured load at {', '.join(runs)} ({int(miss.sum())} of {len(t)} frames); the plates read "
+                      f"no measured load at {', '.join(runs)} ({int((~covered).sum())} of {len(t)} frames); the plates read "
                       "nothing there, and those frames are left out of the measured-load figures", stacklevel=3)
     return covered
 
