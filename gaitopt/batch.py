@@ -1137,8 +1137,7 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
         def on_trial(job, r, err):
             s = by_key[job["_key"]]
             if r is None:
-                r = {"status": "failed", "row": {"trial": s.name, "subject": s.subject, "source": s.path, "static": s.static or "",
-                                                 "status": "failed", "error": err}, "files": [], "warnings": []}
+                r = {"status": "failed", "row": _failed_row(s, err), "files": [], "warnings": []}
             row = {**{c: "" for c in CSV_COLUMNS}, **r["row"], "resumed": 0,
                    "warnings": " | ".join(r.get("warnings") or [])}
             outcomes[s.key] = TrialOutcome(s, r["status"], row.get("error", ""), row, out / s.subject / s.name)
@@ -1175,8 +1174,7 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
         for s in specs:
             if s.key not in outcomes:
                 err = "interrupted before it finished; run the batch again with --resume"
-                row = {**{c: "" for c in CSV_COLUMNS}, "trial": s.name, "subject": s.subject, "source": s.path, "static": s.static or "",
-                       "status": "failed", "error": err, "resumed": 0}
+                row = {**{c: "" for c in CSV_COLUMNS}, **_failed_row(s, err), "resumed": 0}
                 outcomes[s.key] = TrialOutcome(s, "failed", err, row, out / s.subject / s.name)
     ordered = tuple(outcomes[s.key] for s in specs)
     result = BatchResult(out_dir=out, outcomes=ordered, wall_s=time.perf_counter() - t_all, n_calibrations=n_cal)
@@ -1186,6 +1184,12 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
     if interrupted:
         raise KeyboardInterrupt
     return result
+
+
+def _failed_row(spec: TrialSpec, error: str) -> dict:
+    """The ``batch.csv`` fields of a trial that has no outcome of its own (its job failed, or the batch stopped first)."""
+    return {"trial": spec.name, "subject": spec.subject, "source": spec.path, "static": spec.static or "", "status": "failed",
+            "error": error}
 
 
 def _quiet_tqdm():
