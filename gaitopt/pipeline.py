@@ -31,7 +31,9 @@ from gaitopt.grf import ContactLoads, assign_plates_to_feet, beside_plates, dete
 from gaitopt.io.files import atomic_write_text
 from gaitopt.io.trial import Trial, source_name
 from gaitopt.kinematics import DEFAULT_CUTOFF_HZ, Calibration, Kinematics, calibrate_for_trial, run_info, solve_ik, solve_trajectory
+from gaitopt.kinematics.filtering import MIN_SAMPLES as FILTER_MIN_SAMPLES
 from gaitopt.kinematics.filtering import derivatives_like_opensim
+from gaitopt.kinematics.trajectory import MIN_FRAMES as TRAJECTORY_MIN_FRAMES
 from gaitopt.kinematics.io import write_ik_outputs
 from gaitopt.kinematics.trunk import unobserved_trunk_coordinates, upright_trunk
 from gaitopt.model.model import Model
@@ -607,9 +609,10 @@ def _apply_plate_mass(mdl, calibration, kin, trial, model_info):
     return mdl, calibration
 
 
-#: Fewest frames of a motion trial: inverse dynamics needs accelerations, and a second difference three samples
-#: (``ik="trajectory"``); OpenSim's ID-tool filtering (``ik="frame"``, :func:`derivatives_like_opensim`) needs four.
-MIN_MOTION_FRAMES = {"trajectory": 3, "frame": 4}
+#: Fewest frames of a motion trial, as the IK mode's own stage takes them: trajectory IK's second differences
+#: (:data:`gaitopt.kinematics.trajectory.MIN_FRAMES`, ``ik="trajectory"``), OpenSim's ID-tool filtering
+#: (:data:`gaitopt.kinematics.filtering.MIN_SAMPLES`, ``ik="frame"``).
+MIN_MOTION_FRAMES = {"trajectory": TRAJECTORY_MIN_FRAMES, "frame": FILTER_MIN_SAMPLES}
 
 
 def check_motion_frames(trial, ik: str = "trajectory") -> None:
@@ -629,8 +632,8 @@ def check_motion_frames(trial, ik: str = "trajectory") -> None:
     n, need = len(trial.times), MIN_MOTION_FRAMES.get(ik, 3)
     if n >= need:
         return
-    why = ("OpenSim's ID-tool filter and spline derivatives, --ik frame, need 4 samples" if ik == "frame" else
-           "inverse dynamics needs accelerations, a second difference of 3 frames")
+    why = (f"OpenSim's ID-tool filter and spline derivatives, --ik frame, need {need} samples" if ik == "frame" else
+           f"inverse dynamics needs accelerations, a second difference of {need} frames")
     hint = ("; a one-frame file is a static (calibration) trial: give it as the static trial (--static)" if n == 1 else
             "; give a longer --time-range")
     raise InputFileError(f"{source_name(trial)}: {n} frame{'s' if n != 1 else ''}, a motion needs at least {need} ({why}){hint}")

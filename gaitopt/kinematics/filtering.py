@@ -40,9 +40,13 @@ __all__ = [
     "derivatives_like_opensim",
     "opensim_output_times",
     "interpolating_spline",
+    "MIN_SAMPLES",
 ]
 
 _EPS = 2.220446049250313e-16  # SimTK::Eps
+
+MIN_SAMPLES = 4
+"""Fewest samples OpenSim's ID-tool filtering and spline derivatives take (:func:`opensim_lowpass`)."""
 
 
 def opensim_pad(times: np.ndarray, y: np.ndarray, n: int):
@@ -158,8 +162,8 @@ def opensim_lowpass(times: np.ndarray, q: np.ndarray, cutoff_hz: float):
     """
     times = np.asarray(times, dtype=float)
     q = np.asarray(q, dtype=float)
-    if len(times) < 4:
-        raise ValueError(f"need at least 4 samples to filter, got {len(times)}")
+    if len(times) < MIN_SAMPLES:
+        raise ValueError(f"need at least {MIN_SAMPLES} samples to filter, got {len(times)}")
     t, y = opensim_pad(times, q, len(times) // 2)
     dtmin = float(np.min(np.diff(t)))
     if dtmin < _EPS:

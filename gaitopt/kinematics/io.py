@@ -10,7 +10,7 @@ import numpy as np
 
 from gaitopt.errors import InputFileError, MissingDataError
 from gaitopt.io.opensim import Storage, read_storage, write_storage
-from gaitopt.kinematics.filtering import prepare_kinematics
+from gaitopt.kinematics.filtering import MIN_SAMPLES, prepare_kinematics
 from gaitopt.kinematics.types import Kinematics
 
 __all__ = ["write_ik_outputs", "kinematics_from_storage", "MARKER_ERROR_COLUMNS"]
@@ -97,9 +97,9 @@ def kinematics_from_storage(
     st = storage if isinstance(storage, Storage) else read_storage(storage)
     src = source or (st.name if isinstance(storage, Storage) else str(storage))
     t = np.asarray(st.times, float)
-    if len(t) < 4:
-        raise InputFileError(f"{src}: {len(t)} row(s); the coordinates need at least 4 (OpenSim's ID-tool filter and spline "
-                             "derivatives)")
+    if len(t) < MIN_SAMPLES:
+        raise InputFileError(f"{src}: {len(t)} row(s); the coordinates need at least {MIN_SAMPLES} (OpenSim's ID-tool filter and "
+                             "spline derivatives)")
     back = np.flatnonzero(np.diff(t) <= 0)
     if len(back):
         i = int(back[0]) + 1

@@ -52,7 +52,10 @@ from gaitopt.kinematics.types import Kinematics
 from gaitopt.io.trial import source_name
 from gaitopt.signal import on_time_grid
 
-__all__ = ["solve_trajectory", "acceleration_weights", "DEFAULT_CUTOFF_HZ"]
+__all__ = ["solve_trajectory", "acceleration_weights", "DEFAULT_CUTOFF_HZ", "MIN_FRAMES"]
+
+MIN_FRAMES = 3
+"""Fewest frames trajectory IK takes: its penalty is on second differences."""
 
 DEFAULT_CUTOFF_HZ = 6.0
 """Default equivalent low-pass cut-off of the acceleration penalty, Hz."""
@@ -157,9 +160,9 @@ def solve_trajectory(
     """
     t_start = time.perf_counter()
     times, p_WM = trial_arrays(trial, time_range)
-    if len(times) < 3:
+    if len(times) < MIN_FRAMES:
         raise InputFileError(f"{source_name(trial)}: {len(times)} frame{'s' if len(times) != 1 else ''} in the range, trajectory IK "
-                             "needs at least 3 (its penalty is on second differences); a one-frame file is a static trial")
+                             f"needs at least {MIN_FRAMES} (its penalty is on second differences); a one-frame file is a static trial")
     keep = _uniform_part(trial, times)
     times, p_WM = times[keep], p_WM[keep]
     prob = IKProblem(model, trial.marker_names, marker_weights=marker_weights, coordinate_tasks=coordinate_tasks)
