@@ -229,7 +229,7 @@ def test_coordinate_files_that_go_wrong_are_named(shared, tmp_path, capsys):
     # a repeated time row, two rows, or degrees without inDegrees=yes gave tracebacks or an all-zero GRF with exit 0
     osim = str(shared("opensim/gait2392_subject01/subject01_simbody.osim"))
     cases = {
-        "dup.mot": (lambda h, r: (h, r[:50] + [r[50]] + r[50:]), ["does not increase at row", "repeated"]),
+        "dup.mot": (lambda h, r: (h, r[:50] + [r[50]] + r[50:]), ["does not increase at data row", "repeated"]),
         "two.mot": (lambda h, r: (h, r[:2]), ["2 row(s)", "at least 4"]),
         "deg.mot": (lambda h, r: ([ln.replace("inDegrees=yes", "inDegrees=no") for ln in h], r), ["look like degrees", "inDegrees=yes"]),
     }

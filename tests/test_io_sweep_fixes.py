@@ -342,6 +342,23 @@ def test_trc_time_column_must_increase(shared, tmp_path):
         read_trial(dup)
 
 
+@pytest.mark.parametrize("kind", ["repeated", "swapped"])
+def test_storage_time_column_must_increase(shared, tmp_path, kind):
+    # a GRF .mot with a repeated or two swapped rows only warned at read, and `run --forces` went on with exit 0
+    from gaitopt.errors import InputFileError
+    from gaitopt.io import read_storage
+
+    lines = shared("opensim/gait2392_subject01/subject01_walk1_grf.mot").read_text().splitlines()
+    first = next(i for i, ln in enumerate(lines) if ln.strip().lower() == "endheader") + 2
+    k = first + 300
+    body = lines[:k] + ([lines[k]] + lines[k:] if kind == "repeated" else [lines[k + 1], lines[k]] + lines[k + 2:])
+    bad = tmp_path / "bad_grf.mot"
+    bad.write_text("\n".join(body) + "\n")
+    with pytest.raises(InputFileError, match=r"bad_grf\.mot: the time column does not increase at data row 302"):
+        read_storage(bad)
+    assert len(read_storage(shared("opensim/gait2392_subject01/subject01_walk1_grf.mot")).times) == len(lines) - first
+
+
 def test_grf_rows_without_values_are_warned(shared, tmp_path):
     # 60 NaN rows of a GRF .mot were read as no load without a word, splitting a stance in two
     from gaitopt.io import plates_from_storage

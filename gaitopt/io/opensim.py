@@ -32,6 +32,7 @@ from gaitopt.signal import resample, true_runs, within_sample_span
 __all__ = [
     "Storage",
     "read_storage",
+    "check_increasing_times",
     "write_storage",
     "read_trc",
     "write_trc",
@@ -168,7 +169,8 @@ def read_storage(path: str | os.PathLike) -> Storage:
     Raises
     ------
     gaitopt.errors.InputFileError
-        Missing/empty file, no ``endheader`` line, no time column, ragged or non-numeric rows.
+        Missing/empty file, no ``endheader`` line, no time column, ragged or non-numeric rows, a time
+        column that does not increase (:func:`check_increasing_times`).
     """
     path = check_readable(path, what="storage file")
     lines = _read_text(path, "storage file").splitlines()
@@ -224,8 +226,7 @@ def read_storage(path: str | os.PathLike) -> Storage:
     times = arr[:, 0].copy()
     if np.isnan(times).any():
         raise InputFileError(f"{path}: the time column has non-numeric entries")
-    if len(times) > 1 and np.any(np.diff(times) <= 0):
-        warnings.warn(f"{path}: time column is not strictly increasing", stacklevel=2)
+    check_increasing_times(path, times, column="time column")
     for key, n in (("nRows", len(rows)), ("nColumns", len(labels)), ("datarows", len(rows)), ("datacolumns", len(labels))):
         if key in header:
             try:
@@ -397,7 +398,7 @@ def read_trc(
     times = arr[:, 0]
     p_LM = arr[:, 1:].reshape(len(rows), M, 3) * scale
     notes = [f"converted {units} -> m"]
-    times = _increasing_times(path, times)
+    times = check_increasing_times(path, times)
     rate = _rate_from_times(path, times, rate, notes)
     if vertical_axis is None:
         vertical_axis = "+y"
@@ -437,16 +438,37 @@ def read_trc(
     )
 
 
-def _increasing_times(path, times: np.ndarray) -> np.ndarray:
-    """The TRC's Time column, which must increase: a repeated or out-of-order row is refused, naming it.
+def check_increasing_times(source, times, *, column: str = "Time column") -> np.ndarray:
+    """``times`` (a file's time column), which must increase: a repeated or out-of-order row is refused, naming it.
 
-    No repair is tried: a duplicated row cannot be told from times printed too coarsely for the rate (milliseconds at
-    2000 Hz repeat values) once the print resolution exceeds a frame, so either is sent back to the exporter.
+    One rule for every time-stamped file gaitopt reads (TRC markers, coordinate and GRF storages). No repair is
+    tried: a duplicated row cannot be told from times printed too coarsely for the rate (milliseconds at 2000 Hz
+    repeat values) once the print resolution exceeds a frame, so either is sent back to the exporter.
+
+    Parameters
+    ----------
+    source : str or path-like
+        The file, named in the error.
+    times : array_like
+        Its time column, s.
+    column : str
+        How the error names the column.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``times`` as a float array.
+
+    Raises
+    ------
+    InputFileError
+        At the first data row (1-based) whose time is not above the one before.
     """
+    times = np.asarray(times, float)
     if len(times) < 2 or np.all(np.diff(times) > 0):
         return times
     i = int(np.flatnonzero(~(np.diff(times) > 0))[0]) + 1
-    raise InputFileError(f"{path}: the Time column does not increase at data row {i + 1} ({times[i - 1]:.6g} then {times[i]:.6g} s): "
+    raise InputFileError(f"{source}: the {column} does not increase at data row {i + 1} ({times[i - 1]:.6g} then {times[i]:.6g} s): "
                          "a repeated or out-of-order row, or times printed too coarsely for the rate; remove the row or export "
                          "the file again with finer times")
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from gaitopt.errors import InputFileError, MissingDataError
-from gaitopt.io.opensim import Storage, read_storage, write_storage
+from gaitopt.io.opensim import Storage, check_increasing_times, read_storage, write_storage
 from gaitopt.kinematics.filtering import MIN_SAMPLES, prepare_kinematics
 from gaitopt.kinematics.types import Kinematics
 
@@ -100,11 +100,7 @@ def kinematics_from_storage(
     if len(t) < MIN_SAMPLES:
         raise InputFileError(f"{src}: {len(t)} row(s); the coordinates need at least {MIN_SAMPLES} (OpenSim's ID-tool filter and "
                              "spline derivatives)")
-    back = np.flatnonzero(np.diff(t) <= 0)
-    if len(back):
-        i = int(back[0]) + 1
-        raise InputFileError(f"{src}: the time column does not increase at row {i + 1} ({t[i - 1]:.6g} then {t[i]:.6g} s): "
-                             "remove the repeated or out-of-order rows")
+    check_increasing_times(src, t, column="time column")
     if any("/" in lab for lab in st.labels):
         # OpenSim 4 states file: /jointset/<joint>/<coordinate>/value (speeds and other states ignored)
         keep = [i for i, lab in enumerate(st.labels) if lab.endswith("/value") and lab.count("/") >= 2]
