@@ -27,7 +27,8 @@ from gaitopt.dynamics import JointLoads, inverse_dynamics, write_id_storage
 from gaitopt.errors import InputFileError, MissingDataError, SolveError
 from gaitopt.frames import STANDARD_GRAVITY
 from gaitopt.gait import write_gait_outputs
-from gaitopt.grf import ContactLoads, assign_plates_to_feet, beside_plates, detect_contacts, estimate_grf, has_outline, write_grf
+from gaitopt.grf import (ContactLoads, assign_plates_to_feet, beside_plates, detect_contacts, estimate_grf, has_outline,
+                         plate_timing_offset, write_grf)
 from gaitopt.io.files import atomic_write_text
 from gaitopt.io.trial import Trial, source_name
 from gaitopt.kinematics import DEFAULT_CUTOFF_HZ, Calibration, Kinematics, calibrate_for_trial, run_info, solve_ik, solve_trajectory
@@ -227,6 +228,17 @@ def feet_beside_plates(model, kin, trial, measured) -> list:
                     "text": f"the {name} foot stands up to {1000 * d:.0f} mm beside the loaded plates in {len(k)} of its {n_stance} "
                             f"frames in contact ({t0:.2f}-{t1:.2f} s): the plates read only part of its load there"})
     return out
+
+
+def _out_of_sync_text(sync: dict, *, mass_from_plates: bool) -> str:
+    """The warning of plates whose loading is offset from the feet's contact (:func:`gaitopt.grf.plate_timing_offset`)."""
+    ms = 1000 * sync["offset_s"]
+    hurt = ("the subject mass taken from the plates, " if mass_from_plates else "") + "the measured-GRF residuals and scores"
+    return (f"the plates load {abs(ms):.0f} ms {'later' if ms > 0 else 'earlier'} than the feet touch the floor by the markers "
+            f"(median over {sync['windows']} plate window(s); a kinematic foot strike or foot off is within about "
+            f"{1000 * sync['tolerance_s']:.0f} ms of the plates'): plates and markers look out of sync, and {hurt} are off. "
+            f"Check that the force data and the markers share one time origin (a GRF file's time column against the TRC's, "
+            f"an analog offset in the C3D): moving the force data's times by about {-sync['offset_s']:+.3f} s lines them up")
 
 
 def grf_scores(estimated, measured, *, body_weight_n: float) -> dict:
@@ -449,6 +461,7 @@ def run(
     # 4. Ground reaction loads: estimated from the kinematics, measured plates assigned to the feet.
     est = meas = None
     partial: list = []  # feet standing partly beside the loaded plates (feet_beside_plates)
+    sync = None  # the plates' timing against the feet's contact (gaitopt.grf.plate_timing_offset)
     if grf in ("estimated", "both"):
         t0 = stage("grf_estimated")
         est = estimate_grf(mdl, kin, trunk="as-is")  # the trunk step is done above
@@ -459,6 +472,9 @@ def run(
         partial = feet_beside_plates(mdl, kin, trial, meas)
         for p in partial:
             warnings.warn(f"{source_name(trial)}: {p['text']}", stacklevel=2)
+        sync = plate_timing_offset(detect_contacts(mdl, kin, plates=trial.forceplates), meas)
+        if sync is not None and sync["out_of_sync"]:
+            warnings.warn(f"{source_name(trial)}: {_out_of_sync_text(sync, mass_from_plates='mass_from_plates' in timings)}", stacklevel=2)
         timings["grf_measured"] = time.perf_counter() - t0
 
     # 5. Inverse dynamics with each set of loads.
@@ -490,7 +506,9 @@ def run(
                 recon = reconstruct(mdl, trial, kin, measured=meas, marker_weights=marker_weights, estimated=est if meas is None else None,
                                     progress=bar, **options)
             except SolveError as e:
-                if meas is not None and partial:  # the likeliest cause the data show: name it in the error
+                if meas is not None and sync is not None and sync["out_of_sync"]:  # the likeliest causes the data show: name them
+                    raise SolveError(f"{e}; {_out_of_sync_text(sync, mass_from_plates='mass_from_plates' in timings)}") from e
+                if meas is not None and partial:
                     raise SolveError(f"{e}; the plates read only part of a foot's load: "
                                      + "; ".join(p["text"] for p in partial)) from e
                 if not fallback:
@@ -532,6 +550,7 @@ def run(
     summary = build_summary(results, model_info=model_info, cutoff_info=cutoff_info, trunk=trunk)
     if meas is not None:
         summary["feet_beside_plates"] = [{k: v for k, v in p.items() if k != "text"} for p in partial]
+        summary["plate_timing"] = sync
     if consistent_block is not None:
         summary["consistent"] = consistent_block
     return replace(results, summary=summary)

@@ -24,7 +24,8 @@ from gaitopt.grf.contact import (
     walking_speed,
 )
 from gaitopt.grf.io import grf_columns, grf_labels, write_grf, write_unmatched
-from gaitopt.grf.measured import assign_plates_to_feet, beside_plates, has_outline, loads_from_plates, measured_contact_loads
+from gaitopt.grf.measured import (assign_plates_to_feet, beside_plates, has_outline, loads_from_plates, measured_contact_loads,
+                                  plate_timing_offset)
 from gaitopt.grf.smooth_transition import smooth_transition_grf, smooth_transition_split
 from gaitopt.grf.split import (
     DEFAULT_FRICTION,
@@ -61,6 +62,7 @@ __all__ = [
     "loads_from_plates",
     "matching_for",
     "measured_contact_loads",
+    "plate_timing_offset",
     "grf_columns",
     "grf_labels",
     "plate_wrench",

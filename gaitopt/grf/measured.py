@@ -26,7 +26,7 @@ from gaitopt.signal import true_runs, within_sample_span
 from gaitopt.io.trial import source_name
 
 __all__ = ["assign_plates_to_feet", "beside_plates", "has_outline", "loaded_plate_distance", "loads_from_plates", "measured_contact_loads",
-           "over_plate", "plate_pulls", "within_plate_samples"]
+           "over_plate", "plate_pulls", "plate_timing_offset", "within_plate_samples"]
 
 #: How far a foot's active sole point may lie outside a plate's outline and still count as on it, m: the model's sole
 #: points stand for the real foot's contact area to about this (their placement from the markers, the shoe's sole).
@@ -654,3 +654,65 @@ def measured_contact_loads(loads, *, threshold_n: float = 20.0, times: np.ndarra
         free_moment=np.stack(TZ, axis=1), in_contact=np.stack(C, axis=1), source="measured",
         info={"threshold_n": threshold_n, "names": [ld.name for ld in loads]},
     )
+
+
+#: Largest timing offset between the plates' loading and the feet's contact from the kinematics accepted as the
+#: kinematic detection's own error, s: a kinematic foot strike or foot off lies within 16 ± 15 ms and 9 ± 15 ms of
+#: the plates' (O'Connor et al. 2007, Gait Posture 25:469, 54 children), so beyond the mean + 2 SD, about 50 ms, an
+#: offset common to a trial's plate windows is the plates' clock, not the detection.
+SYNC_TOLERANCE_S = 0.050
+
+
+def plate_timing_offset(contacts, measured: ContactLoads, *, threshold_n: float = 20.0,
+                        tolerance_s: float = SYNC_TOLERANCE_S) -> dict | None:
+    """How far the plates' loading lags the feet's contact found from the markers: plates and markers out of sync.
+
+    Each complete plate window of a foot (its measured vertical force above ``threshold_n``, starting and ending
+    inside the trial) is paired with the foot's kinematic contact (``contacts``, from the markers alone) that
+    overlaps it most.  The window's offset is the smaller in magnitude of its start and end offsets when both have
+    the same sign, else 0: a plate clock that runs late or early moves both edges alike, while a foot that steps
+    only partly onto the plate (heel or forefoot) moves one edge only, and a detection error moves each edge its
+    own way.  The trial's offset is the median over the windows.
+
+    Parameters
+    ----------
+    contacts : gaitopt.grf.contact.ContactState
+        The feet's contact from the kinematics (:func:`gaitopt.grf.detect_contacts`), on ``measured``'s frames.
+    measured : ContactLoads
+        The plates assigned to the feet (:func:`assign_plates_to_feet`).
+    threshold_n : float
+        A foot is loaded above this vertical force, N (default 20).
+    tolerance_s : float
+        Offsets up to this are the kinematic detection's error (default :data:`SYNC_TOLERANCE_S`).
+
+    Returns
+    -------
+    dict or None
+        None without a complete plate window.  Else ``offset_s`` (positive: the plates load later than the feet
+        land), ``windows`` (count), ``per_window_s``, ``without_contact`` (windows no kinematic contact of the
+        foot overlaps), ``tolerance_s`` and ``out_of_sync`` (``|offset_s| > tolerance_s``).
+    """
+    t = np.asarray(measured.times, float)
+    if len(t) != len(contacts.times) or not np.allclose(t, contacts.times):
+        raise ValueError("plate_timing_offset: contacts and measured loads must be on the same frames")
+    per, lonely = [], 0
+    for j, side in enumerate(measured.sides):
+        if side not in contacts.sides:
+            continue
+        stances = true_runs(contacts.in_contact[:, contacts.sides.index(side)])
+        for a, b in true_runs(measured.f_W[:, j, 2] > threshold_n):
+            if a == 0 or b == len(t):
+                continue  # the trial cuts this window: one edge is not the plate's
+            overlap = [(min(b, y) - max(a, x), x, y) for x, y in stances]
+            overlap = [o for o in overlap if o[0] > 0]
+            if not overlap:
+                lonely += 1
+                continue
+            _, x, y = max(overlap)
+            d_on, d_off = t[a] - t[x], t[b - 1] - t[y - 1]
+            per.append(float(np.sign(d_on) * min(abs(d_on), abs(d_off))) if d_on * d_off > 0 else 0.0)
+    if not per:
+        return None
+    offset = float(np.median(per))
+    return {"offset_s": offset, "windows": len(per), "per_window_s": per, "without_contact": lonely,
+            "tolerance_s": float(tolerance_s), "out_of_sync": bool(abs(offset) > tolerance_s)}
