@@ -121,9 +121,10 @@ def test_a_finding_reached_with_different_numbers_is_shown_once_and_warnings_nam
 
     texts = warnings_shown(monkeypatch, ["inspect", "walk.c3d"], stages)
     assert texts == ["sole points resting ... foot l: heel 130 mm", "trajectory IK stopped after 30 iterations"]
-    monkeypatch.setattr(cli, "_SUBJECT_FILE", ["data/walk.c3d"])
-    assert cli._one_line_warning("trajectory IK stopped", UserWarning, "f", 1) == "gaitopt: warning: data/walk.c3d: trajectory IK stopped\n"
-    assert cli._one_line_warning("walk.c3d: plate 1 pulls", UserWarning, "f", 1) == "gaitopt: warning: walk.c3d: plate 1 pulls\n"
+    fmt = cli._one_line_warning_for("data/walk.c3d")
+    assert fmt("trajectory IK stopped", UserWarning, "f", 1) == "gaitopt: warning: data/walk.c3d: trajectory IK stopped\n"
+    assert fmt("walk.c3d: plate 1 pulls", UserWarning, "f", 1) == "gaitopt: warning: walk.c3d: plate 1 pulls\n"
+    assert cli._one_line_warning_for(None)("no file", UserWarning, "f", 1) == "gaitopt: warning: no file\n"
 
 
 def test_convert_warns_on_stderr(shared, tmp_path, capsys):

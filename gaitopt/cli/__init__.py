@@ -246,14 +246,17 @@ def start_reading_c3d(path) -> None:
     _c3d_spawn.start(path)
 
 
-_SUBJECT_FILE: list = []  # the file the running command reads (TRIAL, FILE), named in warnings that do not name it
+def _one_line_warning_for(subject: str | None):
+    """``warnings.formatwarning`` for a command: one line, prefixed with the file the command reads (TRIAL, FILE) when
+    the message does not name it."""
 
+    def formatwarning(message, category, filename, lineno, line=None):
+        text = str(message)
+        if subject and os.path.basename(subject) not in text:
+            text = f"{subject}: {text}"
+        return f"gaitopt: warning: {text}\n"
 
-def _one_line_warning(message, category, filename, lineno, file=None, line=None):
-    text = str(message)
-    if _SUBJECT_FILE and os.path.basename(_SUBJECT_FILE[0]) not in text:
-        text = f"{_SUBJECT_FILE[0]}: {text}"
-    return f"gaitopt: warning: {text}\n"
+    return formatwarning
 
 
 def _show_once(show):
@@ -276,16 +279,14 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     subject = next((v for v in (getattr(args, "trial", None), getattr(args, "file", None)) if isinstance(v, str)), None)
-    _SUBJECT_FILE[:] = [subject] if subject else []
+    shown, formatted = warnings.showwarning, warnings.formatwarning
     if not args.debug:
-        warnings.formatwarning = _one_line_warning
-    shown = warnings.showwarning
-    if not args.debug:
+        warnings.formatwarning = _one_line_warning_for(subject)
         warnings.showwarning = _show_once(shown)
     try:
         return _dispatch(parser, args)
     finally:
-        warnings.showwarning = shown  # a caller's own (a test calling main twice) comes back
+        warnings.showwarning, warnings.formatwarning = shown, formatted  # a caller's own (a test calling main twice) come back
         spawn = sys.modules.get("gaitopt._c3d_spawn")
         if spawn is not None:
             # a C3D read started early (start_reading_c3d) that the command did not claim, because it stopped first
