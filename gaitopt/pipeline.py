@@ -442,6 +442,7 @@ def run(
     # 2. Kinematics: IK at the chosen cut-off, then a trunk no marker sees held upright.
     t0 = stage("ik")
     fc, cutoff_info = choose_cutoff(trial, cutoff_hz)
+    check_window_for_cutoff(trial, fc)
     kin = _solve_kinematics(mdl, trial, fc, ik=ik, marker_weights=marker_weights, progress=progress)
     check_marker_fit(kin, trial, model_info)
     # A trunk no marker sees was held locked to the pelvis by the IK; a walking trunk is stabilised in
@@ -759,6 +760,35 @@ def choose_cutoff(trial, cutoff_hz) -> tuple:
     if not 0 < fc < trial.rate_hz / 2:
         raise ValueError(f"cutoff_hz {fc} must lie between 0 and half the marker rate ({trial.rate_hz / 2} Hz)")
     return fc, {"cutoff_hz": fc, "method": "given"}
+
+
+def check_window_for_cutoff(trial, cutoff_hz: float | None) -> bool:
+    """Warn when the trial is shorter than one period of the kinematics' cut-off; True when it is.
+
+    A motion low-passed at ``f_c`` varies on time scales of ``1/f_c`` and longer: within a shorter window its
+    accelerations are set by the filter's ends rather than by the markers (a flight phase's free fall, 9.81 m/s²,
+    comes out near zero), so the forces and residuals derived from them are not the motion's.
+
+    Parameters
+    ----------
+    trial : gaitopt.io.trial.Trial
+    cutoff_hz : float or None
+        None (no low-pass) is never too short.
+
+    Returns
+    -------
+    bool
+    """
+    if not cutoff_hz or len(trial.times) < 2:
+        return False
+    span = float(trial.times[-1] - trial.times[0])
+    if span >= 1.0 / cutoff_hz:
+        return False
+    warnings.warn(f"{source_name(trial)}: the trial spans {span:.3f} s, less than one period of the kinematics cut-off "
+                  f"({cutoff_hz:g} Hz: {1 / cutoff_hz:.3f} s): the low-passed motion cannot follow the accelerations within it "
+                  "(a flight phase's free fall comes out near zero), so its forces and residuals are not the motion's; analyse a "
+                  f"window of at least {1 / cutoff_hz:.2f} s, or give --cutoff none", stacklevel=3)
+    return True
 
 
 def _unfiltered_kinematics(kin):

@@ -130,9 +130,16 @@ def _print_summary(s: dict) -> None:
     c = s.get("consistent")
     if c:
         a, b = c["residuals"]["after"], c["residuals"].get("before") or {}
-        print(f"consistent: residual force RMS {b.get('force_rms_n', float('nan')):.1f} -> {a['force_rms_n']:.1f} N, moment RMS "
-              f"{b.get('moment_rms_nm', float('nan')):.1f} -> {a['moment_rms_nm']:.1f} N·m; marker RMS {1000 * c['marker_rms_m']['before']:.1f} -> "
-              f"{1000 * c['marker_rms_m']['after']:.1f} mm; mass {c['parameters']['total_mass_kg']['after']:.1f} kg; {c['solve_time_s']:.1f} s")
+
+        def num(d, key):
+            return "n/a" if d.get(key) is None else f"{d[key]:.1f}"
+        if a.get("force_rms_n") is None:  # no interior frame to score (a window shorter than the solve's margins)
+            res = f"residuals: none: no frame qualifies ({a.get('n_frames', 0)} scored frames)"
+        else:
+            res = (f"residual force RMS {num(b, 'force_rms_n')} -> {num(a, 'force_rms_n')} N, moment RMS "
+                   f"{num(b, 'moment_rms_nm')} -> {num(a, 'moment_rms_nm')} N·m")
+        print(f"consistent: {res}; marker RMS {1000 * c['marker_rms_m']['before']:.1f} -> {1000 * c['marker_rms_m']['after']:.1f} mm; "
+              f"mass {c['parameters']['total_mass_kg']['after']:.1f} kg; {c['solve_time_s']:.1f} s")
     t = s.get("timings_s", {})
     print("timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in t.items()))
 
