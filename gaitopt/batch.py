@@ -734,11 +734,12 @@ def _pipeline_for(spec: TrialSpec, opts: RunOptions, deadline: _Deadline, cal_pa
         raise InputFileError(f"{spec.path}: --cutoff {opts.cutoff:g} Hz is not below half the marker rate "
                              f"({trial.rate_hz / 2:g} Hz); choose a lower cut-off, 'auto' or 'none'")
     static = _read(spec.static) if spec.static else None
-    weights = None
+    weights = setup = None
     if opts.ik_setup:
         from gaitopt.io import read_ik_setup
 
-        weights = read_ik_setup(opts.ik_setup).marker_weights
+        setup = read_ik_setup(opts.ik_setup)
+        weights = setup.marker_weights
         if not any(w > 0 and n in trial.marker_names for n, w in weights.items()):
             raise InputFileError(f"{opts.ik_setup}: none of the markers weighted in its IK task set is in {spec.path}; "
                                  "give an IK setup written for this trial's marker names, or leave out --ik-setup")
@@ -749,7 +750,7 @@ def _pipeline_for(spec: TrialSpec, opts: RunOptions, deadline: _Deadline, cal_pa
     consistent, consistent_options = opts.consistent_run()
     kw = dict(grf=grf, markerset=opts.markerset, ik=opts.ik, cutoff_hz=opts.cutoff, marker_weights=weights, height_m=opts.height_m,
               mass_kg=opts.mass_kg, calibrate=opts.calibrate, progress=False, on_stage=deadline.check, consistent=consistent,
-              consistent_options=consistent_options)
+              consistent_options=consistent_options, ik_setup=setup)
 
     if not opts.is_shipped():  # a model file loaded once per worker: summary['model'] names the file as gaitopt run does
         cal = _file_model(mdl_spec)

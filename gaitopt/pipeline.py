@@ -35,6 +35,7 @@ from gaitopt.kinematics import DEFAULT_CUTOFF_HZ, Calibration, Kinematics, calib
 from gaitopt.kinematics.filtering import MIN_SAMPLES as FILTER_MIN_SAMPLES
 from gaitopt.kinematics.filtering import derivatives_like_opensim
 from gaitopt.kinematics.trajectory import MIN_FRAMES as TRAJECTORY_MIN_FRAMES
+from gaitopt.kinematics.ik import coordinate_tasks_from_setup
 from gaitopt.kinematics.io import write_ik_outputs
 from gaitopt.kinematics.trunk import unobserved_trunk_coordinates, upright_trunk
 from gaitopt.model.model import Model
@@ -335,6 +336,7 @@ def run(
     on_stage: Callable[[str], None] | None = None,
     consistent: bool = False,
     consistent_options: dict | None = None,
+    ik_setup=None,
 ) -> Results:
     """Run the whole chain on one trial.
 
@@ -388,6 +390,12 @@ def run(
         summary, unless ``consistent_options`` names ``no_plate_loads`` (then its mode alone, raising on failure).
     consistent_options : dict, optional
         Keyword arguments of :func:`gaitopt.reconstruct.reconstruct` (e.g. ``{"segment_masses": ("femur_r",)}``).
+    ik_setup : gaitopt.io.opensim.IKSetup or path, optional
+        An OpenSim IK setup (``gaitopt run --ik-setup``): its coordinate tasks (``default_value``, ``manual_value``)
+        join the IK objective as in OpenSim's IK tool (gait2392's setup holds subtalar and mtp at 0 with weight 1000),
+        and its marker weights are used when ``marker_weights`` is not given.  Tasks ``from_file`` are refused: they
+        need the setup's own coordinate file (``gaitopt ik --setup`` runs the setup as it is).  The consistent
+        reconstruction does not take them.
 
     Returns
     -------
@@ -415,6 +423,18 @@ def run(
             raise ValueError(f"consistent_options: {', '.join(unknown)} not options of gaitopt.reconstruct.reconstruct; "
                              f"its options are {', '.join(sorted(known))}")
     check_motion_frames(trial, ik)
+    if ik_setup is not None:
+        from gaitopt.io import read_ik_setup
+
+        if not hasattr(ik_setup, "coordinate_tasks"):
+            ik_setup = read_ik_setup(ik_setup)
+        if marker_weights is None:
+            marker_weights = ik_setup.marker_weights
+        from_file = sorted(t.name for t in ik_setup.coordinate_tasks if t.apply and t.weight > 0 and t.value_type == "from_file")
+        if from_file:
+            raise InputFileError(f"{ik_setup.source}: coordinate tasks {', '.join(from_file)} take their values from the setup's "
+                                 "coordinate file, which gaitopt run does not read: set them to default_value or manual_value, or "
+                                 "run the setup as it is with gaitopt ik --setup")
     has_plates = len(trial.forceplates) > 0
     if grf == "measured" and not has_plates:
         raise MissingDataError(f"{source_name(trial)}: --grf measured needs force plates and this trial has none; use --grf estimated")
@@ -443,7 +463,8 @@ def run(
     t0 = stage("ik")
     fc, cutoff_info = choose_cutoff(trial, cutoff_hz)
     check_window_for_cutoff(trial, fc)
-    kin = _solve_kinematics(mdl, trial, fc, ik=ik, marker_weights=marker_weights, progress=progress)
+    tasks = coordinate_tasks_from_setup(ik_setup, mdl)[0] if ik_setup is not None else ()
+    kin = _solve_kinematics(mdl, trial, fc, ik=ik, marker_weights=marker_weights, coordinate_tasks=tasks, progress=progress)
     check_marker_fit(kin, trial, model_info)
     # A trunk no marker sees was held locked to the pelvis by the IK; a walking trunk is stabilised in
     # space instead (Crosbie et al. 1997): hold it at its mean world orientation, for GRF and ID alike.
@@ -591,16 +612,16 @@ def check_marker_fit(kin, trial, model_info: dict | None = None) -> None:
                      "(gaitopt inspect FILE)")
 
 
-def _solve_kinematics(mdl, trial, fc, *, ik, marker_weights, progress):
+def _solve_kinematics(mdl, trial, fc, *, ik, marker_weights, coordinate_tasks=(), progress):
     """IK at cut-off ``fc`` (Hz; None: per-frame IK with interpolating-spline derivatives)."""
     bar = FrameProgress("IK", enabled=progress)
     try:
         if fc is None:
-            return _unfiltered_kinematics(solve_ik(mdl, trial, marker_weights=marker_weights, trim_unsupported=True, progress=bar))
+            return _unfiltered_kinematics(solve_ik(mdl, trial, marker_weights=marker_weights, coordinate_tasks=coordinate_tasks, trim_unsupported=True, progress=bar))
         if ik == "trajectory":
-            return solve_trajectory(mdl, trial, cutoff_hz=fc, marker_weights=marker_weights, progress=bar)
+            return solve_trajectory(mdl, trial, cutoff_hz=fc, marker_weights=marker_weights, coordinate_tasks=coordinate_tasks, progress=bar)
         # per frame, then low-passed and differentiated as OpenSim's ID tool does (its IK tool + ID tool), at the IK's frames
-        kin = solve_ik(mdl, trial, marker_weights=marker_weights, trim_unsupported=True, progress=bar)
+        kin = solve_ik(mdl, trial, marker_weights=marker_weights, coordinate_tasks=coordinate_tasks, trim_unsupported=True, progress=bar)
         q, qd, qdd = derivatives_like_opensim(kin.times, kin.q, fc, at=kin.times)
         return replace(kin, q=q, qd=qd, qdd=qdd, derivative_method=f"per-frame IK; OpenSim ID-tool filter: pad, IIR low-pass {fc:g} Hz, "
                                                                      "quintic spline derivatives")

@@ -43,3 +43,40 @@ def test_a_window_of_a_cutoff_period_or_more_is_not_warned():
         assert check_window_for_cutoff(T, None) is False
     with pytest.warns(UserWarning, match=r"spans 0\.200 s, less than one period .*4 Hz: 0\.250 s"):
         assert check_window_for_cutoff(T, 4.0) is True
+
+
+S01 = "opensim/gait2392_subject01/"
+
+
+@pytest.mark.parametrize("ik", ["frame", "trajectory"])
+def test_run_with_an_ik_setup_applies_its_coordinate_tasks(shared, tmp_path, ik):
+    # subject01's setup holds subtalar and mtp at 0 (weight 1000); run --ik-setup took only the marker weights:
+    # subtalar up to 17.5 deg from OpenSim's IK, mtp a constant 10.8 deg, knee moment 12.2 N·m off
+    import numpy as np
+
+    from gaitopt.io import read_storage
+
+    out = tmp_path / "o"
+    assert main(["run", str(shared(S01 + "subject01_walk1.trc")), "--model", str(shared(S01 + "subject01_simbody.osim")),
+                 "--ik-setup", str(shared(S01 + "subject01_Setup_IK.xml")), "--ik", ik, "--grf", "estimated", "--outputs", "ik-id",
+                 "--out", str(out), "--quiet"]) == 0
+    got = read_storage(out / "ik.mot")
+    for c in ("subtalar_angle_r", "subtalar_angle_l", "mtp_angle_r", "mtp_angle_l"):
+        assert np.abs(got.data[:, got.labels.index(c)]).max() < 0.5, c  # degrees
+    if ik == "frame":  # OpenSim's IK tool with the same tasks, low-passed as its ID tool does
+        ref = read_storage(shared(S01 + "reference_opensim46/subject01_walk1_ik.mot"))
+        inside = (got.times >= ref.times[0]) & (got.times <= ref.times[-1])
+        for c in ("knee_angle_r", "hip_flexion_r", "ankle_angle_r"):
+            d = got.data[inside, got.labels.index(c)] - np.interp(got.times[inside], ref.times, ref.data[:, ref.labels.index(c)])
+            assert np.sqrt(np.mean(d ** 2)) < 0.5, c
+
+
+def test_run_refuses_coordinate_tasks_from_a_file(shared, tmp_path, capsys):
+    text = shared(S01 + "subject01_Setup_IK.xml").read_text()
+    setup = tmp_path / "setup_from_file.xml"
+    setup.write_text(text.replace("<value_type>default_value</value_type>", "<value_type>from_file</value_type>", 1))
+    assert main(["run", str(shared(S01 + "subject01_walk1.trc")), "--model", str(shared(S01 + "subject01_simbody.osim")),
+                 "--ik-setup", str(setup), "--outputs", "ik-id", "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "setup_from_file.xml: coordinate tasks subtalar_angle_r take their values from the setup's coordinate file" in err
+    assert not (tmp_path / "o").exists()

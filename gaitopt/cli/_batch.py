@@ -63,7 +63,7 @@ def _add_run_options(g) -> None:
                    help="ground reaction loads for inverse dynamics (default both when a trial has plates)")
     g.add_argument("--mass", type=mass_kg, default=None, help="subject mass, kg, for every trial (default: from the files)")
     g.add_argument("--height", type=height_m, default=None, help="subject stature, m, for every trial (default: from the files)")
-    g.add_argument("--ik-setup", default=None, help="take the IK marker weights from an OpenSim IK setup .xml (its task set)")
+    g.add_argument("--ik-setup", default=None, help="take the IK marker weights and coordinate tasks (default_value, manual_value) from an OpenSim IK setup .xml (its task set)")
     g.add_argument("--cutoff", type=cutoff_argument, default="auto",
                    help="kinematics low-pass cut-off: Hz, 'auto' (default: 8 x each trial's stride frequency) or 'none' (no "
                         "low-pass: for noise-free markers, not for measured kinetics)")

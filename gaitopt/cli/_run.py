@@ -28,7 +28,7 @@ def register(subparsers) -> None:
                    help="ground reaction loads for inverse dynamics (default both when the trial has plates)")
     p.add_argument("--mass", type=mass_kg, default=None, help="subject mass, kg (default: from the file; needed for forces when the file has none)")
     p.add_argument("--height", type=height_m, default=None, help="subject stature, m (default: from the file, else estimated by calibration)")
-    p.add_argument("--ik-setup", default=None, help="take the IK marker weights from an OpenSim IK setup .xml (its task set)")
+    p.add_argument("--ik-setup", default=None, help="take the IK marker weights and coordinate tasks (default_value, manual_value) from an OpenSim IK setup .xml (its task set)")
     p.add_argument("--forces", default=None, help="measured GRF for a TRC trial: an OpenSim GRF .mot (plates found by column names)")
     p.add_argument("--cutoff", type=cutoff_argument, default="auto",
                    help="kinematics low-pass cut-off: Hz, 'auto' (default: 8 x the stride frequency found in the markers, "
@@ -168,11 +168,12 @@ def _run(args) -> int:
         trial = trial_with_storage_plates(trial, args.forces)
     check_below_nyquist(args.cutoff, trial.rate_hz, option="--cutoff", what=args.trial, rate_name="marker rate")
     static = _read_trial(args.static, "static trial (--static)") if args.static else None
-    weights = None
+    weights = setup = None
     if args.ik_setup:
         from gaitopt.io import read_ik_setup
 
-        weights = read_ik_setup(args.ik_setup).marker_weights
+        setup = read_ik_setup(args.ik_setup)
+        weights = setup.marker_weights
         used = sorted(n for n, w in weights.items() if w > 0 and n in trial.marker_names)
         if not weights:
             raise InputFileError(f"{args.ik_setup}: its IK task set has no marker tasks; give a setup with IKMarkerTask entries, "
@@ -189,7 +190,7 @@ def _run(args) -> int:
     res = run(trial, model=args.model, static=static, grf=grf, markerset=args.markerset, ik=args.ik, cutoff_hz=None if args.cutoff == "none" else args.cutoff, marker_weights=weights, height_m=args.height, mass_kg=args.mass,
               calibrate=not args.no_calibrate, progress=not args.quiet, on_stage=_stage_printer(args.quiet),
               consistent=args.consistent or args.segment_masses is not None,
-              consistent_options=_consistent_options(args))
+              consistent_options=_consistent_options(args), ik_setup=setup)
     full = args.outputs == "all"
     res.write(out, replay=not args.no_replay and full, plots=full, report=full, gait=full)
     _print_summary(res.summary)
