@@ -167,6 +167,11 @@ class RunOptions:
         if self.outputs == "ik-id" and (self.consistent or self.segment_masses is not None):
             raise ValueError("consistent / segment_masses with outputs='ik-id': ik-id writes the IK and ID files only, "
                              "not the consistent reconstruction's; use outputs='all'")
+        if not self.is_shipped():
+            given = [n for n, v in (("mass_kg", self.mass_kg), ("height_m", self.height_m), ("markerset", self.markerset)) if v is not None]
+            if given:  # they size and calibrate a shipped model; a model file is used as it is
+                raise InputFileError(f"{self.model}: a model file is used as it is (its own segments and masses), so "
+                                     f"{', '.join(given)} would not be used; drop them, or scale the model (OpenSim's Scale tool)")
         if isinstance(self.segment_masses, list):  # from asdict() through a worker's JSON-like payload
             object.__setattr__(self, "segment_masses", tuple(self.segment_masses))
 

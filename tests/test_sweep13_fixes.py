@@ -80,3 +80,21 @@ def test_run_refuses_coordinate_tasks_from_a_file(shared, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "setup_from_file.xml: coordinate tasks subtalar_angle_r take their values from the setup's coordinate file" in err
     assert not (tmp_path / "o").exists()
+
+
+def test_a_model_file_refuses_the_options_that_size_a_shipped_model(shared, tmp_path, capsys):
+    # run --model subject_scaled_run.osim --mass 720 ran with exit 0 and outputs identical to those without --mass
+    from gaitopt.batch import RunOptions
+    from gaitopt.errors import InputFileError
+
+    osim = str(shared(RUN + "Scale/subject_scaled_run.osim"))
+    argv = ["run", str(shared(RUN + "ExpData/motion_capture_run.trc")), "--model", osim, "--mass", "720",
+            "--outputs", "ik-id", "--out", str(tmp_path / "o")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "subject_scaled_run.osim: a model file is used as it is" in err and "mass" in err
+    assert not (tmp_path / "o").exists()
+    with pytest.raises(InputFileError, match=r"model file is used as it is .*mass_kg, height_m would not be used"):
+        RunOptions(model=osim, mass_kg=80.0, height_m=1.8)
+    RunOptions(model=osim)  # alone it is fine
+    RunOptions(mass_kg=80.0, height_m=1.8)  # and so are sizes for the shipped model

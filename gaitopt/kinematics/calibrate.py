@@ -1324,6 +1324,10 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height_m=No
                            tuple(m.metadata.get("marker_sets", ())), dict(m.metadata.get("segment_scales", {})), {}, float("nan"),
                            str(p), 0, "", calibrated=False)
     if str(spec) not in humanoid.SHIPPED_NAMES:
+        given = [n for n, v in (("height", height_m), ("mass", mass_kg), ("static trial", static), ("marker set", markerset)) if v is not None]
+        if given:  # they size and calibrate a shipped model: with a model file they would go unused
+            raise InputFileError(f"{p}: a model file is used as it is (its own segments and masses), so the {', '.join(given)} given "
+                                 "would not be used; drop them, or scale the model first (OpenSim's Scale tool)")
         m = load_model_spec(spec)
         return Calibration(m, str(spec), float("nan"), float(m.total_mass), (), {}, {}, float("nan"), str(spec), 0, "", calibrated=False)
 
