@@ -479,6 +479,8 @@ def run(
         t0 = stage("mass_from_plates")
         mdl, calibration = _apply_plate_mass(mdl, calibration, kin, trial, model_info)
         timings["mass_from_plates"] = time.perf_counter() - t0
+    elif has_plates and grf in ("measured", "both"):
+        check_mass_against_plates(mdl, kin, trial, model_info)
 
     # 4. Ground reaction loads: estimated from the kinematics, measured plates assigned to the feet.
     est = meas = None
@@ -627,6 +629,44 @@ def _solve_kinematics(mdl, trial, fc, *, ik, marker_weights, coordinate_tasks=()
                                                                      "quintic spline derivatives")
     finally:
         bar.close()
+
+
+#: Largest relative difference between the mass used and the plates' weighing of the subject taken as the weighing's own
+#: error: a scale reads to < 1 %, clothes and shoes add 1-3 %, and the plates' estimate (:func:`mass_from_plates`) came within
+#: 0.7-2.7 % of the files' masses on the 5 shared trials that give both; 10 % off is another mass (a typo, pounds, another
+#: subject's file), and every force and moment of the model scales with it.
+MASS_PLATES_TOLERANCE = 0.10
+
+
+def check_mass_against_plates(mdl, kin, trial, model_info: dict | None = None) -> float | None:
+    """Warn when the plates weigh the subject more than :data:`MASS_PLATES_TOLERANCE` away from the model's mass.
+
+    Parameters
+    ----------
+    mdl : gaitopt.model.model.Model
+    kin : gaitopt.kinematics.types.Kinematics
+    trial : gaitopt.io.trial.Trial
+        With force plates.
+    model_info : dict, optional
+        Gets ``mass_from_plates_kg``; its ``mass_source`` (if any) is named in the warning.
+
+    Returns
+    -------
+    float or None
+        The plates' mass, kg (None when they carry the whole body too briefly to weigh it).
+    """
+    m_plates, _ = mass_from_plates(mdl, kin, trial)
+    if m_plates is None:
+        return None
+    if model_info is not None:
+        model_info["mass_from_plates_kg"] = float(m_plates)
+    m = float(mdl.total_mass)
+    if abs(m - m_plates) > MASS_PLATES_TOLERANCE * m_plates:
+        src = (model_info or {}).get("mass_source") or "given, from the file or the model file"
+        warnings.warn(f"{source_name(trial)}: the force plates weigh the subject at {m_plates:.1f} kg, but the model's mass is {m:.1f} kg "
+                      f"({src}): every force and moment of the model scales with its mass, so the measured-GRF residuals are "
+                      "off; check the mass (kg, not lb) and that the trial and plates are this subject's", stacklevel=3)
+    return float(m_plates)
 
 
 def _apply_plate_mass(mdl, calibration, kin, trial, model_info):

@@ -98,3 +98,20 @@ def test_a_model_file_refuses_the_options_that_size_a_shipped_model(shared, tmp_
         RunOptions(model=osim, mass_kg=80.0, height_m=1.8)
     RunOptions(model=osim)  # alone it is fine
     RunOptions(mass_kg=80.0, height_m=1.8)  # and so are sizes for the shipped model
+
+
+@pytest.mark.parametrize("mass", ["140", "72"])
+def test_a_mass_the_plates_contradict_is_warned(shared, tmp_path, mass):
+    # --mass 140 for a 73 kg subject: measured-GRF residual 1091 N RMS, estimated vertical GRF 72-80 %BW off, no word
+    out = tmp_path / "o"
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(["run", str(shared(S01 + "subject01_walk1.trc")), "--static", str(shared(S01 + "subject01_static.trc")),
+                     "--forces", str(shared(S01 + "subject01_walk1_grf.mot")), "--mass", mass, "--outputs", "ik-id",
+                     "--out", str(out), "--quiet"]) == 0
+    said = [str(w.message) for w in caught if "force plates weigh the subject" in str(w.message)]
+    assert json.loads((out / "summary.json").read_text())["model"]["mass_from_plates_kg"] == pytest.approx(73.1, abs=1.0)
+    if mass == "140":
+        assert len(said) == 1 and "73.1 kg, but the model's mass is 140.0 kg" in said[0] and "kg, not lb" in said[0]
+    else:
+        assert not said
