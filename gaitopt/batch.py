@@ -56,6 +56,7 @@ import hashlib
 import html
 import io
 import json
+import math
 import os
 import re
 import signal
@@ -164,6 +165,18 @@ class RunOptions:
     segment_masses: tuple | str | None = None
 
     def __post_init__(self):
+        for name, allowed in (("grf", ("estimated", "measured", "both")), ("ik", ("trajectory", "frame")), ("outputs", ("all", "ik-id"))):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"RunOptions.{name} must be one of {', '.join(map(repr, allowed))}, got {getattr(self, name)!r}")
+        c = self.cutoff
+        if not (c is None or c == "auto" or (isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) and c > 0)):
+            raise ValueError(f"RunOptions.cutoff must be a positive number of Hz, 'auto' or None, got {c!r}")
+        # the ranges of the CLI's --mass and --height
+        for name, ok, rule in (("mass_kg", lambda v: 0 < v <= 1000, "above 0 and at most 1000 kg"),
+                               ("height_m", lambda v: 0.3 <= v <= 3.0, "between 0.3 and 3 m")):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool) and ok(v)):
+                raise ValueError(f"RunOptions.{name} must be {rule}, got {v!r}")
         if self.outputs == "ik-id" and (self.consistent or self.segment_masses is not None):
             raise ValueError("consistent / segment_masses with outputs='ik-id': ik-id writes the IK and ID files only, "
                              "not the consistent reconstruction's; use outputs='all'")
@@ -313,6 +326,26 @@ def _safe_name(s: str) -> str:
     return s or "subject"
 
 
+def _folder_labels(folders) -> dict:
+    """A subject name per trial folder: its own name, or with as many parent folders as it takes to tell it from the
+    other folders of that name (``S01/day1`` and ``S02/day1`` are subjects ``S01_day1`` and ``S02_day1``, not one
+    subject ``day1``), made safe for a file system (:func:`_safe_name`)."""
+    folders = sorted(folders)
+    depth = {f: 1 for f in folders}
+
+    def label(f):
+        return _safe_name("_".join(f.parts[-depth[f]:]))
+    while True:
+        names: dict = {}
+        for f in folders:
+            names.setdefault(label(f), []).append(f)
+        clash = [f for group in names.values() if len(group) > 1 for f in group if depth[f] < len(f.parts)]
+        if not clash:
+            return {f: label(f) for f in folders}
+        for f in clash:
+            depth[f] += 1
+
+
 def discover_trials(paths: Sequence[str | os.PathLike], *, static_pattern: str | None = None,
                     group_by: Literal["folder", "metadata"] = "folder") -> list:
     """Find the trials of a study, group them by subject and pair each subject's static trial.
@@ -322,10 +355,13 @@ def discover_trials(paths: Sequence[str | os.PathLike], *, static_pattern: str |
     paths : sequence of path-like
         Folders (searched recursively for ``.c3d``/``.trc``) or trial files.
     static_pattern : str, optional
-        Glob on the file name marking static trials (e.g. ``"*_static*"``); default: the C3D's
-        ``SUBJECTS:IS_STATIC`` flag, or ``static``/``cal`` starting a word of the stem.
+        Glob on the file name marking static trials (e.g. ``"*_static*"``), instead of the default name rule
+        (``static``/``cal`` starting a word of the stem); a C3D that flags itself static (``SUBJECTS:IS_STATIC``)
+        is static either way.
     group_by : {"folder", "metadata"}
-        Subject = the folder holding the file (default), or the C3D's ``SUBJECTS:NAMES``.
+        Subject = the folder holding the file (default; named by the folder, with its parent folders where
+        two trial folders share a name: ``S01/day1`` -> ``S01_day1``), or the C3D's ``SUBJECTS:NAMES`` (files
+        without one: their folder's).
 
     Returns
     -------
@@ -343,8 +379,12 @@ def discover_trials(paths: Sequence[str | os.PathLike], *, static_pattern: str |
         if not p.exists():
             raise InputFileError(f"{p}: no such file or folder; give folders holding C3D/TRC trials")
         if p.is_dir():
-            files += sorted(f for f in p.rglob("*") if f.is_file() and f.suffix.lower() in TRIAL_SUFFIXES
-                            and not any(part.startswith(".") for part in f.relative_to(p).parts))
+            found = [f for f in p.rglob("*") if f.suffix.lower() in TRIAL_SUFFIXES
+                     and not any(part.startswith(".") for part in f.relative_to(p).parts)]
+            broken = sorted(str(f) for f in found if f.is_symlink() and not f.exists())
+            if broken:  # a trial on an unmounted share would vanish from the study without a row
+                warnings.warn(f"{', '.join(broken)}: symbolic link(s) to no file (a moved file, an unmounted share): skipped", stacklevel=2)
+            files += sorted(f for f in found if f.is_file())
         elif p.suffix.lower() in TRIAL_SUFFIXES:
             files.append(p)
         else:
@@ -362,17 +402,19 @@ def discover_trials(paths: Sequence[str | os.PathLike], *, static_pattern: str |
     if group_by not in ("folder", "metadata"):
         raise ValueError(f"group_by must be 'folder' or 'metadata', not {group_by!r}")
 
+    folder_names = _folder_labels({f.parent for f in unique})
     subjects: dict[str, dict] = {}
     for f in unique:
         is_c3d = f.suffix.lower() == ".c3d"
         subject = None
         if group_by == "metadata" and is_c3d:
             subject = _c3d_subject_name(f)
-        subject = _safe_name(subject or f.parent.name)
+        subject = _safe_name(subject) if subject else folder_names[f.parent]
+        flagged = bool(is_c3d and _c3d_flags(f).get("SUBJECTS:IS_STATIC") == 1)  # the file's own word counts always
         if static_pattern:
-            static = fnmatch.fnmatch(f.name.lower(), static_pattern.lower())
+            static = flagged or fnmatch.fnmatch(f.name.lower(), static_pattern.lower())
         else:
-            static = bool(is_c3d and _c3d_flags(f).get("SUBJECTS:IS_STATIC") == 1) or bool(_STATIC_WORD.search(f.stem))
+            static = flagged or bool(_STATIC_WORD.search(f.stem))
         g = subjects.setdefault(subject, {"static": [], "dynamic": []})
         g["static" if static else "dynamic"].append(f)
 
@@ -1039,7 +1081,18 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
     BatchResult
     """
     t_all = time.perf_counter()
+    # every argument is checked before a worker starts
+    if isinstance(options, dict):
+        options = RunOptions(**options)
+    if options is not None and not isinstance(options, RunOptions):
+        raise TypeError(f"options must be a RunOptions (or a dict of its fields), not {type(options).__name__}")
     opts = options or RunOptions()
+    if isinstance(trials, (str, os.PathLike)):
+        trials = [trials]  # one folder or file, not its characters
+    if group_by not in ("folder", "metadata"):
+        raise ValueError(f"group_by must be 'folder' or 'metadata', not {group_by!r}")
+    if workers is not None and not (isinstance(workers, int) and workers >= 1):
+        raise ValueError(f"workers must be a whole number >= 1, got {workers!r}")
     own = executor is None
     holder = {"ex": executor}
     if own:
@@ -1073,7 +1126,7 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
                                  "for a file system, coincide): rename one of the folders or files")
         if timeout_s is not None and not timeout_s > 0:
             raise ValueError(f"timeout_s must be positive, got {timeout_s!r}")
-        out = Path(out_dir)
+        out = Path(os.path.abspath(out_dir))  # a worker of another executor (Dask) may run in another folder
         if out.exists() and not out.is_dir():
             raise InputFileError(f"{out}: a file, not a folder: the batch's output (--out) is a folder, created if missing; "
                                  "give another path")

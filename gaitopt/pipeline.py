@@ -29,6 +29,7 @@ from gaitopt.frames import STANDARD_GRAVITY
 from gaitopt.gait import write_gait_outputs
 from gaitopt.grf import (ContactLoads, assign_plates_to_feet, beside_plates, detect_contacts, estimate_grf, has_outline,
                          plate_timing_offset, write_grf)
+from gaitopt.io import read_trial
 from gaitopt.io.files import atomic_write_text
 from gaitopt.io.trial import Trial, source_name
 from gaitopt.kinematics import DEFAULT_CUTOFF_HZ, Calibration, Kinematics, calibrate_for_trial, run_info, solve_ik, solve_trajectory
@@ -342,16 +343,17 @@ def run(
 
     Parameters
     ----------
-    trial : gaitopt.io.trial.Trial
-        Markers in world, m; plates when measured GRF are wanted.
+    trial : gaitopt.io.trial.Trial, or str or path
+        Markers in world, m; plates when measured GRF are wanted.  A path is read with
+        :func:`gaitopt.io.read_trial` (C3D or TRC).
     model : Model, Calibration, str or path, optional
         A :class:`gaitopt.model.model.Model`, a :class:`gaitopt.kinematics.Calibration` (its model is
         used and it is saved with the outputs as if :func:`run` had calibrated: a subject's calibration
         reused for its trials), an ``.osim``/``.sdf`` path (used as is), or a shipped
         name (default ``"humanoid"``, scaled to the trial's subject and calibrated when calibration
         is available).
-    static : Trial, optional
-        Static trial for calibrating the shipped model.
+    static : Trial, or str or path, optional
+        Static trial for calibrating the shipped model (a path is read as ``trial``).
     grf : {"estimated", "measured", "both"}
         Which ground reaction loads feed inverse dynamics (default both; ``measured`` needs plates).
     markerset : str, optional
@@ -408,6 +410,10 @@ def run(
     """
     if grf not in ("estimated", "measured", "both"):
         raise ValueError(f"grf must be 'estimated', 'measured' or 'both', got {grf!r}")
+    if isinstance(trial, (str, os.PathLike)):
+        trial = read_trial(trial)
+    if isinstance(static, (str, os.PathLike)):
+        static = read_trial(static)
     if ik not in MIN_MOTION_FRAMES:
         raise ValueError(f"ik must be 'trajectory' or 'frame', got {ik!r}")
     if consistent and consistent_options:

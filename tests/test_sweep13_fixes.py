@@ -115,3 +115,83 @@ def test_a_mass_the_plates_contradict_is_warned(shared, tmp_path, mass):
         assert len(said) == 1 and "73.1 kg, but the model's mass is 140.0 kg" in said[0] and "kg, not lb" in said[0]
     else:
         assert not said
+
+
+def _link(src, dst):
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    dst.symlink_to(src)
+    return dst
+
+
+def test_subject_folders_of_the_same_name_stay_apart(shared, tmp_path):
+    # S01/day1 and S02/day1 were one subject 'day1': S01's trial was calibrated on S02's static trial
+    from gaitopt.batch import discover_trials
+
+    w = "c3d/walking/"
+    _link(shared(w + "gait-pig.c3d"), tmp_path / "S01" / "day1" / "walk01.c3d")
+    _link(shared(w + "PiG_Motion3_FF.c3d"), tmp_path / "S02" / "day1" / "walk02.c3d")
+    _link(shared(w + "PiG_Calibration-FlatFoot-One.c3d"), tmp_path / "S02" / "day1" / "PiG_Calibration.c3d")
+    _link(shared(w + "Vicon_analysis.c3d"), tmp_path / "S03" / "walk03.c3d")
+    specs = {s.name: s for s in discover_trials([tmp_path])}
+    assert (specs["walk01"].subject, specs["walk02"].subject, specs["walk03"].subject) == ("S01_day1", "S02_day1", "S03")
+    assert specs["walk01"].static is None and specs["walk02"].static.endswith("S02/day1/PiG_Calibration.c3d")
+
+
+def test_a_c3d_flagged_static_is_static_whatever_the_pattern(shared, tmp_path):
+    # --static PATTERN had switched off the C3D's own SUBJECTS:IS_STATIC flag
+    import ezc3d
+
+    from gaitopt.batch import _c3d_flags, discover_trials
+
+    c = ezc3d.c3d(str(shared("c3d/walking/PiG_Calibration-FlatFoot-One.c3d")))
+    c.add_parameter("SUBJECTS", "IS_STATIC", [1])  # the shared file says 0; a name the default rule does not flag
+    (tmp_path / "s").mkdir()
+    c.write(str(tmp_path / "s" / "Trial05.c3d"))
+    assert _c3d_flags(tmp_path / "s" / "Trial05.c3d")["SUBJECTS:IS_STATIC"] == 1
+    _link(shared("c3d/walking/gait-pig.c3d"), tmp_path / "s" / "Trial06.c3d")
+    for pattern in (None, "*_st*"):
+        (spec,) = discover_trials([tmp_path], static_pattern=pattern)
+        assert spec.name == "Trial06" and spec.static.endswith("Trial05.c3d"), pattern
+
+
+def test_batch_arguments_are_checked_before_any_worker_starts(shared, tmp_path):
+    from gaitopt.batch import RunOptions, discover_trials, run_batch
+
+    with pytest.raises(ValueError, match="group_by must be 'folder' or 'metadata'"):
+        run_batch([tmp_path], tmp_path / "o", group_by="metdata")
+    with pytest.raises(ValueError, match="workers must be a whole number >= 1"):
+        run_batch([tmp_path], tmp_path / "o", workers=0)
+    with pytest.raises(TypeError, match="options must be a RunOptions"):
+        run_batch([tmp_path], tmp_path / "o", options=["grf"])
+    for bad, match in (({"grf": "measurd"}, "RunOptions.grf must be one of"), ({"cutoff": "6"}, "RunOptions.cutoff must be"),
+                       ({"mass_kg": 74000}, "RunOptions.mass_kg must be above 0 and at most 1000 kg"),
+                       ({"ik": "frames"}, "RunOptions.ik must be one of")):
+        with pytest.raises(ValueError, match=match):
+            RunOptions(**bad)
+        with pytest.raises(ValueError, match=match):
+            run_batch([tmp_path], tmp_path / "o", options=bad)  # a dict of RunOptions fields is taken too
+    assert not (tmp_path / "o").exists()
+    # one folder given as a string is that folder, not its characters (the first, "/", was the whole file system)
+    _link(shared("c3d/walking/gait-pig.c3d"), tmp_path / "one" / "walk.c3d")
+    with pytest.raises(Exception) as e:
+        run_batch(str(tmp_path / "one" / "missing"), tmp_path / "o")
+    assert "missing: no such file or folder" in str(e.value)
+    assert [s.name for s in discover_trials([tmp_path / "one"])] == ["walk"]
+
+
+def test_a_link_to_no_file_is_warned(shared, tmp_path):
+    from gaitopt.batch import discover_trials
+
+    _link(shared("c3d/walking/gait-pig.c3d"), tmp_path / "s" / "walk.c3d")
+    _link(tmp_path / "gone.c3d", tmp_path / "s" / "dangling.c3d")
+    with pytest.warns(UserWarning, match=r"dangling\.c3d: symbolic link\(s\) to no file .*skipped"):
+        specs = discover_trials([tmp_path])
+    assert [s.name for s in specs] == ["walk"]
+
+
+def test_pipeline_run_takes_trial_paths(shared):
+    from gaitopt.pipeline import run
+
+    res = run(str(shared("opensim/gait2392_subject01/subject01_walk1.trc")), static=shared("opensim/gait2392_subject01/subject01_static.trc"),
+              grf="estimated", ik="frame", progress=False)
+    assert res.kinematics.n_frames == 151 and res.calibration is not None and res.calibration.calibrated

@@ -41,7 +41,7 @@ def register(subparsers) -> None:
                         "the workers must see the files and --out at the same paths)")
     p.add_argument("--resume", action="store_true",
                    help="skip trials whose outputs are complete and whose inputs and options are unchanged; re-run failed ones")
-    p.add_argument("--timeout-s", type=positive_float, default=None, help="wall-time limit per trial, s (that trial is failed)")
+    p.add_argument("--timeout-s", type=positive_float, default=None, help="wall-time limit per trial, s (that trial is failed; on --dask checked as each stage starts)")
     p.add_argument("--static", default=None, metavar="PATTERN",
                    help="file-name glob of static trials, e.g. '*_st*.c3d' (default: the C3D's IS_STATIC flag or "
                         "'static'/'cal' starting a word of the name)")
