@@ -7,6 +7,7 @@ outputs.  A user can run every stage alone with the same calls.
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import os
@@ -320,6 +321,34 @@ def _fully_measured(est, meas, threshold_n: float = 20.0) -> np.ndarray:
     return np.all(loaded | ~need, axis=1) & loaded.any(axis=1)
 
 
+def _recording_warnings(fn):
+    """Run ``fn`` (:func:`run`) recording its warnings: each is passed on to the caller as it would have been
+    (category, file and line kept; once per text and line, as Python's default filter shows them) and the texts go into
+    the result's ``summary["warnings"]``, for the report and ``summary.json`` to show what the command line printed."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        recorded: list = []
+        try:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                try:
+                    res = fn(*args, **kwargs)
+                finally:
+                    recorded = list(caught)
+        finally:  # passed on also when the run fails: they may say why
+            registry: dict = {}
+            for w in recorded:  # outside the recording: the caller's filters and display apply
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, registry=registry)
+        texts: dict = {}  # one per finding (gaitopt.errors.Finding's key), in order
+        for w in recorded:
+            texts.setdefault(getattr(w.message, "key", None) or str(w.message), str(w.message))
+        return replace(res, summary={**res.summary, "warnings": list(texts.values())})
+
+    return wrapper
+
+
+@_recording_warnings
 def run(
     trial,
     *,

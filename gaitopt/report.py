@@ -129,17 +129,23 @@ def plain_warnings(summary: Mapping) -> list:
         w.append("No marker sees the trunk: it is held upright in space, not measured.")
     if ik.get("n_unsupported_frames"):
         w.append(f"{ik['n_unsupported_frames']} frames bridge marker gaps (pose interpolated there, left out of the residuals).")
-    rms = summary.get("marker_rms_m")
+    rms, mx = summary.get("marker_rms_m"), summary.get("marker_max_m")
     if isinstance(rms, (int, float)) and rms > 0.02:
         w.append(f"Mean marker error is {100 * rms:.1f} cm: the model fits the markers poorly (labels, marker set or calibration).")
+    elif isinstance(mx, (int, float)) and mx > 0.04:
+        w.append(f"The largest marker error is {100 * mx:.1f} cm (OpenSim's guidance for IK: below 4 cm): see marker_errors.sto "
+                 "for the marker and the frames.")
     cyc = summary.get("cycles") or {}
     n = cyc.get("n_cycles") or {}
     if n and min(n.get("L", 0), n.get("R", 0)) == 0:
         miss = [s for s in ("L", "R") if not n.get(s)]
         w.append(f"No complete stride on the {' and '.join({'L': 'left', 'R': 'right'}[s] for s in miss)} side: its gait-cycle curves and "
                  "spatio-temporal parameters are missing.")
-    if summary.get("grf") is None:
+    measured = (summary.get("residuals") or {}).get("measured")
+    if summary.get("grf") is None and measured is None:
         w.append("No force plates (or --grf estimated): ground reaction forces are estimated from the kinematics only and cannot be checked.")
+    for text in summary.get("warnings") or ():
+        w.append(text)
     return w
 
 
@@ -172,10 +178,14 @@ def _headline(summary: Mapping, results, title: str, replay: bool = True) -> str
         parts.append("<span><a class='replay' href='replay.html'>Open the 3D replay ▸</a></span>")
     out = [f"<h1>{html.escape(title)}</h1>", "<div class='headline'>" + "".join(parts) + "</div>"]
     w = plain_warnings(summary)
+    for k in _failed_residuals(summary, _residual_limits(results)):
+        w.insert(0, f"The pelvis residuals with the {k} GRF exceed the Hicks et al. (2015) limits: the loads and the motion "
+                    "disagree (see Data quality).")
     if w:
         out.append("<div class='warn'><b>Read this first</b><ul>" + "".join(f"<li>{html.escape(x)}</li>" for x in w) + "</ul></div>")
     else:
-        out.append("<div class='ok'>No warnings: markers fit well, plates and events agree within the documented limits.</div>")
+        out.append("<div class='ok'>No warnings: the run warned of nothing, the markers fit well and the residuals are within the "
+                   "documented limits.</div>")
     return "\n".join(out)
 
 
@@ -210,6 +220,31 @@ def _events_table(ev: Mapping | None) -> str:
     return "\n".join(out)
 
 
+def _residual_limits(results) -> dict:
+    """Hicks et al. (2015) pelvis residual limits per loads (``"estimated"``/``"measured"``: (force N, moment N·m))."""
+    limits = {}
+    if results is not None:
+        for k, jl in (("estimated", results.id_estimated), ("measured", results.id_measured)):
+            h = ((jl.info.get("residuals") or {}).get("hicks2015") if jl is not None else None) or {}
+            if h.get("force_limit_n"):
+                limits[k] = (h["force_limit_n"], h["moment_limit_nm"])
+    return limits
+
+
+def _limits_for(limits: dict, key: str):
+    return limits.get("measured" if key == "measured" else "estimated") or limits.get("estimated") or limits.get("measured")
+
+
+def _failed_residuals(summary: Mapping, limits: dict) -> list:
+    """The loads (``"measured"``, ``"estimated"``) whose pelvis residual peaks exceed their limits."""
+    out = []
+    for k in ("measured", "estimated"):
+        r, lim = (summary.get("residuals") or {}).get(k) or {}, _limits_for(limits, k)
+        if lim and r.get("force_peak_n") is not None and (r["force_peak_n"] > lim[0] or r["moment_peak_nm"] > lim[1]):
+            out.append(k)
+    return out
+
+
 def _quality(summary: Mapping, results) -> str:
     out = []
     rms, mx = summary.get("marker_rms_m"), summary.get("marker_max_m")
@@ -218,18 +253,13 @@ def _quality(summary: Mapping, results) -> str:
                    f"(OpenSim's guidance for IK: RMS below 2 cm, maximum below 4 cm).</p>")
     res = summary.get("residuals") or {}
     rows = []
-    limits = {}
-    if results is not None:
-        for k, jl in (("estimated", results.id_estimated), ("measured", results.id_measured)):
-            h = ((jl.info.get("residuals") or {}).get("hicks2015") if jl is not None else None) or {}
-            if h.get("force_limit_n"):
-                limits[k] = (h["force_limit_n"], h["moment_limit_nm"])
+    limits = _residual_limits(results)
     for k, label in (("estimated", "estimated GRF"), ("measured", "measured GRF (frames with every foot on a plate)"),
                      ("estimated_on_measured_frames", "estimated GRF, same frames")):
         r = res.get(k)
         if not r or r.get("force_rms_n") is None:
             continue
-        lim = limits.get("measured" if k == "measured" else "estimated") or limits.get("estimated") or limits.get("measured")
+        lim = _limits_for(limits, k)
         cells = [label, r.get("n_frames")]
         for key, li in (("force_rms_n", 0), ("force_peak_n", 0), ("moment_rms_nm", 1), ("moment_peak_nm", 1)):
             v = r[key]

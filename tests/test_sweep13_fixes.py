@@ -195,3 +195,29 @@ def test_pipeline_run_takes_trial_paths(shared):
     res = run(str(shared("opensim/gait2392_subject01/subject01_walk1.trc")), static=shared("opensim/gait2392_subject01/subject01_static.trc"),
               grf="estimated", ik="frame", progress=False)
     assert res.kinematics.n_frames == 151 and res.calibration is not None and res.calibration.calibrated
+
+
+@pytest.mark.parametrize("window", [("1.0", "2.0"), ("1.12", "1.20")])
+def test_the_report_lists_the_runs_warnings_and_knows_measured_plates(shared, tmp_path, window):
+    # --grf measured --forces: the report said "No force plates"; a run that warned and failed every residual limit was
+    # headed "No warnings"
+    import html
+    import re
+
+    out = tmp_path / "o"
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(["run", str(shared(RUN + "ExpData/motion_capture_run.trc")), "--model", str(shared(RUN + "Scale/subject_scaled_run.osim")),
+                     "--forces", str(shared(RUN + "ExpData/grf_run.mot")), "--grf", "measured", "--time-range", *window,
+                     "--no-replay", "--out", str(out), "--quiet"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["warnings"]) <= {str(w.message) for w in caught}  # what the command printed, recorded
+    page = (out / "report.html").read_text()
+    head = re.sub(r"\s+", " ", page[page.index("<div class='warn'>"):page.index("</div>", page.index("<div class='warn'>"))])
+    assert "No force plates" not in page and "No warnings" not in page
+    if window == ("1.0", "2.0"):  # 1 s of running: residuals beyond the limits with the plates
+        assert "exceed the Hicks et al. (2015) limits" in head
+    else:  # 0.08 s of flight: shorter than one period of the cut-off, which the run warned of
+        assert any("less than one period" in t for t in summary["warnings"])
+    for text in summary["warnings"]:
+        assert re.sub(r"\s+", " ", html.escape(text))[:80] in head
