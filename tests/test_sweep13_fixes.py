@@ -221,3 +221,37 @@ def test_the_report_lists_the_runs_warnings_and_knows_measured_plates(shared, tm
         assert any("less than one period" in t for t in summary["warnings"])
     for text in summary["warnings"]:
         assert re.sub(r"\s+", " ", html.escape(text))[:80] in head
+
+
+def test_id_names_a_setups_time_range_and_its_loads_file(shared, tmp_path):
+    # the setup's <time_range> was called "--time-range", which the user had not given; a GRF file (even
+    # grf_estimated.mot) was labelled "measured ... plates assigned to feet"
+    setup = str(shared(S01 + "subject01_Setup_InverseDynamics.xml"))
+    coords = str(shared(S01 + "reference_opensim46/subject01_walk1_ik.mot"))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(["id", "--setup", setup, "--coordinates", coords, "--out", str(tmp_path / "a")]) == 0
+    said = [str(w.message) for w in caught if "reaches beyond" in str(w.message)]
+    assert len(said) == 1 and said[0].startswith(f"the <time_range> of {setup} 0.4 1.6 s")
+    assert main(["id", "--model", str(shared(S01 + "subject01_simbody.osim")), "--coordinates", coords,
+                 "--grf", str(shared(S01 + "subject01_walk1_grf.mot")), "--lowpass", "6", "--out", str(tmp_path / "b")]) == 0
+    (summary,) = (tmp_path / "b").glob("*_id_summary.json")
+    assert json.loads(summary.read_text())["loads"] == "subject01_walk1_grf.mot (its force columns assigned to the feet)"
+
+
+def test_convert_says_what_it_writes_for_a_pulling_plate(shared, tmp_path, capsys):
+    # gait-pig-nz: "written as read", while every sample below 20 N is written as 0
+    assert main(["convert", str(shared("c3d/edge/gait-pig-nz.c3d")), "--out", str(tmp_path / "o")]) == 0
+    err = capsys.readouterr().err
+    assert "vertical force below -20 N" in err and "written as read" not in err
+    assert "the GRF file has 0 wherever the vertical force is below 20 N" in err
+
+
+def test_grf_columns_error_names_an_option_the_command_has(tmp_path):
+    from gaitopt.errors import InputFileError
+    from gaitopt.io import plates_from_storage
+
+    bad = tmp_path / "bad_grf.mot"
+    bad.write_text("bad\nversion=1\nnRows=2\nnColumns=3\ninDegrees=no\nendheader\ntime\tFx\tFy\n0\t1\t2\n0.01\t1\t2\n")
+    with pytest.raises(InputFileError, match=r"rename the columns so, or with gaitopt id give the ExternalLoads \.xml"):
+        plates_from_storage(bad)

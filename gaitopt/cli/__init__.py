@@ -171,7 +171,7 @@ class TimeRange(argparse.Action):
         setattr(namespace, self.dest, (t0, t1))
 
 
-def check_time_range(time_range, times, *, what) -> None:
+def check_time_range(time_range, times, *, what, option: str = "--time-range") -> None:
     """Raise :class:`gaitopt.errors.InputFileError` unless ``--time-range`` overlaps ``times``; warn when part of it lies
     outside them (that part is dropped: the range used is named).
 
@@ -183,6 +183,8 @@ def check_time_range(time_range, times, *, what) -> None:
         Sample times of the file, s.
     what : str
         The file, for the message.
+    option : str
+        Where the range came from, for the message (default ``"--time-range"``; e.g. a setup's ``<time_range>``).
     """
     if time_range is None or len(times) == 0:
         return
@@ -192,12 +194,12 @@ def check_time_range(time_range, times, *, what) -> None:
     a, b = float(times[0]), float(times[-1])
     t0, t1 = time_range
     if t1 < a or t0 > b:
-        raise InputFileError(f"--time-range {t0:g} {t1:g} s is outside {what}, which covers {a:.3f}-{b:.3f} s; "
+        raise InputFileError(f"{option} {t0:g} {t1:g} s is outside {what}, which covers {a:.3f}-{b:.3f} s; "
                              "give times inside it")
     if t0 < a or t1 > b:
         import warnings
 
-        warnings.warn(f"--time-range {t0:g} {t1:g} s reaches beyond {what}, which covers {a:.3f}-{b:.3f} s: using "
+        warnings.warn(f"{option} {t0:g} {t1:g} s reaches beyond {what}, which covers {a:.3f}-{b:.3f} s: using "
                       f"{max(t0, a):.3f}-{min(t1, b):.3f} s", stacklevel=2)
 
 

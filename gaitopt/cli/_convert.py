@@ -56,12 +56,13 @@ def run(args) -> int:
                          cop_threshold_n=args.threshold)
         from gaitopt.grf.measured import PULL_MIN_DURATION_S, plate_pulls
 
-        for plate in trial.forceplates:  # written as read (a converter keeps the data), but named as run names it
+        for plate in trial.forceplates:  # named as run names it
             pull = plate_pulls(plate)
             if pull > PULL_MIN_DURATION_S:
                 warnings.warn(f"force plate {plate.index}: vertical force below -{plate.threshold_n:.0f} N for {1000 * pull:.0f} ms: a foot "
-                              "cannot pull on a plate (a wrong zero or another plate's cross-talk); written as read, but gaitopt run "
-                              "leaves its loads out", stacklevel=1)
+                              "cannot pull on a plate (a wrong zero or another plate's cross-talk); the GRF file has 0 wherever the "
+                              f"vertical force is below {plate.threshold_n:.0f} N (unloaded, as OpenSim's GRF files), so these "
+                              "samples read as unloaded, and gaitopt run leaves this plate's loads out", stacklevel=1)
         with output_folder(out) as tmp:
             paths = export_opensim(trial, tmp, src.stem, frame=args.frame)
         paths = {k: (out / v.name if isinstance(v, Path) else v) for k, v in paths.items()}

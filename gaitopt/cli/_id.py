@@ -118,7 +118,8 @@ def run(args) -> int:
         check_readable(args.grf, what="GRF file (--grf)")
     out = check_output_folder(args.out or (setup.results_directory if setup else Path.cwd()))
     storage = read_storage(coords_path)
-    check_time_range(time_range, storage.times, what=str(coords_path))
+    check_time_range(time_range, storage.times, what=str(coords_path),
+                     option="--time-range" if args.time_range else f"the <time_range> of {args.setup}")
     check_below_nyquist(lowpass, _rate_hz(storage.times), option="--lowpass", what=coords_path)
 
     model = _load_model(model_src)
@@ -175,7 +176,7 @@ def run(args) -> int:
         R_WG = model.metadata.get("R_WG") if model.metadata else None
         plates = plates_from_storage(path, R_WG=R_WG, times=kin.times, times_source=str(coords_path))
         loads_in = loads_from_plates(model, kin.q, kin.times, plates)
-        source = f"measured ({path.name}, plates assigned to feet)"
+        source = f"{path.name} (its force columns assigned to the feet)"
 
     loads = inverse_dynamics(model, kin, loads_in, loads_source=source)
 

@@ -46,8 +46,8 @@ def _text(s: dict, warns: list) -> str:
         lines.append(f"  {e['time_s']:8.3f} s  {e['side']}  {e['kind']}")
     sub = s["subject"]
     lines.append("subject:         " + ("unknown" if sub is None else
-                 f"mass {sub['mass_kg'] if sub['mass_kg'] is not None else '?'} kg, "
-                 f"height {sub['height_m'] if sub['height_m'] is not None else '?'} m"))
+                 f"mass {format(sub['mass_kg'], '.1f') if sub['mass_kg'] is not None else '?'} kg, "
+                 f"height {format(sub['height_m'], '.3f') if sub['height_m'] is not None else '?'} m"))
     for w in warns:
         lines.append(f"warning: {w}")
     return "\n".join(lines)

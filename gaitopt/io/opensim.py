@@ -1213,7 +1213,8 @@ def plates_from_storage(storage: Storage | str | os.PathLike, *, R_WG: np.ndarra
     groups = storage_force_groups(st.labels)
     if not groups:
         raise InputFileError(f"{src}: no force-plate columns found (expected <prefix>force_vx/vy/vz and <prefix>force_px/py/pz, "
-                             "or ground_force_<i>_vx/.../ground_force_<i>_px/...); pass the ExternalLoads .xml that names the columns")
+                             "or ground_force_<i>_vx/.../ground_force_<i>_px/...): rename the columns so, or with gaitopt id give the "
+                             "ExternalLoads .xml that names them (--external-loads)")
     rate = 1.0 / float(np.median(np.diff(st.times))) if len(st.times) > 1 else 0.0
     covered = None if times is None else _force_coverage(st.times, rate, times, src, times_source)
     plates = []
