@@ -180,7 +180,7 @@ def _headline(summary: Mapping, results, title: str, replay: bool = True) -> str
     w = plain_warnings(summary)
     for k in _failed_residuals(summary, _residual_limits(results)):
         w.insert(0, f"The pelvis residuals with the {k} GRF exceed the Hicks et al. (2015) limits: the loads and the motion "
-                    "disagree (see Data quality).")
+                    "disagree (see the residuals under data quality).")
     if w:
         out.append("<div class='warn'><b>Read this first</b><ul>" + "".join(f"<li>{html.escape(x)}</li>" for x in w) + "</ul></div>")
     else:

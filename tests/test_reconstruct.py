@@ -669,13 +669,14 @@ def test_a_result_far_from_the_kinematics_or_the_mass_is_warned_about(model, syn
 
     L = _operator_consistent_plates(model, syn)
     heavy = dataclasses.replace(L, f_W=1.08 * L.f_W, free_moment=1.08 * L.free_moment)
-    with pytest.warns(UserWarning, match=r"moved far from the input kinematics .*the mass 72\.0 -> 7[6-8]\.\d kg \(\+[34]\.\d prior sd\)"):
+    with pytest.warns(UserWarning, match=r"body parameters went far from their priors: the mass scale 1\.0[6-8]\d \(\+[34]\.\d prior sd; "
+                                         r"total mass 72\.0 -> 7[6-8]\.\d kg\)"):
         rec = reconstruct(model, syn.trial, syn.kinematics, measured=heavy)
     assert rec.info["converged"]
     with warnings.catch_warnings(record=True) as caught:  # the plates as they are: no such warning
         warnings.simplefilter("always")
         reconstruct(model, syn.trial, syn.kinematics, measured=L)
-    assert not [w for w in caught if "moved far" in str(w.message)]
+    assert not [w for w in caught if "moved far" in str(w.message) or "far from their priors" in str(w.message)]
 
 
 class _ValleyMerit:

@@ -255,3 +255,25 @@ def test_grf_columns_error_names_an_option_the_command_has(tmp_path):
     bad.write_text("bad\nversion=1\nnRows=2\nnColumns=3\ninDegrees=no\nendheader\ntime\tFx\tFy\n0\t1\t2\n0.01\t1\t2\n")
     with pytest.raises(InputFileError, match=r"rename the columns so, or with gaitopt id give the ExternalLoads \.xml"):
         plates_from_storage(bad)
+
+
+def test_consistent_parameter_warnings_say_what_moved():
+    # subject01 --segment-masses all: "moved far from the input kinematics (RMS change beyond 5 deg / 20 mm)" while the
+    # coordinates changed by 4.3 deg and 1.9 mm at most, and segment factors at their 0.7 bound were not named
+    from types import SimpleNamespace
+
+    from gaitopt.reconstruct.consistent import _warn_far_from_kinematics
+
+    S = SimpleNamespace(mass_prior_sd=0.02)
+    info = {"coordinate_rms_change": {"knee_angle_r": 4.31, "pelvis_tx": 0.0019}, "coordinate_rms_change_units": {"knee_angle_r": "deg", "pelvis_tx": "m"}}
+    params = {"estimated": True, "mass_scale": 0.935, "total_mass_kg": {"before": 72.6, "after": 72.68},
+              "at_bound": ["segment factor calcn_r 0.700 (bound 1 ± 0.3)"]}
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        _warn_far_from_kinematics("t.trc", info, params, S)
+    (w,) = [str(c.message) for c in caught]
+    assert "moved far from the input kinematics" not in w
+    assert "mass scale 0.935 (-3.2 prior sd; total mass 72.6 -> 72.7 kg)" in w and "segment factor calcn_r 0.700" in w
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _warn_far_from_kinematics("t.trc", info, {"estimated": True, "mass_scale": 1.01, "at_bound": []}, S)

@@ -1011,14 +1011,22 @@ def _warn_far_from_kinematics(src, info: dict, params: dict, S) -> None:
     change, units = info["coordinate_rms_change"], info["coordinate_rms_change_units"]
     far = [f"{n} {v:.1f} deg" for n, v in change.items() if units[n] == "deg" and v > deg]
     far += [f"{n} {1000 * v:.0f} mm" for n, v in change.items() if units[n] == "m" and v > metres]
-    if params.get("estimated") and abs(params["mass_scale"] - 1.0) > 3 * S.mass_prior_sd:
-        m = params["total_mass_kg"]
-        far.append(f"the mass {m['before']:.1f} -> {m['after']:.1f} kg ({(params['mass_scale'] - 1.0) / S.mass_prior_sd:+.1f} prior sd)")
     if far:
         warnings.warn(f"{src}: the consistent reconstruction moved far from the input kinematics (RMS change beyond {deg:g} deg / "
                       f"{1000 * metres:g} mm, Hicks et al. 2015): {', '.join(far)}; it obeys the equations of motion, but the loads "
                       "and the markers may disagree (plates and markers out of sync, a wrong mass): compare "
                       "marker_errors_consistent.sto with IK's", stacklevel=3)
+    odd = []
+    if params.get("estimated") and abs(params["mass_scale"] - 1.0) > 3 * S.mass_prior_sd:
+        m = params["total_mass_kg"]
+        odd.append(f"the mass scale {params['mass_scale']:.3f} ({(params['mass_scale'] - 1.0) / S.mass_prior_sd:+.1f} prior sd; "
+                   f"total mass {m['before']:.1f} -> {m['after']:.1f} kg)")
+    if params.get("at_bound"):
+        odd.append("at their bounds, where the bound and not the data decides them: " + ", ".join(params["at_bound"]))
+    if odd:
+        warnings.warn(f"{src}: the consistent reconstruction's body parameters went far from their priors: {'; '.join(odd)}; the loads "
+                      "and the markers may disagree (a wrong mass, plates and markers out of sync), or the model's segment masses do "
+                      "not fit this subject: check them before using model_consistent", stacklevel=3)
 
 
 def _mean_marker_rms(pb, q) -> float:
@@ -2635,8 +2643,19 @@ def _parameters_report(model, model_c, par: _BodyParameters, S: _Settings, theta
                                  "segment_scale_factors": {b: float(sd_post[4 + k]) for k, b in enumerate(dyn.segments)}},
                 "prior_share": {"mass_scale": float(share[0]), "trunk_com_offset_m": [float(v) for v in share[1:4]],
                                 "segment_scale_factors": {b: float(share[4 + k]) for k, b in enumerate(dyn.segments)}}}
+    at_bound = []  # an estimated parameter held at its bound (to 0.1 % of it)
+    if S.estimate_parameters:
+        if abs(theta[0]) >= 0.999 * S.mass_bound:
+            at_bound.append(f"mass scale {1.0 + theta[0]:.3f} (bound 1 ± {S.mass_bound:g})")
+        for j in range(3):
+            if j != par.long_axis and abs(theta[1 + j]) >= 0.999 * S.com_bound_m:
+                at_bound.append(f"trunk CoM offset {'xyz'[j]} {1000 * theta[1 + j]:+.1f} mm (bound ± {1000 * S.com_bound_m:g} mm)")
+        for k, b in enumerate(dyn.segments):
+            if abs(theta[4 + k]) >= 0.999 * S.segment_bound:
+                at_bound.append(f"segment factor {b} {1.0 + theta[4 + k]:.3f} (bound 1 ± {S.segment_bound:g})")
     return {
         "mass_scale": float(1.0 + theta[0]),
+        "at_bound": at_bound,
         "total_mass_kg": {"before": float(model.total_mass), "after": float(model_c.total_mass)},
         "trunk_body": par.trunk,
         "trunk_com_offset_m": [float(v) for v in theta[1:4]],
