@@ -43,7 +43,7 @@ from gaitopt.kinematics.trunk import unobserved_trunk_coordinates, upright_trunk
 from gaitopt.model.model import Model
 from gaitopt.replay import write_replay
 from gaitopt.report import write_report
-from gaitopt.signal import spline_derivatives, stride_harmonic_cutoff
+from gaitopt.signal import away_from_ends, spline_derivatives, stride_harmonic_cutoff
 
 if TYPE_CHECKING:  # the reconstruct stage is imported only when a run asks for it (start-up time)
     from gaitopt.reconstruct import Reconstruction
@@ -787,17 +787,21 @@ def build_summary(results: Results, *, model_info: dict, cutoff_info: dict, trun
         "ik": {**run_info(kin), "trunk_held_upright": list(trunk)},
         "cutoff": cutoff_info,
         "grf": grf_scores(est, meas, body_weight_n=bw) if (est is not None and meas is not None) else None,
-        "residuals": _residual_summary(est, meas, r.id_estimated, r.id_measured, supported=kin.info.get("pose_supported")),
+        "residuals": _residual_summary(est, meas, r.id_estimated, r.id_measured, supported=kin.info.get("pose_supported"),
+                                       interior=away_from_ends(kin.times, (cutoff_info or {}).get("cutoff_hz"))),
         "timings_s": r.timings_s,
         "stages_run": list(r.stages_run),
     }
 
 
-def _residual_summary(est, meas, id_est, id_meas, supported=None) -> dict:
-    """Residual summaries; frames whose pose the markers do not determine (bridged gaps,
-    ``supported`` False) are left out of every figure."""
+def _residual_summary(est, meas, id_est, id_meas, supported=None, interior=None) -> dict:
+    """Residual summaries; frames whose pose the markers do not determine (bridged gaps, ``supported`` False) and
+    frames near the trial's ends (``interior`` False: :func:`gaitopt.signal.away_from_ends`, where the smoothed
+    accelerations are the smoother's end conditions) are left out of every figure."""
     out = {}
     sup = None if supported is None else np.asarray(supported, dtype=bool)
+    if interior is not None:
+        sup = np.asarray(interior, bool) if sup is None else sup & np.asarray(interior, bool)
     if id_est is not None:
         out["estimated"] = _residuals(id_est, sup)
     if id_meas is not None:
@@ -805,9 +809,12 @@ def _residual_summary(est, meas, id_est, id_meas, supported=None) -> dict:
         if sup is not None:
             full = full & sup
         out["measured"] = _residuals(id_meas, full)
-        out["measured"]["frames"] = "frames where every foot in contact is on a plate"
+        out["measured"]["frames"] = "frames where every foot in contact is on a plate" + (", away from the trial's ends" if interior is not None else "")
         if id_est is not None:
             out["estimated_on_measured_frames"] = _residuals(id_est, full)
+    if interior is not None:
+        for block in out.values():
+            block["frames_left_out_at_the_ends"] = int(np.sum(~np.asarray(interior, bool)))
     return out
 
 

@@ -21,6 +21,7 @@ __all__ = [
     "nan_runs",
     "true_runs",
     "within_sample_span",
+    "away_from_ends",
     "resample",
     "spline_derivatives",
     "central_difference",
@@ -218,6 +219,35 @@ def on_time_grid(times: np.ndarray, tolerance: float = 0.1) -> tuple[float, np.n
     steps = np.diff(np.asarray(times, float))
     med = float(np.median(steps))
     return med, np.abs(steps - med) <= tolerance * med
+
+
+def away_from_ends(times, cutoff_hz: float | None) -> np.ndarray:
+    """Frames farther than half a period of the low-pass cut-off from either end of the trial (always leaving out the
+    first and last frame).
+
+    A smoother's accelerations near the ends are set by its end conditions, not by the data: a penalty on the second
+    derivative (trajectory IK, a smoothing spline) makes them zero at the ends, and a filter's padding makes them the
+    padding's; that boundary layer decays within about π/(2π f_c) = 0.5/f_c (83 ms at 6 Hz, 43 ms at the running
+    trial's 11.6 Hz).  Without a low-pass only the one-sided first and last frames are left out.
+
+    Parameters
+    ----------
+    times : array_like, shape (T,)
+        s.
+    cutoff_hz : float or None
+
+    Returns
+    -------
+    ndarray of bool, shape (T,)
+    """
+    t = np.asarray(times, float)
+    keep = np.ones(len(t), bool)
+    if len(t):
+        keep[[0, -1]] = False
+        if cutoff_hz:
+            margin = 0.5 / float(cutoff_hz)
+            keep &= (t - t[0] > margin) & (t[-1] - t > margin)
+    return keep
 
 
 def within_sample_span(times, sample_times, step: float | None = None) -> np.ndarray:

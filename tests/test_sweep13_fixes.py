@@ -277,3 +277,37 @@ def test_consistent_parameter_warnings_say_what_moved():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         _warn_far_from_kinematics("t.trc", info, {"estimated": True, "mass_scale": 1.01, "at_bound": []}, S)
+
+
+def test_away_from_ends():
+    import numpy as np
+
+    from gaitopt.signal import away_from_ends
+
+    t = np.arange(0.0, 1.0001, 0.01)
+    keep = away_from_ends(t, 10.0)  # 0.05 s from each end
+    assert not keep[:6].any() and not keep[-6:].any() and keep[6:-6].all()
+    none = away_from_ends(t, None)
+    assert not none[0] and not none[-1] and none[1:-1].all()
+
+
+def test_residual_scores_leave_out_the_smoothers_end_frames(shared, tmp_path):
+    # the running trial from 0.8 to 1.6 s starts and ends in flight: the end frames' pelvis force, 580 and 349 N where no
+    # load acts, was the reported peak (trajectory IK's acceleration penalty makes the end accelerations zero)
+    import numpy as np
+
+    from gaitopt.io import read_storage
+
+    out = tmp_path / "o"
+    assert main(["run", str(shared(RUN + "ExpData/motion_capture_run.trc")), "--model", str(shared(RUN + "Scale/subject_scaled_run.osim")),
+                 "--forces", str(shared(RUN + "ExpData/grf_run.mot")), "--grf", "both", "--time-range", "0.8", "1.6",
+                 "--outputs", "ik-id", "--out", str(out), "--quiet"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    fc = s["cutoff"]["cutoff_hz"]
+    sto = read_storage(out / "id_estimated_grf.sto")
+    F = np.linalg.norm(sto.data[:, [sto.labels.index(f"pelvis_t{a}_force") for a in "xyz"]], axis=1)
+    edge = (sto.times - sto.times[0] <= 0.5 / fc) | (sto.times[-1] - sto.times <= 0.5 / fc)
+    r = s["residuals"]["estimated"]
+    assert r["frames_left_out_at_the_ends"] == int(edge.sum()) >= 2
+    assert r["force_peak_n"] == pytest.approx(F[~edge].max(), rel=1e-6)
+    assert F[edge].max() > 2 * r["force_peak_n"]  # what had been reported
