@@ -136,7 +136,7 @@ class RunOptions:
     replay : bool
         Write ``replay.html`` (default True).
     plots : bool
-        Write the PNG figures (default True; about half the write time of a short trial).
+        Write the SVG figures (default True; about half the write time of a short trial).
     ik : {"trajectory", "frame"}
         Whole-trial smooth IK (default) or per-frame IK low-passed as OpenSim's ID tool does
         (``gaitopt.pipeline.run(ik=...)``).
@@ -426,7 +426,12 @@ def discover_trials(paths: Sequence[str | os.PathLike], *, static_pattern: str |
             warnings.warn(f"{', '.join(str(f) for f in sorted(g['static']))}: static trial of subject {subject!r} (its {how}), which "
                           "has no dynamic trials: not used; group the trials by folder (--group-by folder) or give the static "
                           "trial the subject's name", stacklevel=2)
-        static = str(sorted(g["static"], key=lambda x: x.name)[0]) if g["static"] else None
+        statics = sorted(g["static"], key=lambda x: x.name)
+        static = str(statics[0]) if statics else None
+        if len(statics) > 1 and g["dynamic"]:  # the others would go unused without a word
+            warnings.warn(f"subject {subject!r} has {len(statics)} static trials: {statics[0].name} (the first by name) calibrates its "
+                          f"trials; {', '.join(f.name for f in statics[1:])} not used (--static PATTERN chooses which files are static)",
+                          stacklevel=2)
         stems = [f.stem for f in g["dynamic"]]
         for f in sorted(g["dynamic"], key=lambda x: (x.stem, x.suffix)):
             name = _safe_name(f.stem if stems.count(f.stem) == 1 else f"{f.stem}_{f.suffix[1:].lower()}")
@@ -1054,7 +1059,7 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
 
     Parameters
     ----------
-    trials : sequence of TrialSpec, or of folders/files
+    trials : sequence of TrialSpec, or of folders/files, or one folder/file
         Specs from :func:`discover_trials`, or paths passed to it (with ``static_pattern``, ``group_by``).
     out_dir : path-like
         ``OUT``: gets ``<subject>/<trial>/``, ``batch.csv``, ``index.html``, ``cycles.csv``, ``.batch/``.
@@ -1070,7 +1075,12 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
     resume : bool
         Skip trials done earlier with the same inputs and options (see the module docstring).
     timeout_s : float, optional
-        Wall-time limit per trial, s.
+        Wall-time limit per trial, s (a local pool stops the trial at the limit; another executor's threads are
+        checked as each stage starts).
+    static_pattern : str, optional
+        Glob on file names marking static trials, with paths (see :func:`discover_trials`).
+    group_by : {"folder", "metadata"}
+        How paths are grouped into subjects (see :func:`discover_trials`).
     progress : bool
         One tqdm bar over trials on stderr (hidden when stderr is not a terminal).
     blas_threads : int

@@ -77,7 +77,9 @@ class Results:
         Wall time per stage, s, and ``total``.
     stages_run : tuple of str
     summary : dict
-        The content of ``summary.json`` (see the README for the keys).
+        The content of ``summary.json`` (see the README for the keys) but the gait analysis's ``events``, ``cycles`` and
+        ``spatiotemporal`` blocks, which :func:`write_results` computes and writes with it (``gait=True``; or
+        :func:`gaitopt.gait.analyse_gait` on these results).
     """
 
     trial: Trial

@@ -139,8 +139,11 @@ def plain_warnings(summary: Mapping) -> list:
     n = cyc.get("n_cycles") or {}
     if n and min(n.get("L", 0), n.get("R", 0)) == 0:
         miss = [s for s in ("L", "R") if not n.get(s)]
-        w.append(f"No complete stride on the {' and '.join({'L': 'left', 'R': 'right'}[s] for s in miss)} side: its gait-cycle curves and "
-                 "spatio-temporal parameters are missing.")
+        if len(miss) == 2:
+            w.append("No complete stride on either side: the gait-cycle curves and spatio-temporal parameters are missing.")
+        else:
+            w.append(f"No complete stride on the {'left' if miss == ['L'] else 'right'} side: its gait-cycle curves and "
+                     "spatio-temporal parameters are missing.")
     measured = (summary.get("residuals") or {}).get("measured")
     if summary.get("grf") is None and measured is None:
         w.append("No force plates (or --grf estimated): ground reaction forces are estimated from the kinematics only and cannot be checked.")

@@ -311,3 +311,15 @@ def test_residual_scores_leave_out_the_smoothers_end_frames(shared, tmp_path):
     assert r["frames_left_out_at_the_ends"] == int(edge.sum()) >= 2
     assert r["force_peak_n"] == pytest.approx(F[~edge].max(), rel=1e-6)
     assert F[edge].max() > 2 * r["force_peak_n"]  # what had been reported
+
+
+def test_a_second_static_trial_is_named_as_unused(shared, tmp_path):
+    from gaitopt.batch import discover_trials
+
+    cal = shared("c3d/walking/PiG_Calibration-FlatFoot-One.c3d")
+    _link(cal, tmp_path / "s" / "Static1.c3d")
+    _link(cal, tmp_path / "s" / "Static_old.c3d")
+    _link(shared("c3d/walking/PiG_Motion3_FF.c3d"), tmp_path / "s" / "walk.c3d")
+    with pytest.warns(UserWarning, match=r"subject 's' has 2 static trials: Static1\.c3d .* Static_old\.c3d not used"):
+        (spec,) = discover_trials([tmp_path])
+    assert spec.static.endswith("Static1.c3d")

@@ -50,7 +50,7 @@ def register(subparsers) -> None:
     p.add_argument("--blas-threads", type=positive_int, default=1, help="BLAS threads per local worker (default 1)")
     g = p.add_argument_group("run options (as gaitopt run, for every trial)")
     _add_run_options(g)
-    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures (report.html without them)")
+    p.add_argument("--no-plots", action="store_true", help="skip the SVG figures (report.html without them)")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no summary line")
     p.set_defaults(func=_batch)
 

@@ -278,7 +278,8 @@ def match_marker_labels(labels: Sequence[str], *, source: str = "the trial", min
         shown = ", ".join(sorted(have)[:12]) + (f", ... ({len(have)} labels)" if len(have) > 12 else "")
         examples = ", ".join(m.name for m in markersets.marker_set("plugin_gait")[:6])
         raise MissingDataError(
-            f"{source}: its markers ({shown}) match no shipped marker set ({len(match.mapping)} labels name a known "
+            f"{source}: its markers ({shown}) match no shipped marker set ({len(match.mapping)} "
+            f"{'label names' if len(match.mapping) == 1 else 'labels name'} a known "
             f"landmark of Plug-in Gait, Helen Hayes, CAST, ISB, gait2392 or Rajagopal), "
             f"so the shipped model cannot be placed on them; run with --model MODEL.osim (an OpenSim model whose markers have "
             f"these names), or relabel the anatomical markers with Plug-in Gait ({examples}, ...), ISB or gait2392 names"
