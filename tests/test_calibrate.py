@@ -351,3 +351,22 @@ def test_calibration_places_the_sole_points_of_a_subject_with_moved_foot_landmar
     # The placement survives a change of mass (the SDF is generated again).
     heavy = cal.with_mass(90.0)
     np.testing.assert_allclose(_contacts_in_calcn(heavy.model, "r"), _contacts_in_calcn(cal.model, "r"), atol=1e-9)
+
+
+def test_cluster_markers_beside_the_statics_landmarks_keep_the_static_calibration(shared):
+    """The running trial: 14 landmarks, all in its static trial's calibration, and 28 cluster markers. Counting the clusters
+    as another protocol's markers calibrated it on its own markers instead (its right-foot vertical GRF 17.7 -> 22.2 %BW
+    from the plates); the clusters are attached from the motion to the static's calibrated model."""
+    import warnings
+
+    from gaitopt.io import read_trial
+    from gaitopt.kinematics import calibrate_for_trial
+
+    run = "opensim/rajagopal_running/ExpData/"
+    dyn, sta = read_trial(shared(run + "motion_capture_run.trc")), read_trial(shared(run + "static_run.trc"))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        cal = calibrate_for_trial("humanoid", dyn, static=sta)
+    assert not [w for w in caught if "among the static trial's calibrated markers" in str(w.message)]
+    assert {"RTH1", "RTH2", "LTB2", "LTB3"} <= set(cal.model.marker_names)  # leg clusters attached
+    assert "static_run" in cal.source

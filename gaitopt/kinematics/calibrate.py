@@ -1371,10 +1371,13 @@ def calibrate_for_trial(spec, trial, *, static=None, markerset=None, height_m=No
     if unknown:
         named = [n for n in cal.model.marker_names if n in trial.marker_names]
         # Landmarks only in the static trial (CAST: the dynamic trial's clusters are placed from its motion), or a trial
-        # most of whose markers the static calibration does not know (another protocol: walking2's gait2392 set beside a
-        # Plug-in Gait static left 32 of its 44 markers to be attached to a model fitted to 12, and the refinement locked
-        # every leg joint): calibrated on its own markers, with the stature calibrated on the static trial.
-        if len(named) < 4 or len(unknown) > len(named):
+        # most of whose landmarks the static calibration does not know (another protocol: walking2's gait2392 set beside a
+        # Plug-in Gait static left 20 landmarks and 12 other markers to be attached to a model fitted to 12, and the
+        # refinement locked every leg joint): calibrated on its own markers, with the stature calibrated on the static
+        # trial.  Clusters are not landmarks: the running trial's 28 cluster markers beside its 14 landmarks, all 14 in the
+        # static's calibration, are attached from the motion to the static's calibrated model.
+        landmarks = set(match_labels(unknown).mapping)
+        if len(named) < 4 or len(landmarks) > len(named):
             warnings.warn(f"{src_name}: only {len(named)} of its {len(named) + len(unknown)} markers are among the static trial's "
                           f"calibrated markers: its markers are placed from its own motion, with the stature calibrated on the "
                           f"static trial ({cal.height_m:.3f} m)", stacklevel=2)
