@@ -162,7 +162,7 @@ def model_summary(spec: str, trial, static, cal, *, mass_kg: float | None = None
 MIN_PLATE_MASS_DURATION_S = 0.5
 
 
-def mass_from_plates(model, kin, trial, *, min_duration_s: float = MIN_PLATE_MASS_DURATION_S):
+def mass_from_plates(model, kin, trial, *, min_duration_s: float = MIN_PLATE_MASS_DURATION_S, contacts=None, measured=None):
     """Subject mass implied by the force plates: ``Σ F_z / Σ (g + z̈_CoM)`` over the frames where
     every foot the kinematics put on the floor stands on a plate.
 
@@ -174,6 +174,9 @@ def mass_from_plates(model, kin, trial, *, min_duration_s: float = MIN_PLATE_MAS
         With force plates.
     min_duration_s : float
         Shortest total duration of such frames for an estimate, s (default :data:`MIN_PLATE_MASS_DURATION_S`).
+    contacts, measured : optional
+        The feet's contacts (:func:`gaitopt.grf.detect_contacts`) and the plates assigned to them
+        (:func:`gaitopt.grf.assign_plates_to_feet`) on ``kin``'s frames, when already at hand; found here otherwise.
 
     Returns
     -------
@@ -182,8 +185,8 @@ def mass_from_plates(model, kin, trial, *, min_duration_s: float = MIN_PLATE_MAS
     n_frames : int
         Frames used.
     """
-    contacts = detect_contacts(model, kin, plates=trial.forceplates)
-    meas = assign_plates_to_feet(trial, model, kin.q, times=kin.times)
+    contacts = detect_contacts(model, kin, plates=trial.forceplates) if contacts is None else contacts
+    meas = assign_plates_to_feet(trial, model, kin.q, times=kin.times) if measured is None else measured
     full = _fully_measured(contacts, meas)
     dt = float(np.median(np.diff(kin.times))) if kin.n_frames > 1 else 0.0
     if full.sum() * dt < min_duration_s:
@@ -194,7 +197,7 @@ def mass_from_plates(model, kin, trial, *, min_duration_s: float = MIN_PLATE_MAS
     return float(meas.f_W[full, :, 2].sum() / np.sum(g + zdd[full])), int(full.sum())
 
 
-def feet_beside_plates(model, kin, trial, measured) -> list:
+def feet_beside_plates(model, kin, trial, measured, *, contacts=None) -> list:
     """Feet that stand partly on a plate: loaded on it, with active sole points beyond the loaded plates' outlines
     (:func:`gaitopt.grf.beside_plates`).
 
@@ -208,6 +211,8 @@ def feet_beside_plates(model, kin, trial, measured) -> list:
         As :func:`mass_from_plates`.
     measured : gaitopt.grf.types.ContactLoads
         The plates assigned to the feet (:func:`gaitopt.grf.assign_plates_to_feet`), on the kinematics' frames.
+    contacts : gaitopt.grf.contact.ContactState, optional
+        The feet's contacts (:func:`gaitopt.grf.detect_contacts`), when already at hand.
 
     Returns
     -------
@@ -217,7 +222,7 @@ def feet_beside_plates(model, kin, trial, measured) -> list:
     """
     if not any(has_outline(p.corners_W) for p in trial.forceplates):
         return []  # plates without outlines (an OpenSim GRF file) are taken to cover the feet
-    contacts = detect_contacts(model, kin, plates=trial.forceplates)
+    contacts = detect_contacts(model, kin, plates=trial.forceplates) if contacts is None else contacts
     beside, dist = beside_plates(contacts, trial.forceplates)
     out = []
     for j, side in enumerate(contacts.sides):
@@ -516,8 +521,6 @@ def run(
         t0 = stage("mass_from_plates")
         mdl, calibration = _apply_plate_mass(mdl, calibration, kin, trial, model_info)
         timings["mass_from_plates"] = time.perf_counter() - t0
-    elif has_plates and grf in ("measured", "both"):
-        check_mass_against_plates(mdl, kin, trial, model_info)
 
     # 4. Ground reaction loads: estimated from the kinematics, measured plates assigned to the feet.
     est = meas = None
@@ -530,10 +533,13 @@ def run(
     if has_plates and grf in ("measured", "both"):
         t0 = stage("grf_measured")
         meas = assign_plates_to_feet(trial, mdl, kin.q, times=kin.times, estimate=est)
-        partial = feet_beside_plates(mdl, kin, trial, meas)
+        contacts = detect_contacts(mdl, kin, plates=trial.forceplates)  # the feet's contact from the markers alone
+        if "mass_from_plates" not in timings:  # a mass given, in the file or the model's: do the plates agree?
+            check_mass_against_plates(mdl, kin, trial, model_info, contacts=contacts, measured=meas)
+        partial = feet_beside_plates(mdl, kin, trial, meas, contacts=contacts)
         for p in partial:
             warnings.warn(f"{source_name(trial)}: {p['text']}", stacklevel=2)
-        sync = plate_timing_offset(detect_contacts(mdl, kin, plates=trial.forceplates), meas)
+        sync = plate_timing_offset(contacts, meas)
         if sync is not None and sync["out_of_sync"]:
             warnings.warn(f"{source_name(trial)}: {_out_of_sync_text(sync, mass_from_plates='mass_from_plates' in timings)}", stacklevel=2)
         timings["grf_measured"] = time.perf_counter() - t0
@@ -675,7 +681,7 @@ def _solve_kinematics(mdl, trial, fc, *, ik, marker_weights, coordinate_tasks=()
 MASS_PLATES_TOLERANCE = 0.10
 
 
-def check_mass_against_plates(mdl, kin, trial, model_info: dict | None = None) -> float | None:
+def check_mass_against_plates(mdl, kin, trial, model_info: dict | None = None, *, contacts=None, measured=None) -> float | None:
     """Warn when the plates weigh the subject more than :data:`MASS_PLATES_TOLERANCE` away from the model's mass.
 
     Parameters
@@ -686,13 +692,15 @@ def check_mass_against_plates(mdl, kin, trial, model_info: dict | None = None) -
         With force plates.
     model_info : dict, optional
         Gets ``mass_from_plates_kg``; its ``mass_source`` (if any) is named in the warning.
+    contacts, measured : optional
+        As :func:`mass_from_plates`.
 
     Returns
     -------
     float or None
         The plates' mass, kg (None when they carry the whole body too briefly to weigh it).
     """
-    m_plates, _ = mass_from_plates(mdl, kin, trial)
+    m_plates, _ = mass_from_plates(mdl, kin, trial, contacts=contacts, measured=measured)
     if m_plates is None:
         return None
     if model_info is not None:
