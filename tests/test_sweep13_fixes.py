@@ -323,3 +323,15 @@ def test_a_second_static_trial_is_named_as_unused(shared, tmp_path):
     with pytest.warns(UserWarning, match=r"subject 's' has 2 static trials: Static1\.c3d .* Static_old\.c3d not used"):
         (spec,) = discover_trials([tmp_path])
     assert spec.static.endswith("Static1.c3d")
+
+
+def test_a_marker_the_task_set_disables_is_not_called_one_the_model_lacks(shared, tmp_path):
+    # the running trial's setup disables LUA1 (in the model): summary listed it among ignored_trial_markers, "markers the
+    # model lacks"
+    out = tmp_path / "o"
+    assert main(["run", str(shared(RUN + "ExpData/motion_capture_run.trc")), "--model", str(shared(RUN + "Scale/subject_scaled_run.osim")),
+                 "--ik-setup", str(shared(RUN + "IK/ik_setup_run.xml")), "--ik", "frame", "--grf", "estimated",
+                 "--time-range", "1.0", "1.5", "--outputs", "ik-id", "--out", str(out), "--quiet"]) == 0
+    ik = json.loads((out / "summary.json").read_text())["ik"]
+    assert "LUA1" in ik["weighted_out_markers"] and "LUA1" not in ik["ignored_trial_markers"]
+    assert not set(ik["weighted_out_markers"]) & set(ik["markers_used"])

@@ -158,7 +158,10 @@ class IKProblem:
             )
         self.marker_names = tuple(used)
         self.unused_model_markers = tuple(missing)
-        self.ignored_trial_markers = tuple(n for n in trial_names if n not in set(used))
+        kept = set(used)
+        self.ignored_trial_markers = tuple(n for n in trial_names if n not in kept and n not in model_markers)
+        # in the model and the trial, but given no weight (a marker an IK task set disables)
+        self.weighted_out_markers = tuple(n for n in trial_names if n not in kept and n in model_markers)
         self.trial_index = np.array([trial_names.index(n) for n in used], dtype=int)
         self.weights = np.array(weights, float)
         specs = [model_markers[n] for n in used]
@@ -945,6 +948,7 @@ def package_kinematics(prob, times, q, targets, w, cost, iters, conv, wall, *, d
         "marker_weights": dict(zip(prob.marker_names, prob.weights.tolist())),
         "unused_model_markers": prob.unused_model_markers,
         "ignored_trial_markers": prob.ignored_trial_markers,
+        "weighted_out_markers": prob.weighted_out_markers,
         "solver": "bounded Levenberg-Marquardt, frame-batched, Drake kinematic tree",
         "locked_coordinates": tuple(n for n, l in zip(names, prob.model.locked) if l),
         "unobserved_coordinates": tuple(names[i] for i in np.flatnonzero(prob.free & ~chk)),
@@ -1016,8 +1020,8 @@ def run_info(kin: Kinematics) -> dict:
     dict
         ``solver``, ``n_frames``, ``time_range_s`` (first, last), ``locked_coordinates`` (held at
         the model default), ``unobserved_coordinates`` (free but rarely seen by the markers), ``markers_used``,
-        ``unused_model_markers`` (model markers the trial lacks) and ``ignored_trial_markers`` (trial markers the model
-        lacks),
+        ``unused_model_markers`` (model markers the trial lacks), ``ignored_trial_markers`` (trial markers the model
+        lacks) and ``weighted_out_markers`` (in both, but given no weight: a marker the IK task set disables),
         ``n_unsupported_frames`` (frames kept whose markers do not determine the pose: bridged
         by the smoother or interpolated), ``support_range`` (trimming of the leading/trailing
         unsupported frames, when done), ``converged`` (bool: every frame / the trajectory solve),
@@ -1034,6 +1038,7 @@ def run_info(kin: Kinematics) -> dict:
         "markers_used": list(kin.marker_names),
         "unused_model_markers": list(info.get("unused_model_markers", ())),
         "ignored_trial_markers": list(info.get("ignored_trial_markers", ())),
+        "weighted_out_markers": list(info.get("weighted_out_markers", ())),
     }
     sup = info.get("pose_supported")
     if sup is not None:
