@@ -331,7 +331,8 @@ def plot_grf(loads: Sequence, path, *, labels: Sequence[str] | None = None, body
     return write_svg(svg_panels(panels, title=title), path)
 
 
-def plot_joint_moments(loads: Sequence, path, *, labels: Sequence[str] | None = None, title: str = "Joint moments over time") -> Path:
+def plot_joint_moments(loads: Sequence, path, *, labels: Sequence[str] | None = None,
+                       title: str = "Joint moments over time (positive along each coordinate's positive direction, as OpenSim's ID)") -> Path:
     """Hip, knee, ankle, subtalar moments per kg (N·m/kg) over time, right and left, for one or more JointLoads.
 
     Parameters
@@ -354,7 +355,7 @@ def plot_joint_moments(loads: Sequence, path, *, labels: Sequence[str] | None = 
                 continue
             ser = [Series(ld.times, ld.tau_per_kg[:, ld.coordinate_names.index(names[idx])], _PALETTE[s % 6], labels[s], _DASHES[s % 4])
                    for s, ld in enumerate(loads) if names[idx] in ld.coordinate_names]
-            panels.append(Panel(names[idx], tuple(ser), "time (s)", "N·m/kg"))
+            panels.append(Panel(f"{names[idx]} moment", tuple(ser), "time (s)", "N·m/kg"))
     return write_svg(svg_panels(panels, ncols=4, panel_w=240, title=title), path)
 
 

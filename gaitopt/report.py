@@ -43,7 +43,7 @@ details{margin:1em 0}pre{font-size:11px;background:#f6f6f6;padding:0.6em;overflo
 
 _ST_ROWS = (
     ("cadence_steps_per_min", "Cadence", "steps/min", 1),
-    ("walking_speed_m_s", "Walking speed", "m/s", 2),
+    ("walking_speed_m_s", "Gait speed", "m/s", 2),  # walking or running
     ("stride_time_s", "Stride time", "s", 2),
     ("step_time_s", "Step time", "s", 2),
     ("stride_length_m", "Stride length", "m", 2),

@@ -69,7 +69,7 @@ def test_report_first_screen_shows_headline_spatiotemporal_table_and_a_cycle_plo
         left, top, right, bottom = rects[key]
         assert 0 <= top and bottom <= H, f"{key} is not inside the first screen: {rects[key]}"
         assert right <= W + 1
-    assert "<title>gaitopt: synthetic_walk.c3d</title>" in dom and "Cadence" in dom and "Walking speed" in dom
+    assert "<title>gaitopt: synthetic_walk.c3d</title>" in dom and "Cadence" in dom and "Gait speed" in dom
 
     # The screenshot: text, the table's grid, and the left (red) and right (green) cycle curves on screen.
     png = tmp_path / "report.png"
