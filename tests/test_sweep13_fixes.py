@@ -335,3 +335,11 @@ def test_a_marker_the_task_set_disables_is_not_called_one_the_model_lacks(shared
     ik = json.loads((out / "summary.json").read_text())["ik"]
     assert "LUA1" in ik["weighted_out_markers"] and "LUA1" not in ik["ignored_trial_markers"]
     assert not set(ik["weighted_out_markers"]) & set(ik["markers_used"])
+
+
+def test_inspect_gives_the_time_span_and_no_axes_for_a_table_without_positions(shared, capsys):
+    assert main(["inspect", str(shared(S01 + "reference_opensim46/subject01_walk1_id.sto"))]) == 0
+    out = capsys.readouterr().out
+    assert "0.396-1.596 s)" in out and "vertical axis" not in out
+    assert main(["inspect", str(shared(S01 + "subject01_walk1_grf.mot"))]) == 0
+    assert "vertical axis:   +y" in capsys.readouterr().out

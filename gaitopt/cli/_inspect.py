@@ -26,9 +26,12 @@ def register(subparsers) -> None:
 
 
 def _text(s: dict, warns: list) -> str:
+    span = s.get("time_range_s")
     lines = [f"file:            {s['source']}",
-             f"frames:          {s['n_frames']} at {s['marker_rate_hz']:g} Hz ({s['duration_s']:.3f} s)",
-             f"vertical axis:   {s['vertical_axis']} (lab frame)"]
+             f"frames:          {s['n_frames']} at {s['marker_rate_hz']:g} Hz ({s['duration_s']:.3f} s"
+             + (f", {span[0]:.3f}-{span[1]:.3f} s)" if span else ")")]
+    if s.get("vertical_axis"):
+        lines.append(f"vertical axis:   {s['vertical_axis']} (lab frame)")
     if "columns" in s:
         lines.append(f"columns:         {len(s['columns'])} (inDegrees={'yes' if s['in_degrees'] else 'no'}): "
                      + ", ".join(s["columns"][:12]) + (" ..." if len(s["columns"]) > 12 else ""))

@@ -257,7 +257,7 @@ def summarize_trial(trial: Trial, *, threshold_n: float = 20.0) -> dict:
     dict
         Keys ``n_frames``, ``marker_rate_hz``, ``marker_names``, ``missing_fraction``,
         ``vertical_axis`` (lab frame, e.g. ``"+z"``), ``forceplates``, ``events``, ``subject``
-        (or None), plus ``source`` and ``duration_s``.
+        (or None), plus ``source``, ``duration_s`` and ``time_range_s`` (first and last frame, s).
     """
     miss = np.isnan(trial.p_WM).any(axis=2).mean(axis=0) if trial.n_frames else np.zeros(len(trial.marker_names))
     plates = []
@@ -274,6 +274,7 @@ def summarize_trial(trial: Trial, *, threshold_n: float = 20.0) -> dict:
         "n_frames": int(trial.n_frames),
         "marker_rate_hz": float(trial.rate_hz),
         "duration_s": float(trial.times[-1] - trial.times[0]) if trial.n_frames else 0.0,
+        "time_range_s": [float(trial.times[0]), float(trial.times[-1])] if trial.n_frames else None,
         "marker_names": list(trial.marker_names),
         "missing_fraction": {n: round(float(m), 6) for n, m in zip(trial.marker_names, miss)},
         "vertical_axis": trial.provenance.lab_vertical_axis if trial.provenance else None,
@@ -329,11 +330,14 @@ def summarize_file(path: str | os.PathLike, *, threshold_n: float = 20.0, **read
     if suf in (".mot", ".sto"):
         st = read_storage(p)
         rate = _row_rate(st.times)
+        plates = _storage_plates(st, threshold_n)
         return {
             "source": str(p), "n_frames": int(len(st.times)), "marker_rate_hz": rate,
             "duration_s": float(st.times[-1] - st.times[0]) if len(st.times) else 0.0,
-            "marker_names": [], "missing_fraction": {}, "vertical_axis": "+y",
-            "forceplates": _storage_plates(st, threshold_n), "events": [], "subject": None,
+            "time_range_s": [float(st.times[0]), float(st.times[-1])] if len(st.times) else None,
+            # OpenSim's ground frame (y up) holds a GRF file's forces and points; a coordinate or ID table has no axes
+            "marker_names": [], "missing_fraction": {}, "vertical_axis": "+y" if plates else None,
+            "forceplates": plates, "events": [], "subject": None,
             "columns": list(st.labels), "in_degrees": st.in_degrees,
         }
     return summarize_trial(read_trial(p, **read_kw), threshold_n=threshold_n)
