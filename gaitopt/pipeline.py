@@ -754,8 +754,15 @@ def check_motion_frames(trial, ik: str = "trajectory") -> None:
     ------
     InputFileError
         Fewer frames than the mode needs; a one-frame file is named as a static trial.
+    MissingDataError
+        No marker has a position in any frame.
     """
     n, need = len(trial.times), MIN_MOTION_FRAMES.get(ik, 3)
+    p = np.asarray(trial.p_WM, float)
+    if n and (p.size == 0 or not np.isfinite(p).all(axis=-1).any()):
+        raise MissingDataError(f"{source_name(trial)}: no marker has a position in any of its {n} frames ({p.shape[1] if p.ndim == 3 else 0} "
+                               "marker labels, every sample missing): there is nothing to fit; export the file again with its "
+                               "reconstructed markers")
     if n >= need:
         return
     why = (f"OpenSim's ID-tool filter and spline derivatives, --ik frame, need {need} samples" if ik == "frame" else

@@ -343,3 +343,11 @@ def test_inspect_gives_the_time_span_and_no_axes_for_a_table_without_positions(s
     assert "0.396-1.596 s)" in out and "vertical axis" not in out
     assert main(["inspect", str(shared(S01 + "subject01_walk1_grf.mot"))]) == 0
     assert "vertical axis:   +y" in capsys.readouterr().out
+
+
+def test_a_file_whose_markers_are_all_missing_says_so(shared, tmp_path, capsys):
+    # giant.c3d: 29 labels, every sample missing, failed as "match no shipped marker set"
+    assert main(["run", str(shared("c3d/edge/giant.c3d")), "--outputs", "ik-id", "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    assert not (tmp_path / "o").exists()
+    err = capsys.readouterr().err
+    assert "no marker has a position in any of its 355 frames" in err and "marker set" not in err
