@@ -240,6 +240,11 @@ def feet_beside_plates(model, kin, trial, measured, *, contacts=None) -> list:
     return out
 
 
+def _mass_from_the_plates(model_info: dict) -> bool:
+    """Whether the run took the subject's mass from the plates (:func:`_apply_plate_mass`)."""
+    return str(model_info.get("mass_source") or "").startswith("force plates")
+
+
 def _out_of_sync_text(sync: dict, *, mass_from_plates: bool) -> str:
     """The warning of plates whose loading is offset from the feet's contact (:func:`gaitopt.grf.plate_timing_offset`)."""
     ms = 1000 * sync["offset_s"]
@@ -539,9 +544,9 @@ def run(
         partial = feet_beside_plates(mdl, kin, trial, meas, contacts=contacts)
         for p in partial:
             warnings.warn(f"{source_name(trial)}: {p['text']}", stacklevel=2)
-        sync = plate_timing_offset(contacts, meas)
+        sync = plate_timing_offset(contacts, trial.forceplates)
         if sync is not None and sync["out_of_sync"]:
-            warnings.warn(f"{source_name(trial)}: {_out_of_sync_text(sync, mass_from_plates='mass_from_plates' in timings)}", stacklevel=2)
+            warnings.warn(f"{source_name(trial)}: {_out_of_sync_text(sync, mass_from_plates=_mass_from_the_plates(model_info))}", stacklevel=2)
         timings["grf_measured"] = time.perf_counter() - t0
 
     # 5. Inverse dynamics with each set of loads.
@@ -574,7 +579,7 @@ def run(
                                     progress=bar, **options)
             except SolveError as e:
                 if meas is not None and sync is not None and sync["out_of_sync"]:  # the likeliest causes the data show: name them
-                    raise SolveError(f"{e}; {_out_of_sync_text(sync, mass_from_plates='mass_from_plates' in timings)}") from e
+                    raise SolveError(f"{e}; {_out_of_sync_text(sync, mass_from_plates=_mass_from_the_plates(model_info))}") from e
                 if meas is not None and partial:
                     raise SolveError(f"{e}; the plates read only part of a foot's load: "
                                      + "; ".join(p["text"] for p in partial)) from e

@@ -10,7 +10,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gaitopt.grf import assign_plates_to_feet, detect_contacts, plate_timing_offset
+from gaitopt.grf import detect_contacts, plate_timing_offset
 from gaitopt.grf.measured import SYNC_TOLERANCE_S
 
 
@@ -24,57 +24,54 @@ def synthetic_contacts():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         contacts = detect_contacts(m, s.kinematics, plates=s.trial.forceplates)
-        meas = assign_plates_to_feet(s.trial, m, s.kinematics.q, times=s.kinematics.times)
-    return contacts, meas
+    return contacts, s.trial.forceplates
 
 
-def _delayed(meas, frames: int):
-    """The measured loads ``frames`` frames later (earlier when negative), unloaded where nothing comes in."""
-    f = np.roll(meas.f_W, frames, axis=0)
-    if frames > 0:
-        f[:frames] = 0.0
-    elif frames < 0:
-        f[frames:] = 0.0
-    return replace(meas, f_W=f)
+def _delayed(plates, delay_s: float):
+    """The plates with their clock ``delay_s`` late (early when negative)."""
+    return [replace(p, times=np.asarray(p.times) + delay_s) for p in plates]
 
 
 def test_synchronised_plates_are_within_the_detection_error(synthetic_contacts):
-    contacts, meas = synthetic_contacts
-    sync = plate_timing_offset(contacts, meas)
+    contacts, plates = synthetic_contacts
+    sync = plate_timing_offset(contacts, plates)
     assert sync is not None and sync["windows"] >= 2
     assert abs(sync["offset_s"]) <= SYNC_TOLERANCE_S / 2
     assert not sync["out_of_sync"] and sync["without_contact"] == 0
 
 
-@pytest.mark.parametrize("delay_s", [0.15, -0.15, 0.3])
+@pytest.mark.parametrize("delay_s", [0.15, -0.15, 0.3, -0.5])
 def test_a_plate_clock_off_by_more_than_the_detection_error_is_found(synthetic_contacts, delay_s):
-    contacts, meas = synthetic_contacts
-    dt = float(np.median(np.diff(meas.times)))
-    k = int(round(delay_s / dt))
-    sync = plate_timing_offset(contacts, _delayed(meas, k))
-    assert sync["out_of_sync"] and sync["windows"] >= 4
-    # the smaller edge offset of each window: the shift, less the detection's own error at one edge (here the
-    # kinematic contacts end 50 ms after the plates' 20 N crossing, so a late clock reads 50 ms short)
-    assert abs(sync["offset_s"] - k * dt) <= 0.06
+    # each plate window is paired with the step that landed where it was loaded, whatever the time: a clock half a
+    # second off is read as such overground (the plates' assignment to the feet by time had split such windows)
+    contacts, plates = synthetic_contacts
+    sync = plate_timing_offset(contacts, _delayed(plates, delay_s))
+    assert sync["out_of_sync"] and sync["windows"] >= 2
+    # the smaller edge offset of each window: the shift, less the detection's own error at one edge (the synthetic
+    # trial's kinematic contacts end 50 ms after the plates' 20 N crossing, so a late clock reads up to 50 ms short)
+    assert abs(sync["offset_s"] - delay_s) <= 0.06
 
 
 def test_a_foot_partly_on_the_plate_moves_one_edge_and_no_offset(synthetic_contacts):
     # a heel-only step onto a plate ends the plate's window early: its end moves, its start does not
-    contacts, meas = synthetic_contacts
+    contacts, plates = synthetic_contacts
     from gaitopt.signal import true_runs
 
-    f = meas.f_W.copy()
-    for j in range(len(meas.sides)):
-        for a, b in true_runs(f[:, j, 2] > 20.0):
-            f[a + (b - a) // 3:b, j] = 0.0  # only the first third of every stance is on the plate
-    sync = plate_timing_offset(contacts, replace(meas, f_W=f))
+    cut = []
+    for p in plates:
+        f = np.asarray(p.f_W, float).copy()
+        for a, b in true_runs(np.nan_to_num(f[:, 2]) > 20.0):
+            f[a + (b - a) // 3:b] = 0.0  # only the first third of every stance is on the plate
+        cut.append(replace(p, f_W=f))
+    sync = plate_timing_offset(contacts, cut)
     assert not sync["out_of_sync"] and abs(sync["offset_s"]) <= SYNC_TOLERANCE_S / 2
 
 
-def test_plate_timing_needs_the_same_frames(synthetic_contacts):
-    contacts, meas = synthetic_contacts
-    with pytest.raises(ValueError, match="same frames"):
-        plate_timing_offset(contacts, replace(meas, times=meas.times + 0.5))
+def test_a_plate_under_no_foot_is_counted(synthetic_contacts):
+    contacts, plates = synthetic_contacts
+    far = [replace(p, p_WCp=np.asarray(p.p_WCp) + np.array([0.0, 3.0, 0.0])) for p in plates]  # 3 m to the side
+    sync = plate_timing_offset(contacts, far)
+    assert sync["windows"] == 0 and sync["without_contact"] >= 2 and not sync["out_of_sync"]
 
 
 def _shifted_grf(src, dst, shift_s):

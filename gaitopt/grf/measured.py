@@ -663,25 +663,34 @@ def measured_contact_loads(loads, *, threshold_n: float = 20.0, times: np.ndarra
 SYNC_TOLERANCE_S = 0.050
 
 
-def plate_timing_offset(contacts, measured: ContactLoads, *, threshold_n: float = 20.0,
+def plate_timing_offset(contacts, plates: Sequence, *, threshold_n: float = 20.0, min_window_s: float = 0.03,
                         tolerance_s: float = SYNC_TOLERANCE_S) -> dict | None:
     """How far the plates' loading lags the feet's contact found from the markers: plates and markers out of sync.
 
-    Each complete plate window of a foot (its measured vertical force above ``threshold_n``, starting and ending
-    inside the trial) is paired with the foot's kinematic contact (``contacts``, from the markers alone) that
-    overlaps it most.  The window's offset is the smaller in magnitude of its start and end offsets when both have
-    the same sign, else 0: a plate clock that runs late or early moves both edges alike, while a foot that steps
-    only partly onto the plate (heel or forefoot) moves one edge only, and a detection error moves each edge its
-    own way.  The trial's offset is the median over the windows.
+    Each complete loaded window of a plate (vertical force above ``threshold_n`` for at least ``min_window_s``, at
+    the plate's own rate, starting and ending inside the kinematics' span) is paired with a stance of a foot found
+    from the markers alone (``contacts``): of the stances whose sole centroid lies within half a foot length of the
+    window's median centre of pressure (overground, the one step that landed there; on a treadmill, every step of
+    the feet), the one that overlaps the window most, else the nearest in time.  So overground a clock off by any
+    time is read; on a treadmill, where the steps land in one place, only up to about half a step (a clock off by
+    more reads as off by less, or by the other way).  The plates' assignment to the
+    feet is not used: a late plate window assigned by where the feet are at its (wrong) times would be split
+    between the feet or given to the other one.  The window's offset is the smaller in magnitude of its start
+    and end offsets when both have the same sign, else 0: a plate clock that runs late or early moves both edges
+    alike, while a foot that steps only partly onto the plate (heel or forefoot) moves one edge only, and a
+    detection error moves each edge its own way.  The trial's offset is the median over the windows.
 
     Parameters
     ----------
     contacts : gaitopt.grf.contact.ContactState
-        The feet's contact from the kinematics (:func:`gaitopt.grf.detect_contacts`), on ``measured``'s frames.
-    measured : ContactLoads
-        The plates assigned to the feet (:func:`assign_plates_to_feet`).
+        The feet's contact from the kinematics (:func:`gaitopt.grf.detect_contacts`).
+    plates : sequence of gaitopt.io.trial.ForcePlate
+        The trial's plates (native samples: ``times``, ``f_W``, ``p_WCp``).
     threshold_n : float
-        A foot is loaded above this vertical force, N (default 20).
+        A plate is loaded above this vertical force, N (default 20).
+    min_window_s : float
+        Shorter loaded windows are impacts or noise, not a stance, s (default 0.03, the shortest contact the
+        kinematic detection keeps).
     tolerance_s : float
         Offsets up to this are the kinematic detection's error (default :data:`SYNC_TOLERANCE_S`).
 
@@ -689,30 +698,58 @@ def plate_timing_offset(contacts, measured: ContactLoads, *, threshold_n: float 
     -------
     dict or None
         None without a complete plate window.  Else ``offset_s`` (positive: the plates load later than the feet
-        land), ``windows`` (count), ``per_window_s``, ``without_contact`` (windows no kinematic contact of the
-        foot overlaps), ``tolerance_s`` and ``out_of_sync`` (``|offset_s| > tolerance_s``).
+        land), ``windows`` (count paired), ``per_window_s``, ``without_contact`` (windows no stance lies under),
+        ``tolerance_s`` and ``out_of_sync`` (``|offset_s| > tolerance_s``).
     """
-    t = np.asarray(measured.times, float)
-    if len(t) != len(contacts.times) or not np.allclose(t, contacts.times):
-        raise ValueError("plate_timing_offset: contacts and measured loads must be on the same frames")
-    per, lonely = [], 0
-    for j, side in enumerate(measured.sides):
-        if side not in contacts.sides:
-            continue
-        stances = true_runs(contacts.in_contact[:, contacts.sides.index(side)])
-        for a, b in true_runs(measured.f_W[:, j, 2] > threshold_n):
-            if a == 0 or b == len(t):
-                continue  # the trial cuts this window: one edge is not the plate's
-            overlap = [(min(b, y) - max(a, x), x, y) for x, y in stances]
-            overlap = [o for o in overlap if o[0] > 0]
-            if not overlap:
+    t = np.asarray(contacts.times, float)
+    if len(t) < 2:
+        return None
+    stances = []  # (foot, start s, end s, centroid xy)
+    for j in range(len(contacts.sides)):
+        P = np.asarray(contacts.p_WC[j], float)
+        for a, b in true_runs(contacts.in_contact[:, j]):
+            stances.append((j, t[a], t[b - 1], np.nanmean(P[a:b, :, :2], axis=(0, 1))))
+    foot_length = max((float(np.ptp(np.asarray(contacts.p_WC[j], float)[0, :, :2] @ _long_axis(contacts.p_WC[j])))
+                       for j in range(len(contacts.sides))), default=0.0)
+    # a stance's CoP lies on its foot: its median within half a foot length of the sole's centroid (7-8 cm on the shared
+    # trials, against 19 cm to the other foot beside it on subject01's treadmill)
+    gate = 0.5 * (foot_length if foot_length > 0 else 0.25)
+    per, lonely, windows = [], 0, 0
+    for plate in plates:
+        pt = np.asarray(plate.times, float)
+        fz = np.nan_to_num(np.asarray(plate.f_W, float)[:, 2], nan=0.0)
+        for a, b in true_runs(fz > threshold_n):
+            w0, w1 = pt[a], pt[b - 1]
+            if a == 0 or b == len(pt) or w1 - w0 < min_window_s or w0 <= t[0] or w1 >= t[-1]:
+                continue  # cut by the plate's or the kinematics' ends, or too brief for a stance
+            cop = np.asarray(plate.p_WCp, float)[a:b, :2]
+            cop = cop[np.all(np.isfinite(cop), axis=1)]
+            if not len(cop):
+                continue
+            windows += 1
+            c = np.median(cop, axis=0)
+            dist = [np.linalg.norm(xy - c) for _, _, _, xy in stances]
+            if not stances or min(dist) > gate:
                 lonely += 1
                 continue
-            _, x, y = max(overlap)
-            d_on, d_off = t[a] - t[x], t[b - 1] - t[y - 1]
+            near = [(s0, s1) for (_, s0, s1, _), d in zip(stances, dist) if d <= gate]
+            overlap = [(min(w1, s1) - max(w0, s0), -abs(0.5 * (s0 + s1) - 0.5 * (w0 + w1)), s0, s1) for s0, s1 in near]
+            _, _, s0, s1 = max(overlap, key=lambda o: (o[0] > 0, o[0] if o[0] > 0 else o[1]))
+            d_on, d_off = w0 - s0, w1 - s1
             per.append(float(np.sign(d_on) * min(abs(d_on), abs(d_off))) if d_on * d_off > 0 else 0.0)
     if not per:
-        return None
+        return None if not windows else {"offset_s": None, "windows": 0, "per_window_s": [], "without_contact": lonely,
+                                         "tolerance_s": float(tolerance_s), "out_of_sync": False}
     offset = float(np.median(per))
     return {"offset_s": offset, "windows": len(per), "per_window_s": per, "without_contact": lonely,
             "tolerance_s": float(tolerance_s), "out_of_sync": bool(abs(offset) > tolerance_s)}
+
+
+def _long_axis(points) -> np.ndarray:
+    """Unit horizontal direction of a foot's sole points' largest extent (heel to toe), from its first frame."""
+    xy = np.asarray(points, float)[0, :, :2]
+    xy = xy[np.all(np.isfinite(xy), axis=1)]
+    if len(xy) < 2:
+        return np.array([1.0, 0.0])
+    _, _, vt = np.linalg.svd(xy - xy.mean(axis=0))
+    return vt[0]
