@@ -8,6 +8,9 @@ line and exits with status 2.
 
 from __future__ import annotations
 
+import contextlib
+import warnings
+
 __all__ = [
     "GaitoptError",
     "InputFileError",
@@ -16,6 +19,7 @@ __all__ = [
     "SolveError",
     "MissingDataError",
     "Finding",
+    "recording_warnings",
 ]
 
 
@@ -58,3 +62,33 @@ class Finding(UserWarning):
     def __init__(self, message: str, key: str):
         super().__init__(message)
         self.key = key
+
+
+@contextlib.contextmanager
+def recording_warnings():
+    """Record the warnings raised inside the block, for a summary, and pass each on to the caller when it ends (also
+    when it raises: they may say why), as it would have been shown (category, file and line kept; once per text and
+    line, as Python's default filter shows them; the caller's filters apply).
+
+    Yields
+    ------
+    list of str
+        Filled when the block ends: one text per finding (a :class:`Finding`'s key, else the text), in order.
+    """
+    texts: list = []
+    recorded: list = []
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                yield texts
+            finally:
+                recorded = list(caught)
+    finally:
+        registry: dict = {}
+        for w in recorded:  # outside the recording: the caller's filters and display apply
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, registry=registry)
+        seen: dict = {}
+        for w in recorded:
+            seen.setdefault(getattr(w.message, "key", None) or str(w.message), str(w.message))
+        texts[:] = list(seen.values())

@@ -23,9 +23,10 @@ import numpy as np
 
 from gaitopt import plots as P
 from gaitopt._files import check_results_folder, publish_mode
+from gaitopt._shipped import SHIPPED_NAMES
 from gaitopt._progress import FrameProgress
 from gaitopt.dynamics import JointLoads, inverse_dynamics, write_id_storage
-from gaitopt.errors import InputFileError, MissingDataError, SolveError
+from gaitopt.errors import InputFileError, MissingDataError, SolveError, recording_warnings
 from gaitopt.frames import STANDARD_GRAVITY
 from gaitopt.gait import write_gait_outputs
 from gaitopt.grf import (ContactLoads, assign_plates_to_feet, beside_plates, detect_contacts, estimate_grf, has_outline,
@@ -186,7 +187,11 @@ def mass_from_plates(model, kin, trial, *, min_duration_s: float = MIN_PLATE_MAS
         Frames used.
     """
     contacts = detect_contacts(model, kin, plates=trial.forceplates) if contacts is None else contacts
-    meas = assign_plates_to_feet(trial, model, kin.q, times=kin.times) if measured is None else measured
+    if measured is None:
+        with warnings.catch_warnings():  # how a plate's load is shared between the feet does not change its total:
+            warnings.simplefilter("ignore")  # the run's own assignment says it, once
+            measured = assign_plates_to_feet(trial, model, kin.q, times=kin.times)
+    meas = measured
     full = _fully_measured(contacts, meas)
     dt = float(np.median(np.diff(kin.times))) if kin.n_frames > 1 else 0.0
     if full.sum() * dt < min_duration_s:
@@ -238,6 +243,19 @@ def feet_beside_plates(model, kin, trial, measured, *, contacts=None) -> list:
                     "text": f"the {name} foot stands up to {1000 * d:.0f} mm beside the loaded plates in {len(k)} of its {n_stance} "
                             f"frames in contact ({t0:.2f}-{t1:.2f} s): the plates read only part of its load there"})
     return out
+
+
+def _mass_origin(model, trial, static, mass_kg) -> str:
+    """Where a run's model mass comes from, in words (for messages)."""
+    if isinstance(model, (Model, Calibration)):
+        return "the model given"
+    if mass_kg:
+        return "given: --mass"
+    if getattr(trial.subject, "mass_kg", None):
+        return f"from {Path(source_name(trial)).name}"
+    if static is not None and getattr(static.subject, "mass_kg", None):
+        return f"from the static trial {Path(source_name(static)).name}"
+    return "the model file's own" if str(model or "humanoid") not in SHIPPED_NAMES else "the shipped model's default"
 
 
 def _mass_from_the_plates(model_info: dict) -> bool:
@@ -340,22 +358,9 @@ def _recording_warnings(fn):
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
-        recorded: list = []
-        try:
-            with warnings.catch_warnings(record=True) as caught:
-                warnings.simplefilter("always")
-                try:
-                    res = fn(*args, **kwargs)
-                finally:
-                    recorded = list(caught)
-        finally:  # passed on also when the run fails: they may say why
-            registry: dict = {}
-            for w in recorded:  # outside the recording: the caller's filters and display apply
-                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, registry=registry)
-        texts: dict = {}  # one per finding (gaitopt.errors.Finding's key), in order
-        for w in recorded:
-            texts.setdefault(getattr(w.message, "key", None) or str(w.message), str(w.message))
-        return replace(res, summary={**res.summary, "warnings": list(texts.values())})
+        with recording_warnings() as texts:
+            res = fn(*args, **kwargs)
+        return replace(res, summary={**res.summary, "warnings": list(texts)})
 
     return wrapper
 
@@ -540,7 +545,8 @@ def run(
         meas = assign_plates_to_feet(trial, mdl, kin.q, times=kin.times, estimate=est)
         contacts = detect_contacts(mdl, kin, plates=trial.forceplates)  # the feet's contact from the markers alone
         if "mass_from_plates" not in timings:  # a mass given, in the file or the model's: do the plates agree?
-            check_mass_against_plates(mdl, kin, trial, model_info, contacts=contacts, measured=meas)
+            check_mass_against_plates(mdl, kin, trial, model_info, contacts=contacts, measured=meas,
+                                      origin=_mass_origin(model, trial, static, mass_kg))
         partial = feet_beside_plates(mdl, kin, trial, meas, contacts=contacts)
         for p in partial:
             warnings.warn(f"{source_name(trial)}: {p['text']}", stacklevel=2)
@@ -686,7 +692,8 @@ def _solve_kinematics(mdl, trial, fc, *, ik, marker_weights, coordinate_tasks=()
 MASS_PLATES_TOLERANCE = 0.10
 
 
-def check_mass_against_plates(mdl, kin, trial, model_info: dict | None = None, *, contacts=None, measured=None) -> float | None:
+def check_mass_against_plates(mdl, kin, trial, model_info: dict | None = None, *, contacts=None, measured=None,
+                              origin: str | None = None) -> float | None:
     """Warn when the plates weigh the subject more than :data:`MASS_PLATES_TOLERANCE` away from the model's mass.
 
     Parameters
@@ -699,6 +706,8 @@ def check_mass_against_plates(mdl, kin, trial, model_info: dict | None = None, *
         Gets ``mass_from_plates_kg``; its ``mass_source`` (if any) is named in the warning.
     contacts, measured : optional
         As :func:`mass_from_plates`.
+    origin : str, optional
+        Where the model's mass came from, for the warning (e.g. ``"given: --mass"``).
 
     Returns
     -------
@@ -712,7 +721,7 @@ def check_mass_against_plates(mdl, kin, trial, model_info: dict | None = None, *
         model_info["mass_from_plates_kg"] = float(m_plates)
     m = float(mdl.total_mass)
     if abs(m - m_plates) > MASS_PLATES_TOLERANCE * m_plates:
-        src = (model_info or {}).get("mass_source") or "given, from the file or the model file"
+        src = origin or (model_info or {}).get("mass_source") or "given, from the file or the model file"
         warnings.warn(f"{source_name(trial)}: the force plates weigh the subject at {m_plates:.1f} kg, but the model's mass is {m:.1f} kg "
                       f"({src}): every force and moment of the model scales with its mass, so the measured-GRF residuals are "
                       "off; check the mass (kg, not lb) and that the trial and plates are this subject's", stacklevel=3)

@@ -147,7 +147,11 @@ def plain_warnings(summary: Mapping) -> list:
     measured = (summary.get("residuals") or {}).get("measured")
     if summary.get("grf") is None and measured is None:
         w.append("No force plates (or --grf estimated): ground reaction forces are estimated from the kinematics only and cannot be checked.")
+    said = {"mass": bool(m.get("mass_source") or m.get("mass_unknown")), "gaps": bool(ik.get("n_unsupported_frames"))}
     for text in summary.get("warnings") or ():
+        # the run's own words for what is said above in plain words
+        if (said["mass"] and "no subject mass" in text) or (said["gaps"] and "bridg" in text and "gap" in text):
+            continue
         w.append(text)
     return w
 
@@ -181,9 +185,11 @@ def _headline(summary: Mapping, results, title: str, replay: bool = True) -> str
         parts.append("<span><a class='replay' href='replay.html'>Open the 3D replay ▸</a></span>")
     out = [f"<h1>{html.escape(title)}</h1>", "<div class='headline'>" + "".join(parts) + "</div>"]
     w = plain_warnings(summary)
-    for k in _failed_residuals(summary, _residual_limits(results)):
-        w.insert(0, f"The pelvis residuals with the {k} GRF exceed the Hicks et al. (2015) limits: the loads and the motion "
-                    "disagree (see the residuals under data quality).")
+    failed = _failed_residuals(summary, _residual_limits(results))
+    if failed:  # the rule for inverse dynamics of measured motion (OpenSim's ID on subject01: 56.7 N RMS, 158 N peak), so last
+        w.append(f"The pelvis residuals with the {' and the '.join(failed)} GRF exceed the Hicks et al. (2015) limits, as inverse "
+                 "dynamics of measured motion usually does (OpenSim's ID too): the loads and the motion disagree; gaitopt run "
+                 "--consistent solves for a motion and loads that agree (see the residuals under data quality).")
     if w:
         out.append("<div class='warn'><b>Read this first</b><ul>" + "".join(f"<li>{html.escape(x)}</li>" for x in w) + "</ul></div>")
     else:

@@ -138,7 +138,7 @@ def test_batch_outputs_equal_single_runs_and_faults_are_rows(local_run, study):
     assert res.n_calibrations == 1
     errors = {o.spec.name: o.error for o in res.outcomes if o.status != "ok"}
     assert "Empty.c3d" in errors["Empty"] and "\n" not in errors["Empty"]
-    assert "giant.c3d" in errors["giant"] and "marker set" in errors["giant"]
+    assert "giant.c3d" in errors["giant"] and "no marker has a position" in errors["giant"]
     # no half-written or failed trial folders, nothing temporary left behind
     assert not (out / "edge").exists()
     assert not [p for p in (out / "S1").iterdir() if p.name.startswith(".")]

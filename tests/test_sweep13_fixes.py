@@ -112,7 +112,7 @@ def test_a_mass_the_plates_contradict_is_warned(shared, tmp_path, mass):
     said = [str(w.message) for w in caught if "force plates weigh the subject" in str(w.message)]
     assert json.loads((out / "summary.json").read_text())["model"]["mass_from_plates_kg"] == pytest.approx(73.1, abs=1.0)
     if mass == "140":
-        assert len(said) == 1 and "73.1 kg, but the model's mass is 140.0 kg" in said[0] and "kg, not lb" in said[0]
+        assert len(said) == 1 and "73.1 kg, but the model's mass is 140.0 kg (given: --mass)" in said[0] and "kg, not lb" in said[0]
     else:
         assert not said
 
@@ -351,3 +351,21 @@ def test_a_file_whose_markers_are_all_missing_says_so(shared, tmp_path, capsys):
     assert not (tmp_path / "o").exists()
     err = capsys.readouterr().err
     assert "no marker has a position in any of its 355 frames" in err and "marker set" not in err
+
+
+def test_reading_warnings_reach_the_summary_and_api_type_errors(shared, tmp_path):
+    # 561xxa01: the reader's warnings (units inferred, labels renamed) were printed but left out of summary.json
+    out = tmp_path / "o"
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(["run", str(shared("c3d/edge/561xxa01_anonym.C3D")), "--outputs", "ik-id", "--out", str(out), "--quiet"]) == 0
+    said = json.loads((out / "summary.json").read_text())["warnings"]
+    assert any("POINT:UNITS is missing" in t for t in said) and any("duplicate marker labels renamed" in t for t in said)
+    assert len(said) == len(set(said)) and set(said) <= {str(w.message) for w in caught}
+    from gaitopt.grf import estimate_grf
+    from gaitopt.reconstruct import reconstruct
+
+    with pytest.raises(TypeError, match=r"estimate_grf\(model, kin\): a gaitopt Model and Kinematics"):
+        estimate_grf("kin", "model")
+    with pytest.raises(TypeError, match=r"reconstruct\(measured=\.\.\.\): per-foot ContactLoads"):
+        reconstruct(None, None, None, measured="plates")

@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from gaitopt.cli import TimeRange, bounded_float, cutoff_argument, finite_float, height_m, mass_kg, nonnegative_float, nonnegative_int
-from gaitopt.errors import InputFileError
+from gaitopt.errors import InputFileError, recording_warnings
 
 
 def register(subparsers) -> None:
@@ -146,7 +147,7 @@ def _print_summary(s: dict) -> None:
 
 def _run(args) -> int:
     # deferred: building the parser (gaitopt --help) must not load numpy or Drake
-    from gaitopt.cli import check_below_nyquist, check_time_range, start_reading_c3d
+    from gaitopt.cli import start_reading_c3d
 
     problem = consistent_outputs_problem(args)
     if problem:
@@ -158,6 +159,30 @@ def _run(args) -> int:
         if f is not None:
             check_readable(f, what=f"file ({opt})")
     out = check_run_folder(args.out if args.out else Path.cwd() / (Path(args.trial).stem + "_gaitopt"))
+    with recording_warnings() as read_warnings:  # reading's warnings go into summary.json and the report with the run's
+        trial, static, weights, setup = _run_inputs(args)
+    from gaitopt.pipeline import run
+
+    grf = args.grf
+    if grf == "both" and not trial.forceplates:
+        grf = "estimated"
+    res = run(trial, model=args.model, static=static, grf=grf, markerset=args.markerset, ik=args.ik, cutoff_hz=None if args.cutoff == "none" else args.cutoff, marker_weights=weights, height_m=args.height, mass_kg=args.mass,
+              calibrate=not args.no_calibrate, progress=not args.quiet, on_stage=_stage_printer(args.quiet),
+              consistent=args.consistent or args.segment_masses is not None,
+              consistent_options=_consistent_options(args), ik_setup=setup)
+    said = list(read_warnings) + [t for t in res.summary.get("warnings", []) if t not in read_warnings]
+    res = replace(res, summary={**res.summary, "warnings": said})
+    full = args.outputs == "all"
+    res.write(out, replay=not args.no_replay and full, plots=full, report=full, gait=full)
+    _print_summary(res.summary)
+    print(f"wrote {out}/ ({'report.html, ' if full else ''}summary.json, ...)")
+    return 0
+
+
+def _run_inputs(args):
+    """The trial (windowed, with ``--forces``' plates), the static trial, and the IK setup's weights and setup."""
+    from gaitopt.cli import check_below_nyquist, check_time_range
+
     trial = _read_trial(args.trial)
     if args.time_range is not None:
         check_time_range(args.time_range, trial.times, what=args.trial)
@@ -182,20 +207,7 @@ def _run(args) -> int:
             shown = ", ".join(sorted(weights)[:8]) + (", ..." if len(weights) > 8 else "")
             raise InputFileError(f"{args.ik_setup}: none of the markers weighted in its IK task set ({shown}) is in "
                                  f"{args.trial}; give an IK setup written for this trial's marker names, or leave out --ik-setup")
-    from gaitopt.pipeline import run
-
-    grf = args.grf
-    if grf == "both" and not trial.forceplates:
-        grf = "estimated"
-    res = run(trial, model=args.model, static=static, grf=grf, markerset=args.markerset, ik=args.ik, cutoff_hz=None if args.cutoff == "none" else args.cutoff, marker_weights=weights, height_m=args.height, mass_kg=args.mass,
-              calibrate=not args.no_calibrate, progress=not args.quiet, on_stage=_stage_printer(args.quiet),
-              consistent=args.consistent or args.segment_masses is not None,
-              consistent_options=_consistent_options(args), ik_setup=setup)
-    full = args.outputs == "all"
-    res.write(out, replay=not args.no_replay and full, plots=full, report=full, gait=full)
-    _print_summary(res.summary)
-    print(f"wrote {out}/ ({'report.html, ' if full else ''}summary.json, ...)")
-    return 0
+    return trial, static, weights, setup
 
 
 def consistent_outputs_problem(args) -> str | None:

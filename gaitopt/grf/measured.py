@@ -576,7 +576,8 @@ def loads_from_plates(
                 if ambiguous and (j - i + 1) >= 3:
                     warnings.warn(
                         f"force plate {plate.index}: {times[i]:.3f}-{times[j]:.3f} s assigned to foot {s_best!r} but the other "
-                        f"foot is nearly as close ({min(others):.3f} m vs {d[s_best]:.3f} m)", stacklevel=2)
+                        f"foot is nearly as close (median distance from the centre of pressure: assigned foot {d[s_best]:.3f} m, "
+                        f"other foot {min(others):.3f} m)", stacklevel=2)
                 report.append({"plate": int(plate.index), "t0": float(times[i]), "t1": float(times[j]), "side": s_best,
                                "body": model.contacts[s_best].body, "distance_m": d, "ambiguous": ambiguous})
             i = j + 1

@@ -105,6 +105,7 @@ from gaitopt.grf.contact import detect_contacts
 from gaitopt.grf.types import ContactLoads
 from gaitopt.grf.wrench import cop_from_wrench, required_wrench
 from gaitopt.kinematics.trunk import trunk_coordinates, upright_trunk
+from gaitopt.model.model import Model
 
 __all__ = [
     "DEFAULT_FRICTION",
@@ -773,6 +774,9 @@ def estimate_grf(
     """
     if trunk not in ("auto", "as-is", "upright"):
         raise ValueError(f"trunk must be 'auto', 'as-is' or 'upright', got {trunk!r}")
+    if not isinstance(model, Model) or not hasattr(kin, "q"):
+        raise TypeError(f"estimate_grf(model, kin): a gaitopt Model and Kinematics, got {type(model).__name__} and "
+                        f"{type(kin).__name__}")
     if contacts is None:
         contacts = detect_contacts(model, kin, plates=plates)
     kin_w = kin if trunk == "as-is" else upright_trunk(model, kin, coordinates=trunk_coordinates(model) if trunk == "upright" else None)

@@ -938,6 +938,10 @@ def reconstruct(
     mu = DEFAULT_FRICTION if mu is None else float(mu)
     if no_plate_loads not in ("free", "split"):
         raise ValueError(f"no_plate_loads must be 'free' or 'split', got {no_plate_loads!r}")
+    for name, loads in (("measured", measured), ("estimated", estimated)):
+        if loads is not None and not isinstance(loads, ContactLoads):
+            raise TypeError(f"reconstruct({name}=...): per-foot ContactLoads (gaitopt.grf.assign_plates_to_feet for plates), "
+                            f"got {type(loads).__name__}")
     split = measured is None and no_plate_loads == "split"
     if split and estimated is None:
         from gaitopt.grf import estimate_grf
