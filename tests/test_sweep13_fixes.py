@@ -369,3 +369,19 @@ def test_reading_warnings_reach_the_summary_and_api_type_errors(shared, tmp_path
         estimate_grf("kin", "model")
     with pytest.raises(TypeError, match=r"reconstruct\(measured=\.\.\.\): per-foot ContactLoads"):
         reconstruct(None, None, None, measured="plates")
+
+
+def test_convert_in_any_frame_then_run_reads_the_plates_in_the_markers_frame(shared, tmp_path):
+    # convert --frame world wrote a z-up TRC and GRF .mot; run detected the TRC's axis but read the GRF as y-up: every
+    # plate's load was left out ("cross-talk"), the mass defaulted
+    res = {}
+    for frame in ("opensim", "world"):
+        conv, out = tmp_path / f"c_{frame}", tmp_path / f"o_{frame}"
+        assert main(["convert", str(shared("c3d/walking/PiG_Motion3_FF.c3d")), "--frame", frame, "--out", str(conv)]) == 0
+        assert main(["run", str(conv / "PiG_Motion3_FF.trc"), "--forces", str(conv / "PiG_Motion3_FF_grf.mot"), "--ik", "frame",
+                     "--outputs", "ik-id", "--out", str(out), "--quiet"]) == 0
+        res[frame] = json.loads((out / "summary.json").read_text())
+    for frame in res:
+        assert res[frame]["residuals"]["measured"]["force_rms_n"] < 80.0, frame
+    assert res["world"]["residuals"]["measured"]["force_rms_n"] == pytest.approx(res["opensim"]["residuals"]["measured"]["force_rms_n"], rel=1e-6)
+    assert res["world"]["model"]["mass_kg"] == pytest.approx(res["opensim"]["model"]["mass_kg"], rel=1e-6)

@@ -1247,7 +1247,9 @@ def plates_from_storage(storage: Storage | str | os.PathLike, *, R_WG: np.ndarra
 def trial_with_storage_plates(trial: Trial, storage: Storage | str | os.PathLike, *, threshold_n: float = 20.0) -> Trial:
     """The trial with the force plates of an OpenSim GRF storage (``gaitopt run --forces``), resampled onto its frames.
 
-    A trial that has plates of its own (a C3D) gets the storage's instead, with a warning naming both files.
+    A trial that has plates of its own (a C3D) gets the storage's instead, with a warning naming both files.  The
+    storage's vectors are rotated to world as a TRC trial's markers were (its ``provenance.R_WL``: the GRF file is in
+    its markers' frame), else from OpenSim's ground (y up).
 
     Parameters
     ----------
@@ -1271,7 +1273,12 @@ def trial_with_storage_plates(trial: Trial, storage: Storage | str | os.PathLike
     from gaitopt.io.trial import source_name
 
     name = source_name(trial)
-    plates = plates_from_storage(storage, threshold_n=threshold_n, times=trial.times, times_source=name)
+    # A GRF file is in its markers' ground frame (OpenSim's rule for a TRC and its GRF .mot): a TRC read with another
+    # vertical axis than OpenSim's y (gaitopt convert --frame world/lab writes z up) rotates its plates the same way.
+    # A C3D's own lab frame says nothing of an OpenSim file given for it, which keeps OpenSim's ground.
+    prov = getattr(trial, "provenance", None)
+    R_WG = prov.R_WL if prov is not None and str(prov.source).lower().endswith(".trc") else None
+    plates = plates_from_storage(storage, R_WG=R_WG, threshold_n=threshold_n, times=trial.times, times_source=name)
     if trial.forceplates:
         src = storage.name if isinstance(storage, Storage) else storage
         warnings.warn(f"{name}: its own {len(trial.forceplates)} force plate(s) are replaced by the {len(plates)} of {src} "
