@@ -385,3 +385,8 @@ def test_convert_in_any_frame_then_run_reads_the_plates_in_the_markers_frame(sha
         assert res[frame]["residuals"]["measured"]["force_rms_n"] < 80.0, frame
     assert res["world"]["residuals"]["measured"]["force_rms_n"] == pytest.approx(res["opensim"]["residuals"]["measured"]["force_rms_n"], rel=1e-6)
     assert res["world"]["model"]["mass_kg"] == pytest.approx(res["opensim"]["model"]["mass_kg"], rel=1e-6)
+
+
+def test_convert_says_how_to_keep_the_subjects_mass(shared, tmp_path, capsys):
+    assert main(["convert", str(shared("c3d/walking/PiG_Motion3_FF.c3d")), "--out", str(tmp_path / "c")]) == 0
+    assert "is not stored in a TRC: give gaitopt run --mass 74" in capsys.readouterr().out

@@ -76,4 +76,8 @@ def run(args) -> int:
         if side is None:
             print(f"gaitopt: warning: plate {idx} could not be assigned to a foot; edit applied_to_body in {paths['external_loads']}",
                   file=sys.stderr)
+    sub = trial.subject
+    given = [f"--{k} {v:g}" for k, v in (("mass", getattr(sub, "mass_kg", None)), ("height", getattr(sub, "height_m", None))) if v]
+    if given and paths["trc"] is not None:  # a TRC has no field for them: say how to carry them on
+        print(f"the C3D's subject ({' '.join(given)}) is not stored in a TRC: give gaitopt run {' '.join(given)}")
     return 0
