@@ -558,9 +558,17 @@ def write_figures(out_dir, results, *, gait=None, reference=None) -> list:
         cyc = gait.cycles
         st = gait.spatiotemporal
         fo = {s: (st[s] or {}).get("stance_percent") for s in ("L", "R")}
+        # kinetics with the estimated GRF, the plates' (strides whose stance was on plates) dashed; the plates' alone
+        # without an estimate (--grf measured)
+        if any(v in cyc.variables for v, _ in CYCLE_KINETICS):
+            kin_vars, kin_cmp = CYCLE_KINETICS, tuple((v, f"{v}_measured", "plates") for v, _ in CYCLE_KINETICS)
+            kin_title = "Kinetics over the gait cycle (N·m/kg, W/kg): estimated GRF solid, plates dashed"
+        else:
+            kin_vars, kin_cmp = tuple((f"{v}_measured", lab) for v, lab in CYCLE_KINETICS), ()
+            kin_title = "Kinetics over the gait cycle (N·m/kg, W/kg): the plates' loads, strides on plates"
         for name, vars_, title, cmp in (
             ("cycles_kinematics", CYCLE_KINEMATICS, "Kinematics over the gait cycle (deg)", ()),
-            ("cycles_kinetics", CYCLE_KINETICS, "Kinetics over the gait cycle (estimated GRF; N·m/kg, W/kg)", ()),
+            ("cycles_kinetics", kin_vars, kin_title, kin_cmp),
             ("cycles_grf", CYCLE_GRF, "Ground reaction force over the gait cycle (%BW): estimated solid, measured dashed",
              tuple((v, v.replace("grf_", "grf_measured_"), "measured") for v, _ in CYCLE_GRF)),
         ):

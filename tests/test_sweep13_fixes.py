@@ -390,3 +390,16 @@ def test_convert_in_any_frame_then_run_reads_the_plates_in_the_markers_frame(sha
 def test_convert_says_how_to_keep_the_subjects_mass(shared, tmp_path, capsys):
     assert main(["convert", str(shared("c3d/walking/PiG_Motion3_FF.c3d")), "--out", str(tmp_path / "c")]) == 0
     assert "is not stored in a TRC: give gaitopt run --mass 74" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("grf", ["both", "measured"])
+def test_gait_cycles_have_kinetics_with_the_plates(shared, tmp_path, grf):
+    # --grf measured gave no cycle kinetics at all (and `both` only the estimate's)
+    out = tmp_path / "o"
+    assert main(["run", str(shared(S01 + "subject01_walk1.trc")), "--static", str(shared(S01 + "subject01_static.trc")),
+                 "--forces", str(shared(S01 + "subject01_walk1_grf.mot")), "--grf", grf, "--no-replay", "--out", str(out), "--quiet"]) == 0
+    cyc = json.loads((out / "summary.json").read_text())["cycles"]
+    assert "knee_angle_moment_measured" in cyc["variables"] and "plates' loads" in cyc["kinetics"]
+    assert ("knee_angle_moment" in cyc["variables"]) == (grf == "both")
+    svg = (out / "cycles_kinetics.svg").read_text()
+    assert ("plates dashed" in svg) == (grf == "both") and ("strides on plates" in svg) == (grf == "measured")

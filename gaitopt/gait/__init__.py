@@ -69,7 +69,8 @@ class GaitAnalysis:
         }
 
 
-def analyse_gait(trial, model, kinematics, *, grf_estimated=None, grf_measured=None, id_estimated=None) -> GaitAnalysis:
+def analyse_gait(trial, model, kinematics, *, grf_estimated=None, grf_measured=None, id_estimated=None,
+                 id_measured=None) -> GaitAnalysis:
     """Events, cycles and spatio-temporal parameters from a run's stage results.
 
     Parameters
@@ -79,7 +80,8 @@ def analyse_gait(trial, model, kinematics, *, grf_estimated=None, grf_measured=N
     kinematics : gaitopt.kinematics.types.Kinematics
     grf_estimated, grf_measured : gaitopt.grf.types.ContactLoads, optional
         At the kinematics times.
-    id_estimated : gaitopt.dynamics.types.JointLoads, optional
+    id_estimated, id_measured : gaitopt.dynamics.types.JointLoads, optional
+        Inverse dynamics with the estimated and with the plates' loads (:func:`gaitopt.gait.cycles.cut_cycles`).
 
     Returns
     -------
@@ -91,7 +93,7 @@ def analyse_gait(trial, model, kinematics, *, grf_estimated=None, grf_measured=N
     for e in ev.by_source.get("plates", ()):
         plates.setdefault((e.side, e.kind), []).append(e.time_s)
     cyc = cut_cycles(ev.used, kinematics=kinematics, model=model, grf_estimated=grf_estimated, grf_measured=grf_measured,
-                     id_estimated=id_estimated, plate_event_times=plates, contact_positions=feet)
+                     id_estimated=id_estimated, id_measured=id_measured, plate_event_times=plates, contact_positions=feet)
     st = spatiotemporal_parameters(ev.used, cyc.strides, model=model, kinematics=kinematics, contact_positions=feet)
     return GaitAnalysis(events=ev, cycles=cyc, spatiotemporal=st)
 
@@ -104,7 +106,7 @@ def write_gait_outputs(out_dir, results) -> tuple:
     out_dir : path-like
         Folder being written (the pipeline's temporary output folder).
     results : object
-        With ``trial``, ``model``, ``kinematics``, ``grf_estimated``, ``grf_measured``, ``id_estimated``
+        With ``trial``, ``model``, ``kinematics``, ``grf_estimated``, ``grf_measured``, ``id_estimated`` (and ``id_measured``)
         (a :class:`gaitopt.pipeline.Results`).
 
     Returns
@@ -115,7 +117,7 @@ def write_gait_outputs(out_dir, results) -> tuple:
     """
     r = results
     ga = analyse_gait(r.trial, r.model, r.kinematics, grf_estimated=r.grf_estimated, grf_measured=r.grf_measured,
-                      id_estimated=r.id_estimated)
+                      id_estimated=r.id_estimated, id_measured=getattr(r, "id_measured", None))
     out = Path(out_dir)
     atomic_write_text(out / "cycles.csv", ga.cycles.to_csv())
     atomic_write_text(out / "spatiotemporal.csv", spatiotemporal_csv(ga.spatiotemporal))

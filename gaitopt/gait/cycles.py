@@ -12,7 +12,8 @@ Series (``variable``, unit)
 - joint angles ``<coordinate stem>`` (deg) for every rotational coordinate of a side (``hip_flexion`` of
   ``hip_flexion_r`` for side R) and the pelvis/trunk angles (``pelvis_tilt`` ..., cut at each side's strides);
 - joint moments ``<stem>_moment`` (N·m/kg) and powers ``<stem>_power`` (W/kg) from inverse dynamics with the
-  estimated GRF (available over the whole trial);
+  estimated GRF (available over the whole trial), and ``<stem>_moment_measured``, ``<stem>_power_measured`` with the
+  plates' loads for the strides whose stance was on plates;
 - per-foot GRF ``grf_ap``, ``grf_ml``, ``grf_vertical`` (% body weight) estimated, and ``grf_measured_ap`` ...
   from the plates for the strides whose stance (strike to foot off) was on plates;
 - centre of pressure ``cop_ap``, ``cop_ml`` (m) relative to the foot's heel point at its strike, along and across
@@ -197,7 +198,7 @@ def _sided_stems(names, suffixes=("_r", "_l")):
     return stems
 
 
-def cut_cycles(events, *, kinematics, model, grf_estimated=None, grf_measured=None, id_estimated=None,
+def cut_cycles(events, *, kinematics, model, grf_estimated=None, grf_measured=None, id_estimated=None, id_measured=None,
                plate_event_times: dict | None = None, walking_direction_W: np.ndarray | None = None,
                contact_positions: dict | None = None) -> GaitCycles:
     """Cut every series into strides per side and normalise them to 101 points.
@@ -213,6 +214,10 @@ def cut_cycles(events, *, kinematics, model, grf_estimated=None, grf_measured=No
         Per-foot loads at the kinematics times.
     id_estimated : gaitopt.dynamics.types.JointLoads, optional
         Moments and powers (estimated GRF).
+    id_measured : gaitopt.dynamics.types.JointLoads, optional
+        Moments and powers with the plates' loads: ``<stem>_moment_measured`` and ``<stem>_power_measured`` for the
+        strides whose stance was on plates (as ``grf_measured_*``; a leg's joint moments need only its own foot's
+        load, so the other foot off the plates does not spoil them).
     plate_event_times : dict, optional
         ``(side, kind) -> sorted times`` of plate events; measured-GRF cycles are made only for strides whose
         strike and foot off are plate events (within 1 ms).
@@ -268,14 +273,20 @@ def cut_cycles(events, *, kinematics, model, grf_estimated=None, grf_measured=No
                 add(stem, "deg", side, cut(np.degrees(kin.q[:, names.index(n)])))
         for n in central:
             add(n, "deg", side, cut(np.degrees(kin.q[:, names.index(n)])))
-        if id_estimated is not None:
-            jn = list(id_estimated.coordinate_names)
+        pe = plate_event_times or {}
+        on_plates = [k for k, (a, o, _) in enumerate(st)  # strides whose stance, strike to foot off, was on plates
+                     if _has(pe.get((side, "foot_strike"), ()), a) and _has(pe.get((side, "foot_off"), ()), o)]
+        for jl, suffix, keep in ((id_estimated, "", range(len(st))), (id_measured, "_measured", on_plates)):
+            if jl is None or not len(keep):
+                continue
+            jn = list(jl.coordinate_names)
+            sub = [grids[k] for k in keep]
             for stem in stems:
                 n = f"{stem}_{s}"
                 if n in jn:
                     j = jn.index(n)
-                    add(f"{stem}_moment", "N·m/kg", side, cut(id_estimated.tau_per_kg[:, j]))
-                    add(f"{stem}_power", "W/kg", side, cut(id_estimated.power[:, j] / id_estimated.body_mass_kg))
+                    add(f"{stem}_moment{suffix}", "N·m/kg", side, [np.interp(g, t, jl.tau_per_kg[:, j]) for g in sub])
+                    add(f"{stem}_power{suffix}", "W/kg", side, [np.interp(g, t, jl.power[:, j] / jl.body_mass_kg) for g in sub])
         for tag, loads in (("grf", grf_estimated), ("grf_measured", grf_measured)):
             if loads is None or s not in loads.sides:
                 continue
@@ -283,9 +294,7 @@ def cut_cycles(events, *, kinematics, model, grf_estimated=None, grf_measured=No
             f = loads.f_W[:, j]
             keep = list(range(len(st)))
             if tag == "grf_measured":
-                pe = plate_event_times or {}
-                keep = [k for k, (a, o, _) in enumerate(st)
-                        if _has(pe.get((side, "foot_strike"), ()), a) and _has(pe.get((side, "foot_off"), ()), o)]
+                keep = on_plates
                 if not keep:
                     continue
             sub = [grids[k] for k in keep]
@@ -304,7 +313,11 @@ def cut_cycles(events, *, kinematics, model, grf_estimated=None, grf_measured=No
                 add("cop_ap", "m", side, rows_ap)
                 add("cop_ml", "m", side, rows_ml)
     return GaitCycles(percent=pct, variables=tuple(variables), units=units, values=values, strides=strides, n_partial=n_partial,
-                      info={"kinetics": "inverse dynamics with the estimated GRF" if id_estimated is not None else None,
+                      info={"kinetics": "; ".join(k for k in (
+                                "inverse dynamics with the estimated GRF" if id_estimated is not None else "",
+                                "with the plates' loads (*_measured) for the strides whose stance was on plates"
+                                if id_measured is not None and any(v.endswith("_measured") and "moment" in v for v in variables) else "")
+                                if k) or None,
                             "partial_strides": why, "walking_direction_W": [float(u[0]), float(u[1])]})
 
 
