@@ -108,7 +108,7 @@ def _resolve_model(trial, model, static, *, markerset, calibrate: bool, height_m
     (on the static trial when given, else on the dynamic trial itself); specs are resolved by
     :func:`gaitopt.kinematics.calibrate_for_trial` (:func:`gaitopt.kinematics.load_model_spec`)."""
     if isinstance(model, Model):
-        return model, None, {"model": model.name, "calibrated": False,
+        return model, None, {"model": model.name, "calibrated": False, "mass_kg": float(model.total_mass),
                              "locked_coordinates": [c for c, lk in zip(model.coordinate_names, model.locked) if lk]}
     given = isinstance(model, Calibration)
     spec = model.base_model if given else str(model or "humanoid")
@@ -391,7 +391,8 @@ def run(
     ----------
     trial : gaitopt.io.trial.Trial, or str or path
         Markers in world, m; plates when measured GRF are wanted.  A path is read with
-        :func:`gaitopt.io.read_trial` (C3D or TRC).
+        :func:`gaitopt.io.read_trial` (C3D or TRC); a TRC's plates come from its GRF .mot with
+        ``gaitopt.io.trial_with_storage_plates(read_trial(trc), grf_mot)`` (``gaitopt run --forces``).
     model : Model, Calibration, str or path, optional
         A :class:`gaitopt.model.model.Model`, a :class:`gaitopt.kinematics.Calibration` (its model is
         used and it is saved with the outputs as if :func:`run` had calibrated: a subject's calibration
@@ -892,7 +893,8 @@ def choose_cutoff(trial, cutoff_hz) -> tuple:
         return fc, {"cutoff_hz": fc, "method": method, **d}
     fc = float(cutoff_hz)
     if not 0 < fc < trial.rate_hz / 2:
-        raise ValueError(f"cutoff_hz {fc} must lie between 0 and half the marker rate ({trial.rate_hz / 2} Hz)")
+        raise ValueError(f"cutoff_hz {fc:g} must be above 0 and below half the marker rate ({trial.rate_hz / 2:g} Hz); "
+                         "None for no low-pass")
     return fc, {"cutoff_hz": fc, "method": "given"}
 
 
