@@ -73,7 +73,8 @@ def recording_warnings():
     Yields
     ------
     list of str
-        Filled when the block ends: one text per finding (a :class:`Finding`'s key, else the text), in order.
+        Filled when the block ends: one text per finding (a :class:`Finding`'s key, else the text), in order, of the
+        ``UserWarning`` kinds (a library's ``RuntimeWarning`` is passed on but not recorded).
     """
     texts: list = []
     recorded: list = []
@@ -89,6 +90,7 @@ def recording_warnings():
         for w in recorded:  # outside the recording: the caller's filters and display apply
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, registry=registry)
         seen: dict = {}
-        for w in recorded:
-            seen.setdefault(getattr(w.message, "key", None) or str(w.message), str(w.message))
+        for w in recorded:  # warnings about the data (UserWarning and its kinds), not a library's RuntimeWarning
+            if issubclass(w.category, UserWarning):
+                seen.setdefault(getattr(w.message, "key", None) or str(w.message), str(w.message))
         texts[:] = list(seen.values())

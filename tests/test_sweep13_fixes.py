@@ -403,3 +403,19 @@ def test_gait_cycles_have_kinetics_with_the_plates(shared, tmp_path, grf):
     assert ("knee_angle_moment" in cyc["variables"]) == (grf == "both")
     svg = (out / "cycles_kinetics.svg").read_text()
     assert ("plates dashed" in svg) == (grf == "both") and ("strides on plates" in svg) == (grf == "measured")
+
+
+def test_recording_warnings_passes_every_warning_on_and_records_the_data_ones():
+    from gaitopt.errors import Finding, recording_warnings
+
+    with warnings.catch_warnings(record=True) as outer:
+        warnings.simplefilter("always")
+        with pytest.raises(ValueError):
+            with recording_warnings() as texts:
+                warnings.warn("plate 1 pulls")
+                warnings.warn(RuntimeWarning("Mean of empty slice"))
+                warnings.warn(Finding("sole 130 mm", key="sole"))
+                warnings.warn(Finding("sole 104 mm", key="sole"))
+                raise ValueError("the run failed")  # the warnings still reach the caller: they may say why
+    assert texts == ["plate 1 pulls", "sole 130 mm"]
+    assert [str(w.message) for w in outer] == ["plate 1 pulls", "Mean of empty slice", "sole 130 mm", "sole 104 mm"]
