@@ -419,3 +419,24 @@ def test_recording_warnings_passes_every_warning_on_and_records_the_data_ones():
                 raise ValueError("the run failed")  # the warnings still reach the caller: they may say why
     assert texts == ["plate 1 pulls", "sole 130 mm"]
     assert [str(w.message) for w in outer] == ["plate 1 pulls", "Mean of empty slice", "sole 130 mm", "sole 104 mm"]
+
+
+def test_a_manual_coordinate_task_value_is_in_the_coordinates_units(shared, tmp_path):
+    # OpenSim 4.6's IK tool holds subtalar_angle_r at 11.459 deg for manual_value 0.2 (radians); gaitopt had read 0.2 deg
+    import numpy as np
+
+    from gaitopt.io import read_storage
+
+    text = shared(S01 + "subject01_Setup_IK.xml").read_text()
+    i = text.index('<IKCoordinateTask name="subtalar_angle_r">')
+    j = text.index("</IKCoordinateTask>", i)
+    task = text[i:j].replace("<value_type>default_value</value_type>", "<value_type>manual_value</value_type>")
+    task = task.replace("<value>0</value>", "<value>0.2</value>")
+    assert "<value>0.2</value>" in task
+    setup = tmp_path / "setup_manual.xml"
+    setup.write_text(text[:i] + task + text[j:])
+    assert main(["run", str(shared(S01 + "subject01_walk1.trc")), "--model", str(shared(S01 + "subject01_simbody.osim")),
+                 "--ik-setup", str(setup), "--ik", "frame", "--grf", "estimated", "--outputs", "ik-id",
+                 "--out", str(tmp_path / "o"), "--quiet"]) == 0
+    ik = read_storage(tmp_path / "o" / "ik.mot")
+    assert np.mean(ik.data[:, ik.labels.index("subtalar_angle_r")]) == pytest.approx(np.degrees(0.2), abs=0.5)

@@ -781,7 +781,8 @@ class IKCoordinateTask:
     weight : float
     value_type : {"default_value", "manual_value", "from_file"}
     value : float
-        Target for ``manual_value`` (as in the file: degrees for rotational coordinates).
+        Target for ``manual_value``, as in the file: the coordinate's own units (radians for rotational
+        coordinates, as OpenSim's IK tool reads it).
     """
 
     name: str

@@ -1072,8 +1072,8 @@ def coordinate_tasks_from_setup(setup, model) -> tuple:
     Returns
     -------
     tasks : tuple of CoordinateTask
-        ``default_value`` -> ``value=None``; ``manual_value`` converted from degrees for
-        rotational coordinates; ``from_file`` tasks are returned with ``value=nan`` and listed in
+        ``default_value`` -> ``value=None``; ``manual_value`` as written (the coordinate's own units:
+        radians or metres, as OpenSim's IK tool takes it); ``from_file`` tasks are returned with ``value=nan`` and listed in
         ``from_file`` for :func:`solve_ik_setup` to fill per frame.
     from_file : tuple of str
         Names of the coordinates whose targets come from ``setup.coordinate_file``.
@@ -1089,8 +1089,9 @@ def coordinate_tasks_from_setup(setup, model) -> tuple:
         if t.value_type == "default_value":
             tasks.append(CoordinateTask(t.name, t.weight, None))
         elif t.value_type == "manual_value":
-            v = np.deg2rad(t.value) if model.coordinate_units[i] == "rad" else t.value
-            tasks.append(CoordinateTask(t.name, t.weight, float(v)))
+            # in the coordinate's own units, radians or metres, as OpenSim 4.6's IK tool reads it (a setup's 0.2 on
+            # subtalar_angle_r holds it at 11.46 deg there)
+            tasks.append(CoordinateTask(t.name, t.weight, float(t.value)))
         elif t.value_type == "from_file":
             tasks.append(CoordinateTask(t.name, t.weight, float("nan")))
             from_file.append(t.name)
