@@ -30,7 +30,7 @@ from gaitopt.errors import InputFileError, MissingDataError, SolveError, recordi
 from gaitopt.frames import STANDARD_GRAVITY
 from gaitopt.gait import write_gait_outputs
 from gaitopt.grf import (ContactLoads, assign_plates_to_feet, beside_plates, detect_contacts, estimate_grf, has_outline,
-                         plate_timing_offset, write_grf)
+                         plate_timing_offset, warn_if_no_contact, write_grf)
 from gaitopt.io import read_trial
 from gaitopt.io.files import atomic_write_text
 from gaitopt.io.trial import Trial, source_name
@@ -540,6 +540,11 @@ def run(
     if grf in ("estimated", "both"):
         t0 = stage("grf_estimated")
         est = estimate_grf(mdl, kin, trunk="as-is")  # the trunk step is done above
+        warn_if_no_contact(est.in_contact, source_name(trial), (
+            f"the trial spans {float(kin.times[-1] - kin.times[0]):.2f} s, too short to show a stride, and the contact detection "
+            "takes the feet's rest heights and the floor's (a treadmill belt's) speed from the motion: analyse at least a "
+            "stride" if "no stride found" in str((cutoff_info or {}).get("method", "")) else
+            "check the floor height and the model's sole points against the foot markers"))
         timings["grf_estimated"] = time.perf_counter() - t0
     if has_plates and grf in ("measured", "both"):
         t0 = stage("grf_measured")

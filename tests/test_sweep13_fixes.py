@@ -440,3 +440,15 @@ def test_a_manual_coordinate_task_value_is_in_the_coordinates_units(shared, tmp_
                  "--out", str(tmp_path / "o"), "--quiet"]) == 0
     ik = read_storage(tmp_path / "o" / "ik.mot")
     assert np.mean(ik.data[:, ik.labels.index("subtalar_angle_r")]) == pytest.approx(np.degrees(0.2), abs=0.5)
+
+
+def test_a_window_too_short_for_contact_detection_is_warned(shared, tmp_path, capsys):
+    # subject01 from 1.5 to 1.8 s: an all-zero estimated GRF (593.8 N residual) with exit 0, "no plate loaded by this foot"
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(["run", str(shared(S01 + "subject01_walk1.trc")), "--static", str(shared(S01 + "subject01_static.trc")),
+                     "--forces", str(shared(S01 + "subject01_walk1_grf.mot")), "--mass", "72", "--time-range", "1.5", "1.8",
+                     "--outputs", "ik-id", "--out", str(tmp_path / "o"), "--quiet"]) == 0
+    said = [str(w.message) for w in caught if "no foot is in contact with the floor in any frame" in str(w.message)]
+    assert len(said) == 1 and "analyse at least a stride" in said[0]
+    assert "r undefined (the estimate is constant)" in capsys.readouterr().out

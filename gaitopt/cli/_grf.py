@@ -85,7 +85,7 @@ def run(args) -> int:
     """Run ``gaitopt grf`` with parsed arguments; returns the exit status."""
     # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.kinematics import kinematics_from_storage
-    from gaitopt.grf import detect_contacts, estimate_grf, write_grf, write_unmatched
+    from gaitopt.grf import detect_contacts, estimate_grf, warn_if_no_contact, write_grf, write_unmatched
     from gaitopt.io.files import atomic_write_text, jsonable
 
     import numpy as np
@@ -106,12 +106,8 @@ def run(args) -> int:
     if args.floor_height is not None:
         floor = float(args.floor_height)  # OpenSim Y up = world Z
     contacts = detect_contacts(model, kin, floor_height=floor)
-    if not np.asarray(contacts.in_contact).any():
-        import warnings
-
-        warnings.warn(f"{args.coordinates}: no foot is in contact with the floor in any frame, so every ground force written is "
-                      "zero: check that the coordinates belong to this model (its names, units and the motion's floor), and "
-                      "--floor-height", stacklevel=1)
+    warn_if_no_contact(contacts.in_contact, args.coordinates, "check that the coordinates belong to this model (its names, "
+                       "units and the motion's floor), and --floor-height")
     options = {} if args.mu is None else {"mu": float(args.mu)}
     if getattr(args, "matching", None):
         options["matching"] = args.matching

@@ -121,7 +121,9 @@ def _print_summary(s: dict) -> None:
         for side in ("r", "l"):
             if side in s["grf"]:
                 row = s["grf"][side]
-                parts = [f"{ax}: RMSE {100 * row[ax]['rmse_bw']:.1f} %BW r={row[ax]['r']:.3f}" for ax in "xyz" if row[ax]["rmse_bw"] is not None and row[ax]["r"] is not None]
+                parts = [f"{ax}: RMSE {100 * row[ax]['rmse_bw']:.1f} %BW " + (f"r={row[ax]['r']:.3f}" if row[ax]["r"] is not None else
+                                                                             "r undefined (the estimate is constant)")
+                         for ax in "xyz" if row[ax]["rmse_bw"] is not None]
                 print(f"GRF {side.upper()} foot (estimated vs plates, stance):  " + ("   ".join(parts) or "no plate loaded by this foot"))
     for k, v in s.get("residuals", {}).items():
         if v.get("force_rms_n") is None:  # no frame to score (e.g. a time range with no foot wholly on a plate)

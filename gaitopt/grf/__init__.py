@@ -22,6 +22,7 @@ from gaitopt.grf.contact import (
     floor_height_from_plates,
     sole_points_from_markers,
     walking_speed,
+    warn_if_no_contact,
 )
 from gaitopt.grf.io import grf_columns, grf_labels, write_grf, write_unmatched
 from gaitopt.grf.measured import (assign_plates_to_feet, beside_plates, has_outline, loads_from_plates, measured_contact_loads,
@@ -78,6 +79,7 @@ __all__ = [
     "unobserved_trunk_coordinates",
     "upright_trunk",
     "walking_speed",
+    "warn_if_no_contact",
     "write_grf",
     "write_unmatched",
 ]

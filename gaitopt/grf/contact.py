@@ -132,7 +132,7 @@ from gaitopt.frames import skew
 from gaitopt.io.trial import Event
 from gaitopt.signal import true_runs
 
-__all__ = ["ContactState", "detect_contacts", "floor_height_from_plates", "contact_events", "walking_speed", "estimate_ground_velocity",
+__all__ = ["ContactState", "detect_contacts", "warn_if_no_contact", "floor_height_from_plates", "contact_events", "walking_speed", "estimate_ground_velocity",
            "sole_points_from_markers"]
 
 
@@ -683,3 +683,26 @@ def contact_events(times: np.ndarray, in_contact: np.ndarray, sides) -> list:
         for i in np.flatnonzero(d == -1):
             ev.append(Event(float(times[i + 1]), s.upper(), "foot_off"))
     return sorted(ev, key=lambda e: e.time_s)
+
+
+def warn_if_no_contact(in_contact, source: str, hint: str) -> bool:
+    """Warn that no foot touches the floor in any frame (every estimated ground force is then zero); True when so.
+
+    Parameters
+    ----------
+    in_contact : array_like of bool, shape (T, F)
+        A contact state's or a load estimate's ``in_contact``.
+    source : str
+        The file, named in the warning.
+    hint : str
+        What to check, for the warning.
+
+    Returns
+    -------
+    bool
+    """
+    if np.asarray(in_contact, bool).any():
+        return False
+    warnings.warn(f"{source}: no foot is in contact with the floor in any frame, so every estimated ground force is zero "
+                  f"(its residual is the body's weight): {hint}", stacklevel=3)
+    return True
