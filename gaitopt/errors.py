@@ -64,6 +64,12 @@ class Finding(UserWarning):
         self.key = key
 
 
+class _Texts(list):
+    """The texts :func:`recording_warnings` records, with their finding keys (``keys``)."""
+
+    keys: list = []
+
+
 @contextlib.contextmanager
 def recording_warnings():
     """Record the warnings raised inside the block, for a summary, and pass each on to the caller when it ends (also
@@ -74,9 +80,10 @@ def recording_warnings():
     ------
     list of str
         Filled when the block ends: one text per finding (a :class:`Finding`'s key, else the text), in order, of the
-        ``UserWarning`` kinds (a library's ``RuntimeWarning`` is passed on but not recorded).
+        ``UserWarning`` kinds (a library's ``RuntimeWarning`` is passed on but not recorded); its ``keys`` attribute
+        holds each text's finding key.
     """
-    texts: list = []
+    texts = _Texts()
     recorded: list = []
     try:
         with warnings.catch_warnings(record=True) as caught:
@@ -94,3 +101,4 @@ def recording_warnings():
             if issubclass(w.category, UserWarning):
                 seen.setdefault(getattr(w.message, "key", None) or str(w.message), str(w.message))
         texts[:] = list(seen.values())
+        texts.keys = list(seen)

@@ -149,7 +149,7 @@ def model_summary(spec: str, trial, static, cal, *, mass_kg: float | None = None
     """
     m = cal.model
     info = {"model": spec, "calibrated": bool(cal.calibrated), "mass_unknown": _mass_unknown(spec, trial, static, mass_kg),
-            "source": source_name(trial),
+            "source": source_name(trial), "mass_kg": float(m.total_mass),  # the model's, whatever its origin
             "locked_coordinates": [c for c, lk in zip(m.coordinate_names, m.locked) if lk],
             "locked_values_rad": {k: float(v) for k, v in (m.metadata.get("locked_values") or {}).items()}}
     if cal.calibrated:
@@ -247,7 +247,7 @@ def feet_beside_plates(model, kin, trial, measured, *, contacts=None) -> list:
 
 def _mass_origin(model, trial, static, mass_kg) -> str:
     """Where a run's model mass comes from, in words (for messages)."""
-    if isinstance(model, (Model, Calibration)):
+    if isinstance(model, Model):
         return "the model given"
     if mass_kg:
         return "given: --mass"
@@ -255,6 +255,8 @@ def _mass_origin(model, trial, static, mass_kg) -> str:
         return f"from {Path(source_name(trial)).name}"
     if static is not None and getattr(static.subject, "mass_kg", None):
         return f"from the static trial {Path(source_name(static)).name}"
+    if isinstance(model, Calibration):
+        return "the subject's calibration"
     return "the model file's own" if str(model or "humanoid") not in SHIPPED_NAMES else "the shipped model's default"
 
 
@@ -360,7 +362,8 @@ def _recording_warnings(fn):
     def wrapper(*args, **kwargs):
         with recording_warnings() as texts:
             res = fn(*args, **kwargs)
-        return replace(res, summary={**res.summary, "warnings": list(texts)})
+        # the keys (not written) let a later stage's findings that are the same finding be told apart (write_results)
+        return replace(res, summary={**res.summary, "warnings": list(texts), "_warning_keys": list(texts.keys)})
 
     return wrapper
 
@@ -1006,8 +1009,11 @@ def write_results(results: Results, out_dir, *, plots: bool = True, report: bool
         # Gait analysis (gaitopt.gait): events, cycles, spatio-temporal parameters -> CSV files and summary blocks.
         analysis = None
         if gait:
-            analysis, gait_summary = write_gait_outputs(tmp, r)
+            with recording_warnings() as gait_warnings:  # the gait analysis's own findings join the run's in summary.json
+                analysis, gait_summary = write_gait_outputs(tmp, r)
             summary.update(gait_summary)
+            said, keys = list(summary.get("warnings") or []), set(summary.get("_warning_keys") or ())
+            summary["warnings"] = said + [t for t, k in zip(gait_warnings, gait_warnings.keys) if t not in said and k not in keys]
         figures = []
         if plots:
             figures = P.write_figures(tmp, r, gait=analysis, reference=(extra or {}).get("_reference_kinematics"))

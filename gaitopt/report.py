@@ -169,7 +169,7 @@ def _headline(summary: Mapping, results, title: str, replay: bool = True) -> str
     mass = m.get("mass_kg") or (subj.mass_kg if subj is not None else None)
     height = m.get("height_m") or (subj.height_m if subj is not None else None)
     if mass:
-        who.append(f"{mass:.1f} kg")
+        who.append(f"{mass:.1f} kg" + (" (the model's default: no mass given)" if m.get("mass_unknown") else ""))
     if height:
         who.append(f"{height:.2f} m")
     parts.append(f"<span><b>Subject</b> {', '.join(who) or 'unknown'}</span>")
@@ -187,9 +187,11 @@ def _headline(summary: Mapping, results, title: str, replay: bool = True) -> str
     w = plain_warnings(summary)
     failed = _failed_residuals(summary, _residual_limits(results))
     if failed:  # the rule for inverse dynamics of measured motion (OpenSim's ID on subject01: 56.7 N RMS, 158 N peak), so last
-        w.append(f"The pelvis residuals with the {' and the '.join(failed)} GRF exceed the Hicks et al. (2015) limits, as inverse "
-                 "dynamics of measured motion usually does (OpenSim's ID too): the loads and the motion disagree; gaitopt run "
-                 "--consistent solves for a motion and loads that agree (see the residuals under data quality).")
+        then = ("the consistent reconstruction below solved for a motion and loads that agree" if summary.get("consistent") else
+                "gaitopt run --consistent solves for a motion and loads that agree")
+        w.append(f"The pelvis residuals of IK + ID with the {' and the '.join(failed)} GRF exceed the Hicks et al. (2015) limits, as "
+                 f"inverse dynamics of measured motion usually does (OpenSim's ID too): the loads and the motion disagree; {then} "
+                 "(see the residuals under data quality).")
     if w:
         out.append("<div class='warn'><b>Read this first</b><ul>" + "".join(f"<li>{html.escape(x)}</li>" for x in w) + "</ul></div>")
     else:

@@ -452,3 +452,20 @@ def test_a_window_too_short_for_contact_detection_is_warned(shared, tmp_path, ca
     said = [str(w.message) for w in caught if "no foot is in contact with the floor in any frame" in str(w.message)]
     assert len(said) == 1 and "analyse at least a stride" in said[0]
     assert "r undefined (the estimate is constant)" in capsys.readouterr().out
+
+
+def test_the_gait_analysis_findings_and_a_model_files_mass_reach_the_summary(shared, tmp_path):
+    # the running trial with its .osim: the sole-point warning came from the gait events' contact detection, after the run,
+    # and was missing from summary.json; the .osim's mass was missing too (the report said "Subject unknown")
+    out = tmp_path / "o"
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(["run", str(shared(RUN + "ExpData/motion_capture_run.trc")), "--model", str(shared(RUN + "Scale/subject_scaled_run.osim")),
+                     "--forces", str(shared(RUN + "ExpData/grf_run.mot")), "--ik-setup", str(shared(RUN + "IK/ik_setup_run.xml")),
+                     "--time-range", "1.0", "3.0", "--no-replay", "--out", str(out), "--quiet"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    shown = {str(w.message) for w in caught}
+    assert s["warnings"] and set(s["warnings"]) <= shown and "_warning_keys" not in s
+    assert any("sole points" in t for t in shown) == any("sole points" in t for t in s["warnings"])
+    assert s["model"]["mass_kg"] == pytest.approx(72.84, abs=0.01)
+    assert "Subject</b> unknown" not in (out / "report.html").read_text()

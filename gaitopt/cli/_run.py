@@ -173,7 +173,8 @@ def _run(args) -> int:
               consistent=args.consistent or args.segment_masses is not None,
               consistent_options=_consistent_options(args), ik_setup=setup)
     said = list(read_warnings) + [t for t in res.summary.get("warnings", []) if t not in read_warnings]
-    res = replace(res, summary={**res.summary, "warnings": said})
+    keys = list(read_warnings.keys) + list(res.summary.get("_warning_keys", []))
+    res = replace(res, summary={**res.summary, "warnings": said, "_warning_keys": keys})
     full = args.outputs == "all"
     res.write(out, replay=not args.no_replay and full, plots=full, report=full, gait=full)
     _print_summary(res.summary)
