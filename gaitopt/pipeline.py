@@ -271,7 +271,8 @@ def _out_of_sync_text(sync: dict, *, mass_from_plates: bool) -> str:
     hurt = ("the subject mass taken from the plates, " if mass_from_plates else "") + "the measured-GRF residuals and scores"
     return (f"the plates load {abs(ms):.0f} ms {'later' if ms > 0 else 'earlier'} than the feet touch the floor by the markers "
             f"(median over {sync['windows']} plate window(s); a kinematic foot strike or foot off is within about "
-            f"{1000 * sync['tolerance_s']:.0f} ms of the plates'): plates and markers look out of sync, and {hurt} are off. "
+            f"{1000 * sync['tolerance_s']:.0f} ms of the plates'): plates and markers look out of sync, and {hurt} are off "
+            "(the gait events and cycles leave the plates out). "
             f"Check that the force data and the markers share one time origin (a GRF file's time column against the TRC's, "
             f"an analog offset in the C3D): moving the force data's times by about {-sync['offset_s']:+.3f} s lines them up")
 

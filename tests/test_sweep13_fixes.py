@@ -469,3 +469,19 @@ def test_the_gait_analysis_findings_and_a_model_files_mass_reach_the_summary(sha
     assert any("sole points" in t for t in shown) == any("sole points" in t for t in s["warnings"])
     assert s["model"]["mass_kg"] == pytest.approx(72.84, abs=0.01)
     assert "Subject</b> unknown" not in (out / "report.html").read_text()
+
+
+def test_plates_out_of_sync_are_left_out_of_the_gait_cycles(shared, tmp_path):
+    # subject01's GRF 0.2 s late: the cycles' knee moment with the plates peaked at 2.09 N·m/kg (0.52 in sync)
+    from test_plate_sync import _shifted_grf
+
+    out = tmp_path / "o"
+    grf = _shifted_grf(shared(S01 + "subject01_walk1_grf.mot"), tmp_path / "late_grf.mot", 0.2)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(["run", str(shared(S01 + "subject01_walk1.trc")), "--static", str(shared(S01 + "subject01_static.trc")),
+                     "--forces", str(grf), "--no-replay", "--out", str(out), "--quiet"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["plate_timing"]["out_of_sync"]
+    assert not [v for v in s["cycles"]["variables"] if v.endswith("_measured") or v.startswith("grf_measured")]
+    assert any("the gait events and cycles leave the plates out" in str(w.message) for w in caught)

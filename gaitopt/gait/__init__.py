@@ -106,7 +106,8 @@ def write_gait_outputs(out_dir, results) -> tuple:
     out_dir : path-like
         Folder being written (the pipeline's temporary output folder).
     results : object
-        With ``trial``, ``model``, ``kinematics``, ``grf_estimated``, ``grf_measured``, ``id_estimated`` (and ``id_measured``)
+        With ``trial``, ``model``, ``kinematics``, ``grf_estimated``, ``grf_measured``, ``id_estimated`` (and ``id_measured``;
+        the plates are left out when ``summary["plate_timing"]`` says they are out of sync)
         (a :class:`gaitopt.pipeline.Results`).
 
     Returns
@@ -116,8 +117,10 @@ def write_gait_outputs(out_dir, results) -> tuple:
         ``events``, ``spatiotemporal``, ``cycles`` for ``summary.json``.
     """
     r = results
-    ga = analyse_gait(r.trial, r.model, r.kinematics, grf_estimated=r.grf_estimated, grf_measured=r.grf_measured,
-                      id_estimated=r.id_estimated, id_measured=getattr(r, "id_measured", None))
+    # plates whose clock is off (gaitopt.grf.plate_timing_offset) would time the events and the measured cycles wrongly
+    in_sync = not ((getattr(r, "summary", None) or {}).get("plate_timing") or {}).get("out_of_sync")
+    ga = analyse_gait(r.trial, r.model, r.kinematics, grf_estimated=r.grf_estimated, grf_measured=r.grf_measured if in_sync else None,
+                      id_estimated=r.id_estimated, id_measured=getattr(r, "id_measured", None) if in_sync else None)
     out = Path(out_dir)
     atomic_write_text(out / "cycles.csv", ga.cycles.to_csv())
     atomic_write_text(out / "spatiotemporal.csv", spatiotemporal_csv(ga.spatiotemporal))
