@@ -485,3 +485,11 @@ def test_plates_out_of_sync_are_left_out_of_the_gait_cycles(shared, tmp_path):
     assert s["plate_timing"]["out_of_sync"]
     assert not [v for v in s["cycles"]["variables"] if v.endswith("_measured") or v.startswith("grf_measured")]
     assert any("the gait events and cycles leave the plates out" in str(w.message) for w in caught)
+
+
+def test_the_summary_printer_says_when_only_end_frames_were_there(capsys):
+    from gaitopt.cli._run import _print_summary
+
+    _print_summary({"n_frames": 11, "marker_rms_m": 0.01, "marker_max_m": 0.02,
+                    "residuals": {"estimated": {"n_frames": 0, "force_rms_n": None, "frames_left_out_at_the_ends": 11}}})
+    assert "11 frames near the trial's ends are left out" in capsys.readouterr().out

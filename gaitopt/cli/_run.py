@@ -127,7 +127,11 @@ def _print_summary(s: dict) -> None:
                 print(f"GRF {side.upper()} foot (estimated vs plates, stance):  " + ("   ".join(parts) or "no plate loaded by this foot"))
     for k, v in s.get("residuals", {}).items():
         if v.get("force_rms_n") is None:  # no frame to score (e.g. a time range with no foot wholly on a plate)
-            print(f"residuals ({k} GRF): none: no frame qualifies ({v.get('frames') or 'no frames'})")
+            ends = v.get("frames_left_out_at_the_ends")
+            why = v.get("frames") or "no frames"
+            if ends:
+                why += f"; {ends} frames near the trial's ends are left out (within half a cut-off period: their accelerations are the smoother's)"
+            print(f"residuals ({k} GRF): none: no frame qualifies ({why})")
             continue
         print(f"residuals ({k} GRF): force RMS {v['force_rms_n']:.1f} N (peak {v['force_peak_n']:.1f}), moment RMS {v['moment_rms_nm']:.1f} N·m (peak {v['moment_peak_nm']:.1f})")
     c = s.get("consistent")
