@@ -1214,6 +1214,8 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
                 _write_state(out, s, digests[s.key], {**r, "row": row})
             except OSError:
                 pass
+            if r["status"] != "ok":
+                _remove_stale_outputs(out / s.subject / s.name)
             counts[r["status"] if r["status"] == "ok" else "failed"] += 1
             if bar is not None:
                 bar.set_postfix(ok=counts["ok"], failed=counts["failed"], refresh=False)
@@ -1280,6 +1282,15 @@ def _trial_cost(spec: TrialSpec, *, own_calibration: bool) -> float:
     except OSError:
         return 0.0
     return size * (2.0 if own_calibration else 1.0)
+
+
+def _remove_stale_outputs(folder: Path) -> None:
+    """Remove a failed trial's folder left by an earlier run (of other inputs or options): its files would stand for
+    results this run could not make.  Only a gaitopt output folder (with its ``summary.json``) is removed."""
+    import shutil
+
+    if folder.is_dir() and (folder / "summary.json").is_file():
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def _remove_partial_folders(out: Path, subjects) -> None:

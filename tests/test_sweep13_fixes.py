@@ -493,3 +493,21 @@ def test_the_summary_printer_says_when_only_end_frames_were_there(capsys):
     _print_summary({"n_frames": 11, "marker_rms_m": 0.01, "marker_max_m": 0.02,
                     "residuals": {"estimated": {"n_frames": 0, "force_rms_n": None, "frames_left_out_at_the_ends": 11}}})
     assert "11 frames near the trial's ends are left out" in capsys.readouterr().out
+
+
+def test_a_trial_that_fails_on_a_rerun_leaves_no_outputs_of_the_earlier_run(shared, tmp_path):
+    # a trial re-run by --resume after its input changed, and failing, kept the earlier run's folder: old results for new inputs
+    import shutil
+
+    from gaitopt.batch import RunOptions, run_batch
+
+    study = tmp_path / "study" / "s1"
+    study.mkdir(parents=True)
+    shutil.copy(shared(S01 + "subject01_walk1.trc"), study / "walk.trc")
+    opts = RunOptions(grf="estimated", outputs="ik-id", ik="frame")
+    first = run_batch([tmp_path / "study"], tmp_path / "out", options=opts, workers=1, progress=False)
+    assert [o.status for o in first.outcomes] == ["ok"] and (tmp_path / "out" / "s1" / "walk" / "summary.json").is_file()
+    (study / "walk.trc").write_text("not a TRC\n")
+    again = run_batch([tmp_path / "study"], tmp_path / "out", options=opts, workers=1, progress=False, resume=True)
+    assert [o.status for o in again.outcomes] == ["failed"]
+    assert not (tmp_path / "out" / "s1" / "walk").exists()
