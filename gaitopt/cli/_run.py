@@ -125,7 +125,8 @@ def _print_summary(s: dict) -> None:
                                                                              "r undefined (the estimate is constant)")
                          for ax in "xyz" if row[ax]["rmse_bw"] is not None]
                 print(f"GRF {side.upper()} foot (estimated vs plates, stance):  " + ("   ".join(parts) or "no plate loaded by this foot"))
-    for k, v in s.get("residuals", {}).items():
+    for key, v in s.get("residuals", {}).items():
+        k = {"estimated_on_measured_frames": "estimated, on the measured frames,"}.get(key, key)
         if v.get("force_rms_n") is None:  # no frame to score (e.g. a time range with no foot wholly on a plate)
             ends = v.get("frames_left_out_at_the_ends")
             why = v.get("frames") or "no frames"
