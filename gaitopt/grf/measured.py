@@ -710,8 +710,7 @@ def plate_timing_offset(contacts, plates: Sequence, *, threshold_n: float = 20.0
         P = np.asarray(contacts.p_WC[j], float)
         for a, b in true_runs(contacts.in_contact[:, j]):
             stances.append((j, t[a], t[b - 1], np.nanmean(P[a:b, :, :2], axis=(0, 1))))
-    foot_length = max((float(np.ptp(np.asarray(contacts.p_WC[j], float)[0, :, :2] @ _long_axis(contacts.p_WC[j])))
-                       for j in range(len(contacts.sides))), default=0.0)
+    foot_length = max((_sole_length(contacts.p_WC[j]) for j in range(len(contacts.sides))), default=0.0)
     # a stance's CoP lies on its foot: its median within half a foot length of the sole's centroid (7-8 cm on the shared
     # trials, against 19 cm to the other foot beside it on subject01's treadmill)
     gate = 0.5 * (foot_length if foot_length > 0 else 0.25)
@@ -746,11 +745,14 @@ def plate_timing_offset(contacts, plates: Sequence, *, threshold_n: float = 20.0
             "tolerance_s": float(tolerance_s), "out_of_sync": bool(abs(offset) > tolerance_s)}
 
 
-def _long_axis(points) -> np.ndarray:
-    """Unit horizontal direction of a foot's sole points' largest extent (heel to toe), from its first frame."""
-    xy = np.asarray(points, float)[0, :, :2]
-    xy = xy[np.all(np.isfinite(xy), axis=1)]
-    if len(xy) < 2:
-        return np.array([1.0, 0.0])
-    _, _, vt = np.linalg.svd(xy - xy.mean(axis=0))
-    return vt[0]
+def _sole_length(points) -> float:
+    """A foot's length from its sole points (T, C, 3): the median over frames of their horizontal extent along the
+    foot's long axis (heel to toe), m; 0 when fewer than two points are known."""
+    P = np.asarray(points, float)[:, :, :2]
+    out = []
+    for xy in P[::max(1, len(P) // 50)]:  # 50 frames or so: the sole is rigid
+        xy = xy[np.all(np.isfinite(xy), axis=1)]
+        if len(xy) >= 2:
+            _, _, vt = np.linalg.svd(xy - xy.mean(axis=0))
+            out.append(float(np.ptp(xy @ vt[0])))
+    return float(np.median(out)) if out else 0.0
