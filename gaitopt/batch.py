@@ -721,6 +721,10 @@ def _run_trial(job: dict) -> dict:
         with warnings.catch_warnings(record=True) as caught, _Deadline(job.get("timeout_s")) as deadline:
             warnings.simplefilter("always")
             res, calibration_note = _pipeline_for(spec, opts, deadline, job.get("calibration"))
+            # summary.json holds what gaitopt run's would: the subject calibration's and the reading's warnings too
+            cal_warnings = (job.get("calibration") or {}).get("warnings", []) if calibration_note.startswith("subject") else []
+            said = [*cal_warnings, *(str(w.message) for w in caught if issubclass(w.category, UserWarning)), *res.summary.get("warnings", [])]
+            res = replace(res, summary={**res.summary, "warnings": list(dict.fromkeys(said))})
             deadline.check("write")
             t_w = time.perf_counter()
             # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
@@ -732,7 +736,6 @@ def _run_trial(job: dict) -> dict:
         files = sorted(str(p.relative_to(out_dir)) for p in out_dir.rglob("*") if p.is_file())
         row = {**base, "status": "ok", "error": "", **_row_from_summary(res.summary), "calibration": calibration_note,
                "time_write_s": t_write, "time_total_s": time.perf_counter() - t_start, "worker_max_rss_mb": _max_rss_mb()}
-        cal_warnings = (job.get("calibration") or {}).get("warnings", []) if calibration_note.startswith("subject") else []
         return {"status": "ok", "row": row, "files": files, "warnings": list(dict.fromkeys([*cal_warnings, *_warning_lines(caught)]))}
     except BaseException as e:  # noqa: BLE001 -- one trial's failure of any kind is that trial's row
         if isinstance(e, (KeyboardInterrupt, SystemExit)):

@@ -511,3 +511,16 @@ def test_a_trial_that_fails_on_a_rerun_leaves_no_outputs_of_the_earlier_run(shar
     again = run_batch([tmp_path / "study"], tmp_path / "out", options=opts, workers=1, progress=False, resume=True)
     assert [o.status for o in again.outcomes] == ["failed"]
     assert not (tmp_path / "out" / "s1" / "walk").exists()
+
+
+def test_a_batch_trials_summary_holds_the_warnings_of_its_row(shared, tmp_path):
+    # PiG_Motion3_FF in a batch: summary.json had warnings [] while its batch.csv row carried the calibration's
+    from gaitopt.batch import RunOptions, read_batch_csv, run_batch
+
+    _link(shared("c3d/walking/PiG_Motion3_FF.c3d"), tmp_path / "study" / "s" / "walk.c3d")
+    _link(shared("c3d/walking/PiG_Calibration-FlatFoot-One.c3d"), tmp_path / "study" / "s" / "PiG_Calibration.c3d")
+    res = run_batch([tmp_path / "study"], tmp_path / "out", options=RunOptions(outputs="ik-id", ik="frame"), workers=1, progress=False)
+    (row,) = read_batch_csv(tmp_path / "out" / "batch.csv")
+    assert [o.status for o in res.outcomes] == ["ok"] and row["warnings"]
+    said = json.loads((tmp_path / "out" / "s" / "walk" / "summary.json").read_text())["warnings"]
+    assert said and all(any(t.startswith(w[:40]) or w.startswith(t[:40]) for t in said) for w in row["warnings"].split(" | "))
