@@ -7,7 +7,7 @@ without loading them; :mod:`gaitopt.model.humanoid` re-exports both.
 
 from __future__ import annotations
 
-__all__ = ["VARIANTS", "SHIPPED_NAMES"]
+__all__ = ["VARIANTS", "SHIPPED_NAMES", "HEIGHT_RANGE_M", "MASS_RANGE_KG"]
 
 VARIANTS = {
     "humanoid": {"sex": "male", "height_m": 1.75, "mass_kg": 75.0},
@@ -17,3 +17,8 @@ VARIANTS = {
 
 SHIPPED_NAMES = tuple(VARIANTS)
 """Names :func:`gaitopt.model.humanoid.load_shipped` accepts."""
+
+#: Plausible human stature, m, and mass, kg (the mass's low end excluded): they catch a height in cm or mm and a mass in
+#: g, not unusual subjects. ``gaitopt run --height/--mass`` and ``gaitopt.batch.RunOptions`` check against them.
+HEIGHT_RANGE_M = (0.3, 3.0)
+MASS_RANGE_KG = (0.0, 1000.0)

@@ -74,7 +74,7 @@ from typing import Callable, Literal, Sequence
 import gaitopt
 from gaitopt import _c3d_spawn
 from gaitopt._blas import BLAS_ENV_VARS, pin_blas_threads
-from gaitopt._shipped import SHIPPED_NAMES
+from gaitopt._shipped import HEIGHT_RANGE_M, MASS_RANGE_KG, SHIPPED_NAMES
 from gaitopt.errors import GaitoptError, InputFileError, MissingDataError
 
 __all__ = [
@@ -171,9 +171,9 @@ class RunOptions:
         c = self.cutoff
         if not (c is None or c == "auto" or (isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) and c > 0)):
             raise ValueError(f"RunOptions.cutoff must be a positive number of Hz, 'auto' or None, got {c!r}")
-        # the ranges of the CLI's --mass and --height
-        for name, ok, rule in (("mass_kg", lambda v: 0 < v <= 1000, "above 0 and at most 1000 kg"),
-                               ("height_m", lambda v: 0.3 <= v <= 3.0, "between 0.3 and 3 m")):
+        (m0, m1), (h0, h1) = MASS_RANGE_KG, HEIGHT_RANGE_M  # the CLI's --mass and --height ranges
+        for name, ok, rule in (("mass_kg", lambda v: m0 < v <= m1, f"above {m0:g} and at most {m1:g} kg"),
+                               ("height_m", lambda v: h0 <= v <= h1, f"between {h0:g} and {h1:g} m")):
             v = getattr(self, name)
             if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool) and ok(v)):
                 raise ValueError(f"RunOptions.{name} must be {rule}, got {v!r}")

@@ -16,6 +16,7 @@ import pkgutil
 import sys
 import warnings
 
+from gaitopt._shipped import HEIGHT_RANGE_M, MASS_RANGE_KG
 from gaitopt.errors import GaitoptError
 
 __all__ = ["main", "build_parser", "axis_argument", "finite_float", "positive_float", "nonnegative_float", "nonnegative_int", "positive_int",
@@ -140,9 +141,9 @@ def bounded_float(low: float, high: float, unit: str, *, low_open: bool = False,
     return parse
 
 
-# Plausible human stature and mass: they catch a height in cm or mm and a mass in g, not unusual subjects.
-height_m = bounded_float(0.3, 3.0, "m", hint="the stature in metres, e.g. 1.75")
-mass_kg = bounded_float(0.0, 1000.0, "kg", low_open=True, hint="the body mass in kilograms, e.g. 72")
+# Plausible human stature and mass (gaitopt._shipped): they catch a height in cm or mm and a mass in g, not unusual subjects.
+height_m = bounded_float(*HEIGHT_RANGE_M, "m", hint="the stature in metres, e.g. 1.75")
+mass_kg = bounded_float(*MASS_RANGE_KG, "kg", low_open=True, hint="the body mass in kilograms, e.g. 72")
 
 
 def cutoff_argument(text: str):
