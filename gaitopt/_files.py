@@ -18,7 +18,7 @@ from typing import Any, Iterator
 
 from gaitopt.errors import InputFileError
 
-__all__ = ["atomic_output", "atomic_write_text", "check_readable", "check_output_folder", "output_folder", "jsonable", "publish_mode",
+__all__ = ["atomic_output", "atomic_write_text", "check_readable", "check_output_folder", "is_results_folder", "output_folder", "jsonable", "publish_mode",
            "check_results_folder"]
 
 
@@ -120,6 +120,21 @@ def check_output_folder(path: str | os.PathLike, *, option: str = "--out") -> Pa
     return p
 
 
+def is_results_folder(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is a folder a gaitopt run wrote (it holds the run's ``summary.json``).
+
+    Parameters
+    ----------
+    path : str or path-like
+
+    Returns
+    -------
+    bool
+    """
+    p = Path(path)
+    return p.is_dir() and (p / "summary.json").is_file()
+
+
 def check_results_folder(path: str | os.PathLike, *, option: str = "--out") -> Path:
     """Check that ``path`` may be replaced whole by a run's results (``gaitopt run``, :meth:`gaitopt.pipeline.Results.write`).
 
@@ -137,7 +152,7 @@ def check_results_folder(path: str | os.PathLike, *, option: str = "--out") -> P
     pathlib.Path
     """
     out = check_output_folder(path, option=option)
-    if out.is_dir() and any(out.iterdir()) and not (out / "summary.json").is_file():
+    if out.is_dir() and any(out.iterdir()) and not is_results_folder(out):
         raise InputFileError(f"{option} {out}: is a folder with other files in it, not an earlier gaitopt output (no summary.json); "
                              "the results replace the whole folder: give a new or empty folder")
     return out

@@ -1292,7 +1292,9 @@ def _remove_stale_outputs(folder: Path) -> None:
     results this run could not make.  Only a gaitopt output folder (with its ``summary.json``) is removed."""
     import shutil
 
-    if folder.is_dir() and (folder / "summary.json").is_file():
+    from gaitopt._files import is_results_folder  # standard library only: the parent of a batch loads no numpy
+
+    if is_results_folder(folder):
         shutil.rmtree(folder, ignore_errors=True)
 
 
