@@ -531,10 +531,14 @@ def run(
     timings["ik"] = time.perf_counter() - t0
 
     # 3. No mass in the file, but plates: every force scales with the mass, so take it from the plates.
-    # The mass changes no length, so the calibrated geometry and the kinematics solved on it are kept.
-    if calibration is not None and has_plates and model_info.get("mass_unknown"):
+    # The mass changes no length, so the calibrated geometry and the kinematics solved on it are kept, and so are the
+    # feet's contacts found from the markers, found once here for the plates' checks (mass, sync, feet beside them).
+    weigh = calibration is not None and has_plates and model_info.get("mass_unknown")
+    contacts = (detect_contacts(mdl, kin, plates=trial.forceplates)
+                if has_plates and (weigh or grf in ("measured", "both")) else None)
+    if weigh:
         t0 = stage("mass_from_plates")
-        mdl, calibration = _apply_plate_mass(mdl, calibration, kin, trial, model_info)
+        mdl, calibration = _apply_plate_mass(mdl, calibration, kin, trial, model_info, contacts=contacts)
         timings["mass_from_plates"] = time.perf_counter() - t0
 
     # 4. Ground reaction loads: estimated from the kinematics, measured plates assigned to the feet.
@@ -553,8 +557,7 @@ def run(
     if has_plates and grf in ("measured", "both"):
         t0 = stage("grf_measured")
         meas = assign_plates_to_feet(trial, mdl, kin.q, times=kin.times, estimate=est)
-        contacts = detect_contacts(mdl, kin, plates=trial.forceplates)  # the feet's contact from the markers alone
-        if "mass_from_plates" not in timings:  # a mass given, in the file or the model's: do the plates agree?
+        if not weigh:  # a mass given, in the file or the model's: do the plates agree?
             check_mass_against_plates(mdl, kin, trial, model_info, contacts=contacts, measured=meas,
                                       origin=_mass_origin(model, trial, static, mass_kg))
         partial = feet_beside_plates(mdl, kin, trial, meas, contacts=contacts)
@@ -738,9 +741,9 @@ def check_mass_against_plates(mdl, kin, trial, model_info: dict | None = None, *
     return float(m_plates)
 
 
-def _apply_plate_mass(mdl, calibration, kin, trial, model_info):
+def _apply_plate_mass(mdl, calibration, kin, trial, model_info, *, contacts=None):
     """The model at the mass the plates imply (:func:`mass_from_plates`), same geometry; ``model_info`` updated."""
-    m_est, n_used = mass_from_plates(mdl, kin, trial)
+    m_est, n_used = mass_from_plates(mdl, kin, trial, contacts=contacts)
     if m_est is None:
         dt = float(np.median(np.diff(kin.times))) if kin.n_frames > 1 else 0.0
         model_info["mass_plates_frames"] = n_used
