@@ -75,7 +75,7 @@ import gaitopt
 from gaitopt import _c3d_spawn
 from gaitopt._blas import BLAS_ENV_VARS, pin_blas_threads
 from gaitopt._shipped import HEIGHT_RANGE_M, MASS_RANGE_KG, SHIPPED_NAMES
-from gaitopt.errors import GaitoptError, InputFileError, MissingDataError
+from gaitopt.errors import GaitoptError, InputFileError, MissingDataError, merge_warnings, warning_texts
 
 __all__ = [
     "RunOptions",
@@ -723,8 +723,8 @@ def _run_trial(job: dict) -> dict:
             res, calibration_note = _pipeline_for(spec, opts, deadline, job.get("calibration"))
             # summary.json holds what gaitopt run's would: the subject calibration's and the reading's warnings too
             cal_warnings = (job.get("calibration") or {}).get("warnings", []) if calibration_note.startswith("subject") else []
-            said = [*cal_warnings, *(str(w.message) for w in caught if issubclass(w.category, UserWarning)), *res.summary.get("warnings", [])]
-            res = replace(res, summary={**res.summary, "warnings": list(dict.fromkeys(said))})
+            res = replace(res, summary={**res.summary, "warnings": merge_warnings(cal_warnings, warning_texts(caught),
+                                                                                  res.summary.get("warnings", []))})
             deadline.check("write")
             t_w = time.perf_counter()
             # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)

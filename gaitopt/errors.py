@@ -20,6 +20,8 @@ __all__ = [
     "MissingDataError",
     "Finding",
     "recording_warnings",
+    "warning_texts",
+    "merge_warnings",
 ]
 
 
@@ -65,9 +67,53 @@ class Finding(UserWarning):
 
 
 class _Texts(list):
-    """The texts :func:`recording_warnings` records, with their finding keys (``keys``)."""
+    """Warning texts with their finding keys (``keys``, one per text: a :class:`Finding`'s key, else the text)."""
 
-    keys: list = []
+    def __init__(self, texts=(), keys=None):
+        super().__init__(texts)
+        self.keys = list(self) if keys is None else list(keys)
+
+
+def warning_texts(records) -> list:
+    """The data's warnings among recorded ones (``warnings.catch_warnings(record=True)``'s list), one text per finding.
+
+    Parameters
+    ----------
+    records : sequence of warnings.WarningMessage
+
+    Returns
+    -------
+    list of str
+        In order, the ``UserWarning`` kinds only (not a library's ``RuntimeWarning``), with ``keys``.
+    """
+    seen: dict = {}
+    for w in records:
+        if issubclass(w.category, UserWarning):
+            seen.setdefault(getattr(w.message, "key", None) or str(w.message), str(w.message))
+    return _Texts(seen.values(), seen)
+
+
+def merge_warnings(*groups) -> list:
+    """One list of warning texts from several (:func:`recording_warnings`' or :func:`warning_texts`' lists, or plain
+    lists of texts), in order, each finding once: a text, or a finding's key, already there is not repeated.
+
+    Parameters
+    ----------
+    *groups : sequence of str
+
+    Returns
+    -------
+    list of str
+        With ``keys``.
+    """
+    out = _Texts()
+    for g in groups:
+        g = g if isinstance(g, _Texts) else _Texts(g)
+        for t, k in zip(g, g.keys):
+            if t not in out and k not in out.keys:
+                out.append(t)
+                out.keys.append(k)
+    return out
 
 
 @contextlib.contextmanager
@@ -96,9 +142,5 @@ def recording_warnings():
         registry: dict = {}
         for w in recorded:  # outside the recording: the caller's filters and display apply
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, registry=registry)
-        seen: dict = {}
-        for w in recorded:  # warnings about the data (UserWarning and its kinds), not a library's RuntimeWarning
-            if issubclass(w.category, UserWarning):
-                seen.setdefault(getattr(w.message, "key", None) or str(w.message), str(w.message))
-        texts[:] = list(seen.values())
-        texts.keys = list(seen)
+        said = warning_texts(recorded)
+        texts[:], texts.keys = said, said.keys

@@ -26,7 +26,7 @@ from gaitopt._files import check_results_folder, publish_mode
 from gaitopt._shipped import SHIPPED_NAMES
 from gaitopt._progress import FrameProgress
 from gaitopt.dynamics import JointLoads, inverse_dynamics, write_id_storage
-from gaitopt.errors import InputFileError, MissingDataError, SolveError, recording_warnings
+from gaitopt.errors import InputFileError, MissingDataError, SolveError, merge_warnings, recording_warnings
 from gaitopt.frames import STANDARD_GRAVITY
 from gaitopt.gait import write_gait_outputs
 from gaitopt.grf import (ContactLoads, assign_plates_to_feet, beside_plates, detect_contacts, estimate_grf, has_outline,
@@ -363,8 +363,8 @@ def _recording_warnings(fn):
     def wrapper(*args, **kwargs):
         with recording_warnings() as texts:
             res = fn(*args, **kwargs)
-        # the keys (not written) let a later stage's findings that are the same finding be told apart (write_results)
-        return replace(res, summary={**res.summary, "warnings": list(texts), "_warning_keys": list(texts.keys)})
+        # kept with their keys (not written), so that a later stage's text of the same finding is not added (write_results)
+        return replace(res, summary={**res.summary, "warnings": texts})
 
     return wrapper
 
@@ -1016,8 +1016,7 @@ def write_results(results: Results, out_dir, *, plots: bool = True, report: bool
             with recording_warnings() as gait_warnings:  # the gait analysis's own findings join the run's in summary.json
                 analysis, gait_summary = write_gait_outputs(tmp, r)
             summary.update(gait_summary)
-            said, keys = list(summary.get("warnings") or []), set(summary.get("_warning_keys") or ())
-            summary["warnings"] = said + [t for t, k in zip(gait_warnings, gait_warnings.keys) if t not in said and k not in keys]
+            summary["warnings"] = merge_warnings(summary.get("warnings") or [], gait_warnings)
         figures = []
         if plots:
             figures = P.write_figures(tmp, r, gait=analysis, reference=(extra or {}).get("_reference_kinematics"))

@@ -524,3 +524,19 @@ def test_a_batch_trials_summary_holds_the_warnings_of_its_row(shared, tmp_path):
     assert [o.status for o in res.outcomes] == ["ok"] and row["warnings"]
     said = json.loads((tmp_path / "out" / "s" / "walk" / "summary.json").read_text())["warnings"]
     assert said and all(any(t.startswith(w[:40]) or w.startswith(t[:40]) for t in said) for w in row["warnings"].split(" | "))
+
+
+def test_merge_warnings_keeps_each_finding_once_in_order():
+    from gaitopt.errors import Finding, merge_warnings, warning_texts
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        warnings.warn(Finding("sole 130 mm", key="sole"))
+        warnings.warn(RuntimeWarning("Mean of empty slice"))
+    later = warning_texts(caught)
+    assert later == ["sole 130 mm"] and later.keys == ["sole"]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        warnings.warn(Finding("sole 104 mm", key="sole"))  # the same finding, other numbers
+    merged = merge_warnings(["units inferred"], later, warning_texts(caught), ["units inferred", "plate 1 pulls"])
+    assert merged == ["units inferred", "sole 130 mm", "plate 1 pulls"]

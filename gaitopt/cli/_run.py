@@ -14,7 +14,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from gaitopt.cli import TimeRange, bounded_float, cutoff_argument, finite_float, height_m, mass_kg, nonnegative_float, nonnegative_int
-from gaitopt.errors import InputFileError, recording_warnings
+from gaitopt.errors import InputFileError, merge_warnings, recording_warnings
 
 
 def register(subparsers) -> None:
@@ -177,9 +177,7 @@ def _run(args) -> int:
               calibrate=not args.no_calibrate, progress=not args.quiet, on_stage=_stage_printer(args.quiet),
               consistent=args.consistent or args.segment_masses is not None,
               consistent_options=_consistent_options(args), ik_setup=setup)
-    said = list(read_warnings) + [t for t in res.summary.get("warnings", []) if t not in read_warnings]
-    keys = list(read_warnings.keys) + list(res.summary.get("_warning_keys", []))
-    res = replace(res, summary={**res.summary, "warnings": said, "_warning_keys": keys})
+    res = replace(res, summary={**res.summary, "warnings": merge_warnings(read_warnings, res.summary.get("warnings", []))})
     full = args.outputs == "all"
     res.write(out, replay=not args.no_replay and full, plots=full, report=full, gait=full)
     _print_summary(res.summary)
