@@ -573,13 +573,14 @@ def test_frames_that_jump_faster_than_a_runner_are_reported_as_misread(shared, m
 
 
 @pytest.mark.parametrize("rel", ["c3d/walking/Vicon_analysis.c3d", "c3d/walking/walking2.c3d", "c3d/edge/TYPE-4.C3D",
-                                 "c3d/edge/Eb015pi.c3d", "c3d/walking/gait-pig.c3d"])
-def test_type_2_and_4_plates_computed_as_ezc3d_does(shared, rel):
-    # the reader child computes type 2/4 plates on the analog array at once (ezc3d's wrapper converts its samples one
-    # call at a time: 0.44 s of Vicon_analysis' read); every quantity equals ezc3d's extraction
+                                 "c3d/edge/Eb015pi.c3d", "c3d/walking/gait-pig.c3d", "c3d/edge/TYPE-3.c3d"])
+def test_type_2_3_and_4_plates_computed_as_ezc3d_does(shared, rel):
+    # the reader child computes type 2/3/4 plates on the analog array at once (ezc3d's wrapper converts its samples one
+    # call at a time: 0.44 s of Vicon_analysis' read); every quantity equals ezc3d's extraction (TYPE-3.c3d: types
+    # 3, 3, 2, 2, its Kistler az0 negative as the convention has it)
     import ezc3d
 
-    from gaitopt.io._c3d_child import _platforms_type_2_4
+    from gaitopt.io._c3d_child import _platforms_type_2_3_4 as _platforms_type_2_4
 
     path = str(shared(rel))
     with warnings.catch_warnings():
@@ -597,12 +598,34 @@ def test_type_2_and_4_plates_computed_as_ezc3d_does(shared, rel):
             np.testing.assert_allclose(A[ok], B[ok], rtol=0, atol=1e-12 * max(np.abs(B[ok]).max(), 1.0), err_msg=k)
 
 
+def test_kistler_plate_with_a_positive_az0_reads_as_the_same_plate(shared, tmp_path):
+    # Kistler's az0 (the sensor plane below the surface) is negative by convention; a file writing it positive means
+    # the same plate. ezc3d negates the whole ORIGIN there, a and b too: the CoP mirrored through the plate's centre
+    # (up to 2.6 m off on a 3.6 m plate, the loads handed to the other foot)
+    import ezc3d
+
+    src = shared("c3d/edge/TYPE-3.c3d")
+    c = ezc3d.c3d(str(src))
+    o = np.array(c["parameters"]["FORCE_PLATFORM"]["ORIGIN"]["value"], float)
+    assert (o[2, :2] < 0).all()  # its two Kistler plates
+    o[2, :2] = -o[2, :2]
+    c["parameters"]["FORCE_PLATFORM"]["ORIGIN"]["value"] = o
+    c.write(str(tmp_path / "posz.c3d"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a, b = read_c3d(src), read_c3d(tmp_path / "posz.c3d")
+    assert len(a.forceplates) == len(b.forceplates) == 4
+    for pa, pb in zip(a.forceplates, b.forceplates):
+        np.testing.assert_allclose(pb.f_W, pa.f_W, atol=1e-6)
+        np.testing.assert_allclose(pb.p_WCp, pa.p_WCp, atol=1e-6, equal_nan=True)
+        np.testing.assert_allclose(pb.free_moment, pa.free_moment, atol=1e-6, equal_nan=True)
+
+
 def test_other_plate_types_are_left_to_ezc3d(shared):
     import ezc3d
 
-    from gaitopt.io._c3d_child import _platforms_type_2_4
+    from gaitopt.io._c3d_child import _platforms_type_2_3_4 as _platforms_type_2_4
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        assert _platforms_type_2_4(ezc3d.c3d(str(shared("c3d/edge/TYPE-3.c3d")))) is None  # types 3, 3, 2, 2
         assert _platforms_type_2_4(ezc3d.c3d(str(shared("c3d/edge/561xxa01_anonym.C3D")))) is None  # type 1

@@ -33,7 +33,7 @@ def test_reading_type_2_4_plates_emits_no_runtime_warning(shared, rel):
 def test_unloaded_type_2_4_samples_have_nan_cop(shared):
     import ezc3d
 
-    from gaitopt.io._c3d_child import _platforms_type_2_4
+    from gaitopt.io._c3d_child import _platforms_type_2_3_4 as _platforms_type_2_4
 
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)

@@ -123,15 +123,23 @@ def _first_string(params: dict, group: str, name: str, default: str) -> str:
     return str(v[0]) if isinstance(v, (list, tuple)) and len(v) and str(v[0]) else default
 
 
-def _platforms_type_2_4(c) -> list | None:
-    """ezc3d's ``extract_forceplat_data`` for plates of type 2 and 4, computed on the analog array at once.
+def _platforms_type_2_3_4(c) -> list | None:
+    """ezc3d's ``extract_forceplat_data`` for plates of type 2, 3 and 4, computed on the analog array at once.
 
     ezc3d's Python wrapper converts its per-sample vectors one call at a time (four per analog sample and plate: 0.3 s
     of the 0.4 s read of ``Vicon_analysis.c3d``'s 10,410 samples x 3 plates).  The same arithmetic as ezc3d's
     ``ForcePlatform`` (plate axes from the corners, x = c0 - c1, z = x × (c0 - c3), y = z × x; ORIGIN negated when its z is
     positive; type 4 channels through CAL_MATRIX; the moment moved by f × ORIGIN; CoP = (-m_y/f_z, m_x/f_z, 0) from the
-    corners' mean, NaN where f_z is exactly 0; Tz = m - f × (-CoP)), equal to it to 1e-15 on the shared files (``tests/test_io_c3d.py``).  None for
-    anything else (other plate types, parameters ezc3d would refuse): ezc3d's own extraction then runs, as before.
+    corners' mean, NaN where f_z is exactly 0; Tz = m - f × (-CoP)), equal to it to 1e-15 on the shared files (``tests/test_io_c3d.py``).
+
+    Type 3 (Kistler, 8 channels fx12, fx34, fy14, fy23, fz1..fz4; ORIGIN = (a, b, az0), the sensors' offsets from the
+    plate's centre and the sensor plane's height below its surface): F = (fx12 + fx34, fy14 + fy23, Σ fz),
+    M = (b (fz1 + fz2 - fz3 - fz4), a (-fz1 + fz2 + fz3 - fz4), b (fx34 - fx12) + a (fy14 - fy23)) at the sensor plane,
+    then moved to the surface as type 2's (Kistler's ``Mx' = Mx + Fy az0``, ``My' = My - Fx az0``).  az0 is negative in
+    Kistler's convention; a file that writes it positive means the same plate (the sensors are never above the
+    surface), so its sign alone is taken negative.  ezc3d negates the whole ORIGIN there as for type 2, a and b too,
+    which mirrors the CoP through the plate's centre and hands the loads to the wrong foot.
+    None for anything else (other plate types, parameters ezc3d would refuse): ezc3d's own extraction then runs.
     """
     import numpy as np
 
@@ -147,7 +155,7 @@ def _platforms_type_2_4(c) -> list | None:
         origins = value["ORIGIN"].astype(float)
         channels = value["CHANNEL"].astype(int)
         analogs = np.asarray(c["data"]["analogs"], dtype=float)
-        if (n < 1 or len(types) < n or not set(types[:n].tolist()) <= {2, 4} or corners.ndim != 3 or corners.shape[:2] != (3, 4)
+        if (n < 1 or len(types) < n or not set(types[:n].tolist()) <= {2, 3, 4} or corners.ndim != 3 or corners.shape[:2] != (3, 4)
                 or corners.shape[2] < n or origins.ndim != 2 or origins.shape[0] != 3 or origins.shape[1] < n or channels.ndim != 2
                 or channels.shape[0] < 6 or channels.shape[1] < n or analogs.ndim != 3 or analogs.shape[2] == 0):
             return None
@@ -158,7 +166,10 @@ def _platforms_type_2_4(c) -> list | None:
     unit_force = _first_string(pr, "FORCE_PLATFORM", "UNITS", "N")
     out = []
     for i in range(n):
-        ch = channels[:6, i] - 1
+        n_ch = 8 if types[i] == 3 else 6
+        if channels.shape[0] < n_ch:
+            return None
+        ch = channels[:n_ch, i] - 1
         if ch.min() < 0 or ch.max() >= analogs.shape[1]:
             return None
         C = np.zeros((6, 6))
@@ -166,14 +177,23 @@ def _platforms_type_2_4(c) -> list | None:
             C = cal[:, :, i]
         elif types[i] == 4:
             return None  # ezc3d refuses a type 4 plate without its calibration matrix: let it say so
-        raw = analogs[0, ch].T  # (N, 6)
+        raw = analogs[0, ch].T  # (N, 6), or (N, 8) for type 3
+        o = origins[:, i].copy()
+        origin = o.copy()  # reported as ezc3d reports it (type 3: a, b, az0 with az0 <= 0)
+        if types[i] == 3:
+            fx12, fx34, fy14, fy23, fz1, fz2, fz3, fz4 = raw.T
+            a, b = o[0], o[1]
+            raw = np.column_stack([fx12 + fx34, fy14 + fy23, fz1 + fz2 + fz3 + fz4, b * (fz1 + fz2 - fz3 - fz4),
+                                   a * (-fz1 + fz2 + fz3 - fz4), b * (fx34 - fx12) + a * (fy14 - fy23)])
+            o = np.array([0.0, 0.0, -abs(o[2])])
+            origin[2] = o[2]
+        elif o[2] > 0.0:
+            o = -o
+            origin = o.copy()
         if types[i] == 4:
             raw = raw @ C.T
         f, m = raw[:, :3], raw[:, 3:]
         cor = corners[:, :, i].T  # (4, 3)
-        o = origins[:, i].copy()
-        if o[2] > 0.0:
-            o = -o
         ax, ay = cor[0] - cor[1], cor[0] - cor[3]
         az = np.cross(ax, ay)
         ay = np.cross(az, ax)
@@ -188,7 +208,7 @@ def _platforms_type_2_4(c) -> list | None:
             tz = m - np.cross(f, -cop)
             cop_W, tz_W = cop @ R.T + cor.mean(axis=0), tz @ R.T
         out.append({"unit_force": unit_force, "unit_moment": unit_force + unit_position, "unit_position": unit_position,
-                    "cal_matrix": C, "corners": cor.T.copy(), "origin": o, "force": (f @ R.T).T.copy(), "moment": (m @ R.T).T.copy(),
+                    "cal_matrix": C, "corners": cor.T.copy(), "origin": origin, "force": (f @ R.T).T.copy(), "moment": (m @ R.T).T.copy(),
                     "center_of_pressure": cop_W.T.copy(), "Tz": tz_W.T.copy()})
     return out
 
@@ -199,7 +219,7 @@ def _extract(path: str) -> dict:
 
     plate_error = None
     c = ezc3d.c3d(path)  # raises if the file itself cannot be read
-    fast = _platforms_type_2_4(c)
+    fast = _platforms_type_2_3_4(c)
     if fast is None and "FORCE_PLATFORM" in c["parameters"]:
         try:
             c = ezc3d.c3d(path, extract_forceplat_data=True)
