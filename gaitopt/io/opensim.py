@@ -1248,7 +1248,8 @@ def plates_from_storage(storage: Storage | str | os.PathLike, *, R_WG: np.ndarra
 def trial_with_storage_plates(trial: Trial, storage: Storage | str | os.PathLike, *, threshold_n: float = 20.0) -> Trial:
     """The trial with the force plates of an OpenSim GRF storage (``gaitopt run --forces``), resampled onto its frames.
 
-    A trial that has plates of its own (a C3D) gets the storage's instead, with a warning naming both files.  The
+    The plates' native samples are cut to the trial's frames, as :meth:`Trial.window` cuts a trial's own plates: a
+    trial cut with ``--time-range`` gets no plate load, contact or event from outside its range.  A trial that has plates of its own (a C3D) gets the storage's instead, with a warning naming both files.  The
     storage's vectors are rotated to world as a TRC trial's markers were (its ``provenance.R_WL``: the GRF file is in
     its markers' frame), else from OpenSim's ground (y up).
 
@@ -1284,4 +1285,5 @@ def trial_with_storage_plates(trial: Trial, storage: Storage | str | os.PathLike
         src = storage.name if isinstance(storage, Storage) else storage
         warnings.warn(f"{name}: its own {len(trial.forceplates)} force plate(s) are replaced by the {len(plates)} of {src} "
                       "(--forces); leave out --forces to use the trial's plates", stacklevel=2)
-    return replace(trial, forceplates=tuple(plates))
+    t = np.asarray(trial.times, float)
+    return replace(trial, forceplates=tuple(fp.native_between(t[0], t[-1]) for fp in plates))

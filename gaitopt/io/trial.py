@@ -149,6 +149,23 @@ class ForcePlate:
         _check("ForcePlate.p_WCp_resampled", self.p_WCp_resampled, (T, 3))
         _check("ForcePlate.free_moment_resampled", self.free_moment_resampled, (T,))
 
+    def native_between(self, t0: float, t1: float) -> "ForcePlate":
+        """The plate with its native samples cut to ``t0``-``t1`` (s, inclusive; the resampled rows are kept).
+
+        Parameters
+        ----------
+        t0, t1 : float
+            The first and last marker frame's times, s.
+
+        Returns
+        -------
+        ForcePlate
+        """
+        eps = 1e-9 * max(1.0, abs(t0), abs(t1))
+        keep = (self.times >= t0 - eps) & (self.times <= t1 + eps)
+        return replace(self, times=self.times[keep], f_W=self.f_W[keep], p_WCp=self.p_WCp[keep], free_moment=self.free_moment[keep],
+                       m_W=None if self.m_W is None else self.m_W[keep])
+
     def contact_intervals(self, threshold_n: float | None = None) -> list[tuple[float, float]]:
         """Intervals ``[(t0, t1), ...]`` (s, native rate) where the vertical force exceeds the threshold.
 
@@ -322,12 +339,8 @@ class Trial:
             raise MissingDataError(f"{source_name(self)}: {int(sel.sum())} frame(s) from {t0:g} to {t1:g} s (the trial spans "
                                    f"{times[0]:.3f}-{times[-1]:.3f} s at {self.rate_hz:g} Hz); give a range with at least two frames")
         a, b = times[sel][0], times[sel][-1]
-        plates = []
-        for fp in self.forceplates:
-            keep = (fp.times >= a - eps) & (fp.times <= b + eps)
-            plates.append(replace(fp, times=fp.times[keep], f_W=fp.f_W[keep], p_WCp=fp.p_WCp[keep], free_moment=fp.free_moment[keep],
-                                  m_W=None if fp.m_W is None else fp.m_W[keep], f_W_resampled=fp.f_W_resampled[sel],
-                                  p_WCp_resampled=fp.p_WCp_resampled[sel], free_moment_resampled=fp.free_moment_resampled[sel]))
+        plates = [replace(fp.native_between(a, b), f_W_resampled=fp.f_W_resampled[sel], p_WCp_resampled=fp.p_WCp_resampled[sel],
+                          free_moment_resampled=fp.free_moment_resampled[sel]) for fp in self.forceplates]
         outputs = {kind: {k: np.asarray(v)[sel] for k, v in d.items()} for kind, d in self.model_outputs.items()}
         prov = self.provenance
         if prov is not None:
