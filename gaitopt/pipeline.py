@@ -29,6 +29,7 @@ from gaitopt.dynamics import JointLoads, inverse_dynamics, write_id_storage
 from gaitopt.errors import InputFileError, MissingDataError, SolveError, merge_warnings, recording_warnings
 from gaitopt.frames import STANDARD_GRAVITY
 from gaitopt.gait import write_gait_outputs
+from gaitopt.gait.events import walking_direction
 from gaitopt.grf import (ContactLoads, assign_plates_to_feet, beside_plates, detect_contacts, estimate_grf, has_outline,
                          plate_timing_offset, warn_if_no_contact, write_grf)
 from gaitopt.io import read_trial
@@ -277,7 +278,7 @@ def _out_of_sync_text(sync: dict, *, mass_from_plates: bool) -> str:
             f"an analog offset in the C3D): moving the force data's times by about {-sync['offset_s']:+.3f} s lines them up")
 
 
-def grf_scores(estimated, measured, *, body_weight_n: float) -> dict:
+def grf_scores(estimated, measured, *, body_weight_n: float, ap_direction_W=None) -> dict:
     """Estimated vs measured GRF per foot and axis over the frames where the measured foot is loaded.
 
     Parameters
@@ -286,13 +287,23 @@ def grf_scores(estimated, measured, *, body_weight_n: float) -> dict:
         Same times and sides.
     body_weight_n : float
         For the %BW errors.
+    ap_direction_W : array_like, shape (2,), optional
+        Horizontal direction of progression, world frame (:func:`gaitopt.gait.events.walking_direction`): ``x`` is
+        scored along it and ``y`` across it (to the left), whatever the lab's axes; default the world x and y.
 
     Returns
     -------
     dict
         ``{side: {axis: {"rmse_n", "rmse_bw", "r", "n_frames"}}, "cop_median_error_m": {side: ...}}``
-        with axes ``x`` (anteroposterior), ``y`` (mediolateral), ``z`` (vertical).
+        with axes ``x`` (anteroposterior), ``y`` (mediolateral), ``z`` (vertical).  In a lab whose axes are not along
+        the walk (a walkway at 37° to them), the world's x and y mix both: ``gaitopt run`` passes the walking direction.
     """
+    if ap_direction_W is not None:
+        u = np.asarray(ap_direction_W, float)[:2]
+        u = u / np.linalg.norm(u)
+        R = np.array([[u[0], u[1], 0.0], [-u[1], u[0], 0.0], [0.0, 0.0, 1.0]])  # world -> (along, left, up)
+        estimated = replace(estimated, f_W=estimated.f_W @ R.T)
+        measured = replace(measured, f_W=measured.f_W @ R.T)
     out = {}
     cop = {}
     for j, side in enumerate(measured.sides):
@@ -830,7 +841,8 @@ def build_summary(results: Results, *, model_info: dict, cutoff_info: dict, trun
         "derivatives": kin.derivative_method,
         "ik": {**run_info(kin), "trunk_held_upright": list(trunk)},
         "cutoff": cutoff_info,
-        "grf": grf_scores(est, meas, body_weight_n=bw) if (est is not None and meas is not None) else None,
+        "grf": (grf_scores(est, meas, body_weight_n=bw, ap_direction_W=walking_direction(r.model, np.asarray(kin.q)))
+                if (est is not None and meas is not None) else None),
         "residuals": _residual_summary(est, meas, r.id_estimated, r.id_measured, supported=kin.info.get("pose_supported"),
                                        interior=away_from_ends(kin.times, (cutoff_info or {}).get("cutoff_hz"))),
         "timings_s": r.timings_s,

@@ -6,6 +6,7 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+import pytest
 
 S01 = "opensim/gait2392_subject01/"
 
@@ -25,3 +26,52 @@ def test_a_cut_trial_gets_no_plate_samples_from_outside_its_range(shared):
         assert fp.times[0] >= t0 - 1e-9 and fp.times[-1] <= t1 + 1e-9 and len(fp.times) > 100
         assert all(t0 - 1e-9 <= a and b <= t1 + 1e-9 for a, b in fp.contact_intervals())
         assert len(fp.f_W_resampled) == len(trial.times)
+
+
+def test_the_walking_direction_on_the_spot_is_where_the_pelvis_faces():
+    # a treadmill trial recorded facing world -x (a TRC turned 180°) read as walking +x, backwards: its Zeni strikes
+    # and offs swapped, its per-cycle AP force inverted
+    from gaitopt.gait.events import walking_direction
+    from gaitopt.model import load_model
+
+    model = load_model("humanoid")
+    q = np.repeat(model.default_q[None], 30, axis=0)
+    yaw = model.coordinate_index("pelvis_rotation")
+    for angle in (0.0, np.pi, 0.6):
+        q[:, yaw] = angle
+        u = walking_direction(model, q)
+        x = model.body_pose(q[0], model.floating_base_body())[:2, 0]
+        np.testing.assert_allclose(u, x / np.linalg.norm(x), atol=1e-9)
+    q[:, yaw] = np.pi
+    np.testing.assert_allclose(walking_direction(model, q), [-1.0, 0.0], atol=1e-9)
+
+
+def test_grf_scores_are_along_and_across_the_walk_in_any_lab():
+    # summary.json's grf 'x (anteroposterior)' and 'y (mediolateral)' were the world's axes: a walkway at 37° to them
+    # mixed both (PiG_Motion3_FF right foot AP 3.4 -> 2.8 %BW, ML 1.8 -> 2.7 with the lab turned)
+    from gaitopt.grf import ContactLoads
+    from gaitopt.pipeline import grf_scores
+
+    rng = np.random.default_rng(0)
+    T = 200
+    f = np.zeros((T, 2, 3))
+    f[:, :, 2] = 400 + 300 * rng.random((T, 2))
+    f[:, :, 0] = 80 * rng.standard_normal((T, 2))
+    f[:, :, 1] = 20 * rng.standard_normal((T, 2))
+    err = np.zeros_like(f)
+    err[:, :, 0] = 30 * rng.standard_normal((T, 2))  # errors in AP only
+    p = np.zeros((T, 2, 3))
+
+    def loads(F):
+        return ContactLoads(times=np.arange(T) / 100.0, sides=("r", "l"), bodies=("calcn_r", "calcn_l"), f_W=F, p_WCp=p,
+                            free_moment=np.zeros((T, 2)), in_contact=np.ones((T, 2), bool), source="x")
+
+    ref = grf_scores(loads(f + err), loads(f), body_weight_n=700.0)
+    a = np.radians(37.0)
+    R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    turned = grf_scores(loads((f + err) @ R.T), loads(f @ R.T), body_weight_n=700.0, ap_direction_W=R[:2, 0])
+    mixed = grf_scores(loads((f + err) @ R.T), loads(f @ R.T), body_weight_n=700.0)
+    for side in ("r", "l"):
+        for axis in "xyz":
+            assert turned[side][axis]["rmse_n"] == pytest.approx(ref[side][axis]["rmse_n"], rel=1e-9)
+        assert ref[side]["y"]["rmse_n"] < 1e-9 and mixed[side]["y"]["rmse_n"] > 10.0

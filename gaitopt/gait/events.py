@@ -541,8 +541,13 @@ def heel_toe_points(model) -> dict:
 
 
 def walking_direction(model, q: np.ndarray) -> np.ndarray:
-    """Horizontal unit vector of progression, world frame: the pelvis' net displacement over the trial
-    (world +X when it moves less than 0.2 m, as on a treadmill).
+    """Horizontal unit vector of progression, world frame: the pelvis' net displacement over the trial, or, when it
+    moves less than 0.2 m (a treadmill, walking on the spot), the direction the pelvis faces (its body x axis, the
+    anterior axis of OpenSim-style models and the shipped humanoid, mean over the trial's horizontal projections).
+
+    Without the heading a treadmill trial recorded facing world -x (a lab whose x axis points backwards, a TRC turned
+    180°) read as walking backwards: its Zeni strikes and offs swapped, its per-cycle AP force and pelvis tilt
+    inverted.  World +X only when the pelvis faces no horizontal direction on average (never in gait).
 
     Parameters
     ----------
@@ -554,10 +559,18 @@ def walking_direction(model, q: np.ndarray) -> np.ndarray:
     ndarray, shape (2,)
     """
     q = np.atleast_2d(q)
-    p = model.points_positions(q[[0, -1]], [model.floating_base_body()], np.zeros((1, 3)))[:, 0, :2]
+    base = model.floating_base_body()
+    p = model.points_positions(q[[0, -1]], [base], np.zeros((1, 3)))[:, 0, :2]
     d = p[1] - p[0]
     n = float(np.linalg.norm(d))
-    return d / n if n > 0.2 else np.array([1.0, 0.0])
+    if n > 0.2:
+        return d / n
+    frames = q[np.unique(np.linspace(0, len(q) - 1, min(len(q), 50)).round().astype(int))]
+    ends = model.points_positions(frames, [base, base], np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]))
+    x = ends[:, 1, :2] - ends[:, 0, :2]
+    h = x.mean(axis=0)
+    nh = float(np.linalg.norm(h))
+    return h / nh if nh > 0.1 else np.array([1.0, 0.0])
 
 
 def kinematic_events(model, kinematics, *, min_step_s: float = 0.3, contact_positions: dict | None = None) -> tuple:
