@@ -206,8 +206,11 @@ def _check_constraints(loads, mu):
     assert loads.info["raw_constraint_violation"] <= loads.info["raw_constraint_tolerance"]
     f = loads.info["point_forces_W"]
     assert f[..., 2].min() >= 0.0
-    lim = mu * np.cos(np.pi / loads.info["n_facets"]) * f[..., 2]
-    assert np.all(np.abs(f[..., 0]) <= lim + 1e-12) and np.all(np.abs(f[..., 1]) <= lim + 1e-12)
+    n = loads.info["n_facets"]
+    lim = mu * np.cos(np.pi / n) * f[..., 2]
+    a = loads.info["facet_heading_rad"] + 2 * np.pi * np.arange(n) / n  # the pyramid turns with the walk
+    for d in np.column_stack([np.cos(a), np.sin(a)]):
+        assert np.all(f[..., :2] @ d <= lim + 1e-12)
     assert np.all(np.linalg.norm(f[..., :2], axis=-1) <= mu * f[..., 2] + 1e-12)  # inside the Coulomb cone too
     assert loads.info["constraint_violation"] <= 1e-12
 

@@ -75,3 +75,15 @@ def test_grf_scores_are_along_and_across_the_walk_in_any_lab():
         for axis in "xyz":
             assert turned[side][axis]["rmse_n"] == pytest.approx(ref[side][axis]["rmse_n"], rel=1e-9)
         assert ref[side]["y"]["rmse_n"] < 1e-9 and mixed[side]["y"]["rmse_n"] > 10.0
+
+
+def test_the_friction_pyramid_turns_with_the_walk():
+    # the split's 4 facets sat at world x/y: on a walkway at 37° to the lab's axes the estimate, and the hip moments
+    # with it, differed from the same trial in a lab along the walk by up to 4 N and 3.5 N·m
+    from gaitopt.grf.split import _pyramid
+
+    h = np.radians(37.0)
+    R = np.array([[np.cos(h), -np.sin(h)], [np.sin(h), np.cos(h)]])
+    base, turned = _pyramid(4, 0.5), _pyramid(4, 0.5, h)
+    np.testing.assert_allclose(turned[:, :2], base[:, :2] @ R.T, atol=1e-12)
+    np.testing.assert_allclose(turned[:, 2], base[:, 2])

@@ -98,7 +98,7 @@ from typing import Literal, Sequence
 
 import numpy as np
 
-from gaitopt.grf.contact import detect_contacts, sole_points_from_markers
+from gaitopt.grf.contact import detect_contacts, sole_points_from_markers, walking_direction  # noqa: F401 (re-exported)
 from gaitopt.grf.measured import over_plate
 
 __all__ = [
@@ -538,39 +538,6 @@ def heel_toe_points(model) -> dict:
     """
     p0 = model.contact_positions(model.default_q[None])
     return {s: (int(np.argmin(p[0, :, 0])), int(np.argmax(p[0, :, 0]))) for s, p in p0.items()}
-
-
-def walking_direction(model, q: np.ndarray) -> np.ndarray:
-    """Horizontal unit vector of progression, world frame: the pelvis' net displacement over the trial, or, when it
-    moves less than 0.2 m (a treadmill, walking on the spot), the direction the pelvis faces (its body x axis, the
-    anterior axis of OpenSim-style models and the shipped humanoid, mean over the trial's horizontal projections).
-
-    Without the heading a treadmill trial recorded facing world -x (a lab whose x axis points backwards, a TRC turned
-    180°) read as walking backwards: its Zeni strikes and offs swapped, its per-cycle AP force and pelvis tilt
-    inverted.  World +X only when the pelvis faces no horizontal direction on average (never in gait).
-
-    Parameters
-    ----------
-    model : gaitopt.model.model.Model
-    q : ndarray, shape (T, nq)
-
-    Returns
-    -------
-    ndarray, shape (2,)
-    """
-    q = np.atleast_2d(q)
-    base = model.floating_base_body()
-    p = model.points_positions(q[[0, -1]], [base], np.zeros((1, 3)))[:, 0, :2]
-    d = p[1] - p[0]
-    n = float(np.linalg.norm(d))
-    if n > 0.2:
-        return d / n
-    frames = q[np.unique(np.linspace(0, len(q) - 1, min(len(q), 50)).round().astype(int))]
-    ends = model.points_positions(frames, [base, base], np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]))
-    x = ends[:, 1, :2] - ends[:, 0, :2]
-    h = x.mean(axis=0)
-    nh = float(np.linalg.norm(h))
-    return h / nh if nh > 0.1 else np.array([1.0, 0.0])
 
 
 def kinematic_events(model, kinematics, *, min_step_s: float = 0.3, contact_positions: dict | None = None) -> tuple:

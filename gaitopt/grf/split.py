@@ -101,7 +101,7 @@ import numpy as np
 
 from gaitopt.errors import SolveError
 from gaitopt.frames import skew
-from gaitopt.grf.contact import detect_contacts
+from gaitopt.grf.contact import detect_contacts, walking_direction
 from gaitopt.grf.types import ContactLoads
 from gaitopt.grf.wrench import cop_from_wrench, required_wrench
 from gaitopt.kinematics.trunk import trunk_coordinates, upright_trunk
@@ -148,13 +148,14 @@ def _osqp_1(osqp) -> bool:
         return True
 
 
-def _pyramid(n_facets: int, mu: float) -> np.ndarray:
-    """Rows ``[d_x, d_y, -μ cos(π/n)]`` of the inscribed friction pyramid, shape (n, 3)."""
+def _pyramid(n_facets: int, mu: float, heading: float = 0.0) -> np.ndarray:
+    """Rows ``[d_x, d_y, -μ cos(π/n)]`` of the inscribed friction pyramid, shape (n, 3), its first facet's normal at
+    ``heading`` (rad, about the vertical from world x)."""
     if n_facets < 4:
         raise ValueError(f"n_facets must be >= 4, got {n_facets}")
     if not mu > 0:
         raise ValueError(f"mu must be > 0, got {mu}")
-    a = 2 * np.pi * np.arange(n_facets) / n_facets
+    a = float(heading) + 2 * np.pi * np.arange(n_facets) / n_facets
     return np.column_stack([np.cos(a), np.sin(a), np.full(n_facets, -mu * np.cos(np.pi / n_facets))])
 
 
@@ -236,6 +237,7 @@ def split_wrench(
     polish: bool = False,
     source: str = "estimated",
     landing_regularization: float | None = None,
+    facet_heading: float = 0.0,
 ) -> ContactLoads:
     """Split a target ground wrench between the feet's active sole points (one QP over all frames).
 
@@ -261,6 +263,11 @@ def split_wrench(
         Friction coefficient (default :data:`DEFAULT_FRICTION` = 0.5).
     n_facets : int
         Facets of the inscribed friction pyramid (default 4, at least 4).
+    facet_heading : float
+        Direction of the pyramid's first facet normal about the vertical, rad from world x (default 0).
+        :func:`estimate_grf` puts it along the walking direction, so that the cone's inscribed pyramid, and with it
+        the estimate, turns with the walk and not with the lab's axes (4 facets at world x/y on a walkway at 37° to
+        them: up to 4 N of horizontal force and 3.5 N·m of hip moment differed from the same trial in a lab along it).
     regularization : float
         Weight ε of the force regularisation (default 1e-4).
     smoothness_time : float, optional
@@ -317,7 +324,7 @@ def split_wrench(
     if eps is None:
         eps = 1e-3 if exact else 1e-4
     times, w, p_ref = _checked_target(times, w_W, p_Wref, contacts, yaw_weight)
-    g = _split_geometry(contacts, w, p_ref, moment_length, body_weight_n, n_facets, mu, exact)
+    g = _split_geometry(contacts, w, p_ref, moment_length, body_weight_n, n_facets, mu, exact, facet_heading)
     T, P = g.pts.shape[:2]
     nf = T * P * 3
     ne = 6 * T
@@ -354,6 +361,7 @@ def split_wrench(
         "n_constraints": int(keep_row.sum()),
         "mu": float(mu),
         "n_facets": int(n_facets),
+        "facet_heading_rad": float(facet_heading),
         "regularization": float(regularization),
         "landing_regularization": None if landing_regularization is None else float(landing_regularization),
         "smoothness_time": float(smoothness_time),
@@ -420,7 +428,7 @@ class _SplitGeometry(NamedTuple):
     w_M: np.ndarray
 
 
-def _split_geometry(contacts, w, p_ref, moment_length, body_weight_n, n_facets, mu, exact) -> _SplitGeometry:
+def _split_geometry(contacts, w, p_ref, moment_length, body_weight_n, n_facets, mu, exact, heading=0.0) -> _SplitGeometry:
     """The sole points on the floor, the scales, the friction pyramid and the matching term's reference point."""
     T = len(w)
     z0 = float(contacts.floor_height)
@@ -435,7 +443,7 @@ def _split_geometry(contacts, w, p_ref, moment_length, body_weight_n, n_facets, 
         L = float(moment_length)
     s_f = float(body_weight_n)
     s_m = s_f * L
-    D = _pyramid(n_facets, mu)
+    D = _pyramid(n_facets, mu, heading)
     # Floor point under the active contacts (their centroid; under p_Wref where none is active).
     n_act = active.sum(axis=1)
     p_Q = np.empty((T, 3))
@@ -787,6 +795,9 @@ def estimate_grf(
         options["smoothness_time"] = smoothness_time_for(kin)
     if "matching" not in options:
         options["matching"] = matching_for(kin)
+    if "facet_heading" not in options:
+        u = walking_direction(model, np.asarray(kin.q, float))
+        options["facet_heading"] = float(np.arctan2(u[1], u[0]))
     loads = split_wrench(kin.times, w, com, contacts, body_weight_n=model.total_mass * float(np.linalg.norm(model.gravity_W)), **options)
     loads.info.update(
         {
