@@ -23,8 +23,8 @@ def test_a_cut_trial_gets_no_plate_samples_from_outside_its_range(shared):
     t0, t1 = trial.times[0], trial.times[-1]
     assert len(cut.forceplates) == 2
     for fp in cut.forceplates:
-        assert fp.times[0] >= t0 - 1e-9 and fp.times[-1] <= t1 + 1e-9 and len(fp.times) > 100
-        assert all(t0 - 1e-9 <= a and b <= t1 + 1e-9 for a, b in fp.contact_intervals())
+        assert fp.times[0] >= t0 - 1e-9 and fp.times[-1] < t1 + 1.0 / trial.rate_hz and len(fp.times) > 100
+        assert all(t0 - 1e-9 <= a and b < t1 + 1.0 / trial.rate_hz for a, b in fp.contact_intervals())
         assert len(fp.f_W_resampled) == len(trial.times)
 
 
@@ -87,3 +87,31 @@ def test_the_friction_pyramid_turns_with_the_walk():
     base, turned = _pyramid(4, 0.5), _pyramid(4, 0.5, h)
     np.testing.assert_allclose(turned[:, :2], base[:, :2] @ R.T, atol=1e-12)
     np.testing.assert_allclose(turned[:, 2], base[:, 2])
+
+
+def test_a_label_on_two_markers_is_used_for_neither_and_split_labels_are_merged():
+    # PiG with its heel marker renamed LTOE: the first copy (the heel) was used as the toe, left vertical GRF error
+    # 6.5 -> 44 %BW, with no word but "duplicate marker labels renamed"
+    from gaitopt.io._markers import merge_duplicate_labels
+
+    T = 50
+    t = np.linspace(0, 1, T)
+    toe = np.column_stack([t, np.full(T, 0.1), np.full(T, 0.02)])
+    heel = toe - [0.2, 0.0, -0.03]
+    p = np.stack([toe, heel, toe + 0.5], axis=1)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        names, q = merge_duplicate_labels(["LTOE", "LTOE", "LKNE"], p, "x.c3d")
+    assert names == ["LTOE_dup1", "LTOE_dup2", "LKNE"] and q.shape == (T, 3, 3)
+    assert any("LTOE (2 copies, 202 mm apart in 50 frames)" in str(w.message) and "none of them is used" in str(w.message)
+               for w in caught)
+    # a labelling split (the copies never in one frame) is one marker
+    a, b = toe.copy(), toe.copy()
+    a[25:] = np.nan
+    b[:25] = np.nan
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        names, q = merge_duplicate_labels(["LTOE", "LKNE", "LTOE"], np.stack([a, toe + 0.5, b], axis=1), "x.c3d")
+    assert names == ["LTOE", "LKNE"]
+    np.testing.assert_allclose(q[:, 0], toe)
+    assert any("merged into one trajectory" in str(w.message) for w in caught)

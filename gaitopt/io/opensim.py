@@ -24,7 +24,7 @@ import numpy as np
 from gaitopt.errors import InputFileError, UnsupportedFileError
 from gaitopt.frames import R_WO, apply_rotation, rotation_to_world
 from gaitopt.io.files import atomic_write_text, check_readable
-from gaitopt.io._markers import anatomical_vertical, cloud_extent_per_axis, detect_lab_axes, unique_names, warn_all_missing
+from gaitopt.io._markers import anatomical_vertical, cloud_extent_per_axis, detect_lab_axes, merge_duplicate_labels, warn_all_missing
 from gaitopt.io.trial import ForcePlate, Provenance, Trial
 from gaitopt.signal import on_time_grid
 from gaitopt.signal import resample, true_runs, within_sample_span
@@ -365,7 +365,6 @@ def read_trc(
         warnings.warn(f"{path}: header says NumMarkers={n_declared} but {len(names)} labels found; using the labels",
                       stacklevel=2)
     M = len(names)
-    names = unique_names(names, path)
     rows = []
     for k in range(5, len(lines)):
         line = lines[k].rstrip("\r\n")
@@ -397,6 +396,7 @@ def read_trc(
     arr = np.array(rows, dtype=float)
     times = arr[:, 0]
     p_LM = arr[:, 1:].reshape(len(rows), M, 3) * scale
+    names, p_LM = merge_duplicate_labels(names, p_LM, path)
     notes = [f"converted {units} -> m"]
     times = check_increasing_times(path, times)
     rate = _rate_from_times(path, times, rate, notes)
@@ -1285,5 +1285,7 @@ def trial_with_storage_plates(trial: Trial, storage: Storage | str | os.PathLike
         src = storage.name if isinstance(storage, Storage) else storage
         warnings.warn(f"{name}: its own {len(trial.forceplates)} force plate(s) are replaced by the {len(plates)} of {src} "
                       "(--forces); leave out --forces to use the trial's plates", stacklevel=2)
+    # to the end of the last frame's interval, as a C3D's analog samples run (ratio - 1 of them after its last frame)
     t = np.asarray(trial.times, float)
-    return replace(trial, forceplates=tuple(fp.native_between(t[0], t[-1]) for fp in plates))
+    dt = 1.0 / float(trial.rate_hz) if trial.rate_hz else 0.0
+    return replace(trial, forceplates=tuple(fp.native_between(t[0], t[-1] + 0.999 * dt) for fp in plates))
