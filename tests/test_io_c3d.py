@@ -221,8 +221,8 @@ def test_prefix_and_duplicate_labels(shared):
     with pytest.warns(UserWarning, match="duplicate marker labels"):
         d = read_c3d(shared(E + "duplicate_labels.c3d"))
     names = d.marker_names
-    dup = [n for n in names if re.search(r"_\d+$", n)]
-    assert dup and all(n.rsplit("_", 1)[0] in names for n in dup)
+    # its copies are never in the same frame (a labelling split): merged, each label once
+    assert len(names) == len(set(names)) and "T8" in names and not any(re.search(r"_(dup)?\d+$", n) for n in names)
     assert read_c3d(shared(E + "duplicate_labels.c3d")).marker_names == names  # deterministic
 
 

@@ -360,7 +360,7 @@ def test_reading_warnings_reach_the_summary_and_api_type_errors(shared, tmp_path
         warnings.simplefilter("always")
         assert main(["run", str(shared("c3d/edge/561xxa01_anonym.C3D")), "--outputs", "ik-id", "--out", str(out), "--quiet"]) == 0
     said = json.loads((out / "summary.json").read_text())["warnings"]
-    assert any("POINT:UNITS is missing" in t for t in said) and any("duplicate marker labels renamed" in t for t in said)
+    assert any("POINT:UNITS is missing" in t for t in said) and any("duplicate marker labels whose copies disagree" in t for t in said)
     assert len(said) == len(set(said)) and set(said) <= {str(w.message) for w in caught}
     from gaitopt.grf import estimate_grf
     from gaitopt.reconstruct import reconstruct

@@ -11,7 +11,8 @@ import warnings
 
 import numpy as np
 
-__all__ = ["anatomical_vertical", "cloud_extent", "cloud_extent_per_axis", "detect_lab_axes", "unique_names", "warn_all_missing"]
+__all__ = ["anatomical_vertical", "cloud_extent", "cloud_extent_per_axis", "detect_lab_axes", "merge_duplicate_labels", "unique_names",
+           "warn_all_missing"]
 
 _AXES = "xyz"
 
@@ -43,6 +44,85 @@ def unique_names(names, path) -> list[str]:
     if dups:
         warnings.warn(f"{path}: duplicate marker labels renamed: {', '.join(dups)}", stacklevel=3)
     return out
+
+
+SAME_MARKER_M = 0.025
+"""Two copies of a label further apart than this (median over their common frames, m) are two markers: distinct
+markers touching are a diameter apart at least, and gait markers are 9-25 mm across; closer copies are taken as one
+marker (merged, their mean: within half this of either)."""
+
+
+def merge_duplicate_labels(names, p, path):
+    """Labels that occur more than once, resolved from their trajectories ``p`` (T, M, 3; NaN where missing).
+
+    - Copies never present in the same frame are one marker whose labelling was split (a gap filled under a second
+      entry): merged into one trajectory under the label.
+    - Copies present together within :data:`SAME_MARKER_M` of each other are one marker written twice: merged.
+    - Copies present together and further apart are different markers under one label (or one of them a ghost): which
+      is the labelled marker cannot be told, so
+      every copy is renamed ``A_dup1``, ``A_dup2``... (no model marker matches them; ``A`` is then missing).  Taking
+      the first copy had put a heel marker labelled LTOE on the toe, with a left vertical GRF error of 44 %BW and no
+      word but "renamed".
+
+    Other duplicates (none of which is the first label's name) keep :func:`unique_names`' renaming.  Each case is
+    warned, naming the label.
+
+    Parameters
+    ----------
+    names : sequence of str
+    p : ndarray, shape (T, M, 3)
+    path : str or path-like
+        For the messages.
+
+    Returns
+    -------
+    (list of str, ndarray)
+        The labels, unique, and their trajectories (merged copies removed).
+    """
+    names = list(names)
+    p = np.asarray(p, float)
+    groups: dict = {}
+    for i, n in enumerate(names):
+        groups.setdefault(n, []).append(i)
+    if all(len(v) == 1 for v in groups.values()):
+        return names, p
+    merged, ambiguous = [], []
+    out_names = []
+    cols = []
+    for n, idx in groups.items():
+        if len(idx) == 1:
+            out_names.append(n)
+            cols.append(p[:, idx[0]])
+            continue
+        present = np.isfinite(p[:, idx]).all(axis=2)  # (T, k)
+        together = present.sum(axis=1) > 1
+        if together.any():
+            A = p[:, idx][together]  # (t, k, 3)
+            spread = np.nanmax(np.linalg.norm(A - np.nanmean(A, axis=1, keepdims=True), axis=2), axis=1)
+            d = float(np.nanmedian(spread)) * 2.0
+        else:
+            d = 0.0
+        if d <= SAME_MARKER_M:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                x = np.nanmean(p[:, idx], axis=1)
+            out_names.append(n)
+            cols.append(x)
+            merged.append(f"{n} ({len(idx)} copies, {'never in the same frame' if not together.any() else f'{1000 * d:.1f} mm apart'})")
+        else:
+            for k, i in enumerate(idx, 1):
+                out_names.append(f"{n}_dup{k}")
+                cols.append(p[:, i])
+            ambiguous.append(f"{n} ({len(idx)} copies, {1000 * d:.0f} mm apart in {int(together.sum())} frames)")
+    if merged:
+        warnings.warn(f"{path}: duplicate marker labels merged into one trajectory each (the same marker): "
+                      + "; ".join(merged), stacklevel=3)
+    if ambiguous:
+        warnings.warn(f"{path}: duplicate marker labels whose copies disagree in the same frames, so none of them is used "
+                      f"(renamed LABEL_dup1, LABEL_dup2...): {'; '.join(ambiguous)}; relabel them in the capture software",
+                      stacklevel=3)
+    out = np.stack(cols, axis=1) if cols else p[:, :0]
+    return unique_names(out_names, path), out
 
 
 def warn_all_missing(names, p_WM, path) -> None:

@@ -52,7 +52,7 @@ from gaitopt.frames import apply_rotation, rotation_to_world
 from gaitopt._c3d_check import check_c3d_structure
 from gaitopt.io._c3d_child import _extract
 from gaitopt.io.files import check_readable
-from gaitopt.io._markers import cloud_extent, detect_lab_axes, unique_names, warn_all_missing
+from gaitopt.io._markers import cloud_extent, detect_lab_axes, merge_duplicate_labels, warn_all_missing
 from gaitopt.io.trial import Event, ForcePlate, Provenance, Subject, Trial
 from gaitopt.signal import moving_mean, resample
 
@@ -610,7 +610,7 @@ def read_c3d(
         warnings.warn(f"{path}: with POINT:UNITS {unit!r} the marker cloud is {ext_m:.3g} m across (median over "
                       "frames); check the units or the labelling", stacklevel=2)
         notes.append(f"marker cloud {ext_m:.3g} m across: units suspicious")
-    labels = unique_names(labels, path)
+    labels, p_LM = merge_duplicate_labels(labels, p_LM, path)
     if raw.get("layout_note"):
         warnings.warn(f"{path}: {raw['layout_note']}; force plates not loaded", stacklevel=2)
         notes.append(raw["layout_note"])
