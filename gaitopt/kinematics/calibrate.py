@@ -890,7 +890,9 @@ def calibrate(
         "iterations": sol.iterations,
         "wall_time_s": time.perf_counter() - t0,
         "priors": sol.priors,
-        "per_marker_rms_m": {n: float(np.sqrt(np.nanmean(err[:, i] ** 2))) for i, n in enumerate(present)},
+        # NaN for a marker missing in every fitted frame (numpy's 'Mean of empty slice' had reached users as a warning)
+        "per_marker_rms_m": {n: (float(np.sqrt(np.nanmean(err[:, i] ** 2))) if np.isfinite(err[:, i]).any() else float("nan"))
+                             for i, n in enumerate(present)},
         "frames": frames,
         "q": q,
         "height_estimated": not start.h_given,
