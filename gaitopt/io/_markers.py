@@ -64,8 +64,8 @@ def merge_duplicate_labels(names, p, path):
       the first copy had put a heel marker labelled LTOE on the toe, with a left vertical GRF error of 44 %BW and no
       word but "renamed".
 
-    Other duplicates (none of which is the first label's name) keep :func:`unique_names`' renaming.  Each case is
-    warned, naming the label.
+    The names then pass through :func:`unique_names` (a ``_dup`` name that collides with another label gets a number).
+    Each case is warned, naming the label.
 
     Parameters
     ----------
