@@ -29,9 +29,9 @@ from gaitopt.dynamics import JointLoads, inverse_dynamics, write_id_storage
 from gaitopt.errors import InputFileError, MissingDataError, SolveError, merge_warnings, recording_warnings
 from gaitopt.frames import STANDARD_GRAVITY
 from gaitopt.gait import write_gait_outputs
-from gaitopt.gait.events import walking_direction
 from gaitopt.grf import (ContactLoads, assign_plates_to_feet, beside_plates, detect_contacts, estimate_grf, has_outline,
                          plate_timing_offset, warn_if_no_contact, write_grf)
+from gaitopt.grf.contact import walking_direction
 from gaitopt.io import read_trial
 from gaitopt.io.files import atomic_write_text
 from gaitopt.io.trial import Trial, source_name
@@ -288,7 +288,7 @@ def grf_scores(estimated, measured, *, body_weight_n: float, ap_direction_W=None
     body_weight_n : float
         For the %BW errors.
     ap_direction_W : array_like, shape (2,), optional
-        Horizontal direction of progression, world frame (:func:`gaitopt.gait.events.walking_direction`): ``x`` is
+        Horizontal direction of progression, world frame (:func:`gaitopt.grf.contact.walking_direction`): ``x`` is
         scored along it and ``y`` across it (to the left), whatever the lab's axes; default the world x and y.
 
     Returns

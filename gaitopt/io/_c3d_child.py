@@ -179,17 +179,16 @@ def _platforms_type_2_3_4(c) -> list | None:
             return None  # ezc3d refuses a type 4 plate without its calibration matrix: let it say so
         raw = analogs[0, ch].T  # (N, 6), or (N, 8) for type 3
         o = origins[:, i].copy()
-        origin = o.copy()  # reported as ezc3d reports it (type 3: a, b, az0 with az0 <= 0)
         if types[i] == 3:
             fx12, fx34, fy14, fy23, fz1, fz2, fz3, fz4 = raw.T
-            a, b = o[0], o[1]
+            a, b, az0 = o[0], o[1], -abs(o[2])
             raw = np.column_stack([fx12 + fx34, fy14 + fy23, fz1 + fz2 + fz3 + fz4, b * (fz1 + fz2 - fz3 - fz4),
                                    a * (-fz1 + fz2 + fz3 - fz4), b * (fx34 - fx12) + a * (fy14 - fy23)])
-            o = np.array([0.0, 0.0, -abs(o[2])])
-            origin[2] = o[2]
-        elif o[2] > 0.0:
-            o = -o
-            origin = o.copy()
+            origin, o = np.array([a, b, az0]), np.array([0.0, 0.0, az0])  # reported as ezc3d does; the moment moved by o
+        else:
+            if o[2] > 0.0:
+                o = -o
+            origin = o
         if types[i] == 4:
             raw = raw @ C.T
         f, m = raw[:, :3], raw[:, 3:]

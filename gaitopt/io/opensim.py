@@ -1249,7 +1249,8 @@ def trial_with_storage_plates(trial: Trial, storage: Storage | str | os.PathLike
     """The trial with the force plates of an OpenSim GRF storage (``gaitopt run --forces``), resampled onto its frames.
 
     The plates' native samples are cut to the trial's frames, as :meth:`Trial.window` cuts a trial's own plates: a
-    trial cut with ``--time-range`` gets no plate load, contact or event from outside its range.  A trial that has plates of its own (a C3D) gets the storage's instead, with a warning naming both files.  The
+    trial cut with ``--time-range`` gets no plate load, contact or event from outside its range.  A trial that has
+    plates of its own (a C3D) gets the storage's instead, with a warning naming both files.  The
     storage's vectors are rotated to world as a TRC trial's markers were (its ``provenance.R_WL``: the GRF file is in
     its markers' frame), else from OpenSim's ground (y up).
 

@@ -155,7 +155,7 @@ class ForcePlate:
         Parameters
         ----------
         t0, t1 : float
-            The first and last marker frame's times, s.
+            Start and end, s (e.g. the first and last marker frames' times).
 
         Returns
         -------
