@@ -78,7 +78,14 @@ def _numbers_equal(a: Path, b: Path, rtol=1e-6):
             sx, sy = read_storage(x), read_storage(y)
             assert sx.labels == sy.labels, rel
             np.testing.assert_allclose(sx.times, sy.times, rtol=rtol, atol=1e-12)
-            np.testing.assert_allclose(sx.data, sy.data, rtol=rtol, atol=1e-9, err_msg=str(rel))
+            # each number to rtol of itself or of its column's scale: a joint moment crossing zero (8.6e-4 N·m) moved
+            # by 2e-9 between the worker's pinned BLAS thread and the default threads, 4e-9 of its column's peak
+            # (the largest such difference is 1e-8 N·m, the same before and after the consistent solve's EOM weight
+            # moved to a floor point; which element falls near zero is chance)
+            scale = np.nanmax(np.abs(sy.data), axis=0) if len(sy.data) else 0.0
+            bad = ~(np.isclose(sx.data, sy.data, rtol=rtol, atol=0.0, equal_nan=True)
+                    | (np.abs(sx.data - sy.data) <= rtol * np.maximum(scale, 1e-9)))
+            assert not bad.any(), (str(rel), np.argwhere(bad)[:5].tolist(), sx.data[bad][:5], sy.data[bad][:5])
         elif rel.suffix == ".json":
             _json_close(json.loads(x.read_text()), json.loads(y.read_text()), rtol, str(rel))
 

@@ -583,7 +583,7 @@ def _pyramid_qp(seed, T=12, P=5):
     vals += [1.0] * lay.n_r
     Aeom = sp.csr_matrix((vals, (rows, cols)), shape=(lay.n_r, lay.N))
     rhs = (rng.normal(size=(len(pb.interior), 6)) * [0.05, 0.05, 0.02, 0.6, 0.6, 0.3] - [0, 0, 0, 0, 0, 1]).ravel()
-    S = SimpleNamespace(mu=0.5, mass_bound=0.1, com_bound_m=0.05, segment_bound=0.3, known_loads="free")
+    S = SimpleNamespace(mu=0.5, facet_heading=0.0, mass_bound=0.1, com_bound_m=0.05, segment_bound=0.3, known_loads="free")
     par = SimpleNamespace(n_theta=0, dyn=SimpleNamespace(segments=()))
     return pb, lay, Hmat, np.zeros(lay.N), Aeom, rhs, S, par
 
@@ -761,3 +761,50 @@ def test_a_foot_partly_beside_its_plate_gets_free_forces_at_the_points_off_it(mo
     inner = slice(1, -1)
     F = np.linalg.norm(r.joint_loads.residual_force_W[inner], axis=1)
     assert np.sqrt(np.mean(F**2)) < 5e-3 * bw
+
+
+def _moved_lab(trial, loads, angle, offset):
+    """The trial and its per-foot loads in a lab turned by ``angle`` (rad) about the vertical, its origin moved by
+    ``offset`` (m): every position ``R p + d``, every force and moment ``R f``."""
+    c, s = np.cos(angle), np.sin(angle)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    d = np.asarray(offset, float)
+
+    def at(p):
+        return p @ R.T + d
+
+    def plate(fp):
+        return dataclasses.replace(fp, f_W=fp.f_W @ R.T, p_WCp=at(fp.p_WCp), corners_W=at(fp.corners_W),
+                                   f_W_resampled=fp.f_W_resampled @ R.T, p_WCp_resampled=at(fp.p_WCp_resampled),
+                                   m_W=None if fp.m_W is None else fp.m_W @ R.T,
+                                   baseline_W=None if fp.baseline_W is None else np.r_[R @ fp.baseline_W[:3], R @ fp.baseline_W[3:]])
+
+    moved = dataclasses.replace(trial, p_WM=at(trial.p_WM), forceplates=tuple(plate(fp) for fp in trial.forceplates))
+    return moved, dataclasses.replace(loads, f_W=loads.f_W @ R.T, p_WCp=at(loads.p_WCp))
+
+
+def test_the_consistent_solve_is_the_same_in_a_lab_turned_and_moved(model, syn):
+    """PiG_Motion3_FF re-expressed in a lab turned 37° with its origin 5.8 m away gave a residual moment of 3.3 against
+    1.5 N·m and hip moments up to 50 N·m apart: the EOM residual was weighted about the world origin (a residual
+    force weighed more the further the lab's origin), the floor's speed was the stance feet's per-axis median (3 cm/s
+    overground, kept though the detection found a still floor) and the friction facets lay along the lab's axes."""
+    from gaitopt.kinematics import solve_trajectory
+    from gaitopt.reconstruct import reconstruct
+
+    moved, loads = _moved_lab(syn.trial, syn.loads, np.radians(37.0), [3.0, -5.0, 0.0])
+    out = []
+    for trial, L in ((syn.trial, syn.loads), (moved, loads)):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            kin = solve_trajectory(model, trial)
+            out.append((kin, reconstruct(model, trial, kin, measured=L)))
+    (k0, r0), (k1, r1) = out
+    joints = [i for i, c in enumerate(model.coordinate_names) if c not in model.floating_coordinates]
+    ik_change = np.max(np.abs(k1.q[:, joints] - k0.q[:, joints]))  # the plain IK's own difference (its smoothing)
+    assert np.max(np.abs(r1.kinematics.q[:, joints] - r0.kinematics.q[:, joints])) <= 2 * ik_change + 1e-4
+    tau0, tau1 = r0.joint_loads.tau[:, joints], r1.joint_loads.tau[:, joints]
+    assert np.max(np.abs(tau1 - tau0)) <= 0.01 * np.max(np.abs(tau0))
+    m0 = np.sqrt(np.mean(np.sum(r0.joint_loads.residual_moment_W[1:-1] ** 2, axis=1)))
+    m1 = np.sqrt(np.mean(np.sum(r1.joint_loads.residual_moment_W[1:-1] ** 2, axis=1)))
+    assert m1 == pytest.approx(m0, rel=0.05, abs=0.05)
+    assert r1.info["options"]["facet_heading_rad"] == pytest.approx(r0.info["options"]["facet_heading_rad"] + np.radians(37.0), abs=1e-3)

@@ -260,10 +260,11 @@ running trial the input's own required force is 10.7 off the plates, the split's
 its smoothness prior) 9.0, the default's corrections 9.7, frozen 10.5: there the kinematic corrections help.
 
 The moment rows' weighting without plates (round three; not adopted).  The per-frame tolerance
-(:func:`_unestimated_parameter_weight`) is expressed about the world origin, as the rows are: ``Σ_t = eom_sd² I +
+(:func:`_unestimated_parameter_weight`) was then expressed about the world origin, as the rows are: ``Σ_t = eom_sd² I +
 G_t G_tᵀ``.  Its parameter part is the exact linear propagation of the priors (``G`` the wrench's derivatives about
 the origin), so it is frame-covariant: about the CoM it is ``X Σ Xᵀ`` with ``X`` the fixed change of moment point,
-the same quadratic form.  Only the isotropic ``eom_sd² I`` is frame-dependent, and it is negligible: about the CoM the
+the same quadratic form.  Only the isotropic ``eom_sd² I`` is frame-dependent (since session 15 it is taken about
+the floor under the pelvis, :func:`_moment_point_change`, with and without plates), and it is negligible here: about the CoM the
 sds are horizontal moment 0.8-1.4 %BW·m, yaw 0.12-0.2, horizontal force 0.13-1.4 %BW, vertical force 4.4-6.6 %BW
 (1.2 s synthetic walk); only the smallest eigen-directions are at the base term's own level (sd about 0.1 %).
 Taken about the whole-body CoM instead (sd ``eom_sd_bw`` on the force and ``eom_sd_bw`` × 1 m, or × the foot's point
@@ -959,7 +960,7 @@ def reconstruct(
                   max_marker_increase_m=max_marker_increase_m, trust_region=trust_region, max_iterations=max_iterations,
                   tolerance=tolerance, eom_sd_bw=eom_sd_bw, soften=soften_contact_penalties, center=kinematic_prior == "input", rate_ends=rate_ends,
                   floor_z=None if not forces_at_floor else 0.0, known_loads="measured" if measured is not None else no_plate_loads,
-                  fresh_jacobians=split)
+                  fresh_jacobians=split, facet_heading=_walking_heading(model, kinematics))
     pb = _setup(model, trial, kinematics, marker_weights)
     pl = _known_plate_loads(model, kinematics, known, pb, plate_foot_distance_m, every_frame=split, plates=trial.forceplates)
     par = _body_parameters(model, kinematics, segment_masses, estimate_parameters, com_axes)
@@ -969,9 +970,13 @@ def reconstruct(
     if jerk_rolloff is None:
         jerk_rolloff = known is None
     acc = _acceleration_weights(pb, q, cutoff_hz or kinematics.info.get("cutoff_hz") or DEFAULT_CUTOFF_HZ, jerk=bool(jerk_rolloff))
-    if known is None and not estimate_parameters:
-        S = dataclasses.replace(S, eom_weight=_unestimated_parameter_weight(model, pb, par, q, S))
     con = _contact_setup(model, trial, known, pb, pl, q, plate_foot_distance_m)
+    # the feet's floor (their lowest sole point, median over the frames): the same with plates and without
+    X = _moment_point_change(model, q[pb.interior], float(np.median(np.min(con.pc_in[..., 2], axis=1))))
+    if known is None and not estimate_parameters:
+        S = dataclasses.replace(S, eom_weight=_unestimated_parameter_weight(model, pb, par, q, S, X))
+    else:
+        S = dataclasses.replace(S, eom_weight=sp.block_diag(list(np.einsum("tki,tkj->tij", X, X) / S.eom_sd_bw**2), format="csr"))
     if S.floor_z is not None:
         S = dataclasses.replace(S, floor_z=con.floor)
     marker_rms0 = _mean_marker_rms(pb, q)
@@ -1084,9 +1089,20 @@ class _Settings:
     center: bool = True
     rate_ends: bool = True
     floor_z: float | None = None  # None: point forces act at the sole points; else at the floor under them (set in reconstruct)
-    eom_weight: object = None  # (n_r, n_r) block-diagonal inverse covariance of the EOM residual, 1/BW²; None: eom_sd_bw
+    eom_weight: object = None  # (n_r, n_r) block-diagonal inverse covariance of the EOM residual (rows about the world origin), 1/BW²; None: isotropic eom_sd_bw
     fresh_jacobians: bool = False  # linearise the wrench afresh at every iteration (the split's loads: every load known)
+    facet_heading: float = 0.0  # rad about the vertical from world x: the friction pyramid's first facet (the walking direction)
     known_loads: str = "free"  # what the feet's loads are: "measured" plates, the "split"'s per-foot loads, or "free" point forces
+
+
+def _walking_heading(model, kinematics) -> float:
+    """The walking direction's heading (rad about the vertical from world x), where the friction pyramid's facets face,
+    as the split's (:func:`gaitopt.grf.contact.walking_direction`): a pyramid in the lab's axes would be a different
+    cone for a lab turned to the walk."""
+    from gaitopt.grf.contact import walking_direction
+
+    u = walking_direction(model, np.asarray(kinematics.q, float))
+    return float(np.arctan2(u[1], u[0]))
 
 
 def _parameter_prior_sd(S: _Settings, n_segments: int) -> np.ndarray:
@@ -1280,23 +1296,43 @@ def _body_parameters(model, kinematics, segment_masses, estimate_parameters, com
     return _BodyParameters(trunk, dyn, long_axis, n_theta)
 
 
-def _unestimated_parameter_weight(model, pb: _Problem, par: _BodyParameters, q, S: _Settings):
+def _unestimated_parameter_weight(model, pb: _Problem, par: _BodyParameters, q, S: _Settings, X):
     """Inverse covariance (1/BW², block diagonal 6x6 per interior frame) of the EOM residual when the body parameters
     are not estimated (no measured loads): ``Σ_t = eom_sd² I + Σ_k σ_k² w_tk w_tkᵀ``, with ``w_tk`` the wrench's
     derivative (BW, BW·m) with respect to each body's own mass scale (prior sd ``segment_prior_sd``) and to the trunk
     CoM offset (``com_prior_sd`` per axis), at the input kinematics.  Without plates the generic model's segment
     masses and trunk CoM are uncertain by their prior, and nothing in the data can correct them: the floating-base
     equations hold only to within what that uncertainty allows, and demanding more (0.1 % BW) lets a few mm of
-    correction, at high frequency, carry the model's error into the forces."""
+    correction, at high frequency, carry the model's error into the forces.  ``Σ_t`` is taken about the pelvis origin
+    (``X``, :func:`_moment_point_change`) and returned as the weight of the rows about the world origin,
+    ``Xᵀ Σ_t⁻¹ X``."""
     dyn = _Dynamics(model, par.trunk, tuple(b for b in model.body_names if model.body_inertia(b)[0] > 0))
     qd, qdd = pb.spl.derivatives(q)
     JT = dyn.floating_map(model, q)
     W = dyn.wrench(model, pb.times, q, qd, qdd, JT=JT)
     Wth = dyn.parameter_jacobian(model, np.zeros(4 + len(dyn.segments)), q, W, qd, qdd, JT=JT)[pb.interior] / pb.BW
     sd = np.r_[0.0, np.full(3, S.com_prior_sd), np.full(len(dyn.segments), S.segment_prior_sd)]
-    G = Wth * sd  # (n, 6, 4 + K)
+    G = np.einsum("tij,tjk->tik", X, Wth * sd)  # (n, 6, 4 + K), about the pelvis origin
     Cov = np.einsum("tik,tjk->tij", G, G) + S.eom_sd_bw**2 * np.eye(6)
-    return sp.block_diag(list(np.linalg.inv(Cov)), format="csr")
+    return sp.block_diag(list(np.einsum("tki,tkl,tlj->tij", X, np.linalg.inv(Cov), X)), format="csr")
+
+
+def _moment_point_change(model, q, floor) -> np.ndarray:
+    """Per frame of ``q`` (n, nq), ``X`` (n, 6, 6) taking a wrench ``[m; f]`` about the world origin (as the EOM rows
+    are written) to the same wrench about the point on the floor (height ``floor``, m: the input kinematics' lowest
+    sole point, median over the frames, so that plates present or not weigh the same) under the floating base's
+    origin (the pelvis'): ``m_P = m_O − p_WP × f``.  The EOM residual's sd (``eom_sd_bw``, BW and BW·m) is meant about that
+    point, where a moment sd of 0.1 %BW·m is a 1 mm shift of the whole body's CoP and the residual's weight is the
+    same for any lab origin and orientation (``Xᵀ Σ⁻¹ X``).  About the world origin, the same residual force weighed
+    more the further the lab's origin lay from the subject: PiG_Motion3_FF re-expressed in a lab turned 37° with its
+    origin 5.8 m away gave a residual moment of 3.3 against 1.5 N·m and hip moments up to 50 N·m apart.  About the
+    pelvis itself (1 m higher) subject01_walk1's solve with its plates stalled short of stationarity (predicted
+    decrease 0.13 after 18 iterations): the floor is where the labs' origins, and the EOM rows' tuning, lay."""
+    p = model.points_positions(q, [model.floating_base_body()], np.zeros((1, 3)))[:, 0]
+    p[:, 2] = floor
+    X = np.broadcast_to(np.eye(6), (len(p), 6, 6)).copy()
+    X[:, :3, 3:] = -skew(p)
+    return X
 
 
 class _AccelerationWeights(NamedTuple):
@@ -1374,6 +1410,11 @@ def _contact_setup(model, trial, measured, pb: _Problem, pl: _PlateLoads, q, pla
     if measured is not None:
         _check_loads_under_feet(times, pc0, slices, pb.sides, measured, pl.on_plate, pb.BW, plate_foot_distance_m, pb.src)
     v_g = estimate_ground_velocity([pc0[:, sl] for sl in slices], [np.asarray(pb.D1 @ pc0[:, sl].reshape(T, -1)).reshape(T, -1, 3) for sl in slices])
+    if not np.any(np.asarray(cs.info["ground_velocity"], float)[:2]):
+        # the detection's treadmill test (the body stays in place while the stance feet move) found a still floor:
+        # the stance feet's median velocity is then kinematic error (3 cm/s on PiG_Motion3_FF, in a direction that
+        # turned with neither the lab nor the walk), not a belt the points in contact would have to move with
+        v_g = np.zeros(3)
     active = np.concatenate([np.asarray(a, bool) for a in cs.point_active], axis=1)  # (T, P)
     rest = np.concatenate([np.asarray(r, float).reshape(-1) for r in cs.rest_offset])  # (P,)
     side_of_point = np.concatenate([np.full(sl.stop - sl.start, j) for j, sl in enumerate(slices)])
@@ -1965,7 +2006,7 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
     nf, nx, off_f, off_th, off_r, N = lay.nf, lay.nx, lay.off_f, lay.off_th, lay.off_r, lay.N
     qf = q.reshape(-1)
     lo_all, hi_all = np.tile(pb.prob.lower, T), np.tile(pb.prob.upper, T)
-    fr = _facet_normals(S.mu)
+    fr = _facet_normals(S.mu, S.facet_heading)
     bases = _facet_null_spaces(fr)  # per subset of held facets: the same for every factorisation of this QP
     th_bound = np.r_[S.mass_bound, S.com_bound_m, S.com_bound_m, S.com_bound_m, np.full(len(par.dyn.segments), S.segment_bound)][:n_theta]
     fidx = np.flatnonzero(free)
@@ -2009,7 +2050,7 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
 
     def project(uu):  # the forces into their pyramids
         if nf:
-            uu[sl_f] = _project_pyramid(uu[sl_f].reshape(nf, 3), S.mu).reshape(-1)
+            uu[sl_f] = _project_pyramid(uu[sl_f].reshape(nf, 3), S.mu, S.facet_heading).reshape(-1)
         return uu
 
     # bounded variables (coordinates' and parameters' steps, x index bidx): lo_x <= step <= hi_x
@@ -2130,7 +2171,7 @@ def _solve_active_set(pb: _Problem, lay: _Layout, Hmat, gvec, Aeom, rhs, free, f
         if ipm is not None and (frozenset(fs), frozenset(bs)) in seen:
             break
         if ipm is None:
-            Cin, din, ib, up = _qp_inequalities(nu, n_z, nf, n_theta, Zq, lo_x, hi_x, S.mu)
+            Cin, din, ib, up = _qp_inequalities(nu, n_z, nf, n_theta, Zq, lo_x, hi_x, S.mu, S.facet_heading)
             order_u = np.argsort(np.r_[slot_z, np.repeat(slot_point, 3)], kind="stable")
             u_ip, lam_ip, s_ip, conv, k_ip = _interior_point(Hu, gu, Cin, din, order_u, np.arange(n_z + 3 * nf, nu), u_best,
                                                              IPM_GAP * STATIONARITY)
@@ -2212,19 +2253,25 @@ IPM_CROSSOVER_ROUNDS = 3
 IPM_GAP = 1e-3
 
 
-def _facet_normals(mu):
-    """The outward normals (4, 3) of the friction pyramid ``|f_x|, |f_y| ≤ μ f_z``: a force is inside it when ``fr @ f ≤ 0``
-    (facet ``k`` of point ``v`` is the pair ``(v, k)`` of the held sets)."""
-    return np.array([[1, 0, -mu], [-1, 0, -mu], [0, 1, -mu], [0, -1, -mu]], float)
+def _facet_normals(mu, heading=0.0):
+    """The outward normals (4, 3) of the friction pyramid ``|f_u|, |f_v| ≤ μ f_z``, ``u`` the horizontal direction at
+    ``heading`` (rad about the vertical from world x; the walking direction, as the split's pyramid) and ``v`` across it:
+    a force is inside it when ``fr @ f ≤ 0`` (facet ``k`` of point ``v`` is the pair ``(v, k)`` of the held sets)."""
+    c, s = np.cos(heading), np.sin(heading)
+    return np.array([[c, s, -mu], [-c, -s, -mu], [-s, c, -mu], [s, -c, -mu]], float)
 
 
-def _project_pyramid(F, mu):
-    """Euclidean projection of forces ``F`` (n, 3) onto the friction pyramid ``|f_x|, |f_y| ≤ μ f_z``: the nearest
-    feasible point among the projections onto each face's affine hull (the point itself, the four facets, the four
-    edge rays, the apex), which is the projection (the true one lies in the relative interior of one face)."""
+def _project_pyramid(F, mu, heading=0.0):
+    """Euclidean projection of forces ``F`` (n, 3) onto the friction pyramid of :func:`_facet_normals`: in the
+    pyramid's own axes (a rotation about the vertical, which keeps distances), the nearest feasible point among the
+    projections onto each face's affine hull (the point itself, the four facets, the four edge rays, the apex), which
+    is the projection (the true one lies in the relative interior of one face)."""
     F = np.asarray(F, float)
     if not len(F):
         return F.copy()
+    c, s = np.cos(heading), np.sin(heading)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])  # pyramid axes -> world
+    F = F @ R  # in the pyramid's axes
     fr = _facet_normals(mu)
     cands = [F]
     for a in fr:
@@ -2239,7 +2286,7 @@ def _project_pyramid(F, mu):
     scale = 1e-12 * max(1.0, float(np.max(np.abs(F))))
     feas = np.all(Cd @ fr.T <= scale, axis=2)
     dist = np.where(feas, np.sum((Cd - F[:, None]) ** 2, axis=2), np.inf)
-    return Cd[np.arange(len(F)), np.argmin(dist, axis=1)]
+    return Cd[np.arange(len(F)), np.argmin(dist, axis=1)] @ R.T
 
 
 def _facet_null_spaces(fr):
@@ -2316,12 +2363,12 @@ def _concat(parts, dtype):
     return np.concatenate(parts) if parts else np.zeros(0, dtype)
 
 
-def _qp_inequalities(nu, n_z, nf, n_theta, Zq, lo_x, hi_x, mu):
+def _qp_inequalities(nu, n_z, nf, n_theta, Zq, lo_x, hi_x, mu, heading=0.0):
     """The QP's inequalities on ``u = [z, f, θ]`` as rows ``C u ≤ d``: the four friction-pyramid facets of every point
     force (``a_kᵀ f ≤ 0``, rows ``4v + k``), then the finite bounds of the bounded vector ``[Zq u, θ]`` (the
     coordinates' and parameters' steps; rows of held coordinates, which do not move, are left out).  Returns ``C``
     (sparse), ``d``, each bound row's index ``i`` in the bounded vector and whether it is an upper bound."""
-    fr = _facet_normals(mu)
+    fr = _facet_normals(mu, heading)
     blocks, d, idx, upper = [], [], [], []
     if nf:
         v, k = np.divmod(np.arange(4 * nf), 4)
@@ -2709,7 +2756,7 @@ def _info_report(model, kinematics, measured, pb: _Problem, acc: _AccelerationWe
         "max_rotation_rms_change_deg": float(np.rad2deg(np.max(d_rms[rot]))) if rot.any() else 0.0,
         "ground_velocity_mps": [float(v) for v in con.v_g[:2]],
         "floor_height_m": con.floor,
-        "options": {"mu": S.mu, "cutoff_hz": float(acc.fc), "jerk_rolloff": acc.jerk, "marker_sd_m": S.marker_sd_m, "floor_tolerance_m": S.floor_tolerance_m,
+        "options": {"mu": S.mu, "facet_heading_rad": S.facet_heading, "cutoff_hz": float(acc.fc), "jerk_rolloff": acc.jerk, "marker_sd_m": S.marker_sd_m, "floor_tolerance_m": S.floor_tolerance_m,
                     "slide_speed_mps": S.slide_speed_mps, "measured_loads": S.known_loads == "measured", "known_loads": S.known_loads},
         "n_frames": pb.T,
         "retimed_max_shift_s": float(np.max(np.abs(times - pb.times))),
