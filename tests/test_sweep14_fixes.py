@@ -115,3 +115,39 @@ def test_a_label_on_two_markers_is_used_for_neither_and_split_labels_are_merged(
     assert names == ["LTOE", "LKNE"]
     np.testing.assert_allclose(q[:, 0], toe)
     assert any("merged into one trajectory" in str(w.message) for w in caught)
+
+
+@pytest.mark.parametrize("heading_deg", [180.0, 37.0, -90.0])
+def test_cycles_pelvis_angles_are_relative_to_the_walking_direction(heading_deg):
+    # the cycles' pelvis tilt, list and rotation were the floating base's coordinates, which turn about the lab's axes
+    # first: a treadmill TRC facing world -x showed tilt and obliquity inverted and a rotation 180° off
+    from gaitopt.gait.cycles import _pelvis_angles_along_walk
+    from gaitopt.model import load_model
+
+    model = load_model("humanoid")
+    T = 40
+    q = np.repeat(model.default_q[None], T, axis=0)
+    ph = np.linspace(0, 2 * np.pi, T)
+    truth = {"pelvis_tilt": np.radians(8 + 3 * np.sin(ph)), "pelvis_list": np.radians(4 * np.sin(ph + 1)),
+             "pelvis_rotation": np.radians(5 * np.cos(ph))}
+    for n, v in truth.items():
+        q[:, model.coordinate_index(n)] = v
+    h = np.radians(heading_deg)
+    c, s = np.cos(h), np.sin(h)
+    Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    # the same motion in a lab turned by h: its coordinates are the angles of R_z(h) R relative to a walk along -h
+    turned = _pelvis_angles_along_walk(model, q, np.array([np.cos(-h), np.sin(-h)]))
+    qt = q.copy()
+    for n, v in turned.items():
+        qt[:, model.coordinate_index(n)] = v
+    base = model.floating_base_body()
+    for t in (0, 17, T - 1):  # (checked against the model's own poses, not the function)
+        np.testing.assert_allclose(model.body_pose(qt[t], base)[:3, :3], Rz @ model.body_pose(q[t], base)[:3, :3], atol=1e-9)
+    if heading_deg == 180.0:  # the raw coordinates of the turned trial: tilt and obliquity inverted
+        assert np.allclose(qt[:, model.coordinate_index("pelvis_tilt")], -truth["pelvis_tilt"], atol=1e-6)
+    back = _pelvis_angles_along_walk(model, qt, np.array([c, s]))
+    for n, v in truth.items():
+        np.testing.assert_allclose(back[n], v, atol=1e-9)
+    along_x = _pelvis_angles_along_walk(model, q, np.array([1.0, 0.0]))
+    for n, v in truth.items():
+        np.testing.assert_allclose(along_x[n], v, atol=1e-12)

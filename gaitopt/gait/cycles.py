@@ -11,6 +11,9 @@ Series (``variable``, unit)
 ---------------------------
 - joint angles ``<coordinate stem>`` (deg) for every rotational coordinate of a side (``hip_flexion`` of
   ``hip_flexion_r`` for side R) and the pelvis/trunk angles (``pelvis_tilt`` ..., cut at each side's strides);
+  the pelvis' angles are those of its orientation relative to the walking direction (the model's own joint
+  sequence, as the clinical pelvic angles are relative to the direction of progression), equal to the coordinates
+  for a walk along world +x;
 - joint moments ``<stem>_moment`` (N·m/kg) and powers ``<stem>_power`` (W/kg) from inverse dynamics with the
   estimated GRF (available over the whole trial), and ``<stem>_moment_measured``, ``<stem>_power_measured`` with the
   plates' loads for the strides whose stance was on plates;
@@ -245,6 +248,8 @@ def cut_cycles(events, *, kinematics, model, grf_estimated=None, grf_measured=No
 
     u = walking_direction(model, kin.q) if walking_direction_W is None else np.asarray(walking_direction_W, float)
     lat = np.array([-u[1], u[0]])
+    q_central = {n: kin.q[:, names.index(n)] for n in central}
+    q_central.update({n: v for n, v in _pelvis_angles_along_walk(model, kin.q, u).items() if n in q_central})
     pos = model.contact_positions(kin.q) if contact_positions is None else contact_positions
     heel = {s: pos[s][:, h] for s, (h, _) in heel_toe_points(model).items()}
 
@@ -272,7 +277,7 @@ def cut_cycles(events, *, kinematics, model, grf_estimated=None, grf_measured=No
             if n in names:
                 add(stem, "deg", side, cut(np.degrees(kin.q[:, names.index(n)])))
         for n in central:
-            add(n, "deg", side, cut(np.degrees(kin.q[:, names.index(n)])))
+            add(n, "deg", side, cut(np.degrees(q_central[n])))
         pe = plate_event_times or {}
         on_plates = [k for k, (a, o, _) in enumerate(st)  # strides whose stance, strike to foot off, was on plates
                      if _has(pe.get((side, "foot_strike"), ()), a) and _has(pe.get((side, "foot_off"), ()), o)]
@@ -319,6 +324,75 @@ def cut_cycles(events, *, kinematics, model, grf_estimated=None, grf_measured=No
                                 if id_measured is not None and any(v.endswith("_measured") and "moment" in v for v in variables) else "")
                                 if k) or None,
                             "partial_strides": why, "walking_direction_W": [float(u[0]), float(u[1])]})
+
+
+def _pelvis_angles_along_walk(model, q: np.ndarray, u: np.ndarray) -> dict:
+    """The floating base's rotational coordinates (pelvis tilt, list, rotation) of the pelvis' orientation relative
+    to the walking direction: the same joint sequence and axes as the model's, of ``R_z(−h) R_WP`` with ``h`` the
+    heading of ``u`` (rad about the vertical from world x), so that a walk along world +x keeps its coordinates.
+
+    The coordinates themselves turn about the lab's axes first (OpenSim's pelvis: tilt about the ground's lateral axis,
+    then list, then rotation): a lab whose walkway runs along -x or y gives tilt and obliquity inverted or mixed, and a
+    rotation offset by the heading, where the clinical pelvic angles are relative to the direction of progression
+    (Baker 2001, as Plug-in Gait reports them).
+
+    Parameters
+    ----------
+    model : gaitopt.model.model.Model
+    q : ndarray, shape (T, nq)
+    u : ndarray, shape (2,)
+        Horizontal unit vector of progression, world frame.
+
+    Returns
+    -------
+    dict
+        ``{coordinate name: ndarray (T,)}`` in rad, for the floating base's rotational coordinates (empty for a model
+        without a floating base).
+    """
+    q = np.asarray(q, float)
+    units = dict(zip(model.coordinate_names, model.coordinate_units))
+    names = [c for c in model.floating_coordinates if units.get(c) in ("rad", "radians")]
+    if len(names) != 3 or not len(q):
+        return {}
+    idx = np.array([model.coordinate_index(c) for c in names])
+    base = model.floating_base_body()
+    E = np.vstack([np.zeros(3), np.eye(3)])
+
+    def R_of(qq):  # (T, 3, 3): the base's rotation, columns its axes in world
+        p = model.points_positions(qq, [base] * 4, E)
+        return np.swapaxes(p[:, 1:] - p[:, :1], 1, 2)
+
+    h = float(np.arctan2(u[1], u[0]))
+    c, s = np.cos(h), np.sin(h)
+    Rz = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])  # R_z(-h)
+    target = Rz @ R_of(q)
+    x = q.copy()
+    # start: the coordinate about the vertical turned by -h (found from the model: the one whose rotation axis is the
+    # most vertical at the first frame), the others as they are
+    eps = 1e-6
+    R0 = R_of(x)
+    axes = []
+    for k in idx:
+        xp = x.copy()
+        xp[:, k] += eps
+        dR = np.einsum("tij,tkj->tik", R_of(xp), R0)  # R(q+e) R(q)^T: a small rotation about the world axis
+        axes.append(np.stack([dR[:, 2, 1] - dR[:, 1, 2], dR[:, 0, 2] - dR[:, 2, 0], dR[:, 1, 0] - dR[:, 0, 1]], axis=1) / (2 * eps))
+    vert = int(np.argmax([abs(np.median(a[:, 2])) for a in axes]))
+    x[:, idx[vert]] = np.mod(x[:, idx[vert]] - h * np.sign(np.median(axes[vert][:, 2])) + np.pi, 2 * np.pi) - np.pi
+    for _ in range(20):
+        R = R_of(x)
+        E_ = np.einsum("tij,tkj->tik", target, R)  # target R^T: the rotation still to go, world axes
+        err = 0.5 * np.stack([E_[:, 2, 1] - E_[:, 1, 2], E_[:, 0, 2] - E_[:, 2, 0], E_[:, 1, 0] - E_[:, 0, 1]], axis=1)
+        if np.max(np.abs(err)) < 1e-12:
+            break
+        J = np.empty((len(x), 3, 3))
+        for j, k in enumerate(idx):
+            xp = x.copy()
+            xp[:, k] += eps
+            dR = np.einsum("tij,tkj->tik", R_of(xp), R)
+            J[:, :, j] = 0.5 * np.stack([dR[:, 2, 1] - dR[:, 1, 2], dR[:, 0, 2] - dR[:, 2, 0], dR[:, 1, 0] - dR[:, 0, 1]], axis=1) / eps
+        x[:, idx] += np.linalg.solve(J, err[..., None])[..., 0]
+    return {n: x[:, k] for n, k in zip(names, idx)}
 
 
 def _has(times, x, tol=1e-3) -> bool:
