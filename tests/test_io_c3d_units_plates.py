@@ -110,3 +110,49 @@ def test_no_point_units_markers_in_metres_inferred_from_the_cloud(tmp_path):
     assert tr.provenance.units["points"] == "m"
     assert any("POINT:UNITS is missing" in m and "inferred m from the marker cloud" in m for m in msgs)
     np.testing.assert_allclose(tr.p_WM, P, atol=1e-5)
+
+
+def test_dead_and_saturated_plate_channels_are_named():
+    # a zeroed Fz or Mx channel and an Fz clipped at 500 N read without a word (PiG_Motion3_FF with its channels
+    # damaged: the clipped plate showed only as a mass 66.7 against 74.0 kg, the zeroed ones not at all)
+    from gaitopt.io.c3d import _channel_faults
+
+    rate = 1000.0
+    t = np.arange(1500) / rate
+    rng = np.random.default_rng(1)
+    stance = (t > 0.3) & (t < 0.95)
+    fz = np.where(stance, 700 * np.sin(np.pi * np.clip((t - 0.3) / 0.65, 0, 1)) ** 0.7, 0.0) + rng.normal(0, 0.4, t.size)
+    fx = 0.15 * np.gradient(fz) * 50 + rng.normal(0, 0.2, t.size)
+    ch = np.column_stack([fx, fx * 0.3, fz, fz * 0.05, fz * 0.02, fx * 0.01])
+    labels = ["Fx1", "Fy1", "Fz1", "Mx1", "My1", "Mz1"]
+    loaded = np.linalg.norm(ch[:, :3], axis=1) > 100.0
+    assert _channel_faults(ch, labels, loaded, rate, 0.0) == []  # a working plate: nothing
+    dead = ch.copy()
+    dead[:, 3] = 0.0
+    (msg,) = _channel_faults(dead, labels, loaded, rate, 0.0)
+    assert msg.startswith("analog channel Mx1 reads a constant (0)")
+    clipped = ch.copy()
+    clipped[:, 2] = np.round(np.minimum(clipped[:, 2], 500.0), 1)
+    (msg,) = _channel_faults(clipped, labels, np.linalg.norm(clipped[:, :3], axis=1) > 100.0, rate, 0.0)
+    assert "Fz1 holds its largest value (500)" in msg and "saturated" in msg
+    # a peak held within one ADC step for a few ms, as a working channel's is, is not saturation
+    quantised = ch.copy()
+    quantised[:, 2] = np.round(quantised[:, 2] / 2.0) * 2.0
+    assert _channel_faults(quantised, labels, loaded, rate, 0.0) == []
+
+
+def test_a_dead_moment_channel_in_a_c3d_is_warned(shared, tmp_path):
+    ezc3d = pytest.importorskip("ezc3d")
+    src = shared(E + "TYPE-2.C3D")
+    c = ezc3d.c3d(str(src))
+    ch = int(np.asarray(c["parameters"]["FORCE_PLATFORM"]["CHANNEL"]["value"])[3, 0]) - 1  # the plate's Mx
+    an = np.array(c["data"]["analogs"], float)
+    an[0, ch] = 0.0
+    c["data"]["analogs"] = an
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        c.write(str(tmp_path / "dead_mx.c3d"))
+    _, msgs = _read(tmp_path / "dead_mx.c3d")
+    assert any("force plate 1: analog channel MX1 reads a constant (" in m for m in msgs), msgs
+    _, msgs = _read(src)
+    assert not any("analog channel" in m for m in msgs)

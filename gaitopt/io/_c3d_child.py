@@ -246,13 +246,35 @@ def _extract(path: str) -> dict:
         res["points"], res["residuals"], res["layout_note"] = relaid
         res["n_analog_frames"] = 0
     platforms = fast if fast is not None else d.get("platform", [])
-    for pf in platforms if plate_error is None and relaid is None else []:
+    for i, pf in enumerate(platforms if plate_error is None and relaid is None else []):
         res["platforms"].append({
             k: (np.asarray(pf[k]) if not isinstance(pf[k], str) else pf[k])
             for k in ("unit_force", "unit_moment", "unit_position", "cal_matrix", "corners", "origin",
                       "force", "moment", "center_of_pressure", "Tz")
         })
+        res["platforms"][-1].update(_plate_channels(c, i))
     return res
+
+
+def _plate_channels(c, i: int) -> dict:
+    """Plate ``i``'s own analog channels as stored (``channels`` (N, k), ``channel_labels``; FORCE_PLATFORM:CHANNEL,
+    6 per plate, 8 for type 3): for the reader's check of dead and saturated channels.  Empty when the parameters do
+    not name them."""
+    import numpy as np
+
+    try:
+        fp = c["parameters"]["FORCE_PLATFORM"]
+        channels = np.asarray(fp["CHANNEL"]["value"]).astype(int)
+        ptype = int(np.asarray(fp["TYPE"]["value"]).ravel()[i])
+        analogs = np.asarray(c["data"]["analogs"], dtype=float)
+        labels = list(c["parameters"].get("ANALOG", {}).get("LABELS", {}).get("value", []))
+        ch = channels[:8 if ptype == 3 else 6, i] - 1
+        if channels.ndim != 2 or analogs.ndim != 3 or ch.min() < 0 or ch.max() >= analogs.shape[1]:
+            return {}
+    except (KeyError, IndexError, TypeError, ValueError, AttributeError):
+        return {}
+    return {"channels": analogs[0, ch].T.copy(),
+            "channel_labels": [str(labels[k]).strip() if k < len(labels) else f"channel {k + 1}" for k in ch]}
 
 
 def _read_to(path: str, out: str) -> None:

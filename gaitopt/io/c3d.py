@@ -316,6 +316,52 @@ def _unit_from_plate_span(span: float) -> tuple:
     return 1.0, f"inferred m from the force plates' size ({span:.2f} corner to corner)"
 
 
+#: Shortest run of one exact value at a channel's extreme, while its plate is loaded, read as saturation: 20 ms.  A
+#: working channel passes its peak in a few ms within one ADC step (gait's vertical force curves by about 1e5 N/s² at
+#: its peaks: one 0.5 N step lasts about 3 ms there); an amplifier or converter at its limit holds the value as long as
+#: the load exceeds it (tens to hundreds of ms).
+CLIPPED_RUN_S = 0.02
+
+
+def _channel_faults(channels, labels, loaded: np.ndarray, rate_hz: float, t0: float) -> list:
+    """What a plate's own analog channels (N, k) show that no working channel can: a channel that reads one exact value
+    over every loaded sample (dead, unplugged, or zeroed in the file), or one held at its extreme for at least
+    :data:`CLIPPED_RUN_S` while loaded (saturated).  ``loaded`` (N,) the samples the plate's force exceeds
+    ``max(5 × threshold, 100 N)``, from all its channels (a dead vertical channel leaves the horizontal ones).
+    Returns one sentence per fault (its first clause, up to ':', names it)."""
+    if channels is None or labels is None:
+        return []
+    ch = np.asarray(channels, dtype=float)
+    if ch.ndim != 2 or ch.shape[0] != len(loaded) or int(loaded.sum()) < max(10, int(0.05 * rate_hz)):
+        return []
+    idx = np.flatnonzero(loaded)
+    span = f"{t0 + idx[0] / rate_hz:.2f}-{t0 + idx[-1] / rate_hz:.2f} s"
+    out = []
+    for k in range(ch.shape[1]):
+        x = ch[loaded, k]
+        name = labels[k] if k < len(labels) else f"channel {k + 1}"
+        if not np.isfinite(x).all():
+            continue
+        if np.ptp(x) == 0.0:
+            out.append(f"analog channel {name} reads a constant ({x[0]:g}) over all {len(x)} loaded samples ({span}): "
+                       "a dead or unplugged channel, or one zeroed in the file; this plate's forces, CoP and moments "
+                       "are wrong (check the amplifier and cables, or export the trial again)")
+            continue
+        for ext, word in ((x.max(), "largest"), (x.min(), "smallest")):
+            if ext == 0.0:
+                continue
+            at = loaded & (ch[:, k] == ext)
+            d = np.diff(np.r_[0, at.astype(np.int8), 0])
+            runs = np.flatnonzero(d == -1) - np.flatnonzero(d == 1)
+            n = int(runs.max()) if len(runs) else 0
+            if n >= max(5, CLIPPED_RUN_S * rate_hz):
+                out.append(f"analog channel {name} holds its {word} value ({ext:g}) for {1e3 * n / rate_hz:.0f} ms while "
+                           f"the plate is loaded ({span}): the amplifier or converter saturated (clipped), so this "
+                           "plate's load is cut off there (re-record with a lower amplifier gain or range)")
+                break
+    return out
+
+
 def _plates(raw: dict, params: dict, *, scale_len: float, t0: float, analog_rate: float, times: np.ndarray,
             R_WL: np.ndarray, up_L: np.ndarray, threshold_n: float, remove_baseline: bool, path: Path,
             notes: list) -> tuple:
@@ -400,6 +446,10 @@ def _plates(raw: dict, params: dict, *, scale_len: float, t0: float, analog_rate
                               "of its loaded samples; check FORCE_PLATFORM:ORIGIN/CORNERS and the moment units",
                               stacklevel=3)
                 notes.append(f"plate {idx}: CoP outside the plate in {100 * out_frac:.0f} % of loaded samples")
+        for text in _channel_faults(pf.get("channels"), pf.get("channel_labels"), np.linalg.norm(F, axis=1) > max(5.0 * threshold_n, 100.0),
+                                    analog_rate, t0):
+            warnings.warn(f"{path}: force plate {idx}: {text}", stacklevel=3)
+            notes.append(f"plate {idx}: {text.split(':')[0]}")
         ta = t0 + np.arange(F.shape[0]) / analog_rate
         # resample the wrench (linear, smooth) and recompute CoP at the marker times
         W = resample(np.column_stack([F, M]), analog_rate, times, t0=t0)
