@@ -151,3 +151,15 @@ def test_cycles_pelvis_angles_are_relative_to_the_walking_direction(heading_deg)
     along_x = _pelvis_angles_along_walk(model, q, np.array([1.0, 0.0]))
     for n, v in truth.items():
         np.testing.assert_allclose(along_x[n], v, atol=1e-12)
+
+
+def test_an_unsure_plate_assignment_is_one_warning_that_says_which_foot_is_nearer():
+    # plate noise gave one warning per stretch (25 lines on PiG_Motion3_FF with 50 N of noise), each saying the other
+    # foot was "nearly as close" also where its median distance was the smaller
+    from gaitopt.grf.measured import _unsure_text
+
+    runs = [(1.0, 1.1, "r", 0.10, 0.15), (2.0, 2.1, "l", 0.30, 0.20)] + [(3.0 + k, 3.1 + k, "r", 0.1, 0.12) for k in range(4)]
+    text = _unsure_text(2, runs)
+    assert text.startswith("force plate 2:") and text.count(" s to foot ") == 3 and "and 3 more such stretches" in text
+    assert "1.000-1.100 s to foot 'r', the other foot nearly as close" in text
+    assert "2.000-2.100 s to foot 'l', the other foot nearer on median (median distance from the centre of pressure 0.300 m against 0.200 m)" in text

@@ -62,6 +62,22 @@ def plate_pulls(plate, threshold_n: float | None = None) -> float:
     return float(max((b - a for a, b in runs), default=0) / plate.rate_hz)
 
 
+def _unsure_text(index: int, unsure: list) -> str:
+    """One warning for a plate's stretches assigned to a foot while the other foot was about as near its CoP (each
+    ``(t0, t1, side, assigned foot's median distance, other foot's)``, m): the first three and how many more.  A
+    stretch's frames go to the foot whose sole the CoP lies under, frame by frame, and the frames under neither take
+    their neighbours' foot: over a stretch the other foot can then be the nearer on median, said as such."""
+    parts = []
+    for t0, t1, side, d_in, d_out in unsure[:3]:
+        rel = "nearly as close" if d_out >= d_in else "nearer on median"
+        parts.append(f"{t0:.3f}-{t1:.3f} s to foot {side!r}, the other foot {rel} (median distance from the centre of "
+                     f"pressure {d_in:.3f} m against {d_out:.3f} m)")
+    more = f"; and {len(unsure) - 3} more such stretches" if len(unsure) > 3 else ""
+    return (f"force plate {index}: the load was assigned to a foot while the other foot was about as near the centre of "
+            f"pressure: {'; '.join(parts)}{more} (frames whose CoP lies under neither sole take the foot of the nearest "
+            "frame under one; check the plate's CoP, its noise at light loads, or a foot standing across two plates)")
+
+
 def assign_plates_to_feet(trial, model, q: np.ndarray, *, times: np.ndarray | None = None, threshold_n: float | None = None,
                           estimate: ContactLoads | None = None):
     """Assign a trial's force plates to the feet, frame by frame (see :func:`loads_from_plates`).
@@ -555,6 +571,7 @@ def loads_from_plates(
         label = np.where(both, F, best)
         label[~loaded] = -1
         i = 0
+        unsure = []  # (t0, t1, side, its median distance, the other foot's): one warning per plate
         while i < T:
             if label[i] < 0:
                 i += 1
@@ -574,13 +591,12 @@ def loads_from_plates(
                 others = [d[s] for s in sides if s != s_best]
                 ambiguous = bool(others and min(others) < 2 * d[s_best])
                 if ambiguous and (j - i + 1) >= 3:
-                    warnings.warn(
-                        f"force plate {plate.index}: {times[i]:.3f}-{times[j]:.3f} s assigned to foot {s_best!r} but the other "
-                        f"foot is nearly as close (median distance from the centre of pressure: assigned foot {d[s_best]:.3f} m, "
-                        f"other foot {min(others):.3f} m)", stacklevel=2)
+                    unsure.append((times[i], times[j], s_best, d[s_best], min(others)))
                 report.append({"plate": int(plate.index), "t0": float(times[i]), "t1": float(times[j]), "side": s_best,
                                "body": model.contacts[s_best].body, "distance_m": d, "ambiguous": ambiguous})
             i = j + 1
+        if unsure:
+            warnings.warn(_unsure_text(plate.index, unsure), stacklevel=2)
     p_out = np.full((T, F, 3), np.nan)
     tau_out = np.zeros((T, F))
     for k in range(F):
