@@ -368,7 +368,7 @@ def _pelvis_angles_along_walk(model, q: np.ndarray, u: np.ndarray) -> dict:
     target = Rz @ R_of(q)
     x = q.copy()
     # start: the coordinate about the vertical turned by -h (found from the model: the one whose rotation axis is the
-    # most vertical at the first frame), the others as they are
+    # most vertical, median over the frames), the others as they are; then Gauss-Newton on the rotation still to go
     eps = 1e-6
     R0 = R_of(x)
     axes = []
