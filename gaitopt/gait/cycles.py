@@ -367,31 +367,30 @@ def _pelvis_angles_along_walk(model, q: np.ndarray, u: np.ndarray) -> dict:
     Rz = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])  # R_z(-h)
     target = Rz @ R_of(q)
     x = q.copy()
+    eps = 1e-6
+
+    def vee(A):  # (T, 3, 3) -> (T, 3): the rotation vector of a near-identity A, from its skew part
+        return 0.5 * np.stack([A[:, 2, 1] - A[:, 1, 2], A[:, 0, 2] - A[:, 2, 0], A[:, 1, 0] - A[:, 0, 1]], axis=1)
+
+    def jacobian(xx, R):  # (T, 3, 3): column j the world axis the base turns about per radian of coordinate idx[j]
+        J = np.empty((len(xx), 3, 3))
+        for j, k in enumerate(idx):
+            xp = xx.copy()
+            xp[:, k] += eps
+            J[:, :, j] = vee(np.einsum("tij,tkj->tik", R_of(xp), R)) / eps  # R(q+e) R(q)^T: a small rotation
+        return J
+
     # start: the coordinate about the vertical turned by -h (found from the model: the one whose rotation axis is the
     # most vertical, median over the frames), the others as they are; then Gauss-Newton on the rotation still to go
-    eps = 1e-6
-    R0 = R_of(x)
-    axes = []
-    for k in idx:
-        xp = x.copy()
-        xp[:, k] += eps
-        dR = np.einsum("tij,tkj->tik", R_of(xp), R0)  # R(q+e) R(q)^T: a small rotation about the world axis
-        axes.append(np.stack([dR[:, 2, 1] - dR[:, 1, 2], dR[:, 0, 2] - dR[:, 2, 0], dR[:, 1, 0] - dR[:, 0, 1]], axis=1) / (2 * eps))
-    vert = int(np.argmax([abs(np.median(a[:, 2])) for a in axes]))
-    x[:, idx[vert]] = np.mod(x[:, idx[vert]] - h * np.sign(np.median(axes[vert][:, 2])) + np.pi, 2 * np.pi) - np.pi
+    az = np.median(jacobian(x, R_of(x))[:, 2, :], axis=0)
+    vert = int(np.argmax(np.abs(az)))
+    x[:, idx[vert]] = np.mod(x[:, idx[vert]] - h * np.sign(az[vert]) + np.pi, 2 * np.pi) - np.pi
     for _ in range(20):
         R = R_of(x)
-        E_ = np.einsum("tij,tkj->tik", target, R)  # target R^T: the rotation still to go, world axes
-        err = 0.5 * np.stack([E_[:, 2, 1] - E_[:, 1, 2], E_[:, 0, 2] - E_[:, 2, 0], E_[:, 1, 0] - E_[:, 0, 1]], axis=1)
+        err = vee(np.einsum("tij,tkj->tik", target, R))  # target R^T: the rotation still to go, world axes
         if np.max(np.abs(err)) < 1e-12:
             break
-        J = np.empty((len(x), 3, 3))
-        for j, k in enumerate(idx):
-            xp = x.copy()
-            xp[:, k] += eps
-            dR = np.einsum("tij,tkj->tik", R_of(xp), R)
-            J[:, :, j] = 0.5 * np.stack([dR[:, 2, 1] - dR[:, 1, 2], dR[:, 0, 2] - dR[:, 2, 0], dR[:, 1, 0] - dR[:, 0, 1]], axis=1) / eps
-        x[:, idx] += np.linalg.solve(J, err[..., None])[..., 0]
+        x[:, idx] += np.linalg.solve(jacobian(x, R), err[..., None])[..., 0]
     return {n: x[:, k] for n, k in zip(names, idx)}
 
 

@@ -132,7 +132,7 @@ from gaitopt.frames import skew
 from gaitopt.io.trial import Event
 from gaitopt.signal import true_runs
 
-__all__ = ["ContactState", "detect_contacts", "warn_if_no_contact", "floor_height_from_plates", "contact_events", "walking_speed", "walking_direction",
+__all__ = ["ContactState", "detect_contacts", "warn_if_no_contact", "floor_height_from_plates", "contact_events", "walking_speed", "walking_direction", "walking_heading",
            "estimate_ground_velocity",
            "sole_points_from_markers"]
 
@@ -288,6 +288,24 @@ def walking_direction(model, q: np.ndarray) -> np.ndarray:
     h = x.mean(axis=0)
     nh = float(np.linalg.norm(h))
     return h / nh if nh > 0.1 else np.array([1.0, 0.0])
+
+
+def walking_heading(model, q: np.ndarray) -> float:
+    """Heading of :func:`walking_direction`, rad about the vertical from world +x: where the friction pyramids of the
+    split and of the consistent solve put their first facet (a pyramid along the lab's axes is another cone in a lab
+    turned to the walk).
+
+    Parameters
+    ----------
+    model : gaitopt.model.model.Model
+    q : ndarray, shape (T, nq)
+
+    Returns
+    -------
+    float
+    """
+    u = walking_direction(model, q)
+    return float(np.arctan2(u[1], u[0]))
 
 
 def estimate_ground_velocity(p_WC, v_WC) -> np.ndarray:

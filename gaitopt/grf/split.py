@@ -101,7 +101,7 @@ import numpy as np
 
 from gaitopt.errors import SolveError
 from gaitopt.frames import skew
-from gaitopt.grf.contact import detect_contacts, walking_direction
+from gaitopt.grf.contact import detect_contacts, walking_heading
 from gaitopt.grf.types import ContactLoads
 from gaitopt.grf.wrench import cop_from_wrench, required_wrench
 from gaitopt.kinematics.trunk import trunk_coordinates, upright_trunk
@@ -796,8 +796,7 @@ def estimate_grf(
     if "matching" not in options:
         options["matching"] = matching_for(kin)
     if "facet_heading" not in options:
-        u = walking_direction(model, np.asarray(kin.q, float))
-        options["facet_heading"] = float(np.arctan2(u[1], u[0]))
+        options["facet_heading"] = walking_heading(model, np.asarray(kin.q, float))
     loads = split_wrench(kin.times, w, com, contacts, body_weight_n=model.total_mass * float(np.linalg.norm(model.gravity_W)), **options)
     loads.info.update(
         {

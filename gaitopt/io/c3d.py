@@ -54,7 +54,7 @@ from gaitopt.io._c3d_child import _extract
 from gaitopt.io.files import check_readable
 from gaitopt.io._markers import cloud_extent, detect_lab_axes, merge_duplicate_labels, warn_all_missing
 from gaitopt.io.trial import Event, ForcePlate, Provenance, Subject, Trial
-from gaitopt.signal import moving_mean, resample
+from gaitopt.signal import moving_mean, resample, true_runs
 
 __all__ = ["read_c3d", "detect_lab_axes"]
 
@@ -350,10 +350,7 @@ def _channel_faults(channels, labels, loaded: np.ndarray, rate_hz: float, t0: fl
         for ext, word in ((x.max(), "largest"), (x.min(), "smallest")):
             if ext == 0.0:
                 continue
-            at = loaded & (ch[:, k] == ext)
-            d = np.diff(np.r_[0, at.astype(np.int8), 0])
-            runs = np.flatnonzero(d == -1) - np.flatnonzero(d == 1)
-            n = int(runs.max()) if len(runs) else 0
+            n = max((b - a for a, b in true_runs(loaded & (ch[:, k] == ext))), default=0)
             if n >= max(5, CLIPPED_RUN_S * rate_hz):
                 out.append(f"analog channel {name} holds its {word} value ({ext:g}) for {1e3 * n / rate_hz:.0f} ms while "
                            f"the plate is loaded ({span}): the amplifier or converter saturated (clipped), so this "
@@ -432,7 +429,8 @@ def _plates(raw: dict, params: dict, *, scale_len: float, t0: float, analog_rate
                     notes.append(f"plate {idx}: unloaded baseline removed (force {np.round(b[:3], 1).tolist()} N, "
                                  f"from {int(unl.sum())} unloaded samples)")
         p, tau, _ = _cop_free_moment(F, M, c, n_up, threshold_n)
-        firm = (F @ n_up) > max(5.0 * threshold_n, 100.0)
+        firm_n = max(5.0 * threshold_n, 100.0)  # a firm load, N
+        firm = (F @ n_up) > firm_n
         if firm.sum() >= 10:
             # plate-frame check: CoP within the plate outline (+5 cm) while firmly loaded
             e1 = corners[0] - corners[1]
@@ -446,7 +444,7 @@ def _plates(raw: dict, params: dict, *, scale_len: float, t0: float, analog_rate
                               "of its loaded samples; check FORCE_PLATFORM:ORIGIN/CORNERS and the moment units",
                               stacklevel=3)
                 notes.append(f"plate {idx}: CoP outside the plate in {100 * out_frac:.0f} % of loaded samples")
-        for text in _channel_faults(pf.get("channels"), pf.get("channel_labels"), np.linalg.norm(F, axis=1) > max(5.0 * threshold_n, 100.0),
+        for text in _channel_faults(pf.get("channels"), pf.get("channel_labels"), np.linalg.norm(F, axis=1) > firm_n,
                                     analog_rate, t0):
             warnings.warn(f"{path}: force plate {idx}: {text}", stacklevel=3)
             notes.append(f"plate {idx}: {text.split(':')[0]}")

@@ -486,6 +486,7 @@ from gaitopt.dynamics import inverse_dynamics
 from gaitopt.errors import InputFileError, MissingDataError, ModelError, SolveError
 from gaitopt.frames import STANDARD_GRAVITY, skew
 from gaitopt.grf import DEFAULT_SMOOTHNESS_TIME, ContactLoads, DEFAULT_FRICTION, detect_contacts, estimate_ground_velocity, foot_loads_from_point_forces
+from gaitopt.grf.contact import walking_heading
 from gaitopt.grf.split import plate_wrench
 from gaitopt.grf.wrench import cop_from_wrench, floating_base_body
 from gaitopt.kinematics import DEFAULT_CUTOFF_HZ, IKProblem, Kinematics, acceleration_weights, marker_errors
@@ -960,7 +961,7 @@ def reconstruct(
                   max_marker_increase_m=max_marker_increase_m, trust_region=trust_region, max_iterations=max_iterations,
                   tolerance=tolerance, eom_sd_bw=eom_sd_bw, soften=soften_contact_penalties, center=kinematic_prior == "input", rate_ends=rate_ends,
                   floor_z=None if not forces_at_floor else 0.0, known_loads="measured" if measured is not None else no_plate_loads,
-                  fresh_jacobians=split, facet_heading=_walking_heading(model, kinematics))
+                  fresh_jacobians=split, facet_heading=walking_heading(model, np.asarray(kinematics.q, float)))
     pb = _setup(model, trial, kinematics, marker_weights)
     pl = _known_plate_loads(model, kinematics, known, pb, plate_foot_distance_m, every_frame=split, plates=trial.forceplates)
     par = _body_parameters(model, kinematics, segment_masses, estimate_parameters, com_axes)
@@ -1093,16 +1094,6 @@ class _Settings:
     fresh_jacobians: bool = False  # linearise the wrench afresh at every iteration (the split's loads: every load known)
     facet_heading: float = 0.0  # rad about the vertical from world x: the friction pyramid's first facet (the walking direction)
     known_loads: str = "free"  # what the feet's loads are: "measured" plates, the "split"'s per-foot loads, or "free" point forces
-
-
-def _walking_heading(model, kinematics) -> float:
-    """The walking direction's heading (rad about the vertical from world x), where the friction pyramid's facets face,
-    as the split's (:func:`gaitopt.grf.contact.walking_direction`): a pyramid in the lab's axes would be a different
-    cone for a lab turned to the walk."""
-    from gaitopt.grf.contact import walking_direction
-
-    u = walking_direction(model, np.asarray(kinematics.q, float))
-    return float(np.arctan2(u[1], u[0]))
 
 
 def _parameter_prior_sd(S: _Settings, n_segments: int) -> np.ndarray:
@@ -1303,8 +1294,8 @@ def _unestimated_parameter_weight(model, pb: _Problem, par: _BodyParameters, q, 
     CoM offset (``com_prior_sd`` per axis), at the input kinematics.  Without plates the generic model's segment
     masses and trunk CoM are uncertain by their prior, and nothing in the data can correct them: the floating-base
     equations hold only to within what that uncertainty allows, and demanding more (0.1 % BW) lets a few mm of
-    correction, at high frequency, carry the model's error into the forces.  ``Σ_t`` is taken about the pelvis origin
-    (``X``, :func:`_moment_point_change`) and returned as the weight of the rows about the world origin,
+    correction, at high frequency, carry the model's error into the forces.  ``Σ_t`` is taken about the floor under the
+    pelvis (``X``, :func:`_moment_point_change`) and returned as the weight of the rows about the world origin,
     ``Xᵀ Σ_t⁻¹ X``."""
     dyn = _Dynamics(model, par.trunk, tuple(b for b in model.body_names if model.body_inertia(b)[0] > 0))
     qd, qdd = pb.spl.derivatives(q)
