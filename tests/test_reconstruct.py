@@ -808,3 +808,41 @@ def test_the_consistent_solve_is_the_same_in_a_lab_turned_and_moved(model, syn):
     m1 = np.sqrt(np.mean(np.sum(r1.joint_loads.residual_moment_W[1:-1] ** 2, axis=1)))
     assert m1 == pytest.approx(m0, rel=0.05, abs=0.05)
     assert r1.info["options"]["facet_heading_rad"] == pytest.approx(r0.info["options"]["facet_heading_rad"] + np.radians(37.0), abs=1e-3)
+
+
+def _noisy(trial, sd_m, seed=0):
+    rng = np.random.default_rng(seed)
+    p = np.asarray(trial.p_WM, float)
+    return dataclasses.replace(trial, p_WM=p + rng.normal(scale=sd_m, size=p.shape))
+
+
+def test_marker_noise_sd_is_the_scatter_about_each_markers_offset(model, syn):
+    """The with-plates marker scale comes from the trial: injected noise is found, a constant offset is not noise."""
+    from gaitopt.kinematics import IKProblem
+    from gaitopt.reconstruct.consistent import _marker_noise_sd
+
+    prob = IKProblem(model, syn.trial.marker_names)
+    q = np.asarray(syn.kinematics.q, float)
+    for sd in (0.002, 0.008):
+        targets, w = prob.targets(np.asarray(_noisy(syn.trial, sd).p_WM, float)[: len(q)])
+        assert _marker_noise_sd(prob, q, targets, w) == pytest.approx(sd, rel=0.05)
+        # every marker shifted by its own constant offset (a placement error): the same scale
+        off = np.random.default_rng(1).normal(scale=0.03, size=(1, targets.shape[1], 3))
+        assert _marker_noise_sd(prob, q, targets + off, w) == pytest.approx(_marker_noise_sd(prob, q, targets, w), rel=1e-9)
+        # weights 4x: the sd of a weight-1 marker 2x, the weighted cost unchanged
+        assert _marker_noise_sd(prob, q, targets, 4.0 * w) == pytest.approx(2.0 * _marker_noise_sd(prob, q, targets, w), rel=1e-12)
+
+
+def test_the_consistent_solve_does_not_depend_on_a_common_factor_of_the_marker_weights(model, syn):
+    """IK's weights are relative; with plates the consistent solve's answer must not change when all are scaled."""
+    from gaitopt.reconstruct import reconstruct
+
+    plates = _operator_consistent_plates(model, syn)
+    trial = _noisy(syn.trial, 0.004)
+    names = list(trial.marker_names)
+    r1 = reconstruct(model, trial, syn.kinematics, measured=plates, marker_weights={n: 1.0 for n in names})
+    r10 = reconstruct(model, trial, syn.kinematics, measured=plates, marker_weights={n: 10.0 for n in names})
+    assert r10.info["options"]["marker_sd_m"] == pytest.approx(np.sqrt(10.0) * r1.info["options"]["marker_sd_m"], rel=1e-9)
+    # before the scale was estimated, a weight-1 marker's sd was 1 cm whatever the weights: coordinates 10x stiffer
+    np.testing.assert_allclose(r10.kinematics.q, r1.kinematics.q, atol=1e-7)
+    assert r10.parameters["total_mass_kg"]["after"] == pytest.approx(r1.parameters["total_mass_kg"]["after"], rel=1e-7)

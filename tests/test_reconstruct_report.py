@@ -94,7 +94,9 @@ def test_report_has_consistent_residual_figure_and_table(consistent_run):
     assert float(rows["pelvis residual force RMS (N)"][1]) == pytest.approx(r["after"]["force_rms_n"], abs=0.005)
     assert float(rows["pelvis residual moment peak (N·m)"][0]) == pytest.approx(r["before"]["moment_peak_nm"], abs=0.05)
     assert float(rows["pelvis residual moment peak (N·m)"][1]) == pytest.approx(r["after"]["moment_peak_nm"], abs=0.005)
-    assert r["after"]["force_rms_n"] < 0.01 * r["before"]["force_rms_n"]  # measured 0.036 N vs 50.7 N on this trial
+    # measured 0.57 N (0.08 %BW) vs 36.9 N on this trial, its markers' scale estimated from the IK fit (1.2 mm; with a
+    # fixed 1 cm, 0.036 N)
+    assert r["after"]["force_rms_n"] < 0.02 * r["before"]["force_rms_n"]
     mk = [float(v) for v in rows["marker RMS (mm)"]]
     assert mk == pytest.approx([1000 * c["marker_rms_m"]["before"], 1000 * c["marker_rms_m"]["after"]], abs=0.006)
     mass = next(v for k, v in rows.items() if k.startswith("total mass (kg"))

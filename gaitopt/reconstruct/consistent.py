@@ -507,8 +507,12 @@ DEFAULT_COM_PRIOR_SD_M = 0.02
 #: regression tables (the thigh is 10.0 % of body mass in Dempster/Winter, 14.2 % in de Leva 1996), so the prior is
 #: weak and the data decide within the default ±0.3 bound.
 DEFAULT_SEGMENT_PRIOR_SD = 0.1
-#: Marker noise scale, m: soft-tissue artefact of skin markers (about 1 cm; Leardini et al. 2005).
+#: Marker noise scale, m, where it is not estimated from the trial (``marker_sd_m`` given as a number is the sd of a
+#: marker of weight 1): soft-tissue artefact of skin markers (about 1 cm; Leardini et al. 2005).
 DEFAULT_MARKER_SD_M = 0.01
+#: Smallest marker noise scale estimated from a trial, m, for a marker of the trial's mean weight: an optical system's
+#: reconstruction noise (sub-millimetre to about 1 mm); exact (synthetic) markers would otherwise freeze the kinematics.
+MARKER_SD_FLOOR_M = 1e-3
 #: Marker information (m²/rad² or m²/m²) below which a coordinate is unobserved: one unit-weight marker 1 cm from the axis.
 UNOBSERVED_INFORMATION = 1e-4
 #: The split's magnitude regularisation ε (:func:`gaitopt.grf.split_wrench`'s default), for the force prior's ratio.
@@ -782,7 +786,7 @@ def reconstruct(
     segment_masses=None,
     segment_prior_sd: float = DEFAULT_SEGMENT_PRIOR_SD,
     segment_bound: float = 0.3,
-    marker_sd_m: float = DEFAULT_MARKER_SD_M,
+    marker_sd_m: float | None = None,
     floor_tolerance_m: float = 0.005,
     slide_speed_mps: float = 0.05,
     max_marker_increase_m: float = 0.02,
@@ -847,8 +851,11 @@ def reconstruct(
         segment in ``parameters["segment_mass_scale"]``.
     segment_prior_sd, segment_bound : float
         Prior sd (default :data:`DEFAULT_SEGMENT_PRIOR_SD`) and bound of each ``σ_k`` (fractions).
-    marker_sd_m : float
-        Marker error scale of the cost, m (weights the data against the priors and force terms).
+    marker_sd_m : float, optional
+        Marker error scale of the cost, m: the sd of a marker of weight 1 (weights the data against the priors and the
+        equations of motion).  Default, with ``measured`` loads: estimated from the input kinematics (see
+        ``_marker_noise_sd``), the scatter of the weighted marker errors about each marker's mean offset, at least
+        :data:`MARKER_SD_FLOOR_M` for a marker of the mean weight; without, :data:`DEFAULT_MARKER_SD_M`.
     floor_tolerance_m : float
         How far a point in contact may be from its rest height, m (shoe sole and heel-pad
         compression under load are 5–10 mm).
@@ -963,6 +970,13 @@ def reconstruct(
                   floor_z=None if not forces_at_floor else 0.0, known_loads="measured" if measured is not None else no_plate_loads,
                   fresh_jacobians=split, facet_heading=walking_heading(model, np.asarray(kinematics.q, float)))
     pb = _setup(model, trial, kinematics, marker_weights)
+    if marker_sd_m is None:
+        # with plates the markers trade against measured loads: their noise as the trial shows it; without, the
+        # fixed scale the no-plate sweeps chose (module docstring: no other value was better on every trial).  The floor
+        # holds for a marker of the mean weight, so that a common factor of the weights changes nothing.
+        floor = MARKER_SD_FLOOR_M * float(np.sqrt(np.mean(pb.w[pb.w > 0]))) if np.any(pb.w > 0) else MARKER_SD_FLOOR_M
+        S = dataclasses.replace(S, marker_sd_m=DEFAULT_MARKER_SD_M if measured is None else
+                                max(_marker_noise_sd(pb.prob, np.asarray(kinematics.q, float), pb.targets, pb.w), floor))
     pl = _known_plate_loads(model, kinematics, known, pb, plate_foot_distance_m, every_frame=split, plates=trial.forceplates)
     par = _body_parameters(model, kinematics, segment_masses, estimate_parameters, com_axes)
     if refuse_segments:
@@ -1037,6 +1051,46 @@ def _warn_far_from_kinematics(src, info: dict, params: dict, S) -> None:
         warnings.warn(f"{src}: the consistent reconstruction's body parameters went far from their priors: {'; '.join(odd)}; the loads "
                       "and the markers may disagree (a wrong mass, plates and markers out of sync), or the model's segment masses do "
                       "not fit this subject: check them before using model_consistent", stacklevel=3)
+
+
+def _marker_noise_sd(prob, q, targets, w) -> float:
+    """The markers' noise scale in a fit: the sd, per axis, of a marker of weight 1 about its mean offset, m.
+
+    ``σ² = Σ_tm w_tm |e_tm − ē_m|² / (3 n)`` over the ``n`` observed marker-frames, with ``e_tm = p_m(q_t) − y_tm`` and
+    ``ē_m`` marker ``m``'s weighted mean error over the frames.  A marker of weight ``w`` then has sd ``σ/√w``, as the
+    weighted least squares of IK assume, so that scaling every weight by ``k`` scales ``σ²`` by ``k`` and the cost's
+    ``w/σ²`` not at all (IK's weights are relative: OpenSim's and gaitopt's IK give the same answer for any common
+    factor).  The mean offset is left out: an offset that holds over the whole trial is the model's marker placed
+    elsewhere on its segment than the subject's, not noise, and the marker term's curvature -- all the consistent solve
+    keeps of it about the input (``kinematic_prior="input"``) -- is what trades the markers against the dynamics.  The
+    fit's own residuals underestimate the noise a little (the coordinates took up part of it).
+
+    Parameters
+    ----------
+    prob : gaitopt.kinematics.IKProblem
+        The markers' problem (its forward kinematics).
+    q : ndarray, shape (T, nq)
+        The fitted coordinates.
+    targets : ndarray, shape (T, M, 3)
+        Marker positions, m.
+    w : ndarray, shape (T, M)
+        Weights, zero where a marker is missing.
+
+    Returns
+    -------
+    float
+        ``σ``, m (0 with no marker observed).
+    """
+    e = prob.fk(q, jacobian=False) - targets
+    w = np.where(np.isfinite(e).all(axis=2), w, 0.0)
+    e = np.where(w[..., None] > 0, e, 0.0)
+    n = int((w > 0).sum())
+    if n == 0:
+        return 0.0
+    sw = w.sum(axis=0)
+    mean = np.einsum("tm,tmk->mk", w, e) / np.where(sw > 0, sw, 1.0)[:, None]
+    d = np.where(w[..., None] > 0, e - mean[None], 0.0)
+    return float(np.sqrt(np.einsum("tm,tmk->", w, d**2) / (3 * n)))
 
 
 def _mean_marker_rms(pb, q) -> float:
