@@ -14,7 +14,14 @@ body parameters ``θ`` that minimise
 :func:`gaitopt.kinematics.solve_trajectory`, for the same cut-off; the acceleration penalty acts on
 the *correction* to the input kinematics ``q^in``, which already carry IK's smoothing: the output is
 the input plus a correction as smooth as IK's own solution, and exact input kinematics are not
-biased by the smoothing).  ``g_in`` is the marker term's gradient at the input (``kinematic_prior="input"``, the
+biased by the smoothing).  ``σ_m`` is the sd of a marker of weight 1.  With measured loads it is the trial's own: the
+weighted scatter of the input's marker errors about each marker's mean offset (``_marker_noise_sd``; an offset held
+over the whole trial is a marker placed elsewhere on the model's segment than on the subject's, not noise), at least
+1 mm for a marker of the mean weight.  So a common factor of the IK weights, which IK ignores, changes nothing here
+either; with a fixed 1 cm it did (the running trial's IK setup weights average 43, which made its markers 12 times
+stiffer than their 35 mm weighted scatter says), and subject01_walk1's trunk yaw, which its shoulder and head markers
+(62-78 mm and 35 mm RMS off in IK) hardly hold, turned by 5.7 deg RMS to take up 1-2 N·m of residual moment (4.1 deg
+with its scatter, 7.3 mm).  Without plates it stays 1 cm (the sweeps below).  ``g_in`` is the marker term's gradient at the input (``kinematic_prior="input"``, the
 default): the input is then a stationary point of the kinematic part, whose Hessian is trajectory IK's (markers plus
 smoothing), so the kinematic part is IK's own posterior about its estimate (its Laplace approximation) and only the
 dynamics move the coordinates.  Without it (``kinematic_prior="markers"``, the earlier cost) the markers counted twice,
