@@ -372,3 +372,39 @@ def test_grf_rows_without_values_are_warned(shared, tmp_path):
     f.write_text("\n".join(lines[:end] + ["\t".join(r) for r in rows]) + "\n")
     with pytest.warns(UserWarning, match=r"holes_grf\.mot: force plate 1 .*no values \(NaN\) in 60 row\(s\), first at 0\.500-0\.598 s"):
         plates_from_storage(f)
+
+
+def test_grf_storage_offset_while_unloaded_is_removed_with_a_warning(shared, tmp_path):
+    # a GRF .mot whose plate read +30 N while unloaded (not zeroed before the trial) added 30 N to every frame and
+    # 3 kg to the plates' subject mass without a word; the C3D reader removed such an offset, the .mot reader did not
+    import warnings
+
+    from gaitopt.io import plates_from_storage, read_storage
+
+    src = shared("opensim/gait2392_subject01/subject01_walk1_grf.mot")
+    lines = src.read_text().splitlines()
+    end = next(i for i, ln in enumerate(lines) if ln.strip().lower() == "endheader") + 1
+    labels = lines[end].split()
+    vy, ty = labels.index("ground_force_vy"), labels.index("ground_torque_y")
+    rows = [r.split() for r in lines[end + 1:] if r.strip()]
+    for r in rows:
+        r[vy] = repr(float(r[vy]) + 30.0)
+        r[ty] = repr(float(r[ty]) + 2.0)
+    f = tmp_path / "offset_grf.mot"
+    f.write_text("\n".join(lines[:end + 1] + ["\t".join(r) for r in rows]) + "\n")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the lab-zeroed original has no offset to remove
+        clean = plates_from_storage(src)
+    assert all(p.baseline_W is None for p in clean)
+    with pytest.warns(UserWarning, match=r"offset_grf\.mot: force plate 1 \(ground_force_v\*\) reads 30\.0 N .*while unloaded"):
+        fixed = plates_from_storage(f)
+    assert fixed[1].baseline_W is None
+    np.testing.assert_allclose(fixed[0].baseline_W[[2, 5]], [30.0, 2.0], atol=1e-6)
+    for a, b in zip(clean, fixed):
+        np.testing.assert_allclose(b.f_W, a.f_W, atol=1e-6)
+        np.testing.assert_allclose(b.free_moment, a.free_moment, atol=1e-6)
+        np.testing.assert_array_equal(np.isnan(b.p_WCp), np.isnan(a.p_WCp))
+    kept = plates_from_storage(f, remove_baseline=False)
+    assert kept[0].baseline_W is None
+    np.testing.assert_allclose(kept[0].f_W[:, 2] - clean[0].f_W[:, 2], 30.0, atol=1e-6)
+    assert len(read_storage(f).times) == len(rows)

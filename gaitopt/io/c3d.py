@@ -26,7 +26,7 @@ What :func:`read_c3d` does, in order:
 5. **Plates** (types 1-4 through ezc3d's extraction): force and moment about the plate centre are
    put in reaction convention (the force on the subject points up when loaded, decided from the
    sample of largest vertical magnitude); an unloaded baseline is removed per plate when the plate
-   reads a non-zero offset while unloaded (rule in :func:`_unloaded_baseline`); CoP and free moment
+   reads a non-zero offset while unloaded (rule in :func:`gaitopt.io._plates.unloaded_baseline`); CoP and free moment
    about the vertical are computed from the wrench, NaN/0 below ``cop_threshold_n``; the wrench is
    resampled to the marker times with an anti-aliasing filter (:func:`gaitopt.signal.resample`)
    and CoP/free moment recomputed from the resampled wrench.
@@ -52,9 +52,10 @@ from gaitopt.frames import apply_rotation, rotation_to_world
 from gaitopt._c3d_check import check_c3d_structure
 from gaitopt.io._c3d_child import _extract
 from gaitopt.io.files import check_readable
+from gaitopt.io._plates import baseline_to_remove
 from gaitopt.io._markers import cloud_extent, detect_lab_axes, merge_duplicate_labels, warn_all_missing
 from gaitopt.io.trial import Event, ForcePlate, Provenance, Subject, Trial
-from gaitopt.signal import moving_mean, resample, true_runs
+from gaitopt.signal import resample, true_runs
 
 __all__ = ["read_c3d", "detect_lab_axes"]
 
@@ -189,64 +190,6 @@ def _labels(params: dict, n: int) -> list[str]:
 # --------------------------------------------------------------------------------------------
 # Plates
 # --------------------------------------------------------------------------------------------
-
-
-def _unloaded_baseline(v: np.ndarray, rate_hz: float, threshold_n: float):
-    """Samples where the plate is unloaded, when the data show them; ``None`` otherwise.
-
-    Rule (from the data only, no per-file tuning):
-
-    1. In 50 ms windows the vertical force of an unloaded plate is flat (electrical noise) while a
-       foot makes it vary: windows whose standard deviation is below ``3 × noise + 1 N`` are
-       *quiet* (noise: 10th percentile of the window standard deviations).
-    2. The unloaded level is the most common quiet level (mode of a histogram of the quiet
-       samples, bins of ``threshold_n / 4``): a plate in a walking trial is unloaded most of the time.
-       The unloaded samples are the quiet ones within ``threshold_n / 2`` of it.
-    3. It is accepted (at least 50 ms of samples) when the plate is loaded elsewhere in the trial
-       (its force rises more than ``5 × threshold_n`` above the level) or when the level is
-       negative (a downward pull, impossible under a foot), and only if the level is below
-       ``5 × threshold_n``: a plate that mostly reads one clearly positive level (someone
-       standing on it) is never "corrected".
-
-    Parameters
-    ----------
-    v : ndarray, shape (Ta,)
-        Vertical force, reaction sign (positive when loaded), N.
-    rate_hz : float
-        Analog rate, Hz.
-    threshold_n : float
-        The CoP threshold, N.
-
-    Returns
-    -------
-    ndarray of bool, shape (Ta,), or None
-    """
-    n = len(v)
-    w = max(5, int(round(0.05 * rate_hz)))
-    if n < 2 * w or not np.isfinite(v).all():
-        return None
-    mu = moving_mean(v, w)  # numpy: scipy.ndimage costs about a second to import
-    var = moving_mean(v * v, w) - mu * mu
-    sd = np.sqrt(np.maximum(var, 0.0))
-    noise = float(np.percentile(sd, 10))
-    quiet = sd < 3.0 * noise + 1.0
-    if quiet.sum() < w:
-        return None
-    width = max(threshold_n / 4.0, 0.5)
-    vq = v[quiet]
-    edges = np.arange(vq.min() - width, vq.max() + 2 * width, width)
-    hist, edges = np.histogram(vq, bins=edges)
-    k = int(np.argmax(hist))
-    level = float(np.median(vq[(vq >= edges[k]) & (vq <= edges[k + 1])]))
-    unloaded = quiet & (np.abs(v - level) < threshold_n / 2.0)
-    if unloaded.sum() < w:
-        return None
-    base = float(np.median(v[unloaded]))
-    if base >= 5.0 * threshold_n:
-        return None
-    if float(np.max(v)) - base > 5.0 * threshold_n or base < 0.0:
-        return unloaded
-    return None
 
 
 def _cop_free_moment(f: np.ndarray, m: np.ndarray, c: np.ndarray, n_up: np.ndarray, threshold_n: float):
@@ -418,16 +361,14 @@ def _plates(raw: dict, params: dict, *, scale_len: float, t0: float, analog_rate
         F, M = sgn * F, sgn * M
         baseline = None
         if remove_baseline:
-            unl = _unloaded_baseline(F @ up_L, analog_rate, threshold_n)
-            if unl is not None:
-                b = np.concatenate([np.median(F[unl], axis=0), np.median(M[unl], axis=0)])
-                noise = float(np.std(F[unl] @ up_L)) + 1e-9
-                if np.linalg.norm(b[:3]) > max(3.0 * noise, 0.5):
-                    F = F - b[:3]
-                    M = M - b[3:]
-                    baseline = b
-                    notes.append(f"plate {idx}: unloaded baseline removed (force {np.round(b[:3], 1).tolist()} N, "
-                                 f"from {int(unl.sum())} unloaded samples)")
+            found = baseline_to_remove(F, up_L, analog_rate, threshold_n)
+            if found is not None:
+                unl, bf = found
+                baseline = np.concatenate([bf, np.median(M[unl], axis=0)])
+                F = F - baseline[:3]
+                M = M - baseline[3:]
+                notes.append(f"plate {idx}: unloaded baseline removed (force {np.round(bf, 1).tolist()} N, "
+                             f"from {int(unl.sum())} unloaded samples)")
         p, tau, _ = _cop_free_moment(F, M, c, n_up, threshold_n)
         firm_n = max(5.0 * threshold_n, 100.0)  # a firm load, N
         firm = (F @ n_up) > firm_n

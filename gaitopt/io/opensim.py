@@ -24,6 +24,7 @@ import numpy as np
 from gaitopt.errors import InputFileError, UnsupportedFileError
 from gaitopt.frames import R_WO, apply_rotation, rotation_to_world
 from gaitopt.io.files import atomic_write_text, check_readable
+from gaitopt.io._plates import baseline_to_remove
 from gaitopt.io._markers import anatomical_vertical, cloud_extent_per_axis, detect_lab_axes, merge_duplicate_labels, warn_all_missing
 from gaitopt.io.trial import ForcePlate, Provenance, Trial
 from gaitopt.signal import on_time_grid
@@ -1167,7 +1168,7 @@ def _force_coverage(st_times: np.ndarray, rate: float, times: np.ndarray, src, t
 
 
 def plates_from_storage(storage: Storage | str | os.PathLike, *, R_WG: np.ndarray | None = None, threshold_n: float = 20.0,
-                        times: np.ndarray | None = None, times_source: str | None = None) -> list:
+                        times: np.ndarray | None = None, times_source: str | None = None, remove_baseline: bool = True) -> list:
     """Force plates from an OpenSim GRF ``.mot`` without an ExternalLoads file.
 
     Plates are found by the column names (:func:`storage_force_groups`): every ``<prefix>force_vx/vy/vz`` with
@@ -1184,6 +1185,13 @@ def plates_from_storage(storage: Storage | str | os.PathLike, *, R_WG: np.ndarra
     names the uncovered span.  No minimum overlap is imposed: any fraction would be arbitrary, and the warning
     gives the numbers to judge by.  The last sample is never held.
 
+    Unloaded offset: a plate that reads a non-zero force while unloaded (a plate not zeroed before the trial, or drift)
+    would add that force to every frame, and to the subject mass taken from the plates.  It is found and removed, with a
+    warning, by the C3D reader's rule (:func:`gaitopt.io._plates.unloaded_baseline`: the most common quiet level, only
+    when the plate is loaded elsewhere); the torque columns lose their median over the same samples.  The CoP columns are
+    kept as the file gives them (they are a measurement of where the load acts; without the plate's moments the CoP cannot
+    be recomputed).  A file zeroed by its lab (exact zeros while unloaded) is unchanged.
+
     Parameters
     ----------
     storage : Storage or path
@@ -1197,6 +1205,8 @@ def plates_from_storage(storage: Storage | str | os.PathLike, *, R_WG: np.ndarra
         frames outside the file's time span.  Without it they repeat the native samples.
     times_source : str, keyword-only, optional
         The file ``times`` come from, named in the time-span error and warning.
+    remove_baseline : bool, keyword-only
+        Remove an unloaded offset (above; default True).
 
     Returns
     -------
@@ -1230,6 +1240,15 @@ def plates_from_storage(storage: Storage | str | os.PathLike, *, R_WG: np.ndarra
             warnings.warn(f"{src}: force plate {k + 1} ({fid}*) has no values (NaN) in {int(gap.sum())} row(s), first at "
                           f"{st.times[a]:.3f}-{st.times[b - 1]:.3f} s ({len(runs)} run(s)): read as no load there; fill the gap "
                           "or crop the trial (--time-range) if a foot stood on the plate then", stacklevel=2)
+        baseline = None
+        found = baseline_to_remove(f, np.array([0.0, 0.0, 1.0]), rate, threshold_n) if remove_baseline and rate > 0 else None
+        if found is not None:  # the rule of the C3D reader: a plate reading an offset while unloaded (gaitopt.io._plates)
+            unl, bf = found
+            baseline = np.concatenate([bf, np.median(tq[unl], axis=0)])
+            f, tq = f - bf, tq - baseline[3:]
+            warnings.warn(f"{src}: force plate {k + 1} ({fid}*) reads {np.linalg.norm(bf):.1f} N (world {np.round(bf, 1).tolist()} N) "
+                          f"while unloaded ({int(unl.sum())} samples): that offset is removed from its force and torque; "
+                          "zero the plate before exporting, or pass remove_baseline=False to keep it", stacklevel=2)
         p = np.where((np.nan_to_num(f[:, 2]) > threshold_n)[:, None], p, np.nan)
         if times is None:
             fr, pr, tr = f, p, tq[:, 2]
@@ -1241,7 +1260,7 @@ def plates_from_storage(storage: Storage | str | os.PathLike, *, R_WG: np.ndarra
             fr[~covered], pr[~covered], tr[~covered] = np.nan, np.nan, np.nan
         plates.append(ForcePlate(index=k + 1, plate_type=0, rate_hz=rate, times=st.times.copy(), f_W=f, p_WCp=p, free_moment=tq[:, 2],
                                  corners_W=np.full((4, 3), np.nan), f_W_resampled=fr, p_WCp_resampled=pr, free_moment_resampled=tr,
-                                 threshold_n=threshold_n))
+                                 threshold_n=threshold_n, baseline_W=baseline))
     return plates
 
 
