@@ -11,8 +11,10 @@ import warnings
 
 import numpy as np
 
-__all__ = ["anatomical_vertical", "cloud_extent", "cloud_extent_per_axis", "detect_lab_axes", "merge_duplicate_labels", "unique_names",
-           "warn_all_missing"]
+from gaitopt.signal import true_runs
+
+__all__ = ["anatomical_vertical", "cloud_extent", "cloud_extent_per_axis", "detect_lab_axes", "find_label_swaps", "fix_label_swaps",
+           "merge_duplicate_labels", "unique_names", "warn_all_missing"]
 
 _AXES = "xyz"
 
@@ -384,3 +386,199 @@ def detect_lab_axes(p_LM: np.ndarray, corners_L=(), *, vertical_axis: str | None
             how = "default (no clear walking direction in the markers)"
         notes.append(f"forward axis {_axis_spec(fk, fs)} from {how}")
     return _axis_spec(vk, vs), _axis_spec(fk, fs), tuple(notes)
+
+
+# --------------------------------------------------------------------------------------------
+# Label swaps
+# --------------------------------------------------------------------------------------------
+
+#: A frame's jump (second difference, the error of a constant-velocity prediction from the two frames before) counts as
+#: a jump when above this multiple of the marker's median one, plus :data:`SWAP_JUMP_FLOOR_M`.  Ten medians: the
+#: second difference of a marker is its acceleration times dt² plus noise; a heel strike's or a toe-off's peaks are
+#: a few medians, a swap's is the markers' distance (a heel and a toe 15-25 cm apart against medians of 1-3 mm).
+SWAP_JUMP_MEDIANS = 10.0
+SWAP_JUMP_FLOOR_M = 1e-3
+#: Two jumping markers are taken as swapped when each lands on the other's prediction: the swapped assignment's
+#: prediction error at most this fraction of the kept one's.
+SWAP_RATIO = 0.25
+
+
+def find_label_swaps(p: np.ndarray) -> tuple[np.ndarray, list]:
+    """Frames where two markers' labels are exchanged (an auto-labelling error), found from the trajectories alone.
+
+    A marker moves smoothly: its position at frame t is, within its usual prediction error, ``2 p(t-1) - p(t-2)``.
+    When the labels of markers a and b are exchanged at frame t, both jump by about their distance and each lands
+    where the other was predicted.  So a frame where a and b both jump (more than :data:`SWAP_JUMP_MEDIANS` times
+    their median second difference, plus :data:`SWAP_JUMP_FLOOR_M`) and the exchanged assignment predicts them at
+    least ``1 / SWAP_RATIO`` times better is a swap's boundary.  The frames are scanned in order with the
+    corrections so far applied (a swap's second frame then shows no jump; its end is the next boundary of the pair).
+    A swap does not outlast a gap of either marker: in each stretch where both are present, the labelling the file
+    gives for the larger part of the stretch is kept (a swap from a frame to the end is corrected on the shorter
+    side), and each run of exchanged frames must be confirmed by the markers' distances to their rigid neighbours
+    (:func:`_neighbours_confirm`), so that a missed boundary does not carry a short swap over the rest of the
+    stretch.  Nothing is decided from a frame next to a gap (no prediction there): a swap that starts or ends in a gap
+    is not found.  Markers closer together than the jump threshold (about ten times their median second difference,
+    a few cm) are not told apart; such a swap is small for the fit too.
+
+    Parameters
+    ----------
+    p : ndarray, shape (T, M, 3)
+        Marker trajectories, any frame (the test is rotation and unit invariant), NaN where missing.
+
+    Returns
+    -------
+    (ndarray of int, shape (T, M); list of (int, int, ndarray of bool))
+        ``perm``: column ``perm[t, m]`` of the input is marker m's trajectory at frame t; and per swapped pair
+        ``(a, b, frames)``, the frames at which a and b are exchanged.
+    """
+    p = np.asarray(p, float)
+    T, M, _ = p.shape
+    perm = np.tile(np.arange(M), (T, 1))
+    if T < 4 or M < 2:
+        return perm, []
+    with np.errstate(invalid="ignore"):
+        en = np.linalg.norm(p[2:] - 2 * p[1:-1] + p[:-2], axis=2)  # (T-2, M): the jump at frame t = index + 2
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a marker never present: all-NaN median
+        J = SWAP_JUMP_MEDIANS * np.nanmedian(en, axis=0) + SWAP_JUMP_FLOOR_M
+    J = np.where(np.isfinite(J), J, np.inf)
+    # candidate frames: two markers jump there in the file, or the frame after (a boundary's second difference spans
+    # three frames); corrections only remove jumps, so the file's are a superset of the corrected data's
+    jumped = np.nan_to_num(en, nan=0.0) > J
+    cand = np.flatnonzero(jumped.sum(axis=1) >= 2) + 2
+    cand = np.unique(np.concatenate([cand, cand + 1]))
+    cand = cand[cand < T]
+    toggles: dict = {}
+    cur = p.copy()
+    for t in cand:
+        pred = 2 * cur[t - 1] - cur[t - 2]
+        e = np.linalg.norm(cur[t] - pred, axis=1)
+        jm = np.flatnonzero(np.isfinite(e) & (e > J))
+        best = None
+        for i, a in enumerate(jm):
+            for b in jm[i + 1:]:
+                keep = e[a] + e[b]
+                swap = np.linalg.norm(cur[t, a] - pred[b]) + np.linalg.norm(cur[t, b] - pred[a])
+                if swap < SWAP_RATIO * keep and (best is None or swap / keep < best[0]):
+                    best = (swap / keep, a, b)
+        if best is None:
+            continue
+        _, a, b = best
+        cur[t:, [a, b]] = cur[t:, [b, a]]
+        perm[t:, [a, b]] = perm[t:, [b, a]]
+        toggles.setdefault((int(min(a, b)), int(max(a, b))), []).append(int(t))
+    if not toggles:
+        return np.tile(np.arange(M), (T, 1)), []
+    # per pair: the exchanged frames (parity of its boundaries), the labelling the file gives for the minority of the
+    # frames, each run confirmed by the rigid neighbours.  A marker in two pairs (labels rotating among three markers) is
+    # left as the file gives it: which label is whose is not decided from pairwise exchanges.
+    counts: dict = {}
+    for a, b in toggles:
+        counts[a] = counts.get(a, 0) + 1
+        counts[b] = counts.get(b, 0) + 1
+    perm = np.tile(np.arange(M), (T, 1))
+    swaps = []
+    for (a, b), ts in toggles.items():
+        if counts[a] > 1 or counts[b] > 1:
+            continue
+        # A swap does not outlast a gap of either marker (after one the labels are the capture software's new
+        # guess): per stretch where both are present, the boundaries in it alternate the labelling, and each run of the
+        # exchange must be confirmed by the rigid neighbours against all other frames.
+        both = np.isfinite(p[:, [a, b]]).all(axis=(1, 2))
+        frames = np.zeros(T, bool)
+        for s0, e0 in true_runs(both):
+            inside = [t for t in ts if s0 < t < e0]
+            if not inside:
+                continue
+            alt = np.zeros(T, bool)
+            for t in inside:
+                alt[t:e0] ^= True
+            # the exchange is the minority of the stretch's frames (the file's labels are right most of the time)
+            cand_frames = (alt if alt[s0:e0].sum() <= 0.5 * (e0 - s0) else ~alt) & both
+            cand_frames[:s0] = cand_frames[e0:] = False
+            ref = frames | cand_frames
+            runs = true_runs(cand_frames)
+            if runs and all(_neighbours_confirm(p, a, b, ref, s, e) for s, e in runs):
+                frames |= cand_frames
+        if frames.any():
+            perm[frames, a], perm[frames, b] = b, a
+            swaps.append((a, b, frames))
+    return perm, swaps
+
+
+#: Rigid neighbours of a marker used to confirm a swap: the markers whose distance to it varies least (median absolute
+#: deviation over the unswapped frames), up to this many.
+SWAP_NEIGHBOURS = 3
+#: ... and the exchanged labels must fit better in at least this fraction of the run's frames (a run extended past a
+#: missed boundary fits worse in the frames past it).
+SWAP_CONFIRM_FRACTION = 0.8
+
+
+def _neighbours_confirm(p, a, b, frames, s, e) -> bool:
+    """Whether the distances of a and b to their rigid neighbours say that frames s:e hold them exchanged.
+
+    Independent of the jumps that proposed the run: a marker keeps its distances to the markers on its segment, so in a
+    run where a and b are exchanged, each is at the other's distances from them.  The run is confirmed when the
+    exchanged labels fit those distances less than half as badly as the file's (median over the run's frames) and
+    better in :data:`SWAP_CONFIRM_FRACTION` of its frames; a missed boundary (a run that would extend a short swap over
+    the rest of the trial) fits worse past it and is refused.
+    """
+    ref = ~frames
+    cost_keep, cost_swap = [], []
+    for m, o in ((a, b), (b, a)):
+        d_ref = np.linalg.norm(p[ref][:, [m]] - p[ref], axis=2)  # (n_ref, M)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            med = np.nanmedian(d_ref, axis=0)
+            mad = np.nanmedian(np.abs(d_ref - med), axis=0)
+        mad[[a, b]] = np.inf
+        mad[~np.isfinite(mad)] = np.inf
+        nb = [c for c in np.argsort(mad)[:SWAP_NEIGHBOURS] if np.isfinite(mad[c])]
+        if not nb:
+            return False
+        run = p[s:e]
+        cost_keep.append(np.abs(np.linalg.norm(run[:, [m]] - run[:, nb], axis=2) - med[nb]))
+        cost_swap.append(np.abs(np.linalg.norm(run[:, [o]] - run[:, nb], axis=2) - med[nb]))
+    ck, cs = np.concatenate(cost_keep, axis=1), np.concatenate(cost_swap, axis=1)
+    both = np.isfinite(ck) & np.isfinite(cs)  # compare like with like: a term only where both labellings give it
+    ck, cs = np.where(both, ck, 0.0).sum(axis=1), np.where(both, cs, 0.0).sum(axis=1)
+    ev = both.any(axis=1)
+    if not ev.any():
+        return False
+    ck, cs = ck[ev], cs[ev]
+    return bool(np.median(cs) < 0.5 * np.median(ck) and np.mean(cs < ck) >= SWAP_CONFIRM_FRACTION)
+
+
+def fix_label_swaps(names, p: np.ndarray, times: np.ndarray, path) -> tuple[np.ndarray, list]:
+    """``p`` with the label swaps of :func:`find_label_swaps` undone, warned per pair; and notes for the provenance.
+
+    Parameters
+    ----------
+    names : sequence of str
+    p : ndarray, shape (T, M, 3)
+    times : ndarray, shape (T,)
+    path : str or path-like
+        For the messages.
+
+    Returns
+    -------
+    (ndarray, list of str)
+    """
+    perm, swaps = find_label_swaps(p)
+    if not swaps:
+        return p, []
+    out = np.take_along_axis(p, perm[:, :, None], axis=1)
+    notes = []
+    for a, b, frames in swaps:
+        runs = []
+        idx = np.flatnonzero(frames)
+        starts = idx[np.r_[True, np.diff(idx) > 1]]
+        ends = idx[np.r_[np.diff(idx) > 1, True]]
+        for s, e in zip(starts, ends):
+            runs.append(f"{times[s]:.3f}-{times[e]:.3f} s")
+        shown = ", ".join(runs[:5]) + (f" and {len(runs) - 5} more" if len(runs) > 5 else "")
+        warnings.warn(f"{path}: markers {names[a]} and {names[b]} exchange labels at {shown} ({int(frames.sum())} frame(s)): "
+                      "their trajectories jump onto each other's path there, so they are read swapped back; relabel them in "
+                      "the capture software, or read with fix_swaps=False to keep the file's labels", stacklevel=3)
+        notes.append(f"labels {names[a]}/{names[b]} swapped back in {int(frames.sum())} frame(s) ({len(runs)} run(s))")
+    return out, notes

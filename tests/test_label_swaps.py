@@ -1,0 +1,130 @@
+"""Two markers' labels exchanged for some frames (an auto-labelling error) are found and undone at reading."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from gaitopt.io._markers import find_label_swaps
+
+
+def _walker(T=240, rate=100.0, noise_m=5e-4, seed=0):
+    """Markers on two rigid segments (a shank and a foot) swinging and walking forward, with white noise."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(T) / rate
+    shank = np.array([[0.0, 0.05, 0.0], [0.0, -0.05, 0.0], [0.04, 0.0, -0.15], [-0.04, 0.0, -0.30]])
+    foot = np.array([[-0.06, 0.0, -0.02], [0.16, 0.02, -0.02], [0.08, -0.04, 0.0], [0.10, 0.05, 0.01]])  # heel, toe, lat, med
+    ang = 0.5 * np.sin(2 * np.pi * t)  # the shank swings about y, the foot rotates more
+    p = np.empty((T, 8, 3))
+    for k in range(T):
+        base = np.array([1.2 * t[k], 0.0, 0.5])
+        c, s = np.cos(ang[k]), np.sin(ang[k])
+        R = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+        c2, s2 = np.cos(1.5 * ang[k]), np.sin(1.5 * ang[k])
+        R2 = np.array([[c2, 0, s2], [0, 1, 0], [-s2, 0, c2]])
+        ankle = base + R @ np.array([0.0, 0.0, -0.42])
+        p[k, :4] = base + shank @ R.T
+        p[k, 4:] = ankle + foot @ R2.T
+    return p + rng.normal(0.0, noise_m, p.shape)
+
+
+def _apply(p, perm):
+    return np.take_along_axis(p, perm[:, :, None], axis=1)
+
+
+def test_a_clean_trial_has_no_swap():
+    perm, swaps = find_label_swaps(_walker())
+    assert swaps == []
+    np.testing.assert_array_equal(perm, np.tile(np.arange(8), (240, 1)))
+
+
+@pytest.mark.parametrize("start, length", [(40, 10), (100, 1), (2, 30), (200, 40)])
+def test_a_heel_toe_swap_is_undone_exactly(start, length):
+    # heel (4) and toe (5) exchanged in frames start:start+length, also a single frame, from the third frame, to the end
+    p = _walker()
+    q = p.copy()
+    q[start:start + length, [4, 5]] = q[start:start + length, [5, 4]]
+    perm, swaps = find_label_swaps(q)
+    np.testing.assert_array_equal(_apply(q, perm), p)
+    assert [(a, b) for a, b, _ in swaps] == [(4, 5)]
+    np.testing.assert_array_equal(np.flatnonzero(swaps[0][2]), np.arange(start, start + length))
+
+
+def test_swaps_on_two_segments_at_once_are_each_undone():
+    p = _walker()
+    q = p.copy()
+    q[50:70, [4, 5]] = q[50:70, [5, 4]]
+    q[60:65, [0, 3]] = q[60:65, [3, 0]]
+    perm, swaps = find_label_swaps(q)
+    np.testing.assert_array_equal(_apply(q, perm), p)
+    assert sorted((a, b) for a, b, _ in swaps) == [(0, 3), (4, 5)]
+
+
+def test_a_swap_is_not_carried_across_a_gap():
+    # the swap back falls in the toe's gap: the boundary after it cannot be seen; the labels after the gap are the
+    # capture software's new guess, left as the file gives them, and the swap before it is still undone
+    p = _walker()
+    p[120:130, 5] = np.nan
+    q = p.copy()
+    q[100:125, [4, 5]] = q[100:125, [5, 4]]
+    perm, swaps = find_label_swaps(q)
+    fixed = _apply(q, perm)
+    np.testing.assert_array_equal(fixed[:120], p[:120])
+    np.testing.assert_array_equal(fixed[120:], q[120:])
+
+
+def test_markers_closer_than_the_jump_threshold_are_not_swapped_by_noise():
+    # two markers 3 mm apart on one segment, each noisy: their noise never reads as an exchange
+    p = _walker(noise_m=1e-3, seed=3)
+    p[:, 7] = p[:, 6] + np.array([0.003, 0.0, 0.0]) + np.random.default_rng(4).normal(0, 1e-3, (len(p), 3))
+    assert find_label_swaps(p)[1] == []
+
+
+def test_a_trc_with_a_swap_reads_as_the_clean_file_with_a_warning(tmp_path):
+    from gaitopt.io import read_trc
+    from gaitopt.io.opensim import write_trc
+
+    p = _walker()
+    names = ["S1", "S2", "S3", "S4", "RHEE", "RTOE", "RLAT", "RMED"]
+    times = np.arange(len(p)) / 100.0
+    q = p.copy()
+    q[80:92, [4, 5]] = q[80:92, [5, 4]]
+    write_trc(tmp_path / "clean.trc", times, names, p, units="mm")
+    write_trc(tmp_path / "swapped.trc", times, names, q, units="mm")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        clean = read_trc(tmp_path / "clean.trc", vertical_axis="+z", forward_axis="+x")
+    with pytest.warns(UserWarning, match=r"swapped\.trc: markers RHEE and RTOE exchange labels at 0\.800-0\.910 s \(12 frame"):
+        fixed = read_trc(tmp_path / "swapped.trc", vertical_axis="+z", forward_axis="+x")
+    np.testing.assert_array_equal(fixed.p_WM, clean.p_WM)
+    assert any("RHEE/RTOE swapped back in 12 frame(s)" in n for n in fixed.provenance.notes)
+    kept = read_trc(tmp_path / "swapped.trc", vertical_axis="+z", forward_axis="+x", fix_swaps=False)
+    assert not np.array_equal(kept.p_WM, clean.p_WM)
+
+
+@pytest.mark.parametrize("relative", ["opensim/gait2392_subject01/subject01_walk1.trc",
+                                      "opensim/rajagopal_running/ExpData/motion_capture_run.trc",
+                                      "c3d/walking/Vicon_analysis.c3d", "c3d/walking/walking2.c3d"])
+def test_real_trials_have_no_swap_and_an_injected_one_is_undone(shared, relative):
+    # no false swap on real trials (walking, running, two vendors, with gaps), and a 10-frame exchange of two of their
+    # foot markers is undone exactly
+    from gaitopt.io import read_trial
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        tr = read_trial(shared(relative), fix_swaps=False)
+    p = tr.p_WM
+    assert find_label_swaps(p)[1] == []
+    names = list(tr.marker_names)
+    up = np.nanmedian(p[..., 2], axis=0)
+    both = np.isfinite(p).all(axis=2)
+    a, b = [int(i) for i in np.argsort(np.where(both.mean(axis=0) > 0.9, up, np.inf))[:2]]  # two low, mostly-seen markers
+    s = int(np.flatnonzero(both[:, a] & both[:, b])[len(p) // 3])
+    if not (both[s - 2:s + 12, a].all() and both[s - 2:s + 12, b].all()):
+        pytest.skip(f"{relative}: {names[a]}/{names[b]} not seen around frame {s}")
+    q = p.copy()
+    q[s:s + 10, [a, b]] = q[s:s + 10, [b, a]]
+    perm, swaps = find_label_swaps(q)
+    np.testing.assert_array_equal(np.nan_to_num(_apply(q, perm)), np.nan_to_num(p))
