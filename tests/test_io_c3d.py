@@ -376,13 +376,16 @@ def test_subject_faces_world_x_in_walking_and_standing_trials(shared):
         assert d[0] > 0.1 and abs(d[1]) < 0.05, (rel, d)
 
 
-def test_synthetic_type2_plate_exact_cop_free_moment_and_baseline(shared, tmp_path):
-    """Known GRF, CoP and free moment written as type-2 channels (C3D convention) come back exactly.
+def _synthetic_type2(shared, out, *, points_in_m=False):
+    """Known GRF, CoP and free moment written as type-2 channels (C3D convention) into ``out``.
 
     Template: TYPE-2.C3D (one type-2 plate, 6 channels at 1200 Hz). Channels are the force and the
     moment about the transducer origin in plate axes (x = c1->c0, y = c3->c0 orthogonalised,
     z = x × y, pointing into the floor), with ORIGIN the vector from the transducer to the surface
     centre. A constant offset is added to every channel to check the unloaded-baseline removal.
+    With ``points_in_m`` the points, CORNERS and ORIGIN are rescaled to metres (POINT:UNITS m) and the
+    moment channels left in N·mm, as a converter that rescales the points and not the analog channels.
+    Returns (R plate -> lab, f_L, p_L, tau, offset) in the lab frame, SI.
     """
     ezc3d = pytest.importorskip("ezc3d")
     src = shared(E + "TYPE-2.C3D")
@@ -416,10 +419,24 @@ def test_synthetic_type2_plate_exact_cop_free_moment_and_baseline(shared, tmp_pa
     for k in ("DESCRIPTIONS", "SCALE", "OFFSET", "UNITS", "LABELS"):
         if k in c["parameters"]["ANALOG"]:
             c["parameters"]["ANALOG"][k]["value"] = c["parameters"]["ANALOG"][k]["value"][:na]
+    if points_in_m:
+        c["parameters"]["POINT"]["UNITS"]["value"] = ["m"]
+        c["data"]["points"][:3] /= 1000.0
+        fp = c["parameters"]["FORCE_PLATFORM"]
+        c.add_parameter("FORCE_PLATFORM", "CORNERS", np.asarray(fp["CORNERS"]["value"], float) / 1000.0)
+        c.add_parameter("FORCE_PLATFORM", "ORIGIN", np.asarray(fp["ORIGIN"]["value"], float) / 1000.0)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        c.write(str(tmp_path / "syn.c3d"))
-    tr = read_c3d(tmp_path / "syn.c3d")
+        c.write(str(out))
+    return R, f_L, p_L, tau, offset
+
+
+def test_synthetic_type2_plate_exact_cop_free_moment_and_baseline(shared, tmp_path):
+    """Known GRF, CoP and free moment written as type-2 channels come back exactly (:func:`_synthetic_type2`)."""
+    R, f_L, p_L, tau, offset = _synthetic_type2(shared, tmp_path / "syn.c3d")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)  # units right: no moment-unit correction
+        tr = read_c3d(tmp_path / "syn.c3d")
     fp = tr.forceplates[0]
     assert fp.baseline_W is not None
     R_LW = tr.provenance.R_WL.T
@@ -432,6 +449,21 @@ def test_synthetic_type2_plate_exact_cop_free_moment_and_baseline(shared, tmp_pa
     raw = read_c3d(tmp_path / "syn.c3d", remove_baseline=False).forceplates[0]
     off_L = (raw.f_W @ R_LW.T - f_L)
     np.testing.assert_allclose(off_L, np.broadcast_to(R @ offset[:3], off_L.shape), atol=1e-3)
+
+
+def test_moment_channels_in_nmm_with_points_in_metres_are_read_in_nmm(shared, tmp_path):
+    # points rescaled to metres, moment channels left in N·mm: read at face value every CoP lay tens of metres off the
+    # plate (and the ID's foot moments 1000x); the CoP says which unit the channels are in
+    R, f_L, p_L, tau, _ = _synthetic_type2(shared, tmp_path / "m.c3d", points_in_m=True)
+    with pytest.warns(UserWarning, match=r"m\.c3d: force plate 1: with its moment channels in Nm .*the CoP of its loads lies "
+                                         r"\d+ m from the plate's centre .*read in N·mm"):
+        tr = read_c3d(tmp_path / "m.c3d")
+    fp = tr.forceplates[0]
+    R_LW = tr.provenance.R_WL.T
+    loaded = f_L[:, 2] > 100.0
+    np.testing.assert_allclose((fp.p_WCp @ R_LW.T)[loaded], p_L[loaded], atol=1e-6)
+    np.testing.assert_allclose(fp.free_moment[loaded], tau[loaded], atol=1e-4)
+    assert any("moment channels read in N·mm" in n for n in tr.provenance.notes)
 
 
 def test_points_only_c3d_written_by_ezc3d_y_up_walking_minus_z(tmp_path):

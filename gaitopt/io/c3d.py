@@ -192,6 +192,64 @@ def _labels(params: dict, n: int) -> list[str]:
 # --------------------------------------------------------------------------------------------
 
 
+def _cop_outside_fraction(p, firm, corners, c, n_up) -> float:
+    """Fraction of the firmly loaded samples whose CoP lies outside the plate outline by more than 5 cm."""
+    e1 = corners[0] - corners[1]
+    e1 = e1 / np.linalg.norm(e1)
+    e2 = np.cross(n_up, e1)
+    E = np.column_stack([e1, e2])
+    half = np.abs((corners - c) @ E).max(axis=0)
+    with np.errstate(invalid="ignore"):
+        out = (np.abs((p[firm] - c) @ E) > half + 0.05).any(axis=1) | ~np.isfinite(p[firm]).all(axis=1)
+    return float(np.mean(out))
+
+
+#: A plate's CoP this many plate half-diagonals from its centre (median over the firmly loaded samples) is not a misplaced
+#: plate or a foot beside it (those put it tens of cm off) but moments read 1000 times too large: N·mm channels in a
+#: file whose points are in metres (its points rescaled, its analog channels not).  Between the two: a factor of 100.
+MOMENT_UNITS_OFF_PLATE = 100.0
+
+
+def _moment_units_from_cop(F, M, pf, corners, c, n_up, scale_len, threshold_n, idx, path, notes):
+    """The plate's moment about its centre, its channels read in N·mm when the CoP says the file's unit is 1000× off.
+
+    C3D moment channels are in the force unit times the point unit (``POINT:UNITS``); a file whose points were rescaled
+    to metres without its moment channels (still N·mm) puts every CoP tens of metres off the plate.  The CoP of a firm
+    load lies on the plate (physics, not a tolerance of this reader): when, with the file's unit, the CoP's median
+    distance from the plate centre is more than :data:`MOMENT_UNITS_OFF_PLATE` plate half-diagonals, and with the
+    channels read in N·mm at most 1 % of the firmly loaded samples fall 5 cm outside the plate, they are read in N·mm,
+    with a warning.  (The reverse, moments 1000× too small, puts the CoP at the plate centre, which no check on its
+    place can tell from a foot there; it is not corrected.)  Only the channels' part of the moment is rescaled: the
+    transducer-origin term ``F × ORIGIN`` is in the point unit already.
+    """
+    firm = (F @ n_up) > max(5.0 * threshold_n, 100.0)
+    if firm.sum() < 10:
+        return M
+    p1 = _cop_free_moment(F, M, c, n_up, threshold_n)[0]
+    half = float(np.max(np.linalg.norm(corners - c, axis=1)))
+    off = float(np.median(np.linalg.norm(p1[firm] - c, axis=1)))
+    if not off > MOMENT_UNITS_OFF_PLATE * half:
+        return M
+    cor = np.asarray(pf["corners"], dtype=float).T
+    ax, ay = cor[0] - cor[1], cor[0] - cor[3]
+    az = np.cross(ax, ay)
+    ay = np.cross(az, ax)
+    R = np.column_stack([ax / np.linalg.norm(ax), ay / np.linalg.norm(ay), az / np.linalg.norm(az)])
+    o = np.asarray(pf.get("origin", np.zeros(3)), dtype=float).ravel()[:3]
+    if o.shape != (3,) or not np.isfinite(o).all():
+        return M
+    FxO = np.cross(F, R @ o * scale_len)  # the origin's part of M (the channels' moment is M - FxO)
+    Mk = 1e-3 * (M - FxO) + FxO
+    if _cop_outside_fraction(_cop_free_moment(F, Mk, c, n_up, threshold_n)[0], firm, corners, c, n_up) > 0.01:
+        return M
+    unit = str(pf.get("unit_moment", "")).strip() or "the point unit"
+    warnings.warn(f"{path}: force plate {idx}: with its moment channels in {unit} (the force unit × POINT:UNITS) the CoP of "
+                  f"its loads lies {off:.0f} m from the plate's centre (median), with them in N·mm on the plate: read in N·mm; "
+                  "fix the file's units (its points were probably rescaled without its analog channels)", stacklevel=4)
+    notes.append(f"plate {idx}: moment channels read in N·mm (in {unit} the CoP lies {off:.0f} m off the plate)")
+    return Mk
+
+
 def _cop_free_moment(f: np.ndarray, m: np.ndarray, c: np.ndarray, n_up: np.ndarray, threshold_n: float):
     """CoP and free moment from a wrench (f, m about c) on a plane through c with normal n_up."""
     fn = f @ n_up
@@ -359,6 +417,8 @@ def _plates(raw: dict, params: dict, *, scale_len: float, t0: float, analog_rate
         if ptype == 3 and poly is not None and np.any(np.asarray(poly, dtype=float) != 0):
             notes.append(f"plate {idx}: FORCE_PLATFORM:FPCOPPOLY CoP correction not applied")
         F, M = sgn * F, sgn * M
+        if ptype in (2, 4):
+            M = _moment_units_from_cop(F, M, pf, corners, c, n_up, scale_len, threshold_n, idx, path, notes)
         baseline = None
         if remove_baseline:
             found = baseline_to_remove(F, up_L, analog_rate, threshold_n)
@@ -374,12 +434,7 @@ def _plates(raw: dict, params: dict, *, scale_len: float, t0: float, analog_rate
         firm = (F @ n_up) > firm_n
         if firm.sum() >= 10:
             # plate-frame check: CoP within the plate outline (+5 cm) while firmly loaded
-            e1 = corners[0] - corners[1]
-            e1 /= np.linalg.norm(e1)
-            e2 = np.cross(n_up, e1)
-            rel = p[firm] - c
-            half = np.abs((corners - c) @ np.column_stack([e1, e2])).max(axis=0)
-            out_frac = float(np.mean((np.abs(rel @ np.column_stack([e1, e2])) > half + 0.05).any(axis=1)))
+            out_frac = _cop_outside_fraction(p, firm, corners, c, n_up)
             if out_frac > 0.1:
                 warnings.warn(f"{path}: the CoP of force plate {idx} falls outside the plate in {100 * out_frac:.0f} % "
                               "of its loaded samples; check FORCE_PLATFORM:ORIGIN/CORNERS and the moment units",
