@@ -394,8 +394,9 @@ def detect_lab_axes(p_LM: np.ndarray, corners_L=(), *, vertical_axis: str | None
 
 #: A frame's jump (second difference, the error of a constant-velocity prediction from the two frames before) counts as
 #: a jump when above this multiple of the marker's median one, plus :data:`SWAP_JUMP_FLOOR_M`.  Ten medians: the
-#: second difference of a marker is its acceleration times dt² plus noise; a heel strike's or a toe-off's peaks are
-#: a few medians, a swap's is the markers' distance (a heel and a toe 15-25 cm apart against medians of 1-3 mm).
+#: second difference of a marker is its acceleration times dt² plus noise, a swap's is the markers' distance (a heel
+#: and a toe 15-25 cm apart against medians of a few mm).  A heel strike may pass it too; only a swap also lands each
+#: marker on the other's prediction (:data:`SWAP_RATIO`).
 SWAP_JUMP_MEDIANS = 10.0
 SWAP_JUMP_FLOOR_M = 1e-3
 #: Two jumping markers are taken as swapped when each lands on the other's prediction: the swapped assignment's
@@ -423,7 +424,7 @@ def find_label_swaps(p: np.ndarray) -> tuple[np.ndarray, list]:
     Parameters
     ----------
     p : ndarray, shape (T, M, 3)
-        Marker trajectories, any frame (the test is rotation and unit invariant), NaN where missing.
+        Marker trajectories, m, in any frame (the test is rotation invariant), NaN where missing.
 
     Returns
     -------
