@@ -75,6 +75,19 @@ def test_a_swap_is_not_carried_across_a_gap():
     np.testing.assert_array_equal(fixed[120:], q[120:])
 
 
+@pytest.mark.parametrize("swapped", [slice(100, 130), slice(60, 90)])
+def test_a_swap_that_starts_or_ends_at_a_gap_is_undone(swapped):
+    # the heel is missing in frames 90-99: a swap from the gap's end (its start unseen) or up to the gap's start (its
+    # end unseen) is still undone from its other boundary, the exchange being the shorter part of its stretch
+    p = _walker()
+    p[90:100, 4] = np.nan
+    q = p.copy()
+    q[swapped, [4, 5]] = q[swapped, [5, 4]]
+    perm, swaps = find_label_swaps(q)
+    np.testing.assert_array_equal(np.nan_to_num(_apply(q, perm)), np.nan_to_num(p))
+    np.testing.assert_array_equal(np.flatnonzero(swaps[0][2]), np.arange(swapped.start, swapped.stop))
+
+
 def test_markers_closer_than_the_jump_threshold_are_not_swapped_by_noise():
     # two markers 3 mm apart on one segment, each noisy: their noise never reads as an exchange
     p = _walker(noise_m=1e-3, seed=3)
