@@ -580,6 +580,6 @@ def fix_label_swaps(names, p: np.ndarray, times: np.ndarray, path) -> tuple[np.n
         shown = ", ".join(runs[:5]) + (f" and {len(runs) - 5} more" if len(runs) > 5 else "")
         warnings.warn(f"{path}: markers {names[a]} and {names[b]} exchange labels at {shown} ({int(frames.sum())} frame(s)): "
                       "their trajectories jump onto each other's path there, so they are read swapped back; relabel them in "
-                      "the capture software, or read with fix_swaps=False to keep the file's labels", stacklevel=3)
+                      "the capture software (the library's read_trial(..., fix_swaps=False) keeps the file's labels)", stacklevel=3)
         notes.append(f"labels {names[a]}/{names[b]} swapped back in {int(frames.sum())} frame(s) ({len(runs)} run(s))")
     return out, notes

@@ -1255,7 +1255,7 @@ def plates_from_storage(storage: Storage | str | os.PathLike, *, R_WG: np.ndarra
             f, tq = f - bf, tq - baseline[3:]
             warnings.warn(f"{src}: force plate {k + 1} ({fid}*) reads {np.linalg.norm(bf):.1f} N (world {np.round(bf, 1).tolist()} N) "
                           f"while unloaded ({int(unl.sum())} samples): that offset is removed from its force and torque; "
-                          "zero the plate before exporting, or pass remove_baseline=False to keep it", stacklevel=2)
+                          "zero the plate before exporting (the library's plates_from_storage(..., remove_baseline=False) keeps it)", stacklevel=2)
         p = np.where((np.nan_to_num(f[:, 2]) > threshold_n)[:, None], p, np.nan)
         if times is None:
             fr, pr, tr = f, p, tq[:, 2]
