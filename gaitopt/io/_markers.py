@@ -455,16 +455,15 @@ def find_label_swaps(p: np.ndarray) -> tuple[np.ndarray, list]:
         pred = 2 * cur[t - 1] - cur[t - 2]
         e = np.linalg.norm(cur[t] - pred, axis=1)
         jm = np.flatnonzero(np.isfinite(e) & (e > J))
-        best = None
-        for i, a in enumerate(jm):
-            for b in jm[i + 1:]:
-                keep = e[a] + e[b]
-                swap = np.linalg.norm(cur[t, a] - pred[b]) + np.linalg.norm(cur[t, b] - pred[a])
-                if swap < SWAP_RATIO * keep and (best is None or swap / keep < best[0]):
-                    best = (swap / keep, a, b)
-        if best is None:
+        if len(jm) < 2:
             continue
-        _, a, b = best
+        D = np.linalg.norm(cur[t, jm][:, None] - pred[jm][None], axis=2)  # D[i, j]: jumper i from jumper j's prediction
+        ratio = (D + D.T) / (e[jm][:, None] + e[jm][None])  # each pair's exchanged over kept prediction error
+        ratio[np.tril_indices(len(jm))] = np.inf
+        i, j = np.unravel_index(int(np.argmin(ratio)), ratio.shape)
+        if not ratio[i, j] < SWAP_RATIO:
+            continue
+        a, b = jm[i], jm[j]
         cur[t:, [a, b]] = cur[t:, [b, a]]
         perm[t:, [a, b]] = perm[t:, [b, a]]
         toggles.setdefault((int(min(a, b)), int(max(a, b))), []).append(int(t))
