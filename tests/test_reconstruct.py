@@ -846,3 +846,34 @@ def test_the_consistent_solve_does_not_depend_on_a_common_factor_of_the_marker_w
     # before the scale was estimated, a weight-1 marker's sd was 1 cm whatever the weights: coordinates 10x stiffer
     np.testing.assert_allclose(r10.kinematics.q, r1.kinematics.q, atol=1e-7)
     assert r10.parameters["total_mass_kg"]["after"] == pytest.approx(r1.parameters["total_mass_kg"]["after"], rel=1e-7)
+
+
+def _horizontally_biased(model, syn, amp_bw):
+    """The measured loads with a 2 Hz fore-aft force of ``amp_bw`` BW shared by the loaded feet (a plate artefact)."""
+    L = syn.loads
+    f = L.f_W.copy()
+    on = np.nan_to_num(f[:, :, 2]) > 20.0
+    share = on / np.maximum(on.sum(axis=1, keepdims=True), 1)
+    f[:, :, 0] += amp_bw * model.total_mass * 9.81 * np.sin(2 * np.pi * 2.0 * syn.kinematics.times)[:, None] * share
+    return dataclasses.replace(L, f_W=f)
+
+
+def test_a_solve_stationary_off_the_equations_of_motion_is_continued_with_a_stiffer_penalty(model, syn, monkeypatch):
+    # stiff markers (0.1 mm) against loads with a 6 %BW artefact: the first solve stops 14 sds off the equations of motion
+    # (more than the 10 of 1 %BW), which had been a SolveError; stiffening the penalty twice balances them
+    import gaitopt.reconstruct.consistent as C
+    from gaitopt.reconstruct import reconstruct
+
+    biased = _horizontally_biased(model, syn, 0.06)
+    with pytest.warns(UserWarning, match=r"equations of motion 1\d standard deviations off .*solved again with their penalty .*stiffer, "
+                                         r"it converged [\d.]+ sds off"):
+        r = reconstruct(model, syn.trial, syn.kinematics, measured=biased, marker_sd_m=1e-4)
+    c = r.info["eom_penalty_continuation"]
+    assert c["first_solve_eom_residual_sd"] > C.EOM_RESIDUAL_SD_LIMIT and 1 <= c["steps"] <= C.CONTINUATION_STEPS and c["penalty_scale"] > 2
+    assert r.info["converged"] and r.info["history"][-1]["eom_residual_sd"] <= C.EOM_RESIDUAL_SD_LIMIT
+    # the same solve without the continuation is refused, naming the residual
+    monkeypatch.setattr(C, "CONTINUATION_STEPS", 0)
+    with pytest.raises(SolveError, match="stationary with the equations of motion 1\\d standard deviations off"):
+        reconstruct(model, syn.trial, syn.kinematics, measured=biased, marker_sd_m=1e-4)
+    # a solve that converges at once has no continuation
+    assert reconstruct(model, syn.trial, syn.kinematics, measured=syn.loads).info["eom_penalty_continuation"] is None

@@ -470,8 +470,20 @@ the best feasible point of its rounds, "Method"; not seen on the shared trials):
 constraints to their tolerances but its optimality is not certified -- ``info["stationarity_certified"]`` (and the
 summary's ``stationarity_certified``) is False and a warning says a lower cost may exist; True when the last QP settled.
 
+Penalty continuation.  The EOM rows are constraints relaxed to a penalty; how far a stationary point leaves them depends
+on the penalty's strength against the markers' (whose sd, with plates, is the trial's own: a clean trial's markers are
+stiff).  A point stationary with the residual above the limit is solved once more from the input with the penalty
+``k²`` times stiffer, ``k = 2 r / EOM_RESIDUAL_SD_LIMIT`` for the residual ``r`` sds: were the residual inversely
+proportional to the penalty's sd, it would end at half the limit (the standard step of a quadratic-penalty method,
+Nocedal & Wright 2006, ch. 17).  It responds more weakly (synthetic walking with a 2 Hz horizontal plate bias of
+5-7 %BW and stiff markers: 11-13 sds -> 8.5-9.7 with k 2.2-2.6), so up to ``CONTINUATION_STEPS`` (2) solves, each
+stiffening by the same rule, while each lowers the residual by a tenth.  Its limit is the same 1 %BW (in the unscaled sds, as ``info["history"]`` reports them);
+a warning and ``info["eom_penalty_continuation"]`` (the scale ``k``, the first solve's residual and iterations) say so.
+Data that cannot be balanced still fail: the second solve stationary off the equations again, or the markers made to
+follow the loads beyond ``max_marker_increase_m``.
+
 No unconverged result is returned: after ``max_iterations`` QPs without convergence, at a stationary point whose
-equations of motion stay off, when no step decreases the objective even with fresh Jacobians, or when a QP is
+equations of motion stay off (after the continuation), when no step decreases the objective even with fresh Jacobians, or when a QP is
 infeasible, :class:`gaitopt.errors.SolveError` says which (and, for a run out of iterations, at which iterations the QP
 did not reach its minimum).  Inputs the data make infeasible are named: a loaded plate whose centre of pressure is far
 from every foot (a plate under no foot), and measured loads that the markers cannot follow (plates and markers out of
@@ -1004,6 +1016,27 @@ def reconstruct(
     marker_rms0 = _mean_marker_rms(pb, q)
     with single_blas_thread():  # small dense blocks: BLAS threads only spin (gaitopt._blas)
         sol = _iterate(model, pb, pl, par, acc, con, S, q, known, progress)
+        first = sol.history[-1]
+        k, r, steps = 1.0, first["eom_residual_sd"], 0
+        # Stationary with the equations of motion off: the penalty was too weak for these markers, or the data cannot be
+        # balanced.  Penalty continuation (module docstring, "Convergence and failure"): from the input again, the penalty
+        # stiffened so that, were the residual inversely proportional to it, it would end at half the limit; at most
+        # CONTINUATION_STEPS times, and only while each solve brings the residual down by a tenth.
+        while (not sol.converged and len(sol.history) < max_iterations and r > EOM_RESIDUAL_SD_LIMIT and steps < CONTINUATION_STEPS
+               and (steps == 0 or r < 0.9 * r_prev)):
+            r_prev, steps = r, steps + 1
+            k *= 2.0 * r / EOM_RESIDUAL_SD_LIMIT
+            S = dataclasses.replace(S, eom_weight=S.eom_weight * (k**2 / S.eom_penalty_scale), eom_penalty_scale=k**2)
+            sol = _iterate(model, pb, pl, par, acc, con, S, q, known, progress)
+            for h in sol.history:  # in the unscaled sds, as the first solve's and the limit
+                h["eom_residual_sd"] = h["eom_residual_sd"] / k
+            r = sol.history[-1]["eom_residual_sd"]
+            sol = sol._replace(continuation={"penalty_scale": float(k), "steps": steps, "first_solve_eom_residual_sd": float(first["eom_residual_sd"]),
+                                             "first_solve_iterations": int(first["iteration"])})
+        if sol.converged and sol.continuation:
+            warnings.warn(f"{pb.src}: the consistent reconstruction ended with the equations of motion {first['eom_residual_sd']:.2g} "
+                          f"standard deviations off (more than {EOM_RESIDUAL_SD_LIMIT:g}); solved again with their penalty {k:.2g}x "
+                          f"stiffer, it converged {r:.2g} sds off (summary: consistent.eom_penalty_continuation)", stacklevel=2)
     if not sol.converged:
         last = sol.history[-1]
         warnings.warn("consistent reconstruction history: " + "; ".join(f"{h['iteration']}: step {h['step']:.3g} ({h['step_coordinate']} at "
@@ -1013,8 +1046,10 @@ def reconstruct(
         state = (f"last step {last['step']:.2e}, equations of motion off by {last['eom_force_rms_bw']:.2e} BW "
                  f"({last['eom_residual_sd']:.2g} of their sd RMS), cost {last['cost']:.6g}, predicted decrease {last['predicted_decrease']:.3g}")
         if n_it < max_iterations and last["eom_residual_sd"] > EOM_RESIDUAL_SD_LIMIT:
+            again = (f", also when solved again with their penalty {sol.continuation['penalty_scale']:.2g}x stiffer (first "
+                     f"{sol.continuation['first_solve_eom_residual_sd']:.2g} sds off)") if sol.continuation else ""
             why = (f"the iteration is stationary with the equations of motion {last['eom_residual_sd']:.2g} standard deviations off "
-                   f"(more than {EOM_RESIDUAL_SD_LIMIT:g}): ")
+                   f"(more than {EOM_RESIDUAL_SD_LIMIT:g}){again}: ")
         elif n_it < max_iterations:
             why = "the QP's step does not decrease the cost even with fresh Jacobians (no descent direction): "
         else:
@@ -1155,6 +1190,7 @@ class _Settings:
     fresh_jacobians: bool = False  # linearise the wrench afresh at every iteration (the split's loads: every load known)
     facet_heading: float = 0.0  # rad about the vertical from world x: the friction pyramid's first facet (the walking direction)
     known_loads: str = "free"  # what the feet's loads are: "measured" plates, the "split"'s per-foot loads, or "free" point forces
+    eom_penalty_scale: float = 1.0  # the EOM penalty's factor over eom_weight's sds (the continuation's, in reconstruct)
 
 
 def _parameter_prior_sd(S: _Settings, n_segments: int) -> np.ndarray:
@@ -1485,6 +1521,7 @@ class _Solution(NamedTuple):
     nf: int
     converged: bool
     theta_cov: np.ndarray | None = None
+    continuation: dict | None = None  # the penalty continuation's record, when reconstruct ran one
 
 
 def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _AccelerationWeights, con: _Contacts,
@@ -1582,7 +1619,7 @@ def _iterate(model, pb: _Problem, pl: _PlateLoads, par: _BodyParameters, acc: _A
         stationary = _segment_minimum_is_full(ls) and (
             (settled and predicted <= STATIONARITY) or (ls["accepted"] and ls["full_step"] < S.tolerance and alpha >= 1.0))
         if not changed and stationary:
-            if eom_sd_rms <= EOM_RESIDUAL_SD_LIMIT:
+            if eom_sd_rms <= EOM_RESIDUAL_SD_LIMIT * np.sqrt(S.eom_penalty_scale):  # the limit in the unscaled sds
                 converged = True
             break  # stationary with the equations of motion off: the data cannot be balanced (reported by the caller)
         if n_no_descent >= 2:
@@ -1679,6 +1716,8 @@ MAX_BACKTRACKS = 12
 #: RMS limit of issue 14's targets (after Hicks et al. 2015); a stationary point with more is data the motion cannot
 #: balance.  (Three sds was tried: the running trial's stationary point keeps 3.0, 0.6 %BW.)
 EOM_RESIDUAL_SD_LIMIT = 10.0
+#: Most penalty-continuation solves after a first solve stationary off the equations of motion (reconstruct).
+CONTINUATION_STEPS = 2
 
 
 def _take_step(pb: _Problem, lay: _Layout, x, use, released, q, f_pts, theta, n_theta, S: _Settings, merit: "_Merit", phi0, radius=None,
@@ -2814,6 +2853,7 @@ def _info_report(model, kinematics, measured, pb: _Problem, acc: _AccelerationWe
         "retimed_max_shift_s": float(np.max(np.abs(times - pb.times))),
         "held_coordinates": [n for n, h in zip(model.coordinate_names, acc.held) if h],
         "n_point_force_variables": int(sol.nf),
+        "eom_penalty_continuation": sol.continuation,
     }
 
 

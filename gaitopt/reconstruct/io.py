@@ -69,7 +69,8 @@ def consistent_summary(recon, *, before=None, frames=None) -> dict:
         (``before``/``after``), ``coordinate_rms_change`` (deg or m per coordinate), ``parameters``,
         ``solve_time_s``, ``converged``, ``stationarity_certified`` (the last QP solved to its minimum, its active set
         settled; False: the iteration ended on the small full step of a QP whose active set did not settle),
-        ``iterations``, ``held_coordinates``.
+        ``iterations``, ``eom_penalty_continuation`` (None, or the penalty continuation's scale, steps and first solve's
+        residual when the first solve ended stationary off the equations of motion), ``held_coordinates``.
     """
     T = recon.kinematics.n_frames
     sel = np.ones(T, bool) if frames is None else np.asarray(frames, bool).copy()
@@ -83,6 +84,7 @@ def consistent_summary(recon, *, before=None, frames=None) -> dict:
             "coordinate_rms_change_units": i["coordinate_rms_change_units"], "max_rotation_rms_change_deg": i["max_rotation_rms_change_deg"],
             "parameters": recon.parameters, "solve_time_s": i["solve_time_s"], "converged": i["converged"],
             "stationarity_certified": i.get("stationarity_certified"), "iterations": i["iterations"],
+            "eom_penalty_continuation": i.get("eom_penalty_continuation"),
             "held_coordinates": i.get("held_coordinates", []), "options": i.get("options", {})}
 
 
