@@ -1,4 +1,5 @@
-"""Two markers' labels exchanged for some frames (an auto-labelling error) are found and undone at reading."""
+"""Labelling errors found at reading: two markers' labels exchanged for some frames (undone), and pieces of a marker's
+trajectory between gaps that are another marker's (read as missing)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import warnings
 import numpy as np
 import pytest
 
-from gaitopt.io._markers import find_label_swaps
+from gaitopt.io._markers import MISPLACED_EXCESS_M, find_label_swaps, find_misplaced_pieces
 
 
 def _walker(T=240, rate=100.0, noise_m=5e-4, seed=0):
@@ -141,3 +142,50 @@ def test_real_trials_have_no_swap_and_an_injected_one_is_undone(shared, relative
     q[s:s + 10, [a, b]] = q[s:s + 10, [b, a]]
     perm, swaps = find_label_swaps(q)
     np.testing.assert_array_equal(np.nan_to_num(_apply(q, perm)), np.nan_to_num(p))
+    # and a piece of one of them between gaps that is the other's is found, and nothing else
+    assert find_misplaced_pieces(p) == []
+    r = p.copy()
+    r[s - 3:s, a] = r[s + 10:s + 13, a] = np.nan
+    r[s:s + 10, a] = r[s:s + 10, b]
+    assert [(m, s0, t0) for m, s0, t0, *_ in find_misplaced_pieces(r)] == [(a, s, s + 10)], (names[a], names[b])
+
+
+def test_a_piece_between_gaps_that_is_another_markers_is_found():
+    # the toe (5) missing in frames 57-59 and 85-87, and its piece between the gaps the shank's lowest marker: the
+    # piece is found (and only it); the same gaps with the toe's own data find nothing
+    p = _walker()
+    p[57:60, 5] = p[85:88, 5] = np.nan
+    assert find_misplaced_pieces(p) == []
+    q = p.copy()
+    q[60:85, 5] = q[60:85, 3]
+    (found,) = find_misplaced_pieces(q)
+    assert found[:3] == (5, 60, 85) and found[3] > MISPLACED_EXCESS_M and found[4] < 0.005
+
+
+def test_the_labels_a_file_gives_most_of_the_time_are_taken_as_right():
+    # the toe holds the shank marker's path after a gap at frame 40 to the end: the majority, taken as the toe; its short
+    # first piece is then the odd one out (read as missing), never the long one
+    p = _walker()
+    p[40:43, 5] = np.nan
+    q = p.copy()
+    q[43:, 5] = q[43:, 3]
+    assert [f[:3] for f in find_misplaced_pieces(q)] == [(5, 0, 40)]
+
+
+def test_a_trc_with_a_misplaced_piece_reads_it_as_missing(tmp_path):
+    from gaitopt.io import read_trc
+    from gaitopt.io.opensim import write_trc
+
+    p = _walker()
+    p[57:60, 5] = p[85:88, 5] = np.nan
+    names = ["S1", "S2", "S3", "S4", "RHEE", "RTOE", "RLAT", "RMED"]
+    times = np.arange(len(p)) / 100.0
+    q = p.copy()
+    q[60:85, 5] = q[60:85, 3]
+    write_trc(tmp_path / "piece.trc", times, names, q, units="mm")
+    with pytest.warns(UserWarning, match=r"piece\.trc: marker trajectory piece\(s\) between gaps .*RTOE at 0\.600-0\.840 s \(25 frame"):
+        tr = read_trc(tmp_path / "piece.trc", vertical_axis="+z", forward_axis="+x")
+    assert np.isnan(tr.p_WM[60:85, 5]).all() and np.isfinite(tr.p_WM[:57, 5]).all()
+    assert any("RTOE left out at 0.600-0.840 s" in n for n in tr.provenance.notes)
+    kept = read_trc(tmp_path / "piece.trc", vertical_axis="+z", forward_axis="+x", drop_misplaced=False)
+    assert np.isfinite(kept.p_WM[60:85, 5]).all()

@@ -13,8 +13,8 @@ import numpy as np
 
 from gaitopt.signal import true_runs
 
-__all__ = ["anatomical_vertical", "cloud_extent", "cloud_extent_per_axis", "detect_lab_axes", "find_label_swaps", "fix_label_swaps",
-           "merge_duplicate_labels", "unique_names", "warn_all_missing"]
+__all__ = ["anatomical_vertical", "cloud_extent", "cloud_extent_per_axis", "detect_lab_axes", "drop_misplaced_pieces", "find_label_swaps",
+           "find_misplaced_pieces", "fix_label_swaps", "merge_duplicate_labels", "unique_names", "warn_all_missing"]
 
 _AXES = "xyz"
 
@@ -581,4 +581,95 @@ def fix_label_swaps(names, p: np.ndarray, times: np.ndarray, path) -> tuple[np.n
                       "their trajectories jump onto each other's path there, so they are read swapped back; relabel them in "
                       "the capture software (the library's read_trial(..., fix_swaps=False) keeps the file's labels)", stacklevel=3)
         notes.append(f"labels {names[a]}/{names[b]} swapped back in {int(frames.sum())} frame(s) ({len(runs)} run(s))")
+    return out, notes
+
+
+# --------------------------------------------------------------------------------------------
+# Misplaced pieces
+# --------------------------------------------------------------------------------------------
+
+#: A piece of a marker's trajectory whose distances to the marker's rigid neighbours are off their usual values by more
+#: than this (m, median over the piece, above the marker's own median elsewhere) is not that marker: skin markers move
+#: on the bone they track by up to 2-4 cm (soft-tissue artefact, thigh the worst: Leardini et al. 2005, Gait Posture
+#: 21:212), so two markers' distance on one segment changes by about as much; another marker's piece is off by the
+#: distance between the two (a heel for a toe: 15-25 cm).
+MISPLACED_EXCESS_M = 0.04
+#: Fewest frames of a marker outside a piece for the piece to be judged.
+MISPLACED_MIN_REFERENCE = 10
+
+
+def find_misplaced_pieces(p: np.ndarray) -> list:
+    """Pieces of marker trajectories (runs between gaps) that are not where the marker's rigid neighbours put it.
+
+    A capture system labels a trajectory piece by piece: after an occlusion the piece that reappears gets a label of its
+    own, and sometimes the wrong one (another marker's, or a ghost's); merging duplicate labels can do the same.  Within
+    one piece, two labels exchanged show as jumps (:func:`find_label_swaps`); a wrong piece between gaps shows only in
+    where it is: its distances to the markers that keep a nearly constant distance to this marker (the
+    :data:`SWAP_NEIGHBOURS` of least median absolute deviation over the marker's other frames, present during the
+    piece) are off.  A piece is misplaced when the median over its frames of the median neighbour-distance deviation
+    exceeds the marker's median elsewhere by more than :data:`MISPLACED_EXCESS_M`.  Only a marker seen in more than one
+    piece is judged, and only a piece outside which the marker has most of its frames (and at least
+    :data:`MISPLACED_MIN_REFERENCE`): the labels the file gives most of the time are taken as right.
+
+    Parameters
+    ----------
+    p : ndarray, shape (T, M, 3)
+        Marker trajectories, m, NaN where missing.
+
+    Returns
+    -------
+    list of (int, int, int, float, float)
+        ``(marker, start, stop, deviation_m, reference_deviation_m)`` per misplaced piece (frames ``start:stop``).
+    """
+    p = np.asarray(p, float)
+    T, M, _ = p.shape
+    seen = np.isfinite(p).all(axis=2)
+    out = []
+    for a in range(M):
+        runs = true_runs(seen[:, a])
+        if len(runs) < 2:
+            continue
+        n_seen = int(seen[:, a].sum())
+        with np.errstate(invalid="ignore"):
+            D = np.linalg.norm(p - p[:, [a]], axis=2)  # (T, M): distances to marker a
+        for s, t in runs:
+            rest = seen[:, a].copy()
+            rest[s:t] = False
+            n_rest = int(rest.sum())
+            if n_rest < max(MISPLACED_MIN_REFERENCE, n_seen - n_rest + 1):
+                continue
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # markers never seen with a: all-NaN columns
+                d_ref = np.nanmedian(D[rest], axis=0)
+                mad = np.nanmedian(np.abs(D[rest] - d_ref), axis=0)
+            mad[a] = np.inf
+            mad[~np.isfinite(mad) | (seen[s:t].mean(axis=0) <= 0.5)] = np.inf  # neighbours present during the piece
+            nb = [c for c in np.argsort(mad)[:SWAP_NEIGHBOURS] if np.isfinite(mad[c])]
+            if not nb:
+                continue
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                dev_piece = float(np.nanmedian(np.nanmedian(np.abs(D[s:t][:, nb] - d_ref[nb]), axis=1)))
+                dev_rest = float(np.nanmedian(np.nanmedian(np.abs(D[rest][:, nb] - d_ref[nb]), axis=1)))
+            if np.isfinite(dev_piece) and np.isfinite(dev_rest) and dev_piece - dev_rest > MISPLACED_EXCESS_M:
+                out.append((a, s, t, dev_piece, dev_rest))
+    return out
+
+
+def drop_misplaced_pieces(names, p: np.ndarray, times: np.ndarray, path) -> tuple[np.ndarray, list]:
+    """``p`` with the pieces of :func:`find_misplaced_pieces` missing (NaN), warned once; and notes for the provenance."""
+    found = find_misplaced_pieces(p)
+    if not found:
+        return p, []
+    out = np.array(p, float, copy=True)
+    described, notes = [], []
+    for a, s, t, dev, ref in found:
+        out[s:t, a] = np.nan
+        described.append(f"{names[a]} at {times[s]:.3f}-{times[t - 1]:.3f} s ({t - s} frame(s), {1000 * dev:.0f} mm off its "
+                         f"neighbours' distances, {1000 * ref:.0f} mm elsewhere)")
+        notes.append(f"marker {names[a]} left out at {times[s]:.3f}-{times[t - 1]:.3f} s: misplaced piece")
+    shown = "; ".join(described[:6]) + (f"; and {len(described) - 6} more" if len(described) > 6 else "")
+    warnings.warn(f"{path}: marker trajectory piece(s) between gaps that are not where the marker's rigid neighbours put it, read "
+                  f"as missing: {shown}; such a piece was labelled after an occlusion with another marker's name (or a ghost's): "
+                  "relabel it in the capture software (the library's read_trial(..., drop_misplaced=False) keeps it)", stacklevel=3)
     return out, notes

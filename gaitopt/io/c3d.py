@@ -53,7 +53,7 @@ from gaitopt._c3d_check import check_c3d_structure
 from gaitopt.io._c3d_child import _extract
 from gaitopt.io.files import check_readable
 from gaitopt.io._plates import baseline_to_remove
-from gaitopt.io._markers import cloud_extent, detect_lab_axes, fix_label_swaps, merge_duplicate_labels, warn_all_missing
+from gaitopt.io._markers import cloud_extent, detect_lab_axes, drop_misplaced_pieces, fix_label_swaps, merge_duplicate_labels, warn_all_missing
 from gaitopt.io.trial import Event, ForcePlate, Provenance, Subject, Trial
 from gaitopt.signal import resample, true_runs
 
@@ -545,6 +545,7 @@ def read_c3d(
     cop_threshold_n: float = 20.0,
     remove_baseline: bool = True,
     fix_swaps: bool = True,
+    drop_misplaced: bool = True,
     isolate: bool = True,
     timeout_s: float | None = None,
 ) -> Trial:
@@ -564,6 +565,9 @@ def read_c3d(
     fix_swaps : bool
         Undo two markers' labels exchanged for some frames (:func:`gaitopt.io._markers.find_label_swaps`), with a
         warning naming them (default True).
+    drop_misplaced : bool
+        Read as missing the pieces of a marker's trajectory (between gaps) that are not where its rigid neighbours put it
+        (:func:`gaitopt.io._markers.find_misplaced_pieces`), with a warning naming them (default True).
     isolate : bool
         Parse with ezc3d in a child process (default True). False is faster by ~0.1 s but a corrupt
         file can then crash or hang the interpreter.
@@ -698,9 +702,13 @@ def read_c3d(
                       "faster than any part of a running person: the frames are probably misread; check the file in its "
                       "capture software or re-export it", stacklevel=2)
         notes.append(f"median marker speed {speed:.3g} m/s: frames suspicious")
-    elif fix_swaps:  # (misread frames jump everywhere: no swap is told from them)
-        p_WM, swap_notes = fix_label_swaps(labels, p_WM, times, path)
-        notes.extend(swap_notes)
+    else:  # (misread frames jump everywhere: no swap or misplaced piece is told from them)
+        if fix_swaps:
+            p_WM, swap_notes = fix_label_swaps(labels, p_WM, times, path)
+            notes.extend(swap_notes)
+        if drop_misplaced:
+            p_WM, piece_notes = drop_misplaced_pieces(labels, p_WM, times, path)
+            notes.extend(piece_notes)
     if p_WM.shape[1] == 0 and not plates:
         warnings.warn(f"{path}: no markers and no force plates in this file", stacklevel=2)
     funits = [pf.get("unit_force", "N") for pf in raw["platforms"]]

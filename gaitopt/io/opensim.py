@@ -25,7 +25,7 @@ from gaitopt.errors import InputFileError, UnsupportedFileError
 from gaitopt.frames import R_WO, apply_rotation, rotation_to_world
 from gaitopt.io.files import atomic_write_text, check_readable
 from gaitopt.io._plates import baseline_to_remove
-from gaitopt.io._markers import anatomical_vertical, cloud_extent_per_axis, detect_lab_axes, fix_label_swaps, merge_duplicate_labels, warn_all_missing
+from gaitopt.io._markers import anatomical_vertical, cloud_extent_per_axis, detect_lab_axes, drop_misplaced_pieces, fix_label_swaps, merge_duplicate_labels, warn_all_missing
 from gaitopt.io.trial import ForcePlate, Provenance, Trial
 from gaitopt.signal import on_time_grid
 from gaitopt.signal import resample, true_runs, within_sample_span
@@ -313,6 +313,7 @@ def read_trc(
     vertical_axis: str | None = None,
     forward_axis: str | None = None,
     fix_swaps: bool = True,
+    drop_misplaced: bool = True,
 ) -> Trial:
     """Read an OpenSim/Motion Analysis .trc marker file into a world-frame Trial.
 
@@ -332,6 +333,9 @@ def read_trc(
     fix_swaps : bool
         Undo two markers' labels exchanged for some frames (:func:`gaitopt.io._markers.find_label_swaps`), with a
         warning naming them (default True).
+    drop_misplaced : bool
+        Read as missing the pieces of a marker's trajectory (between gaps) that are not where its rigid neighbours put it
+        (:func:`gaitopt.io._markers.find_misplaced_pieces`), with a warning naming them (default True).
 
     Returns
     -------
@@ -434,6 +438,9 @@ def read_trc(
     if fix_swaps:
         p_WM, swap_notes = fix_label_swaps(names, p_WM, times, path)
         notes.extend(swap_notes)
+    if drop_misplaced:
+        p_WM, piece_notes = drop_misplaced_pieces(names, p_WM, times, path)
+        notes.extend(piece_notes)
     return Trial(
         times=times,
         marker_names=tuple(names),
