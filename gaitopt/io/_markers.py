@@ -14,7 +14,7 @@ import numpy as np
 from gaitopt.signal import true_runs
 
 __all__ = ["anatomical_vertical", "cloud_extent", "cloud_extent_per_axis", "detect_lab_axes", "drop_misplaced_pieces", "find_label_swaps",
-           "find_misplaced_pieces", "fix_label_swaps", "merge_duplicate_labels", "unique_names", "warn_all_missing"]
+           "find_misplaced_pieces", "fix_label_swaps", "merge_duplicate_labels", "repair_labels", "unique_names", "warn_all_missing"]
 
 _AXES = "xyz"
 
@@ -579,7 +579,7 @@ def fix_label_swaps(names, p: np.ndarray, times: np.ndarray, path) -> tuple[np.n
         shown = ", ".join(runs[:5]) + (f" and {len(runs) - 5} more" if len(runs) > 5 else "")
         warnings.warn(f"{path}: markers {names[a]} and {names[b]} exchange labels at {shown} ({int(frames.sum())} frame(s)): "
                       "their trajectories jump onto each other's path there, so they are read swapped back; relabel them in "
-                      "the capture software (the library's read_trial(..., fix_swaps=False) keeps the file's labels)", stacklevel=3)
+                      "the capture software (the library's read_trial(..., fix_swaps=False) keeps the file's labels)", stacklevel=4)
         notes.append(f"labels {names[a]}/{names[b]} swapped back in {int(frames.sum())} frame(s) ({len(runs)} run(s))")
     return out, notes
 
@@ -671,5 +671,18 @@ def drop_misplaced_pieces(names, p: np.ndarray, times: np.ndarray, path) -> tupl
     shown = "; ".join(described[:6]) + (f"; and {len(described) - 6} more" if len(described) > 6 else "")
     warnings.warn(f"{path}: marker trajectory piece(s) between gaps that are not where the marker's rigid neighbours put it, read "
                   f"as missing: {shown}; such a piece was labelled after an occlusion with another marker's name (or a ghost's): "
-                  "relabel it in the capture software (the library's read_trial(..., drop_misplaced=False) keeps it)", stacklevel=3)
+                  "relabel it in the capture software (the library's read_trial(..., drop_misplaced=False) keeps it)", stacklevel=4)
     return out, notes
+
+
+def repair_labels(names, p: np.ndarray, times: np.ndarray, path, *, fix_swaps: bool = True, drop_misplaced: bool = True):
+    """The readers' label repairs, in order: exchanged labels undone (:func:`fix_label_swaps`), then misplaced pieces read
+    as missing (:func:`drop_misplaced_pieces`); each warned.  Returns ``(p, notes)``."""
+    notes: list = []
+    if fix_swaps:
+        p, more = fix_label_swaps(names, p, times, path)
+        notes.extend(more)
+    if drop_misplaced:
+        p, more = drop_misplaced_pieces(names, p, times, path)
+        notes.extend(more)
+    return p, notes

@@ -53,7 +53,7 @@ from gaitopt._c3d_check import check_c3d_structure
 from gaitopt.io._c3d_child import _extract
 from gaitopt.io.files import check_readable
 from gaitopt.io._plates import baseline_to_remove
-from gaitopt.io._markers import cloud_extent, detect_lab_axes, drop_misplaced_pieces, fix_label_swaps, merge_duplicate_labels, warn_all_missing
+from gaitopt.io._markers import cloud_extent, detect_lab_axes, merge_duplicate_labels, repair_labels, warn_all_missing
 from gaitopt.io.trial import Event, ForcePlate, Provenance, Subject, Trial
 from gaitopt.signal import resample, true_runs
 
@@ -562,12 +562,10 @@ def read_c3d(
         Vertical force below which the CoP is NaN and the free moment 0 (default 20 N).
     remove_baseline : bool
         Remove each plate's unloaded offset when the data show one (default True).
-    fix_swaps : bool
-        Undo two markers' labels exchanged for some frames (:func:`gaitopt.io._markers.find_label_swaps`), with a
-        warning naming them (default True).
-    drop_misplaced : bool
-        Read as missing the pieces of a marker's trajectory (between gaps) that are not where its rigid neighbours put it
-        (:func:`gaitopt.io._markers.find_misplaced_pieces`), with a warning naming them (default True).
+    fix_swaps, drop_misplaced : bool
+        The label repairs (:func:`gaitopt.io._markers.repair_labels`, each warned; default True): two markers' labels
+        exchanged for some frames undone, pieces of a trajectory between gaps that are not where the marker's rigid
+        neighbours put it read as missing.
     isolate : bool
         Parse with ezc3d in a child process (default True). False is faster by ~0.1 s but a corrupt
         file can then crash or hang the interpreter.
@@ -703,12 +701,8 @@ def read_c3d(
                       "capture software or re-export it", stacklevel=2)
         notes.append(f"median marker speed {speed:.3g} m/s: frames suspicious")
     else:  # (misread frames jump everywhere: no swap or misplaced piece is told from them)
-        if fix_swaps:
-            p_WM, swap_notes = fix_label_swaps(labels, p_WM, times, path)
-            notes.extend(swap_notes)
-        if drop_misplaced:
-            p_WM, piece_notes = drop_misplaced_pieces(labels, p_WM, times, path)
-            notes.extend(piece_notes)
+        p_WM, label_notes = repair_labels(labels, p_WM, times, path, fix_swaps=fix_swaps, drop_misplaced=drop_misplaced)
+        notes.extend(label_notes)
     if p_WM.shape[1] == 0 and not plates:
         warnings.warn(f"{path}: no markers and no force plates in this file", stacklevel=2)
     funits = [pf.get("unit_force", "N") for pf in raw["platforms"]]

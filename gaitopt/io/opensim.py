@@ -25,7 +25,7 @@ from gaitopt.errors import InputFileError, UnsupportedFileError
 from gaitopt.frames import R_WO, apply_rotation, rotation_to_world
 from gaitopt.io.files import atomic_write_text, check_readable
 from gaitopt.io._plates import baseline_to_remove
-from gaitopt.io._markers import anatomical_vertical, cloud_extent_per_axis, detect_lab_axes, drop_misplaced_pieces, fix_label_swaps, merge_duplicate_labels, warn_all_missing
+from gaitopt.io._markers import anatomical_vertical, cloud_extent_per_axis, detect_lab_axes, merge_duplicate_labels, repair_labels, warn_all_missing
 from gaitopt.io.trial import ForcePlate, Provenance, Trial
 from gaitopt.signal import on_time_grid
 from gaitopt.signal import resample, true_runs, within_sample_span
@@ -330,12 +330,10 @@ def read_trc(
         kept when that is +y, whatever the marker cloud's extent (a long walk or stray, unlabeled markers
         metres away stretch the cloud along a horizontal axis).  Only without such labels, the cloud's
         extent: another axis at least 1.5 times the extent along y (e.g. a Z-up lab exported to TRC).
-    fix_swaps : bool
-        Undo two markers' labels exchanged for some frames (:func:`gaitopt.io._markers.find_label_swaps`), with a
-        warning naming them (default True).
-    drop_misplaced : bool
-        Read as missing the pieces of a marker's trajectory (between gaps) that are not where its rigid neighbours put it
-        (:func:`gaitopt.io._markers.find_misplaced_pieces`), with a warning naming them (default True).
+    fix_swaps, drop_misplaced : bool
+        The label repairs (:func:`gaitopt.io._markers.repair_labels`, each warned; default True): two markers' labels
+        exchanged for some frames undone, pieces of a trajectory between gaps that are not where the marker's rigid
+        neighbours put it read as missing.
 
     Returns
     -------
@@ -435,12 +433,8 @@ def read_trc(
     R_WL = rotation_to_world(vertical_axis, forward_axis)
     p_WM = apply_rotation(R_WL, p_LM)
     warn_all_missing(names, p_WM, path)
-    if fix_swaps:
-        p_WM, swap_notes = fix_label_swaps(names, p_WM, times, path)
-        notes.extend(swap_notes)
-    if drop_misplaced:
-        p_WM, piece_notes = drop_misplaced_pieces(names, p_WM, times, path)
-        notes.extend(piece_notes)
+    p_WM, label_notes = repair_labels(names, p_WM, times, path, fix_swaps=fix_swaps, drop_misplaced=drop_misplaced)
+    notes.extend(label_notes)
     return Trial(
         times=times,
         marker_names=tuple(names),
