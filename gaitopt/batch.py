@@ -147,6 +147,8 @@ class RunOptions:
         Also run the dynamically consistent reconstruction (``gaitopt run --consistent``; default False).
     segment_masses : tuple of str, "all" or None
         With ``consistent`` (implied): bodies whose mass scale factors are estimated (``--segment-masses``).
+    keep_labels : bool
+        Read the markers as the files label them, without the readers' label repairs (``--keep-labels``; default False).
     """
 
     model: str | None = None
@@ -163,6 +165,7 @@ class RunOptions:
     outputs: str = "all"
     consistent: bool = False
     segment_masses: tuple | str | None = None
+    keep_labels: bool = False
 
     def __post_init__(self):
         for name, allowed in (("grf", ("estimated", "measured", "both")), ("ik", ("trajectory", "frame")), ("outputs", ("all", "ik-id"))):
@@ -562,14 +565,14 @@ def _calibration_key(trial, static, opts: RunOptions) -> dict:
     return {"sets": list(sets), "height_m": h, "mass_kg": mk}
 
 
-def _read(path: str):
+def _read(path: str, keep_labels: bool = False):
     # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
     from gaitopt.io import read_trial
 
     p = Path(path)
     if not p.exists():
         raise InputFileError(f"{p}: no such file")
-    return read_trial(p)
+    return read_trial(p, fix_swaps=not keep_labels, drop_misplaced=not keep_labels)
 
 
 def _calibrate_subject(job: dict) -> dict:
@@ -586,8 +589,8 @@ def _calibrate_subject(job: dict) -> dict:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            trial = _read(job["first_trial"])
-            static = _read(job["static"])
+            trial = _read(job["first_trial"], opts.keep_labels)
+            static = _read(job["static"], opts.keep_labels)
             key = _calibration_key(trial, static, opts)
             # As calibrate_for_trial calibrates on a static trial for gaitopt run --static (protocol matched by the
             # calibration itself unless the user named a marker set; unknown markers not attached in a standing trial).
@@ -780,7 +783,7 @@ def _pipeline_for(spec: TrialSpec, opts: RunOptions, deadline: _Deadline, cal_pa
     # deferred: a spawned worker imports this module before _init_worker pins BLAS (numpy not loaded yet)
     from gaitopt.pipeline import model_summary, run
 
-    trial = _read(spec.path)
+    trial = _read(spec.path, opts.keep_labels)
     if spec.forces:
         from gaitopt.io import trial_with_storage_plates
 
@@ -788,7 +791,7 @@ def _pipeline_for(spec: TrialSpec, opts: RunOptions, deadline: _Deadline, cal_pa
     if isinstance(opts.cutoff, float) and not opts.cutoff < trial.rate_hz / 2:
         raise InputFileError(f"{spec.path}: --cutoff {opts.cutoff:g} Hz is not below half the marker rate "
                              f"({trial.rate_hz / 2:g} Hz); choose a lower cut-off, 'auto' or 'none'")
-    static = _read(spec.static) if spec.static else None
+    static = _read(spec.static, opts.keep_labels) if spec.static else None
     weights = setup = None
     if opts.ik_setup:
         from gaitopt.io import read_ik_setup

@@ -189,3 +189,30 @@ def test_a_trc_with_a_misplaced_piece_reads_it_as_missing(tmp_path):
     assert any("RTOE left out at 0.600-0.840 s" in n for n in tr.provenance.notes)
     kept = read_trc(tmp_path / "piece.trc", vertical_axis="+z", forward_axis="+x", drop_misplaced=False)
     assert np.isfinite(kept.p_WM[60:85, 5]).all()
+
+
+def test_keep_labels_reads_the_files_as_they_label_the_markers(tmp_path):
+    # gaitopt run/batch --keep-labels: no repair, no repair warning; without it the swap is undone
+    from gaitopt.cli import build_parser
+    from gaitopt.cli._batch import options_from_args
+    from gaitopt.cli._run import _read_trial
+    from gaitopt.frames import R_WO, apply_rotation
+    from gaitopt.io.opensim import write_trc
+
+    p = _walker()
+    q = p.copy()
+    q[80:92, [4, 5]] = q[80:92, [5, 4]]
+    names = ["S1", "S2", "S3", "S4", "RHEE", "RTOE", "RLAT", "RMED"]
+    f = write_trc(tmp_path / "swapped.trc", np.arange(len(p)) / 100.0, names, apply_rotation(R_WO.T, q), units="mm")
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        kept = _read_trial(str(f), keep_labels=True)
+        fixed = _read_trial(str(f))
+    said = [str(x.message) for x in w if "exchange labels" in str(x.message)]
+    assert len(said) == 1  # only the repairing read
+    np.testing.assert_allclose(kept.p_WM[80:92, 4], q[80:92, 4], atol=1e-6)
+    np.testing.assert_allclose(fixed.p_WM[80:92, 4], p[80:92, 4], atol=1e-6)
+    for argv, keep in ((["batch", str(tmp_path), "--out", str(tmp_path / "o")], False),
+                       (["batch", str(tmp_path), "--out", str(tmp_path / "o"), "--keep-labels"], True)):
+        assert options_from_args(build_parser().parse_args(argv)).keep_labels is keep
+    assert build_parser().parse_args(["run", str(f), "--keep-labels"]).keep_labels

@@ -67,6 +67,8 @@ def _add_run_options(g) -> None:
     g.add_argument("--cutoff", type=cutoff_argument, default="auto",
                    help="kinematics low-pass cut-off: Hz, 'auto' (default: 8 x each trial's stride frequency) or 'none' (no "
                         "low-pass: for noise-free markers, not for measured kinetics)")
+    g.add_argument("--keep-labels", action="store_true",
+                   help="read the markers as the file labels them: no label repairs (two markers' exchanged labels undone, pieces of a trajectory that are another marker's read as missing; each warned when done)")
     g.add_argument("--no-calibrate", action="store_true", help="use the shipped model scaled to height only")
     g.add_argument("--no-replay", action="store_true", help="skip replay.html")
     g.add_argument("--ik", choices=("trajectory", "frame"), default="trajectory",
@@ -102,7 +104,7 @@ def options_from_args(args):
                       ik_setup=str(Path(args.ik_setup).resolve()) if args.ik_setup else None,
                       cutoff=None if args.cutoff == "none" else args.cutoff, calibrate=not args.no_calibrate,
                       replay=not args.no_replay, plots=not args.no_plots, ik=args.ik, outputs=args.outputs,
-                      consistent=bool(args.consistent or segments is not None), segment_masses=segments)
+                      consistent=bool(args.consistent or segments is not None), segment_masses=segments, keep_labels=args.keep_labels)
 
 
 def _batch(args) -> int:

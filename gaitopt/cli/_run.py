@@ -31,6 +31,8 @@ def register(subparsers) -> None:
     p.add_argument("--height", type=height_m, default=None, help="subject stature, m (default: from the file, else estimated by calibration)")
     p.add_argument("--ik-setup", default=None, help="take the IK marker weights and coordinate tasks (default_value, manual_value) from an OpenSim IK setup .xml (its task set)")
     p.add_argument("--forces", default=None, help="measured GRF for a TRC trial: an OpenSim GRF .mot (plates found by column names)")
+    p.add_argument("--keep-labels", action="store_true",
+                   help="read the markers as the file labels them: no label repairs (two markers' exchanged labels undone, pieces of a trajectory that are another marker's read as missing; each warned when done)")
     p.add_argument("--cutoff", type=cutoff_argument, default="auto",
                    help="kinematics low-pass cut-off: Hz, 'auto' (default: 8 x the stride frequency found in the markers, "
                         "e.g. 11.6 Hz for running, 6.5 Hz for walking; 6 Hz when no stride is found) or 'none' (no low-pass: an "
@@ -88,14 +90,14 @@ def check_run_folder(path) -> Path:
     return check_results_folder(path)
 
 
-def _read_trial(path: str, what: str = "trial file"):
+def _read_trial(path: str, what: str = "trial file", keep_labels: bool = False):
     # deferred: building the parser (gaitopt --help) must not load numpy or Drake
     from gaitopt.io.files import check_readable
 
     p = check_readable(path, what=what)
     from gaitopt.io import read_trial
 
-    return read_trial(p)
+    return read_trial(p, fix_swaps=not keep_labels, drop_misplaced=not keep_labels)
 
 
 def _stage_printer(quiet):
@@ -189,7 +191,8 @@ def _run_inputs(args):
     """The trial (windowed, with ``--forces``' plates), the static trial, and the IK setup's weights and setup."""
     from gaitopt.cli import check_below_nyquist, check_time_range
 
-    trial = _read_trial(args.trial)
+    keep = bool(getattr(args, "keep_labels", False))
+    trial = _read_trial(args.trial, keep_labels=keep)
     if args.time_range is not None:
         check_time_range(args.time_range, trial.times, what=args.trial)
         trial = trial.window(*args.time_range)
@@ -198,7 +201,7 @@ def _run_inputs(args):
 
         trial = trial_with_storage_plates(trial, args.forces)
     check_below_nyquist(args.cutoff, trial.rate_hz, option="--cutoff", what=args.trial, rate_name="marker rate")
-    static = _read_trial(args.static, "static trial (--static)") if args.static else None
+    static = _read_trial(args.static, "static trial (--static)", keep_labels=keep) if args.static else None
     weights = setup = None
     if args.ik_setup:
         from gaitopt.io import read_ik_setup

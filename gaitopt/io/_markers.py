@@ -579,7 +579,7 @@ def fix_label_swaps(names, p: np.ndarray, times: np.ndarray, path) -> tuple[np.n
         shown = ", ".join(runs[:5]) + (f" and {len(runs) - 5} more" if len(runs) > 5 else "")
         warnings.warn(f"{path}: markers {names[a]} and {names[b]} exchange labels at {shown} ({int(frames.sum())} frame(s)): "
                       "their trajectories jump onto each other's path there, so they are read swapped back; relabel them in "
-                      "the capture software (the library's read_trial(..., fix_swaps=False) keeps the file's labels)", stacklevel=4)
+                      "the capture software (gaitopt run/batch --keep-labels, or read_trial(..., fix_swaps=False), keeps the file's labels)", stacklevel=4)
         notes.append(f"labels {names[a]}/{names[b]} swapped back in {int(frames.sum())} frame(s) ({len(runs)} run(s))")
     return out, notes
 
@@ -671,7 +671,7 @@ def drop_misplaced_pieces(names, p: np.ndarray, times: np.ndarray, path) -> tupl
     shown = "; ".join(described[:6]) + (f"; and {len(described) - 6} more" if len(described) > 6 else "")
     warnings.warn(f"{path}: marker trajectory piece(s) between gaps that are not where the marker's rigid neighbours put it, read "
                   f"as missing: {shown}; such a piece was labelled after an occlusion with another marker's name (or a ghost's): "
-                  "relabel it in the capture software (the library's read_trial(..., drop_misplaced=False) keeps it)", stacklevel=4)
+                  "relabel it in the capture software (gaitopt run/batch --keep-labels, or read_trial(..., drop_misplaced=False), keeps it)", stacklevel=4)
     return out, notes
 
 
