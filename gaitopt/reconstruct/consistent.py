@@ -478,9 +478,10 @@ proportional to the penalty's sd, it would end at half the limit (the standard s
 Nocedal & Wright 2006, ch. 17).  It responds more weakly (synthetic walking with a 2 Hz horizontal plate bias of
 5-7 %BW and stiff markers: 11-13 sds -> 8.5-9.7 with k 2.2-2.6), so up to ``CONTINUATION_STEPS`` (2) solves, each
 stiffening by the same rule, while each lowers the residual by a tenth.  Its limit is the same 1 %BW (in the unscaled sds, as ``info["history"]`` reports them);
-a warning and ``info["eom_penalty_continuation"]`` (the scale ``k``, the first solve's residual and iterations) say so.
-Data that cannot be balanced still fail: the second solve stationary off the equations again, or the markers made to
-follow the loads beyond ``max_marker_increase_m``.
+a warning and ``info["eom_penalty_continuation"]`` (the scale ``k``, the steps, the first solve's residual and iterations)
+say so; the parameters' posterior sds are then those under the stiffened penalty.  Data that cannot be balanced still
+fail: the last solve stationary off the equations again, or the markers made to follow the loads beyond
+``max_marker_increase_m``.
 
 No unconverged result is returned: after ``max_iterations`` QPs without convergence, at a stationary point whose
 equations of motion stay off (after the continuation), when no step decreases the objective even with fresh Jacobians, or when a QP is
