@@ -596,6 +596,9 @@ def fix_label_swaps(names, p: np.ndarray, times: np.ndarray, path) -> tuple[np.n
 MISPLACED_EXCESS_M = 0.04
 #: Fewest frames of a marker outside a piece for the piece to be judged.
 MISPLACED_MIN_REFERENCE = 10
+#: A neighbour is rigid when its distance to the marker varies by at most this (m, median absolute deviation): a quarter of
+#: :data:`MISPLACED_EXCESS_M`, so that the distances a piece is judged by move by much less than the excess tested.
+MISPLACED_RIGID_MAD_M = 0.01
 
 
 def find_misplaced_pieces(p: np.ndarray) -> list:
@@ -604,12 +607,14 @@ def find_misplaced_pieces(p: np.ndarray) -> list:
     A capture system labels a trajectory piece by piece: after an occlusion the piece that reappears gets a label of its
     own, and sometimes the wrong one (another marker's, or a ghost's); merging duplicate labels can do the same.  Within
     one piece, two labels exchanged show as jumps (:func:`find_label_swaps`); a wrong piece between gaps shows only in
-    where it is: its distances to the markers that keep a nearly constant distance to this marker (the
-    :data:`SWAP_NEIGHBOURS` of least median absolute deviation over the marker's other frames, present during the
-    piece) are off.  A piece is misplaced when the median over its frames of the median neighbour-distance deviation
-    exceeds the marker's median elsewhere by more than :data:`MISPLACED_EXCESS_M`.  Only a marker seen in more than one
-    piece is judged, and only a piece outside which the marker has most of its frames (and at least
-    :data:`MISPLACED_MIN_REFERENCE`): the labels the file gives most of the time are taken as right.
+    where it is: its distances to the markers that keep a nearly constant distance to this marker are off.  The rigid
+    neighbours are the markers whose distance to it varies least over its frames (median absolute deviation at most
+    :data:`MISPLACED_RIGID_MAD_M`, the best 2 × :data:`SWAP_NEIGHBOURS` of them); per frame the deviation is the median
+    over the best :data:`SWAP_NEIGHBOURS` present of their distances' departures from their medians.  A piece is
+    misplaced when its median deviation exceeds the marker's median over its other frames by more than
+    :data:`MISPLACED_EXCESS_M`.  Only a marker seen in more than one piece and with rigid neighbours is judged, and only a
+    piece outside which the marker has most of its frames (and at least :data:`MISPLACED_MIN_REFERENCE`): the labels the
+    file gives most of the time are taken as right.  Cost: one pass over the frames per marker with gaps.
 
     Parameters
     ----------
@@ -629,29 +634,36 @@ def find_misplaced_pieces(p: np.ndarray) -> list:
         runs = true_runs(seen[:, a])
         if len(runs) < 2:
             continue
-        n_seen = int(seen[:, a].sum())
+        sa = seen[:, a]
+        n_seen = int(sa.sum())
         with np.errstate(invalid="ignore"):
             D = np.linalg.norm(p - p[:, [a]], axis=2)  # (T, M): distances to marker a
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # markers never seen with a: all-NaN columns
+            d_ref = np.nanmedian(D[sa], axis=0)
+            mad = np.nanmedian(np.abs(D[sa] - d_ref), axis=0)
+        mad[a] = np.inf
+        mad[~np.isfinite(mad)] = np.inf
+        nb = [int(c) for c in np.argsort(mad)[:2 * SWAP_NEIGHBOURS] if mad[c] <= MISPLACED_RIGID_MAD_M]
+        if not nb:
+            continue
+        dev = np.abs(D[:, nb] - d_ref[nb])  # (T, K), NaN where a neighbour is missing; columns in rank order
+        ok = np.isfinite(dev)
+        best = ok & (np.cumsum(ok, axis=1) <= SWAP_NEIGHBOURS)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            dev_f = np.nanmedian(np.where(best, dev, np.nan), axis=1)  # (T,)
         for s, t in runs:
-            rest = seen[:, a].copy()
+            rest = sa.copy()
             rest[s:t] = False
             n_rest = int(rest.sum())
             if n_rest < max(MISPLACED_MIN_REFERENCE, n_seen - n_rest + 1):
                 continue
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)  # markers never seen with a: all-NaN columns
-                d_ref = np.nanmedian(D[rest], axis=0)
-                mad = np.nanmedian(np.abs(D[rest] - d_ref), axis=0)
-            mad[a] = np.inf
-            mad[~np.isfinite(mad) | (seen[s:t].mean(axis=0) <= 0.5)] = np.inf  # neighbours present during the piece
-            nb = [c for c in np.argsort(mad)[:SWAP_NEIGHBOURS] if np.isfinite(mad[c])]
-            if not nb:
+            piece, other = dev_f[s:t], dev_f[rest]
+            if not (np.isfinite(piece).any() and np.isfinite(other).any()):
                 continue
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                dev_piece = float(np.nanmedian(np.nanmedian(np.abs(D[s:t][:, nb] - d_ref[nb]), axis=1)))
-                dev_rest = float(np.nanmedian(np.nanmedian(np.abs(D[rest][:, nb] - d_ref[nb]), axis=1)))
-            if np.isfinite(dev_piece) and np.isfinite(dev_rest) and dev_piece - dev_rest > MISPLACED_EXCESS_M:
+            dev_piece, dev_rest = float(np.nanmedian(piece)), float(np.nanmedian(other))
+            if dev_piece - dev_rest > MISPLACED_EXCESS_M:
                 out.append((a, s, t, dev_piece, dev_rest))
     return out
 
