@@ -216,3 +216,18 @@ def test_keep_labels_reads_the_files_as_they_label_the_markers(tmp_path):
                        (["batch", str(tmp_path), "--out", str(tmp_path / "o"), "--keep-labels"], True)):
         assert options_from_args(build_parser().parse_args(argv)).keep_labels is keep
     assert build_parser().parse_args(["run", str(f), "--keep-labels"]).keep_labels
+
+
+def test_markers_without_rigid_neighbours_are_not_judged():
+    # markers that each move on their own (no two keep their distance): a short piece at an extreme of the motion is
+    # off its neighbours' median distances by more than 4 cm, yet nothing says it is another marker's (830 such pieces
+    # had been found in 3000 frames of 60 markers before the rigidity condition)
+    rng = np.random.default_rng(0)
+    T, M = 1000, 20
+    t = np.arange(T) / 100.0
+    x = np.stack([0.3 * np.sin(t * (1 + 0.1 * m)) + 0.05 * m for m in range(M)], axis=1)
+    p = np.stack([x, 0.5 * x, 0.2 * x + 1.0], axis=2) + rng.normal(0.0, 1e-3, (T, M, 3))
+    for m in range(M):
+        for s in rng.integers(0, T - 5, 10):
+            p[s:s + 3, m] = np.nan
+    assert find_misplaced_pieces(p) == []
