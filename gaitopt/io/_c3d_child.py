@@ -123,6 +123,18 @@ def _first_string(params: dict, group: str, name: str, default: str) -> str:
     return str(v[0]) if isinstance(v, (list, tuple)) and len(v) and str(v[0]) else default
 
 
+def plate_rotation(corners):
+    """Plate axes -> lab (3, 3) from its corners (4, 3) in C3D order: x = c1->c0, y = c3->c0 orthogonalised, z = x × y
+    (into the floor)."""
+    import numpy as np
+
+    cor = np.asarray(corners, dtype=float)
+    ax, ay = cor[0] - cor[1], cor[0] - cor[3]
+    az = np.cross(ax, ay)
+    ay = np.cross(az, ax)
+    return np.column_stack([ax / np.linalg.norm(ax), ay / np.linalg.norm(ay), az / np.linalg.norm(az)])
+
+
 def _platforms_type_2_3_4(c) -> list | None:
     """ezc3d's ``extract_forceplat_data`` for plates of type 2, 3 and 4, computed on the analog array at once.
 
@@ -193,10 +205,7 @@ def _platforms_type_2_3_4(c) -> list | None:
             raw = raw @ C.T
         f, m = raw[:, :3], raw[:, 3:]
         cor = corners[:, :, i].T  # (4, 3)
-        ax, ay = cor[0] - cor[1], cor[0] - cor[3]
-        az = np.cross(ax, ay)
-        ay = np.cross(az, ax)
-        R = np.column_stack([ax / np.linalg.norm(ax), ay / np.linalg.norm(ay), az / np.linalg.norm(az)])
+        R = plate_rotation(cor)
         m = m + np.cross(f, o)
         # An unloaded sample (f_z exactly 0) has no CoP: NaN there (ezc3d's division gives inf or NaN, and rotating an
         # inf makes NaN with numpy's "invalid value" RuntimeWarning, which reached users as a warning about their file).

@@ -434,9 +434,8 @@ def find_label_swaps(p: np.ndarray) -> tuple[np.ndarray, list]:
     """
     p = np.asarray(p, float)
     T, M, _ = p.shape
-    perm = np.tile(np.arange(M), (T, 1))
     if T < 4 or M < 2:
-        return perm, []
+        return np.tile(np.arange(M), (T, 1)), []
     with np.errstate(invalid="ignore"):
         en = np.linalg.norm(p[2:] - 2 * p[1:-1] + p[:-2], axis=2)  # (T-2, M): the jump at frame t = index + 2
     with warnings.catch_warnings():
@@ -465,7 +464,6 @@ def find_label_swaps(p: np.ndarray) -> tuple[np.ndarray, list]:
             continue
         a, b = jm[i], jm[j]
         cur[t:, [a, b]] = cur[t:, [b, a]]
-        perm[t:, [a, b]] = perm[t:, [b, a]]
         toggles.setdefault((int(min(a, b)), int(max(a, b))), []).append(int(t))
     if not toggles:
         return np.tile(np.arange(M), (T, 1)), []
@@ -514,6 +512,17 @@ SWAP_NEIGHBOURS = 3
 SWAP_CONFIRM_FRACTION = 0.8
 
 
+def _distance_spread(D: np.ndarray):
+    """Per column of distances ``D`` (frames, M) from one marker: the median and the median absolute deviation about it
+    (how rigidly each marker keeps its distance), m; the deviation infinite for a marker never seen with it."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # markers never seen with it: all-NaN columns
+        med = np.nanmedian(D, axis=0)
+        mad = np.nanmedian(np.abs(D - med), axis=0)
+    mad[~np.isfinite(mad)] = np.inf
+    return med, mad
+
+
 def _neighbours_confirm(p, a, b, frames, s, e) -> bool:
     """Whether the distances of a and b to their rigid neighbours say that frames s:e hold them exchanged.
 
@@ -526,13 +535,9 @@ def _neighbours_confirm(p, a, b, frames, s, e) -> bool:
     ref = ~frames
     cost_keep, cost_swap = [], []
     for m, o in ((a, b), (b, a)):
-        d_ref = np.linalg.norm(p[ref][:, [m]] - p[ref], axis=2)  # (n_ref, M)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            med = np.nanmedian(d_ref, axis=0)
-            mad = np.nanmedian(np.abs(d_ref - med), axis=0)
+        with np.errstate(invalid="ignore"):
+            med, mad = _distance_spread(np.linalg.norm(p[ref][:, [m]] - p[ref], axis=2))
         mad[[a, b]] = np.inf
-        mad[~np.isfinite(mad)] = np.inf
         nb = [c for c in np.argsort(mad)[:SWAP_NEIGHBOURS] if np.isfinite(mad[c])]
         if not nb:
             return False
@@ -570,12 +575,7 @@ def fix_label_swaps(names, p: np.ndarray, times: np.ndarray, path) -> tuple[np.n
     out = np.take_along_axis(p, perm[:, :, None], axis=1)
     notes = []
     for a, b, frames in swaps:
-        runs = []
-        idx = np.flatnonzero(frames)
-        starts = idx[np.r_[True, np.diff(idx) > 1]]
-        ends = idx[np.r_[np.diff(idx) > 1, True]]
-        for s, e in zip(starts, ends):
-            runs.append(f"{times[s]:.3f}-{times[e]:.3f} s")
+        runs = [f"{times[s]:.3f}-{times[e - 1]:.3f} s" for s, e in true_runs(frames)]
         shown = ", ".join(runs[:5]) + (f" and {len(runs) - 5} more" if len(runs) > 5 else "")
         warnings.warn(f"{path}: markers {names[a]} and {names[b]} exchange labels at {shown} ({int(frames.sum())} frame(s)): "
                       "their trajectories jump onto each other's path there, so they are read swapped back; relabel them in "
@@ -638,12 +638,8 @@ def find_misplaced_pieces(p: np.ndarray) -> list:
         n_seen = int(sa.sum())
         with np.errstate(invalid="ignore"):
             D = np.linalg.norm(p - p[:, [a]], axis=2)  # (T, M): distances to marker a
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # markers never seen with a: all-NaN columns
-            d_ref = np.nanmedian(D[sa], axis=0)
-            mad = np.nanmedian(np.abs(D[sa] - d_ref), axis=0)
+        d_ref, mad = _distance_spread(D[sa])
         mad[a] = np.inf
-        mad[~np.isfinite(mad)] = np.inf
         nb = [int(c) for c in np.argsort(mad)[:2 * SWAP_NEIGHBOURS] if mad[c] <= MISPLACED_RIGID_MAD_M]
         if not nb:
             continue

@@ -50,7 +50,7 @@ from gaitopt import _c3d_spawn
 from gaitopt.errors import InputFileError, UnsupportedFileError
 from gaitopt.frames import apply_rotation, rotation_to_world
 from gaitopt._c3d_check import check_c3d_structure
-from gaitopt.io._c3d_child import _extract
+from gaitopt.io._c3d_child import _extract, plate_rotation
 from gaitopt.io.files import check_readable
 from gaitopt.io._plates import baseline_to_remove
 from gaitopt.io._markers import cloud_extent, detect_lab_axes, merge_duplicate_labels, repair_labels, warn_all_missing
@@ -230,11 +230,7 @@ def _moment_units_from_cop(F, M, pf, corners, c, n_up, scale_len, threshold_n, i
     off = float(np.median(np.linalg.norm(p1[firm] - c, axis=1)))
     if not off > MOMENT_UNITS_OFF_PLATE * half:
         return M
-    cor = np.asarray(pf["corners"], dtype=float).T
-    ax, ay = cor[0] - cor[1], cor[0] - cor[3]
-    az = np.cross(ax, ay)
-    ay = np.cross(az, ax)
-    R = np.column_stack([ax / np.linalg.norm(ax), ay / np.linalg.norm(ay), az / np.linalg.norm(az)])
+    R = plate_rotation(np.asarray(pf["corners"], dtype=float).T)  # the axes the child moved the moment to (its origin's)
     o = np.asarray(pf.get("origin", np.zeros(3)), dtype=float).ravel()[:3]
     if o.shape != (3,) or not np.isfinite(o).all():
         return M
