@@ -449,6 +449,11 @@ def discover_trials(paths: Sequence[str | os.PathLike], *, static_pattern: str |
 # ----------------------------------------------------------------------------- worker side
 _WORKER: dict = {"models": {}, "calibrations": {}, "pinned": False}
 
+#: Subject calibrations a worker keeps (least recently used dropped): a subject's trials are queued together once its
+#: calibration is back, so a few cover the subjects in flight, and a study of hundreds of subjects does not keep a
+#: model per subject in every worker (one rebuilt costs about 0.1 s).
+WORKER_CALIBRATIONS = 4
+
 
 def _init_worker(blas_threads: int = 1, model: str | None = "humanoid") -> None:
     """Process-pool initializer: pin BLAS, import Drake and the pipeline once, load the batch's model.
@@ -617,7 +622,12 @@ def _calibration_from_payload(payload: dict):
     from gaitopt.kinematics import Calibration, load_calibrated
 
     h = hashlib.sha256(payload["sdf_text"].encode()).hexdigest()
-    if h not in _WORKER["calibrations"]:
+    kept = _WORKER["calibrations"]
+    if h in kept:
+        kept[h] = kept.pop(h)  # most recently used last
+    else:
+        while len(kept) >= WORKER_CALIBRATIONS:  # a study of many subjects: the least recently used goes
+            kept.pop(next(iter(kept)))
         with tempfile.TemporaryDirectory(prefix="gaitopt-batch-cal-") as d:
             stem = Path(d) / "calibrated_model"
             js = dict(payload["json"], sdf=stem.with_suffix(".sdf").name)

@@ -532,3 +532,43 @@ def test_consistent_batch_rows_equal_the_trials_summary_and_a_single_run(study, 
     _numbers_equal(out, ref)
     idx = (tmp_path / "out" / "index.html").read_text()
     assert "consistent residual (N)" in idx and f"<td>{float(row['consistent_residual_force_rms_n']):.2f}</td>" in idx
+
+
+def test_a_worker_keeps_no_model_per_trial_and_a_bounded_number_of_subject_calibrations(study, tmp_path, monkeypatch):
+    # a batch of hundreds of trials: each trial's models were kept alive by the kinematic-tree cache (a WeakKeyDictionary
+    # whose values held their keys), +1.5 MB per trial in a worker; and every subject's calibration stayed in it
+    import gc
+    from dataclasses import asdict
+
+    from gaitopt import batch
+    from gaitopt.model.model import Model
+
+    def live_models():
+        gc.collect()
+        return sum(isinstance(o, Model) for o in gc.get_objects())
+
+    static = str(study / "S1" / "Static01.trc")
+    cal = batch._calibrate_subject({"subject": "S1", "first_trial": str(study / "S1" / "walk_a.trc"), "static": static,
+                                    "options": asdict(OPTS)})
+    assert cal["ok"], cal
+    spec = next(s for s in discover_trials([str(study)]) if s.name == "walk_a")
+    monkeypatch.setattr(batch, "_WORKER", {"models": {}, "calibrations": {}, "pinned": True})
+    counts = []
+    for i in range(3):
+        for payload in (cal, None):  # the subject's calibration, and the trial calibrated on itself
+            res = batch._run_job({"kind": "trial", "spec": asdict(spec), "options": asdict(OPTS),
+                                  "out_dir": str(tmp_path / f"r{i}" / str(payload is None)), "calibration": payload})
+            assert res["status"] == "ok", res
+        counts.append(live_models())
+    assert counts[0] >= 1  # the subject's calibrated model, kept for its next trials
+    assert counts[1] == counts[0] and counts[2] == counts[0], counts
+
+    # the subject calibrations a worker keeps: the most recently used, at most WORKER_CALIBRATIONS
+    monkeypatch.setattr(batch, "WORKER_CALIBRATIONS", 2)
+    payloads = [dict(cal, sdf_text=cal["sdf_text"] + f"\n<!-- subject {k} -->\n") for k in range(3)]
+    first = batch._calibration_from_payload(payloads[0])
+    batch._calibration_from_payload(payloads[1])
+    assert batch._calibration_from_payload(payloads[0]) is first  # used again: kept, now the most recent
+    batch._calibration_from_payload(payloads[2])  # drops payloads[1], the least recently used
+    assert len(batch._WORKER["calibrations"]) == 2
+    assert batch._calibration_from_payload(payloads[0]) is first

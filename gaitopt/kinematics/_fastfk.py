@@ -15,6 +15,7 @@ translates M along ``â_F``.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -98,10 +99,23 @@ class KinematicTree:
     the segment scaling used by calibration.  Marker positions are passed in explicitly, so they can be moved too.
     """
 
+    @property
+    def model(self):
+        """The model this tree was extracted from (alive while anyone uses the tree through it)."""
+        m = self._model_ref()
+        if m is None:  # pragma: no cover - a tree is only reached through its live model
+            raise ReferenceError("KinematicTree: its model no longer exists")
+        return m
+
     def __init__(self, model):
         _tune_malloc()
         plant = model.plant
-        self.model = model
+        # Weakly: the trees are cached per model in a WeakKeyDictionary (gaitopt.kinematics.ik._tree_for), whose values
+        # must not hold their keys alive (each trial's models were kept for good: +1.5 MB per trial in a batch worker)
+        try:
+            self._model_ref = weakref.ref(model)
+        except TypeError:  # not weak-referenceable: then it is not cached either
+            self._model_ref = lambda: model
         self.nq_drake = model.nq_drake
         world = plant.world_body()
         joints = [plant.get_joint(ji) for ji in plant.GetJointIndices()]
