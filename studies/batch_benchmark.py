@@ -20,7 +20,8 @@ by tens of percent between half-minutes);
 (4) ``gaitopt batch --workers 1 --resume`` on (2)'s finished output. The outputs of (1), (2) and (3)
 are compared file by file (largest relative difference over every number of every ``.mot``/``.sto``).
 Peak memory per worker is the largest ``worker_max_rss_mb`` of ``batch.csv`` (the worker's
-``ru_maxrss``). Against OpenSim: 8 copies of ``subject01_walk1.trc`` with the OpenSim model
+``ru_maxrss``); over a long batch (``--memory-trials N``, default 64: ``--workers 1`` on N links of the same files), the
+growth of that peak per trial between the study's count and N, and the peak it projects at 1000 trials. Against OpenSim: 8 copies of ``subject01_walk1.trc`` with the OpenSim model
 ``subject01_simbody.osim`` and the IK task set ``subject01_Setup_IK.xml`` through ``gaitopt batch
 --model … --ik-setup … --grf measured`` (IK, measured-GRF ID; with and without figures/replay) vs
 OpenSim 4.6's ``InverseKinematicsTool`` then ``InverseDynamicsTool`` on the same setups, 8 times one
@@ -38,7 +39,7 @@ short trials (0.15 s each in a worker) as it does not on a study: ``--opensim-tr
 ``ik-id`` rows and OpenSim at N trials and reports the cost of one more trial (the slope between the two counts) next
 to the ratios at both counts.
 
-Usage: ``python studies/batch_benchmark.py --out DIR [--trials 8] [--opensim-trials 40] [--opensim-only] [--skip-opensim] [--compare-rev REV]``
+Usage: ``python studies/batch_benchmark.py --out DIR [--trials 8] [--opensim-trials 40] [--memory-trials 64] [--opensim-only] [--skip-opensim] [--compare-rev REV]``
 """
 
 from __future__ import annotations
@@ -386,6 +387,25 @@ def max_rel_diff(a: Path, b: Path) -> tuple:
     return worst, n
 
 
+def memory_growth(out: Path, data: Path, env: dict, n_long: int, rows_short: list) -> dict:
+    """``gaitopt batch --workers 1`` on ``n_long`` trials (the study's files linked under more names): the worker's peak
+    memory (``ru_maxrss``, its largest ``worker_max_rss_mb``) there and on the study's ``--workers 1`` batch, and the growth
+    per trial between the two counts, with the peak it projects for 1000 trials (a study's size)."""
+    study = out / "memory_study"
+    build_study(study, data, n_long)
+    dest = out / "memory_batch"
+    shutil.rmtree(dest, ignore_errors=True)
+    w, p = timed([*GAITOPT, "batch", str(study), "--out", str(dest), "--quiet", "--workers", "1"], env=env)
+    rows = read_rows(dest / "batch.csv") if (dest / "batch.csv").exists() else []
+    peak = lambda rs: max((float(r["worker_max_rss_mb"]) for r in rs if r.get("worker_max_rss_mb")), default=float("nan"))  # noqa: E731
+    a, b = peak(rows_short), peak(rows)
+    slope = (b - a) / (len(rows) - len(rows_short)) if len(rows) > len(rows_short) else float("nan")
+    print(f"  gaitopt batch --workers 1 on {len(rows)} trials: {w:.1f} s (exit {p.returncode}), worker peak {b:.0f} MB", flush=True)
+    return {"n_short": len(rows_short), "n_long": len(rows), "peak_short_mb": a, "peak_long_mb": b, "mb_per_trial": slope,
+            "projected_1000_mb": b + slope * (1000 - len(rows)), "wall_s": w, "exit": p.returncode,
+            "ok": sum(r["status"] == "ok" for r in rows)}
+
+
 def read_rows(path: Path) -> list:
     with open(path, newline="") as f:
         return list(csv.DictReader(f))
@@ -400,6 +420,9 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=3, help="alternated --workers 1 / --workers 2 runs (default 3; medians reported)")
     ap.add_argument("--opensim-trials", type=int, default=40, metavar="N",
                     help="also compare the ik-id rows with OpenSim on N trials, a study-sized count (0: only at --trials; default 40)")
+    ap.add_argument("--memory-trials", type=int, default=64, metavar="N",
+                    help="also run --workers 1 on N trials (links of the same files) and report the worker's peak memory against the "
+                    "study's: the growth per trial over a long batch (0: skip; default 64)")
     ap.add_argument("--compare-rev", metavar="REV", help="also time the per-trial compute of git revision REV against this tree, "
                     "alternating in this run (see compare_compute)")
     args = ap.parse_args(argv)
@@ -496,6 +519,8 @@ def main(argv=None) -> int:
                 d1s, _ = max_rel_diff(a, c) if c.exists() else (float("nan"), 0)
                 diffs.append({"trial": "/".join(key), "files": nf, "w1_vs_w2": d12, "w1_vs_run": d1s})
         results["output_differences"] = diffs
+        if args.memory_trials and args.memory_trials > n:
+            results["memory"] = memory_growth(out, data, env, args.memory_trials, rows1)
 
     # OpenSim comparison: at the study's trial count, and (ik-id rows only) at a study-sized count
     py = opensim_python()
@@ -555,6 +580,11 @@ def main(argv=None) -> int:
                   "largest difference of any number in any .mot/.sto, relative to its column's largest magnitude: "
                   + ", ".join(f"{d['trial']}: w1 vs w2 {d['w1_vs_w2']:.1e}, w1 vs gaitopt run {d['w1_vs_run']:.1e}" for d in diffs),
                   "trial status (--workers 1): " + "; ".join(f"{k} {v}" for k, v in r["status_workers1"].items())]
+        mem = r.get("memory")
+        if mem:
+            lines.append(f"memory over a long batch (--workers 1): worker peak {mem['peak_short_mb']:.0f} MB at {mem['n_short']} trials, "
+                         f"{mem['peak_long_mb']:.0f} MB at {mem['n_long']} ({mem['ok']} ok, {mem['wall_s']:.0f} s): "
+                         f"{mem['mb_per_trial']:+.2f} MB per trial, {mem['projected_1000_mb']:.0f} MB projected at 1000 trials (target ≤ 1536)")
     if fails:
         lines.append("gaitopt run failures: " + "; ".join(fails))
     if "compare" in results:
