@@ -39,7 +39,7 @@ EXPECTED = {
     E + "sgi_int.c3d": (UnsupportedFileError, r"unsupported processor type MIPS"),
     E + "bad_parameter_section.c3d": (InputFileError, r"bad_parameter_section\.c3d: corrupt"),
     E + "Empty.c3d": (InputFileError, r"Empty\.c3d: C3D file is empty"),
-    E + "Dance.c3d": (InputFileError, r"Dance\.c3d: .*OFFSET parameter is not an INT"),
+    E + "Dance.c3d": ("loads", dict(T=499, M=40, plates=0, warn=r"ANALOG:OFFSET stored as floats .* read as the integers")),
     E + "phasespace_sample.c3d": (InputFileError, r"phasespace_sample\.c3d: .*no frames"),
 }
 
@@ -661,3 +661,79 @@ def test_other_plate_types_are_left_to_ezc3d(shared):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         assert _platforms_type_2_4(ezc3d.c3d(str(shared("c3d/edge/561xxa01_anonym.C3D")))) is None  # type 1
+
+
+def _analog_offset_record(b: bytes) -> tuple:
+    """``(name_end, next-record offset, data start, n values)`` of the ANALOG:OFFSET record (int16) of C3D bytes."""
+    import struct
+
+    pos, groups = (b[0] - 1) * 512 + 4, {}
+    while True:
+        nlen, gid = struct.unpack_from("<bb", b, pos)
+        assert nlen != 0 and gid != 0, "no ANALOG:OFFSET record"
+        name_end = pos + 2 + abs(nlen)
+        name = b[pos + 2:name_end].decode("latin-1").strip().upper()
+        off = struct.unpack_from("<h", b, name_end)[0]
+        q = name_end + 2
+        if gid < 0:
+            groups[-gid] = name
+        elif groups.get(gid) == "ANALOG" and name == "OFFSET":
+            assert struct.unpack_from("<b", b, q)[0] == 2
+            ndim = b[q + 1]
+            return name_end, off, q + 2 + ndim, int(np.prod(list(b[q + 2:q + 2 + ndim])))
+        pos = name_end + off
+
+
+def _with_int_offsets(b: bytes, values) -> bytes:
+    """The C3D bytes with ANALOG:OFFSET set to ``values`` (ADC counts; ezc3d writes 0 and its analogs in units)."""
+    import struct
+
+    _, _, d0, n = _analog_offset_record(b)
+    assert n == len(values)
+    return b[:d0] + struct.pack(f"<{n}h", *values) + b[d0 + 2 * n:]
+
+
+def _with_float_offsets(b: bytes) -> bytes:
+    """The C3D bytes with ANALOG:OFFSET (int16) stored as 32-bit floats, as some writers do: the record grows by 2
+    bytes per value, the records after it move up, the section's zero padding at its end shrinks by as much."""
+    import struct
+
+    name_end, off, d0, n = _analog_offset_record(b)
+    pend = (struct.unpack_from("<H", b, 16)[0] - 1) * 512
+    vals = struct.unpack_from(f"<{n}h", b, d0)
+    q = name_end + 2
+    grown = (b[:name_end] + struct.pack("<h", off + 2 * n) + bytes([4]) + b[q + 1:d0]
+             + struct.pack(f"<{n}f", *map(float, vals)) + b[d0 + 2 * n:pend])
+    assert grown[pend:] == bytes(2 * n), "no padding at the end of the parameter section"
+    return grown[:pend] + b[pend:]
+
+
+def test_float_analog_offsets_are_read_as_the_integers_they_are(shared, tmp_path):
+    """ANALOG:OFFSET stored as floats (Dance.c3d's writer; ezc3d refuses it: "OFFSET parameter is not an INT") is read
+    as the integer ADC counts it holds, with a warning naming it: the same plates as the file with integer offsets."""
+    ezc3d = pytest.importorskip("ezc3d")
+    _synthetic_type2(shared, tmp_path / "zero.c3d")
+    counts = [3, -2, 40, 7, -11, 5]
+    (tmp_path / "int.c3d").write_bytes(_with_int_offsets((tmp_path / "zero.c3d").read_bytes(), counts))
+    (tmp_path / "float.c3d").write_bytes(_with_float_offsets((tmp_path / "int.c3d").read_bytes()))
+    with pytest.raises(ValueError, match="OFFSET parameter is not an INT"):
+        ezc3d.c3d(str(tmp_path / "float.c3d"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a = read_c3d(tmp_path / "int.c3d")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        b = read_c3d(tmp_path / "float.c3d")
+    assert any("ANALOG:OFFSET stored as floats" in str(w.message) and str(counts) in str(w.message) for w in caught)
+    assert len(a.forceplates) == len(b.forceplates) == 1
+    from gaitopt.io.c3d import _read_raw
+
+    # the counts as ezc3d applies them (a constant channel offset leaves the plates themselves unchanged: the reader
+    # removes the unloaded baseline)
+    for f in ("int.c3d", "float.c3d"):
+        raw = _read_raw(tmp_path / f, isolate=True, timeout_s=60)
+        assert list(raw["parameters"]["ANALOG"]["OFFSET"]) == counts
+    np.testing.assert_array_equal(a.p_WM, b.p_WM)
+    for x, y in zip(a.forceplates, b.forceplates):
+        np.testing.assert_array_equal(x.f_W, y.f_W)
+        np.testing.assert_array_equal(np.nan_to_num(x.p_WCp), np.nan_to_num(y.p_WCp))

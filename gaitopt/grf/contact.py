@@ -389,20 +389,19 @@ def sole_points_from_markers(model, kin, trial) -> dict | None:
         mm = p_model[:, [i for i, _ in idx]]
         meas = np.asarray(trial.p_WM, float)[rows][:, [j for _, j in idx]]
         pc = np.array(pos[side], float)
-        x = np.zeros((len(t_k), 6))  # per frame: the small rigid motion (dp, dθ) about the markers' centroid
-        ctr = np.zeros((len(t_k), 3))
-        moved = np.zeros(len(t_k), bool)
-        for k in range(len(t_k)):
-            ok = np.isfinite(meas[k]).all(axis=1)
-            if not ok.any():
-                continue
-            ctr[k] = mm[k, ok].mean(axis=0)
-            d = mm[k, ok] - ctr[k]
-            A = np.zeros((len(d), 3, 6))  # per marker: [I, -[d]x], the rows of the linearised rigid motion
-            A[:, :, :3] = eye3
-            A[:, :, 3:] = -skew(d)
-            x[k] = np.linalg.lstsq(A.reshape(-1, 6), (meas[k, ok] - mm[k, ok]).reshape(-1), rcond=1e-6)[0]
-            moved[k] = True
+        # per frame: the small rigid motion (dp, dθ) about the present markers' centroid, every frame at once (a
+        # missing marker's rows are zero: they change neither the singular values nor the minimum-norm solution)
+        ok = np.isfinite(meas).all(axis=2)  # (T, m)
+        moved = ok.any(axis=1)
+        okf = ok[..., None]
+        ctr = np.where(okf, mm, 0.0).sum(axis=1) / np.maximum(ok.sum(axis=1), 1)[:, None]
+        d = np.where(okf, mm - ctr[:, None], 0.0)
+        A = np.zeros(d.shape[:2] + (3, 6))  # per marker: [I, -[d]x], the rows of the linearised rigid motion
+        A[..., :3] = eye3 * okf[..., None]
+        A[..., 3:] = -skew(d)
+        b = np.where(okf, meas - mm, 0.0).reshape(len(t_k), -1, 1)
+        # numpy's pinv cuts singular values at rcond x the largest, as lstsq(rcond=1e-6) did frame by frame
+        x = (np.linalg.pinv(A.reshape(len(t_k), -1, 6), rcond=1e-6) @ b)[..., 0]
         x, ctr = x[moved, None], ctr[moved, None]
         pc[moved] = pc[moved] + x[..., :3] + np.cross(x[..., 3:], pc[moved] - ctr)
         out[side] = pc

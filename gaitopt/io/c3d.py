@@ -657,6 +657,9 @@ def read_c3d(
                       "frames); check the units or the labelling", stacklevel=2)
         notes.append(f"marker cloud {ext_m:.3g} m across: units suspicious")
     labels, p_LM = merge_duplicate_labels(labels, p_LM, path)
+    if raw.get("parameter_note"):
+        warnings.warn(f"{path}: {raw['parameter_note']}; re-export the file to store them as the standard does", stacklevel=2)
+        notes.append(raw["parameter_note"])
     if raw.get("layout_note"):
         warnings.warn(f"{path}: {raw['layout_note']}; force plates not loaded", stacklevel=2)
         notes.append(raw["layout_note"])
