@@ -135,6 +135,11 @@ def plate_rotation(corners):
     return np.column_stack([ax / np.linalg.norm(ax), ay / np.linalg.norm(ay), az / np.linalg.norm(az)])
 
 
+def _n_channels(plate_type: int) -> int:
+    """Analog channels of a plate in FORCE_PLATFORM:CHANNEL: 8 for type 3 (Kistler's sensor pairs), else 6."""
+    return 8 if plate_type == 3 else 6
+
+
 def _platforms_type_2_3_4(c) -> list | None:
     """ezc3d's ``extract_forceplat_data`` for plates of type 2, 3 and 4, computed on the analog array at once.
 
@@ -178,7 +183,7 @@ def _platforms_type_2_3_4(c) -> list | None:
     unit_force = _first_string(pr, "FORCE_PLATFORM", "UNITS", "N")
     out = []
     for i in range(n):
-        n_ch = 8 if types[i] == 3 else 6
+        n_ch = _n_channels(types[i])
         if channels.shape[0] < n_ch:
             return None
         ch = channels[:n_ch, i] - 1
@@ -360,7 +365,7 @@ def _plate_channels(c, i: int) -> dict:
         ptype = int(np.asarray(fp["TYPE"]["value"]).ravel()[i])
         analogs = np.asarray(c["data"]["analogs"], dtype=float)
         labels = list(c["parameters"].get("ANALOG", {}).get("LABELS", {}).get("value", []))
-        ch = channels[:8 if ptype == 3 else 6, i] - 1
+        ch = channels[:_n_channels(ptype), i] - 1
         if channels.ndim != 2 or analogs.ndim != 3 or ch.min() < 0 or ch.max() >= analogs.shape[1]:
             return {}
     except (KeyError, IndexError, TypeError, ValueError, AttributeError):
