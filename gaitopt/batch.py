@@ -1266,6 +1266,7 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
     ordered = tuple(outcomes[s.key] for s in specs)
     result = BatchResult(out_dir=out, outcomes=ordered, wall_s=time.perf_counter() - t_all, n_calibrations=n_cal)
     write_batch_csv(result, out / "batch.csv")
+    write_study_cycles(result, out / "cycles.svg")
     write_index(result, out / "index.html")
     combine_cycles(result, out / "cycles.csv")
     if interrupted:
@@ -1401,20 +1402,95 @@ def write_index(result: BatchResult, path) -> Path:
     consistent_head = ('<th title="pelvis residual force RMS of the consistent reconstruction">consistent residual (N)</th>'
                        '<th>consistent marker RMS (mm)</th><th title="largest coordinate RMS change from IK">consistent change (deg)</th>'
                        if consistent else "")
+    figure = out / "cycles.svg"
+    cycles_link = cycles_figure = ""
+    if figure.is_file():
+        cycles_link = ', <a href="cycles.csv">cycles.csv</a>'
+        # an <object>, not an <img>: the lines' names show when the pointer rests on them
+        cycles_figure = f'<object data="cycles.svg" type="image/svg+xml" style="width:100%;max-width:780px"></object>'
     doc = f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>gaitopt batch: {html.escape(out.name)}</title>
 <style>body{{font-family:sans-serif}} table{{border-collapse:collapse}} td,th{{border:1px solid #ccc;padding:2px 6px}}
 tr.failed td{{background:#fdd}} tr.ok td:nth-child(3){{color:#070}}</style></head>
 <body><h1>gaitopt batch</h1>
 <p>{result.n_ok} ok, {result.n_failed} failed of {len(result.outcomes)} trials ({result.n_resumed} kept from an earlier run);
-<a href="batch.csv">batch.csv</a></p>
+<a href="batch.csv">batch.csv</a>{cycles_link}</p>
 <table><tr><th>subject</th><th>trial</th><th>status</th><th>frames</th><th>marker RMS (mm)</th>
 <th title="estimated vs measured vertical GRF, stance on plates">GRF vertical RMSE R / L (%BW)</th>
 <th title="pelvis residual force RMS with the estimated GRF">residual force (N)</th>{consistent_head}<th>time (s)</th><th>warnings</th><th>error</th></tr>
 {chr(10).join(rows)}
-</table></body></html>
+</table>
+{cycles_figure}
+</body></html>
 """
     return atomic_write_text(path, doc)
+
+
+def _cycle_unit(variable: str) -> str:
+    """The unit of a ``cycles.csv`` variable (as :func:`gaitopt.gait.cycles.cut_cycles` writes them) from its name."""
+    if variable.startswith(("grf_", "grf_measured_")):
+        return "%BW"
+    if "_moment" in variable:
+        return "N·m/kg"
+    if "_power" in variable:
+        return "W/kg"
+    return "m" if variable.startswith("cop_") else "deg"
+
+
+def _trial_cycle_means(path: Path, variables: set) -> dict:
+    """``(variable, side) -> ndarray (101,)``: a trial's ``cycles.csv`` averaged over its cycles, for ``variables``."""
+    import numpy as np
+
+    sums: dict = {}
+    with open(path, newline="") as f:
+        next(f, None)  # header: variable,side,cycle,percent,value
+        for line in f:
+            parts = line.rstrip("\r\n").split(",")
+            if len(parts) != 5 or parts[0] not in variables or not parts[4]:
+                continue
+            acc = sums.get((parts[0], parts[1]))
+            if acc is None:
+                acc = sums[(parts[0], parts[1])] = (np.zeros(101), np.zeros(101))
+            k = int(parts[3])
+            if 0 <= k <= 100:
+                acc[0][k] += float(parts[4])
+                acc[1][k] += 1.0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return {key: np.where(n > 0, v / n, np.nan) for key, (v, n) in sums.items()}
+
+
+def write_study_cycles(result: BatchResult, path) -> Path | None:
+    """Write ``cycles.svg``: every ok trial's mean gait cycle of the key kinematics, kinetics and GRF, one thin line per
+    trial and side (its name shown when the pointer rests on it), with the trials' mean ± SD per side
+    (:func:`gaitopt.plots.study_cycles_svg`): the study at a glance, where a trial unlike the others (a relabelled
+    marker, a wrong static trial) stands out.  Nothing is written (and an old figure removed) without any cycle."""
+    p = Path(path)
+    files = [(o, o.out_dir / "cycles.csv") for o in result.outcomes if o.status == "ok" and (o.out_dir / "cycles.csv").is_file()]
+    svg = ""
+    if files:
+        # deferred: numpy and the figures once the workers are done (the parent loads neither while they run)
+        from gaitopt.plots import CYCLE_GRF, CYCLE_KINEMATICS, CYCLE_KINETICS, study_cycles_svg
+
+        variables = CYCLE_KINEMATICS + CYCLE_KINETICS + CYCLE_GRF
+        wanted = {v for v, _ in variables}
+        curves: dict = {}
+        for o, f in files:
+            try:
+                means = _trial_cycle_means(f, wanted)
+            except (OSError, ValueError):  # a trial's own file unreadable: that trial is left out of the figure
+                continue
+            for key, y in means.items():
+                curves.setdefault(key, []).append((f"{o.spec.subject}/{o.spec.name}", y))
+        n = len({name for rows in curves.values() for name, _ in rows})
+        svg = study_cycles_svg(curves, variables=variables, units={v: _cycle_unit(v) for v in wanted},
+                               title=f"Gait cycles of {n} trial{'s' if n != 1 else ''}")
+    if not svg:
+        if p.exists():
+            p.unlink()
+        return None
+    from gaitopt.plots import write_svg
+
+    return write_svg(svg, p)
 
 
 def combine_cycles(result: BatchResult, path) -> Path | None:

@@ -26,7 +26,7 @@ from gaitopt.io.files import atomic_write_text
 
 __all__ = [
     "Series", "Panel", "svg_panels", "write_svg", "plot_joint_angles", "plot_grf", "plot_joint_moments", "plot_residuals",
-    "plot_marker_errors", "plot_cycles", "cycles_svg", "write_figures", "consistent_residuals_svg", "SIDE_COLOURS", "CYCLE_KINEMATICS", "CYCLE_KINETICS", "CYCLE_GRF",
+    "plot_marker_errors", "plot_cycles", "cycles_svg", "study_cycles_svg", "STUDY_LINES", "write_figures", "consistent_residuals_svg", "SIDE_COLOURS", "CYCLE_KINEMATICS", "CYCLE_KINETICS", "CYCLE_GRF",
 ]
 
 SIDE_COLOURS = {"L": "#d62728", "R": "#2ca02c"}
@@ -54,6 +54,12 @@ class Series:
         SVG ``stroke-dasharray`` ("" solid).
     band : tuple of ndarray or None
         ``(low, high)``, each shape (N,), drawn as a translucent area (e.g. mean ± SD).
+    width : float
+        Line width, px.
+    opacity : float
+        Line opacity (1 opaque).
+    tip : str
+        Text shown when the pointer rests on the line (SVG ``<title>``; empty: none).
     """
 
     x: np.ndarray
@@ -62,6 +68,9 @@ class Series:
     label: str = ""
     dash: str = ""
     band: tuple | None = None
+    width: float = 1.6
+    opacity: float = 1.0
+    tip: str = ""
 
 
 @dataclass(frozen=True)
@@ -214,8 +223,10 @@ def svg_panels(panels: Sequence[Panel], *, ncols: int = 3, panel_w: int = 300, p
         for s in p.series:
             d = _path(sx(s.x), sy(s.y))
             if d:
-                o.append(f"<path d='{d}' fill='none' stroke='{s.colour}' stroke-width='1.6'"
-                         + (f" stroke-dasharray='{s.dash}'" if s.dash else "") + "/>")
+                o.append(f"<path d='{d}' fill='none' stroke='{s.colour}' stroke-width='{s.width:g}'"
+                         + (f" stroke-dasharray='{s.dash}'" if s.dash else "")
+                         + (f" stroke-opacity='{s.opacity:g}'" if s.opacity < 1 else "")
+                         + (f"><title>{html.escape(s.tip)}</title></path>" if s.tip else "/>"))
         if p.xlabel:
             o.append(f"<text x='{X0 + w / 2:.0f}' y='{Y0 + h + 26}' text-anchor='middle' fill='#555'>{html.escape(p.xlabel)}</text>")
         if p.ylabel:
@@ -531,6 +542,67 @@ CYCLE_KINETICS = (
     ("hip_flexion_power", "hip power"), ("knee_angle_power", "knee power"), ("ankle_angle_power", "ankle power"),
 )
 CYCLE_GRF = (("grf_vertical", "vertical GRF"), ("grf_ap", "anteroposterior GRF"), ("grf_ml", "mediolateral GRF"))
+
+
+#: Thin lines per side and panel of :func:`study_cycles_svg`: beyond it, the trials farthest from the mean (RMS over the
+#: cycle) are drawn, so that a study of hundreds of trials keeps a figure of a few MB that shows its outliers.
+STUDY_LINES = 40
+
+
+def study_cycles_svg(curves: dict, *, title: str, variables: Sequence[tuple] = CYCLE_KINEMATICS + CYCLE_KINETICS + CYCLE_GRF,
+                     units: dict | None = None, ncols: int = 3, max_lines: int = STUDY_LINES) -> str:
+    """A study's gait cycles at a glance: per variable, each trial's mean cycle as a thin line (its name shown when the
+    pointer rests on it; at most ``max_lines`` per side, the trials farthest from the mean when there are more) and,
+    per side, the mean ± SD of the trials' means.
+
+    Parameters
+    ----------
+    curves : dict
+        ``(variable, side) -> list of (label, ndarray (101,))``: per trial its mean over its cycles, % of the stride.
+    title : str
+    variables : sequence of (variable, panel title)
+        Drawn in this order where ``curves`` has them.
+    units : dict, optional
+        ``variable -> unit`` for the axis labels.
+    ncols : int
+
+    Returns
+    -------
+    str
+        ``<svg>`` element, or ``""`` when no variable has a curve.
+    """
+    units = units or {}
+    panels = []
+    n_trials = {"L": set(), "R": set()}
+    for var, label in variables:
+        ser, means = [], []
+        for side in ("L", "R"):
+            rows = curves.get((var, side)) or []
+            if not rows:
+                continue
+            Y = np.array([y for _, y in rows], dtype=float)
+            pct = np.linspace(0.0, 100.0, Y.shape[1])
+            with np.errstate(invalid="ignore"):
+                ok = np.isfinite(Y)
+                n = ok.sum(axis=0)
+                m = np.where(n > 0, np.where(ok, Y, 0.0).sum(axis=0) / np.maximum(n, 1), np.nan)
+                sd = np.sqrt(np.where(n > 1, (np.where(ok, Y - m, 0.0) ** 2).sum(axis=0) / np.maximum(n - 1, 1), np.nan))
+                dev = np.sqrt(np.nanmean(np.where(ok, (Y - m) ** 2, np.nan), axis=1))
+            shown = range(len(rows)) if len(rows) <= max_lines else np.argsort(-np.nan_to_num(dev, nan=-1.0))[:max_lines]
+            for i in sorted(shown):
+                name, _ = rows[i]
+                # every second percent: the thin lines are the bulk of the figure
+                ser.append(Series(pct[::2], Y[i, ::2], SIDE_COLOURS[side], "", "", None, 0.8, 0.45, f"{name} ({side})"))
+            n_trials[side].update(name for name, _ in rows)
+            means.append(Series(pct, m, SIDE_COLOURS[side], "", "", (m - sd, m + sd), 2.4, 1.0, f"{side}: mean ± SD of {len(rows)} trials"))
+        if ser:
+            panels.append(Panel(label, tuple(ser + means), "% of stride", units.get(var, "")))
+    if not panels:
+        return ""
+    legend = [(f"{s} ({len(n_trials[s])} trials)", SIDE_COLOURS[s], "") for s in ("L", "R") if n_trials[s]]
+    capped = any(len(v) > max_lines for v in n_trials.values())
+    legend.append((f"thin: a trial's mean cycle{f' ({max_lines} farthest shown)' if capped else ''}; thick: mean ± SD", "#777", ""))
+    return svg_panels(panels, ncols=ncols, panel_w=260, panel_h=180, title=title, legend=legend)
 
 
 def write_figures(out_dir, results, *, gait=None, reference=None) -> list:

@@ -375,6 +375,47 @@ def test_combined_cycles_csv_takes_every_trial_file_with_trial_and_subject(tmp_p
     assert combine_cycles(res, tmp_path / "cycles.csv") is None and not (tmp_path / "cycles.csv").exists()
 
 
+def test_study_cycles_figure_shows_each_trials_mean_cycle_and_the_farthest_when_capped(tmp_path):
+    from gaitopt import plots
+    from gaitopt.batch import BatchResult, TrialOutcome, write_index, write_study_cycles
+
+    pct = np.arange(101)
+    outs = []
+    for k in range(6):  # trial t5 is the outlier: its knee 30 deg off the others
+        d = tmp_path / "S1" / f"t{k}"
+        d.mkdir(parents=True)
+        lines = ["variable,side,cycle,percent,value"]
+        for c in (1, 2):  # two cycles a trial, 2 deg apart: the trial's mean is between them
+            knee = -60 * np.sin(np.pi * pct / 100) ** 2 + k + (30 if k == 5 else 0) + (c - 1.5) * 2
+            lines += [f"knee_angle,R,{c},{p},{v:.6g}" for p, v in zip(pct, knee)]
+            lines += [f"step_width,R,{c},{p},1" for p in pct]  # a variable the figure does not draw
+        (d / "cycles.csv").write_text("\n".join(lines) + "\n")
+        outs.append(TrialOutcome(TrialSpec(f"t{k}", "S1", str(d / "x.c3d")), "ok", "", {}, d))
+    res = BatchResult(tmp_path, tuple(outs), 0.0)
+    path = write_study_cycles(res, tmp_path / "cycles.svg")
+    svg = path.read_text()
+    assert all(f"<title>S1/t{k} (R)</title>" in svg for k in range(6)) and "(6 trials)" in svg and "knee angle" in svg
+    assert "step_width" not in svg and "hip flexion" not in svg  # only the key variables the trials have
+    write_index(res, tmp_path / "index.html")
+    assert 'data="cycles.svg"' in (tmp_path / "index.html").read_text()
+    # the mean cycle per trial: t0's mean at 0 % is exactly 0 (its two cycles at -1 and +1)
+    from gaitopt.batch import _trial_cycle_means
+
+    np.testing.assert_allclose(_trial_cycle_means(tmp_path / "S1" / "t0" / "cycles.csv", {"knee_angle"})[("knee_angle", "R")],
+                               -60 * np.sin(np.pi * pct / 100) ** 2, atol=1e-4)
+    # capped: the trials farthest from the mean are the ones drawn, the outlier among them
+    curves = {("knee_angle", "R"): [(f"t{k}", _trial_cycle_means(o.out_dir / "cycles.csv", {"knee_angle"})[("knee_angle", "R")])
+                                    for k, o in enumerate(outs)]}
+    capped = plots.study_cycles_svg(curves, title="x", max_lines=2)
+    assert "<title>t5 (R)</title>" in capped and "<title>t0 (R)</title>" in capped and "<title>t2 (R)</title>" not in capped
+    assert "2 farthest shown" in capped
+    # no trial with cycles: no figure, a stale one removed, and the index links none
+    res = BatchResult(tmp_path, (), 0.0)
+    assert write_study_cycles(res, tmp_path / "cycles.svg") is None and not (tmp_path / "cycles.svg").exists()
+    write_index(res, tmp_path / "index.html")
+    assert "cycles.svg" not in (tmp_path / "index.html").read_text()
+
+
 def test_cluster_only_trial_beside_a_protocol_static_runs_as_gaitopt_run_does(shared, tmp_path):
     """A folder's static trial with Plug-in Gait labels and a trial of clusters only (pc_real): the batch's
     calibration key raised 'match no shipped marker set' for the cluster trial and failed it, where
