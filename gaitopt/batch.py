@@ -101,14 +101,15 @@ CSV_COLUMNS = (
     "residual_force_rms_n_measured", "residual_moment_rms_nm_measured",
     "consistent_loads", "consistent_residual_force_rms_n", "consistent_residual_moment_rms_nm", "consistent_marker_rms_m",
     "consistent_max_rotation_change_deg", "consistent_mass_kg", "consistent_iterations",
-    "calibration", "time_model_s", "time_ik_s", "time_grf_s", "time_id_s", "time_consistent_s", "time_write_s", "time_total_s",
+    "cycles_deviation_deg", "calibration", "time_model_s", "time_ik_s", "time_grf_s", "time_id_s", "time_consistent_s", "time_write_s", "time_total_s",
     "worker", "worker_max_rss_mb", "resumed", "warnings",
 )
 """Columns of ``batch.csv``: marker RMS/max (m), GRF RMSE (fraction of body weight) and Pearson r per
 foot (``r``/``l``) and axis (x anteroposterior, y mediolateral, z vertical; empty without plates),
 pelvis residual RMS (N, N·m) with estimated and measured GRF; with ``--consistent``, the consistent reconstruction's
 loads (``measured`` or ``estimated``), its pelvis residual RMS (N, N·m), marker RMS (m), largest coordinate RMS change from
-IK (deg), total mass after (kg) and iterations; stage wall times (s), how the model was
+IK (deg), total mass after (kg) and iterations; ``cycles_deviation_deg``, the trial's kinematic deviation from the study's
+other trials (:func:`cycle_deviations`; empty without gait cycles); stage wall times (s), how the model was
 calibrated, the worker's host:pid and its peak resident memory so far (MB), whether the row was carried over by ``resume``, and the warnings
 the trial raised (`` | `` separated)."""
 
@@ -1265,8 +1266,13 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
                 outcomes[s.key] = TrialOutcome(s, "failed", err, row, out / s.subject / s.name)
     ordered = tuple(outcomes[s.key] for s in specs)
     result = BatchResult(out_dir=out, outcomes=ordered, wall_s=time.perf_counter() - t_all, n_calibrations=n_cal)
+    curves = study_curves(result)
+    if curves:  # each trial's kinematic deviation from the others: a column of batch.csv and index.html
+        dev = cycle_deviations(curves)
+        result = replace(result, outcomes=tuple(replace(o, row={**o.row, "cycles_deviation_deg": dev.get(o.spec.key, "")})
+                                                for o in result.outcomes))
     write_batch_csv(result, out / "batch.csv")
-    write_study_cycles(result, out / "cycles.svg")
+    write_study_cycles(result, out / "cycles.svg", curves)
     write_index(result, out / "index.html")
     combine_cycles(result, out / "cycles.csv")
     if interrupted:
@@ -1376,6 +1382,7 @@ def write_index(result: BatchResult, path) -> Path:
 
     out = Path(path).parent
     consistent = any(o.row.get("consistent_loads") for o in result.outcomes)
+    deviation = any(o.row.get("cycles_deviation_deg") not in (None, "") for o in result.outcomes)
     rows = []
     for o in result.outcomes:
         rep = o.out_dir / "report.html"
@@ -1398,10 +1405,13 @@ def write_index(result: BatchResult, path) -> Path:
                     f'<td>{num("residual_force_rms_n_estimated", "{:.1f}")}</td>'
                     + (f'<td>{num("consistent_residual_force_rms_n", "{:.2f}")}</td><td>{num("consistent_marker_rms_m", "{:.2f}", 1000)}</td>'
                        f'<td>{num("consistent_max_rotation_change_deg", "{:.1f}")}</td>' if consistent else "")
+                    + (f'<td>{num("cycles_deviation_deg", "{:.1f}")}</td>' if deviation else "")
                     + f'<td>{num("time_total_s", "{:.1f}")}</td><td>{wcell}</td><td>{html.escape(str(r.get("error") or ""))}</td></tr>')
     consistent_head = ('<th title="pelvis residual force RMS of the consistent reconstruction">consistent residual (N)</th>'
                        '<th>consistent marker RMS (mm)</th><th title="largest coordinate RMS change from IK">consistent change (deg)</th>'
                        if consistent else "")
+    deviation_head = ('<th title="kinematic deviation of the trial\'s mean gait cycle from the other trials\' mean (Gait Profile '
+                      'Score formula, Baker et al. 2009)">cycle deviation (deg)</th>' if deviation else "")
     figure = out / "cycles.svg"
     cycles_link = cycles_figure = ""
     if figure.is_file():
@@ -1417,7 +1427,7 @@ tr.failed td{{background:#fdd}} tr.ok td:nth-child(3){{color:#070}}</style></hea
 <a href="batch.csv">batch.csv</a>{cycles_link}</p>
 <table><tr><th>subject</th><th>trial</th><th>status</th><th>frames</th><th>marker RMS (mm)</th>
 <th title="estimated vs measured vertical GRF, stance on plates">GRF vertical RMSE R / L (%BW)</th>
-<th title="pelvis residual force RMS with the estimated GRF">residual force (N)</th>{consistent_head}<th>time (s)</th><th>warnings</th><th>error</th></tr>
+<th title="pelvis residual force RMS with the estimated GRF">residual force (N)</th>{consistent_head}{deviation_head}<th>time (s)</th><th>warnings</th><th>error</th></tr>
 {chr(10).join(rows)}
 </table>
 {cycles_figure}
@@ -1459,30 +1469,81 @@ def _trial_cycle_means(path: Path, variables: set) -> dict:
         return {key: np.where(n > 0, v / n, np.nan) for key, (v, n) in sums.items()}
 
 
-def write_study_cycles(result: BatchResult, path) -> Path | None:
+def _study_variables() -> tuple:
+    """The (variable, title) pairs of the study figure: the key kinematics, kinetics and GRF (gaitopt.plots)."""
+    # deferred: numpy and the figures once the workers are done (the parent loads neither while they run)
+    from gaitopt.plots import CYCLE_GRF, CYCLE_KINEMATICS, CYCLE_KINETICS
+
+    return CYCLE_KINEMATICS + CYCLE_KINETICS + CYCLE_GRF
+
+
+def study_curves(result: BatchResult) -> dict:
+    """``(variable, side) -> [(trial key, mean cycle ndarray (101,)), ...]`` over the ok trials' ``cycles.csv`` files,
+    for the variables of the study figure (:func:`write_study_cycles`); a trial whose file cannot be read is left out."""
+    wanted = {v for v, _ in _study_variables()}
+    curves: dict = {}
+    for o in result.outcomes:
+        f = o.out_dir / "cycles.csv"
+        if o.status != "ok" or not f.is_file():
+            continue
+        try:
+            means = _trial_cycle_means(f, wanted)
+        except (OSError, ValueError):
+            continue
+        for key, y in means.items():
+            curves.setdefault(key, []).append((o.spec.key, y))
+    return curves
+
+
+#: The kinematic variables of :func:`cycle_deviations`, with the side each is taken from (None: both): those of the
+#: Gait Profile Score (Baker et al. 2009: pelvis once, from the left cycles; hip, knee and ankle per side), less its foot
+#: progression angle, which ``cycles.csv`` does not hold.
+DEVIATION_VARIABLES = (("pelvis_tilt", "L"), ("pelvis_list", "L"), ("pelvis_rotation", "L"), ("hip_flexion", None),
+                       ("hip_adduction", None), ("hip_rotation", None), ("knee_angle", None), ("ankle_angle", None))
+
+
+def cycle_deviations(curves: dict) -> dict:
+    """Each trial's kinematic deviation from the other trials of the study, deg: the Gait Profile Score's formula (Baker
+    et al. 2009: the RMS over the variables of each variable's RMS difference over the cycle from a reference mean), its
+    reference the mean cycle of all the other trials (leave-one-out, so a single outlier does not pull its own
+    reference), over :data:`DEVIATION_VARIABLES` as far as the trial has them.  ``{trial key: deg}``; a study of one
+    trial has none.
+    """
+    import numpy as np
+
+    sq: dict = {}
+    for var, only in DEVIATION_VARIABLES:
+        for side in ("L", "R") if only is None else (only,):
+            rows = curves.get((var, side)) or []
+            if len(rows) < 2:
+                continue
+            Y = np.array([y for _, y in rows], dtype=float)
+            ok = np.isfinite(Y)
+            S, N = np.where(ok, Y, 0.0).sum(axis=0), ok.sum(axis=0)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                ref = np.where(ok, (S - np.where(ok, Y, 0.0)) / (N - 1), (S / N)[None])  # the others' mean
+                gvs2 = np.nanmean(np.where(ok & (N > 1), (Y - ref) ** 2, np.nan), axis=1)
+            for (key, _), g in zip(rows, gvs2.tolist()):
+                if np.isfinite(g):
+                    sq.setdefault(key, []).append(g)
+    return {key: float(np.sqrt(np.mean(v))) for key, v in sq.items()}
+
+
+def write_study_cycles(result: BatchResult, path, curves: dict | None = None) -> Path | None:
     """Write ``cycles.svg``: every ok trial's mean gait cycle of the key kinematics, kinetics and GRF, one thin line per
     trial and side (its name shown when the pointer rests on it), with the trials' mean ± SD per side
     (:func:`gaitopt.plots.study_cycles_svg`): the study at a glance, where a trial unlike the others (a relabelled
-    marker, a wrong static trial) stands out.  Nothing is written (and an old figure removed) without any cycle."""
+    marker, a wrong static trial) stands out.  ``curves``: :func:`study_curves` of ``result`` when already read.
+    Nothing is written (and an old figure removed) without any cycle."""
     p = Path(path)
-    files = [(o, o.out_dir / "cycles.csv") for o in result.outcomes if o.status == "ok" and (o.out_dir / "cycles.csv").is_file()]
+    curves = study_curves(result) if curves is None else curves
     svg = ""
-    if files:
-        # deferred: numpy and the figures once the workers are done (the parent loads neither while they run)
-        from gaitopt.plots import CYCLE_GRF, CYCLE_KINEMATICS, CYCLE_KINETICS, study_cycles_svg
+    if curves:
+        from gaitopt.plots import study_cycles_svg
 
-        variables = CYCLE_KINEMATICS + CYCLE_KINETICS + CYCLE_GRF
-        wanted = {v for v, _ in variables}
-        curves: dict = {}
-        for o, f in files:
-            try:
-                means = _trial_cycle_means(f, wanted)
-            except (OSError, ValueError):  # a trial's own file unreadable: that trial is left out of the figure
-                continue
-            for key, y in means.items():
-                curves.setdefault(key, []).append((f"{o.spec.subject}/{o.spec.name}", y))
+        variables = _study_variables()
         n = len({name for rows in curves.values() for name, _ in rows})
-        svg = study_cycles_svg(curves, variables=variables, units={v: _cycle_unit(v) for v in wanted},
+        svg = study_cycles_svg(curves, variables=variables, units={v: _cycle_unit(v) for v, _ in variables},
                                title=f"Gait cycles of {n} trial{'s' if n != 1 else ''}")
     if not svg:
         if p.exists():

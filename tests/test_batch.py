@@ -403,6 +403,13 @@ def test_study_cycles_figure_shows_each_trials_mean_cycle_and_the_farthest_when_
 
     np.testing.assert_allclose(_trial_cycle_means(tmp_path / "S1" / "t0" / "cycles.csv", {"knee_angle"})[("knee_angle", "R")],
                                -60 * np.sin(np.pi * pct / 100) ** 2, atol=1e-4)
+    # each trial's deviation from the others' mean (leave-one-out): t5 35 deg from the others' 2, t0 0 from their 9
+    from gaitopt.batch import cycle_deviations, study_curves
+
+    dev = cycle_deviations(study_curves(res))
+    assert dev["S1/t5"] == pytest.approx(33.0, abs=1e-3) and dev["S1/t0"] == pytest.approx(9.0, abs=1e-3)
+    assert max(dev, key=dev.get) == "S1/t5" and len(dev) == 6
+    assert cycle_deviations(study_curves(BatchResult(tmp_path, outs[:1], 0.0))) == {}  # one trial: nothing to compare with
     # capped: the trials farthest from the mean are the ones drawn, the outlier among them
     curves = {("knee_angle", "R"): [(f"t{k}", _trial_cycle_means(o.out_dir / "cycles.csv", {"knee_angle"})[("knee_angle", "R")])
                                     for k, o in enumerate(outs)]}
