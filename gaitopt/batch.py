@@ -1565,7 +1565,7 @@ def combine_cycles(result: BatchResult, path) -> Path | None:
     -------
     pathlib.Path or None
     """
-    from gaitopt._files import atomic_write_text  # standard library only: the parent of a batch loads no numpy
+    from gaitopt._files import atomic_output  # standard library only: the parent of a batch loads no numpy
 
     files = [(o, o.out_dir / "cycles.csv") for o in result.outcomes if o.status == "ok" and (o.out_dir / "cycles.csv").is_file()]
     p = Path(path)
@@ -1573,30 +1573,32 @@ def combine_cycles(result: BatchResult, path) -> Path | None:
         if p.exists():
             p.unlink()
         return None
-    texts, heads, header = [], [], []
+    # two passes, one file in memory at a time: the headers (the union of the columns), then the rows, streamed into
+    # the file (a study of 500 trials' files is about 450 MB of text, which the parent held three times over)
+    heads, header = [], []
     for _, f in files:
-        text = f.read_text(encoding="utf-8")
-        head = next(csv.reader([text.split("\n", 1)[0]]), [])
-        texts.append(text)
+        with open(f, encoding="utf-8", newline="") as fh:
+            head = next(csv.reader([fh.readline().rstrip("\r\n")]), [])
         heads.append(head)
         header += [k for k in head if k not in header and k not in ("trial", "subject")]
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["trial", "subject", *header])
-    for (o, _), text, head in zip(files, texts, heads):
-        prefix = io.StringIO()
-        csv.writer(prefix, lineterminator="").writerow([o.spec.name, o.spec.subject])
-        body = text.split("\n", 1)[1] if "\n" in text else ""
-        if head == header and '"' not in text and "\r" not in text:
-            # the common case (every trial has the same columns, plain numbers and names): prefix each line as is
-            lines = [ln for ln in body.split("\n") if ln]
-            if lines:
-                lead = prefix.getvalue()
-                buf.write("\n".join(f"{lead},{ln}" for ln in lines) + "\n")
-            continue
-        for r in csv.DictReader(io.StringIO(text)):
-            w.writerow([o.spec.name, o.spec.subject, *(r.get(k) if r.get(k) is not None else "" for k in header)])
-    return atomic_write_text(p, buf.getvalue())
+    with atomic_output(p) as tmp, open(tmp, "w", encoding="utf-8", newline="") as out:
+        w = csv.writer(out, lineterminator="\n")
+        w.writerow(["trial", "subject", *header])
+        for (o, f), head in zip(files, heads):
+            prefix = io.StringIO()
+            csv.writer(prefix, lineterminator="").writerow([o.spec.name, o.spec.subject])
+            lead = prefix.getvalue()
+            text = f.read_text(encoding="utf-8")
+            body = text.split("\n", 1)[1] if "\n" in text else ""
+            if head == header and '"' not in text and "\r" not in text:
+                # the common case (every trial has the same columns, plain numbers and names): prefix each line as is
+                lines = [ln for ln in body.split("\n") if ln]
+                if lines:
+                    out.write("\n".join(f"{lead},{ln}" for ln in lines) + "\n")
+                continue
+            for r in csv.DictReader(io.StringIO(text)):
+                w.writerow([o.spec.name, o.spec.subject, *(r.get(k) if r.get(k) is not None else "" for k in header)])
+    return p
 
 
 def read_batch_csv(path) -> list:
