@@ -1520,7 +1520,8 @@ def cycle_deviations(curves: dict) -> dict:
             Y = np.array([y for _, y in rows], dtype=float)
             ok = np.isfinite(Y)
             S, N = np.where(ok, Y, 0.0).sum(axis=0), ok.sum(axis=0)
-            with np.errstate(invalid="ignore", divide="ignore"):
+            with np.errstate(invalid="ignore", divide="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # a trial without the variable anywhere: NaN, left out
                 ref = np.where(ok, (S - np.where(ok, Y, 0.0)) / (N - 1), (S / N)[None])  # the others' mean
                 gvs2 = np.nanmean(np.where(ok & (N > 1), (Y - ref) ** 2, np.nan), axis=1)
             for (key, _), g in zip(rows, gvs2.tolist()):

@@ -565,12 +565,16 @@ def study_cycles_svg(curves: dict, *, title: str, variables: Sequence[tuple] = C
     units : dict, optional
         ``variable -> unit`` for the axis labels.
     ncols : int
+    max_lines : int
+        Thin lines per side and panel (default :data:`STUDY_LINES`).
 
     Returns
     -------
     str
         ``<svg>`` element, or ``""`` when no variable has a curve.
     """
+    import warnings
+
     units = units or {}
     panels = []
     n_trials = {"L": set(), "R": set()}
@@ -582,7 +586,8 @@ def study_cycles_svg(curves: dict, *, title: str, variables: Sequence[tuple] = C
                 continue
             Y = np.array([y for _, y in rows], dtype=float)
             pct = np.linspace(0.0, 100.0, Y.shape[1])
-            with np.errstate(invalid="ignore"):
+            with np.errstate(invalid="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # a trial without the variable anywhere: NaN, not drawn
                 ok = np.isfinite(Y)
                 n = ok.sum(axis=0)
                 m = np.where(n > 0, np.where(ok, Y, 0.0).sum(axis=0) / np.maximum(n, 1), np.nan)
@@ -592,9 +597,9 @@ def study_cycles_svg(curves: dict, *, title: str, variables: Sequence[tuple] = C
             for i in sorted(shown):
                 name, _ = rows[i]
                 # every second percent: the thin lines are the bulk of the figure
-                ser.append(Series(pct[::2], Y[i, ::2], SIDE_COLOURS[side], "", "", None, 0.8, 0.45, f"{name} ({side})"))
+                ser.append(Series(pct[::2], Y[i, ::2], SIDE_COLOURS[side], width=0.8, opacity=0.45, tip=f"{name} ({side})"))
             n_trials[side].update(name for name, _ in rows)
-            means.append(Series(pct, m, SIDE_COLOURS[side], "", "", (m - sd, m + sd), 2.4, 1.0, f"{side}: mean ± SD of {len(rows)} trials"))
+            means.append(Series(pct, m, SIDE_COLOURS[side], band=(m - sd, m + sd), width=2.4, tip=f"{side}: mean ± SD of {len(rows)} trials"))
         if ser:
             panels.append(Panel(label, tuple(ser + means), "% of stride", units.get(var, "")))
     if not panels:
