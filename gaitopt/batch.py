@@ -1266,13 +1266,22 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
                 outcomes[s.key] = TrialOutcome(s, "failed", err, row, out / s.subject / s.name)
     ordered = tuple(outcomes[s.key] for s in specs)
     result = BatchResult(out_dir=out, outcomes=ordered, wall_s=time.perf_counter() - t_all, n_calibrations=n_cal)
-    curves = study_curves(result)
-    if curves:  # each trial's kinematic deviation from the others: a column of batch.csv and index.html
-        dev = cycle_deviations(curves)
-        result = replace(result, outcomes=tuple(replace(o, row={**o.row, "cycles_deviation_deg": dev.get(o.spec.key, "")})
-                                                for o in result.outcomes))
+    # the study's view over the trials' cycles: an extra, so a fault in it costs the figure and column, not batch.csv
+    curves = {}
+    try:
+        curves = study_curves(result)
+        if curves:  # each trial's kinematic deviation from the others: a column of batch.csv and index.html
+            dev = cycle_deviations(curves)
+            result = replace(result, outcomes=tuple(replace(o, row={**o.row, "cycles_deviation_deg": dev.get(o.spec.key, "")})
+                                                    for o in result.outcomes))
+    except Exception as e:  # noqa: BLE001
+        warnings.warn(f"the study's gait-cycle deviations were not computed ({_one_line(e)})", stacklevel=2)
     write_batch_csv(result, out / "batch.csv")
-    write_study_cycles(result, out / "cycles.svg", curves)
+    try:
+        write_study_cycles(result, out / "cycles.svg", curves)
+    except Exception as e:  # noqa: BLE001
+        (out / "cycles.svg").unlink(missing_ok=True)  # not an earlier batch's figure in this one's index
+        warnings.warn(f"{out / 'cycles.svg'} was not written ({_one_line(e)})", stacklevel=2)
     write_index(result, out / "index.html")
     combine_cycles(result, out / "cycles.csv")
     if interrupted:
@@ -1417,7 +1426,7 @@ def write_index(result: BatchResult, path) -> Path:
     if figure.is_file():
         cycles_link = ', <a href="cycles.csv">cycles.csv</a>'
         # an <object>, not an <img>: the lines' names show when the pointer rests on them
-        cycles_figure = f'<object data="cycles.svg" type="image/svg+xml" style="width:100%;max-width:780px"></object>'
+        cycles_figure = '<object data="cycles.svg" type="image/svg+xml" style="width:100%;max-width:780px"></object>'
     doc = f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>gaitopt batch: {html.escape(out.name)}</title>
 <style>body{{font-family:sans-serif}} table{{border-collapse:collapse}} td,th{{border:1px solid #ccc;padding:2px 6px}}

@@ -620,3 +620,20 @@ def test_a_worker_keeps_no_model_per_trial_and_a_bounded_number_of_subject_calib
     batch._calibration_from_payload(payloads[2])  # drops payloads[1], the least recently used
     assert len(batch._WORKER["calibrations"]) == 2
     assert batch._calibration_from_payload(payloads[0]) is first
+
+
+def test_a_fault_in_the_study_figure_costs_the_figure_not_batch_csv(study, tmp_path, monkeypatch):
+    from gaitopt import batch
+
+    def broken(*a, **k):
+        raise RuntimeError("figure failed")
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "cycles.svg").write_text("<svg>an earlier batch's</svg>")
+    monkeypatch.setattr(batch, "write_study_cycles", broken)
+    monkeypatch.setattr(batch, "cycle_deviations", broken)
+    with pytest.warns(UserWarning, match="figure failed"):
+        res = run_batch([str(study)], out, options=replace(OPTS, outputs="ik-id"), workers=1, progress=False)
+    assert res.n_ok >= 1 and len(read_batch_csv(out / "batch.csv")) == len(res.outcomes)
+    assert not (out / "cycles.svg").exists() and "cycles.svg" not in (out / "index.html").read_text()
