@@ -155,7 +155,7 @@ def _batch(args) -> int:
         dev = sorted(((float(o.row["cycles_deviation_deg"]), o.spec.key) for o in res.outcomes
                       if o.row.get("cycles_deviation_deg") not in (None, "")), reverse=True)
         if len(dev) >= 3:  # the trials to look at first in cycles.svg
-            print("largest gait-cycle deviations from the other trials (cycles_deviation_deg): " + ", ".join(f"{k} {d:.1f}°" for d, k in dev[:3]))
+            print("largest gait-cycle deviations from the other trials (cycles_deviation_deg): " + ", ".join(f"{k} {d:.1f} deg" for d, k in dev[:3]))
         extra = ", cycles.csv, cycles.svg" if (Path(args.out) / "cycles.svg").is_file() else ""
         print(f"wrote {args.out}/ (batch.csv, index.html{extra}, <subject>/<trial>/)")
     return 1 if res.n_failed else 0
