@@ -253,6 +253,9 @@ class TrialOutcome:
         ``OUT/<subject>/<trial>``.
     resumed : bool
         Skipped by ``resume`` (outputs of an earlier run kept).
+    cycle_means : dict or None
+        ``"variable|side" -> list of 101 floats``: the trial's ``cycles.csv`` averaged over its cycles for the study
+        figure's variables, computed by the worker (:func:`study_curves` reads the file where it is None).
     """
 
     spec: TrialSpec
@@ -261,6 +264,7 @@ class TrialOutcome:
     row: dict
     out_dir: Path
     resumed: bool = False
+    cycle_means: dict | None = None
 
 
 @dataclass(frozen=True)
@@ -748,9 +752,12 @@ def _run_trial(job: dict) -> dict:
             write_results(res, out_dir, plots=opts.plots and full, replay=opts.replay and full, report=full, gait=full)
             t_write = time.perf_counter() - t_w
         files = sorted(str(p.relative_to(out_dir)) for p in out_dir.rglob("*") if p.is_file())
+        # the study figure's per-trial means, here in parallel (and kept for --resume), not in the parent at the end
+        means = _cycle_means_payload(out_dir / "cycles.csv") if "cycles.csv" in files else None
         row = {**base, "status": "ok", "error": "", **_row_from_summary(res.summary), "calibration": calibration_note,
                "time_write_s": t_write, "time_total_s": time.perf_counter() - t_start, "worker_max_rss_mb": _max_rss_mb()}
-        return {"status": "ok", "row": row, "files": files, "warnings": list(dict.fromkeys([*cal_warnings, *_warning_lines(caught)]))}
+        return {"status": "ok", "row": row, "files": files, "warnings": list(dict.fromkeys([*cal_warnings, *_warning_lines(caught)])),
+                "cycle_means": means}
     except BaseException as e:  # noqa: BLE001 -- one trial's failure of any kind is that trial's row
         if isinstance(e, (KeyboardInterrupt, SystemExit)):
             raise
@@ -888,7 +895,8 @@ def _write_state(out: Path, spec: TrialSpec, digest: str, result: dict) -> None:
     from gaitopt._files import atomic_write_text  # standard library only: the parent of a batch loads no numpy
 
     atomic_write_text(_state_path(out, spec), json.dumps({"hash": digest, "status": result["status"], "row": result["row"],
-                                                          "files": result.get("files", []), "warnings": result.get("warnings", [])},
+                                                          "files": result.get("files", []), "warnings": result.get("warnings", []),
+                                                          "cycle_means": result.get("cycle_means")},
                                                          indent=1, default=str), create_parents=True)
 
 
@@ -1179,7 +1187,7 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
         st = _resumable(out, s, digests[s.key]) if resume else None
         if st is not None:
             row = {**{c: "" for c in CSV_COLUMNS}, **st["row"], "resumed": 1}
-            outcomes[s.key] = TrialOutcome(s, "ok", "", row, out / s.subject / s.name, resumed=True)
+            outcomes[s.key] = TrialOutcome(s, "ok", "", row, out / s.subject / s.name, resumed=True, cycle_means=st.get("cycle_means"))
         else:
             todo.append(s)
 
@@ -1226,7 +1234,8 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
                 r = {"status": "failed", "row": _failed_row(s, err), "files": [], "warnings": []}
             row = {**{c: "" for c in CSV_COLUMNS}, **r["row"], "resumed": 0,
                    "warnings": " | ".join(r.get("warnings") or [])}
-            outcomes[s.key] = TrialOutcome(s, r["status"], row.get("error", ""), row, out / s.subject / s.name)
+            outcomes[s.key] = TrialOutcome(s, r["status"], row.get("error", ""), row, out / s.subject / s.name,
+                                           cycle_means=r.get("cycle_means") if r["status"] == "ok" else None)
             try:
                 _write_state(out, s, digests[s.key], {**r, "row": row})
             except OSError:
@@ -1266,22 +1275,38 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
                 outcomes[s.key] = TrialOutcome(s, "failed", err, row, out / s.subject / s.name)
     ordered = tuple(outcomes[s.key] for s in specs)
     result = BatchResult(out_dir=out, outcomes=ordered, wall_s=time.perf_counter() - t_all, n_calibrations=n_cal)
-    # the study's view over the trials' cycles: an extra, so a fault in it costs the figure and column, not batch.csv
-    curves = {}
-    try:
-        curves = study_curves(result)
-        if curves:  # each trial's kinematic deviation from the others: a column of batch.csv and index.html
-            dev = cycle_deviations(curves)
-            result = replace(result, outcomes=tuple(replace(o, row={**o.row, "cycles_deviation_deg": dev.get(o.spec.key, "")})
-                                                    for o in result.outcomes))
-    except Exception as e:  # noqa: BLE001
-        warnings.warn(f"the study's gait-cycle deviations were not computed ({_one_line(e)})", stacklevel=2)
+    # the study's view over the trials' cycles: an extra, so a fault in it costs the figure and column, not batch.csv.
+    # A batch resumed whole (the same trials, inputs and options) keeps the figure and the deviations it had.
+    study_state = out / ".batch" / "study.json"
+    trials_now = sorted([s.key, digests[s.key]] for s in specs)
+    kept = None
+    if result.n_resumed == len(result.outcomes) and (out / "cycles.svg").is_file():
+        try:
+            st = json.loads(study_state.read_text())
+            kept = st["deviations"] if st.get("trials") == trials_now else None
+        except (OSError, ValueError, KeyError, TypeError):
+            kept = None
+    curves, dev = {}, kept or {}
+    if kept is None:
+        try:
+            curves = study_curves(result)
+            dev = cycle_deviations(curves) if curves else {}
+        except Exception as e:  # noqa: BLE001
+            warnings.warn(f"the study's gait-cycle deviations were not computed ({_one_line(e)})", stacklevel=2)
+    if dev:  # each trial's kinematic deviation from the others: a column of batch.csv and index.html
+        result = replace(result, outcomes=tuple(replace(o, row={**o.row, "cycles_deviation_deg": dev.get(o.spec.key, "")})
+                                                for o in result.outcomes))
     write_batch_csv(result, out / "batch.csv")
-    try:
-        write_study_cycles(result, out / "cycles.svg", curves)
-    except Exception as e:  # noqa: BLE001
-        (out / "cycles.svg").unlink(missing_ok=True)  # not an earlier batch's figure in this one's index
-        warnings.warn(f"{out / 'cycles.svg'} was not written ({_one_line(e)})", stacklevel=2)
+    if kept is None:
+        try:
+            study_state.unlink(missing_ok=True)
+            if write_study_cycles(result, out / "cycles.svg", curves) is not None:
+                from gaitopt._files import atomic_write_text
+
+                atomic_write_text(study_state, json.dumps({"trials": trials_now, "deviations": dev}))
+        except Exception as e:  # noqa: BLE001
+            (out / "cycles.svg").unlink(missing_ok=True)  # not an earlier batch's figure in this one's index
+            warnings.warn(f"{out / 'cycles.svg'} was not written ({_one_line(e)})", stacklevel=2)
     write_index(result, out / "index.html")
     combine_cycles(result, out / "cycles.csv")
     if interrupted:
@@ -1489,19 +1514,34 @@ def _study_variables() -> tuple:
 def study_curves(result: BatchResult) -> dict:
     """``(variable, side) -> [(trial key, mean cycle ndarray (101,)), ...]`` over the ok trials' ``cycles.csv`` files,
     for the variables of the study figure (:func:`write_study_cycles`); a trial whose file cannot be read is left out."""
+    import numpy as np
+
     wanted = {v for v, _ in _study_variables()}
     curves: dict = {}
     for o in result.outcomes:
         f = o.out_dir / "cycles.csv"
         if o.status != "ok" or not f.is_file():
             continue
-        try:
-            means = _trial_cycle_means(f, wanted)
-        except (OSError, ValueError):
-            continue
+        if o.cycle_means is not None:  # the worker's (or the earlier run's, resumed)
+            means = {tuple(k.split("|", 1)): np.array(v, dtype=float) for k, v in o.cycle_means.items()}
+        else:
+            try:
+                means = _trial_cycle_means(f, wanted)
+            except (OSError, ValueError):
+                continue
         for key, y in means.items():
             curves.setdefault(key, []).append((o.spec.key, y))
     return curves
+
+
+def _cycle_means_payload(path: Path) -> dict | None:
+    """:func:`_trial_cycle_means` of the study figure's variables as plain Python (``"variable|side" -> 101 floats``,
+    NaN where no cycle has the sample), for the parent, which unpickles it without numpy; None when unreadable."""
+    try:
+        means = _trial_cycle_means(path, {v for v, _ in _study_variables()})
+    except (OSError, ValueError):
+        return None
+    return {f"{var}|{side}": [float(x) for x in y.tolist()] for (var, side), y in means.items()}
 
 
 #: The kinematic variables of :func:`cycle_deviations`, with the side each is taken from (None: both): those of the

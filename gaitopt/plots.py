@@ -22,7 +22,7 @@ from typing import Sequence
 import numpy as np
 
 from gaitopt.frames import STANDARD_GRAVITY
-from gaitopt.io.files import atomic_write_text
+from gaitopt._files import atomic_write_text  # the standard-library base of gaitopt.io.files: a batch parent draws its study figure without the readers
 
 __all__ = [
     "Series", "Panel", "svg_panels", "write_svg", "plot_joint_angles", "plot_grf", "plot_joint_moments", "plot_residuals",

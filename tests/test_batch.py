@@ -637,3 +637,41 @@ def test_a_fault_in_the_study_figure_costs_the_figure_not_batch_csv(study, tmp_p
         res = run_batch([str(study)], out, options=replace(OPTS, outputs="ik-id"), workers=1, progress=False)
     assert res.n_ok >= 1 and len(read_batch_csv(out / "batch.csv")) == len(res.outcomes)
     assert not (out / "cycles.svg").exists() and "cycles.svg" not in (out / "index.html").read_text()
+
+
+def test_the_workers_cycle_means_are_the_files_and_resume_keeps_them(shared, tmp_path):
+    # the study figure's per-trial means come from the workers (in parallel) and the state (--resume), not from the
+    # parent reading every trial's cycles.csv at the end: the same numbers as reading the file, the same figure resumed
+    from dataclasses import asdict
+
+    from gaitopt.batch import _study_variables, _trial_cycle_means
+
+    d = tmp_path / "S"
+    d.mkdir()
+    for name in ("a", "b"):
+        (d / f"{name}.c3d").symlink_to(shared("c3d/walking/gait-pig.c3d"))
+    out = tmp_path / "out"
+    opts = replace(OPTS, mass_kg=None, height_m=None)
+    res = run_batch([str(d)], out, options=opts, workers=1, progress=False)
+    assert res.n_ok == 2
+    wanted = {v for v, _ in _study_variables()}
+    for o in res.outcomes:
+        assert o.cycle_means and _non_builtin_leaves(o.cycle_means) == []
+        from_file = _trial_cycle_means(o.out_dir / "cycles.csv", wanted)
+        assert set(o.cycle_means) == {f"{v}|{s}" for v, s in from_file}
+        for (v, s), y in from_file.items():
+            np.testing.assert_array_equal(np.array(o.cycle_means[f"{v}|{s}"]), y)
+    svg = (out / "cycles.svg").read_text()
+    again = run_batch([str(d)], out, options=opts, workers=1, progress=False, resume=True)
+    assert again.n_resumed == 2 and all(o.cycle_means for o in again.outcomes)
+    assert (out / "cycles.svg").read_text() == svg
+    # resumed whole, the figure and deviations are kept as they were: the parent loads no numpy for them
+    code = ("import sys; from dataclasses import replace; from gaitopt.batch import run_batch, RunOptions; "
+            f"r = run_batch([{str(d)!r}], {str(out)!r}, options=RunOptions(**{asdict(opts)!r}), workers=1, progress=False, "
+            "resume=True); print(r.n_resumed, 'numpy' in sys.modules)")
+    got = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert got.returncode == 0, got.stderr
+    assert got.stdout.split() == ["2", "False"]
+    assert (out / "cycles.svg").read_text() == svg
+    rows = read_batch_csv(out / "batch.csv")
+    assert all(r["cycles_deviation_deg"] == "0" or float(r["cycles_deviation_deg"]) == 0.0 for r in rows)  # two copies of one file
