@@ -1407,6 +1407,32 @@ def write_batch_csv(result: BatchResult, path) -> Path:
     return atomic_write_text(path, buf.getvalue())
 
 
+#: index.html's sorting: a click on a column heading sorts the rows by it (numbers as numbers, empty cells last; again
+#: to reverse), and ``#sort=KEY`` / ``#sort=-KEY`` (largest first) in the address opens the page sorted.
+_SORT_SCRIPT = """
+(() => {
+  const table = document.getElementById('trials');
+  const heads = [...table.tHead.rows[0].cells];
+  const value = td => { const t = td.textContent.trim(); const x = parseFloat(t);
+                        return t === '' ? null : (/^-?[0-9.]/.test(t) && !isNaN(x) ? x : t.toLowerCase()); };
+  const order = (a, b, desc) => (a[0] === null) - (b[0] === null)
+    || (a[0] === null ? 0 : (a[0] < b[0] ? -1 : a[0] > b[0] ? 1 : 0) * (desc ? -1 : 1)) || a[1] - b[1];
+  const sort = (k, desc) => {
+    const body = table.tBodies[0];
+    const rows = [...body.rows].map((r, i) => [value(r.cells[k]), i, r]);
+    rows.sort((a, b) => order(a, b, desc));
+    rows.forEach(r => body.appendChild(r[2]));
+    heads.forEach((h, i) => { h.dataset.sorted = i === k ? (desc ? 'desc' : 'asc') : ''; });
+  };
+  heads.forEach((h, k) => { h.style.cursor = 'pointer';
+                            h.addEventListener('click', () => sort(k, h.dataset.sorted === 'asc')); });
+  const m = location.hash.match(/sort=(-?)([a-z_]+)/);
+  const k = m ? heads.findIndex(h => h.dataset.key === m[2]) : -1;
+  if (k >= 0) sort(k, m[1] === '-');
+})();
+"""
+
+
 def write_index(result: BatchResult, path) -> Path:
     """Write ``index.html``: one line per trial with its status, a link to its report, frames, marker RMS, the
     estimated GRF's vertical error against the plates (where the trial has them), the residual force (with
@@ -1441,10 +1467,11 @@ def write_index(result: BatchResult, path) -> Path:
                        f'<td>{num("consistent_max_rotation_change_deg", "{:.1f}")}</td>' if consistent else "")
                     + (f'<td>{num("cycles_deviation_deg", "{:.1f}")}</td>' if deviation else "")
                     + f'<td>{num("time_total_s", "{:.1f}")}</td><td>{wcell}</td><td>{html.escape(str(r.get("error") or ""))}</td></tr>')
-    consistent_head = ('<th title="pelvis residual force RMS of the consistent reconstruction">consistent residual (N)</th>'
-                       '<th>consistent marker RMS (mm)</th><th title="largest coordinate RMS change from IK">consistent change (deg)</th>'
+    consistent_head = ('<th data-key="consistent_residual" title="pelvis residual force RMS of the consistent reconstruction">'
+                       'consistent residual (N)</th><th data-key="consistent_marker_rms">consistent marker RMS (mm)</th>'
+                       '<th data-key="consistent_change" title="largest coordinate RMS change from IK">consistent change (deg)</th>'
                        if consistent else "")
-    deviation_head = ('<th title="kinematic deviation of the trial\'s mean gait cycle from the other trials\' mean (Gait Profile '
+    deviation_head = ('<th data-key="deviation" title="kinematic deviation of the trial\'s mean gait cycle from the other trials\' mean (Gait Profile '
                       'Score formula, Baker et al. 2009)">cycle deviation (deg)</th>' if deviation else "")
     figure = out / "cycles.svg"
     cycles_link = cycles_figure = ""
@@ -1459,12 +1486,17 @@ tr.failed td{{background:#fdd}} tr.ok td:nth-child(3){{color:#070}}</style></hea
 <body><h1>gaitopt batch</h1>
 <p>{result.n_ok} ok, {result.n_failed} failed of {len(result.outcomes)} trials ({result.n_resumed} kept from an earlier run);
 <a href="batch.csv">batch.csv</a>{cycles_link}</p>
-<table><tr><th>subject</th><th>trial</th><th>status</th><th>frames</th><th>marker RMS (mm)</th>
-<th title="estimated vs measured vertical GRF, stance on plates">GRF vertical RMSE R / L (%BW)</th>
-<th title="pelvis residual force RMS with the estimated GRF">residual force (N)</th>{consistent_head}{deviation_head}<th>time (s)</th><th>warnings</th><th>error</th></tr>
+<table id="trials"><thead><tr><th data-key="subject">subject</th><th data-key="trial">trial</th><th data-key="status">status</th>
+<th data-key="frames">frames</th><th data-key="marker_rms">marker RMS (mm)</th>
+<th data-key="grf" title="estimated vs measured vertical GRF, stance on plates">GRF vertical RMSE R / L (%BW)</th>
+<th data-key="residual" title="pelvis residual force RMS with the estimated GRF">residual force (N)</th>{consistent_head}{deviation_head}<th data-key="time">time (s)</th><th data-key="warnings">warnings</th><th data-key="error">error</th></tr></thead>
+<tbody>
 {chr(10).join(rows)}
-</table>
+</tbody></table>
+<p style="color:#666">Click a column heading to sort by it (again to reverse); <code>index.html#sort=-deviation</code> opens the
+page sorted by a column's key (<code>-</code>: largest first).</p>
 {cycles_figure}
+<script>{_SORT_SCRIPT}</script>
 </body></html>
 """
     return atomic_write_text(path, doc)

@@ -53,7 +53,7 @@ def find_chromium() -> str | None:
 
 def run_chromium(binary: str, page: str | os.PathLike, *, screenshot: str | os.PathLike | None = None,
                  dump_dom: bool = False, window: tuple[int, int] = (1280, 900),
-                 virtual_time_ms: int | None = None, timeout: float = 60.0) -> str:
+                 virtual_time_ms: int | None = None, timeout: float = 60.0, fragment: str = "") -> str:
     """Open a local HTML file in headless Chromium; take a screenshot or dump the DOM.
 
     Parameters
@@ -75,6 +75,8 @@ def run_chromium(binary: str, page: str | os.PathLike, *, screenshot: str | os.P
         and drew its first frames.
     timeout : float, default 60
         Wall-clock limit, s; on expiry the process group is killed and ``TimeoutError`` raised.
+    fragment : str, default ""
+        Appended to the page's URL after ``#``.
 
     Returns
     -------
@@ -90,7 +92,7 @@ def run_chromium(binary: str, page: str | os.PathLike, *, screenshot: str | os.P
     """
     if (screenshot is None) == (not dump_dom):
         raise ValueError("run_chromium: give exactly one of screenshot= or dump_dom=True")
-    url = Path(page).resolve().as_uri()
+    url = Path(page).resolve().as_uri() + (f"#{fragment}" if fragment else "")
     with tempfile.TemporaryDirectory(prefix="gaitopt-chromium-") as profile:
         cmd = [binary, *_BASE_FLAGS, *_WEBGL_FLAGS, f"--user-data-dir={profile}", f"--window-size={window[0]},{window[1]}"]
         if virtual_time_ms is not None:

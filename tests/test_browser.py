@@ -203,3 +203,37 @@ def test_replay_renders(tmp_path):
     assert upper.mean() > 0.5, f"skeleton covers {upper.mean():.0%} of the rows of the upper half of the markers: trunk missing"
     # Visible with -s: wall time and what was found.
     print(f"replay browser check: {time.perf_counter() - t0:.1f} s, pixel counts {counts}, skeleton rows in upper marker half {upper.mean():.0%}")
+
+
+# --------------------------------------------------------------------------------------------- batch index
+
+def test_batch_index_sorts_by_a_column_and_shows_the_study_figure(tmp_path):
+    """``index.html`` of a batch: ``#sort=-deviation`` opens it sorted by the cycle deviation, largest first, empty
+    cells last; the embedded ``cycles.svg`` is drawn (left red, right green curves in the screenshot)."""
+    from gaitopt.batch import BatchResult, TrialOutcome, TrialSpec, write_index, write_study_cycles
+
+    pct = np.arange(101)
+    outs = []
+    for name, dev in (("near", "4.0"), ("far", "19.5"), ("none", ""), ("mid", "7.25")):
+        d = tmp_path / "S" / name
+        d.mkdir(parents=True)
+        knee = -60 * np.sin(np.pi * pct / 100) ** 2 + (float(dev) if dev else 0.0)
+        (d / "cycles.csv").write_text("variable,side,cycle,percent,value\n" + "".join(
+            f"knee_angle,{side},1,{p},{v:.6g}\n" for side in ("L", "R") for p, v in zip(pct, knee)))
+        outs.append(TrialOutcome(TrialSpec(name, "S", str(d / "x.c3d")), "ok", "", {"cycles_deviation_deg": dev}, d))
+    res = BatchResult(tmp_path, tuple(outs), 0.0)
+    assert write_study_cycles(res, tmp_path / "cycles.svg") is not None
+    page = write_index(res, tmp_path / "index.html")
+    dom = run_chromium(CHROMIUM, page, dump_dom=True, fragment="sort=-deviation", timeout=60)
+    body = dom.split("<tbody>", 1)[1].split("</tbody>", 1)[0]
+    order = re.findall(r"<tr[^>]*><td>S</td><td>(\w+)</td>", body)
+    assert order == ["far", "mid", "near", "none"], order
+    dom = run_chromium(CHROMIUM, page, dump_dom=True, fragment="sort=deviation", timeout=60)
+    body = dom.split("<tbody>", 1)[1].split("</tbody>", 1)[0]
+    assert re.findall(r"<tr[^>]*><td>S</td><td>(\w+)</td>", body) == ["near", "mid", "far", "none"]
+    shot = tmp_path / "index.png"
+    run_chromium(CHROMIUM, page, screenshot=shot, window=(W, H), timeout=60)
+    img = read_png(shot)
+    red = np.sum((img[:, :, 0] > 180) & (img[:, :, 1] < 90) & (img[:, :, 2] < 90))
+    green = np.sum((img[:, :, 1] > 130) & (img[:, :, 0] < 90) & (img[:, :, 2] < 90))
+    assert red > 100 and green > 100, f"study figure not drawn (red {red}, green {green} px)"
