@@ -1307,8 +1307,9 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
         except Exception as e:  # noqa: BLE001
             (out / "cycles.svg").unlink(missing_ok=True)  # not an earlier batch's figure in this one's index
             warnings.warn(f"{out / 'cycles.svg'} was not written ({_one_line(e)})", stacklevel=2)
-    write_index(result, out / "index.html")
     combine_cycles(result, out / "cycles.csv")
+    combine_trial_csv(result, "spatiotemporal.csv", out / "spatiotemporal.csv")
+    write_index(result, out / "index.html")  # last: it links the combined files that exist
     if interrupted:
         raise KeyboardInterrupt
     return result
@@ -1474,9 +1475,9 @@ def write_index(result: BatchResult, path) -> Path:
     deviation_head = ('<th data-key="deviation" title="kinematic deviation of the trial\'s mean gait cycle from the other trials\' mean (Gait Profile '
                       'Score formula, Baker et al. 2009)">cycle deviation (deg)</th>' if deviation else "")
     figure = out / "cycles.svg"
-    cycles_link = cycles_figure = ""
+    cycles_link = "".join(f', <a href="{f}">{f}</a>' for f in ("cycles.csv", "spatiotemporal.csv") if (out / f).is_file())
+    cycles_figure = ""
     if figure.is_file():
-        cycles_link = ', <a href="cycles.csv">cycles.csv</a>'
         # an <object>, not an <img>: the lines' names show when the pointer rests on them
         cycles_figure = '<object data="cycles.svg" type="image/svg+xml" style="width:100%;max-width:780px"></object>'
     doc = f"""<!doctype html>
@@ -1637,7 +1638,14 @@ def write_study_cycles(result: BatchResult, path, curves: dict | None = None) ->
 
 
 def combine_cycles(result: BatchResult, path) -> Path | None:
-    """Concatenate every ok trial's ``cycles.csv`` into ``path`` with ``trial`` and ``subject`` first.
+    """Concatenate every ok trial's ``cycles.csv`` into ``path`` with ``trial`` and ``subject`` first
+    (:func:`combine_trial_csv`)."""
+    return combine_trial_csv(result, "cycles.csv", path)
+
+
+def combine_trial_csv(result: BatchResult, name: str, path) -> Path | None:
+    """Concatenate every ok trial's CSV file ``name`` (``cycles.csv``, ``spatiotemporal.csv``) into ``path`` with
+    ``trial`` and ``subject`` first.
 
     Columns are the union over the files (in first-seen order); a file without a column leaves it
     empty. Nothing is written (and an old combined file removed) when no trial folder has one; trials
@@ -1649,7 +1657,7 @@ def combine_cycles(result: BatchResult, path) -> Path | None:
     """
     from gaitopt._files import atomic_output  # standard library only: the parent of a batch loads no numpy
 
-    files = [(o, o.out_dir / "cycles.csv") for o in result.outcomes if o.status == "ok" and (o.out_dir / "cycles.csv").is_file()]
+    files = [(o, o.out_dir / name) for o in result.outcomes if o.status == "ok" and (o.out_dir / name).is_file()]
     p = Path(path)
     if not files:
         if p.exists():

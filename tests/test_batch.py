@@ -662,6 +662,12 @@ def test_the_workers_cycle_means_are_the_files_and_resume_keeps_them(shared, tmp
         for (v, s), y in from_file.items():
             np.testing.assert_array_equal(np.array(o.cycle_means[f"{v}|{s}"]), y)
     svg = (out / "cycles.svg").read_text()
+    with open(out / "spatiotemporal.csv", newline="") as f:  # the trials' spatio-temporal tables in one
+        st = list(csv.DictReader(f))
+    assert {r["trial"] for r in st} == {"a", "b"} and {"parameter", "side", "mean"} <= set(st[0])
+    assert len(st) == 2 * len((out / "S" / "a" / "spatiotemporal.csv").read_text().splitlines()[1:])
+    index = (out / "index.html").read_text()
+    assert 'href="cycles.csv"' in index and 'href="spatiotemporal.csv"' in index
     again = run_batch([str(d)], out, options=opts, workers=1, progress=False, resume=True)
     assert again.n_resumed == 2 and all(o.cycle_means for o in again.outcomes)
     assert (out / "cycles.svg").read_text() == svg

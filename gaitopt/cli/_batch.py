@@ -156,6 +156,6 @@ def _batch(args) -> int:
                       if o.row.get("cycles_deviation_deg") not in (None, "")), reverse=True)
         if len(dev) >= 3:  # the trials to look at first in cycles.svg
             print("largest gait-cycle deviations from the other trials (cycles_deviation_deg): " + ", ".join(f"{k} {d:.1f} deg" for d, k in dev[:3]))
-        extra = ", cycles.csv, cycles.svg" if (Path(args.out) / "cycles.svg").is_file() else ""
+        extra = "".join(f", {f}" for f in ("cycles.csv", "spatiotemporal.csv", "cycles.svg") if (Path(args.out) / f).is_file())
         print(f"wrote {args.out}/ (batch.csv, index.html{extra}, <subject>/<trial>/)")
     return 1 if res.n_failed else 0
