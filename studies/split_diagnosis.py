@@ -2,7 +2,7 @@
 
 Usage::
 
-    python studies/split_diagnosis.py --out DIR [--trials PiG_Motion3_FF gait-pig Vicon_analysis] [--trials FILE.c3d ...]
+    python studies/split_diagnosis.py --out DIR [--trials PiG_Motion3_FF gait-pig Vicon_analysis] [--trials FILE.c3d ...] [--drop-markers M1,M2]
 
 ``--trials`` takes names of :data:`consistency_study.C3D_TRIALS` or paths to any other C3D file with plates (run as
 ``gaitopt run FILE`` runs it: no static trial).
@@ -107,6 +107,16 @@ windows, against the split's 5.9 / 13.0 / 3.3 / 1.8: most of the split's error i
 total against the low-passed plates': vertical RMSE 4.3 / 9.2 / 3.5 %BW with gains 0.82 / 0.77 / 0.98
 (PiG_Motion3_FF / gait-pig / Vicon_analysis: the two trials without trunk markers swing 18-23 % less than their
 plates), AP RMSE 2.8 / 3.1 / 2.5 %BW with gains 0.87 / 0.93 / 0.91: the AP total's error is neither lag nor gain.
+
+The unobserved trunk (session 18, ``--trials Vicon_analysis`` without and with ``--drop-markers
+C7,T10,CLAV,STRN,LSHO,RSHO``, its six trunk and shoulder markers, so that its trunk is held upright as PiG_Motion3_FF's
+and gait-pig's are): the split's CoP median 25.1 -> 38.9 mm, its single-support ZMP against the plates' CoP 21 -> 64 mm
+(AP bias +1 -> -26 mm; with the plates' force 15 -> 31 mm), the plates' CoM ahead of the model's by 5 -> 13 mm; but
+vertical 5.2 -> 5.3 %BW, worst window 5.3 -> 5.6, AP 2.9 -> 2.8, and the kinematics' total against the low-passed plates
+vertical RMSE 3.5 -> 4.1 %BW (gain 0.98 -> 0.97), AP 2.5 -> 2.8 (gain 0.91 -> 0.97).  So the held-out CoP error is
+largely the trunk the two lower-body marker sets do not see (their ZMP errors, 74 / 82 mm, are those of Vicon_analysis
+without its trunk markers), not the forces; and the low vertical gains of PiG_Motion3_FF and gait-pig (0.82 / 0.77)
+are not the held trunk's.
 
 Tried on the split and not kept (held-out pooled median vertical / worst / AP / ML / CoP against 5.93 / 12.97 /
 3.27 / 1.78 / 33.1; "grf_study rows" the per-foot rows of ``studies/grf_study.py``'s trials):
@@ -339,9 +349,13 @@ def com_offset(est, meas, full, ap_xy):
     return {"AP_mm": float(1000 * d @ ap), "ML_mm": float(1000 * d @ np.array([-ap[1], ap[0]])), "frames": int(full.sum())}
 
 
-def diagnose(name):
+def diagnose(name, drop_markers=()):
     """Run the pipeline on one shared C3D trial (a name of :data:`C3D_TRIALS`, or a path to any C3D file with plates,
-    run as ``gaitopt run FILE`` would: no static trial) and diagnose its split against the plates."""
+    run as ``gaitopt run FILE`` would: no static trial) and diagnose its split against the plates.  ``drop_markers``:
+    labels removed from the dynamic trial first (e.g. the trunk markers, so that the trunk is held upright as for a
+    lower-body marker set)."""
+    import dataclasses
+
     from consistency_study import grf_vs_plates
 
     from gaitopt.frames import STANDARD_GRAVITY
@@ -356,6 +370,10 @@ def diagnose(name):
         static = read_trial(ROOT / spec["static"]) if spec["static"] else None
     else:
         trial, static, name = read_trial(name), None, Path(name).name
+    if drop_markers:
+        keep = [i for i, n in enumerate(trial.marker_names) if n not in set(drop_markers)]
+        trial = dataclasses.replace(trial, p_WM=trial.p_WM[:, keep], marker_names=tuple(trial.marker_names[i] for i in keep))
+        name = f"{name} without {','.join(drop_markers)}"
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         res = run(trial, static=static, grf="both", progress=False)
@@ -563,9 +581,12 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--trials", nargs="*", default=list(C3D_TRIALS),
                     help="names of consistency_study.C3D_TRIALS or paths to other C3D files with plates")
+    ap.add_argument("--drop-markers", default="", metavar="M1,M2,...",
+                    help="remove these labels from every dynamic trial first (e.g. C7,T10,CLAV,STRN,LSHO,RSHO: the trunk unobserved)")
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
-    results = [diagnose(n) for n in a.trials]
+    drop = tuple(m for m in a.drop_markers.split(",") if m)
+    results = [diagnose(n, drop) for n in a.trials]
     text = report(results)
     for res in results:
         for r in res["windows"]:
