@@ -101,7 +101,7 @@ CSV_COLUMNS = (
     "residual_force_rms_n_measured", "residual_moment_rms_nm_measured",
     "consistent_loads", "consistent_residual_force_rms_n", "consistent_residual_moment_rms_nm", "consistent_marker_rms_m",
     "consistent_max_rotation_change_deg", "consistent_mass_kg", "consistent_iterations",
-    "cycles_deviation_deg", "calibration", "time_model_s", "time_ik_s", "time_grf_s", "time_id_s", "time_consistent_s", "time_write_s", "time_total_s",
+    "cycles_deviation_deg", "cycles_deviation_subject_deg", "calibration", "time_model_s", "time_ik_s", "time_grf_s", "time_id_s", "time_consistent_s", "time_write_s", "time_total_s",
     "worker", "worker_max_rss_mb", "resumed", "warnings",
 )
 """Columns of ``batch.csv``: marker RMS/max (m), GRF RMSE (fraction of body weight) and Pearson r per
@@ -109,7 +109,8 @@ foot (``r``/``l``) and axis (x anteroposterior, y mediolateral, z vertical; empt
 pelvis residual RMS (N, N·m) with estimated and measured GRF; with ``--consistent``, the consistent reconstruction's
 loads (``measured`` or ``estimated``), its pelvis residual RMS (N, N·m), marker RMS (m), largest coordinate RMS change from
 IK (deg), total mass after (kg) and iterations; ``cycles_deviation_deg``, the trial's kinematic deviation from the study's
-other trials (:func:`cycle_deviations`; empty without gait cycles); stage wall times (s), how the model was
+other trials (:func:`cycle_deviations`; empty without gait cycles), ``cycles_deviation_subject_deg`` from its subject's
+other trials (:func:`subject_cycle_deviations`); stage wall times (s), how the model was
 calibrated, the worker's host:pid and its peak resident memory so far (MB), whether the row was carried over by ``resume``, and the warnings
 the trial raised (`` | `` separated)."""
 
@@ -1283,18 +1284,19 @@ def run_batch(trials: Sequence[TrialSpec] | Sequence[str | os.PathLike], out_dir
     if result.n_resumed == len(result.outcomes) and (out / "cycles.svg").is_file():
         try:
             st = json.loads(study_state.read_text())
-            kept = st["deviations"] if st.get("trials") == trials_now else None
-        except (OSError, ValueError, KeyError, TypeError):
+            kept = st["deviations"] if st.get("trials") == trials_now and set(st["deviations"]) == {"study", "subject"} else None
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
             kept = None
     curves, dev = {}, kept or {}
     if kept is None:
         try:
             curves = study_curves(result)
-            dev = cycle_deviations(curves) if curves else {}
+            dev = {"study": cycle_deviations(curves), "subject": subject_cycle_deviations(curves, result)} if curves else {}
         except Exception as e:  # noqa: BLE001
             warnings.warn(f"the study's gait-cycle deviations were not computed ({_one_line(e)})", stacklevel=2)
-    if dev:  # each trial's kinematic deviation from the others: a column of batch.csv and index.html
-        result = replace(result, outcomes=tuple(replace(o, row={**o.row, "cycles_deviation_deg": dev.get(o.spec.key, "")})
+    if dev:  # each trial's kinematic deviation from the others (and from its subject's others): batch.csv, index.html
+        result = replace(result, outcomes=tuple(replace(o, row={**o.row, "cycles_deviation_deg": dev["study"].get(o.spec.key, ""),
+                                                                "cycles_deviation_subject_deg": dev["subject"].get(o.spec.key, "")})
                                                 for o in result.outcomes))
     write_batch_csv(result, out / "batch.csv")
     if kept is None:
@@ -1466,14 +1468,17 @@ def write_index(result: BatchResult, path) -> Path:
                     f'<td>{num("residual_force_rms_n_estimated", "{:.1f}")}</td>'
                     + (f'<td>{num("consistent_residual_force_rms_n", "{:.2f}")}</td><td>{num("consistent_marker_rms_m", "{:.2f}", 1000)}</td>'
                        f'<td>{num("consistent_max_rotation_change_deg", "{:.1f}")}</td>' if consistent else "")
-                    + (f'<td>{num("cycles_deviation_deg", "{:.1f}")}</td>' if deviation else "")
+                    + (f'<td>{num("cycles_deviation_deg", "{:.1f}")}</td><td>{num("cycles_deviation_subject_deg", "{:.1f}")}</td>'
+                       if deviation else "")
                     + f'<td>{num("time_total_s", "{:.1f}")}</td><td>{wcell}</td><td>{html.escape(str(r.get("error") or ""))}</td></tr>')
     consistent_head = ('<th data-key="consistent_residual" title="pelvis residual force RMS of the consistent reconstruction">'
                        'consistent residual (N)</th><th data-key="consistent_marker_rms">consistent marker RMS (mm)</th>'
                        '<th data-key="consistent_change" title="largest coordinate RMS change from IK">consistent change (deg)</th>'
                        if consistent else "")
     deviation_head = ('<th data-key="deviation" title="kinematic deviation of the trial\'s mean gait cycle from the other trials\' mean (Gait Profile '
-                      'Score formula, Baker et al. 2009)">cycle deviation (deg)</th>' if deviation else "")
+                      'Score formula, Baker et al. 2009)">cycle deviation (deg)</th>'
+                      '<th data-key="subject_deviation" title="the same from the other trials of its subject">within subject (deg)</th>'
+                      if deviation else "")
     figure = out / "cycles.svg"
     cycles_link = "".join(f', <a href="{f}">{f}</a>' for f in ("cycles.csv", "spatiotemporal.csv") if (out / f).is_file())
     cycles_figure = ""
@@ -1610,6 +1615,18 @@ def cycle_deviations(curves: dict) -> dict:
                 if np.isfinite(g):
                     sq.setdefault(key, []).append(g)
     return {key: float(np.sqrt(np.mean(v))) for key, v in sq.items()}
+
+
+def subject_cycle_deviations(curves: dict, result: BatchResult) -> dict:
+    """:func:`cycle_deviations` within each subject: a trial's deviation from its own subject's other trials (a trial
+    unlike them: relabelled markers, another subject's file, a wrong static trial), where the study's deviation mixes in
+    how the subjects differ.  ``{trial key: deg}`` for subjects of two or more trials with cycles."""
+    subject_of = {o.spec.key: o.spec.subject for o in result.outcomes}
+    out: dict = {}
+    for subj in sorted(set(subject_of.values())):
+        mine = {k: [(key, y) for key, y in rows if subject_of.get(key) == subj] for k, rows in curves.items()}
+        out.update(cycle_deviations({k: v for k, v in mine.items() if v}))
+    return out
 
 
 def write_study_cycles(result: BatchResult, path, curves: dict | None = None) -> Path | None:

@@ -681,3 +681,20 @@ def test_the_workers_cycle_means_are_the_files_and_resume_keeps_them(shared, tmp
     assert (out / "cycles.svg").read_text() == svg
     rows = read_batch_csv(out / "batch.csv")
     assert all(r["cycles_deviation_deg"] == "0" or float(r["cycles_deviation_deg"]) == 0.0 for r in rows)  # two copies of one file
+
+
+def test_within_subject_deviation_tells_an_odd_trial_from_an_odd_subject(tmp_path):
+    from gaitopt.batch import BatchResult, TrialOutcome, cycle_deviations, subject_cycle_deviations
+
+    base = -60 * np.sin(np.pi * np.arange(101) / 100) ** 2
+    # S2 walks 20 deg apart from the others, consistently; S1's "odd" trial is unlike S1's other two
+    trials = {("S1", "a"): 0.0, ("S1", "b"): 1.0, ("S1", "odd"): 15.0, ("S2", "a"): 20.0, ("S2", "b"): 21.0, ("S2", "c"): 22.0,
+              ("S3", "alone"): 0.0}
+    outs = tuple(TrialOutcome(TrialSpec(n, s, str(tmp_path / f"{s}{n}.c3d")), "ok", "", {}, tmp_path) for s, n in trials)
+    curves = {("knee_angle", "R"): [(f"{s}/{n}", base + off) for (s, n), off in trials.items()]}
+    study = cycle_deviations(curves)
+    within = subject_cycle_deviations(curves, BatchResult(tmp_path, outs, 0.0))
+    # the odd subject: far from the study, near its own trials; the odd trial: hidden in the study, plain within S1
+    assert study["S2/a"] == pytest.approx(20 - 59 / 6) and within["S2/a"] == pytest.approx(1.5)
+    assert study["S1/odd"] == pytest.approx(15 - 64 / 6) and within["S1/odd"] == pytest.approx(14.5)
+    assert "S3/alone" not in within and "S3/alone" in study  # alone in its subject: nothing to compare with
