@@ -26,7 +26,7 @@ from pathlib import Path
 
 from gaitopt.errors import InputFileError, UnsupportedFileError
 
-__all__ = ["C3DLayout", "check_c3d_structure"]
+__all__ = ["C3DLayout", "check_c3d_structure", "integer_analog_offsets"]
 
 _PROC = {84: "Intel", 85: "DEC", 86: "MIPS"}
 
@@ -47,6 +47,9 @@ class C3DLayout:
         ``{"GROUP:NAME": value}`` for the integer/float/char parameters decoded (first values).
     expected_bytes : int
         File size implied by header and parameters.
+    records : dict
+        ``{"GROUP:NAME": (type, dims, data offset)}``: where each parameter's values start in the file, its data type
+        (-1 char, 1 byte, 2 int16, 4 float) and dimensions.
     """
 
     processor: str
@@ -58,6 +61,15 @@ class C3DLayout:
     data_start_block: int
     parameters: dict = field(default_factory=dict)
     expected_bytes: int = 0
+    records: dict = field(default_factory=dict)
+
+
+def _float_at(b: bytes, off: int, dec: bool) -> float:
+    """The 32-bit float at ``off``: IEEE little-endian, or DEC (its two 16-bit words swapped, 4 times the value)."""
+    raw = b[off:off + 4]
+    if dec:
+        return struct.unpack("<f", raw[2:4] + raw[0:2])[0] / 4.0
+    return struct.unpack("<f", raw)[0]
 
 
 def _bad(path, what: str) -> InputFileError:
@@ -122,13 +134,7 @@ def _check(path: Path, b: bytes) -> C3DLayout:
         return u16.unpack_from(b, off)[0]
 
     def flt(off: int) -> float:
-        raw = b[off:off + 4]
-        if dec:
-            raw = raw[2:4] + raw[0:2]
-            v = struct.unpack("<f", raw)[0] / 4.0
-        else:
-            v = struct.unpack("<f", raw)[0]
-        return v
+        return _float_at(b, off, dec)
 
     n_points = word(2)
     analog_per_frame = word(4)
@@ -252,5 +258,44 @@ def _check(path: Path, b: bytes) -> C3DLayout:
     return C3DLayout(
         processor=_PROC[proc], n_points=n_points, analog_per_frame=analog_per_frame, first_frame=first,
         last_frame=last, float_storage=float_storage, data_start_block=dstart, parameters=decoded,
-        expected_bytes=expected,
+        expected_bytes=expected, records={f"{groups[g]}:{nm}": rec for (g, nm), rec in params.items() if g in groups},
     )
+
+
+def integer_analog_offsets(data: bytes, layout: C3DLayout) -> tuple[bytes, str] | None:
+    """The file's bytes with a float ``ANALOG:OFFSET`` stored as integers, as the C3D standard has it, and a note.
+
+    Some writers store the analog offsets as 32-bit floats, which ezc3d refuses ("OFFSET parameter is not an INT").
+    The offsets are ADC counts: rounded to int16 and written in the parameter's own record, its 2 bytes per value
+    saved added to the record's description (padding), so that no other record moves.  None when the parameter is not
+    stored as floats, its values are not whole counts within 0.01 or outside int16, or the description has no room
+    (255 bytes).
+
+    Parameters
+    ----------
+    data : bytes
+        The file's bytes.
+    layout : C3DLayout
+        :func:`check_c3d_structure` of them.
+    """
+    rec = layout.records.get("ANALOG:OFFSET")
+    if rec is None or rec[0] != 4:
+        return None
+    _, dims, d0 = rec
+    n = 1
+    for d in dims:
+        n *= d
+    dec = layout.processor == "DEC"
+    vals = [_float_at(data, d0 + 4 * i, dec) for i in range(n)]
+    ints = [round(v) for v in vals]
+    desc_len = data[d0 + 4 * n]
+    if (any(abs(v - k) > 0.01 for v, k in zip(vals, ints)) or any(not -32768 <= k <= 32767 for k in ints)
+            or desc_len + 2 * n > 255):
+        return None
+    q = d0 - 2 - len(dims)  # the record's type byte
+    desc = data[d0 + 4 * n + 1:d0 + 4 * n + 1 + desc_len]
+    record = bytes([2, len(dims)]) + bytes(dims) + struct.pack(f"<{n}h", *ints) + bytes([desc_len + 2 * n]) + desc + b" " * (2 * n)
+    patched = data[:q] + record + data[d0 + 4 * n + 1 + desc_len:]
+    assert len(patched) == len(data)
+    return patched, (f"ANALOG:OFFSET stored as floats (the standard has integers): read as the integers {ints[:8]}"
+                     + (" ..." if n > 8 else ""))

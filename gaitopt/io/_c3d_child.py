@@ -226,94 +226,12 @@ def _platforms_type_2_3_4(c) -> list | None:
     return out
 
 
-def _file_bytes(path: str) -> bytes:
-    with open(path, "rb") as f:
-        return f.read()
-
-
-def _integer_offsets(b: bytes) -> tuple | None:
-    """The file's bytes with a float ``ANALOG:OFFSET`` stored as integers, as the C3D standard has it, and a note.
-
-    Some writers store the analog offsets as 32-bit floats, which ezc3d refuses ("OFFSET parameter is not an INT").
-    The offsets are ADC counts: rounded to int16 and written in the parameter's own record, its 2 bytes per value
-    saved added to the record's description (padding), so that no other record moves.  None when the record is not
-    found, its values are not whole counts within 0.01 or outside int16, or the description has no room (255 bytes).
-    """
-    import struct
-
-    if len(b) < 1024 or b[1] != 0x50:
-        return None
-    p0 = (b[0] - 1) * 512
-    if p0 + 4 > len(b) or b[p0 + 3] not in (84, 85):
-        return None
-    dec = b[p0 + 3] == 85
-    dstart = struct.unpack_from("<H", b, 16)[0]  # the data's first block: the parameter section ends before it
-    pend = min(len(b), (dstart - 1) * 512) if dstart > b[0] else len(b)
-    pos, groups, records = p0 + 4, {}, []
-    while pos + 4 <= pend:
-        nlen, gid = struct.unpack_from("<bb", b, pos)
-        if nlen == 0 or gid == 0:
-            break
-        name_end = pos + 2 + abs(nlen)
-        name = b[pos + 2:name_end].decode("latin-1").strip().upper()
-        off = struct.unpack_from("<h", b, name_end)[0]
-        if gid < 0:
-            groups[-gid] = name
-        else:
-            records.append((gid, name, name_end + 2))
-        if off <= 0:
-            break
-        pos = name_end + off
-    for gid, name, q in records:
-        if groups.get(gid) != "ANALOG" or name != "OFFSET" or struct.unpack_from("<b", b, q)[0] != 4:
-            continue
-        ndim = b[q + 1]
-        dims = list(b[q + 2:q + 2 + ndim])
-        n = 1
-        for d in dims:
-            n *= d
-        d0 = q + 2 + ndim
-        raw = b[d0:d0 + 4 * n]
-        if dec:  # DEC floats: the two 16-bit words swapped, 4 times the IEEE value
-            vals = [struct.unpack("<f", raw[4 * i + 2:4 * i + 4] + raw[4 * i:4 * i + 2])[0] / 4.0 for i in range(n)]
-        else:
-            vals = list(struct.unpack(f"<{n}f", raw))
-        ints = [round(v) for v in vals]
-        desc_len = b[d0 + 4 * n]
-        if (any(abs(v - k) > 0.01 for v, k in zip(vals, ints)) or any(not -32768 <= k <= 32767 for k in ints)
-                or desc_len + 2 * n > 255):
-            return None
-        desc = b[d0 + 4 * n + 1:d0 + 4 * n + 1 + desc_len]
-        rec = bytes([2, ndim]) + bytes(dims) + struct.pack(f"<{n}h", *ints) + bytes([desc_len + 2 * n]) + desc + b" " * (2 * n)
-        patched = b[:q] + rec + b[d0 + 4 * n + 1 + desc_len:]
-        assert len(patched) == len(b)
-        return patched, f"ANALOG:OFFSET stored as floats (the standard has integers): read as the integers {ints[:8]}" + (
-            " ..." if n > 8 else "")
-    return None
-
-
 def _extract(path: str) -> dict:
     import ezc3d
     import numpy as np
 
     plate_error = None
-    parameter_note = None
-    try:
-        c = ezc3d.c3d(path)  # raises if the file itself cannot be read
-    except ValueError as e:
-        fixed = _integer_offsets(_file_bytes(path)) if "OFFSET parameter is not an INT" in str(e) else None
-        if fixed is None:
-            raise
-        import tempfile
-
-        # ezc3d reads files, not bytes: the patched copy in a folder of its own, removed once read
-        with tempfile.TemporaryDirectory(prefix="gaitopt_c3d_offset_") as d:
-            patched = os.path.join(d, os.path.basename(path))
-            with open(patched, "wb") as f:
-                f.write(fixed[0])
-            res = _extract(patched)
-        res["parameter_note"] = fixed[1]
-        return res
+    c = ezc3d.c3d(path)  # raises if the file itself cannot be read
     fast = _platforms_type_2_3_4(c)
     if fast is None and "FORCE_PLATFORM" in c["parameters"]:
         try:
@@ -336,7 +254,6 @@ def _extract(path: str) -> dict:
         "plate_error": plate_error,
         "platforms": [],
         "layout_note": None,
-        "parameter_note": parameter_note,
     }
     relaid = _points_in_header_layout(path, c)
     if relaid is not None:

@@ -49,7 +49,7 @@ import numpy as np
 from gaitopt import _c3d_spawn
 from gaitopt.errors import InputFileError, UnsupportedFileError
 from gaitopt.frames import apply_rotation, rotation_to_world
-from gaitopt._c3d_check import check_c3d_structure
+from gaitopt._c3d_check import check_c3d_structure, integer_analog_offsets
 from gaitopt.io._c3d_child import _extract, plate_rotation
 from gaitopt.io.files import check_readable
 from gaitopt.io._plates import baseline_to_remove
@@ -91,7 +91,30 @@ def _raw_error(path: Path, kind: str, msg: str) -> InputFileError:
                           "or non-standard: re-export it from the capture software")
 
 
-def _read_raw(path: Path, *, isolate: bool, timeout_s: float | None, _retried: bool = False) -> dict:
+def _read_raw(path: Path, *, isolate: bool, timeout_s: float | None) -> dict:
+    """ezc3d's reading of ``path`` (:func:`_read_raw_once`); a file whose ``ANALOG:OFFSET`` is stored as floats, which
+    ezc3d refuses, is read from a copy with them as the integers they hold (:func:`gaitopt._c3d_check.integer_analog_offsets`),
+    its ``parameter_note`` saying so."""
+    try:
+        return _read_raw_once(path, isolate=isolate, timeout_s=timeout_s)
+    except InputFileError as e:
+        if "OFFSET parameter is not an INT" not in str(e):
+            raise
+        data = path.read_bytes()
+        fixed = integer_analog_offsets(data, check_c3d_structure(path, data))
+        if fixed is None:
+            raise
+        import tempfile
+
+        # ezc3d reads files, not bytes: the patched copy in a folder of its own, removed once read
+        with tempfile.TemporaryDirectory(prefix="gaitopt_c3d_offset_") as d:
+            copy = Path(d) / path.name
+            copy.write_bytes(fixed[0])
+            raw = _read_raw_once(copy, isolate=isolate, timeout_s=timeout_s)
+        return {**raw, "parameter_note": fixed[1]}
+
+
+def _read_raw_once(path: Path, *, isolate: bool, timeout_s: float | None, _retried: bool = False) -> dict:
     size = path.stat().st_size
     if not isolate:
         try:
@@ -139,7 +162,7 @@ def _read_raw(path: Path, *, isolate: bool, timeout_s: float | None, _retried: b
         # the reader's own environment failed (seen once, not reproduced, with two runs starting together), not the
         # file: read it once more in a new child, and if that fails too, say what failed
         if not _retried:
-            return _read_raw(path, isolate=isolate, timeout_s=timeout_s, _retried=True)
+            return _read_raw_once(path, isolate=isolate, timeout_s=timeout_s, _retried=True)
         raise InputFileError(f"{path}: not read: the C3D reader's child process could not import its reader ({result['message']}), "
                              "twice; check that ezc3d is installed for this Python (python -m pip install ezc3d)")
     if "error" in result:
@@ -192,6 +215,11 @@ def _labels(params: dict, n: int) -> list[str]:
 # --------------------------------------------------------------------------------------------
 
 
+def _firm_load_n(threshold_n: float) -> float:
+    """A firm load on a plate, N: the load whose CoP the plate checks judge (5 × the CoP threshold, at least 100 N)."""
+    return max(5.0 * threshold_n, 100.0)
+
+
 def _cop_outside_fraction(p, firm, corners, c, n_up) -> float:
     """Fraction of the firmly loaded samples whose CoP lies outside the plate outline by more than 5 cm."""
     e1 = corners[0] - corners[1]
@@ -222,7 +250,7 @@ def _moment_units_from_cop(F, M, pf, corners, c, n_up, scale_len, threshold_n, i
     place can tell from a foot there; it is not corrected.)  Only the channels' part of the moment is rescaled: the
     transducer-origin term ``F × ORIGIN`` is in the point unit already.
     """
-    firm = (F @ n_up) > max(5.0 * threshold_n, 100.0)
+    firm = (F @ n_up) > _firm_load_n(threshold_n)
     if firm.sum() < 10:
         return M
     p1 = _cop_free_moment(F, M, c, n_up, threshold_n)[0]
@@ -426,7 +454,7 @@ def _plates(raw: dict, params: dict, *, scale_len: float, t0: float, analog_rate
                 notes.append(f"plate {idx}: unloaded baseline removed (force {np.round(bf, 1).tolist()} N, "
                              f"from {int(unl.sum())} unloaded samples)")
         p, tau, _ = _cop_free_moment(F, M, c, n_up, threshold_n)
-        firm_n = max(5.0 * threshold_n, 100.0)  # a firm load, N
+        firm_n = _firm_load_n(threshold_n)
         firm = (F @ n_up) > firm_n
         if firm.sum() >= 10:
             # plate-frame check: CoP within the plate outline (+5 cm) while firmly loaded
