@@ -1520,9 +1520,12 @@ def _cycle_unit(variable: str) -> str:
 
 
 def _trial_cycle_means(path: Path, variables: set) -> dict:
-    """``(variable, side) -> ndarray (101,)``: a trial's ``cycles.csv`` averaged over its cycles, for ``variables``."""
+    """``(variable, side) -> ndarray (N_POINTS,)``: a trial's ``cycles.csv`` averaged over its cycles, for ``variables``."""
     import numpy as np
 
+    # the samples per cycle cycles.csv is written with: gaitopt.gait.cycles.N_POINTS, not imported (it loads Drake, 0.24 s
+    # of the batch parent's end for one number)
+    N_POINTS = 101
     sums: dict = {}
     with open(path, newline="") as f:
         next(f, None)  # header: variable,side,cycle,percent,value
@@ -1532,9 +1535,9 @@ def _trial_cycle_means(path: Path, variables: set) -> dict:
                 continue
             acc = sums.get((parts[0], parts[1]))
             if acc is None:
-                acc = sums[(parts[0], parts[1])] = (np.zeros(101), np.zeros(101))
+                acc = sums[(parts[0], parts[1])] = (np.zeros(N_POINTS), np.zeros(N_POINTS))
             k = int(parts[3])
-            if 0 <= k <= 100:
+            if 0 <= k < N_POINTS:
                 acc[0][k] += float(parts[4])
                 acc[1][k] += 1.0
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -698,3 +698,13 @@ def test_within_subject_deviation_tells_an_odd_trial_from_an_odd_subject(tmp_pat
     assert study["S2/a"] == pytest.approx(20 - 59 / 6) and within["S2/a"] == pytest.approx(1.5)
     assert study["S1/odd"] == pytest.approx(15 - 64 / 6) and within["S1/odd"] == pytest.approx(14.5)
     assert "S3/alone" not in within and "S3/alone" in study  # alone in its subject: nothing to compare with
+
+
+def test_the_study_figure_reads_cycles_of_the_length_the_gait_analysis_writes():
+    # batch._trial_cycle_means holds the samples per cycle as a literal (gaitopt.gait.cycles would load Drake in the parent)
+    import inspect
+
+    from gaitopt import batch
+    from gaitopt.gait.cycles import N_POINTS
+
+    assert f"N_POINTS = {N_POINTS}" in inspect.getsource(batch._trial_cycle_means)

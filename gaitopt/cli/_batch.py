@@ -31,7 +31,7 @@ def register(subparsers) -> None:
         description="Find the C3D/TRC trials under the folders, group them by subject (their folder, or the C3D's SUBJECTS "
                     "metadata), pair each subject's static trial, calibrate each subject once and run the pipeline on every "
                     "trial in parallel. Writes OUT/<subject>/<trial>/ exactly as 'gaitopt run', OUT/batch.csv, OUT/index.html "
-                    "and OUT/cycles.csv (when the trials have gait cycles). Exit status 1 when a trial failed, 2 for usage errors.")
+                    "and, when the trials have gait cycles, OUT/cycles.csv, OUT/spatiotemporal.csv and OUT/cycles.svg. Exit status 1 when a trial failed, 2 for usage errors.")
     p.add_argument("paths", nargs="+", metavar="PATH", help="folders (searched recursively) or trial files")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--workers", type=positive_int, default=None,
